@@ -1,0 +1,108 @@
+//! The `anticipate` command line as a library: each subcommand is a function
+//! that can be called in-process. Model arithmetic lives in `anticipation`.
+
+use anticipation::output::{self, Summary};
+use anticipation::{Scenario, reference};
+use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+
+/// Online event segmentation by adaptive strong anticipation (Nery and Ventura, RT-701-10).
+#[derive(Debug, Parser)]
+#[command(name = "anticipate", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// The subcommands.
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run the whole loop in one process (the reference run) and write DIR/summary.json and DIR/trace.csv.
+    Simulate(SimulateArgs),
+}
+
+/// `anticipate simulate`.
+#[derive(Debug, clap::Args)]
+pub struct SimulateArgs {
+    /// Scenario file (TOML); default: the built-in report experiment (deploy/scenarios/paper.toml).
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Output folder.
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    pub out: PathBuf,
+    /// Feed the controller the adaptive response y* instead of the anticipated y (the report's fig. 3).
+    #[arg(long)]
+    pub no_anticipation: bool,
+}
+
+/// An error and the exit code it deserves: 2 for bad input (scenario,
+/// arguments, output folder), 1 for anything else.
+#[derive(Debug)]
+pub struct Failure {
+    /// What went wrong.
+    pub error: anyhow::Error,
+    /// The process exit code.
+    pub code: u8,
+}
+
+impl Failure {
+    fn usage(error: impl Into<anyhow::Error>) -> Self {
+        Self { error: error.into(), code: 2 }
+    }
+}
+
+/// Runs one subcommand.
+pub fn run(cli: Cli) -> Result<(), Failure> {
+    match cli.command {
+        Command::Simulate(args) => simulate(&args),
+    }
+}
+
+/// Loads the scenario of `--scenario`, or the built-in one.
+pub fn load_scenario(path: Option<&Path>) -> Result<Scenario, Failure> {
+    match path {
+        Some(p) => Scenario::load(p).map_err(Failure::usage),
+        None => Ok(Scenario::paper()),
+    }
+}
+
+/// Checks that `dir` can be created and written before any work is done, so
+/// that a bad `--out` fails at once and leaves nothing behind.
+pub fn check_out_dir(dir: &Path) -> Result<(), Failure> {
+    let existed = dir.exists();
+    std::fs::create_dir_all(dir)
+        .map_err(|e| Failure::usage(anyhow::anyhow!("cannot create output folder {}: {e}", dir.display())))?;
+    let probe = dir.join(".anticipate-write-probe");
+    let res = std::fs::write(&probe, b"");
+    let _ = std::fs::remove_file(&probe);
+    if let Err(e) = res {
+        if !existed {
+            let _ = std::fs::remove_dir(dir);
+        }
+        return Err(Failure::usage(anyhow::anyhow!("cannot write in output folder {}: {e}", dir.display())));
+    }
+    Ok(())
+}
+
+/// `anticipate simulate`.
+pub fn simulate(args: &SimulateArgs) -> Result<(), Failure> {
+    let mut scenario = load_scenario(args.scenario.as_deref())?;
+    if args.no_anticipation {
+        scenario.controller.anticipation = false;
+    }
+    check_out_dir(&args.out)?;
+    let rows = reference::simulate(&scenario);
+    let summary = Summary::from_rows(
+        "in-process",
+        scenario.time.rate_hz,
+        scenario.perception.delay_ticks,
+        scenario.controller.anticipation,
+        &rows,
+    );
+    output::write_run(&args.out, &summary, &rows)
+        .map_err(|e| Failure { error: anyhow::anyhow!("cannot write {}: {e}", args.out.display()), code: 1 })?;
+    print!("{}", summary.human());
+    println!("wrote {} and {}", args.out.join("summary.json").display(), args.out.join("trace.csv").display());
+    Ok(())
+}

@@ -1,0 +1,10 @@
+//! anticipate's library: the report's model as pure structs (`model`), the
+//! scenario schema (`scenario`), the in-process reference run (`reference`)
+//! and the output files (`output`). Only `ipc` may talk to iceoryx2.
+
+pub mod model;
+pub mod output;
+pub mod reference;
+pub mod scenario;
+
+pub use scenario::{Scenario, ScenarioError};

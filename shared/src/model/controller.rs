@@ -1,0 +1,38 @@
+//! The camera's PD controller (eq. 21): cddot = kp y_pos + kd y_vel + alpha,
+//! which with a synchronised response gives ydd = -kp y - kd yd (eq. 22).
+
+use super::{Control, Params, State};
+use serde::{Deserialize, Serialize};
+
+/// Gains of eq. (21). The report takes kd^2 = 4 kp (a double pole at -kd/2).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PdController {
+    /// Proportional gain kp, 1/s^2 (report: 1).
+    pub kp: f64,
+    /// Derivative gain kd, 1/s (report: 2).
+    pub kd: f64,
+}
+
+impl PdController {
+    /// The control u(k) = [-cddot1, -cddot2, 0, 0] from the state the controller
+    /// is fed (y with anticipation, y* without) and alpha(k).
+    pub fn control(&self, y: &State, alpha: &Params) -> Control {
+        let c1 = self.kp * y[2] + self.kd * y[0] + alpha[0];
+        let c2 = self.kp * y[3] + self.kd * y[1] + alpha[1];
+        Control::new(-c1, -c2, 0.0, 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn controller_cancels_the_learnt_acceleration_at_the_image_centre() {
+        let pd = PdController { kp: 1.0, kd: 2.0 };
+        let u = pd.control(&State::zeros(), &Params::new(-2.0, -0.5));
+        assert_eq!(u, Control::new(2.0, 0.5, 0.0, 0.0));
+        let u = pd.control(&State::new(1.0, 0.0, 3.0, 0.0), &Params::zeros());
+        assert_eq!(u[0], -(3.0 + 2.0));
+    }
+}

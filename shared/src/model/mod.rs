@@ -1,0 +1,31 @@
+//! The report's model as plain structs, each with a `step`: world, perception
+//! delay, adaptive response, anticipating response, controller and event
+//! detector. Pure arithmetic: no clock, no I/O, no IPC, no allocation per tick.
+
+pub mod adaptive;
+pub mod anticipating;
+pub mod controller;
+pub mod detector;
+pub mod drive;
+pub mod perception;
+pub mod ring;
+pub mod world;
+
+pub use adaptive::{AdaptiveOutput, AdaptiveResponse};
+pub use anticipating::AnticipatingResponse;
+pub use controller::PdController;
+pub use detector::{DetectorOutput, EventDetector, WindowStats};
+pub use drive::{DriveModel, Ramp};
+pub use perception::{DelayedPerception, Percept};
+pub use world::{Segment, SegmentEnd, World};
+
+/// A state of the drive or of a response, `[vel1, vel2, pos1, pos2]` (m/s, m/s,
+/// m, m), velocities first as in the report.
+pub type State = nalgebra::Vector4<f64>;
+
+/// The parameter vector theta (of the drive) or alpha (learnt), in m/s^2.
+pub type Params = nalgebra::Vector2<f64>;
+
+/// The control input u of eq. (10), `[-cddot1, -cddot2, 0, 0]` in m/s^2: the
+/// image-plane acceleration that the camera's own acceleration causes.
+pub type Control = nalgebra::Vector4<f64>;

@@ -1,0 +1,141 @@
+//! The perception delay: x_tau(k) = x(k - d), u_tau(k) = u(k - d), with the
+//! initial state and u = 0 before the first delayed sample exists (NOTES.md),
+//! plus optional seeded Gaussian sensor noise on every perceived component.
+
+use super::ring::TickRing;
+use super::{Control, State};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+use serde::{Deserialize, Serialize};
+
+/// What the architecture perceives at tick k.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Percept {
+    /// x_tau(k): the drive state d ticks ago, plus sensor noise (m/s, m).
+    pub x_tau: State,
+    /// u_tau(k): the control applied d ticks ago (m/s^2), noise-free (it is
+    /// the robot's own command, not a measurement).
+    pub u_tau: Control,
+}
+
+/// The delay line between the world and the responses. It keeps enough
+/// history that a producer may run up to `delay` ticks ahead of its reader.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DelayedPerception {
+    delay: u64,
+    noise_std: f64,
+    seed: u64,
+    states: TickRing<State>,
+    controls: TickRing<Control>,
+}
+
+impl DelayedPerception {
+    /// A delay of `delay` ticks (at least 1, validated by the scenario), with
+    /// Gaussian noise of standard deviation `noise_std` (m, m/s; 0 for none)
+    /// drawn from a stream seeded by `seed` and the tick.
+    pub fn new(delay: u64, noise_std: f64, seed: u64) -> Self {
+        // 2(d + 2) slots: d for the delay itself and as much again for a
+        // producer running ahead in lock-step.
+        let capacity = usize::try_from(2 * (delay + 2)).unwrap_or(usize::MAX);
+        Self {
+            delay,
+            noise_std,
+            seed,
+            states: TickRing::new(capacity),
+            controls: TickRing::new(capacity),
+        }
+    }
+
+    /// The delay d in ticks.
+    pub fn delay(&self) -> u64 {
+        self.delay
+    }
+
+    /// Records x(k).
+    pub fn record_state(&mut self, tick: u64, x: State) {
+        self.states.insert(tick, x);
+    }
+
+    /// Records u(k).
+    pub fn record_control(&mut self, tick: u64, u: Control) {
+        self.controls.insert(tick, u);
+    }
+
+    /// The ticks of x and u that the percept of `tick` is made of:
+    /// `(max(k - d, 0), k - d if k >= d)`.
+    pub fn sources(&self, tick: u64) -> (u64, Option<u64>) {
+        match tick.checked_sub(self.delay) {
+            Some(src) => (src, Some(src)),
+            None => (0, None),
+        }
+    }
+
+    /// The percept of `tick`, or `None` while x or u of its source tick has not
+    /// been recorded (or has already been overwritten).
+    pub fn percept(&self, tick: u64) -> Option<Percept> {
+        let (xs, us) = self.sources(tick);
+        let x = self.states.get(xs)?;
+        let u_tau = match us {
+            Some(t) => self.controls.get(t)?,
+            None => Control::zeros(),
+        };
+        Some(Percept { x_tau: x + self.noise(tick), u_tau })
+    }
+
+    fn noise(&self, tick: u64) -> State {
+        if self.noise_std == 0.0 {
+            return State::zeros();
+        }
+        // One stream per tick: the noise of tick k depends on (seed, k) alone,
+        // so every run mode (and a restarted stage) draws the same numbers.
+        let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
+        rng.set_stream(tick);
+        State::from_fn(|_, _| {
+            let z: f64 = StandardNormal.sample(&mut rng);
+            self.noise_std * z
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perception_repeats_the_initial_state_until_the_delay_has_passed() {
+        let mut p = DelayedPerception::new(3, 0.0, 1);
+        for k in 0..6u64 {
+            let kf = k as f64;
+            p.record_state(k, State::repeat(kf));
+            let got = p.percept(k).map(|q| q.x_tau[0]);
+            assert_eq!(got, Some(k.saturating_sub(3) as f64), "tick {k}");
+            p.record_control(k, Control::repeat(kf));
+        }
+    }
+
+    #[test]
+    fn delayed_control_is_zero_before_the_delay_and_then_u_of_k_minus_d() {
+        let mut p = DelayedPerception::new(2, 0.0, 1);
+        for k in 0..5u64 {
+            p.record_state(k, State::zeros());
+            let q = p.percept(k).map(|q| q.u_tau[0]);
+            let want = if k < 2 { 0.0 } else { (k - 2) as f64 + 0.5 };
+            assert_eq!(q, Some(want), "tick {k}");
+            p.record_control(k, Control::repeat(k as f64 + 0.5));
+        }
+    }
+
+    #[test]
+    fn noise_depends_only_on_seed_and_tick() {
+        let mut a = DelayedPerception::new(1, 0.1, 7);
+        let mut b = DelayedPerception::new(1, 0.1, 7);
+        a.record_state(0, State::zeros());
+        b.record_state(0, State::zeros());
+        assert_eq!(a.percept(0), b.percept(0));
+        let q = a.percept(0).map(|q| q.x_tau).unwrap_or_default();
+        assert!(q.norm() > 0.0 && q.norm() < 1.0, "{q}");
+        let c = DelayedPerception::new(1, 0.1, 8);
+        assert_ne!(c.noise(0), a.noise(0));
+    }
+}

@@ -1,0 +1,166 @@
+//! The drive system: a ball rolling down a sequence of planes (eq. 11a), seen
+//! by a camera driven in acceleration; x = v - c in the image plane (eq. 6).
+
+use super::{Control, DriveModel, Params, Ramp, State};
+use serde::{Deserialize, Serialize};
+
+/// Where the ball leaves a plane.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub enum SegmentEnd {
+    /// After this many ticks on the plane.
+    Ticks(u64),
+    /// Once the ball has travelled this horizontal distance (m, > 0) on it.
+    Length(f64),
+    /// Never: the last plane.
+    Never,
+}
+
+/// One plane of the scenario, with its drive parameters precomputed.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Segment {
+    /// theta of eq. (15) on this plane, m/s^2.
+    pub theta: Params,
+    /// Where the ball leaves it.
+    pub end: SegmentEnd,
+}
+
+/// The world: ball state v and camera state c, both `[vel1, vel2, pos1, pos2]`
+/// (m/s, m), integrated with forward Euler at period `dt`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct World {
+    dt: f64,
+    segments: Vec<Segment>,
+    segment: usize,
+    /// Tick at which the ball entered the current plane.
+    entered_tick: u64,
+    /// Horizontal position (m) at which the ball entered the current plane.
+    entered_pos1: f64,
+    tick: u64,
+    ball: State,
+    camera: State,
+}
+
+impl World {
+    /// A world at rest at tick 0 with the ball centred in the image, on the
+    /// first of `segments` (at least one; the caller validates the scenario).
+    pub fn new(dt: f64, segments: Vec<Segment>) -> Self {
+        Self {
+            dt,
+            segments,
+            segment: 0,
+            entered_tick: 0,
+            entered_pos1: 0.0,
+            tick: 0,
+            ball: State::zeros(),
+            camera: State::zeros(),
+        }
+    }
+
+    /// The current tick k.
+    pub fn tick(&self) -> u64 {
+        self.tick
+    }
+
+    /// The drive state x(k) = v(k) - c(k) in the image plane.
+    pub fn x(&self) -> State {
+        self.ball - self.camera
+    }
+
+    /// The ball state v(k) (m/s, m).
+    pub fn ball(&self) -> State {
+        self.ball
+    }
+
+    /// The camera state c(k) (m/s, m).
+    pub fn camera(&self) -> State {
+        self.camera
+    }
+
+    /// The index of the plane the ball is on at tick k.
+    pub fn segment(&self) -> usize {
+        self.segment
+    }
+
+    /// theta(k), the true drive parameters at tick k.
+    pub fn theta(&self) -> Params {
+        self.current().theta
+    }
+
+    fn current(&self) -> &Segment {
+        // `segment` only grows while a later segment exists (see `advance_plane`).
+        &self.segments[self.segment]
+    }
+
+    /// Applies u(k) over one period: tick k becomes k + 1. The camera's
+    /// acceleration is cddot = -u[0..2].
+    pub fn step(&mut self, u: &Control) {
+        let theta = self.theta();
+        let cddot = Params::new(-u[0], -u[1]);
+        let ramp = Ramp;
+        // Forward Euler of eq. (11a) for the ball and of the double integrator
+        // for the camera; x = v - c then follows eq. (6).
+        self.ball += (ramp.f(&self.ball) + ramp.big_f(&self.ball) * theta) * self.dt;
+        self.camera += (ramp.f(&self.camera) + ramp.big_f(&self.camera) * cddot) * self.dt;
+        self.tick += 1;
+        self.advance_plane();
+    }
+
+    fn advance_plane(&mut self) {
+        if self.segment + 1 >= self.segments.len() {
+            return;
+        }
+        let leave = match self.current().end {
+            SegmentEnd::Ticks(n) => self.tick - self.entered_tick >= n,
+            SegmentEnd::Length(l) => (self.ball[2] - self.entered_pos1).abs() >= l,
+            SegmentEnd::Never => false,
+        };
+        if leave {
+            self.segment += 1;
+            self.entered_tick = self.tick;
+            self.entered_pos1 = self.ball[2];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn two_planes(end: SegmentEnd) -> World {
+        let a = Segment { theta: Ramp::theta(9.81, 0.2), end };
+        let b = Segment { theta: Ramp::theta(9.81, 0.5), end: SegmentEnd::Never };
+        World::new(0.01, vec![a, b])
+    }
+
+    #[test]
+    fn world_changes_plane_after_the_given_ticks() {
+        let mut w = two_planes(SegmentEnd::Ticks(3));
+        for _ in 0..2 {
+            w.step(&Control::zeros());
+        }
+        assert_eq!(w.segment(), 0);
+        w.step(&Control::zeros());
+        assert_eq!((w.tick(), w.segment()), (3, 1));
+    }
+
+    #[test]
+    fn world_changes_plane_after_the_given_horizontal_length() {
+        let mut w = two_planes(SegmentEnd::Length(0.05));
+        while w.segment() == 0 {
+            w.step(&Control::zeros());
+            assert!(w.tick() < 10_000);
+        }
+        assert!(w.ball()[2].abs() >= 0.05);
+    }
+
+    #[test]
+    fn a_camera_accelerating_with_the_ball_keeps_it_still_in_the_image() {
+        let mut w = two_planes(SegmentEnd::Never);
+        let th = w.theta();
+        for _ in 0..100 {
+            w.step(&Control::new(-th[0], -th[1], 0.0, 0.0));
+        }
+        assert!(w.x().norm() < 1e-12, "{}", w.x());
+        assert!(w.ball().norm() > 0.1);
+    }
+}

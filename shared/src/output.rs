@@ -1,0 +1,283 @@
+//! The output files every run mode writes, `summary.json` and `trace.csv`: a
+//! public contract, documented in the README. Floats are written in their
+//! shortest round-trip form, so traces of two runs compare byte for byte.
+
+use crate::model::{Params, State};
+use serde::{Deserialize, Serialize};
+use std::io::{self, Write};
+use std::path::Path;
+
+/// The header of `trace.csv`, exactly.
+pub const TRACE_HEADER: &str = "tick,t_s,x0,x1,x2,x3,xtau0,xtau1,xtau2,xtau3,ystar0,ystar1,ystar2,ystar3,\
+alpha0,alpha1,y0,y1,y2,y3,u0,u1,V,b,event,theta0,theta1,segment";
+
+/// Everything recorded of one tick k.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TraceRow {
+    /// k.
+    pub tick: u64,
+    /// k / rate_hz, s.
+    pub t_s: f64,
+    /// x(k), the drive state in the image plane (m/s, m).
+    pub x: State,
+    /// x_tau(k), what was perceived.
+    pub x_tau: State,
+    /// y*(k), the adaptive response.
+    pub ystar: State,
+    /// alpha(k), m/s^2.
+    pub alpha: Params,
+    /// y(k), the anticipating response.
+    pub y: State,
+    /// u(k)[0..2] = -cddot(k), m/s^2.
+    pub u: [f64; 2],
+    /// V(k).
+    pub v: f64,
+    /// b(k).
+    pub b: f64,
+    /// Whether an event boundary was reported at k.
+    pub event: bool,
+    /// theta(k), the truth, m/s^2.
+    pub theta: Params,
+    /// The true plane index at k.
+    pub segment: usize,
+}
+
+/// Writes rows as `trace.csv` text.
+pub fn write_trace<W: Write>(out: W, rows: &[TraceRow]) -> io::Result<()> {
+    let mut out = io::BufWriter::with_capacity(1 << 16, out);
+    let mut fbuf = ryu::Buffer::new();
+    let mut ibuf = itoa_like::Buffer::default();
+    out.write_all(TRACE_HEADER.as_bytes())?;
+    out.write_all(b"\n")?;
+    for r in rows {
+        out.write_all(ibuf.format(r.tick))?;
+        let floats = [r.t_s]
+            .into_iter()
+            .chain(r.x.iter().copied())
+            .chain(r.x_tau.iter().copied())
+            .chain(r.ystar.iter().copied())
+            .chain(r.alpha.iter().copied())
+            .chain(r.y.iter().copied())
+            .chain(r.u)
+            .chain([r.v, r.b]);
+        for v in floats {
+            out.write_all(b",")?;
+            out.write_all(fbuf.format(v).as_bytes())?;
+        }
+        out.write_all(if r.event { b",1" } else { b",0" })?;
+        for v in r.theta.iter() {
+            out.write_all(b",")?;
+            out.write_all(fbuf.format(*v).as_bytes())?;
+        }
+        out.write_all(b",")?;
+        out.write_all(ibuf.format(r.segment as u64))?;
+        out.write_all(b"\n")?;
+    }
+    out.flush()
+}
+
+mod itoa_like {
+    /// Formats an unsigned integer without allocating.
+    #[derive(Default)]
+    pub struct Buffer([u8; 20]);
+
+    impl Buffer {
+        pub fn format(&mut self, mut v: u64) -> &[u8] {
+            let mut i = self.0.len();
+            loop {
+                i -= 1;
+                // v % 10 < 10, so the digit fits in a u8.
+                self.0[i] = b'0' + (v % 10) as u8;
+                v /= 10;
+                if v == 0 {
+                    break;
+                }
+            }
+            &self.0[i..]
+        }
+    }
+}
+
+/// One detected event boundary.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct EventRecord {
+    /// Tick of the detection.
+    pub tick: u64,
+    /// Its time, s.
+    pub t_s: f64,
+    /// b at the detection.
+    pub b: f64,
+}
+
+/// One true change of plane.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ChangeRecord {
+    /// First tick on the new plane.
+    pub tick: u64,
+    /// Its time, s.
+    pub t_s: f64,
+}
+
+/// `summary.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Summary {
+    /// `in-process`, `lockstep` or `realtime`.
+    pub mode: String,
+    /// Ticks in the run.
+    pub ticks: u64,
+    /// Sampling rate, Hz.
+    pub rate_hz: f64,
+    /// Perception delay d, ticks.
+    pub delay_ticks: u64,
+    /// Whether the controller was fed the anticipated state.
+    pub anticipation: bool,
+    /// Detected event boundaries.
+    pub events: Vec<EventRecord>,
+    /// True changes of plane.
+    pub truth_changes: Vec<ChangeRecord>,
+    /// alpha at the last tick, m/s^2.
+    pub alpha_final: [f64; 2],
+    /// theta at the last tick, m/s^2.
+    pub theta_final: [f64; 2],
+    /// RMS over the run of the ball's image position |x_pos|, m.
+    pub tracking_rms_m: f64,
+    /// Max of |x_pos| over the run, m.
+    pub tracking_max_m: f64,
+    /// Ticks where the world did not have u(k) by its deadline (real time only).
+    #[serde(default)]
+    pub deadline_misses: u64,
+}
+
+impl Summary {
+    /// The summary of a run's rows.
+    pub fn from_rows(mode: &str, rate_hz: f64, delay_ticks: u64, anticipation: bool, rows: &[TraceRow]) -> Self {
+        let events = rows
+            .iter()
+            .filter(|r| r.event)
+            .map(|r| EventRecord { tick: r.tick, t_s: r.t_s, b: r.b })
+            .collect();
+        let truth_changes = rows
+            .windows(2)
+            .filter(|w| w[1].segment != w[0].segment)
+            .map(|w| ChangeRecord { tick: w[1].tick, t_s: w[1].t_s })
+            .collect();
+        let last = rows.last();
+        let pos = |r: &TraceRow| (r.x[2] * r.x[2] + r.x[3] * r.x[3]).sqrt();
+        let n = rows.len().max(1) as f64;
+        Self {
+            mode: mode.to_owned(),
+            ticks: rows.len() as u64,
+            rate_hz,
+            delay_ticks,
+            anticipation,
+            events,
+            truth_changes,
+            alpha_final: last.map_or([0.0; 2], |r| [r.alpha[0], r.alpha[1]]),
+            theta_final: last.map_or([0.0; 2], |r| [r.theta[0], r.theta[1]]),
+            tracking_rms_m: (rows.iter().map(|r| pos(r).powi(2)).sum::<f64>() / n).sqrt(),
+            tracking_max_m: rows.iter().map(pos).fold(0.0, f64::max),
+            deadline_misses: 0,
+        }
+    }
+
+    /// A few lines for a person: events against the true changes, alpha against theta.
+    pub fn human(&self) -> String {
+        let mut s = String::new();
+        let changes: Vec<String> = self.truth_changes.iter().map(|c| format!("{:.2} s", c.t_s)).collect();
+        let events: Vec<String> = self.events.iter().map(|e| format!("{:.2} s", e.t_s)).collect();
+        s.push_str(&format!(
+            "{} run: {} ticks at {} Hz, perception delay {} ticks ({:.2} s), anticipation {}\n",
+            self.mode,
+            self.ticks,
+            self.rate_hz,
+            self.delay_ticks,
+            self.delay_ticks as f64 / self.rate_hz,
+            if self.anticipation { "on" } else { "off" }
+        ));
+        s.push_str(&format!("true changes of plane: [{}]\n", changes.join(", ")));
+        s.push_str(&format!("events detected:       [{}]\n", events.join(", ")));
+        for c in &self.truth_changes {
+            let next = self.events.iter().find(|e| e.tick >= c.tick);
+            match next {
+                Some(e) => s.push_str(&format!(
+                    "  change at {:.2} s: detected {} ticks later ({} beyond the perception delay)\n",
+                    c.t_s,
+                    e.tick - c.tick,
+                    e.tick as i64 - c.tick as i64 - self.delay_ticks as i64
+                )),
+                None => s.push_str(&format!("  change at {:.2} s: not detected\n", c.t_s)),
+            }
+        }
+        s.push_str(&format!(
+            "alpha final: [{:.6}, {:.6}]  theta: [{:.6}, {:.6}]  |alpha - theta| = {:.2e}\n",
+            self.alpha_final[0],
+            self.alpha_final[1],
+            self.theta_final[0],
+            self.theta_final[1],
+            ((self.alpha_final[0] - self.theta_final[0]).powi(2) + (self.alpha_final[1] - self.theta_final[1]).powi(2))
+                .sqrt()
+        ));
+        s.push_str(&format!(
+            "ball in the image: RMS {:.4} m, max {:.4} m from the centre\n",
+            self.tracking_rms_m, self.tracking_max_m
+        ));
+        if self.mode == "realtime" {
+            s.push_str(&format!("deadline misses: {}\n", self.deadline_misses));
+        }
+        s
+    }
+}
+
+/// Writes `DIR/trace.csv` and `DIR/summary.json`, creating DIR. Each file is
+/// written to a temporary name and renamed, so a reader never sees half a file.
+pub fn write_run(dir: &Path, summary: &Summary, rows: &[TraceRow]) -> io::Result<()> {
+    std::fs::create_dir_all(dir)?;
+    let mut csv = Vec::with_capacity(rows.len() * 400);
+    write_trace(&mut csv, rows)?;
+    write_atomic(&dir.join("trace.csv"), &csv)?;
+    let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
+    write_atomic(&dir.join("summary.json"), &json)
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let tmp = path.with_extension("partial");
+    std::fs::write(&tmp, bytes)?;
+    std::fs::rename(&tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trace_floats_read_back_bit_exactly() {
+        let v = 0.1f64 + 0.2;
+        let row = TraceRow {
+            tick: 12,
+            t_s: 0.12,
+            x: State::new(v, -1e-300, 3.0, f64::MIN_POSITIVE),
+            x_tau: State::zeros(),
+            ystar: State::zeros(),
+            alpha: Params::zeros(),
+            y: State::zeros(),
+            u: [1.5, -2.25],
+            v: 1e-30,
+            b: 0.0,
+            event: true,
+            theta: Params::new(-2.4525, -0.657),
+            segment: 2,
+        };
+        let mut out = Vec::new();
+        write_trace(&mut out, &[row]).ok();
+        let text = String::from_utf8(out).unwrap_or_default();
+        let line = text.lines().nth(1).unwrap_or_default();
+        let fields: Vec<&str> = line.split(',').collect();
+        assert_eq!(fields.len(), TRACE_HEADER.split(',').count());
+        assert_eq!(fields[0], "12");
+        assert_eq!(fields[2].parse::<f64>().map(f64::to_bits), Ok(v.to_bits()));
+        assert_eq!(fields[3].parse::<f64>().map(f64::to_bits), Ok((-1e-300f64).to_bits()));
+        assert_eq!(fields[24], "1");
+        assert_eq!(fields[27], "2");
+    }
+}

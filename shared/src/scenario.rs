@@ -1,0 +1,428 @@
+//! The scenario schema (TOML): a public contract, documented in the README.
+//! Loading validates every value and names the file, the key and the value of
+//! the first one that is wrong. Depends on nothing but serde and toml.
+
+use crate::model::{Ramp, Segment, SegmentEnd};
+use serde::{Deserialize, Serialize};
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// The report's experiment as NOTES.md defines it (`deploy/scenarios/paper.toml`).
+pub const PAPER_TOML: &str = include_str!("../../deploy/scenarios/paper.toml");
+
+/// A whole scenario. Every key is optional; an absent key takes the default
+/// shown, which together make the report's experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Scenario {
+    /// `[time]`.
+    pub time: TimeConfig,
+    /// `[world]`.
+    pub world: WorldConfig,
+    /// `[perception]`.
+    pub perception: PerceptionConfig,
+    /// `[response]`.
+    pub response: ResponseConfig,
+    /// `[controller]`.
+    pub controller: ControllerConfig,
+    /// `[detector]`.
+    pub detector: DetectorConfig,
+}
+
+/// `[time]`: the sampling clock.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct TimeConfig {
+    /// Sampling rate, Hz, > 0 (default 100).
+    pub rate_hz: f64,
+    /// Length of the run, s, > 0 (default 100); ticks = round(duration_s * rate_hz).
+    pub duration_s: f64,
+}
+
+/// `[world]`: the drive.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct WorldConfig {
+    /// Gravity, m/s^2, > 0 (default 9.81).
+    pub g: f64,
+    /// The planes in the order the ball meets them (at least one).
+    pub segments: Vec<SegmentConfig>,
+}
+
+/// One plane. Every plane but the last needs exactly one of `duration_s` and
+/// `length_m`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SegmentConfig {
+    /// Slope, degrees, in (-90, 90).
+    pub slope_deg: f64,
+    /// Time on this plane, s, > 0 (rounded to whole ticks).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub duration_s: Option<f64>,
+    /// Horizontal distance travelled on this plane, m, > 0.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub length_m: Option<f64>,
+}
+
+/// `[perception]`: the sensing channel.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PerceptionConfig {
+    /// Perception delay d, ticks, 1 <= d < ticks (default 65, tau = 0.65 s).
+    pub delay_ticks: u64,
+    /// Std of Gaussian noise added to every perceived component, m or m/s, >= 0 (default 0).
+    pub noise_std: f64,
+    /// Seed of the noise (default 1).
+    pub seed: u64,
+}
+
+/// `[response]`: the two responses.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ResponseConfig {
+    /// Anticipating coupling gain k, 1/s, finite (default 1).
+    pub coupling_k: f64,
+    /// Learning rate gamma of Chen's rule, > 0 (default 1).
+    pub learning_rate: f64,
+}
+
+/// `[controller]`: the camera's PD controller.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ControllerConfig {
+    /// Proportional gain kp, 1/s^2, finite (default 1).
+    pub kp: f64,
+    /// Derivative gain kd, 1/s, finite (default 2).
+    pub kd: f64,
+    /// Feed the controller the anticipated y (true, default) or the adaptive y* (false).
+    pub anticipation: bool,
+}
+
+/// `[detector]`: the event detector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct DetectorConfig {
+    /// Window of past V values, s; at least 2 samples (default 10).
+    pub window_s: f64,
+    /// Threshold b_event on |b| (default 3), > 0.
+    pub threshold: f64,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Self {
+            time: TimeConfig::default(),
+            world: WorldConfig::default(),
+            perception: PerceptionConfig::default(),
+            response: ResponseConfig::default(),
+            controller: ControllerConfig::default(),
+            detector: DetectorConfig::default(),
+        }
+    }
+}
+
+impl Default for TimeConfig {
+    fn default() -> Self {
+        Self { rate_hz: 100.0, duration_s: 100.0 }
+    }
+}
+
+impl Default for WorldConfig {
+    fn default() -> Self {
+        let plane = |slope_deg, duration_s| SegmentConfig { slope_deg, duration_s, length_m: None };
+        Self { g: 9.81, segments: vec![plane(15.0, Some(33.0)), plane(30.0, Some(33.0)), plane(15.0, None)] }
+    }
+}
+
+impl Default for PerceptionConfig {
+    fn default() -> Self {
+        Self { delay_ticks: 65, noise_std: 0.0, seed: 1 }
+    }
+}
+
+impl Default for ResponseConfig {
+    fn default() -> Self {
+        Self { coupling_k: 1.0, learning_rate: 1.0 }
+    }
+}
+
+impl Default for ControllerConfig {
+    fn default() -> Self {
+        Self { kp: 1.0, kd: 2.0, anticipation: true }
+    }
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self { window_s: 10.0, threshold: 3.0 }
+    }
+}
+
+/// Why a scenario could not be loaded.
+#[derive(Debug)]
+pub enum ScenarioError {
+    /// The file could not be read.
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// The operating system's reason.
+        source: std::io::Error,
+    },
+    /// The text is not TOML.
+    Syntax {
+        /// Where the text came from.
+        origin: String,
+        /// 1-based line of the error.
+        line: usize,
+        /// The parser's message.
+        message: String,
+    },
+    /// A key is unknown, or its value has the wrong type.
+    Schema {
+        /// Where the text came from.
+        origin: String,
+        /// Dotted path of the key, e.g. `time.rate_hz`.
+        key: String,
+        /// The offending value as written, when there is one.
+        value: Option<String>,
+        /// What is wrong.
+        message: String,
+    },
+    /// A value has the right type but makes no sense.
+    Invalid {
+        /// Where the text came from.
+        origin: String,
+        /// Dotted path of the key.
+        key: String,
+        /// The offending value.
+        value: String,
+        /// What it must be instead.
+        message: String,
+    },
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Read { path, source } => write!(f, "cannot read scenario {}: {source}", path.display()),
+            Self::Syntax { origin, line, message } => {
+                write!(f, "scenario {origin}: line {line}: not valid TOML: {message}")
+            }
+            Self::Schema { origin, key, value: Some(v), message } => {
+                write!(f, "scenario {origin}: key `{key}` = {v}: {message}")
+            }
+            Self::Schema { origin, key, value: None, message } => write!(f, "scenario {origin}: key `{key}`: {message}"),
+            Self::Invalid { origin, key, value, message } => {
+                write!(f, "scenario {origin}: key `{key}` = {value}: {message}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::Read { source, .. } => Some(source),
+            _ => None,
+        }
+    }
+}
+
+impl Scenario {
+    /// The built-in default: the report's experiment.
+    pub fn paper() -> Self {
+        // The embedded file is tested to parse (`the_built_in_paper_scenario_is_the_default`).
+        Self::from_toml_str(PAPER_TOML, "built-in paper.toml").unwrap_or_default()
+    }
+
+    /// Reads and validates a scenario file.
+    pub fn load(path: &Path) -> Result<Self, ScenarioError> {
+        let text =
+            std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: path.to_owned(), source })?;
+        Self::from_toml_str(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates scenario text; `origin` names it in errors.
+    pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
+        let value: toml::Table = text.parse().map_err(|e: toml::de::Error| ScenarioError::Syntax {
+            origin: origin.to_owned(),
+            line: e.span().map_or(1, |s| 1 + text[..s.start.min(text.len())].matches('\n').count()),
+            message: e.message().trim().replace('\n', " "),
+        })?;
+        let root = toml::Value::Table(value);
+        let scenario: Scenario = serde_path_to_error::deserialize(root.clone()).map_err(|e| {
+            let mut key = e.path().to_string();
+            let message = e.inner().to_string().trim().replace('\n', " ");
+            // serde names an unknown field in its message, not in the path.
+            if let Some(field) = message.strip_prefix("unknown field `").and_then(|m| m.split('`').next()) {
+                key = if key == "." || key.is_empty() { field.to_owned() } else { format!("{key}.{field}") };
+            }
+            let value = lookup(&root, &key).map(|v| v.to_string());
+            ScenarioError::Schema { origin: origin.to_owned(), key, value, message }
+        })?;
+        scenario.validate(origin)?;
+        Ok(scenario)
+    }
+
+    /// Checks every value; the first wrong one is returned.
+    pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
+        let bad = |key: &str, value: String, message: &str| ScenarioError::Invalid {
+            origin: origin.to_owned(),
+            key: key.to_owned(),
+            value,
+            message: message.to_owned(),
+        };
+        let positive = |key: &str, v: f64| {
+            if !v.is_finite() {
+                Err(bad(key, fmt_f64(v), "must be a finite number"))
+            } else if v <= 0.0 {
+                Err(bad(key, fmt_f64(v), "must be greater than 0"))
+            } else {
+                Ok(())
+            }
+        };
+        let finite =
+            |key: &str, v: f64| if v.is_finite() { Ok(()) } else { Err(bad(key, fmt_f64(v), "must be a finite number")) };
+        positive("time.rate_hz", self.time.rate_hz)?;
+        positive("time.duration_s", self.time.duration_s)?;
+        let ticks = self.time.duration_s * self.time.rate_hz;
+        if ticks.round() < 1.0 || ticks > 1e12 {
+            return Err(bad("time.duration_s", fmt_f64(self.time.duration_s), "must make between 1 and 1e12 ticks"));
+        }
+        positive("world.g", self.world.g)?;
+        if self.world.segments.is_empty() {
+            return Err(bad("world.segments", "[]".into(), "needs at least one plane"));
+        }
+        let last = self.world.segments.len() - 1;
+        for (i, s) in self.world.segments.iter().enumerate() {
+            let key = |k: &str| format!("world.segments[{i}].{k}");
+            finite(&key("slope_deg"), s.slope_deg)?;
+            if s.slope_deg.abs() >= 90.0 {
+                return Err(bad(&key("slope_deg"), fmt_f64(s.slope_deg), "must be strictly between -90 and 90"));
+            }
+            match (s.duration_s, s.length_m) {
+                (Some(_), Some(_)) => {
+                    return Err(bad(&key("length_m"), "both duration_s and length_m".into(), "give only one of them"));
+                }
+                (None, None) if i < last => {
+                    return Err(bad(&key("duration_s"), "missing".into(), "every plane but the last needs duration_s or length_m"));
+                }
+                (Some(d), None) => {
+                    positive(&key("duration_s"), d)?;
+                    if (d * self.time.rate_hz).round() < 1.0 {
+                        return Err(bad(&key("duration_s"), fmt_f64(d), "must last at least one tick"));
+                    }
+                }
+                (None, Some(l)) => positive(&key("length_m"), l)?,
+                (None, None) => {}
+            }
+        }
+        let d = self.perception.delay_ticks;
+        if d < 1 || d >= self.ticks() {
+            return Err(bad(
+                "perception.delay_ticks",
+                d.to_string(),
+                &format!("must be at least 1 and less than the {} ticks of the run", self.ticks()),
+            ));
+        }
+        finite("perception.noise_std", self.perception.noise_std)?;
+        if self.perception.noise_std < 0.0 {
+            return Err(bad("perception.noise_std", fmt_f64(self.perception.noise_std), "must be 0 or more"));
+        }
+        finite("response.coupling_k", self.response.coupling_k)?;
+        positive("response.learning_rate", self.response.learning_rate)?;
+        finite("controller.kp", self.controller.kp)?;
+        finite("controller.kd", self.controller.kd)?;
+        positive("detector.window_s", self.detector.window_s)?;
+        if (self.detector.window_s * self.time.rate_hz).round() < 2.0 {
+            return Err(bad("detector.window_s", fmt_f64(self.detector.window_s), "must span at least 2 samples"));
+        }
+        positive("detector.threshold", self.detector.threshold)?;
+        Ok(())
+    }
+
+    /// The sampling period T, s.
+    pub fn dt(&self) -> f64 {
+        1.0 / self.time.rate_hz
+    }
+
+    /// The number of ticks of the run, round(duration_s * rate_hz).
+    pub fn ticks(&self) -> u64 {
+        // Validated to lie in [1, 1e12], so the cast is exact.
+        (self.time.duration_s * self.time.rate_hz).round() as u64
+    }
+
+    /// The detector's window W in samples.
+    pub fn window_samples(&self) -> usize {
+        (self.detector.window_s * self.time.rate_hz).round() as usize
+    }
+
+    /// The planes with theta precomputed, for the world.
+    pub fn segments(&self) -> Vec<Segment> {
+        let last = self.world.segments.len().saturating_sub(1);
+        self.world
+            .segments
+            .iter()
+            .enumerate()
+            .map(|(i, s)| Segment {
+                theta: Ramp::theta(self.world.g, s.slope_deg.to_radians()),
+                end: match (s.duration_s, s.length_m) {
+                    _ if i == last => SegmentEnd::Never,
+                    (Some(d), _) => SegmentEnd::Ticks((d * self.time.rate_hz).round() as u64),
+                    (None, Some(l)) => SegmentEnd::Length(l),
+                    (None, None) => SegmentEnd::Never,
+                },
+            })
+            .collect()
+    }
+
+    /// The scenario as TOML text (every key explicit), e.g. for services that
+    /// receive it from the launcher.
+    pub fn to_toml_string(&self) -> String {
+        // Serialising plain structs of numbers, bools and arrays cannot fail.
+        toml::to_string(self).unwrap_or_default()
+    }
+}
+
+fn lookup<'a>(root: &'a toml::Value, dotted: &str) -> Option<&'a toml::Value> {
+    let mut v = root;
+    for part in dotted.split('.') {
+        let (name, index) = match part.split_once('[') {
+            Some((n, rest)) => (n, rest.trim_end_matches(']').parse::<usize>().ok()),
+            None => (part, None),
+        };
+        v = v.get(name)?;
+        if let Some(i) = index {
+            v = v.get(i)?;
+        }
+    }
+    Some(v)
+}
+
+fn fmt_f64(v: f64) -> String {
+    format!("{v:?}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_built_in_paper_scenario_is_the_default() {
+        let s = Scenario::from_toml_str(PAPER_TOML, "paper.toml").map_err(|e| e.to_string());
+        assert_eq!(s, Ok(Scenario::default()));
+        assert_eq!(Scenario::default().ticks(), 10_000);
+        assert_eq!(Scenario::default().window_samples(), 1000);
+    }
+
+    #[test]
+    fn an_empty_file_is_the_paper_scenario() {
+        assert_eq!(Scenario::from_toml_str("", "x").ok(), Some(Scenario::default()));
+    }
+
+    #[test]
+    fn scenario_roundtrips_through_its_toml_text() {
+        let s = Scenario::default();
+        assert_eq!(Scenario::from_toml_str(&s.to_toml_string(), "x").ok(), Some(s));
+    }
+}
