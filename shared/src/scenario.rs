@@ -251,12 +251,8 @@ impl Scenario {
         })?;
         let root = toml::Value::Table(value);
         let scenario: Scenario = serde_path_to_error::deserialize(root.clone()).map_err(|e| {
-            let mut key = e.path().to_string();
+            let key = e.path().to_string();
             let message = e.inner().to_string().trim().replace('\n', " ");
-            // serde names an unknown field in its message, not in the path.
-            if let Some(field) = message.strip_prefix("unknown field `").and_then(|m| m.split('`').next()) {
-                key = if key == "." || key.is_empty() { field.to_owned() } else { format!("{key}.{field}") };
-            }
             let value = lookup(&root, &key).map(|v| v.to_string());
             ScenarioError::Schema { origin: origin.to_owned(), key, value, message }
         })?;

@@ -205,10 +205,11 @@ mod tests {
     fn window_statistics_stay_exact_after_a_large_value_leaves_the_window() {
         let mut w = WindowStats::new(10);
         w.push(1e6);
-        for i in 0..30 {
-            w.push(1e-20 * f64::from(i % 3));
+        let small: Vec<f64> = (0..30).map(|i| 1e-20 * f64::from(i % 3)).collect();
+        for &x in &small {
+            w.push(x);
         }
-        let (m, s) = two_pass(&[0.0, 1e-20, 2e-20, 0.0, 1e-20, 2e-20, 0.0, 1e-20, 2e-20, 0.0]);
+        let (m, s) = two_pass(&small[20..]);
         assert!((w.mean() - m).abs() < 1e-32, "{} vs {m}", w.mean());
         assert!((w.std_dev() - s).abs() < 1e-32, "{} vs {s}", w.std_dev());
     }
