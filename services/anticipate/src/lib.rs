@@ -6,6 +6,8 @@ use anticipation::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
+pub mod launch;
+
 /// Online event segmentation by adaptive strong anticipation (Nery and Ventura, RT-701-10).
 #[derive(Debug, Parser)]
 #[command(name = "anticipate", version, about)]
@@ -20,6 +22,8 @@ pub struct Cli {
 pub enum Command {
     /// Run the whole loop in one process (the reference run) and write DIR/summary.json and DIR/trace.csv.
     Simulate(SimulateArgs),
+    /// Start the five-process pipeline over iceoryx2 (what deploy/launch.sh runs) and collect its run.
+    Launch(launch::LaunchArgs),
 }
 
 /// `anticipate simulate`.
@@ -56,6 +60,7 @@ impl Failure {
 pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Simulate(args) => simulate(&args),
+        Command::Launch(args) => launch::launch(&args),
     }
 }
 

@@ -1,0 +1,382 @@
+//! `anticipate launch`: starts the five services, waits until every topic is
+//! connected, fires the start event, collects every tick's row, and on any
+//! end (done, a signal, a dead service) stops the rest and cleans up.
+
+use crate::{Failure, check_out_dir, load_scenario};
+use anticipation::collect::RowAssembler;
+use anticipation::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, TransferError, wait_loop};
+use anticipation::output::{self, Summary, TraceRow};
+use anticipation::samples::{
+    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth, PerceptSample,
+};
+use anticipation::topics::{Namespace, SERVICES};
+use anyhow::anyhow;
+use indicatif::{ProgressBar, ProgressStyle};
+use std::fs::File;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// `anticipate launch` (what `deploy/launch.sh` runs).
+#[derive(Debug, clap::Args)]
+pub struct LaunchArgs {
+    /// Deterministic lock-step mode (results are a pure function of the scenario).
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Scenario file (TOML); default: the built-in report experiment.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Output folder: summary.json, trace.csv and logs/.
+    #[arg(long, value_name = "DIR", default_value = "out")]
+    pub out: PathBuf,
+    /// Namespace prefix of every topic and node of this pipeline.
+    #[arg(long, value_name = "NS", default_value = anticipation::topics::DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+    /// Feed the controller y* instead of y (the report's fig. 3).
+    #[arg(long)]
+    pub no_anticipation: bool,
+    /// Folder holding the service binaries (default: the folder of this executable).
+    #[arg(long, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+    /// Seconds the services get to connect.
+    #[arg(long, value_name = "S", default_value_t = 5.0)]
+    pub connect_timeout_s: f64,
+}
+
+/// A launched service.
+struct Service {
+    name: &'static str,
+    child: Child,
+    finished: bool,
+}
+
+/// How the run ended, for the exit code.
+enum End {
+    Done,
+    Signal(&'static str),
+    Died(String),
+}
+
+struct Inputs {
+    drive: Inbox<DriveState>,
+    truth: Inbox<GroundTruth>,
+    percept: Inbox<PerceptSample>,
+    adaptive: Inbox<AdaptiveSample>,
+    control: Inbox<ControlSample>,
+    detection: Inbox<DetectionSample>,
+    events: Inbox<EventSample>,
+}
+
+impl Inputs {
+    fn open(ipc: &Ipc) -> Result<Self, ConnectError> {
+        const ROLE: &str = "collector";
+        Ok(Self {
+            drive: ipc.subscribe(ROLE, true, true)?,
+            truth: ipc.subscribe(ROLE, true, true)?,
+            percept: ipc.subscribe(ROLE, true, true)?,
+            adaptive: ipc.subscribe(ROLE, true, true)?,
+            control: ipc.subscribe(ROLE, true, true)?,
+            detection: ipc.subscribe(ROLE, true, true)?,
+            events: ipc.subscribe(ROLE, true, true)?,
+        })
+    }
+
+    /// Which service is not connected yet, if any: every topic needs its
+    /// publisher and the pipeline's own subscribers (plus this collector).
+    fn missing(&self) -> Option<&'static str> {
+        let need = [
+            ("world-simulator", self.drive.publishers(), self.drive.subscribers(), 2),
+            ("world-simulator", self.truth.publishers(), self.truth.subscribers(), 1),
+            ("delayed-perception", self.percept.publishers(), self.percept.subscribers(), 3),
+            ("adaptive-response", self.adaptive.publishers(), self.adaptive.subscribers(), 3),
+            ("anticipating-response", self.control.publishers(), self.control.subscribers(), 2),
+            ("event-detector", self.detection.publishers(), self.detection.subscribers(), 1),
+        ];
+        need.iter().find(|(_, p, s, n)| *p == 0 || s < n).map(|(name, ..)| *name)
+    }
+
+    fn lost(&self) -> u64 {
+        self.drive.lost()
+            + self.truth.lost()
+            + self.percept.lost()
+            + self.adaptive.lost()
+            + self.control.lost()
+            + self.detection.lost()
+            + self.events.lost()
+    }
+}
+
+fn service_binary(dir: &Path, name: &str) -> PathBuf {
+    dir.join(name)
+}
+
+/// Runs the pipeline.
+pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
+    let mut scenario = load_scenario(args.scenario.as_deref())?;
+    if args.no_anticipation {
+        scenario.controller.anticipation = false;
+    }
+    let bin_dir = match &args.bin_dir {
+        Some(d) => d.clone(),
+        None => std::env::current_exe()
+            .ok()
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+            .ok_or_else(|| Failure::usage(anyhow!("cannot locate the service binaries; pass --bin-dir")))?,
+    };
+    for name in SERVICES {
+        let bin = service_binary(&bin_dir, name);
+        if !bin.is_file() {
+            return Err(Failure::usage(anyhow!("service binary {} not found (build with cargo build --release)", bin.display())));
+        }
+    }
+    check_out_dir(&args.out)?;
+    let logs = args.out.join("logs");
+    std::fs::create_dir_all(&logs).map_err(|e| Failure::usage(anyhow!("cannot create {}: {e}", logs.display())))?;
+    // Every service reads the same resolved scenario.
+    let scenario_file = logs.join("scenario.toml");
+    output::write_atomic(&scenario_file, scenario.to_toml_string().as_bytes())
+        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", scenario_file.display())))?;
+
+    let mode = if args.lockstep { Mode::LockStep } else { Mode::RealTime };
+    let ns = &args.namespace;
+    let buffer = ipc::buffer_for_delay(scenario.perception.delay_ticks);
+    // Creating our node also removes what crashed processes left behind.
+    let node = Ipc::new(ns, "launcher", mode, buffer).map_err(fail1)?;
+    let peers = node.live_peers();
+    if !peers.is_empty() {
+        return Err(Failure {
+            error: anyhow!("namespace {ns} is in use by a running pipeline ({}); pick another --namespace", peers.join(", ")),
+            code: 1,
+        });
+    }
+    let inputs = Inputs::open(&node).map_err(fail1)?;
+
+    let t_launch = Instant::now();
+    let mut services = Vec::with_capacity(SERVICES.len());
+    for name in SERVICES {
+        let log = File::create(logs.join(format!("{name}.log")))
+            .map_err(|e| Failure::usage(anyhow!("cannot create log for {name}: {e}")))?;
+        let err = log.try_clone().map_err(|e| fail1(anyhow!("{e}")))?;
+        let mut cmd = Command::new(service_binary(&bin_dir, name));
+        cmd.arg("--namespace").arg(ns.as_str()).arg("--scenario").arg(&scenario_file);
+        if args.lockstep {
+            cmd.arg("--lockstep");
+        }
+        cmd.stdin(Stdio::null()).stdout(log).stderr(err);
+        match cmd.spawn() {
+            Ok(child) => services.push(Service { name, child, finished: false }),
+            Err(e) => {
+                stop_all(&mut services);
+                return Err(fail1(anyhow!("cannot start {name}: {e}")));
+            }
+        }
+    }
+
+    let result = run_pipeline(&node, &inputs, &mut services, &scenario, args, t_launch);
+    // Leave the topics first: stages that finished linger until their
+    // lossless readers are gone.
+    drop(inputs);
+    stop_all(&mut services);
+    node.cleanup_dead_nodes();
+    let (rows, end, misses, lost, incomplete) = result?;
+
+    let mode_name = if args.lockstep { "lockstep" } else { "realtime" };
+    let mut summary = Summary::from_rows(
+        mode_name,
+        scenario.time.rate_hz,
+        scenario.perception.delay_ticks,
+        scenario.controller.anticipation,
+        &rows,
+    );
+    summary.deadline_misses = misses;
+    output::write_run(&args.out, &summary, &rows)
+        .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
+    print!("{}", summary.human());
+    if lost > 0 || incomplete > 0 {
+        println!("samples lost: {lost}, rows incomplete: {incomplete}");
+    }
+    println!(
+        "wrote {} and {} (logs in {})",
+        args.out.join("summary.json").display(),
+        args.out.join("trace.csv").display(),
+        logs.display()
+    );
+    match end {
+        End::Done => Ok(()),
+        End::Signal("SIGINT") => Err(Failure { error: anyhow!("interrupted; outputs hold the ticks collected so far"), code: 130 }),
+        End::Signal(s) => {
+            eprintln!("anticipate: stopped by {s}; outputs hold the ticks collected so far");
+            Ok(())
+        }
+        End::Died(what) => Err(fail1(anyhow!("{what}; the other services were stopped and the namespace cleaned"))),
+    }
+}
+
+type Collected = (Vec<TraceRow>, End, u64, u64, u64);
+
+fn run_pipeline(
+    node: &Ipc,
+    inputs: &Inputs,
+    services: &mut [Service],
+    scenario: &anticipation::Scenario,
+    args: &LaunchArgs,
+    t_launch: Instant,
+) -> Result<Collected, Failure> {
+    // Wait until every service is connected, then start the world.
+    let deadline = t_launch + Duration::from_secs_f64(args.connect_timeout_s.max(0.1));
+    loop {
+        if let Some(died) = check_children(services) {
+            return Err(fail1(anyhow!("{died} before the pipeline was connected (see {}/logs)", args.out.display())));
+        }
+        match inputs.missing() {
+            None => break,
+            Some(name) if Instant::now() >= deadline => {
+                return Err(fail1(anyhow!(
+                    "{name} did not connect within {} s (see {}/logs/{name}.log)",
+                    args.connect_timeout_s,
+                    args.out.display()
+                )));
+            }
+            Some(_) => std::thread::sleep(Duration::from_millis(2)),
+        }
+        if let Some(sig) = ipc::pending_signal() {
+            return Ok((Vec::new(), End::Signal(sig), 0, 0, 0));
+        }
+    }
+    let connected = t_launch.elapsed();
+    tracing_line(&format!("all {} services connected in {:.1} ms", services.len(), connected.as_secs_f64() * 1e3));
+    node.signal(world_simulator_start()).map_err(fail1)?;
+
+    let ticks = scenario.ticks();
+    let mut asm = RowAssembler::new(scenario.time.rate_hz, ipc::buffer_for_delay(scenario.perception.delay_ticks) * 4);
+    let mut rows: Vec<TraceRow> = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
+    let bar = ProgressBar::new(ticks);
+    bar.set_style(
+        ProgressStyle::with_template("{elapsed_precise} [{bar:30}] tick {pos}/{len} {msg}")
+            .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let mut events = 0u64;
+    let mut end = End::Done;
+    let mut last_draw = Instant::now();
+    let exit = wait_loop::<TransferError>(
+        &[&inputs.drive, &inputs.truth, &inputs.percept, &inputs.adaptive, &inputs.control, &inputs.detection, &inputs.events],
+        |_| {
+            inputs.drive.drain(|s| Ok::<_, TransferError>(asm.drive(s)))?;
+            inputs.truth.drain(|s| Ok::<_, TransferError>(asm.truth(s)))?;
+            inputs.percept.drain(|s| Ok::<_, TransferError>(asm.percept(s)))?;
+            inputs.adaptive.drain(|s| Ok::<_, TransferError>(asm.adaptive(s)))?;
+            inputs.control.drain(|s| Ok::<_, TransferError>(asm.control(s)))?;
+            inputs.detection.drain(|s| Ok::<_, TransferError>(asm.detection(s)))?;
+            inputs.events.drain(|_| Ok::<_, TransferError>(events += 1))?;
+            asm.pop(&mut rows);
+            if last_draw.elapsed() >= Duration::from_millis(200) || asm.next_tick() >= ticks {
+                last_draw = Instant::now();
+                bar.set_position(asm.next_tick().min(ticks));
+                if let Some(r) = rows.last() {
+                    bar.set_message(format!(
+                        "events {events}  alpha [{:.4}, {:.4}]  theta [{:.4}, {:.4}]",
+                        r.alpha[0], r.alpha[1], r.theta[0], r.theta[1]
+                    ));
+                }
+            }
+            if asm.next_tick() >= ticks {
+                return Ok(Flow::Stop);
+            }
+            if let Some(died) = check_children(services) {
+                end = End::Died(died);
+                return Ok(Flow::Stop);
+            }
+            Ok(Flow::Wait(Some(Duration::from_millis(100))))
+        },
+    )
+    .map_err(fail1)?;
+    bar.finish_and_clear();
+    match exit {
+        Exit::Signal(s) => end = End::Signal(s),
+        Exit::Orphaned => end = End::Signal("SIGHUP"),
+        Exit::Stopped => {}
+    }
+    let incomplete = if matches!(end, End::Done) { asm.finish(&mut rows) } else { 0 };
+    Ok((rows, end, asm.deadline_misses, inputs.lost(), incomplete))
+}
+
+fn world_simulator_start() -> &'static str {
+    "start"
+}
+
+fn tracing_line(s: &str) {
+    eprintln!("anticipate: {s}");
+}
+
+/// The first service that has exited, said with how.
+fn check_children(services: &mut [Service]) -> Option<String> {
+    for s in services.iter_mut() {
+        if s.finished {
+            continue;
+        }
+        if let Ok(Some(status)) = s.child.try_wait() {
+            s.finished = true;
+            if !status.success() {
+                return Some(format!("{} {}", s.name, describe(status)));
+            }
+        }
+    }
+    None
+}
+
+fn describe(status: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (_, Some(sig)) => format!("was killed by signal {sig} ({})", signal_name(sig)),
+        (Some(c), None) => format!("exited with code {c}"),
+        (None, None) => "ended".to_owned(),
+    }
+}
+
+fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        6 => "SIGABRT",
+        9 => "SIGKILL",
+        11 => "SIGSEGV",
+        15 => "SIGTERM",
+        _ => "signal",
+    }
+}
+
+/// Lets finished services leave, then SIGTERM, then SIGKILL whoever remains.
+fn stop_all(services: &mut [Service]) {
+    let grace = Instant::now() + Duration::from_millis(300);
+    let alive = |services: &mut [Service]| {
+        services.iter_mut().filter(|s| !s.finished).fold(0, |n, s| {
+            if let Ok(Some(_)) = s.child.try_wait() {
+                s.finished = true;
+                n
+            } else {
+                n + 1
+            }
+        })
+    };
+    while alive(services) > 0 && Instant::now() < grace {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for s in services.iter_mut().filter(|s| !s.finished) {
+        if let Some(pid) = rustix::process::Pid::from_raw(s.child.id() as i32) {
+            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        }
+    }
+    let hard = Instant::now() + Duration::from_millis(1500);
+    while alive(services) > 0 && Instant::now() < hard {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for s in services.iter_mut().filter(|s| !s.finished) {
+        let _ = s.child.kill();
+        let _ = s.child.wait();
+        s.finished = true;
+    }
+}
+
+fn fail1(e: impl Into<anyhow::Error>) -> Failure {
+    Failure { error: e.into(), code: 1 }
+}

@@ -1,0 +1,5 @@
+//! `anticipating-response`: The anticipating response and the camera controller: publishes y(k) and the control u(k).
+
+fn main() -> std::process::ExitCode {
+    anticipation::stage::main("anticipating-response", "The anticipating response and the camera controller: publishes y(k) and the control u(k).", anticipating_response::run)
+}

@@ -1,0 +1,639 @@
+//! The one module that talks to iceoryx2. Services and tools publish with an
+//! `Outbox`, subscribe with an `Inbox` and sleep in `wait_loop`; the wake-up
+//! strategy, the buffer sizes and the overflow policy are decided here alone.
+//!
+//! Policy. Real-time services are created with safe overflow: a full
+//! subscriber buffer loses its oldest sample, so no reader can block a
+//! writer. Lock-step services have no overflow: a publisher waits for a
+//! "lossless" subscriber (the pipeline's own, the collector, `record
+//! --lossless`) to make room, and drops the sample only for the others (taps).
+
+use crate::topics::{Namespace, Topic};
+use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeView};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::BackpressureAction;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::cell::Cell;
+use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+type Ipc2 = ipc::Service;
+
+/// Most subscribers a topic accepts: the pipeline's own (at most 3 per topic)
+/// plus room for 8 tools and more.
+pub const MAX_SUBSCRIBERS: usize = 16;
+/// Most publishers a topic accepts: its stage, and one more (a restarted
+/// stage, or a test injecting samples).
+pub const MAX_PUBLISHERS: usize = 2;
+/// Most processes that may open one service.
+pub const MAX_NODES: usize = 32;
+/// Subscriber names that start with this are never dropped in lock-step mode.
+pub const LOSSLESS_PREFIX: &str = "lossless-";
+/// Longest a wait lasts before the loop checks that its parent still lives.
+const WATCHDOG: Duration = Duration::from_millis(250);
+
+/// How a pipeline moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The world ticks on the wall clock; readers that fall behind lose samples.
+    RealTime,
+    /// Every stage processes every tick in order; nothing is dropped for the
+    /// pipeline's own subscribers.
+    LockStep,
+}
+
+/// The subscriber buffer (samples) that lock-step needs for a perception
+/// delay of `delay_ticks`: the world may run `delay_ticks + 1` ticks ahead of
+/// the controller, and every stage drains a whole batch per wake-up.
+pub fn buffer_for_delay(delay_ticks: u64) -> usize {
+    usize::try_from(2 * delay_ticks + 64).unwrap_or(usize::MAX).max(256)
+}
+
+/// Why a connection to the pipeline could not be made.
+#[derive(Debug)]
+pub enum ConnectError {
+    /// The iceoryx2 node of this process could not be created.
+    Node {
+        /// The node's name.
+        name: String,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// A topic's service could not be created or opened, e.g. because it
+    /// exists with another payload type or incompatible limits.
+    Service {
+        /// The service name, `<namespace>/<topic>`.
+        service: String,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// No pipeline runs under this namespace (a tool attaching found nothing).
+    NotRunning {
+        /// The service that was looked for.
+        service: String,
+    },
+    /// A publisher, subscriber, notifier, listener or waitset could not be made.
+    Port {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+}
+
+impl fmt::Display for ConnectError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Node { name, detail } => write!(f, "cannot create iceoryx2 node {name}: {detail}"),
+            Self::Service { service, detail } => write!(f, "cannot open topic {service}: {detail}"),
+            Self::NotRunning { service } => {
+                write!(f, "no pipeline is running: topic {service} does not exist (is the namespace right?)")
+            }
+            Self::Port { service, detail } => write!(f, "cannot connect to topic {service}: {detail}"),
+        }
+    }
+}
+
+impl std::error::Error for ConnectError {}
+
+/// Why a sample could not be moved.
+#[derive(Debug)]
+pub enum TransferError {
+    /// Sending on a topic failed.
+    Send {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// Receiving from a topic failed.
+    Receive {
+        /// The service name.
+        service: String,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// Waiting for samples failed.
+    Wait {
+        /// iceoryx2's reason.
+        detail: String,
+    },
+}
+
+impl fmt::Display for TransferError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Send { service, detail } => write!(f, "cannot send on {service}: {detail}"),
+            Self::Receive { service, detail } => write!(f, "cannot receive from {service}: {detail}"),
+            Self::Wait { detail } => write!(f, "cannot wait for samples: {detail}"),
+        }
+    }
+}
+
+impl std::error::Error for TransferError {}
+
+/// The iceoryx2 configuration every process of ours uses: iceoryx2's
+/// defaults, set in code so that no config file is looked for (and no
+/// warning printed about a missing one).
+pub fn config() -> Config {
+    let mut c = Config::default();
+    c.global.node.cleanup_dead_nodes_on_creation = true;
+    c.global.node.cleanup_dead_nodes_on_destruction = true;
+    c
+}
+
+/// Sets iceoryx2's log level from `IOX2_LOG_LEVEL`, default warnings and up.
+pub fn init_logging() {
+    set_log_level_from_env_or(LogLevel::Warn);
+}
+
+/// This process's connection to a namespace.
+pub struct Ipc {
+    node: Node<Ipc2>,
+    ns: Namespace,
+    mode: Mode,
+    buffer: usize,
+}
+
+impl fmt::Debug for Ipc {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Ipc").field("ns", &self.ns).field("mode", &self.mode).finish()
+    }
+}
+
+impl Ipc {
+    /// Creates this process's node `<namespace>/<process>`. `buffer` is the
+    /// subscriber buffer the pipeline's topics are created with
+    /// (`buffer_for_delay`).
+    pub fn new(ns: &Namespace, process: &str, mode: Mode, buffer: usize) -> Result<Self, ConnectError> {
+        init_logging();
+        install_signal_handlers();
+        let name = ns.node(process);
+        let node_name =
+            NodeName::new(&name).map_err(|e| ConnectError::Node { name: name.clone(), detail: format!("{e:?}") })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config())
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc2>()
+            .map_err(|e| ConnectError::Node { name: name.clone(), detail: format!("{e:?}") })?;
+        Ok(Self { node, ns: ns.clone(), mode, buffer })
+    }
+
+    /// The namespace.
+    pub fn namespace(&self) -> &Namespace {
+        &self.ns
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    fn service_name(&self, topic: &str) -> Result<(String, ServiceName), ConnectError> {
+        let s = self.ns.service(topic);
+        let name = ServiceName::new(&s).map_err(|e| ConnectError::Service { service: s.clone(), detail: format!("{e:?}") })?;
+        Ok((s, name))
+    }
+
+    fn pubsub<T: Topic + ZeroCopySend>(&self, create: bool) -> Result<PubSubFactory<Ipc2, T, ()>, ConnectError> {
+        let (s, name) = self.service_name(T::NAME)?;
+        let builder = self.node.service_builder(&name).publish_subscribe::<T>();
+        let res = if create {
+            builder
+                .max_subscribers(MAX_SUBSCRIBERS)
+                .max_publishers(MAX_PUBLISHERS)
+                .max_nodes(MAX_NODES)
+                .subscriber_max_buffer_size(self.buffer)
+                .subscriber_max_borrowed_samples(2)
+                .history_size(0)
+                .enable_safe_overflow(self.mode == Mode::RealTime)
+                .open_or_create()
+                .map_err(|e| ConnectError::Service { service: s.clone(), detail: format!("{e:?}") })
+        } else {
+            builder.open().map_err(|e| match e {
+                iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist => {
+                    ConnectError::NotRunning { service: s.clone() }
+                }
+                e => ConnectError::Service { service: s.clone(), detail: format!("{e:?}") },
+            })
+        };
+        res
+    }
+
+    fn event(&self, topic: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc2>, ConnectError> {
+        let (s, name) = self.service_name(topic)?;
+        self.node
+            .service_builder(&name)
+            .event()
+            .max_listeners(MAX_SUBSCRIBERS + 2)
+            .max_notifiers(MAX_PUBLISHERS + 2)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| ConnectError::Service { service: format!("{s} (event)"), detail: format!("{e:?}") })
+    }
+
+    /// The publisher of a topic, creating the topic if needed (pipeline stages).
+    pub fn publish<T: Topic + ZeroCopySend>(&self) -> Result<Outbox<T>, ConnectError> {
+        let service = self.pubsub::<T>(true)?;
+        let event = self.event(T::NAME)?;
+        let s = self.ns.service(T::NAME);
+        let port = |e: String| ConnectError::Port { service: s.clone(), detail: e };
+        let lossy: Arc<Mutex<Vec<u128>>> = Arc::default();
+        let handler_set = Arc::clone(&lossy);
+        let publisher = service
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
+                // Only lock-step services ever get here (real-time ones overflow).
+                let drop = handler_set.lock().map(|l| l.contains(&info.receiver_port_id)).unwrap_or(false);
+                if drop { BackpressureAction::DiscardData } else { BackpressureAction::Retry }
+            })
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let notifier = event.notifier_builder().create().map_err(|e| port(format!("{e:?}")))?;
+        let mut out = Outbox { service_name: s, factory: service, publisher, notifier, seq: 0, pending: false, lossy };
+        out.refresh_lossy();
+        Ok(out)
+    }
+
+    /// A subscriber of a topic. Pipeline stages (`create`) make the topic if
+    /// it does not exist yet; tools only open it and fail with
+    /// `ConnectError::NotRunning` if there is no pipeline. `lossless`
+    /// subscribers are never dropped from in lock-step mode.
+    pub fn subscribe<T: Topic + ZeroCopySend>(
+        &self,
+        role: &str,
+        lossless: bool,
+        create: bool,
+    ) -> Result<Inbox<T>, ConnectError> {
+        let service = self.pubsub::<T>(create)?;
+        let event = self.event(T::NAME)?;
+        let s = self.ns.service(T::NAME);
+        let port = |e: String| ConnectError::Port { service: s.clone(), detail: e };
+        let name = if lossless { format!("{LOSSLESS_PREFIX}{role}") } else { role.to_owned() };
+        let port_name = PortName::new(&name).map_err(|e| port(format!("{e:?}")))?;
+        let max = service.static_config().subscriber_max_buffer_size();
+        let subscriber = service
+            .subscriber_builder()
+            .name(&port_name)
+            .buffer_size(self.buffer.min(max))
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let listener = event.listener_builder().create().map_err(|e| port(format!("{e:?}")))?;
+        Ok(Inbox { service_name: s, factory: service, subscriber, listener, next_seq: Cell::new(None), lost: Cell::new(0) })
+    }
+
+    /// Notifies `<namespace>/<name>` once (a bare event, e.g. the start signal).
+    pub fn signal(&self, name: &str) -> Result<(), ConnectError> {
+        let event = self.event(name)?;
+        let s = self.ns.service(name);
+        let n = event.notifier_builder().create().map_err(|e| ConnectError::Port { service: s.clone(), detail: format!("{e:?}") })?;
+        n.notify().map_err(|e| ConnectError::Port { service: s, detail: format!("{e:?}") })?;
+        Ok(())
+    }
+
+    /// A listener on the bare event `<namespace>/<name>`.
+    pub fn signal_listener(&self, name: &str) -> Result<SignalInbox, ConnectError> {
+        let event = self.event(name)?;
+        let s = self.ns.service(name);
+        let listener =
+            event.listener_builder().create().map_err(|e| ConnectError::Port { service: s, detail: format!("{e:?}") })?;
+        Ok(SignalInbox { listener })
+    }
+
+    /// Removes the iceoryx2 resources that dead processes left behind (of
+    /// every namespace; iceoryx2 cannot tell whose they were). Returns how
+    /// many dead nodes were cleaned.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    /// Names of the live nodes of this namespace other than this process.
+    pub fn live_peers(&self) -> Vec<String> {
+        live_nodes(&self.ns).into_iter().filter(|n| *n != self.node.name().as_str()).collect()
+    }
+}
+
+/// The names of the live iceoryx2 nodes of a namespace.
+pub fn live_nodes(ns: &Namespace) -> Vec<String> {
+    let prefix = format!("{}/", ns.as_str());
+    let mut out = Vec::new();
+    let _ = Node::<Ipc2>::list(&config(), |state| {
+        if let NodeState::Alive(view) = state {
+            if let Some(d) = view.details() {
+                let name = d.name().as_str();
+                if name.starts_with(&prefix) {
+                    out.push(name.to_owned());
+                }
+            }
+        }
+        CallbackProgression::Continue
+    });
+    out
+}
+
+/// The names of the services of a namespace that exist now.
+pub fn live_services(ns: &Namespace) -> Vec<String> {
+    let prefix = format!("{}/", ns.as_str());
+    let mut out = Vec::new();
+    let _ = Ipc2::list(&config(), |details| {
+        let name = details.static_details.name().as_str();
+        if name.starts_with(&prefix) {
+            out.push(name.to_owned());
+        }
+        CallbackProgression::Continue
+    });
+    out.sort();
+    out.dedup();
+    out
+}
+
+/// The termination signals we handle ourselves (iceoryx2's own handler is
+/// disabled, so that we know which signal arrived).
+const SIGNALS: [(i32, &str); 3] = [
+    (signal_hook::consts::SIGINT, "SIGINT"),
+    (signal_hook::consts::SIGTERM, "SIGTERM"),
+    (signal_hook::consts::SIGHUP, "SIGHUP"),
+];
+
+fn signal_flags() -> &'static [Arc<AtomicBool>; 3] {
+    static FLAGS: std::sync::OnceLock<[Arc<AtomicBool>; 3]> = std::sync::OnceLock::new();
+    FLAGS.get_or_init(|| {
+        let flags: [Arc<AtomicBool>; 3] = Default::default();
+        for ((sig, _), flag) in SIGNALS.iter().zip(&flags) {
+            // Registration fails only for forbidden signals (SIGKILL, ...).
+            let _ = signal_hook::flag::register(*sig, Arc::clone(flag));
+        }
+        flags
+    })
+}
+
+/// Installs our handlers for SIGINT, SIGTERM and SIGHUP (idempotent).
+pub fn install_signal_handlers() {
+    let _ = signal_flags();
+}
+
+/// The termination signal that has arrived, if any.
+pub fn pending_signal() -> Option<&'static str> {
+    SIGNALS.iter().zip(signal_flags()).find(|(_, f)| f.load(Ordering::Relaxed)).map(|((_, name), _)| *name)
+}
+
+/// The sending side of a topic.
+pub struct Outbox<T: Topic + ZeroCopySend> {
+    service_name: String,
+    factory: PubSubFactory<Ipc2, T, ()>,
+    publisher: Publisher<Ipc2, T, ()>,
+    notifier: Notifier<Ipc2>,
+    seq: u64,
+    pending: bool,
+    lossy: Arc<Mutex<Vec<u128>>>,
+}
+
+impl<T: Topic + ZeroCopySend> Outbox<T> {
+    /// Publishes one sample; the header's `seq` and `published_ns` are set
+    /// here. Readers are woken by `flush`, once per batch.
+    pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
+        let h = sample.header_mut();
+        h.seq = self.seq;
+        h.published_ns = crate::clock::now_ns();
+        let err = |e: String| TransferError::Send { service: self.service_name.clone(), detail: e };
+        let slot = self.publisher.loan_uninit().map_err(|e| err(format!("{e:?}")))?;
+        slot.write_payload(sample).send().map_err(|e| err(format!("{e:?}")))?;
+        self.seq += 1;
+        self.pending = true;
+        Ok(())
+    }
+
+    /// Wakes every reader if anything was sent since the last flush.
+    pub fn flush(&mut self) -> Result<(), TransferError> {
+        if self.pending {
+            self.pending = false;
+            self.notifier
+                .notify()
+                .map_err(|e| TransferError::Send { service: self.service_name.clone(), detail: format!("{e:?}") })?;
+            self.refresh_lossy();
+        }
+        Ok(())
+    }
+
+    /// Re-reads which subscribers may be dropped from under backpressure.
+    /// Called once per batch: a new subscriber cannot fill its buffer within
+    /// one batch, which is shorter than any buffer (`buffer_for_delay`).
+    fn refresh_lossy(&mut self) {
+        if let Ok(mut l) = self.lossy.lock() {
+            l.clear();
+            self.factory.dynamic_config().list_subscribers(|d| {
+                if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
+                    l.push(d.subscriber_id.value());
+                }
+                CallbackProgression::Continue
+            });
+        }
+    }
+
+    /// How many lossless subscribers (the pipeline's own, the collector) read this topic now.
+    pub fn lossless_subscribers(&self) -> usize {
+        let mut n = 0;
+        self.factory.dynamic_config().list_subscribers(|d| {
+            if d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
+                n += 1;
+            }
+            CallbackProgression::Continue
+        });
+        n
+    }
+
+    /// The service name.
+    pub fn service_name(&self) -> &str {
+        &self.service_name
+    }
+}
+
+/// The receiving side of a topic.
+pub struct Inbox<T: Topic + ZeroCopySend> {
+    service_name: String,
+    factory: PubSubFactory<Ipc2, T, ()>,
+    subscriber: Subscriber<Ipc2, T, ()>,
+    listener: Listener<Ipc2>,
+    next_seq: Cell<Option<u64>>,
+    lost: Cell<u64>,
+}
+
+impl<T: Topic + ZeroCopySend> Inbox<T> {
+    /// Hands every sample waiting to `f`, in order; returns how many.
+    /// Sequence gaps are counted in `lost`. Stops at the first error of `f`.
+    pub fn drain<E: From<TransferError>>(&self, mut f: impl FnMut(T) -> Result<(), E>) -> Result<usize, E> {
+        // Clear the wake-ups first: one arriving after this point wakes us again.
+        let _ = self.listener.try_wait(|_| {});
+        let mut n = 0;
+        loop {
+            let s = self.subscriber.receive().map_err(|e| {
+                E::from(TransferError::Receive { service: self.service_name.clone(), detail: format!("{e:?}") })
+            })?;
+            let Some(sample) = s else { break };
+            let v: T = *sample;
+            drop(sample);
+            let seq = v.header().seq;
+            if let Some(want) = self.next_seq.get() {
+                // A restarted publisher starts again at 0: not a loss.
+                if seq > want {
+                    self.lost.set(self.lost.get() + (seq - want));
+                }
+            }
+            self.next_seq.set(Some(seq + 1));
+            n += 1;
+            f(v)?;
+        }
+        Ok(n)
+    }
+
+    /// Samples lost so far (gaps in the sequence numbers).
+    pub fn lost(&self) -> u64 {
+        self.lost.get()
+    }
+
+    /// Publishers connected to the topic now.
+    pub fn publishers(&self) -> usize {
+        self.factory.dynamic_config().number_of_publishers()
+    }
+
+    /// Subscribers connected to the topic now (this one included).
+    pub fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    /// The service name.
+    pub fn service_name(&self) -> &str {
+        &self.service_name
+    }
+}
+
+/// A listener on a bare event.
+pub struct SignalInbox {
+    listener: Listener<Ipc2>,
+}
+
+impl SignalInbox {
+    /// Whether the event fired since the last call.
+    pub fn fired(&self) -> bool {
+        let mut fired = false;
+        let _ = self.listener.try_wait(|_| fired = true);
+        fired
+    }
+}
+
+/// Something a wait loop can sleep on.
+pub trait Wakeable {
+    #[doc(hidden)]
+    fn listener(&self) -> &Listener<Ipc2>;
+}
+
+impl<T: Topic + ZeroCopySend> Wakeable for Inbox<T> {
+    fn listener(&self) -> &Listener<Ipc2> {
+        &self.listener
+    }
+}
+
+impl Wakeable for SignalInbox {
+    fn listener(&self) -> &Listener<Ipc2> {
+        &self.listener
+    }
+}
+
+/// Why `wait_loop` woke its callback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// At least one attached inbox was notified (or this is the first call).
+    Notified,
+    /// The timeout the callback asked for passed.
+    Timeout,
+}
+
+/// What the callback wants next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Sleep until a notification, or at most this long.
+    Wait(Option<Duration>),
+    /// Leave the loop.
+    Stop,
+}
+
+/// Why `wait_loop` returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    /// The callback said `Flow::Stop`.
+    Stopped,
+    /// SIGINT, SIGTERM or SIGHUP.
+    Signal(&'static str),
+    /// The process that started us died (we were re-parented).
+    Orphaned,
+}
+
+/// Sleeps until one of `inboxes` is notified or the callback's timeout
+/// passes, and calls `f` each time (once at the start, too). Never polls:
+/// the process blocks in the kernel between wake-ups.
+pub fn wait_loop<E: From<TransferError>>(
+    inboxes: &[&dyn Wakeable],
+    mut f: impl FnMut(Wake) -> Result<Flow, E>,
+) -> Result<Exit, E> {
+    let wait_err = |e: String| E::from(TransferError::Wait { detail: e });
+    let ws = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc2>().map_err(|e| wait_err(format!("{e:?}")))?;
+    let mut guards = Vec::with_capacity(inboxes.len());
+    for i in inboxes {
+        guards.push(ws.attach_notification(i.listener()).map_err(|e| wait_err(format!("{e:?}")))?);
+    }
+    let parent = rustix::process::getppid();
+    let mut last_check = Instant::now();
+    let mut flow = f(Wake::Notified)?;
+    loop {
+        let timeout = match flow {
+            Flow::Stop => return Ok(Exit::Stopped),
+            Flow::Wait(t) => t.map_or(WATCHDOG, |t| t.min(WATCHDOG)),
+        };
+        let asked = match flow {
+            Flow::Wait(Some(t)) => t,
+            _ => Duration::MAX,
+        };
+        let started = Instant::now();
+        let mut notified = false;
+        let res = ws
+            .wait_and_process_once_with_timeout(
+                |_| {
+                    notified = true;
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| wait_err(format!("{e:?}")))?;
+        // An interrupted wait (any signal) lands here too: only ours end the loop.
+        let _ = res;
+        if let Some(sig) = pending_signal() {
+            return Ok(Exit::Signal(sig));
+        }
+        if last_check.elapsed() >= WATCHDOG {
+            last_check = Instant::now();
+            if rustix::process::getppid() != parent {
+                return Ok(Exit::Orphaned);
+            }
+        }
+        if notified {
+            flow = f(Wake::Notified)?;
+        } else if started.elapsed() >= asked.min(timeout) && asked <= timeout {
+            flow = f(Wake::Timeout)?;
+        }
+        // Otherwise the watchdog cut a longer wait short: wait again.
+        else if asked != Duration::MAX {
+            flow = Flow::Wait(Some(asked.saturating_sub(started.elapsed())));
+        }
+    }
+}

@@ -1,0 +1,173 @@
+//! Every sample that crosses a process boundary: fixed-size `#[repr(C)]`
+//! structs with stable iceoryx2 type names, so that other language bindings
+//! and iceoryx2's `iox2` tool can open our services. The topic each travels
+//! on is in `topics`; docs/topics.md is the user-facing description.
+//!
+//! Units: positions m, velocities m/s, accelerations m/s^2, times ns of
+//! CLOCK_MONOTONIC. States are `[vel1, vel2, pos1, pos2]` (velocities first).
+
+// The derive needs the trait in scope; this is a type-level dependency only:
+// no code here talks to iceoryx2 (that is `ipc`).
+use iceoryx2::prelude::ZeroCopySend;
+use serde::Serialize;
+
+/// Header flag: this stage rejected its input for tick k (a non-finite
+/// number) and repeats its last good output.
+pub const FLAG_INPUT_REJECTED: u32 = 1;
+/// Header flag (drive samples): u(k - 1) had not arrived by tick k's
+/// deadline, and the world held the previous control.
+pub const FLAG_DEADLINE_MISSED: u32 = 2;
+
+/// The common first field of every sample.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::Header")]
+pub struct Header {
+    /// The tick k this sample belongs to (t = k / rate_hz).
+    pub tick: u64,
+    /// Per-publisher sequence number, 0, 1, 2, ... without gaps: a subscriber
+    /// that sees a gap has lost samples.
+    pub seq: u64,
+    /// When the drive state x(k) of this tick was published by the world (ns).
+    pub origin_ns: u64,
+    /// When this stage received the last input it needed for this tick (ns);
+    /// for the world's drive sample of tick k: when u(k - 1) arrived.
+    pub received_ns: u64,
+    /// When this stage published this sample (ns).
+    pub published_ns: u64,
+    /// `FLAG_*` bits.
+    pub flags: u32,
+    /// Always 0; keeps the layout free of implicit padding.
+    pub reserved: u32,
+}
+
+/// Access to the common header, for the IPC adapter and the tools.
+pub trait HasHeader {
+    /// The header.
+    fn header(&self) -> &Header;
+    /// The header, mutably.
+    fn header_mut(&mut self) -> &mut Header;
+}
+
+macro_rules! has_header {
+    ($($t:ty),*) => {$(
+        impl HasHeader for $t {
+            fn header(&self) -> &Header { &self.header }
+            fn header_mut(&mut self) -> &mut Header { &mut self.header }
+        }
+    )*};
+}
+
+/// x(k), the drive state in the image plane, with the control that produced it.
+/// Published by `world-simulator` once per tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::DriveState")]
+pub struct DriveState {
+    /// Common header.
+    pub header: Header,
+    /// x(k) = v(k) - c(k), `[vel1, vel2, pos1, pos2]`.
+    pub x: [f64; 4],
+    /// The control u(k - 1)[0..2] = -cddot the world applied to reach x(k)
+    /// (zero at k = 0): the perception's u_tau is made of these.
+    pub u_applied: [f64; 2],
+}
+
+/// The ground truth of tick k, for tools and scoring only (no stage of the
+/// architecture may read it). Published by `world-simulator`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::GroundTruth")]
+pub struct GroundTruth {
+    /// Common header.
+    pub header: Header,
+    /// theta(k), the true drive parameters.
+    pub theta: [f64; 2],
+    /// Ball state v(k).
+    pub ball: [f64; 4],
+    /// Camera state c(k).
+    pub camera: [f64; 4],
+    /// Index of the plane the ball is on (0-based).
+    pub segment: u32,
+    /// Always 0.
+    pub reserved: u32,
+}
+
+/// What is perceived at tick k. Published by `delayed-perception`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::Percept")]
+pub struct PerceptSample {
+    /// Common header.
+    pub header: Header,
+    /// x_tau(k) = x(k - d) plus sensor noise (x(0) while k < d).
+    pub x_tau: [f64; 4],
+    /// u_tau(k)[0..2] = u(k - d)[0..2] (zero while k < d).
+    pub u_tau: [f64; 2],
+}
+
+/// The adaptive response at tick k. Published by `adaptive-response`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::Adaptive")]
+pub struct AdaptiveSample {
+    /// Common header.
+    pub header: Header,
+    /// y*(k).
+    pub ystar: [f64; 4],
+    /// alpha(k), the learnt drive parameters.
+    pub alpha: [f64; 2],
+    /// V(k) = 1/2 |y*(k) - x_tau(k)|^2, the prediction error.
+    pub v: f64,
+}
+
+/// The anticipating response and the control of tick k. Published by
+/// `anticipating-response`; the world applies `u` from tick k to k + 1.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::Control")]
+pub struct ControlSample {
+    /// Common header.
+    pub header: Header,
+    /// y(k), the anticipated drive state (synchronised: y(k) = x(k)).
+    pub y: [f64; 4],
+    /// u(k)[0..2] = -cddot(k), the camera command.
+    pub u: [f64; 2],
+}
+
+/// The detector's statistic at tick k. Published by `event-detector` every tick.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::Detection")]
+pub struct DetectionSample {
+    /// Common header.
+    pub header: Header,
+    /// b(k) (dimensionless); 0 until the window is full or when sigma = 0.
+    pub b: f64,
+    /// 1 at an event boundary, else 0.
+    pub event: u32,
+    /// Always 0.
+    pub reserved: u32,
+}
+
+/// An event boundary. Published by `event-detector` only when one is found.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[type_name("anticipate::Event")]
+pub struct EventSample {
+    /// Common header; `tick` is the tick of the detection.
+    pub header: Header,
+    /// b at the detection.
+    pub b: f64,
+    /// V at the detection.
+    pub v: f64,
+    /// 1 for the first event of the run, 2 for the second, ...
+    pub count: u64,
+}
+
+has_header!(DriveState, GroundTruth, PerceptSample, AdaptiveSample, ControlSample, DetectionSample, EventSample);
+
+/// Whether every float of a sample's payload is finite.
+pub fn all_finite(values: &[f64]) -> bool {
+    values.iter().all(|v| v.is_finite())
+}

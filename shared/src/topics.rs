@@ -1,0 +1,135 @@
+//! The pipeline's topics: one name and one sample type each, under a
+//! namespace prefix (`<namespace>/<topic>`, default namespace `anticipate`).
+//! The user-facing description of each is docs/topics.md.
+
+use crate::samples::{
+    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth, PerceptSample,
+};
+use std::fmt;
+
+/// A sample type bound to the topic it travels on.
+pub trait Topic: Copy + Default + fmt::Debug + serde::Serialize + crate::samples::HasHeader + 'static {
+    /// The topic's name inside a namespace.
+    const NAME: &'static str;
+}
+
+/// `drive`: x(k) from `world-simulator`.
+impl Topic for DriveState {
+    const NAME: &'static str = "drive";
+}
+/// `truth`: ground truth from `world-simulator`.
+impl Topic for GroundTruth {
+    const NAME: &'static str = "truth";
+}
+/// `percept`: x_tau(k), u_tau(k) from `delayed-perception`.
+impl Topic for PerceptSample {
+    const NAME: &'static str = "percept";
+}
+/// `adaptive`: y*(k), alpha(k), V(k) from `adaptive-response`.
+impl Topic for AdaptiveSample {
+    const NAME: &'static str = "adaptive";
+}
+/// `control`: y(k), u(k) from `anticipating-response`.
+impl Topic for ControlSample {
+    const NAME: &'static str = "control";
+}
+/// `detection`: b(k) from `event-detector`.
+impl Topic for DetectionSample {
+    const NAME: &'static str = "detection";
+}
+/// `events`: event boundaries from `event-detector`.
+impl Topic for EventSample {
+    const NAME: &'static str = "events";
+}
+
+/// Every topic's name, in pipeline order.
+pub const ALL: [&str; 7] = [
+    DriveState::NAME,
+    GroundTruth::NAME,
+    PerceptSample::NAME,
+    AdaptiveSample::NAME,
+    ControlSample::NAME,
+    DetectionSample::NAME,
+    EventSample::NAME,
+];
+
+/// The five services of the pipeline, in start order.
+pub const SERVICES: [&str; 5] =
+    ["world-simulator", "delayed-perception", "adaptive-response", "anticipating-response", "event-detector"];
+
+/// The default namespace.
+pub const DEFAULT_NAMESPACE: &str = "anticipate";
+
+/// A validated namespace: 1 to 32 characters of `[A-Za-z0-9_-]`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Namespace(String);
+
+/// Why a namespace was refused.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NamespaceError(pub String);
+
+impl fmt::Display for NamespaceError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "namespace {:?} must be 1 to 32 characters of A-Z, a-z, 0-9, '_' or '-'", self.0)
+    }
+}
+
+impl std::error::Error for NamespaceError {}
+
+impl Namespace {
+    /// Checks a namespace name.
+    pub fn new(name: &str) -> Result<Self, NamespaceError> {
+        let ok = !name.is_empty()
+            && name.len() <= 32
+            && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if ok { Ok(Self(name.to_owned())) } else { Err(NamespaceError(name.to_owned())) }
+    }
+
+    /// The namespace's name.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// The iceoryx2 service name of a topic: `<namespace>/<topic>`.
+    pub fn service(&self, topic: &str) -> String {
+        format!("{}/{topic}", self.0)
+    }
+
+    /// The iceoryx2 node name of a process: `<namespace>/<process>`.
+    pub fn node(&self, process: &str) -> String {
+        format!("{}/{process}", self.0)
+    }
+}
+
+impl Default for Namespace {
+    fn default() -> Self {
+        Self(DEFAULT_NAMESPACE.to_owned())
+    }
+}
+
+impl fmt::Display for Namespace {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::str::FromStr for Namespace {
+    type Err = NamespaceError;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Self::new(s)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn namespaces_are_checked_and_prefix_every_name() {
+        assert!(Namespace::new("").is_err());
+        assert!(Namespace::new("a/b").is_err());
+        assert!(Namespace::new(&"x".repeat(33)).is_err());
+        let ns = Namespace::new("test-1_a").map_err(|e| e.to_string());
+        assert_eq!(ns.map(|n| n.service("drive")), Ok("test-1_a/drive".to_owned()));
+    }
+}
