@@ -1,1 +1,180 @@
-//! Test helper.
+//! Helpers for the end-to-end tests: build and locate the real binaries once,
+//! give every test its own namespace and output folder, and kill spawned
+//! processes when a test ends (printing their output when it fails).
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Output, Stdio};
+use std::sync::OnceLock;
+use std::time::{Duration, Instant};
+
+/// Longest any spawned process may run before the test calls it hung.
+pub const WATCHDOG: Duration = Duration::from_secs(120);
+
+/// The folder of the workspace's binaries, built once per test process with
+/// the same profile as the tests. A top-level `tests/` folder has no
+/// `CARGO_BIN_EXE_*` for other packages, hence the build here.
+pub fn bin_dir() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+        let release = !cfg!(debug_assertions);
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.current_dir(root).args(["build", "--workspace", "--bins", "--quiet"]);
+        if release {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().unwrap_or_else(|e| panic!("cannot run cargo build: {e}"));
+        assert!(status.success(), "cargo build of the binaries failed");
+        let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+        target.join(if release { "release" } else { "debug" })
+    })
+}
+
+/// The path of one binary.
+pub fn bin(name: &str) -> PathBuf {
+    bin_dir().join(name)
+}
+
+/// The repository root.
+pub fn root() -> &'static Path {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A namespace no other test (or test run) uses: `t<pid>-<tag>`.
+pub fn namespace(tag: &str) -> String {
+    let ns = format!("t{}-{tag}", std::process::id());
+    ns.chars().take(32).collect()
+}
+
+/// A fresh temporary folder, removed when dropped.
+pub fn tempdir() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap_or_else(|e| panic!("cannot create a temp dir: {e}"))
+}
+
+/// A spawned process that is killed when dropped.
+pub struct Proc {
+    /// What it is, for messages.
+    pub name: String,
+    child: Option<Child>,
+}
+
+impl Proc {
+    /// Spawns `cmd` with stdout and stderr piped.
+    pub fn spawn(name: &str, mut cmd: Command) -> Self {
+        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
+        let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Self { name: name.to_owned(), child: Some(child) }
+    }
+
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
+    /// Sends a signal.
+    pub fn signal(&self, sig: rustix::process::Signal) {
+        if let Some(pid) = rustix::process::Pid::from_raw(self.pid() as i32) {
+            let _ = rustix::process::kill_process(pid, sig);
+        }
+    }
+
+    /// Waits (at most `WATCHDOG`) and returns the exit status and output.
+    pub fn wait(mut self) -> Output {
+        let mut child = self.child.take().unwrap_or_else(|| panic!("{} already waited for", self.name));
+        let start = Instant::now();
+        loop {
+            match child.try_wait() {
+                Ok(Some(_)) => break,
+                Ok(None) if start.elapsed() > WATCHDOG => {
+                    let _ = child.kill();
+                    let out = child.wait_with_output();
+                    panic!("{} hung for {WATCHDOG:?}; output: {out:?}", self.name);
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(10)),
+                Err(e) => panic!("waiting for {}: {e}", self.name),
+            }
+        }
+        child.wait_with_output().unwrap_or_else(|e| panic!("output of {}: {e}", self.name))
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+/// Runs `anticipate` with `args` to the end; returns its output.
+pub fn anticipate(args: &[&str]) -> Output {
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(args);
+    Proc::spawn("anticipate", cmd).wait()
+}
+
+/// Panics with everything the process printed unless it succeeded.
+pub fn assert_success(what: &str, out: &Output) {
+    assert!(out.status.success(), "{what} failed with {}:\n{}", out.status, show(out));
+}
+
+/// stdout and stderr of an output, for failure messages.
+pub fn show(out: &Output) -> String {
+    format!(
+        "--- stdout\n{}\n--- stderr\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    )
+}
+
+/// The service logs of a launcher output folder, for failure messages.
+pub fn logs(out_dir: &Path) -> String {
+    let mut s = String::new();
+    if let Ok(entries) = std::fs::read_dir(out_dir.join("logs")) {
+        for e in entries.flatten() {
+            s.push_str(&format!("--- {}\n{}\n", e.path().display(), std::fs::read_to_string(e.path()).unwrap_or_default()));
+        }
+    }
+    s
+}
+
+/// The exit code, or 128 + signal.
+pub fn code(status: &ExitStatus) -> i32 {
+    use std::os::unix::process::ExitStatusExt;
+    status.code().unwrap_or_else(|| 128 + status.signal().unwrap_or(0))
+}
+
+/// Pids of live processes whose command line mentions `needle`.
+pub fn processes_mentioning(needle: &str) -> Vec<u32> {
+    let me = std::process::id();
+    let mut pids = Vec::new();
+    if let Ok(entries) = std::fs::read_dir("/proc") {
+        for e in entries.flatten() {
+            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+            if pid == me {
+                continue;
+            }
+            let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+            let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+            // Zombies (state Z) are gone for our purposes.
+            let zombie = stat.rsplit(')').next().is_some_and(|r| r.trim_start().starts_with('Z'));
+            let text = String::from_utf8_lossy(&cmdline).replace('\0', " ");
+            if !zombie && text.contains(needle) {
+                pids.push(pid);
+            }
+        }
+    }
+    pids
+}
+
+/// Writes a scenario file into `dir` and returns its path.
+pub fn scenario_file(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap_or_else(|e| panic!("cannot write {}: {e}", p.display()));
+    p
+}
+
+/// A short scenario for real-time tests: 6 s, one change at 4 s, delay 20
+/// ticks, a 1 s detector window and a fast learning rate.
+pub const SHORT_SCENARIO: &str = "[time]\nduration_s = 6.0\n[world]\nsegments = [ { slope_deg = 15.0, duration_s = 4.0 }, { slope_deg = 30.0 } ]\n[perception]\ndelay_ticks = 20\n[response]\nlearning_rate = 5.0\n[detector]\nwindow_s = 1.0\n";
