@@ -16,6 +16,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::BackpressureAction;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::cell::Cell;
@@ -493,6 +494,33 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
             f(v)?;
         }
         Ok(n)
+    }
+
+    /// Connects to every publisher of the topic now. iceoryx2 connects a
+    /// subscriber lazily, on its next receive; a publisher that fills the
+    /// buffer of a subscriber that has not connected yet drops samples
+    /// (it cannot wait for it without risking a deadlock). Sinks call this
+    /// before the run starts, so that lock-step loses nothing.
+    pub fn connect(&self) -> Result<(), ConnectError> {
+        self.subscriber
+            .update_connections()
+            .map_err(|e| ConnectError::Port { service: self.service_name.clone(), detail: format!("{e:?}") })
+    }
+
+    /// Waits until the topic has a publisher (at most `timeout`), then
+    /// connects to it (`connect`). Stages whose input is outside the
+    /// control loop call this before they create their own publishers, so
+    /// that "all publishers exist" implies "all such readers are connected".
+    pub fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
+        let until = Instant::now() + timeout;
+        while self.publishers() == 0 {
+            if Instant::now() >= until || pending_signal().is_some() {
+                return Err(ConnectError::NotRunning { service: self.service_name.clone() });
+            }
+            // Start-up only: iceoryx2 has no event for "a publisher appeared".
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.connect()
     }
 
     /// Samples lost so far (gaps in the sequence numbers).

@@ -10,6 +10,9 @@ use std::fmt;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+/// How long a stage waits at start-up for the publishers of its inputs.
+pub const STARTUP: Duration = Duration::from_secs(10);
+
 /// The command line every service takes.
 #[derive(Debug, Clone, clap::Args)]
 pub struct StageArgs {

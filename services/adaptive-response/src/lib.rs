@@ -4,6 +4,7 @@ use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AdaptiveResponse, Percept, Ramp, State};
 use anticipation::samples::{AdaptiveSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
 use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::stage::STARTUP;
 use std::time::Duration;
 
 /// Runs the adaptive response until its last tick is published and read.
@@ -11,6 +12,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "adaptive-response")?;
     let s = &st.scenario;
     let input = st.ipc.subscribe::<PerceptSample>("adaptive-response", true, true)?;
+    input.await_publisher(STARTUP)?;
     let mut out = st.ipc.publish::<AdaptiveSample>()?;
     let mut model = AdaptiveResponse::new(Ramp, s.dt(), s.response.learning_rate);
     let last = st.last_tick;

@@ -95,14 +95,31 @@ impl Inputs {
         need.iter().find(|(_, p, s, n)| *p == 0 || s < n).map(|(name, ..)| *name)
     }
 
-    fn lost(&self) -> u64 {
-        self.drive.lost()
-            + self.truth.lost()
-            + self.percept.lost()
-            + self.adaptive.lost()
-            + self.control.lost()
-            + self.detection.lost()
-            + self.events.lost()
+    fn connect(&self) -> Result<(), ConnectError> {
+        self.drive.connect()?;
+        self.truth.connect()?;
+        self.percept.connect()?;
+        self.adaptive.connect()?;
+        self.control.connect()?;
+        self.detection.connect()?;
+        self.events.connect()
+    }
+
+    /// Samples lost per topic (sequence gaps), topics without losses left out.
+    fn lost(&self) -> Vec<(String, u64)> {
+        [
+            (self.drive.service_name(), self.drive.lost()),
+            (self.truth.service_name(), self.truth.lost()),
+            (self.percept.service_name(), self.percept.lost()),
+            (self.adaptive.service_name(), self.adaptive.lost()),
+            (self.control.service_name(), self.control.lost()),
+            (self.detection.service_name(), self.detection.lost()),
+            (self.events.service_name(), self.events.lost()),
+        ]
+        .into_iter()
+        .filter(|(_, n)| *n > 0)
+        .map(|(s, n)| (s.to_owned(), n))
+        .collect()
     }
 }
 
@@ -192,8 +209,9 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     output::write_run(&args.out, &summary, &rows)
         .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
     print!("{}", summary.human());
-    if lost > 0 || incomplete > 0 {
-        println!("samples lost: {lost}, rows incomplete: {incomplete}");
+    if !lost.is_empty() || incomplete > 0 {
+        let per: Vec<String> = lost.iter().map(|(s, n)| format!("{s}: {n}")).collect();
+        println!("samples lost: [{}], rows incomplete: {incomplete}", per.join(", "));
     }
     println!(
         "wrote {} and {} (logs in {})",
@@ -212,7 +230,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     }
 }
 
-type Collected = (Vec<TraceRow>, End, u64, u64, u64);
+type Collected = (Vec<TraceRow>, End, u64, Vec<(String, u64)>, u64);
 
 fn run_pipeline(
     node: &Ipc,
@@ -240,9 +258,11 @@ fn run_pipeline(
             Some(_) => std::thread::sleep(Duration::from_millis(2)),
         }
         if let Some(sig) = ipc::pending_signal() {
-            return Ok((Vec::new(), End::Signal(sig), 0, 0, 0));
+            return Ok((Vec::new(), End::Signal(sig), 0, Vec::new(), 0));
         }
     }
+    // Connect the collector to every publisher before the first sample.
+    inputs.connect().map_err(fail1)?;
     let connected = t_launch.elapsed();
     tracing_line(&format!("all {} services connected in {:.1} ms", services.len(), connected.as_secs_f64() * 1e3));
     node.signal(world_simulator_start()).map_err(fail1)?;

@@ -7,6 +7,7 @@ use anticipation::model::{AnticipatingResponse, Params, PdController, Ramp, Stat
 use anticipation::samples::{AdaptiveSample, ControlSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
 use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::collections::VecDeque;
+use anticipation::stage::STARTUP;
 use std::time::Duration;
 
 /// Runs the anticipating response and the controller until the last tick is published and read.
@@ -15,6 +16,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let s = &st.scenario;
     let percepts = st.ipc.subscribe::<PerceptSample>("anticipating-response", true, true)?;
     let adaptives = st.ipc.subscribe::<AdaptiveSample>("anticipating-response", true, true)?;
+    percepts.await_publisher(STARTUP)?;
+    adaptives.await_publisher(STARTUP)?;
     let mut out = st.ipc.publish::<ControlSample>()?;
     let mut model = AnticipatingResponse::new(Ramp, s.dt(), s.response.coupling_k, s.perception.delay_ticks);
     let controller = PdController { kp: s.controller.kp, kd: s.controller.kd };

@@ -7,6 +7,7 @@ use anticipation::model::{Percept, State};
 use anticipation::samples::{DriveState, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
 use anticipation::stage::{self, Stage, StageArgs, StageError};
 use anticipation::model::DelayedPerception;
+use anticipation::stage::STARTUP;
 use std::time::Duration;
 
 /// Runs the delay line until its last tick is published and read.
@@ -14,6 +15,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "delayed-perception")?;
     let s = &st.scenario;
     let drive = st.ipc.subscribe::<DriveState>("delayed-perception", true, true)?;
+    drive.await_publisher(STARTUP)?;
     let mut out = st.ipc.publish::<PerceptSample>()?;
     let mut line = DelayedPerception::new(s.perception.delay_ticks, s.perception.noise_std, s.perception.seed);
     let realtime = st.realtime();

@@ -4,6 +4,7 @@ use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::EventDetector;
 use anticipation::samples::{AdaptiveSample, DetectionSample, EventSample, FLAG_INPUT_REJECTED, Header};
 use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::stage::STARTUP;
 use std::time::Duration;
 
 /// Runs the detector until its last tick is published and read.
@@ -11,6 +12,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "event-detector")?;
     let s = &st.scenario;
     let input = st.ipc.subscribe::<AdaptiveSample>("event-detector", true, true)?;
+    input.await_publisher(STARTUP)?;
     let mut detections = st.ipc.publish::<DetectionSample>()?;
     let mut events = st.ipc.publish::<EventSample>()?;
     let mut model = EventDetector::new(s.window_samples(), s.detector.threshold);

@@ -1,0 +1,15 @@
+#!/usr/bin/env bash
+# Launches the five-process pipeline (world-simulator, delayed-perception,
+# adaptive-response, anticipating-response, event-detector) over iceoryx2.
+# Builds the release binaries if they are missing or stale, then hands over to
+# `anticipate launch`, which starts, watches, collects and stops the services.
+#
+#   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation]
+#
+# Exit code: 0 when the run completes (or is stopped by SIGTERM/SIGHUP), 130
+# after Ctrl-C, 2 for bad input, 1 when a service fails.
+set -euo pipefail
+root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+target="${CARGO_TARGET_DIR:-$root/target}"
+cargo build --release --quiet --manifest-path "$root/Cargo.toml" --workspace --bins
+exec "$target/release/anticipate" launch --bin-dir "$target/release" "$@"
