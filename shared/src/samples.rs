@@ -171,3 +171,21 @@ has_header!(DriveState, GroundTruth, PerceptSample, AdaptiveSample, ControlSampl
 pub fn all_finite(values: &[f64]) -> bool {
     values.iter().all(|v| v.is_finite())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::mem::size_of;
+
+    #[test]
+    fn sample_sizes_are_the_documented_ones_in_docs_topics_md() {
+        assert_eq!(size_of::<Header>(), 48);
+        assert_eq!(size_of::<DriveState>(), 96);
+        assert_eq!(size_of::<GroundTruth>(), 136);
+        assert_eq!(size_of::<PerceptSample>(), 96);
+        assert_eq!(size_of::<AdaptiveSample>(), 104);
+        assert_eq!(size_of::<ControlSample>(), 96);
+        assert_eq!(size_of::<DetectionSample>(), 64);
+        assert_eq!(size_of::<EventSample>(), 72);
+    }
+}
