@@ -10,14 +10,21 @@ fn simulate_writes_summary_and_trace_of_the_paper_scenario() {
     let o = anticipate(&["simulate", "--out", out.to_str().unwrap_or_default()]);
     assert_success("simulate", &o);
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("events detected:       [33.66 s, 66.66 s]"), "{text}");
-    let j: serde_json::Value = serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
-        .unwrap_or(serde_json::Value::Null);
+    assert!(
+        text.contains("events detected:       [33.66 s, 66.66 s]"),
+        "{text}"
+    );
+    let j: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
+            .unwrap_or(serde_json::Value::Null);
     assert_eq!(j["mode"], "in-process");
     assert_eq!(j["delay_ticks"], 65);
     assert_eq!(j["truth_changes"][0]["tick"], 3300);
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap_or_default();
-    assert_eq!(trace.lines().next(), Some(anticipation::output::TRACE_HEADER));
+    assert_eq!(
+        trace.lines().next(),
+        Some(anticipation::output::TRACE_HEADER)
+    );
     assert_eq!(trace.lines().count(), 10_001);
 }
 
@@ -27,11 +34,24 @@ fn malformed_scenario_is_one_line_naming_file_key_and_value_with_exit_code_2_and
     let bad = scenario_file(tmp.path(), "bad.toml", "[time]\nrate_hz = -1.0\n");
     let out = tmp.path().join("never");
     for cmd in ["simulate", "launch"] {
-        let o = anticipate(&[cmd, "--scenario", bad.to_str().unwrap_or_default(), "--out", out.to_str().unwrap_or_default()]);
+        let o = anticipate(&[
+            cmd,
+            "--scenario",
+            bad.to_str().unwrap_or_default(),
+            "--out",
+            out.to_str().unwrap_or_default(),
+        ]);
         assert_eq!(code(&o.status), 2, "{cmd}: {}", show(&o));
         let err = String::from_utf8_lossy(&o.stderr);
-        assert_eq!(err.trim_end().lines().count(), 1, "{cmd}: not one line: {err}");
-        assert!(err.contains("bad.toml") && err.contains("time.rate_hz") && err.contains("-1.0"), "{cmd}: {err}");
+        assert_eq!(
+            err.trim_end().lines().count(),
+            1,
+            "{cmd}: not one line: {err}"
+        );
+        assert!(
+            err.contains("bad.toml") && err.contains("time.rate_hz") && err.contains("-1.0"),
+            "{cmd}: {err}"
+        );
         assert!(!out.exists(), "{cmd} wrote {}", out.display());
     }
 }
@@ -40,11 +60,20 @@ fn malformed_scenario_is_one_line_naming_file_key_and_value_with_exit_code_2_and
 fn unknown_flag_and_missing_file_exit_with_code_2() {
     let o = anticipate(&["simulate", "--frobnicate"]);
     assert_eq!(code(&o.status), 2, "{}", show(&o));
-    let o = anticipate(&["simulate", "--scenario", "/nonexistent/x.toml", "--out", "/tmp/never-written-anticipate"]);
+    let o = anticipate(&[
+        "simulate",
+        "--scenario",
+        "/nonexistent/x.toml",
+        "--out",
+        "/tmp/never-written-anticipate",
+    ]);
     assert_eq!(code(&o.status), 2, "{}", show(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.toml"));
     for s in anticipation::topics::SERVICES {
-        let o = std::process::Command::new(bin(s)).arg("--frobnicate").output().unwrap_or_else(|e| panic!("{s}: {e}"));
+        let o = std::process::Command::new(bin(s))
+            .arg("--frobnicate")
+            .output()
+            .unwrap_or_else(|e| panic!("{s}: {e}"));
         assert_eq!(code(&o.status), 2, "{s}: {}", show(&o));
     }
 }
@@ -54,7 +83,11 @@ fn unwritable_output_folder_exits_with_code_2() {
     let tmp = tempdir();
     let file = tmp.path().join("a-file");
     std::fs::write(&file, b"x").unwrap_or_default();
-    let o = anticipate(&["simulate", "--out", file.join("sub").to_str().unwrap_or_default()]);
+    let o = anticipate(&[
+        "simulate",
+        "--out",
+        file.join("sub").to_str().unwrap_or_default(),
+    ]);
     assert_eq!(code(&o.status), 2, "{}", show(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("cannot create output folder"));
 }

@@ -8,7 +8,9 @@ use std::time::{Duration, Instant};
 
 fn launch(ns: &str, out: &std::path::Path, extra: &[&str]) -> Proc {
     let mut cmd = Command::new(bin("anticipate"));
-    cmd.args(["launch", "--namespace", ns, "--out"]).arg(out).args(extra);
+    cmd.args(["launch", "--namespace", ns, "--out"])
+        .arg(out)
+        .args(extra);
     Proc::spawn("anticipate launch", cmd)
 }
 
@@ -17,7 +19,8 @@ fn read(p: &std::path::Path) -> Vec<u8> {
 }
 
 fn summary(dir: &std::path::Path) -> serde_json::Value {
-    serde_json::from_slice(&read(&dir.join("summary.json"))).unwrap_or_else(|e| panic!("summary.json: {e}"))
+    serde_json::from_slice(&read(&dir.join("summary.json")))
+        .unwrap_or_else(|e| panic!("summary.json: {e}"))
 }
 
 /// Contract: the lock-step pipeline's trace.csv equals the in-process run's,
@@ -25,7 +28,11 @@ fn summary(dir: &std::path::Path) -> serde_json::Value {
 #[test]
 fn lockstep_pipeline_trace_is_byte_identical_to_simulate_and_to_a_second_run() {
     let tmp = tempdir();
-    let (a, b, sim) = (tmp.path().join("a"), tmp.path().join("b"), tmp.path().join("sim"));
+    let (a, b, sim) = (
+        tmp.path().join("a"),
+        tmp.path().join("b"),
+        tmp.path().join("sim"),
+    );
     let ns = namespace("lockstep");
     let out = launch(&ns, &a, &["--lockstep"]).wait();
     assert_success("lock-step run", &out);
@@ -33,7 +40,11 @@ fn lockstep_pipeline_trace_is_byte_identical_to_simulate_and_to_a_second_run() {
     assert_success("second lock-step run", &out2);
     let s = anticipate(&["simulate", "--out", sim.to_str().unwrap_or_default()]);
     assert_success("simulate", &s);
-    let (ta, tb, ts) = (read(&a.join("trace.csv")), read(&b.join("trace.csv")), read(&sim.join("trace.csv")));
+    let (ta, tb, ts) = (
+        read(&a.join("trace.csv")),
+        read(&b.join("trace.csv")),
+        read(&sim.join("trace.csv")),
+    );
     assert_eq!(ta.len(), ts.len(), "trace sizes differ\n{}", logs(&a));
     assert!(ta == ts, "lock-step trace differs from simulate's");
     assert!(ta == tb, "two lock-step traces differ");
@@ -53,19 +64,34 @@ fn realtime_run_brings_up_all_five_and_matches_lockstep_when_no_deadline_is_miss
     let out = launch(&namespace("realtime"), &rt, &["--scenario", sc]).wait();
     assert_success("real-time run", &out);
     for s in anticipation::topics::SERVICES {
-        let log = std::fs::read_to_string(rt.join("logs").join(format!("{s}.log"))).unwrap_or_default();
-        assert!(log.contains(&format!("{s}: done")), "{s} did not finish its run:\n{log}");
+        let log =
+            std::fs::read_to_string(rt.join("logs").join(format!("{s}.log"))).unwrap_or_default();
+        assert!(
+            log.contains(&format!("{s}: done")),
+            "{s} did not finish its run:\n{log}"
+        );
     }
-    let out = launch(&namespace("realtime-ls"), &ls, &["--scenario", sc, "--lockstep"]).wait();
+    let out = launch(
+        &namespace("realtime-ls"),
+        &ls,
+        &["--scenario", sc, "--lockstep"],
+    )
+    .wait();
     assert_success("lock-step run", &out);
     let j = summary(&rt);
     let misses = j["deadline_misses"].as_u64().unwrap_or(u64::MAX);
-    println!("real-time run of {} ticks: {misses} deadline misses", j["ticks"]);
+    println!(
+        "real-time run of {} ticks: {misses} deadline misses",
+        j["ticks"]
+    );
     assert_eq!(j["mode"], "realtime");
     assert_eq!(j["ticks"], 600);
     let jl = summary(&ls);
     if misses == 0 {
-        assert!(read(&rt.join("trace.csv")) == read(&ls.join("trace.csv")), "no deadline missed, yet traces differ");
+        assert!(
+            read(&rt.join("trace.csv")) == read(&ls.join("trace.csv")),
+            "no deadline missed, yet traces differ"
+        );
         assert_eq!(j["events"], jl["events"]);
         assert_eq!(j["alpha_final"], jl["alpha_final"]);
     }
@@ -83,7 +109,10 @@ fn sigterm_to_the_launcher_leaves_no_process_and_no_iceoryx2_resource_behind() {
     // Wait until the run is under way (all services connected).
     let start = Instant::now();
     while ipc::live_nodes(&Namespace::new(&ns).unwrap_or_default()).len() < 6 {
-        assert!(start.elapsed() < Duration::from_secs(10), "the pipeline never came up");
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the pipeline never came up"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     std::thread::sleep(Duration::from_millis(500));
@@ -93,12 +122,26 @@ fn sigterm_to_the_launcher_leaves_no_process_and_no_iceoryx2_resource_behind() {
     println!("stopped {:?} after SIGTERM", t.elapsed());
     assert_eq!(code(&out.status), 0, "{}", show(&out));
     let ns2 = Namespace::new(&ns).unwrap_or_default();
-    assert!(ipc::live_nodes(&ns2).is_empty(), "nodes left: {:?}", ipc::live_nodes(&ns2));
-    assert!(ipc::live_services(&ns2).is_empty(), "services left: {:?}", ipc::live_services(&ns2));
-    assert!(processes_mentioning(&format!("--namespace {ns} ")).is_empty(), "processes left");
+    assert!(
+        ipc::live_nodes(&ns2).is_empty(),
+        "nodes left: {:?}",
+        ipc::live_nodes(&ns2)
+    );
+    assert!(
+        ipc::live_services(&ns2).is_empty(),
+        "services left: {:?}",
+        ipc::live_services(&ns2)
+    );
+    assert!(
+        processes_mentioning(&format!("--namespace {ns} ")).is_empty(),
+        "processes left"
+    );
     // What was collected so far is a valid trace: header plus whole rows.
     let trace = String::from_utf8(read(&out_dir.join("trace.csv"))).unwrap_or_default();
-    assert!(trace.ends_with('\n') && trace.lines().count() > 1, "trace:\n{trace}");
+    assert!(
+        trace.ends_with('\n') && trace.lines().count() > 1,
+        "trace:\n{trace}"
+    );
     assert!(trace.lines().all(|l| l.split(',').count() == 28));
 }
 
@@ -109,16 +152,42 @@ fn two_pipelines_under_different_namespaces_do_not_see_each_other() {
     let slow = scenario_file(tmp.path(), "d30.toml", "[perception]\ndelay_ticks = 30\n");
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
     let pa = launch(&namespace("pair-a"), &a, &["--lockstep"]);
-    let pb = launch(&namespace("pair-b"), &b, &["--lockstep", "--scenario", slow.to_str().unwrap_or_default()]);
+    let pb = launch(
+        &namespace("pair-b"),
+        &b,
+        &[
+            "--lockstep",
+            "--scenario",
+            slow.to_str().unwrap_or_default(),
+        ],
+    );
     let (oa, ob) = (pa.wait(), pb.wait());
     assert_success("pipeline a", &oa);
     assert_success("pipeline b", &ob);
     let (sa, sb) = (tmp.path().join("sa"), tmp.path().join("sb"));
-    assert_success("simulate a", &anticipate(&["simulate", "--out", sa.to_str().unwrap_or_default()]));
+    assert_success(
+        "simulate a",
+        &anticipate(&["simulate", "--out", sa.to_str().unwrap_or_default()]),
+    );
     let sc = slow.to_str().unwrap_or_default();
-    assert_success("simulate b", &anticipate(&["simulate", "--scenario", sc, "--out", sb.to_str().unwrap_or_default()]));
-    assert!(read(&a.join("trace.csv")) == read(&sa.join("trace.csv")), "pipeline a saw foreign samples");
-    assert!(read(&b.join("trace.csv")) == read(&sb.join("trace.csv")), "pipeline b saw foreign samples");
+    assert_success(
+        "simulate b",
+        &anticipate(&[
+            "simulate",
+            "--scenario",
+            sc,
+            "--out",
+            sb.to_str().unwrap_or_default(),
+        ]),
+    );
+    assert!(
+        read(&a.join("trace.csv")) == read(&sa.join("trace.csv")),
+        "pipeline a saw foreign samples"
+    );
+    assert!(
+        read(&b.join("trace.csv")) == read(&sb.join("trace.csv")),
+        "pipeline b saw foreign samples"
+    );
 }
 
 #[test]
@@ -128,14 +197,21 @@ fn a_second_pipeline_in_a_namespace_in_use_is_refused_and_the_first_is_unaffecte
     let first = launch(&ns, &tmp.path().join("first"), &[]);
     let start = Instant::now();
     while ipc::live_nodes(&Namespace::new(&ns).unwrap_or_default()).len() < 6 {
-        assert!(start.elapsed() < Duration::from_secs(10), "the first pipeline never came up");
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the first pipeline never came up"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     let second = launch(&ns, &tmp.path().join("second"), &["--lockstep"]).wait();
     assert_eq!(code(&second.status), 1, "{}", show(&second));
     let err = String::from_utf8_lossy(&second.stderr);
     assert!(err.contains(&format!("namespace {ns} is in use")), "{err}");
-    assert_eq!(ipc::live_nodes(&Namespace::new(&ns).unwrap_or_default()).len(), 6, "the first pipeline was disturbed");
+    assert_eq!(
+        ipc::live_nodes(&Namespace::new(&ns).unwrap_or_default()).len(),
+        6,
+        "the first pipeline was disturbed"
+    );
     first.signal(rustix::process::Signal::TERM);
     assert_eq!(code(&first.wait().status), 0);
 }

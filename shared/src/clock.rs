@@ -7,7 +7,9 @@ use rustix::time::{ClockId, Timespec};
 pub fn now_ns() -> u64 {
     let t = rustix::time::clock_gettime(ClockId::Monotonic);
     // CLOCK_MONOTONIC is non-negative.
-    (t.tv_sec as u64).saturating_mul(1_000_000_000).saturating_add(t.tv_nsec as u64)
+    (t.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(t.tv_nsec as u64)
 }
 
 /// Sleeps until CLOCK_MONOTONIC reaches `deadline_ns` (returns at once if it

@@ -4,7 +4,8 @@
 use crate::model::{Params, State};
 use crate::output::TraceRow;
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth, PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth,
+    PerceptSample,
 };
 use std::collections::VecDeque;
 
@@ -39,7 +40,7 @@ impl RowAssembler {
             rate_hz,
             capacity: capacity.max(1),
             base: 0,
-            pending: VecDeque::with_capacity(capacity.max(1)),
+            pending: VecDeque::with_capacity(capacity.clamp(1, 4096)),
             incomplete: 0,
             deadline_misses: 0,
         }
@@ -118,14 +119,25 @@ impl RowAssembler {
     /// Gives up every pending row (end of a run); returns how many were incomplete.
     pub fn finish(&mut self, out: &mut Vec<TraceRow>) -> u64 {
         self.pop(out);
-        let left = self.pending.iter().filter(|p| p.drive.is_some() || p.control.is_some()).count() as u64;
+        let left = self
+            .pending
+            .iter()
+            .filter(|p| p.drive.is_some() || p.control.is_some())
+            .count() as u64;
         self.incomplete += left;
         self.pending.clear();
         left
     }
 
     fn row(&self, tick: u64, p: &Partial) -> Option<TraceRow> {
-        let (d, t, pe, a, c, de) = (p.drive?, p.truth?, p.percept?, p.adaptive?, p.control?, p.detection?);
+        let (d, t, pe, a, c, de) = (
+            p.drive?,
+            p.truth?,
+            p.percept?,
+            p.adaptive?,
+            p.control?,
+            p.detection?,
+        );
         Some(TraceRow {
             tick,
             t_s: tick as f64 / self.rate_hz,

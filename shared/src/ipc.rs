@@ -11,11 +11,11 @@
 use crate::topics::{Namespace, Topic};
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeView};
+use iceoryx2::port::BackpressureAction;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::BackpressureAction;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -54,7 +54,9 @@ pub enum Mode {
 /// delay of `delay_ticks`: the world may run `delay_ticks + 1` ticks ahead of
 /// the controller, and every stage drains a whole batch per wake-up.
 pub fn buffer_for_delay(delay_ticks: u64) -> usize {
-    usize::try_from(2 * delay_ticks + 64).unwrap_or(usize::MAX).max(256)
+    usize::try_from(2 * delay_ticks + 64)
+        .unwrap_or(usize::MAX)
+        .max(256)
 }
 
 /// Why a connection to the pipeline could not be made.
@@ -92,12 +94,19 @@ pub enum ConnectError {
 impl fmt::Display for ConnectError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Node { name, detail } => write!(f, "cannot create iceoryx2 node {name}: {detail}"),
+            Self::Node { name, detail } => {
+                write!(f, "cannot create iceoryx2 node {name}: {detail}")
+            }
             Self::Service { service, detail } => write!(f, "cannot open topic {service}: {detail}"),
             Self::NotRunning { service } => {
-                write!(f, "no pipeline is running: topic {service} does not exist (is the namespace right?)")
+                write!(
+                    f,
+                    "no pipeline is running: topic {service} does not exist (is the namespace right?)"
+                )
             }
-            Self::Port { service, detail } => write!(f, "cannot connect to topic {service}: {detail}"),
+            Self::Port { service, detail } => {
+                write!(f, "cannot connect to topic {service}: {detail}")
+            }
         }
     }
 }
@@ -132,7 +141,9 @@ impl fmt::Display for TransferError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Send { service, detail } => write!(f, "cannot send on {service}: {detail}"),
-            Self::Receive { service, detail } => write!(f, "cannot receive from {service}: {detail}"),
+            Self::Receive { service, detail } => {
+                write!(f, "cannot receive from {service}: {detail}")
+            }
             Self::Wait { detail } => write!(f, "cannot wait for samples: {detail}"),
         }
     }
@@ -155,17 +166,89 @@ pub fn init_logging() {
     set_log_level_from_env_or(LogLevel::Warn);
 }
 
+/// What a tool needs to know of a run it attaches to, published by the
+/// launcher as iceoryx2 attributes of the `drive` topic.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunInfo {
+    /// Sampling rate, Hz.
+    pub rate_hz: f64,
+    /// Perception delay, ticks.
+    pub delay_ticks: u64,
+    /// Ticks in the run.
+    pub ticks: u64,
+    /// `realtime` or `lockstep`.
+    pub mode: String,
+    /// Whether the controller is fed y (true) or y* (false).
+    pub anticipation: bool,
+    /// The detector's threshold b_event.
+    pub threshold: f64,
+}
+
+impl RunInfo {
+    /// The run's facts as key-value pairs (`anticipate.rate_hz`, ...), as
+    /// iceoryx2 attributes and MCAP metadata carry them.
+    pub fn pairs(&self) -> [(&'static str, String); 6] {
+        [
+            ("anticipate.rate_hz", format!("{:?}", self.rate_hz)),
+            ("anticipate.delay_ticks", self.delay_ticks.to_string()),
+            ("anticipate.ticks", self.ticks.to_string()),
+            ("anticipate.mode", self.mode.clone()),
+            ("anticipate.anticipation", self.anticipation.to_string()),
+            ("anticipate.threshold", format!("{:?}", self.threshold)),
+        ]
+    }
+
+    /// Reads the pairs back.
+    pub fn from_pairs(get: impl Fn(&str) -> Option<String>) -> Option<Self> {
+        Some(Self {
+            rate_hz: get("anticipate.rate_hz")?.parse().ok()?,
+            delay_ticks: get("anticipate.delay_ticks")?.parse().ok()?,
+            ticks: get("anticipate.ticks")?.parse().ok()?,
+            mode: get("anticipate.mode")?,
+            anticipation: get("anticipate.anticipation")?.parse().ok()?,
+            threshold: get("anticipate.threshold")?.parse().ok()?,
+        })
+    }
+
+    fn from_attributes(a: &iceoryx2::service::attribute::AttributeSet) -> Option<Self> {
+        use iceoryx2::service::attribute::AttributeKey;
+        let get = |k: &str| -> Option<String> {
+            let key = AttributeKey::new(k.as_bytes()).ok()?;
+            a.key_value(&key, 0).map(|v| v.to_string())
+        };
+        Self::from_pairs(get)
+    }
+
+    fn verifier(&self) -> Option<iceoryx2::service::attribute::AttributeVerifier> {
+        use iceoryx2::service::attribute::{AttributeKey, AttributeValue, AttributeVerifier};
+        let mut v = AttributeVerifier::new();
+        for (k, val) in self.pairs() {
+            v = v
+                .require(
+                    &AttributeKey::new(k.as_bytes()).ok()?,
+                    &AttributeValue::new(val.as_bytes()).ok()?,
+                )
+                .ok()?;
+        }
+        Some(v)
+    }
+}
+
 /// This process's connection to a namespace.
 pub struct Ipc {
     node: Node<Ipc2>,
     ns: Namespace,
     mode: Mode,
     buffer: usize,
+    run_info: Option<RunInfo>,
 }
 
 impl fmt::Debug for Ipc {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.debug_struct("Ipc").field("ns", &self.ns).field("mode", &self.mode).finish()
+        f.debug_struct("Ipc")
+            .field("ns", &self.ns)
+            .field("mode", &self.mode)
+            .finish()
     }
 }
 
@@ -173,19 +256,41 @@ impl Ipc {
     /// Creates this process's node `<namespace>/<process>`. `buffer` is the
     /// subscriber buffer the pipeline's topics are created with
     /// (`buffer_for_delay`).
-    pub fn new(ns: &Namespace, process: &str, mode: Mode, buffer: usize) -> Result<Self, ConnectError> {
+    pub fn new(
+        ns: &Namespace,
+        process: &str,
+        mode: Mode,
+        buffer: usize,
+    ) -> Result<Self, ConnectError> {
         init_logging();
         install_signal_handlers();
         let name = ns.node(process);
-        let node_name =
-            NodeName::new(&name).map_err(|e| ConnectError::Node { name: name.clone(), detail: format!("{e:?}") })?;
+        let node_name = NodeName::new(&name).map_err(|e| ConnectError::Node {
+            name: name.clone(),
+            detail: format!("{e:?}"),
+        })?;
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config())
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<Ipc2>()
-            .map_err(|e| ConnectError::Node { name: name.clone(), detail: format!("{e:?}") })?;
-        Ok(Self { node, ns: ns.clone(), mode, buffer })
+            .map_err(|e| ConnectError::Node {
+                name: name.clone(),
+                detail: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            node,
+            ns: ns.clone(),
+            mode,
+            buffer,
+            run_info: None,
+        })
+    }
+
+    /// Attaches `info` to the `drive` topic when this process creates it
+    /// (the launcher does, before the services start), for tools to read.
+    pub fn describe_run(&mut self, info: RunInfo) {
+        self.run_info = Some(info);
     }
 
     /// The namespace.
@@ -200,24 +305,42 @@ impl Ipc {
 
     fn service_name(&self, topic: &str) -> Result<(String, ServiceName), ConnectError> {
         let s = self.ns.service(topic);
-        let name = ServiceName::new(&s).map_err(|e| ConnectError::Service { service: s.clone(), detail: format!("{e:?}") })?;
+        let name = ServiceName::new(&s).map_err(|e| ConnectError::Service {
+            service: s.clone(),
+            detail: format!("{e:?}"),
+        })?;
         Ok((s, name))
     }
 
-    fn pubsub<T: Topic + ZeroCopySend>(&self, create: bool) -> Result<PubSubFactory<Ipc2, T, ()>, ConnectError> {
+    fn pubsub<T: Topic + ZeroCopySend>(
+        &self,
+        create: bool,
+    ) -> Result<PubSubFactory<Ipc2, T, ()>, ConnectError> {
         let (s, name) = self.service_name(T::NAME)?;
         let builder = self.node.service_builder(&name).publish_subscribe::<T>();
-        let res = if create {
-            builder
+        if create {
+            let builder = builder
                 .max_subscribers(MAX_SUBSCRIBERS)
                 .max_publishers(MAX_PUBLISHERS)
                 .max_nodes(MAX_NODES)
                 .subscriber_max_buffer_size(self.buffer)
                 .subscriber_max_borrowed_samples(2)
                 .history_size(0)
-                .enable_safe_overflow(self.mode == Mode::RealTime)
-                .open_or_create()
-                .map_err(|e| ConnectError::Service { service: s.clone(), detail: format!("{e:?}") })
+                .enable_safe_overflow(self.mode == Mode::RealTime);
+            let verifier = match &self.run_info {
+                Some(info) if T::NAME == <crate::samples::DriveState as Topic>::NAME => {
+                    info.verifier()
+                }
+                _ => None,
+            };
+            let res = match verifier {
+                Some(v) => builder.open_or_create_with_attributes(&v),
+                None => builder.open_or_create(),
+            };
+            res.map_err(|e| ConnectError::Service {
+                service: s.clone(),
+                detail: format!("{e:?}"),
+            })
         } else {
             builder.open().map_err(|e| match e {
                 iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist => {
@@ -225,11 +348,13 @@ impl Ipc {
                 }
                 e => ConnectError::Service { service: s.clone(), detail: format!("{e:?}") },
             })
-        };
-        res
+        }
     }
 
-    fn event(&self, topic: &str) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc2>, ConnectError> {
+    fn event(
+        &self,
+        topic: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc2>, ConnectError> {
         let (s, name) = self.service_name(topic)?;
         self.node
             .service_builder(&name)
@@ -238,7 +363,10 @@ impl Ipc {
             .max_notifiers(MAX_PUBLISHERS + 2)
             .max_nodes(MAX_NODES)
             .open_or_create()
-            .map_err(|e| ConnectError::Service { service: format!("{s} (event)"), detail: format!("{e:?}") })
+            .map_err(|e| ConnectError::Service {
+                service: format!("{s} (event)"),
+                detail: format!("{e:?}"),
+            })
     }
 
     /// The publisher of a topic, creating the topic if needed (pipeline stages).
@@ -246,7 +374,10 @@ impl Ipc {
         let service = self.pubsub::<T>(true)?;
         let event = self.event(T::NAME)?;
         let s = self.ns.service(T::NAME);
-        let port = |e: String| ConnectError::Port { service: s.clone(), detail: e };
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
         let lossy: Arc<Mutex<Vec<u128>>> = Arc::default();
         let handler_set = Arc::clone(&lossy);
         let publisher = service
@@ -254,13 +385,32 @@ impl Ipc {
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
                 // Only lock-step services ever get here (real-time ones overflow).
-                let drop = handler_set.lock().map(|l| l.contains(&info.receiver_port_id)).unwrap_or(false);
-                if drop { BackpressureAction::DiscardData } else { BackpressureAction::Retry }
+                let drop = handler_set
+                    .lock()
+                    .map(|l| l.contains(&info.receiver_port_id))
+                    .unwrap_or(false);
+                if drop {
+                    BackpressureAction::DiscardData
+                } else {
+                    BackpressureAction::Retry
+                }
             })
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
-        let notifier = event.notifier_builder().create().map_err(|e| port(format!("{e:?}")))?;
-        let mut out = Outbox { service_name: s, factory: service, publisher, notifier, seq: 0, pending: false, lossy };
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let mut out = Outbox {
+            service_name: s,
+            factory: service,
+            publisher,
+            notifier,
+            seq: 0,
+            pending: false,
+            lossy,
+            last_tick: None,
+        };
         out.refresh_lossy();
         Ok(out)
     }
@@ -278,8 +428,15 @@ impl Ipc {
         let service = self.pubsub::<T>(create)?;
         let event = self.event(T::NAME)?;
         let s = self.ns.service(T::NAME);
-        let port = |e: String| ConnectError::Port { service: s.clone(), detail: e };
-        let name = if lossless { format!("{LOSSLESS_PREFIX}{role}") } else { role.to_owned() };
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
+        let name = if lossless {
+            format!("{LOSSLESS_PREFIX}{role}")
+        } else {
+            role.to_owned()
+        };
         let port_name = PortName::new(&name).map_err(|e| port(format!("{e:?}")))?;
         let max = service.static_config().subscriber_max_buffer_size();
         let subscriber = service
@@ -288,16 +445,42 @@ impl Ipc {
             .buffer_size(self.buffer.min(max))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
-        let listener = event.listener_builder().create().map_err(|e| port(format!("{e:?}")))?;
-        Ok(Inbox { service_name: s, factory: service, subscriber, listener, next_seq: Cell::new(None), lost: Cell::new(0) })
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        Ok(Inbox {
+            service_name: s,
+            factory: service,
+            subscriber,
+            listener,
+            next_seq: Cell::new(None),
+            lost: Cell::new(0),
+        })
+    }
+
+    /// The run's description on the `drive` topic (without subscribing, so
+    /// that a launcher waiting for tools does not count this look).
+    pub fn run_info(&self) -> Result<Option<RunInfo>, ConnectError> {
+        let f = self.pubsub::<crate::samples::DriveState>(false)?;
+        Ok(RunInfo::from_attributes(f.attributes()))
     }
 
     /// Notifies `<namespace>/<name>` once (a bare event, e.g. the start signal).
     pub fn signal(&self, name: &str) -> Result<(), ConnectError> {
         let event = self.event(name)?;
         let s = self.ns.service(name);
-        let n = event.notifier_builder().create().map_err(|e| ConnectError::Port { service: s.clone(), detail: format!("{e:?}") })?;
-        n.notify().map_err(|e| ConnectError::Port { service: s, detail: format!("{e:?}") })?;
+        let n = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| ConnectError::Port {
+                service: s.clone(),
+                detail: format!("{e:?}"),
+            })?;
+        n.notify().map_err(|e| ConnectError::Port {
+            service: s,
+            detail: format!("{e:?}"),
+        })?;
         Ok(())
     }
 
@@ -305,8 +488,13 @@ impl Ipc {
     pub fn signal_listener(&self, name: &str) -> Result<SignalInbox, ConnectError> {
         let event = self.event(name)?;
         let s = self.ns.service(name);
-        let listener =
-            event.listener_builder().create().map_err(|e| ConnectError::Port { service: s, detail: format!("{e:?}") })?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| ConnectError::Port {
+                service: s,
+                detail: format!("{e:?}"),
+            })?;
         Ok(SignalInbox { listener })
     }
 
@@ -317,9 +505,18 @@ impl Ipc {
         self.node.try_cleanup_dead_nodes().cleanups
     }
 
-    /// Names of the live nodes of this namespace other than this process.
+    /// Names of the live pipeline nodes (the launcher and the five services,
+    /// not tools) of this namespace other than this process.
     pub fn live_peers(&self) -> Vec<String> {
-        live_nodes(&self.ns).into_iter().filter(|n| *n != self.node.name().as_str()).collect()
+        let pipeline: Vec<String> = crate::topics::SERVICES
+            .iter()
+            .chain(&["launcher"])
+            .map(|p| self.ns.node(p))
+            .collect();
+        live_nodes(&self.ns)
+            .into_iter()
+            .filter(|n| *n != self.node.name().as_str() && pipeline.contains(n))
+            .collect()
     }
 }
 
@@ -384,7 +581,11 @@ pub fn install_signal_handlers() {
 
 /// The termination signal that has arrived, if any.
 pub fn pending_signal() -> Option<&'static str> {
-    SIGNALS.iter().zip(signal_flags()).find(|(_, f)| f.load(Ordering::Relaxed)).map(|((_, name), _)| *name)
+    SIGNALS
+        .iter()
+        .zip(signal_flags())
+        .find(|(_, f)| f.load(Ordering::Relaxed))
+        .map(|((_, name), _)| *name)
 }
 
 /// The sending side of a topic.
@@ -396,18 +597,36 @@ pub struct Outbox<T: Topic + ZeroCopySend> {
     seq: u64,
     pending: bool,
     lossy: Arc<Mutex<Vec<u128>>>,
+    last_tick: Option<u64>,
 }
 
 impl<T: Topic + ZeroCopySend> Outbox<T> {
+    /// Marks the sample of `tick` with `FLAG_LAST_TICK` when it is sent.
+    pub fn with_last_tick(mut self, tick: u64) -> Self {
+        self.last_tick = Some(tick);
+        self
+    }
+
     /// Publishes one sample; the header's `seq` and `published_ns` are set
     /// here. Readers are woken by `flush`, once per batch.
     pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
         let h = sample.header_mut();
         h.seq = self.seq;
+        if self.last_tick == Some(h.tick) {
+            h.flags |= crate::samples::FLAG_LAST_TICK;
+        }
         h.published_ns = crate::clock::now_ns();
-        let err = |e: String| TransferError::Send { service: self.service_name.clone(), detail: e };
-        let slot = self.publisher.loan_uninit().map_err(|e| err(format!("{e:?}")))?;
-        slot.write_payload(sample).send().map_err(|e| err(format!("{e:?}")))?;
+        let err = |e: String| TransferError::Send {
+            service: self.service_name.clone(),
+            detail: e,
+        };
+        let slot = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| err(format!("{e:?}")))?;
+        slot.write_payload(sample)
+            .send()
+            .map_err(|e| err(format!("{e:?}")))?;
         self.seq += 1;
         self.pending = true;
         Ok(())
@@ -417,9 +636,10 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     pub fn flush(&mut self) -> Result<(), TransferError> {
         if self.pending {
             self.pending = false;
-            self.notifier
-                .notify()
-                .map_err(|e| TransferError::Send { service: self.service_name.clone(), detail: format!("{e:?}") })?;
+            self.notifier.notify().map_err(|e| TransferError::Send {
+                service: self.service_name.clone(),
+                detail: format!("{e:?}"),
+            })?;
             self.refresh_lossy();
         }
         Ok(())
@@ -471,13 +691,19 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
 impl<T: Topic + ZeroCopySend> Inbox<T> {
     /// Hands every sample waiting to `f`, in order; returns how many.
     /// Sequence gaps are counted in `lost`. Stops at the first error of `f`.
-    pub fn drain<E: From<TransferError>>(&self, mut f: impl FnMut(T) -> Result<(), E>) -> Result<usize, E> {
+    pub fn drain<E: From<TransferError>>(
+        &self,
+        mut f: impl FnMut(T) -> Result<(), E>,
+    ) -> Result<usize, E> {
         // Clear the wake-ups first: one arriving after this point wakes us again.
         let _ = self.listener.try_wait(|_| {});
         let mut n = 0;
         loop {
             let s = self.subscriber.receive().map_err(|e| {
-                E::from(TransferError::Receive { service: self.service_name.clone(), detail: format!("{e:?}") })
+                E::from(TransferError::Receive {
+                    service: self.service_name.clone(),
+                    detail: format!("{e:?}"),
+                })
             })?;
             let Some(sample) = s else { break };
             let v: T = *sample;
@@ -504,7 +730,10 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
     pub fn connect(&self) -> Result<(), ConnectError> {
         self.subscriber
             .update_connections()
-            .map_err(|e| ConnectError::Port { service: self.service_name.clone(), detail: format!("{e:?}") })
+            .map_err(|e| ConnectError::Port {
+                service: self.service_name.clone(),
+                detail: format!("{e:?}"),
+            })
     }
 
     /// Waits until the topic has a publisher (at most `timeout`), then
@@ -515,7 +744,9 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
         let until = Instant::now() + timeout;
         while self.publishers() == 0 {
             if Instant::now() >= until || pending_signal().is_some() {
-                return Err(ConnectError::NotRunning { service: self.service_name.clone() });
+                return Err(ConnectError::NotRunning {
+                    service: self.service_name.clone(),
+                });
             }
             // Start-up only: iceoryx2 has no event for "a publisher appeared".
             std::thread::sleep(Duration::from_millis(1));
@@ -541,6 +772,21 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
     /// The service name.
     pub fn service_name(&self) -> &str {
         &self.service_name
+    }
+
+    /// The run's description, if the launcher attached one to this topic.
+    pub fn run_info(&self) -> Option<RunInfo> {
+        RunInfo::from_attributes(self.factory.attributes())
+    }
+
+    /// The payload type name the topic was created with.
+    pub fn type_name(&self) -> String {
+        self.factory
+            .static_config()
+            .message_type_details()
+            .payload
+            .type_name()
+            .to_string()
     }
 }
 
@@ -615,10 +861,14 @@ pub fn wait_loop<E: From<TransferError>>(
     let wait_err = |e: String| E::from(TransferError::Wait { detail: e });
     let ws = WaitSetBuilder::new()
         .signal_handling_mode(SignalHandlingMode::Disabled)
-        .create::<Ipc2>().map_err(|e| wait_err(format!("{e:?}")))?;
+        .create::<Ipc2>()
+        .map_err(|e| wait_err(format!("{e:?}")))?;
     let mut guards = Vec::with_capacity(inboxes.len());
     for i in inboxes {
-        guards.push(ws.attach_notification(i.listener()).map_err(|e| wait_err(format!("{e:?}")))?);
+        guards.push(
+            ws.attach_notification(i.listener())
+                .map_err(|e| wait_err(format!("{e:?}")))?,
+        );
     }
     let parent = rustix::process::getppid();
     let mut last_check = Instant::now();

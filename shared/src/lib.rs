@@ -10,6 +10,7 @@ pub mod output;
 pub mod reference;
 pub mod samples;
 pub mod scenario;
+pub mod score;
 pub mod stage;
 pub mod topics;
 

@@ -42,6 +42,75 @@ pub struct TraceRow {
     pub segment: usize,
 }
 
+/// Why a `trace.csv` could not be read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TraceError {
+    /// 1-based line number.
+    pub line: usize,
+    /// What is wrong there.
+    pub message: String,
+}
+
+impl std::fmt::Display for TraceError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "trace.csv line {}: {}", self.line, self.message)
+    }
+}
+
+impl std::error::Error for TraceError {}
+
+/// Reads `trace.csv` text back into rows (the inverse of `write_trace`).
+pub fn read_trace(text: &str) -> Result<Vec<TraceRow>, TraceError> {
+    let mut lines = text.lines().enumerate();
+    match lines.next() {
+        Some((_, h)) if h == TRACE_HEADER => {}
+        _ => {
+            return Err(TraceError {
+                line: 1,
+                message: "the header is not the trace.csv header".into(),
+            });
+        }
+    }
+    let mut rows = Vec::new();
+    for (i, line) in lines {
+        let err = |m: String| TraceError {
+            line: i + 1,
+            message: m,
+        };
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != 28 {
+            return Err(err(format!("{} fields, expected 28", f.len())));
+        }
+        let num = |j: usize| {
+            f[j].parse::<f64>()
+                .map_err(|_| err(format!("field {j} = {:?} is not a number", f[j])))
+        };
+        let int = |j: usize| {
+            f[j].parse::<u64>()
+                .map_err(|_| err(format!("field {j} = {:?} is not an integer", f[j])))
+        };
+        let v4 = |j: usize| -> Result<State, TraceError> {
+            Ok(State::new(num(j)?, num(j + 1)?, num(j + 2)?, num(j + 3)?))
+        };
+        rows.push(TraceRow {
+            tick: int(0)?,
+            t_s: num(1)?,
+            x: v4(2)?,
+            x_tau: v4(6)?,
+            ystar: v4(10)?,
+            alpha: Params::new(num(14)?, num(15)?),
+            y: v4(16)?,
+            u: [num(20)?, num(21)?],
+            v: num(22)?,
+            b: num(23)?,
+            event: int(24)? != 0,
+            theta: Params::new(num(25)?, num(26)?),
+            segment: int(27)? as usize,
+        });
+    }
+    Ok(rows)
+}
+
 /// Writes rows as `trace.csv` text.
 pub fn write_trace<W: Write>(out: W, rows: &[TraceRow]) -> io::Result<()> {
     let mut out = io::BufWriter::with_capacity(1 << 16, out);
@@ -146,20 +215,36 @@ pub struct Summary {
     /// Ticks where the world did not have u(k) by its deadline (real time only).
     #[serde(default)]
     pub deadline_misses: u64,
+    /// The detector's threshold b_event.
+    #[serde(default)]
+    pub detector_threshold: f64,
+    /// Samples the collector missed (sequence gaps over all topics; 0 in lock-step).
+    #[serde(default)]
+    pub samples_lost: u64,
+    /// Ticks whose row could not be completed (left out of trace.csv).
+    #[serde(default)]
+    pub rows_incomplete: u64,
 }
 
 impl Summary {
-    /// The summary of a run's rows.
-    pub fn from_rows(mode: &str, rate_hz: f64, delay_ticks: u64, anticipation: bool, rows: &[TraceRow]) -> Self {
+    /// The summary of a run of `scenario` from its rows.
+    pub fn from_rows(mode: &str, scenario: &crate::Scenario, rows: &[TraceRow]) -> Self {
         let events = rows
             .iter()
             .filter(|r| r.event)
-            .map(|r| EventRecord { tick: r.tick, t_s: r.t_s, b: r.b })
+            .map(|r| EventRecord {
+                tick: r.tick,
+                t_s: r.t_s,
+                b: r.b,
+            })
             .collect();
         let truth_changes = rows
             .windows(2)
             .filter(|w| w[1].segment != w[0].segment)
-            .map(|w| ChangeRecord { tick: w[1].tick, t_s: w[1].t_s })
+            .map(|w| ChangeRecord {
+                tick: w[1].tick,
+                t_s: w[1].t_s,
+            })
             .collect();
         let last = rows.last();
         let pos = |r: &TraceRow| (r.x[2] * r.x[2] + r.x[3] * r.x[3]).sqrt();
@@ -167,9 +252,9 @@ impl Summary {
         Self {
             mode: mode.to_owned(),
             ticks: rows.len() as u64,
-            rate_hz,
-            delay_ticks,
-            anticipation,
+            rate_hz: scenario.time.rate_hz,
+            delay_ticks: scenario.perception.delay_ticks,
+            anticipation: scenario.controller.anticipation,
             events,
             truth_changes,
             alpha_final: last.map_or([0.0; 2], |r| [r.alpha[0], r.alpha[1]]),
@@ -177,14 +262,25 @@ impl Summary {
             tracking_rms_m: (rows.iter().map(|r| pos(r).powi(2)).sum::<f64>() / n).sqrt(),
             tracking_max_m: rows.iter().map(pos).fold(0.0, f64::max),
             deadline_misses: 0,
+            detector_threshold: scenario.detector.threshold,
+            samples_lost: 0,
+            rows_incomplete: 0,
         }
     }
 
     /// A few lines for a person: events against the true changes, alpha against theta.
     pub fn human(&self) -> String {
         let mut s = String::new();
-        let changes: Vec<String> = self.truth_changes.iter().map(|c| format!("{:.2} s", c.t_s)).collect();
-        let events: Vec<String> = self.events.iter().map(|e| format!("{:.2} s", e.t_s)).collect();
+        let changes: Vec<String> = self
+            .truth_changes
+            .iter()
+            .map(|c| format!("{:.2} s", c.t_s))
+            .collect();
+        let events: Vec<String> = self
+            .events
+            .iter()
+            .map(|e| format!("{:.2} s", e.t_s))
+            .collect();
         s.push_str(&format!(
             "{} run: {} ticks at {} Hz, perception delay {} ticks ({:.2} s), anticipation {}\n",
             self.mode,
@@ -194,7 +290,10 @@ impl Summary {
             self.delay_ticks as f64 / self.rate_hz,
             if self.anticipation { "on" } else { "off" }
         ));
-        s.push_str(&format!("true changes of plane: [{}]\n", changes.join(", ")));
+        s.push_str(&format!(
+            "true changes of plane: [{}]\n",
+            changes.join(", ")
+        ));
         s.push_str(&format!("events detected:       [{}]\n", events.join(", ")));
         for c in &self.truth_changes {
             let next = self.events.iter().find(|e| e.tick >= c.tick);
@@ -214,8 +313,9 @@ impl Summary {
             self.alpha_final[1],
             self.theta_final[0],
             self.theta_final[1],
-            ((self.alpha_final[0] - self.theta_final[0]).powi(2) + (self.alpha_final[1] - self.theta_final[1]).powi(2))
-                .sqrt()
+            ((self.alpha_final[0] - self.theta_final[0]).powi(2)
+                + (self.alpha_final[1] - self.theta_final[1]).powi(2))
+            .sqrt()
         ));
         s.push_str(&format!(
             "ball in the image: RMS {:.4} m, max {:.4} m from the centre\n",
@@ -276,8 +376,12 @@ mod tests {
         assert_eq!(fields.len(), TRACE_HEADER.split(',').count());
         assert_eq!(fields[0], "12");
         assert_eq!(fields[2].parse::<f64>().map(f64::to_bits), Ok(v.to_bits()));
-        assert_eq!(fields[3].parse::<f64>().map(f64::to_bits), Ok((-1e-300f64).to_bits()));
+        assert_eq!(
+            fields[3].parse::<f64>().map(f64::to_bits),
+            Ok((-1e-300f64).to_bits())
+        );
         assert_eq!(fields[24], "1");
         assert_eq!(fields[27], "2");
+        assert_eq!(read_trace(&text), Ok(vec![row]));
     }
 }

@@ -2,7 +2,8 @@
 //! services use: the reference every other run mode is compared with.
 
 use crate::model::{
-    AdaptiveResponse, AnticipatingResponse, DelayedPerception, EventDetector, PdController, Ramp, World,
+    AdaptiveResponse, AnticipatingResponse, DelayedPerception, EventDetector, PdController, Ramp,
+    World,
 };
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
@@ -32,7 +33,10 @@ impl ReferenceLoop {
             perception: DelayedPerception::new(d, s.perception.noise_std, s.perception.seed),
             adaptive: AdaptiveResponse::new(Ramp, dt, s.response.learning_rate),
             anticipating: AnticipatingResponse::new(Ramp, dt, s.response.coupling_k, d),
-            controller: PdController { kp: s.controller.kp, kd: s.controller.kd },
+            controller: PdController {
+                kp: s.controller.kp,
+                kd: s.controller.kd,
+            },
             detector: EventDetector::new(s.window_samples(), s.detector.threshold),
         }
     }
@@ -43,7 +47,10 @@ impl ReferenceLoop {
         let x = self.world.x();
         self.perception.record_state(k, x);
         // x(k - d) and u(k - d) were recorded in earlier ticks (d >= 1).
-        let p = self.perception.percept(k).unwrap_or_else(|| unreachable!("percept of tick {k} missing"));
+        let p = self
+            .perception
+            .percept(k)
+            .unwrap_or_else(|| unreachable!("percept of tick {k} missing"));
         let a = self.adaptive.step(&p);
         let y = self.anticipating.y();
         let fed = if self.anticipation { y } else { a.ystar };

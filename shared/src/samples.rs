@@ -9,7 +9,7 @@
 // The derive needs the trait in scope; this is a type-level dependency only:
 // no code here talks to iceoryx2 (that is `ipc`).
 use iceoryx2::prelude::ZeroCopySend;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// Header flag: this stage rejected its input for tick k (a non-finite
 /// number) and repeats its last good output.
@@ -18,9 +18,24 @@ pub const FLAG_INPUT_REJECTED: u32 = 1;
 /// deadline, and the world held the previous control.
 pub const FLAG_DEADLINE_MISSED: u32 = 2;
 
+/// Header flag: this is the last tick of the run (every topic but `events`
+/// publishes one such sample); tools stop when they have seen it.
+pub const FLAG_LAST_TICK: u32 = 4;
+
 /// The common first field of every sample.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    Eq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::Header")]
 pub struct Header {
     /// The tick k this sample belongs to (t = k / rate_hz).
@@ -61,7 +76,17 @@ macro_rules! has_header {
 /// x(k), the drive state in the image plane, with the control that produced it.
 /// Published by `world-simulator` once per tick.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::DriveState")]
 pub struct DriveState {
     /// Common header.
@@ -76,7 +101,17 @@ pub struct DriveState {
 /// The ground truth of tick k, for tools and scoring only (no stage of the
 /// architecture may read it). Published by `world-simulator`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::GroundTruth")]
 pub struct GroundTruth {
     /// Common header.
@@ -95,7 +130,17 @@ pub struct GroundTruth {
 
 /// What is perceived at tick k. Published by `delayed-perception`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::Percept")]
 pub struct PerceptSample {
     /// Common header.
@@ -108,7 +153,17 @@ pub struct PerceptSample {
 
 /// The adaptive response at tick k. Published by `adaptive-response`.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::Adaptive")]
 pub struct AdaptiveSample {
     /// Common header.
@@ -124,7 +179,17 @@ pub struct AdaptiveSample {
 /// The anticipating response and the control of tick k. Published by
 /// `anticipating-response`; the world applies `u` from tick k to k + 1.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::Control")]
 pub struct ControlSample {
     /// Common header.
@@ -137,7 +202,17 @@ pub struct ControlSample {
 
 /// The detector's statistic at tick k. Published by `event-detector` every tick.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::Detection")]
 pub struct DetectionSample {
     /// Common header.
@@ -152,7 +227,17 @@ pub struct DetectionSample {
 
 /// An event boundary. Published by `event-detector` only when one is found.
 #[repr(C)]
-#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend, Serialize)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
 #[type_name("anticipate::Event")]
 pub struct EventSample {
     /// Common header; `tick` is the tick of the detection.
@@ -165,7 +250,15 @@ pub struct EventSample {
     pub count: u64,
 }
 
-has_header!(DriveState, GroundTruth, PerceptSample, AdaptiveSample, ControlSample, DetectionSample, EventSample);
+has_header!(
+    DriveState,
+    GroundTruth,
+    PerceptSample,
+    AdaptiveSample,
+    ControlSample,
+    DetectionSample,
+    EventSample
+);
 
 /// Whether every float of a sample's payload is finite.
 pub fn all_finite(values: &[f64]) -> bool {

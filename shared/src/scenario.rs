@@ -123,38 +123,66 @@ impl Default for Scenario {
 
 impl Default for TimeConfig {
     fn default() -> Self {
-        Self { rate_hz: 100.0, duration_s: 100.0 }
+        Self {
+            rate_hz: 100.0,
+            duration_s: 100.0,
+        }
     }
 }
 
 impl Default for WorldConfig {
     fn default() -> Self {
-        let plane = |slope_deg, duration_s| SegmentConfig { slope_deg, duration_s, length_m: None };
-        Self { g: 9.81, segments: vec![plane(15.0, Some(33.0)), plane(30.0, Some(33.0)), plane(15.0, None)] }
+        let plane = |slope_deg, duration_s| SegmentConfig {
+            slope_deg,
+            duration_s,
+            length_m: None,
+        };
+        Self {
+            g: 9.81,
+            segments: vec![
+                plane(15.0, Some(33.0)),
+                plane(30.0, Some(33.0)),
+                plane(15.0, None),
+            ],
+        }
     }
 }
 
 impl Default for PerceptionConfig {
     fn default() -> Self {
-        Self { delay_ticks: 65, noise_std: 0.0, seed: 1 }
+        Self {
+            delay_ticks: 65,
+            noise_std: 0.0,
+            seed: 1,
+        }
     }
 }
 
 impl Default for ResponseConfig {
     fn default() -> Self {
-        Self { coupling_k: 1.0, learning_rate: 1.0 }
+        Self {
+            coupling_k: 1.0,
+            learning_rate: 1.0,
+        }
     }
 }
 
 impl Default for ControllerConfig {
     fn default() -> Self {
-        Self { kp: 1.0, kd: 2.0, anticipation: true }
+        Self {
+            kp: 1.0,
+            kd: 2.0,
+            anticipation: true,
+        }
     }
 }
 
 impl Default for DetectorConfig {
     fn default() -> Self {
-        Self { window_s: 10.0, threshold: 3.0 }
+        Self {
+            window_s: 10.0,
+            threshold: 3.0,
+        }
     }
 }
 
@@ -204,15 +232,39 @@ pub enum ScenarioError {
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::Read { path, source } => write!(f, "cannot read scenario {}: {source}", path.display()),
-            Self::Syntax { origin, line, message } => {
-                write!(f, "scenario {origin}: line {line}: not valid TOML: {message}")
+            Self::Read { path, source } => {
+                write!(f, "cannot read scenario {}: {source}", path.display())
             }
-            Self::Schema { origin, key, value: Some(v), message } => {
+            Self::Syntax {
+                origin,
+                line,
+                message,
+            } => {
+                write!(
+                    f,
+                    "scenario {origin}: line {line}: not valid TOML: {message}"
+                )
+            }
+            Self::Schema {
+                origin,
+                key,
+                value: Some(v),
+                message,
+            } => {
                 write!(f, "scenario {origin}: key `{key}` = {v}: {message}")
             }
-            Self::Schema { origin, key, value: None, message } => write!(f, "scenario {origin}: key `{key}`: {message}"),
-            Self::Invalid { origin, key, value, message } => {
+            Self::Schema {
+                origin,
+                key,
+                value: None,
+                message,
+            } => write!(f, "scenario {origin}: key `{key}`: {message}"),
+            Self::Invalid {
+                origin,
+                key,
+                value,
+                message,
+            } => {
                 write!(f, "scenario {origin}: key `{key}` = {value}: {message}")
             }
         }
@@ -237,24 +289,35 @@ impl Scenario {
 
     /// Reads and validates a scenario file.
     pub fn load(path: &Path) -> Result<Self, ScenarioError> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| ScenarioError::Read { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| ScenarioError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::from_toml_str(&text, &path.display().to_string())
     }
 
     /// Parses and validates scenario text; `origin` names it in errors.
     pub fn from_toml_str(text: &str, origin: &str) -> Result<Self, ScenarioError> {
-        let value: toml::Table = text.parse().map_err(|e: toml::de::Error| ScenarioError::Syntax {
-            origin: origin.to_owned(),
-            line: e.span().map_or(1, |s| 1 + text[..s.start.min(text.len())].matches('\n').count()),
-            message: e.message().trim().replace('\n', " "),
-        })?;
+        let value: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ScenarioError::Syntax {
+                    origin: origin.to_owned(),
+                    line: e.span().map_or(1, |s| {
+                        1 + text[..s.start.min(text.len())].matches('\n').count()
+                    }),
+                    message: e.message().trim().replace('\n', " "),
+                })?;
         let root = toml::Value::Table(value);
         let scenario: Scenario = serde_path_to_error::deserialize(root.clone()).map_err(|e| {
             let key = e.path().to_string();
             let message = e.inner().to_string().trim().replace('\n', " ");
             let value = lookup(&root, &key).map(|v| v.to_string());
-            ScenarioError::Schema { origin: origin.to_owned(), key, value, message }
+            ScenarioError::Schema {
+                origin: origin.to_owned(),
+                key,
+                value,
+                message,
+            }
         })?;
         scenario.validate(origin)?;
         Ok(scenario)
@@ -277,36 +340,65 @@ impl Scenario {
                 Ok(())
             }
         };
-        let finite =
-            |key: &str, v: f64| if v.is_finite() { Ok(()) } else { Err(bad(key, fmt_f64(v), "must be a finite number")) };
+        let finite = |key: &str, v: f64| {
+            if v.is_finite() {
+                Ok(())
+            } else {
+                Err(bad(key, fmt_f64(v), "must be a finite number"))
+            }
+        };
         positive("time.rate_hz", self.time.rate_hz)?;
         positive("time.duration_s", self.time.duration_s)?;
         let ticks = self.time.duration_s * self.time.rate_hz;
         if ticks.round() < 1.0 || ticks > 1e12 {
-            return Err(bad("time.duration_s", fmt_f64(self.time.duration_s), "must make between 1 and 1e12 ticks"));
+            return Err(bad(
+                "time.duration_s",
+                fmt_f64(self.time.duration_s),
+                "must make between 1 and 1e12 ticks",
+            ));
         }
         positive("world.g", self.world.g)?;
         if self.world.segments.is_empty() {
-            return Err(bad("world.segments", "[]".into(), "needs at least one plane"));
+            return Err(bad(
+                "world.segments",
+                "[]".into(),
+                "needs at least one plane",
+            ));
         }
         let last = self.world.segments.len() - 1;
         for (i, s) in self.world.segments.iter().enumerate() {
             let key = |k: &str| format!("world.segments[{i}].{k}");
             finite(&key("slope_deg"), s.slope_deg)?;
             if s.slope_deg.abs() >= 90.0 {
-                return Err(bad(&key("slope_deg"), fmt_f64(s.slope_deg), "must be strictly between -90 and 90"));
+                return Err(bad(
+                    &key("slope_deg"),
+                    fmt_f64(s.slope_deg),
+                    "must be strictly between -90 and 90",
+                ));
             }
             match (s.duration_s, s.length_m) {
                 (Some(_), Some(_)) => {
-                    return Err(bad(&key("length_m"), "both duration_s and length_m".into(), "give only one of them"));
+                    return Err(bad(
+                        &key("length_m"),
+                        "both duration_s and length_m".into(),
+                        "give only one of them",
+                    ));
                 }
                 (None, None) if i < last => {
-                    return Err(bad(&key("duration_s"), "missing".into(), "every plane but the last needs duration_s or length_m"));
+                    return Err(bad(
+                        &key("duration_s"),
+                        "missing".into(),
+                        "every plane but the last needs duration_s or length_m",
+                    ));
                 }
                 (Some(d), None) => {
                     positive(&key("duration_s"), d)?;
                     if (d * self.time.rate_hz).round() < 1.0 {
-                        return Err(bad(&key("duration_s"), fmt_f64(d), "must last at least one tick"));
+                        return Err(bad(
+                            &key("duration_s"),
+                            fmt_f64(d),
+                            "must last at least one tick",
+                        ));
                     }
                 }
                 (None, Some(l)) => positive(&key("length_m"), l)?,
@@ -318,12 +410,19 @@ impl Scenario {
             return Err(bad(
                 "perception.delay_ticks",
                 d.to_string(),
-                &format!("must be at least 1 and less than the {} ticks of the run", self.ticks()),
+                &format!(
+                    "must be at least 1 and less than the {} ticks of the run",
+                    self.ticks()
+                ),
             ));
         }
         finite("perception.noise_std", self.perception.noise_std)?;
         if self.perception.noise_std < 0.0 {
-            return Err(bad("perception.noise_std", fmt_f64(self.perception.noise_std), "must be 0 or more"));
+            return Err(bad(
+                "perception.noise_std",
+                fmt_f64(self.perception.noise_std),
+                "must be 0 or more",
+            ));
         }
         finite("response.coupling_k", self.response.coupling_k)?;
         positive("response.learning_rate", self.response.learning_rate)?;
@@ -331,7 +430,11 @@ impl Scenario {
         finite("controller.kd", self.controller.kd)?;
         positive("detector.window_s", self.detector.window_s)?;
         if (self.detector.window_s * self.time.rate_hz).round() < 2.0 {
-            return Err(bad("detector.window_s", fmt_f64(self.detector.window_s), "must span at least 2 samples"));
+            return Err(bad(
+                "detector.window_s",
+                fmt_f64(self.detector.window_s),
+                "must span at least 2 samples",
+            ));
         }
         positive("detector.threshold", self.detector.threshold)?;
         Ok(())
@@ -413,12 +516,18 @@ mod tests {
 
     #[test]
     fn an_empty_file_is_the_paper_scenario() {
-        assert_eq!(Scenario::from_toml_str("", "x").ok(), Some(Scenario::default()));
+        assert_eq!(
+            Scenario::from_toml_str("", "x").ok(),
+            Some(Scenario::default())
+        );
     }
 
     #[test]
     fn scenario_roundtrips_through_its_toml_text() {
         let s = Scenario::default();
-        assert_eq!(Scenario::from_toml_str(&s.to_toml_string(), "x").ok(), Some(s));
+        assert_eq!(
+            Scenario::from_toml_str(&s.to_toml_string(), "x").ok(),
+            Some(s)
+        );
     }
 }

@@ -99,11 +99,26 @@ impl Stage {
         if args.no_anticipation {
             scenario.controller.anticipation = false;
         }
-        let mode = if args.lockstep { Mode::LockStep } else { Mode::RealTime };
+        let mode = if args.lockstep {
+            Mode::LockStep
+        } else {
+            Mode::RealTime
+        };
         let buffer = ipc::buffer_for_delay(scenario.perception.delay_ticks);
         let ipc = Ipc::new(&args.namespace, process, mode, buffer)?;
         let last_tick = scenario.ticks() - 1;
-        Ok(Self { scenario, ipc, last_tick })
+        Ok(Self {
+            scenario,
+            ipc,
+            last_tick,
+        })
+    }
+
+    /// The publisher of a topic; its last-tick sample is flagged `FLAG_LAST_TICK`.
+    pub fn publish<T: crate::topics::Topic + iceoryx2::prelude::ZeroCopySend>(
+        &self,
+    ) -> Result<ipc::Outbox<T>, ConnectError> {
+        Ok(self.ipc.publish::<T>()?.with_last_tick(self.last_tick))
     }
 
     /// Whether this is a real-time run.
@@ -176,10 +191,21 @@ pub fn exit_code(exit: Exit) -> u8 {
 
 /// The whole `main` of a service: parses `StageArgs`, runs `run`, reports
 /// how it ended and turns that into the exit code (2 for bad input).
-pub fn main(process: &'static str, about: &'static str, run: fn(&StageArgs) -> Result<Exit, StageError>) -> std::process::ExitCode {
+pub fn main(
+    process: &'static str,
+    about: &'static str,
+    run: fn(&StageArgs) -> Result<Exit, StageError>,
+) -> std::process::ExitCode {
     use clap::{Args, Command, FromArgMatches};
-    let cmd = StageArgs::augment_args(Command::new(process).about(about).version(env!("CARGO_PKG_VERSION")));
-    let args = match cmd.try_get_matches().and_then(|m| StageArgs::from_arg_matches(&m)) {
+    let cmd = StageArgs::augment_args(
+        Command::new(process)
+            .about(about)
+            .version(env!("CARGO_PKG_VERSION")),
+    );
+    let args = match cmd
+        .try_get_matches()
+        .and_then(|m| StageArgs::from_arg_matches(&m))
+    {
         Ok(a) => a,
         Err(e) => e.exit(),
     };

@@ -3,12 +3,22 @@
 //! The user-facing description of each is docs/topics.md.
 
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth, PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
+    PerceptSample,
 };
 use std::fmt;
 
 /// A sample type bound to the topic it travels on.
-pub trait Topic: Copy + Default + fmt::Debug + serde::Serialize + crate::samples::HasHeader + 'static {
+pub trait Topic:
+    Copy
+    + Default
+    + fmt::Debug
+    + serde::Serialize
+    + serde::de::DeserializeOwned
+    + schemars::JsonSchema
+    + crate::samples::HasHeader
+    + 'static
+{
     /// The topic's name inside a namespace.
     const NAME: &'static str;
 }
@@ -54,8 +64,13 @@ pub const ALL: [&str; 7] = [
 ];
 
 /// The five services of the pipeline, in start order.
-pub const SERVICES: [&str; 5] =
-    ["world-simulator", "delayed-perception", "adaptive-response", "anticipating-response", "event-detector"];
+pub const SERVICES: [&str; 5] = [
+    "world-simulator",
+    "delayed-perception",
+    "adaptive-response",
+    "anticipating-response",
+    "event-detector",
+];
 
 /// The default namespace.
 pub const DEFAULT_NAMESPACE: &str = "anticipate";
@@ -70,7 +85,11 @@ pub struct NamespaceError(pub String);
 
 impl fmt::Display for NamespaceError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "namespace {:?} must be 1 to 32 characters of A-Z, a-z, 0-9, '_' or '-'", self.0)
+        write!(
+            f,
+            "namespace {:?} must be 1 to 32 characters of A-Z, a-z, 0-9, '_' or '-'",
+            self.0
+        )
     }
 }
 
@@ -81,8 +100,14 @@ impl Namespace {
     pub fn new(name: &str) -> Result<Self, NamespaceError> {
         let ok = !name.is_empty()
             && name.len() <= 32
-            && name.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
-        if ok { Ok(Self(name.to_owned())) } else { Err(NamespaceError(name.to_owned())) }
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if ok {
+            Ok(Self(name.to_owned()))
+        } else {
+            Err(NamespaceError(name.to_owned()))
+        }
     }
 
     /// The namespace's name.
@@ -130,6 +155,9 @@ mod tests {
         assert!(Namespace::new("a/b").is_err());
         assert!(Namespace::new(&"x".repeat(33)).is_err());
         let ns = Namespace::new("test-1_a").map_err(|e| e.to_string());
-        assert_eq!(ns.map(|n| n.service("drive")), Ok("test-1_a/drive".to_owned()));
+        assert_eq!(
+            ns.map(|n| n.service("drive")),
+            Ok("test-1_a/drive".to_owned())
+        );
     }
 }

@@ -38,18 +38,30 @@ fn wrong_type_is_rejected_with_key_and_value() {
 
 #[test]
 fn non_finite_number_is_rejected() {
-    assert_names("[response]\ncoupling_k = nan\n", "response.coupling_k", "NaN");
+    assert_names(
+        "[response]\ncoupling_k = nan\n",
+        "response.coupling_k",
+        "NaN",
+    );
     assert_names("[world]\ng = inf\n", "world.g", "inf");
 }
 
 #[test]
 fn delay_as_long_as_the_run_is_rejected() {
-    assert_names("[time]\nduration_s = 1.0\n[perception]\ndelay_ticks = 100\n", "perception.delay_ticks", "100");
+    assert_names(
+        "[time]\nduration_s = 1.0\n[perception]\ndelay_ticks = 100\n",
+        "perception.delay_ticks",
+        "100",
+    );
 }
 
 #[test]
 fn zero_delay_is_rejected() {
-    assert_names("[perception]\ndelay_ticks = 0\n", "perception.delay_ticks", "0");
+    assert_names(
+        "[perception]\ndelay_ticks = 0\n",
+        "perception.delay_ticks",
+        "0",
+    );
 }
 
 #[test]
@@ -76,7 +88,11 @@ fn middle_plane_without_an_end_is_rejected() {
 
 #[test]
 fn negative_delay_is_a_type_error_naming_the_key() {
-    assert_names("[perception]\ndelay_ticks = -3\n", "perception.delay_ticks", "-3");
+    assert_names(
+        "[perception]\ndelay_ticks = -3\n",
+        "perception.delay_ticks",
+        "-3",
+    );
 }
 
 #[test]
@@ -89,7 +105,12 @@ fn syntax_error_names_the_line() {
 fn missing_file_is_a_read_error_naming_it() {
     let e = Scenario::load(std::path::Path::new("/nonexistent/s.toml"));
     assert!(matches!(e, Err(ScenarioError::Read { .. })));
-    assert!(e.map_err(|e| e.to_string()).err().unwrap_or_default().contains("/nonexistent/s.toml"));
+    assert!(
+        e.map_err(|e| e.to_string())
+            .err()
+            .unwrap_or_default()
+            .contains("/nonexistent/s.toml")
+    );
 }
 
 #[test]

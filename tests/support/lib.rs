@@ -19,13 +19,17 @@ pub fn bin_dir() -> &'static Path {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let release = !cfg!(debug_assertions);
         let mut cmd = Command::new(env!("CARGO"));
-        cmd.current_dir(root).args(["build", "--workspace", "--bins", "--quiet"]);
+        cmd.current_dir(root)
+            .args(["build", "--workspace", "--bins", "--quiet"]);
         if release {
             cmd.arg("--release");
         }
-        let status = cmd.status().unwrap_or_else(|e| panic!("cannot run cargo build: {e}"));
+        let status = cmd
+            .status()
+            .unwrap_or_else(|e| panic!("cannot run cargo build: {e}"));
         assert!(status.success(), "cargo build of the binaries failed");
-        let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+        let target =
+            std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
         target.join(if release { "release" } else { "debug" })
     })
 }
@@ -61,9 +65,16 @@ pub struct Proc {
 impl Proc {
     /// Spawns `cmd` with stdout and stderr piped.
     pub fn spawn(name: &str, mut cmd: Command) -> Self {
-        cmd.stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
-        let child = cmd.spawn().unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        Self { name: name.to_owned(), child: Some(child) }
+        cmd.stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped());
+        let child = cmd
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Self {
+            name: name.to_owned(),
+            child: Some(child),
+        }
     }
 
     /// Its process id.
@@ -80,7 +91,10 @@ impl Proc {
 
     /// Waits (at most `WATCHDOG`) and returns the exit status and output.
     pub fn wait(mut self) -> Output {
-        let mut child = self.child.take().unwrap_or_else(|| panic!("{} already waited for", self.name));
+        let mut child = self
+            .child
+            .take()
+            .unwrap_or_else(|| panic!("{} already waited for", self.name));
         let start = Instant::now();
         loop {
             match child.try_wait() {
@@ -94,7 +108,9 @@ impl Proc {
                 Err(e) => panic!("waiting for {}: {e}", self.name),
             }
         }
-        child.wait_with_output().unwrap_or_else(|e| panic!("output of {}: {e}", self.name))
+        child
+            .wait_with_output()
+            .unwrap_or_else(|e| panic!("output of {}: {e}", self.name))
     }
 }
 
@@ -116,7 +132,12 @@ pub fn anticipate(args: &[&str]) -> Output {
 
 /// Panics with everything the process printed unless it succeeded.
 pub fn assert_success(what: &str, out: &Output) {
-    assert!(out.status.success(), "{what} failed with {}:\n{}", out.status, show(out));
+    assert!(
+        out.status.success(),
+        "{what} failed with {}:\n{}",
+        out.status,
+        show(out)
+    );
 }
 
 /// stdout and stderr of an output, for failure messages.
@@ -133,7 +154,11 @@ pub fn logs(out_dir: &Path) -> String {
     let mut s = String::new();
     if let Ok(entries) = std::fs::read_dir(out_dir.join("logs")) {
         for e in entries.flatten() {
-            s.push_str(&format!("--- {}\n{}\n", e.path().display(), std::fs::read_to_string(e.path()).unwrap_or_default()));
+            s.push_str(&format!(
+                "--- {}\n{}\n",
+                e.path().display(),
+                std::fs::read_to_string(e.path()).unwrap_or_default()
+            ));
         }
     }
     s
@@ -142,7 +167,9 @@ pub fn logs(out_dir: &Path) -> String {
 /// The exit code, or 128 + signal.
 pub fn code(status: &ExitStatus) -> i32 {
     use std::os::unix::process::ExitStatusExt;
-    status.code().unwrap_or_else(|| 128 + status.signal().unwrap_or(0))
+    status
+        .code()
+        .unwrap_or_else(|| 128 + status.signal().unwrap_or(0))
 }
 
 /// Pids of live processes whose command line mentions `needle`.
@@ -151,14 +178,19 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
     let mut pids = Vec::new();
     if let Ok(entries) = std::fs::read_dir("/proc") {
         for e in entries.flatten() {
-            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else { continue };
+            let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+                continue;
+            };
             if pid == me {
                 continue;
             }
             let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
             let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
             // Zombies (state Z) are gone for our purposes.
-            let zombie = stat.rsplit(')').next().is_some_and(|r| r.trim_start().starts_with('Z'));
+            let zombie = stat
+                .rsplit(')')
+                .next()
+                .is_some_and(|r| r.trim_start().starts_with('Z'));
             let text = String::from_utf8_lossy(&cmdline).replace('\0', " ");
             if !zombie && text.contains(needle) {
                 pids.push(pid);

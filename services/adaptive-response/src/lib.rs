@@ -2,18 +2,22 @@
 
 use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AdaptiveResponse, Percept, Ramp, State};
-use anticipation::samples::{AdaptiveSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
-use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::samples::{
+    AdaptiveSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite,
+};
 use anticipation::stage::STARTUP;
+use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::time::Duration;
 
 /// Runs the adaptive response until its last tick is published and read.
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "adaptive-response")?;
     let s = &st.scenario;
-    let input = st.ipc.subscribe::<PerceptSample>("adaptive-response", true, true)?;
+    let input = st
+        .ipc
+        .subscribe::<PerceptSample>("adaptive-response", true, true)?;
     input.await_publisher(STARTUP)?;
-    let mut out = st.ipc.publish::<AdaptiveSample>()?;
+    let mut out = st.publish::<AdaptiveSample>()?;
     let mut model = AdaptiveResponse::new(Ramp, s.dt(), s.response.learning_rate);
     let last = st.last_tick;
     let mut prev: Option<AdaptiveSample> = None;
@@ -22,14 +26,32 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let exit = wait_loop::<StageError>(&[&input], |_| {
         input.drain::<StageError>(|p| {
             let received_ns = anticipation::clock::now_ns();
-            let header = Header { received_ns, flags: 0, ..p.header };
+            let header = Header {
+                received_ns,
+                flags: 0,
+                ..p.header
+            };
             let sample = if all_finite(&p.x_tau) && all_finite(&p.u_tau) {
-                let a = model.step(&Percept { x_tau: State::from(p.x_tau), u_tau: stage::control(p.u_tau) });
-                AdaptiveSample { header, ystar: stage::array4(&a.ystar), alpha: [a.alpha[0], a.alpha[1]], v: a.v }
+                let a = model.step(&Percept {
+                    x_tau: State::from(p.x_tau),
+                    u_tau: stage::control(p.u_tau),
+                });
+                AdaptiveSample {
+                    header,
+                    ystar: stage::array4(&a.ystar),
+                    alpha: [a.alpha[0], a.alpha[1]],
+                    v: a.v,
+                }
             } else {
                 // Never let a non-finite number into the state: hold the last output.
                 let held = prev.unwrap_or_default();
-                AdaptiveSample { header: Header { flags: FLAG_INPUT_REJECTED, ..header }, ..held }
+                AdaptiveSample {
+                    header: Header {
+                        flags: FLAG_INPUT_REJECTED,
+                        ..header
+                    },
+                    ..held
+                }
             };
             prev = Some(sample);
             out.send(sample)?;

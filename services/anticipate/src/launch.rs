@@ -4,10 +4,13 @@
 
 use crate::{Failure, check_out_dir, load_scenario};
 use anticipation::collect::RowAssembler;
-use anticipation::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, TransferError, wait_loop};
+use anticipation::ipc::{
+    self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
+};
 use anticipation::output::{self, Summary, TraceRow};
 use anticipation::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth, PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
+    PerceptSample,
 };
 use anticipation::topics::{Namespace, SERVICES};
 use anyhow::anyhow;
@@ -35,10 +38,18 @@ pub struct LaunchArgs {
     /// Feed the controller y* instead of y (the report's fig. 3).
     #[arg(long)]
     pub no_anticipation: bool,
+    /// Do not render the figures (PNG) into DIR at the end.
+    #[arg(long)]
+    pub no_plots: bool,
     /// Folder holding the service binaries (default: the folder of this executable).
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
-    /// Seconds the services get to connect.
+    /// Before starting, wait until this many tools (e.g. `anticipate record
+    /// --lossless`) read the `drive` topic, so that they see tick 0
+    /// (`record` opens `drive` after every other topic).
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub wait_for_tools: usize,
+    /// Seconds the services (and tools) get to connect.
     #[arg(long, value_name = "S", default_value_t = 5.0)]
     pub connect_timeout_s: f64,
 }
@@ -83,16 +94,54 @@ impl Inputs {
 
     /// Which service is not connected yet, if any: every topic needs its
     /// publisher and the pipeline's own subscribers (plus this collector).
-    fn missing(&self) -> Option<&'static str> {
+    fn missing(&self, tools: usize) -> Option<&'static str> {
         let need = [
-            ("world-simulator", self.drive.publishers(), self.drive.subscribers(), 2),
-            ("world-simulator", self.truth.publishers(), self.truth.subscribers(), 1),
-            ("delayed-perception", self.percept.publishers(), self.percept.subscribers(), 3),
-            ("adaptive-response", self.adaptive.publishers(), self.adaptive.subscribers(), 3),
-            ("anticipating-response", self.control.publishers(), self.control.subscribers(), 2),
-            ("event-detector", self.detection.publishers(), self.detection.subscribers(), 1),
+            (
+                "world-simulator",
+                self.drive.publishers(),
+                self.drive.subscribers(),
+                2,
+            ),
+            (
+                "world-simulator",
+                self.truth.publishers(),
+                self.truth.subscribers(),
+                1,
+            ),
+            (
+                "delayed-perception",
+                self.percept.publishers(),
+                self.percept.subscribers(),
+                3,
+            ),
+            (
+                "adaptive-response",
+                self.adaptive.publishers(),
+                self.adaptive.subscribers(),
+                3,
+            ),
+            (
+                "anticipating-response",
+                self.control.publishers(),
+                self.control.subscribers(),
+                2,
+            ),
+            (
+                "event-detector",
+                self.detection.publishers(),
+                self.detection.subscribers(),
+                1,
+            ),
         ];
-        need.iter().find(|(_, p, s, n)| *p == 0 || s < n).map(|(name, ..)| *name)
+        if let Some((name, ..)) = need.iter().find(|(_, p, s, n)| *p == 0 || s < n) {
+            return Some(name);
+        }
+        // Tools are counted on `drive`, the topic `record` opens last.
+        if self.drive.subscribers() < 2 + tools {
+            Some("the tools (--wait-for-tools)")
+        } else {
+            None
+        }
     }
 
     fn connect(&self) -> Result<(), ConnectError> {
@@ -138,31 +187,59 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         None => std::env::current_exe()
             .ok()
             .and_then(|p| p.parent().map(Path::to_path_buf))
-            .ok_or_else(|| Failure::usage(anyhow!("cannot locate the service binaries; pass --bin-dir")))?,
+            .ok_or_else(|| {
+                Failure::usage(anyhow!(
+                    "cannot locate the service binaries; pass --bin-dir"
+                ))
+            })?,
     };
     for name in SERVICES {
         let bin = service_binary(&bin_dir, name);
         if !bin.is_file() {
-            return Err(Failure::usage(anyhow!("service binary {} not found (build with cargo build --release)", bin.display())));
+            return Err(Failure::usage(anyhow!(
+                "service binary {} not found (build with cargo build --release)",
+                bin.display()
+            )));
         }
     }
     check_out_dir(&args.out)?;
     let logs = args.out.join("logs");
-    std::fs::create_dir_all(&logs).map_err(|e| Failure::usage(anyhow!("cannot create {}: {e}", logs.display())))?;
+    std::fs::create_dir_all(&logs)
+        .map_err(|e| Failure::usage(anyhow!("cannot create {}: {e}", logs.display())))?;
     // Every service reads the same resolved scenario.
     let scenario_file = logs.join("scenario.toml");
     output::write_atomic(&scenario_file, scenario.to_toml_string().as_bytes())
         .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", scenario_file.display())))?;
 
-    let mode = if args.lockstep { Mode::LockStep } else { Mode::RealTime };
+    let mode = if args.lockstep {
+        Mode::LockStep
+    } else {
+        Mode::RealTime
+    };
     let ns = &args.namespace;
     let buffer = ipc::buffer_for_delay(scenario.perception.delay_ticks);
     // Creating our node also removes what crashed processes left behind.
-    let node = Ipc::new(ns, "launcher", mode, buffer).map_err(fail1)?;
+    let mut node = Ipc::new(ns, "launcher", mode, buffer).map_err(fail1)?;
+    node.describe_run(RunInfo {
+        rate_hz: scenario.time.rate_hz,
+        delay_ticks: scenario.perception.delay_ticks,
+        ticks: scenario.ticks(),
+        mode: if args.lockstep {
+            "lockstep"
+        } else {
+            "realtime"
+        }
+        .to_owned(),
+        anticipation: scenario.controller.anticipation,
+        threshold: scenario.detector.threshold,
+    });
     let peers = node.live_peers();
     if !peers.is_empty() {
         return Err(Failure {
-            error: anyhow!("namespace {ns} is in use by a running pipeline ({}); pick another --namespace", peers.join(", ")),
+            error: anyhow!(
+                "namespace {ns} is in use by a running pipeline ({}); pick another --namespace",
+                peers.join(", ")
+            ),
             code: 1,
         });
     }
@@ -175,13 +252,20 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
             .map_err(|e| Failure::usage(anyhow!("cannot create log for {name}: {e}")))?;
         let err = log.try_clone().map_err(|e| fail1(anyhow!("{e}")))?;
         let mut cmd = Command::new(service_binary(&bin_dir, name));
-        cmd.arg("--namespace").arg(ns.as_str()).arg("--scenario").arg(&scenario_file);
+        cmd.arg("--namespace")
+            .arg(ns.as_str())
+            .arg("--scenario")
+            .arg(&scenario_file);
         if args.lockstep {
             cmd.arg("--lockstep");
         }
         cmd.stdin(Stdio::null()).stdout(log).stderr(err);
         match cmd.spawn() {
-            Ok(child) => services.push(Service { name, child, finished: false }),
+            Ok(child) => services.push(Service {
+                name,
+                child,
+                finished: false,
+            }),
             Err(e) => {
                 stop_all(&mut services);
                 return Err(fail1(anyhow!("cannot start {name}: {e}")));
@@ -197,21 +281,24 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     node.cleanup_dead_nodes();
     let (rows, end, misses, lost, incomplete) = result?;
 
-    let mode_name = if args.lockstep { "lockstep" } else { "realtime" };
-    let mut summary = Summary::from_rows(
-        mode_name,
-        scenario.time.rate_hz,
-        scenario.perception.delay_ticks,
-        scenario.controller.anticipation,
-        &rows,
-    );
+    let mode_name = if args.lockstep {
+        "lockstep"
+    } else {
+        "realtime"
+    };
+    let mut summary = Summary::from_rows(mode_name, &scenario, &rows);
     summary.deadline_misses = misses;
+    summary.samples_lost = lost.iter().map(|(_, n)| n).sum();
+    summary.rows_incomplete = incomplete;
     output::write_run(&args.out, &summary, &rows)
         .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
     print!("{}", summary.human());
     if !lost.is_empty() || incomplete > 0 {
         let per: Vec<String> = lost.iter().map(|(s, n)| format!("{s}: {n}")).collect();
-        println!("samples lost: [{}], rows incomplete: {incomplete}", per.join(", "));
+        println!(
+            "samples lost: [{}], rows incomplete: {incomplete}",
+            per.join(", ")
+        );
     }
     println!(
         "wrote {} and {} (logs in {})",
@@ -219,14 +306,22 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         args.out.join("trace.csv").display(),
         logs.display()
     );
+    if !args.no_plots && !rows.is_empty() {
+        crate::plot_run(&args.out);
+    }
     match end {
         End::Done => Ok(()),
-        End::Signal("SIGINT") => Err(Failure { error: anyhow!("interrupted; outputs hold the ticks collected so far"), code: 130 }),
+        End::Signal("SIGINT") => Err(Failure {
+            error: anyhow!("interrupted; outputs hold the ticks collected so far"),
+            code: 130,
+        }),
         End::Signal(s) => {
             eprintln!("anticipate: stopped by {s}; outputs hold the ticks collected so far");
             Ok(())
         }
-        End::Died(what) => Err(fail1(anyhow!("{what}; the other services were stopped and the namespace cleaned"))),
+        End::Died(what) => Err(fail1(anyhow!(
+            "{what}; the other services were stopped and the namespace cleaned"
+        ))),
     }
 }
 
@@ -244,13 +339,16 @@ fn run_pipeline(
     let deadline = t_launch + Duration::from_secs_f64(args.connect_timeout_s.max(0.1));
     loop {
         if let Some(died) = check_children(services) {
-            return Err(fail1(anyhow!("{died} before the pipeline was connected (see {}/logs)", args.out.display())));
+            return Err(fail1(anyhow!(
+                "{died} before the pipeline was connected (see {}/logs)",
+                args.out.display()
+            )));
         }
-        match inputs.missing() {
+        match inputs.missing(args.wait_for_tools) {
             None => break,
             Some(name) if Instant::now() >= deadline => {
                 return Err(fail1(anyhow!(
-                    "{name} did not connect within {} s (see {}/logs/{name}.log)",
+                    "{name} did not connect within {} s (see {}/logs/)",
                     args.connect_timeout_s,
                     args.out.display()
                 )));
@@ -264,11 +362,18 @@ fn run_pipeline(
     // Connect the collector to every publisher before the first sample.
     inputs.connect().map_err(fail1)?;
     let connected = t_launch.elapsed();
-    tracing_line(&format!("all {} services connected in {:.1} ms", services.len(), connected.as_secs_f64() * 1e3));
+    tracing_line(&format!(
+        "all {} services connected in {:.1} ms",
+        services.len(),
+        connected.as_secs_f64() * 1e3
+    ));
     node.signal(world_simulator_start()).map_err(fail1)?;
 
     let ticks = scenario.ticks();
-    let mut asm = RowAssembler::new(scenario.time.rate_hz, ipc::buffer_for_delay(scenario.perception.delay_ticks) * 4);
+    let mut asm = RowAssembler::new(
+        scenario.time.rate_hz,
+        ipc::buffer_for_delay(scenario.perception.delay_ticks) * 4,
+    );
     let mut rows: Vec<TraceRow> = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
     let bar = ProgressBar::new(ticks);
     bar.set_style(
@@ -279,15 +384,37 @@ fn run_pipeline(
     let mut end = End::Done;
     let mut last_draw = Instant::now();
     let exit = wait_loop::<TransferError>(
-        &[&inputs.drive, &inputs.truth, &inputs.percept, &inputs.adaptive, &inputs.control, &inputs.detection, &inputs.events],
+        &[
+            &inputs.drive,
+            &inputs.truth,
+            &inputs.percept,
+            &inputs.adaptive,
+            &inputs.control,
+            &inputs.detection,
+            &inputs.events,
+        ],
         |_| {
-            inputs.drive.drain(|s| Ok::<_, TransferError>(asm.drive(s)))?;
-            inputs.truth.drain(|s| Ok::<_, TransferError>(asm.truth(s)))?;
-            inputs.percept.drain(|s| Ok::<_, TransferError>(asm.percept(s)))?;
-            inputs.adaptive.drain(|s| Ok::<_, TransferError>(asm.adaptive(s)))?;
-            inputs.control.drain(|s| Ok::<_, TransferError>(asm.control(s)))?;
-            inputs.detection.drain(|s| Ok::<_, TransferError>(asm.detection(s)))?;
-            inputs.events.drain(|_| Ok::<_, TransferError>(events += 1))?;
+            inputs
+                .drive
+                .drain(|s| Ok::<_, TransferError>(asm.drive(s)))?;
+            inputs
+                .truth
+                .drain(|s| Ok::<_, TransferError>(asm.truth(s)))?;
+            inputs
+                .percept
+                .drain(|s| Ok::<_, TransferError>(asm.percept(s)))?;
+            inputs
+                .adaptive
+                .drain(|s| Ok::<_, TransferError>(asm.adaptive(s)))?;
+            inputs
+                .control
+                .drain(|s| Ok::<_, TransferError>(asm.control(s)))?;
+            inputs
+                .detection
+                .drain(|s| Ok::<_, TransferError>(asm.detection(s)))?;
+            inputs
+                .events
+                .drain(|_| Ok::<_, TransferError>(events += 1))?;
             asm.pop(&mut rows);
             if last_draw.elapsed() >= Duration::from_millis(200) || asm.next_tick() >= ticks {
                 last_draw = Instant::now();
@@ -316,7 +443,11 @@ fn run_pipeline(
         Exit::Orphaned => end = End::Signal("SIGHUP"),
         Exit::Stopped => {}
     }
-    let incomplete = if matches!(end, End::Done) { asm.finish(&mut rows) } else { 0 };
+    let incomplete = if matches!(end, End::Done) {
+        asm.finish(&mut rows)
+    } else {
+        0
+    };
     Ok((rows, end, asm.deadline_misses, inputs.lost(), incomplete))
 }
 
@@ -398,5 +529,8 @@ fn stop_all(services: &mut [Service]) {
 }
 
 fn fail1(e: impl Into<anyhow::Error>) -> Failure {
-    Failure { error: e.into(), code: 1 }
+    Failure {
+        error: e.into(),
+        code: 1,
+    }
 }

@@ -7,6 +7,10 @@ use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
 pub mod launch;
+pub mod plot;
+pub mod rundata;
+pub mod score_cmd;
+pub mod tools;
 
 /// Online event segmentation by adaptive strong anticipation (Nery and Ventura, RT-701-10).
 #[derive(Debug, Parser)]
@@ -24,6 +28,16 @@ pub enum Command {
     Simulate(SimulateArgs),
     /// Start the five-process pipeline over iceoryx2 (what deploy/launch.sh runs) and collect its run.
     Launch(launch::LaunchArgs),
+    /// List the live topics of a pipeline with type, publishers, subscribers and measured rate.
+    Topics(tools::TopicsArgs),
+    /// Print a topic's samples as JSON Lines (header fields included), e.g. `anticipate tap adaptive | jq .v`.
+    Tap(tools::TapArgs),
+    /// Record topics to an MCAP file (JSON messages with JSON schemas) that Foxglove and mcap readers open.
+    Record(tools::RecordArgs),
+    /// Render the report's figures as PNG from a run's output folder or an MCAP recording.
+    Plot(plot::PlotArgs),
+    /// Match detected events to the true changes: delays, misses, false alarms, precision, recall, F1.
+    Score(score_cmd::ScoreArgs),
 }
 
 /// `anticipate simulate`.
@@ -38,6 +52,9 @@ pub struct SimulateArgs {
     /// Feed the controller the adaptive response y* instead of the anticipated y (the report's fig. 3).
     #[arg(long)]
     pub no_anticipation: bool,
+    /// Do not render the figures (PNG) into DIR at the end.
+    #[arg(long)]
+    pub no_plots: bool,
 }
 
 /// An error and the exit code it deserves: 2 for bad input (scenario,
@@ -52,7 +69,10 @@ pub struct Failure {
 
 impl Failure {
     fn usage(error: impl Into<anyhow::Error>) -> Self {
-        Self { error: error.into(), code: 2 }
+        Self {
+            error: error.into(),
+            code: 2,
+        }
     }
 }
 
@@ -61,6 +81,11 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Simulate(args) => simulate(&args),
         Command::Launch(args) => launch::launch(&args),
+        Command::Topics(args) => tools::topics(&args),
+        Command::Tap(args) => tools::tap(&args),
+        Command::Record(args) => tools::record(&args),
+        Command::Plot(args) => plot::run(&args),
+        Command::Score(args) => score_cmd::run(&args),
     }
 }
 
@@ -76,8 +101,12 @@ pub fn load_scenario(path: Option<&Path>) -> Result<Scenario, Failure> {
 /// that a bad `--out` fails at once and leaves nothing behind.
 pub fn check_out_dir(dir: &Path) -> Result<(), Failure> {
     let existed = dir.exists();
-    std::fs::create_dir_all(dir)
-        .map_err(|e| Failure::usage(anyhow::anyhow!("cannot create output folder {}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir).map_err(|e| {
+        Failure::usage(anyhow::anyhow!(
+            "cannot create output folder {}: {e}",
+            dir.display()
+        ))
+    })?;
     let probe = dir.join(".anticipate-write-probe");
     let res = std::fs::write(&probe, b"");
     let _ = std::fs::remove_file(&probe);
@@ -85,7 +114,10 @@ pub fn check_out_dir(dir: &Path) -> Result<(), Failure> {
         if !existed {
             let _ = std::fs::remove_dir(dir);
         }
-        return Err(Failure::usage(anyhow::anyhow!("cannot write in output folder {}: {e}", dir.display())));
+        return Err(Failure::usage(anyhow::anyhow!(
+            "cannot write in output folder {}: {e}",
+            dir.display()
+        )));
     }
     Ok(())
 }
@@ -98,16 +130,29 @@ pub fn simulate(args: &SimulateArgs) -> Result<(), Failure> {
     }
     check_out_dir(&args.out)?;
     let rows = reference::simulate(&scenario);
-    let summary = Summary::from_rows(
-        "in-process",
-        scenario.time.rate_hz,
-        scenario.perception.delay_ticks,
-        scenario.controller.anticipation,
-        &rows,
-    );
-    output::write_run(&args.out, &summary, &rows)
-        .map_err(|e| Failure { error: anyhow::anyhow!("cannot write {}: {e}", args.out.display()), code: 1 })?;
+    let summary = Summary::from_rows("in-process", &scenario, &rows);
+    output::write_run(&args.out, &summary, &rows).map_err(|e| Failure {
+        error: anyhow::anyhow!("cannot write {}: {e}", args.out.display()),
+        code: 1,
+    })?;
     print!("{}", summary.human());
-    println!("wrote {} and {}", args.out.join("summary.json").display(), args.out.join("trace.csv").display());
+    println!(
+        "wrote {} and {}",
+        args.out.join("summary.json").display(),
+        args.out.join("trace.csv").display()
+    );
+    if !args.no_plots {
+        plot_run(&args.out);
+    }
     Ok(())
+}
+
+/// Renders the figures of a finished run into its folder; a failure to plot
+/// is reported but does not fail the run (its data files are written).
+pub fn plot_run(dir: &Path) {
+    let res = rundata::load(dir).and_then(|d| plot::render_all(&d, dir));
+    match res {
+        Ok(files) => println!("figures: {} PNG files in {}", files.len(), dir.display()),
+        Err(e) => eprintln!("anticipate: no figures: {:#}", e.error),
+    }
 }

@@ -4,23 +4,37 @@
 
 use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AnticipatingResponse, Params, PdController, Ramp, State};
-use anticipation::samples::{AdaptiveSample, ControlSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
+use anticipation::samples::{
+    AdaptiveSample, ControlSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite,
+};
+use anticipation::stage::STARTUP;
 use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::collections::VecDeque;
-use anticipation::stage::STARTUP;
 use std::time::Duration;
 
 /// Runs the anticipating response and the controller until the last tick is published and read.
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "anticipating-response")?;
     let s = &st.scenario;
-    let percepts = st.ipc.subscribe::<PerceptSample>("anticipating-response", true, true)?;
-    let adaptives = st.ipc.subscribe::<AdaptiveSample>("anticipating-response", true, true)?;
+    let percepts = st
+        .ipc
+        .subscribe::<PerceptSample>("anticipating-response", true, true)?;
+    let adaptives = st
+        .ipc
+        .subscribe::<AdaptiveSample>("anticipating-response", true, true)?;
     percepts.await_publisher(STARTUP)?;
     adaptives.await_publisher(STARTUP)?;
-    let mut out = st.ipc.publish::<ControlSample>()?;
-    let mut model = AnticipatingResponse::new(Ramp, s.dt(), s.response.coupling_k, s.perception.delay_ticks);
-    let controller = PdController { kp: s.controller.kp, kd: s.controller.kd };
+    let mut out = st.publish::<ControlSample>()?;
+    let mut model = AnticipatingResponse::new(
+        Ramp,
+        s.dt(),
+        s.response.coupling_k,
+        s.perception.delay_ticks,
+    );
+    let controller = PdController {
+        kp: s.controller.kp,
+        kd: s.controller.kd,
+    };
     let anticipation = s.controller.anticipation;
     let last = st.last_tick;
     let cap = anticipation::ipc::buffer_for_delay(s.perception.delay_ticks);
@@ -52,19 +66,38 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
             pq.pop_front();
             aq.pop_front();
             let received_ns = anticipation::clock::now_ns();
-            let header = Header { received_ns, flags: 0, ..p.header };
+            let header = Header {
+                received_ns,
+                flags: 0,
+                ..p.header
+            };
             let ok = all_finite(&p.x_tau) && all_finite(&a.alpha) && all_finite(&a.ystar);
-            let rejected = p.header.flags & FLAG_INPUT_REJECTED != 0 || a.header.flags & FLAG_INPUT_REJECTED != 0;
+            let rejected = p.header.flags & FLAG_INPUT_REJECTED != 0
+                || a.header.flags & FLAG_INPUT_REJECTED != 0;
             let sample = if ok && !rejected {
                 let y = model.y();
                 let alpha = Params::from(a.alpha);
-                let fed = if anticipation { y } else { State::from(a.ystar) };
+                let fed = if anticipation {
+                    y
+                } else {
+                    State::from(a.ystar)
+                };
                 let u = controller.control(&fed, &alpha);
                 model.step(&State::from(p.x_tau), &alpha, &u);
-                ControlSample { header, y: stage::array4(&y), u: [u[0], u[1]] }
+                ControlSample {
+                    header,
+                    y: stage::array4(&y),
+                    u: [u[0], u[1]],
+                }
             } else {
                 let held = prev.unwrap_or_default();
-                ControlSample { header: Header { flags: FLAG_INPUT_REJECTED, ..header }, ..held }
+                ControlSample {
+                    header: Header {
+                        flags: FLAG_INPUT_REJECTED,
+                        ..header
+                    },
+                    ..held
+                }
             };
             prev = Some(sample);
             out.send(sample)?;

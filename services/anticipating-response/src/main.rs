@@ -1,5 +1,9 @@
 //! `anticipating-response`: The anticipating response and the camera controller: publishes y(k) and the control u(k).
 
 fn main() -> std::process::ExitCode {
-    anticipation::stage::main("anticipating-response", "The anticipating response and the camera controller: publishes y(k) and the control u(k).", anticipating_response::run)
+    anticipation::stage::main(
+        "anticipating-response",
+        "The anticipating response and the camera controller: publishes y(k) and the control u(k).",
+        anticipating_response::run,
+    )
 }

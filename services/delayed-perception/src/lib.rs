@@ -3,21 +3,27 @@
 //! (carried in each drive sample), the efference copy of a real robot.
 
 use anticipation::ipc::{Exit, Flow, wait_loop};
+use anticipation::model::DelayedPerception;
 use anticipation::model::{Percept, State};
 use anticipation::samples::{DriveState, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
-use anticipation::stage::{self, Stage, StageArgs, StageError};
-use anticipation::model::DelayedPerception;
 use anticipation::stage::STARTUP;
+use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::time::Duration;
 
 /// Runs the delay line until its last tick is published and read.
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "delayed-perception")?;
     let s = &st.scenario;
-    let drive = st.ipc.subscribe::<DriveState>("delayed-perception", true, true)?;
+    let drive = st
+        .ipc
+        .subscribe::<DriveState>("delayed-perception", true, true)?;
     drive.await_publisher(STARTUP)?;
-    let mut out = st.ipc.publish::<PerceptSample>()?;
-    let mut line = DelayedPerception::new(s.perception.delay_ticks, s.perception.noise_std, s.perception.seed);
+    let mut out = st.publish::<PerceptSample>()?;
+    let mut line = DelayedPerception::new(
+        s.perception.delay_ticks,
+        s.perception.noise_std,
+        s.perception.seed,
+    );
     let realtime = st.realtime();
     let last = st.last_tick;
     let mut next = 0u64;
@@ -37,10 +43,15 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
             } else {
                 rejected = true;
             }
-            newest = Some(Header { received_ns: anticipation::clock::now_ns(), ..h });
+            newest = Some(Header {
+                received_ns: anticipation::clock::now_ns(),
+                ..h
+            });
             Ok(())
         })?;
-        let Some(h) = newest else { return Ok(Flow::Wait(None)) };
+        let Some(h) = newest else {
+            return Ok(Flow::Wait(None));
+        };
         // Real time publishes tick k when x(k) arrives; lock-step as far
         // ahead as the delay allows (x_tau(k) needs only x(k - d)).
         let limit = if realtime { h.tick.min(last) } else { last };
@@ -53,10 +64,22 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 // Lock-step waits for the missing input; real time repeats
                 // the last good percept and says so.
                 None if !realtime => break,
-                None => (last_good.unwrap_or(Percept { x_tau: State::zeros(), u_tau: State::zeros() }), FLAG_INPUT_REJECTED),
+                None => (
+                    last_good.unwrap_or(Percept {
+                        x_tau: State::zeros(),
+                        u_tau: State::zeros(),
+                    }),
+                    FLAG_INPUT_REJECTED,
+                ),
             };
             let flags = if rejected { FLAG_INPUT_REJECTED } else { p.1 };
-            let header = Header { tick: next, origin_ns: h.origin_ns, received_ns: h.received_ns, flags, ..Header::default() };
+            let header = Header {
+                tick: next,
+                origin_ns: h.origin_ns,
+                received_ns: h.received_ns,
+                flags,
+                ..Header::default()
+            };
             out.send(PerceptSample {
                 header,
                 x_tau: stage::array4(&p.0.x_tau),

@@ -2,19 +2,23 @@
 
 use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::EventDetector;
-use anticipation::samples::{AdaptiveSample, DetectionSample, EventSample, FLAG_INPUT_REJECTED, Header};
-use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::samples::{
+    AdaptiveSample, DetectionSample, EventSample, FLAG_INPUT_REJECTED, Header,
+};
 use anticipation::stage::STARTUP;
+use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::time::Duration;
 
 /// Runs the detector until its last tick is published and read.
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "event-detector")?;
     let s = &st.scenario;
-    let input = st.ipc.subscribe::<AdaptiveSample>("event-detector", true, true)?;
+    let input = st
+        .ipc
+        .subscribe::<AdaptiveSample>("event-detector", true, true)?;
     input.await_publisher(STARTUP)?;
-    let mut detections = st.ipc.publish::<DetectionSample>()?;
-    let mut events = st.ipc.publish::<EventSample>()?;
+    let mut detections = st.publish::<DetectionSample>()?;
+    let mut events = st.publish::<EventSample>()?;
     let mut model = EventDetector::new(s.window_samples(), s.detector.threshold);
     let last = st.last_tick;
     let mut count = 0u64;
@@ -23,18 +27,40 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let exit = wait_loop::<StageError>(&[&input], |_| {
         input.drain::<StageError>(|a| {
             let received_ns = anticipation::clock::now_ns();
-            let header = Header { received_ns, flags: 0, ..a.header };
+            let header = Header {
+                received_ns,
+                flags: 0,
+                ..a.header
+            };
             if a.v.is_finite() && a.header.flags & FLAG_INPUT_REJECTED == 0 {
                 let d = model.step(a.v);
-                detections.send(DetectionSample { header, b: d.b, event: u32::from(d.event), reserved: 0 })?;
+                detections.send(DetectionSample {
+                    header,
+                    b: d.b,
+                    event: u32::from(d.event),
+                    reserved: 0,
+                })?;
                 if d.event {
                     count += 1;
-                    events.send(EventSample { header, b: d.b, v: a.v, count })?;
+                    events.send(EventSample {
+                        header,
+                        b: d.b,
+                        v: a.v,
+                        count,
+                    })?;
                 }
             } else {
                 // A held (rejected) V is not a new observation of the error.
-                let header = Header { flags: FLAG_INPUT_REJECTED, ..header };
-                detections.send(DetectionSample { header, b: 0.0, event: 0, reserved: 0 })?;
+                let header = Header {
+                    flags: FLAG_INPUT_REJECTED,
+                    ..header
+                };
+                detections.send(DetectionSample {
+                    header,
+                    b: 0.0,
+                    event: 0,
+                    reserved: 0,
+                })?;
             }
             done |= a.header.tick >= last;
             Ok(())
@@ -47,5 +73,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         return Ok(exit);
     }
     drop(input);
-    Ok(stage::linger(&[&detections, &events], Duration::from_secs(10)))
+    Ok(stage::linger(
+        &[&detections, &events],
+        Duration::from_secs(10),
+    ))
 }

@@ -1,5 +1,9 @@
 //! `event-detector`: The event detector: publishes b(k) every tick and an event at each boundary.
 
 fn main() -> std::process::ExitCode {
-    anticipation::stage::main("event-detector", "The event detector: publishes b(k) every tick and an event at each boundary.", event_detector::run)
+    anticipation::stage::main(
+        "event-detector",
+        "The event detector: publishes b(k) every tick and an event at each boundary.",
+        event_detector::run,
+    )
 }

@@ -6,7 +6,9 @@
 use anticipation::clock;
 use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{Control, World};
-use anticipation::samples::{ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth, Header, all_finite};
+use anticipation::samples::{
+    ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth, Header, all_finite,
+};
 use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::time::Duration;
 
@@ -17,10 +19,12 @@ pub const START_EVENT: &str = "start";
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "world-simulator")?;
     let s = &st.scenario;
-    let controls = st.ipc.subscribe::<ControlSample>("world-simulator", true, true)?;
+    let controls = st
+        .ipc
+        .subscribe::<ControlSample>("world-simulator", true, true)?;
     let start = st.ipc.signal_listener(START_EVENT)?;
-    let mut drive = st.ipc.publish::<DriveState>()?;
-    let mut truth = st.ipc.publish::<GroundTruth>()?;
+    let mut drive = st.publish::<DriveState>()?;
+    let mut truth = st.publish::<GroundTruth>()?;
     let mut world = World::new(s.dt(), s.segments());
     let period_ns = (1e9 / s.time.rate_hz).round() as u64;
     let realtime = st.realtime();
@@ -31,16 +35,31 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     // The freshest control received: (tick, u, when it arrived).
     let mut freshest: Option<(u64, Control, u64)> = None;
     // Controls received ahead of use, in lock-step (u(k) for k >= world tick).
-    let mut queue: std::collections::VecDeque<(u64, Control, u64)> = std::collections::VecDeque::new();
+    let mut queue: std::collections::VecDeque<(u64, Control, u64)> =
+        std::collections::VecDeque::new();
     let mut applied = [0.0f64; 2];
     let mut received_ns = 0u64;
     let mut misses = 0u64;
     let mut done = false;
 
-    let mut publish = |world: &World, applied: [f64; 2], received_ns: u64, flags: u32| -> Result<(), StageError> {
+    let mut publish = |world: &World,
+                       applied: [f64; 2],
+                       received_ns: u64,
+                       flags: u32|
+     -> Result<(), StageError> {
         let k = world.tick();
-        let header = Header { tick: k, origin_ns: clock::now_ns(), received_ns, flags, ..Header::default() };
-        drive.send(DriveState { header, x: stage::array4(&world.x()), u_applied: applied })?;
+        let header = Header {
+            tick: k,
+            origin_ns: clock::now_ns(),
+            received_ns,
+            flags,
+            ..Header::default()
+        };
+        drive.send(DriveState {
+            header,
+            x: stage::array4(&world.x()),
+            u_applied: applied,
+        })?;
         truth.send(GroundTruth {
             header,
             theta: [world.theta()[0], world.theta()[1]],
@@ -90,7 +109,9 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 // u(k) is here early: step exactly on the tick.
                 clock::sleep_until_ns(deadline);
             } else if clock::now_ns() < deadline {
-                return Ok(Flow::Wait(Some(Duration::from_nanos(deadline - clock::now_ns()))));
+                return Ok(Flow::Wait(Some(Duration::from_nanos(
+                    deadline - clock::now_ns(),
+                ))));
             }
             // The tick's deadline: apply the freshest u (hold the last one if none).
             let (u, flags) = match freshest {
@@ -127,7 +148,9 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         }
         if realtime {
             let deadline = t0 + (world.tick() + 1) * period_ns;
-            Ok(Flow::Wait(Some(Duration::from_nanos(deadline.saturating_sub(clock::now_ns())))))
+            Ok(Flow::Wait(Some(Duration::from_nanos(
+                deadline.saturating_sub(clock::now_ns()),
+            ))))
         } else {
             Ok(Flow::Wait(None))
         }

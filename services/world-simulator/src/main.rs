@@ -1,5 +1,9 @@
 //! `world-simulator`: The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).
 
 fn main() -> std::process::ExitCode {
-    anticipation::stage::main("world-simulator", "The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).", world_simulator::run)
+    anticipation::stage::main(
+        "world-simulator",
+        "The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).",
+        world_simulator::run,
+    )
 }

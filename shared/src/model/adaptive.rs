@@ -1,9 +1,9 @@
 //! The adaptive response (eq. 13) with Chen and Lu's learning rule (eq. 19),
 //! using V = 1/2 e^T e (eq. 9) and e = y* - x_tau.
 
-use super::{DriveModel, Params, Percept, Ramp, State};
 #[cfg(test)]
 use super::Control;
+use super::{DriveModel, Params, Percept, Ramp, State};
 use serde::{Deserialize, Serialize};
 
 /// What the adaptive response publishes at tick k.
@@ -31,7 +31,13 @@ impl<D: DriveModel> AdaptiveResponse<D> {
     /// A response at rest (y* = 0, alpha = 0) with period `dt` (s) and learning
     /// rate `learning_rate` (gamma, > 0; the report's is 1).
     pub fn new(drive: D, dt: f64, learning_rate: f64) -> Self {
-        Self { drive, dt, learning_rate, ystar: State::zeros(), alpha: Params::zeros() }
+        Self {
+            drive,
+            dt,
+            learning_rate,
+            ystar: State::zeros(),
+            alpha: Params::zeros(),
+        }
     }
 
     /// alpha(k): the parameters the next `step` will publish.
@@ -44,7 +50,11 @@ impl<D: DriveModel> AdaptiveResponse<D> {
     pub fn step(&mut self, p: &Percept) -> AdaptiveOutput {
         let e = self.ystar - p.x_tau;
         let v = 0.5 * e.dot(&e); // (eq. 9)
-        let out = AdaptiveOutput { ystar: self.ystar, alpha: self.alpha, v };
+        let out = AdaptiveOutput {
+            ystar: self.ystar,
+            alpha: self.alpha,
+            v,
+        };
         let big_f = self.drive.big_f(&p.x_tau);
         // (eq. 13) with Chen's controller (eq. 8): f(y*) + U = f(x_tau) - e.
         let ystar_dot: State = self.drive.f(&p.x_tau) + big_f * self.alpha + p.u_tau - e;
@@ -66,16 +76,27 @@ mod tests {
         let mut x = State::zeros();
         let mut r = AdaptiveResponse::new(Ramp, 0.01, 1.0);
         for _ in 0..6000 {
-            r.step(&Percept { x_tau: x, u_tau: Control::zeros() });
+            r.step(&Percept {
+                x_tau: x,
+                u_tau: Control::zeros(),
+            });
             x += (Ramp.f(&x) + Ramp.big_f(&x) * theta) * 0.01;
         }
-        assert!((r.alpha() - theta).norm() < 1e-3, "{} vs {}", r.alpha(), theta);
+        assert!(
+            (r.alpha() - theta).norm() < 1e-3,
+            "{} vs {}",
+            r.alpha(),
+            theta
+        );
     }
 
     #[test]
     fn prediction_error_is_half_the_squared_distance() {
         let mut r = AdaptiveResponse::new(Ramp, 0.01, 1.0);
-        let out = r.step(&Percept { x_tau: State::new(3.0, 4.0, 0.0, 0.0), u_tau: Control::zeros() });
+        let out = r.step(&Percept {
+            x_tau: State::new(3.0, 4.0, 0.0, 0.0),
+            u_tau: Control::zeros(),
+        });
         assert_eq!(out.v, 12.5);
     }
 }

@@ -24,7 +24,15 @@ impl<D: DriveModel> AnticipatingResponse<D> {
     pub fn new(drive: D, dt: f64, coupling: f64, delay: u64) -> Self {
         let mut past = TickRing::new(usize::try_from(delay + 1).unwrap_or(usize::MAX));
         past.insert(0, State::zeros());
-        Self { drive, dt, coupling, delay, tick: 0, y: State::zeros(), past }
+        Self {
+            drive,
+            dt,
+            coupling,
+            delay,
+            tick: 0,
+            y: State::zeros(),
+            past,
+        }
     }
 
     /// y(k), the anticipated drive state (m/s, m).

@@ -17,7 +17,11 @@ struct Moments {
 
 impl Moments {
     fn one(x: f64) -> Self {
-        Self { n: 1.0, mean: x, m2: 0.0 }
+        Self {
+            n: 1.0,
+            mean: x,
+            m2: 0.0,
+        }
     }
 
     fn merge(a: Self, b: Self) -> Self {
@@ -29,7 +33,11 @@ impl Moments {
         }
         let n = a.n + b.n;
         let delta = b.mean - a.mean;
-        Self { n, mean: a.mean + delta * (b.n / n), m2: a.m2 + b.m2 + delta * delta * (a.n * b.n / n) }
+        Self {
+            n,
+            mean: a.mean + delta * (b.n / n),
+            m2: a.m2 + b.m2 + delta * delta * (a.n * b.n / n),
+        }
     }
 }
 
@@ -126,7 +134,11 @@ impl WindowStats {
     /// The population standard deviation of the samples held (0 when empty).
     pub fn std_dev(&self) -> f64 {
         let t = self.total();
-        if t.n == 0.0 { 0.0 } else { (t.m2 / t.n).max(0.0).sqrt() }
+        if t.n == 0.0 {
+            0.0
+        } else {
+            (t.m2 / t.n).max(0.0).sqrt()
+        }
     }
 }
 
@@ -153,13 +165,21 @@ impl EventDetector {
     /// A detector over `window` samples (W >= 2) with threshold `threshold`
     /// (b_event > 0; report: 3).
     pub fn new(window: usize, threshold: f64) -> Self {
-        Self { window: WindowStats::new(window), threshold, above: false }
+        Self {
+            window: WindowStats::new(window),
+            threshold,
+            above: false,
+        }
     }
 
     /// Consumes V(k): b(k) against the W values before k, then V(k) joins the window.
     pub fn step(&mut self, v: f64) -> DetectorOutput {
         let sigma = self.window.std_dev();
-        let b = if self.window.is_full() && sigma > 0.0 { (v - self.window.mean()) / sigma } else { 0.0 };
+        let b = if self.window.is_full() && sigma > 0.0 {
+            (v - self.window.mean()) / sigma
+        } else {
+            0.0
+        };
         let above = b.abs() > self.threshold;
         let event = above && !self.above;
         self.above = above;
@@ -195,8 +215,16 @@ mod tests {
                 let tail = &all[all.len().saturating_sub(cap)..];
                 let (m, s) = two_pass(tail);
                 assert_eq!(w.len(), tail.len());
-                assert!((w.mean() - m).abs() <= 1e-12 * m.abs().max(1e-300), "cap {cap} i {i}: {} vs {m}", w.mean());
-                assert!((w.std_dev() - s).abs() <= 1e-9 * s.max(1e-300), "cap {cap} i {i}: {} vs {s}", w.std_dev());
+                assert!(
+                    (w.mean() - m).abs() <= 1e-12 * m.abs().max(1e-300),
+                    "cap {cap} i {i}: {} vs {m}",
+                    w.mean()
+                );
+                assert!(
+                    (w.std_dev() - s).abs() <= 1e-9 * s.max(1e-300),
+                    "cap {cap} i {i}: {} vs {s}",
+                    w.std_dev()
+                );
             }
         }
     }
@@ -218,7 +246,9 @@ mod tests {
     fn detector_reports_one_event_per_excursion_above_the_threshold() {
         let mut d = EventDetector::new(4, 3.0);
         let mut events = Vec::new();
-        let series = [1.0, 2.0, 1.0, 2.0, 1.0, 100.0, 200.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 500.0];
+        let series = [
+            1.0, 2.0, 1.0, 2.0, 1.0, 100.0, 200.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 500.0,
+        ];
         for (k, v) in series.iter().enumerate() {
             if d.step(*v).event {
                 events.push(k);
@@ -234,6 +264,10 @@ mod tests {
             assert_eq!(d.step(1.0).b, 0.0);
         }
         let out = d.step(50.0);
-        assert_eq!((out.b, out.event), (0.0, false), "sigma of three equal values is 0");
+        assert_eq!(
+            (out.b, out.event),
+            (0.0, false),
+            "sigma of three equal values is 0"
+        );
     }
 }

@@ -57,6 +57,9 @@ mod tests {
     fn ramp_f_moves_positions_by_velocities_and_f_selects_velocities() {
         let z = State::new(1.0, 2.0, 3.0, 4.0);
         assert_eq!(Ramp.f(&z), State::new(0.0, 0.0, 1.0, 2.0));
-        assert_eq!(Ramp.big_f(&z) * Params::new(5.0, 6.0), State::new(5.0, 6.0, 0.0, 0.0));
+        assert_eq!(
+            Ramp.big_f(&z) * Params::new(5.0, 6.0),
+            State::new(5.0, 6.0, 0.0, 0.0)
+        );
     }
 }

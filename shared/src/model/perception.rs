@@ -80,7 +80,10 @@ impl DelayedPerception {
             Some(t) => self.controls.get(t)?,
             None => Control::zeros(),
         };
-        Some(Percept { x_tau: x + self.noise(tick), u_tau })
+        Some(Percept {
+            x_tau: x + self.noise(tick),
+            u_tau,
+        })
     }
 
     fn noise(&self, tick: u64) -> State {

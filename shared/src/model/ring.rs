@@ -13,7 +13,9 @@ pub struct TickRing<T> {
 impl<T: Copy> TickRing<T> {
     /// A history that holds the values of the last `capacity` ticks (at least 1).
     pub fn new(capacity: usize) -> Self {
-        Self { slots: vec![None; capacity.max(1)] }
+        Self {
+            slots: vec![None; capacity.max(1)],
+        }
     }
 
     /// Stores the value of `tick`, replacing the one `capacity` ticks older.

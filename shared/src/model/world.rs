@@ -127,8 +127,14 @@ mod tests {
     use super::*;
 
     fn two_planes(end: SegmentEnd) -> World {
-        let a = Segment { theta: Ramp::theta(9.81, 0.2), end };
-        let b = Segment { theta: Ramp::theta(9.81, 0.5), end: SegmentEnd::Never };
+        let a = Segment {
+            theta: Ramp::theta(9.81, 0.2),
+            end,
+        };
+        let b = Segment {
+            theta: Ramp::theta(9.81, 0.5),
+            end: SegmentEnd::Never,
+        };
         World::new(0.01, vec![a, b])
     }
 

@@ -1,0 +1,510 @@
+//! Tools that attach to a running pipeline: `topics`, `tap` and `record`.
+//! They only read: every subscriber here is lossy (a reader that stalls loses
+//! its own samples) except `record --lossless` in lock-step mode.
+
+use crate::Failure;
+use anticipation::ipc::{
+    self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
+};
+use anticipation::samples::{
+    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, FLAG_LAST_TICK,
+    GroundTruth, PerceptSample,
+};
+use anticipation::topics::{self, Namespace, Topic};
+use anyhow::anyhow;
+use iceoryx2::prelude::ZeroCopySend;
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// Runs `$body` with `$T` bound to the sample type of topic `$name`.
+macro_rules! with_topic {
+    ($name:expr, $T:ident => $body:expr) => {
+        match $name {
+            "drive" => {
+                type $T = DriveState;
+                $body
+            }
+            "truth" => {
+                type $T = GroundTruth;
+                $body
+            }
+            "percept" => {
+                type $T = PerceptSample;
+                $body
+            }
+            "adaptive" => {
+                type $T = AdaptiveSample;
+                $body
+            }
+            "control" => {
+                type $T = ControlSample;
+                $body
+            }
+            "detection" => {
+                type $T = DetectionSample;
+                $body
+            }
+            "events" => {
+                type $T = EventSample;
+                $body
+            }
+            other => Err(Failure::usage(anyhow!(
+                "unknown topic {other:?}; the topics are {}",
+                topics::ALL.join(", ")
+            ))),
+        }
+    };
+}
+
+/// The node of a tool: `<namespace>/<tool>-<pid>`.
+pub fn attach(ns: &Namespace, tool: &str) -> Result<Ipc, Failure> {
+    Ipc::new(
+        ns,
+        &format!("{tool}-{}", std::process::id()),
+        Mode::RealTime,
+        1024,
+    )
+    .map_err(fail1)
+}
+
+fn fail1(e: impl Into<anyhow::Error>) -> Failure {
+    Failure {
+        error: e.into(),
+        code: 1,
+    }
+}
+
+fn not_running(e: ConnectError, ns: &Namespace) -> Failure {
+    match e {
+        ConnectError::NotRunning { .. } => {
+            fail1(anyhow!("no pipeline is running under namespace {ns}"))
+        }
+        e => fail1(e),
+    }
+}
+
+/// `anticipate topics`.
+#[derive(Debug, clap::Args)]
+pub struct TopicsArgs {
+    /// Namespace of the pipeline.
+    #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+    /// Seconds to measure each topic's rate.
+    #[arg(long, value_name = "S", default_value_t = 1.0)]
+    pub duration_s: f64,
+}
+
+struct TopicRow {
+    name: &'static str,
+    type_name: String,
+    publishers: usize,
+    subscribers: usize,
+    count: u64,
+}
+
+fn probe<T: Topic + ZeroCopySend>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
+    let inbox = match ipc.subscribe::<T>("topics", false, false) {
+        Ok(i) => i,
+        Err(ConnectError::NotRunning { .. }) => return Ok(None),
+        Err(e) => return Err(fail1(e)),
+    };
+    inbox.connect().map_err(fail1)?;
+    let until = Instant::now() + Duration::from_secs_f64(secs.max(0.0));
+    let mut count = 0u64;
+    wait_loop::<TransferError>(&[&inbox], |_| {
+        count += inbox.drain(|_| Ok::<_, TransferError>(()))? as u64;
+        let left = until.saturating_duration_since(Instant::now());
+        Ok(if left.is_zero() {
+            Flow::Stop
+        } else {
+            Flow::Wait(Some(left))
+        })
+    })
+    .map_err(fail1)?;
+    Ok(Some(TopicRow {
+        name: T::NAME,
+        type_name: inbox.type_name(),
+        publishers: inbox.publishers(),
+        subscribers: inbox.subscribers().saturating_sub(1),
+        count,
+    }))
+}
+
+/// Lists the live topics of a namespace with type, publishers, subscribers and rate.
+pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
+    let ipc = attach(&args.namespace, "topics")?;
+    let mut rows = Vec::new();
+    for name in topics::ALL {
+        let row = with_topic!(name, T => probe::<T>(&ipc, args.duration_s))?;
+        rows.extend(row);
+    }
+    if rows.is_empty() {
+        return Err(fail1(anyhow!(
+            "no pipeline is running under namespace {}",
+            args.namespace
+        )));
+    }
+    println!(
+        "{:<28} {:<26} {:>10} {:>11} {:>10}",
+        "topic", "type", "publishers", "subscribers", "rate (Hz)"
+    );
+    for r in rows {
+        println!(
+            "{:<28} {:<26} {:>10} {:>11} {:>10.1}",
+            args.namespace.service(r.name),
+            r.type_name,
+            r.publishers,
+            r.subscribers,
+            r.count as f64 / args.duration_s.max(1e-9)
+        );
+    }
+    Ok(())
+}
+
+/// `anticipate tap`.
+#[derive(Debug, clap::Args)]
+pub struct TapArgs {
+    /// The topic: drive, truth, percept, adaptive, control, detection or events.
+    pub topic: String,
+    /// Stop after printing this many samples.
+    #[arg(long, value_name = "N")]
+    pub count: Option<u64>,
+    /// Print every K-th sample only.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub every: u64,
+    /// Namespace of the pipeline.
+    #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+}
+
+/// Prints a topic's samples as JSON Lines on stdout.
+pub fn tap(args: &TapArgs) -> Result<(), Failure> {
+    let ipc = attach(&args.namespace, "tap")?;
+    with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args))
+}
+
+fn tap_topic<T: Topic + ZeroCopySend>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
+    let inbox = ipc
+        .subscribe::<T>("tap", false, false)
+        .map_err(|e| not_running(e, &args.namespace))?;
+    inbox.connect().map_err(fail1)?;
+    let stdout = std::io::stdout();
+    let mut out = std::io::BufWriter::new(stdout.lock());
+    let (mut seen, mut printed, mut closed) = (0u64, 0u64, false);
+    let mut ended = false;
+    let mut idle_since = Instant::now();
+    let res = wait_loop::<TransferError>(&[&inbox], |_| {
+        let got = inbox.drain(|s: T| {
+            if s.header().flags & FLAG_LAST_TICK != 0 {
+                ended = true;
+            }
+            if seen % args.every == 0 && args.count.is_none_or(|c| printed < c) && !closed {
+                let ok =
+                    serde_json::to_writer(&mut out, &s).is_ok() && out.write_all(b"\n").is_ok();
+                // A closed pipe (`| head`) ends the tap quietly.
+                closed |= !ok;
+                printed += 1;
+            }
+            seen += 1;
+            Ok(())
+        })?;
+        closed |= out.flush().is_err();
+        if got > 0 {
+            idle_since = Instant::now();
+        }
+        let gone = inbox.publishers() == 0 && idle_since.elapsed() > Duration::from_millis(500);
+        if closed || ended || gone || args.count.is_some_and(|c| printed >= c) {
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Wait(Some(Duration::from_millis(500))))
+    })
+    .map_err(fail1)?;
+    if inbox.lost() > 0 {
+        eprintln!(
+            "anticipate tap: {} samples of {} were lost (this reader fell behind)",
+            inbox.lost(),
+            inbox.service_name()
+        );
+    }
+    match res {
+        Exit::Signal("SIGINT") => Err(Failure {
+            error: anyhow!("interrupted"),
+            code: 130,
+        }),
+        _ => Ok(()),
+    }
+}
+
+/// `anticipate record`.
+#[derive(Debug, clap::Args)]
+pub struct RecordArgs {
+    /// The MCAP file to write (written as FILE.partial, renamed when complete).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub out: PathBuf,
+    /// Topics to record (default: all).
+    #[arg(long, value_name = "TOPIC", num_args = 1.., value_delimiter = ',')]
+    pub topics: Vec<String>,
+    /// In lock-step mode, make the pipeline wait for this recorder rather than drop samples.
+    #[arg(long)]
+    pub lossless: bool,
+    /// Keep trying this many seconds to find the pipeline before giving up.
+    #[arg(long, value_name = "S", default_value_t = 0.0)]
+    pub wait_s: f64,
+    /// Namespace of the pipeline.
+    #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+}
+
+type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
+
+/// One recorded topic, type-erased.
+trait Channel {
+    fn name(&self) -> &'static str;
+    fn wakeable(&self) -> &dyn ipc::Wakeable;
+    /// Writes every waiting sample; returns how many.
+    fn drain_into(&self, w: &mut McapWriter) -> Result<usize, RecordError>;
+    fn ended(&self) -> bool;
+    fn count(&self) -> u64;
+    fn lost(&self) -> u64;
+}
+
+/// Why recording stopped early.
+#[derive(Debug)]
+enum RecordError {
+    Transfer(TransferError),
+    Write(String),
+}
+
+impl From<TransferError> for RecordError {
+    fn from(e: TransferError) -> Self {
+        Self::Transfer(e)
+    }
+}
+
+impl std::fmt::Display for RecordError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Transfer(e) => e.fmt(f),
+            Self::Write(e) => write!(f, "cannot write the recording: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for RecordError {}
+
+struct TopicChannel<T: Topic + ZeroCopySend> {
+    inbox: Inbox<T>,
+    channel: u16,
+    count: std::cell::Cell<u64>,
+    ended: std::cell::Cell<bool>,
+}
+
+impl<T: Topic + ZeroCopySend> Channel for TopicChannel<T> {
+    fn name(&self) -> &'static str {
+        T::NAME
+    }
+    fn wakeable(&self) -> &dyn ipc::Wakeable {
+        &self.inbox
+    }
+    fn drain_into(&self, w: &mut McapWriter) -> Result<usize, RecordError> {
+        let mut buf = Vec::with_capacity(512);
+        self.inbox.drain(|s: T| {
+            let h = *s.header();
+            if h.flags & FLAG_LAST_TICK != 0 {
+                self.ended.set(true);
+            }
+            buf.clear();
+            serde_json::to_writer(&mut buf, &s).map_err(|e| RecordError::Write(e.to_string()))?;
+            let header = mcap::records::MessageHeader {
+                channel_id: self.channel,
+                sequence: u32::try_from(h.seq).unwrap_or(u32::MAX),
+                log_time: anticipation::clock::now_ns(),
+                publish_time: h.published_ns,
+            };
+            w.write_to_known_channel(&header, &buf)
+                .map_err(|e| RecordError::Write(e.to_string()))?;
+            self.count.set(self.count.get() + 1);
+            Ok(())
+        })
+    }
+    fn ended(&self) -> bool {
+        self.ended.get()
+    }
+    fn count(&self) -> u64 {
+        self.count.get()
+    }
+    fn lost(&self) -> u64 {
+        self.inbox.lost()
+    }
+}
+
+fn open_channel<T: Topic + ZeroCopySend>(
+    ipc: &Ipc,
+    lossless: bool,
+    w: &mut McapWriter,
+) -> Result<Box<dyn Channel>, Failure> {
+    let inbox = ipc
+        .subscribe::<T>("record", lossless, false)
+        .map_err(|e| not_running(e, ipc.namespace()))?;
+    inbox.connect().map_err(fail1)?;
+    let schema = serde_json::to_vec(&schemars::schema_for!(T)).map_err(fail1)?;
+    let type_name = inbox.type_name();
+    let schema_id = w
+        .add_schema(&type_name, "jsonschema", &schema)
+        .map_err(fail1)?;
+    let channel = w
+        .add_channel(
+            schema_id,
+            &ipc.namespace().service(T::NAME),
+            "json",
+            &Default::default(),
+        )
+        .map_err(fail1)?;
+    Ok(Box::new(TopicChannel {
+        inbox,
+        channel,
+        count: Default::default(),
+        ended: Default::default(),
+    }))
+}
+
+/// Records topics of a running pipeline to an MCAP file.
+pub fn record(args: &RecordArgs) -> Result<(), Failure> {
+    let names: Vec<String> = if args.topics.is_empty() {
+        topics::ALL.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.topics.clone()
+    };
+    for n in &names {
+        if !topics::ALL.contains(&n.as_str()) {
+            return Err(Failure::usage(anyhow!(
+                "unknown topic {n:?}; the topics are {}",
+                topics::ALL.join(", ")
+            )));
+        }
+    }
+    let partial = args.out.with_extension("mcap.partial");
+    let file = std::fs::File::create(&partial)
+        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", partial.display())))?;
+    match record_into(args, &names, file) {
+        Ok(exit) => {
+            std::fs::rename(&partial, &args.out).map_err(|e| {
+                fail1(anyhow!(
+                    "cannot rename {} to {}: {e}",
+                    partial.display(),
+                    args.out.display()
+                ))
+            })?;
+            match exit {
+                Exit::Signal("SIGINT") => Err(Failure {
+                    error: anyhow!(
+                        "interrupted; {} holds what was recorded so far",
+                        args.out.display()
+                    ),
+                    code: 130,
+                }),
+                _ => Ok(()),
+            }
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&partial);
+            Err(e)
+        }
+    }
+}
+
+fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Result<Exit, Failure> {
+    let ipc = attach(&args.namespace, "record")?;
+    // Find the pipeline (retrying for --wait-s).
+    let until = Instant::now() + Duration::from_secs_f64(args.wait_s.max(0.0));
+    let info: Option<RunInfo> = loop {
+        let live = ipc::live_services(&args.namespace);
+        let all_there = names
+            .iter()
+            .all(|n| live.contains(&args.namespace.service(n)));
+        let probe = if all_there {
+            ipc.run_info()
+        } else {
+            Err(ConnectError::NotRunning {
+                service: args.namespace.service(DriveState::NAME),
+            })
+        };
+        match probe {
+            Ok(i) => break i,
+            Err(ConnectError::NotRunning { .. })
+                if Instant::now() < until && ipc::pending_signal().is_none() =>
+            {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            Err(e) => return Err(not_running(e, &args.namespace)),
+        }
+    };
+    let mut w = mcap::WriteOptions::new()
+        .profile("")
+        .create(std::io::BufWriter::new(file))
+        .map_err(fail1)?;
+    let mut meta = std::collections::BTreeMap::new();
+    meta.insert("namespace".to_owned(), args.namespace.to_string());
+    if let Some(i) = &info {
+        meta.extend(i.pairs().into_iter().map(|(k, v)| (k.to_owned(), v)));
+    }
+    w.write_metadata(&mcap::records::Metadata {
+        name: "anticipate".to_owned(),
+        metadata: meta,
+    })
+    .map_err(fail1)?;
+    let mut channels: Vec<Box<dyn Channel>> = Vec::new();
+    // `drive` last: a launcher waiting for tools (--wait-for-tools) counts
+    // them there, so every other topic is already attached when it starts.
+    let mut names = names.to_vec();
+    names.sort_by_key(|n| n == DriveState::NAME);
+    for n in &names {
+        channels
+            .push(with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?);
+    }
+    let exit = run_recorder(&channels, &mut w)?;
+    w.finish().map_err(fail1)?;
+    eprintln!("{:<24} {:>10} {:>8}", "topic", "received", "missed");
+    for c in &channels {
+        eprintln!(
+            "{:<24} {:>10} {:>8}",
+            args.namespace.service(c.name()),
+            c.count(),
+            c.lost()
+        );
+    }
+    Ok(exit)
+}
+
+fn run_recorder(channels: &[Box<dyn Channel>], w: &mut McapWriter) -> Result<Exit, Failure> {
+    let wakeables: Vec<&dyn ipc::Wakeable> = channels.iter().map(|c| c.wakeable()).collect();
+    let mut idle_since = Instant::now();
+    wait_loop::<RecordError>(&wakeables, |_| {
+        let mut got = 0;
+        for c in channels {
+            got += c.drain_into(w)?;
+        }
+        if got > 0 {
+            idle_since = Instant::now();
+        }
+        // Every topic but `events` flags its last tick; one more pass catches
+        // the events published with it.
+        if channels
+            .iter()
+            .filter(|c| c.name() != EventSample::NAME)
+            .all(|c| c.ended())
+        {
+            for c in channels {
+                c.drain_into(w)?;
+            }
+            return Ok(Flow::Stop);
+        }
+        // The pipeline is gone (killed, or never finished its run).
+        if idle_since.elapsed() > Duration::from_secs(2) {
+            return Ok(Flow::Stop);
+        }
+        Ok(Flow::Wait(Some(Duration::from_millis(500))))
+    })
+    .map_err(fail1)
+}

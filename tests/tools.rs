@@ -1,0 +1,334 @@
+//! The tools against real pipelines: tap, record, score, plot, topics.
+
+use anticipate_tests::*;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+fn launch(ns: &str, out: &std::path::Path, extra: &[&str]) -> Proc {
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["launch", "--namespace", ns, "--out"])
+        .arg(out)
+        .args(extra);
+    Proc::spawn("anticipate launch", cmd)
+}
+
+fn tool(args: &[&str]) -> Proc {
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(args);
+    Proc::spawn(&format!("anticipate {}", args[0]), cmd)
+}
+
+fn wait_until_up(ns: &str) {
+    let ns = anticipation::topics::Namespace::new(ns).unwrap_or_default();
+    let start = Instant::now();
+    while anticipation::ipc::live_nodes(&ns).len() < 6 {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the pipeline never came up"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+fn json(p: &std::path::Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap_or_default()).unwrap_or(serde_json::Value::Null)
+}
+
+#[test]
+fn tap_prints_valid_json_lines_with_the_documented_fields() {
+    let tmp = tempdir();
+    let ns = namespace("tap");
+    let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
+    let p = launch(
+        &ns,
+        &tmp.path().join("o"),
+        &[
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+            "--no-plots",
+        ],
+    );
+    wait_until_up(&ns);
+    let out = tool(&[
+        "tap",
+        "adaptive",
+        "--namespace",
+        &ns,
+        "--count",
+        "5",
+        "--every",
+        "2",
+    ])
+    .wait();
+    assert_success("tap", &out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 5, "{text}");
+    let mut ticks = Vec::new();
+    for l in lines {
+        let v: serde_json::Value =
+            serde_json::from_str(l).unwrap_or_else(|e| panic!("not JSON: {l}: {e}"));
+        for f in [
+            "tick",
+            "seq",
+            "origin_ns",
+            "received_ns",
+            "published_ns",
+            "flags",
+        ] {
+            assert!(v["header"][f].is_u64(), "header.{f} missing in {l}");
+        }
+        assert_eq!(v["ystar"].as_array().map(Vec::len), Some(4));
+        assert_eq!(v["alpha"].as_array().map(Vec::len), Some(2));
+        assert!(v["v"].is_f64());
+        ticks.push(v["header"]["tick"].as_u64().unwrap_or_default());
+    }
+    assert!(
+        ticks.windows(2).all(|w| w[1] == w[0] + 2),
+        "--every 2: {ticks:?}"
+    );
+    assert_success("pipeline", &p.wait());
+}
+
+#[test]
+fn tools_say_clearly_when_no_pipeline_runs_and_do_not_hang() {
+    for args in [
+        vec!["tap", "drive"],
+        vec!["topics"],
+        vec!["record", "--out", "/tmp/never-anticipate.mcap"],
+    ] {
+        let mut a = args.clone();
+        a.extend(["--namespace", "no-such-pipeline"]);
+        let out = tool(&a).wait();
+        assert_eq!(code(&out.status), 1, "{args:?}: {}", show(&out));
+        assert!(
+            String::from_utf8_lossy(&out.stderr)
+                .contains("no pipeline is running under namespace no-such-pipeline")
+        );
+    }
+    assert!(!std::path::Path::new("/tmp/never-anticipate.mcap").exists());
+    let out = tool(&["tap", "nonsense"]).wait();
+    assert_eq!(code(&out.status), 2, "{}", show(&out));
+}
+
+#[test]
+fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
+    let tmp = tempdir();
+    let ns = namespace("record");
+    let file = tmp.path().join("run.mcap");
+    let p = launch(
+        &ns,
+        &tmp.path().join("o"),
+        &["--lockstep", "--wait-for-tools", "1", "--no-plots"],
+    );
+    let r = tool(&[
+        "record",
+        "--namespace",
+        &ns,
+        "--out",
+        file.to_str().unwrap_or_default(),
+        "--lossless",
+        "--wait-s",
+        "10",
+    ]);
+    let rec = r.wait();
+    assert_success("record", &rec);
+    assert_success("pipeline", &p.wait());
+    // An independent reader: the mcap crate.
+    let bytes = std::fs::read(&file).unwrap_or_default();
+    let mut counts = std::collections::BTreeMap::<String, Vec<u64>>::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap_or_else(|e| panic!("not MCAP: {e}")) {
+        let m = m.unwrap_or_else(|e| panic!("bad message: {e}"));
+        assert_eq!(m.channel.message_encoding, "json");
+        assert_eq!(
+            m.channel.schema.as_ref().map(|s| s.encoding.as_str()),
+            Some("jsonschema")
+        );
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+        counts
+            .entry(m.channel.topic.clone())
+            .or_default()
+            .push(v["header"]["tick"].as_u64().unwrap_or(u64::MAX));
+    }
+    for t in [
+        "drive",
+        "truth",
+        "percept",
+        "adaptive",
+        "control",
+        "detection",
+    ] {
+        let ticks = counts
+            .get(&format!("{ns}/{t}"))
+            .cloned()
+            .unwrap_or_default();
+        assert_eq!(
+            ticks,
+            (0..10_000).collect::<Vec<u64>>(),
+            "{t}: {} samples\n{}",
+            ticks.len(),
+            show(&rec)
+        );
+    }
+    assert_eq!(counts.get(&format!("{ns}/events")).map(Vec::len), Some(2));
+    // The recording is a run of its own for score and plot.
+    let out = anticipate(&["score", "--from", file.to_str().unwrap_or_default()]);
+    assert_success("score of the recording", &out);
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("F1 1.000"),
+        "{}",
+        show(&out)
+    );
+}
+
+#[test]
+fn score_of_the_paper_scenario_is_f1_one_with_delays_at_the_perception_delay() {
+    let tmp = tempdir();
+    let dir = tmp.path().join("o");
+    assert_success(
+        "simulate",
+        &anticipate(&[
+            "simulate",
+            "--out",
+            dir.to_str().unwrap_or_default(),
+            "--no-plots",
+        ]),
+    );
+    assert_success(
+        "score",
+        &anticipate(&["score", "--from", dir.to_str().unwrap_or_default()]),
+    );
+    let s = json(&dir.join("score.json"));
+    assert_eq!(s["f1"], 1.0, "{s}");
+    assert_eq!(s["false_alarms"], 0);
+    for c in s["changes"].as_array().cloned().unwrap_or_default() {
+        let beyond = c["delay_beyond_perception_s"].as_f64().unwrap_or(f64::NAN);
+        assert!((0.0..=0.05).contains(&beyond), "{c}");
+    }
+}
+
+#[test]
+fn plot_writes_the_report_figures_as_png_of_the_expected_size() {
+    let tmp = tempdir();
+    let dir = tmp.path().join("o");
+    assert_success(
+        "simulate",
+        &anticipate(&[
+            "simulate",
+            "--out",
+            dir.to_str().unwrap_or_default(),
+            "--no-plots",
+        ]),
+    );
+    let figs = tmp.path().join("figs");
+    assert_success(
+        "plot",
+        &anticipate(&[
+            "plot",
+            "--from",
+            dir.to_str().unwrap_or_default(),
+            "--out",
+            figs.to_str().unwrap_or_default(),
+        ]),
+    );
+    for (name, h) in [
+        ("fig2_alpha", 700u32),
+        ("fig4_anticipation", 700),
+        ("fig5_V", 700),
+        ("fig6_events", 1000),
+        ("b", 700),
+    ] {
+        let bytes = std::fs::read(figs.join(format!("{name}.png"))).unwrap_or_default();
+        assert!(bytes.len() > 10_000, "{name}.png is {} bytes", bytes.len());
+        assert_eq!(&bytes[1..4], b"PNG", "{name}");
+        let w = u32::from_be_bytes([bytes[16], bytes[17], bytes[18], bytes[19]]);
+        let hh = u32::from_be_bytes([bytes[20], bytes[21], bytes[22], bytes[23]]);
+        assert_eq!((w, hh), (1200, h), "{name}");
+    }
+}
+
+#[test]
+fn topics_lists_every_live_topic_with_its_type_and_rate() {
+    let tmp = tempdir();
+    let ns = namespace("topics");
+    let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
+    let p = launch(
+        &ns,
+        &tmp.path().join("o"),
+        &[
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+            "--no-plots",
+        ],
+    );
+    wait_until_up(&ns);
+    let out = tool(&["topics", "--namespace", &ns, "--duration-s", "0.3"]).wait();
+    assert_success("topics", &out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    for (t, ty) in [
+        ("drive", "anticipate::DriveState"),
+        ("adaptive", "anticipate::Adaptive"),
+        ("events", "anticipate::Event"),
+    ] {
+        let line = text
+            .lines()
+            .find(|l| l.starts_with(&format!("{ns}/{t} ")))
+            .unwrap_or_else(|| panic!("{t} missing:\n{text}"));
+        assert!(line.contains(ty), "{line}");
+    }
+    let drive = text
+        .lines()
+        .find(|l| l.starts_with(&format!("{ns}/drive ")))
+        .unwrap_or_default();
+    let rate: f64 = drive
+        .split_whitespace()
+        .last()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(0.0);
+    println!("{text}");
+    assert!(rate > 0.0, "drive rate {rate}");
+    assert_success("pipeline", &p.wait());
+}
+
+/// A reader frozen with SIGSTOP loses its own samples, never the pipeline's.
+#[test]
+fn a_frozen_tap_does_not_cost_the_realtime_pipeline_any_sample() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
+    let sc = scen.to_str().unwrap_or_default();
+    let (with, without) = (tmp.path().join("with"), tmp.path().join("without"));
+    let base = launch(
+        &namespace("frozen-a"),
+        &without,
+        &["--scenario", sc, "--no-plots"],
+    )
+    .wait();
+    assert_success("run without tap", &base);
+    let ns = namespace("frozen-b");
+    let p = launch(&ns, &with, &["--scenario", sc, "--no-plots"]);
+    wait_until_up(&ns);
+    let taps: Vec<Proc> = ["drive", "percept", "adaptive", "control"]
+        .iter()
+        .map(|t| tool(&["tap", t, "--namespace", &ns]))
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    for t in &taps {
+        t.signal(rustix::process::Signal::STOP);
+    }
+    let out = p.wait();
+    assert_success("run with frozen taps", &out);
+    let (a, b) = (
+        json(&without.join("summary.json")),
+        json(&with.join("summary.json")),
+    );
+    println!(
+        "deadline misses without taps: {}, with frozen taps: {}",
+        a["deadline_misses"], b["deadline_misses"]
+    );
+    assert_eq!(b["samples_lost"], 0, "{b}");
+    assert_eq!(b["rows_incomplete"], 0, "{b}");
+    assert_eq!(b["ticks"], 600);
+    for t in &taps {
+        t.signal(rustix::process::Signal::CONT);
+    }
+}
