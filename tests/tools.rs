@@ -332,3 +332,69 @@ fn a_frozen_tap_does_not_cost_the_realtime_pipeline_any_sample() {
         t.signal(rustix::process::Signal::CONT);
     }
 }
+
+#[test]
+fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
+    let tmp = tempdir();
+    let ns = namespace("latency");
+    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 3.0\n");
+    let p = launch(
+        &ns,
+        &tmp.path().join("o"),
+        &[
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+            "--no-plots",
+        ],
+    );
+    wait_until_up(&ns);
+    let out_json = tmp.path().join("lat.json");
+    let out = tool(&[
+        "latency",
+        "--namespace",
+        &ns,
+        "--duration",
+        "1.5",
+        "--baseline",
+        "--out",
+        out_json.to_str().unwrap_or_default(),
+    ])
+    .wait();
+    assert_success("latency", &out);
+    println!("{}", String::from_utf8_lossy(&out.stdout));
+    let r = json(&out_json);
+    for hop in [
+        "world-simulator -> delayed-perception",
+        "delayed-perception -> adaptive-response",
+        "adaptive-response -> anticipating-response",
+        "adaptive-response -> event-detector",
+        "anticipating-response -> world-simulator",
+    ] {
+        let h = &r["hops"][hop];
+        assert!(h["count"].as_u64().unwrap_or(0) > 50, "{hop}: {h}");
+        for f in ["min_us", "p50_us", "p90_us", "p99_us", "p999_us", "max_us"] {
+            assert!(h[f].as_f64().is_some_and(|v| v > 0.0), "{hop}.{f}: {h}");
+        }
+    }
+    assert!(
+        r["loop_latency"]["p50_us"]
+            .as_f64()
+            .is_some_and(|v| v > 0.0),
+        "{r}"
+    );
+    assert!(r["tick_jitter"]["count"].as_u64().unwrap_or(0) > 50);
+    assert!(r["deadline_misses"].is_u64() && r["samples_lost_by_tool"].is_u64());
+    assert_eq!(r["processes"].as_object().map(|o| o.len()), Some(5), "{r}");
+    for (name, p) in r["processes"].as_object().cloned().unwrap_or_default() {
+        assert!(p["peak_rss_kib"].as_u64().unwrap_or(0) > 0, "{name}: {p}");
+        assert!(p["cpu_percent"].is_f64(), "{name}: {p}");
+    }
+    assert!(
+        r["baseline"]["p50_us"].as_f64().is_some_and(|v| v > 0.0),
+        "{r}"
+    );
+    assert!(r["ratio_to_baseline"].is_array());
+    let png = std::fs::read(out_json.with_extension("png")).unwrap_or_default();
+    assert_eq!(&png.get(1..4).unwrap_or_default(), b"PNG");
+    assert_success("pipeline", &p.wait());
+}

@@ -314,9 +314,10 @@ impl Ipc {
 
     fn pubsub<T: Topic + ZeroCopySend>(
         &self,
+        topic: &str,
         create: bool,
     ) -> Result<PubSubFactory<Ipc2, T, ()>, ConnectError> {
-        let (s, name) = self.service_name(T::NAME)?;
+        let (s, name) = self.service_name(topic)?;
         let builder = self.node.service_builder(&name).publish_subscribe::<T>();
         if create {
             let builder = builder
@@ -371,9 +372,18 @@ impl Ipc {
 
     /// The publisher of a topic, creating the topic if needed (pipeline stages).
     pub fn publish<T: Topic + ZeroCopySend>(&self) -> Result<Outbox<T>, ConnectError> {
-        let service = self.pubsub::<T>(true)?;
-        let event = self.event(T::NAME)?;
-        let s = self.ns.service(T::NAME);
+        self.publish_on::<T>(T::NAME)
+    }
+
+    /// The publisher of `T` samples on the topic `<namespace>/<topic>` (for
+    /// topics outside the pipeline's contract, like the baseline ring's).
+    pub fn publish_on<T: Topic + ZeroCopySend>(
+        &self,
+        topic: &str,
+    ) -> Result<Outbox<T>, ConnectError> {
+        let service = self.pubsub::<T>(topic, true)?;
+        let event = self.event(topic)?;
+        let s = self.ns.service(topic);
         let port = |e: String| ConnectError::Port {
             service: s.clone(),
             detail: e,
@@ -425,9 +435,20 @@ impl Ipc {
         lossless: bool,
         create: bool,
     ) -> Result<Inbox<T>, ConnectError> {
-        let service = self.pubsub::<T>(create)?;
-        let event = self.event(T::NAME)?;
-        let s = self.ns.service(T::NAME);
+        self.subscribe_on::<T>(T::NAME, role, lossless, create)
+    }
+
+    /// A subscriber of `T` samples on `<namespace>/<topic>`; see `subscribe`.
+    pub fn subscribe_on<T: Topic + ZeroCopySend>(
+        &self,
+        topic: &str,
+        role: &str,
+        lossless: bool,
+        create: bool,
+    ) -> Result<Inbox<T>, ConnectError> {
+        let service = self.pubsub::<T>(topic, create)?;
+        let event = self.event(topic)?;
+        let s = self.ns.service(topic);
         let port = |e: String| ConnectError::Port {
             service: s.clone(),
             detail: e,
@@ -462,7 +483,10 @@ impl Ipc {
     /// The run's description on the `drive` topic (without subscribing, so
     /// that a launcher waiting for tools does not count this look).
     pub fn run_info(&self) -> Result<Option<RunInfo>, ConnectError> {
-        let f = self.pubsub::<crate::samples::DriveState>(false)?;
+        let f = self.pubsub::<crate::samples::DriveState>(
+            <crate::samples::DriveState as Topic>::NAME,
+            false,
+        )?;
         Ok(RunInfo::from_attributes(f.attributes()))
     }
 

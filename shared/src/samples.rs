@@ -250,7 +250,28 @@ pub struct EventSample {
     pub count: u64,
 }
 
+/// The token of the baseline ring (`anticipate latency --baseline`): a
+/// header and nothing else, passed from process to process.
+#[repr(C)]
+#[derive(
+    Debug,
+    Clone,
+    Copy,
+    Default,
+    PartialEq,
+    ZeroCopySend,
+    Serialize,
+    Deserialize,
+    schemars::JsonSchema,
+)]
+#[type_name("anticipate::RingToken")]
+pub struct RingToken {
+    /// Common header; `origin_ns` is when the driver sent the token.
+    pub header: Header,
+}
+
 has_header!(
+    RingToken,
     DriveState,
     GroundTruth,
     PerceptSample,

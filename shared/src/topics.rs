@@ -52,6 +52,11 @@ impl Topic for EventSample {
     const NAME: &'static str = "events";
 }
 
+/// `ring/<i>`: the baseline ring's hops (not part of the pipeline).
+impl Topic for crate::samples::RingToken {
+    const NAME: &'static str = "ring/0";
+}
+
 /// Every topic's name, in pipeline order.
 pub const ALL: [&str; 7] = [
     DriveState::NAME,

@@ -6,8 +6,10 @@ use anticipation::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
+pub mod latency;
 pub mod launch;
 pub mod plot;
+pub mod ring;
 pub mod rundata;
 pub mod score_cmd;
 pub mod tools;
@@ -38,6 +40,11 @@ pub enum Command {
     Plot(plot::PlotArgs),
     /// Match detected events to the true changes: delays, misses, false alarms, precision, recall, F1.
     Score(score_cmd::ScoreArgs),
+    /// A latency measurement run on a real-time pipeline: per hop, end to end, jitter, CPU, memory.
+    Latency(latency::LatencyArgs),
+    /// One node of the bare iceoryx2 ring used as the baseline (spawned by `latency --baseline`).
+    #[command(hide = true)]
+    RingNode(ring::RingArgs),
 }
 
 /// `anticipate simulate`.
@@ -86,6 +93,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Record(args) => tools::record(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Score(args) => score_cmd::run(&args),
+        Command::Latency(args) => latency::run(&args),
+        Command::RingNode(args) => ring::node(&args),
     }
 }
 

@@ -424,3 +424,82 @@ fn events_chart(
     root.present()?;
     Ok(())
 }
+
+/// A histogram of loop latencies (and of the ring's, when given), µs on x.
+pub fn latency_histogram(
+    path: &Path,
+    ours: &hdrhistogram::Histogram<u64>,
+    ring: Option<&hdrhistogram::Histogram<u64>>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    register_font().map_err(|e| e.error.to_string())?;
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let hi = ours
+        .value_at_quantile(0.999)
+        .max(ring.map_or(0, |r| r.value_at_quantile(0.999))) as f64
+        / 1e3;
+    let hi = hi.max(1.0) * 1.1;
+    let bins = 100usize;
+    let width = hi / bins as f64;
+    let bucket = |h: &hdrhistogram::Histogram<u64>| -> Vec<f64> {
+        let mut b = vec![0.0; bins];
+        for v in h.iter_recorded() {
+            let us = v.value_iterated_to() as f64 / 1e3;
+            let i = ((us / width) as usize).min(bins - 1);
+            b[i] += v.count_at_value() as f64 / h.len().max(1) as f64;
+        }
+        b
+    };
+    let a = bucket(ours);
+    let r = ring.map(bucket);
+    let ymax = a
+        .iter()
+        .chain(r.iter().flatten())
+        .fold(0.0f64, |m, v| m.max(*v))
+        .max(1e-3)
+        * 1.1;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Control loop latency: x(k) published until u(k) is in the world",
+            ("sans-serif", 24),
+        )
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(0.0..hi, 0.0..ymax)?;
+    chart
+        .configure_mesh()
+        .x_desc("latency (µs)")
+        .y_desc("fraction of ticks")
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    let bars = |v: &[f64], c: RGBColor| -> Vec<Rectangle<(f64, f64)>> {
+        v.iter()
+            .enumerate()
+            .map(|(i, y)| {
+                Rectangle::new(
+                    [(i as f64 * width, 0.0), ((i as f64 + 0.9) * width, *y)],
+                    c.mix(0.6).filled(),
+                )
+            })
+            .collect()
+    };
+    chart
+        .draw_series(bars(&a, BLUE))?
+        .label("anticipate pipeline (4 hops)")
+        .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], BLUE.filled()));
+    if let Some(r) = &r {
+        chart
+            .draw_series(bars(r, RED))?
+            .label("bare iceoryx2 ring (4 hops)")
+            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 15, y + 5)], RED.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}

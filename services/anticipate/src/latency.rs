@@ -1,0 +1,443 @@
+//! `anticipate latency`: a latency measurement run on a real-time pipeline,
+//! from the samples' header timestamps, optionally against the bare ring.
+
+use crate::ring::{self, RingResult};
+use crate::{Failure, tools};
+use anticipation::ipc::{Flow, Inbox, TransferError, wait_loop};
+use anticipation::samples::{
+    AdaptiveSample, ControlSample, DetectionSample, DriveState, FLAG_DEADLINE_MISSED,
+    FLAG_LAST_TICK, PerceptSample,
+};
+use anticipation::topics::{self, Namespace};
+use anyhow::anyhow;
+use hdrhistogram::Histogram;
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+/// `anticipate latency`.
+#[derive(Debug, clap::Args)]
+pub struct LatencyArgs {
+    /// Seconds to measure (or until the run ends).
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    pub duration: f64,
+    /// The full figures as JSON (a histogram PNG is written beside it).
+    #[arg(long, value_name = "FILE", default_value = "latency.json")]
+    pub out: PathBuf,
+    /// Also run a bare iceoryx2 ring (same hops, same wake-up mechanism) for as long, and print ratios to it.
+    #[arg(long)]
+    pub baseline: bool,
+    /// Namespace of the pipeline.
+    #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+}
+
+/// Percentiles of one latency, µs.
+#[derive(Debug, Clone, Serialize)]
+pub struct Stats {
+    /// Samples measured.
+    pub count: u64,
+    /// Minimum, µs.
+    pub min_us: f64,
+    /// Median, µs.
+    pub p50_us: f64,
+    /// 90th percentile, µs.
+    pub p90_us: f64,
+    /// 99th percentile, µs.
+    pub p99_us: f64,
+    /// 99.9th percentile, µs.
+    pub p999_us: f64,
+    /// Maximum, µs.
+    pub max_us: f64,
+}
+
+fn hist() -> Histogram<u64> {
+    // 1 ns to 10 s at 3 significant digits; the bounds are constants.
+    Histogram::new_with_bounds(1, 10_000_000_000, 3)
+        .unwrap_or_else(|_| unreachable!("valid histogram bounds"))
+}
+
+fn stats(h: &Histogram<u64>) -> Stats {
+    let us = |v: u64| v as f64 / 1e3;
+    Stats {
+        count: h.len(),
+        min_us: us(if h.is_empty() { 0 } else { h.min() }),
+        p50_us: us(h.value_at_quantile(0.5)),
+        p90_us: us(h.value_at_quantile(0.9)),
+        p99_us: us(h.value_at_quantile(0.99)),
+        p999_us: us(h.value_at_quantile(0.999)),
+        max_us: us(h.max()),
+    }
+}
+
+/// CPU use and peak memory of one service over the measurement.
+#[derive(Debug, Clone, Serialize)]
+pub struct ProcessStats {
+    /// Its pid.
+    pub pid: u32,
+    /// CPU time over wall time, % of one core.
+    pub cpu_percent: f64,
+    /// Peak resident set size, KiB (VmHWM).
+    pub peak_rss_kib: u64,
+}
+
+/// Everything `latency` reports.
+#[derive(Debug, Clone, Serialize)]
+pub struct Report {
+    /// Ticks measured.
+    pub ticks: u64,
+    /// Per edge of the pipeline: publish to receive.
+    pub hops: BTreeMap<String, Stats>,
+    /// x(k) published until the u(k) it produced is in the world.
+    pub loop_latency: Stats,
+    /// |actual - nominal| tick period of the world.
+    pub tick_jitter: Stats,
+    /// Ticks where the world held an old control.
+    pub deadline_misses: u64,
+    /// Samples this tool missed (its own losses; the pipeline's are in summary.json).
+    pub samples_lost_by_tool: u64,
+    /// Ticks that some stage never published (lost inside the pipeline).
+    pub ticks_missing_in_pipeline: u64,
+    /// CPU and memory of each service.
+    pub processes: BTreeMap<String, ProcessStats>,
+    /// The bare ring, when `--baseline`.
+    pub baseline: Option<Stats>,
+    /// Our loop latency over the ring's round trip (p50, p99), when `--baseline`.
+    pub ratio_to_baseline: Option<(f64, f64)>,
+}
+
+#[derive(Default, Clone, Copy)]
+struct Tick {
+    drive: Option<DriveState>,
+    percept: Option<PerceptSample>,
+    adaptive: Option<AdaptiveSample>,
+    control: Option<ControlSample>,
+    detection: Option<DetectionSample>,
+}
+
+/// /proc/<pid>/stat utime + stime, clock ticks.
+fn cpu_ticks(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let rest = stat.rsplit(')').next()?;
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+fn peak_rss_kib(pid: u32) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    line.split_whitespace().nth(1)?.parse().ok()
+}
+
+/// The pids of the services of a namespace, from their command lines.
+pub fn service_pids(ns: &Namespace) -> BTreeMap<String, u32> {
+    let mut out = BTreeMap::new();
+    let Ok(entries) = std::fs::read_dir("/proc") else {
+        return out;
+    };
+    for e in entries.flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let args: Vec<String> = cmd
+            .split(|b| *b == 0)
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        let Some(exe) = args.first() else { continue };
+        let name = exe.rsplit('/').next().unwrap_or_default();
+        let ours = args
+            .windows(2)
+            .any(|w| w[0] == "--namespace" && w[1] == ns.as_str());
+        if ours && topics::SERVICES.contains(&name) {
+            out.insert(name.to_owned(), pid);
+        }
+    }
+    out
+}
+
+/// Measures a running real-time pipeline.
+pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
+    if !(args.duration.is_finite() && args.duration > 0.0) {
+        return Err(Failure::usage(anyhow!(
+            "--duration must be a number of seconds > 0, not {}",
+            args.duration
+        )));
+    }
+    let ipc = tools::attach(&args.namespace, "latency")?;
+    let nr = |e| tools_not_running(e, &args.namespace);
+    let drive: Inbox<DriveState> = ipc.subscribe("latency", false, false).map_err(nr)?;
+    let percept: Inbox<PerceptSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
+    let adaptive: Inbox<AdaptiveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
+    let control: Inbox<ControlSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
+    let detection: Inbox<DetectionSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
+    for c in [
+        drive.connect(),
+        percept.connect(),
+        adaptive.connect(),
+        control.connect(),
+        detection.connect(),
+    ] {
+        c.map_err(|e| Failure {
+            error: e.into(),
+            code: 1,
+        })?;
+    }
+    let info = ipc.run_info().ok().flatten();
+    if info.as_ref().is_some_and(|i| i.mode == "lockstep") {
+        return Err(Failure::usage(anyhow!(
+            "the pipeline under {} runs in lock-step; latency needs a real-time run",
+            args.namespace
+        )));
+    }
+    let rate = info.as_ref().map_or(100.0, |i| i.rate_hz);
+    let period_ns = (1e9 / rate).round() as i64;
+    let pids = service_pids(&args.namespace);
+    let cpu0: BTreeMap<String, u64> = pids
+        .iter()
+        .filter_map(|(n, p)| Some((n.clone(), cpu_ticks(*p)?)))
+        .collect();
+    let started = Instant::now();
+    let until = started + Duration::from_secs_f64(args.duration);
+    let mut ticks: BTreeMap<u64, Tick> = BTreeMap::new();
+    let mut ended = false;
+    let bar = indicatif::ProgressBar::new((args.duration * 10.0) as u64);
+    wait_loop::<TransferError>(&[&drive, &percept, &adaptive, &control, &detection], |_| {
+        drive.drain(|s| {
+            ended |= s.header.flags & FLAG_LAST_TICK != 0;
+            ticks.entry(s.header.tick).or_default().drive = Some(s);
+            Ok(())
+        })?;
+        percept.drain(|s| {
+            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().percept = Some(s))
+        })?;
+        adaptive.drain(|s| {
+            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().adaptive = Some(s))
+        })?;
+        control.drain(|s| {
+            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().control = Some(s))
+        })?;
+        detection.drain(|s| {
+            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().detection = Some(s))
+        })?;
+        bar.set_position((started.elapsed().as_secs_f64() * 10.0) as u64);
+        let left = until.saturating_duration_since(Instant::now());
+        Ok(if left.is_zero() || ended {
+            Flow::Stop
+        } else {
+            Flow::Wait(Some(left))
+        })
+    })
+    .map_err(|e| Failure {
+        error: e.into(),
+        code: 1,
+    })?;
+    bar.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+    let clk = rustix::param::clock_ticks_per_second() as f64;
+    let processes = pids
+        .iter()
+        .map(|(n, p)| {
+            let cpu = cpu_ticks(*p).zip(cpu0.get(n)).map_or(0.0, |(b, a)| {
+                (b.saturating_sub(*a)) as f64 / clk / wall * 100.0
+            });
+            (
+                n.clone(),
+                ProcessStats {
+                    pid: *p,
+                    cpu_percent: cpu,
+                    peak_rss_kib: peak_rss_kib(*p).unwrap_or(0),
+                },
+            )
+        })
+        .collect();
+    let lost = drive.lost() + percept.lost() + adaptive.lost() + control.lost() + detection.lost();
+    drop((drive, percept, adaptive, control, detection));
+
+    let mut hops: BTreeMap<&str, Histogram<u64>> = BTreeMap::new();
+    let (mut lp, mut jitter) = (hist(), hist());
+    let mut misses = 0;
+    let mut missing = 0;
+    let mut rec = |name: &'static str, from: u64, to: u64| {
+        if to >= from {
+            let _ = hops.entry(name).or_insert_with(hist).record(to - from);
+        }
+    };
+    let keys: Vec<u64> = ticks.keys().copied().collect();
+    let (first, last) = (
+        keys.first().copied().unwrap_or(0),
+        keys.last().copied().unwrap_or(0),
+    );
+    for (&k, t) in &ticks {
+        // The edges of ticks at the window's border may be cut off.
+        let inner = k > first && k < last;
+        let next = ticks.get(&(k + 1)).and_then(|n| n.drive);
+        if let (Some(d), Some(p)) = (t.drive, t.percept) {
+            rec(
+                "world-simulator -> delayed-perception",
+                d.header.published_ns,
+                p.header.received_ns,
+            );
+        }
+        if let (Some(p), Some(a)) = (t.percept, t.adaptive) {
+            rec(
+                "delayed-perception -> adaptive-response",
+                p.header.published_ns,
+                a.header.received_ns,
+            );
+        }
+        if let (Some(a), Some(c)) = (t.adaptive, t.control) {
+            rec(
+                "adaptive-response -> anticipating-response",
+                a.header.published_ns,
+                c.header.received_ns,
+            );
+        }
+        if let (Some(a), Some(d)) = (t.adaptive, t.detection) {
+            rec(
+                "adaptive-response -> event-detector",
+                a.header.published_ns,
+                d.header.received_ns,
+            );
+        }
+        if let (Some(c), Some(n)) = (t.control, next) {
+            rec(
+                "anticipating-response -> world-simulator",
+                c.header.published_ns,
+                n.header.received_ns,
+            );
+        }
+        if let (Some(d), Some(n)) = (t.drive, next) {
+            if n.header.flags & FLAG_DEADLINE_MISSED != 0 {
+                misses += 1;
+            } else if n.header.received_ns >= d.header.origin_ns {
+                let _ = lp.record(n.header.received_ns - d.header.origin_ns);
+            }
+            let dt = n.header.origin_ns as i64 - d.header.origin_ns as i64 - period_ns;
+            let _ = jitter.record(dt.unsigned_abs().max(1));
+        }
+        if inner
+            && (t.drive.is_none()
+                || t.percept.is_none()
+                || t.adaptive.is_none()
+                || t.control.is_none())
+        {
+            missing += 1;
+        }
+    }
+    let mut report = Report {
+        ticks: ticks.len() as u64,
+        hops: hops
+            .iter()
+            .map(|(k, h)| ((*k).to_owned(), stats(h)))
+            .collect(),
+        loop_latency: stats(&lp),
+        tick_jitter: stats(&jitter),
+        deadline_misses: misses,
+        samples_lost_by_tool: lost,
+        ticks_missing_in_pipeline: missing,
+        processes,
+        baseline: None,
+        ratio_to_baseline: None,
+    };
+    let mut ring_hist = None;
+    if args.baseline {
+        // Let the pipeline finish its run first, if it is about to, so that
+        // the two do not share the machine.
+        let ns = args.namespace.clone();
+        let wait_end = Instant::now() + Duration::from_secs(5);
+        while !anticipation::ipc::live_nodes(&ns)
+            .iter()
+            .all(|n| !n.ends_with("/world-simulator"))
+            && Instant::now() < wait_end
+        {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        let ring_ns = Namespace::new(&format!("ring-{}", std::process::id()))
+            .map_err(|e| Failure::usage(e))?;
+        let exe = std::env::current_exe().map_err(|e| Failure {
+            error: e.into(),
+            code: 1,
+        })?;
+        let rounds = (args.duration * rate).round().max(10.0) as u64;
+        let res: RingResult = ring::run_ring(&exe, &ring_ns, 4, false, rounds, rate)?;
+        let mut h = hist();
+        for v in &res.round_trip_ns {
+            let _ = h.record((*v).max(1));
+        }
+        let b = stats(&h);
+        report.ratio_to_baseline = Some((
+            report.loop_latency.p50_us / b.p50_us,
+            report.loop_latency.p99_us / b.p99_us,
+        ));
+        report.baseline = Some(b);
+        ring_hist = Some(h);
+    }
+    print_report(&report);
+    let json = serde_json::to_vec_pretty(&report).map_err(|e| Failure {
+        error: e.into(),
+        code: 1,
+    })?;
+    anticipation::output::write_atomic(&args.out, &json)
+        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
+    let png = args.out.with_extension("png");
+    crate::plot::latency_histogram(&png, &lp, ring_hist.as_ref()).map_err(|e| Failure {
+        error: anyhow!("{e}"),
+        code: 1,
+    })?;
+    println!("wrote {} and {}", args.out.display(), png.display());
+    Ok(())
+}
+
+fn tools_not_running(e: anticipation::ipc::ConnectError, ns: &Namespace) -> Failure {
+    match e {
+        anticipation::ipc::ConnectError::NotRunning { .. } => Failure {
+            error: anyhow!("no pipeline is running under namespace {ns}"),
+            code: 1,
+        },
+        e => Failure {
+            error: e.into(),
+            code: 1,
+        },
+    }
+}
+
+fn print_report(r: &Report) {
+    let row = |name: &str, s: &Stats| {
+        println!(
+            "{name:<44} {:>7} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1} {:>9.1}",
+            s.count, s.min_us, s.p50_us, s.p90_us, s.p99_us, s.p999_us, s.max_us
+        )
+    };
+    println!(
+        "{:<44} {:>7} {:>9} {:>9} {:>9} {:>9} {:>9} {:>9}",
+        "latency (µs)", "count", "min", "p50", "p90", "p99", "p99.9", "max"
+    );
+    for (k, s) in &r.hops {
+        row(k, s);
+    }
+    row(
+        "control loop: x(k) out -> u(k) in the world",
+        &r.loop_latency,
+    );
+    row("tick period jitter |actual - nominal|", &r.tick_jitter);
+    if let Some(b) = &r.baseline {
+        row("baseline: bare 4-process ring round trip", b);
+    }
+    if let Some((p50, p99)) = r.ratio_to_baseline {
+        println!("control loop / baseline ring: p50 {p50:.2}x, p99 {p99:.2}x");
+    }
+    println!(
+        "ticks {}  deadline misses {}  ticks missing in the pipeline {}  samples lost by this tool {}",
+        r.ticks, r.deadline_misses, r.ticks_missing_in_pipeline, r.samples_lost_by_tool
+    );
+    for (n, p) in &r.processes {
+        println!(
+            "{n:<24} pid {:>7}  CPU {:>6.2} %  peak RSS {:>6} KiB",
+            p.pid, p.cpu_percent, p.peak_rss_kib
+        );
+    }
+}
