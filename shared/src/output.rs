@@ -339,6 +339,17 @@ pub fn write_run(dir: &Path, summary: &Summary, rows: &[TraceRow]) -> io::Result
     write_atomic(&dir.join("summary.json"), &json)
 }
 
+/// Writes `DIR/timing.json`: how long each phase of the run took, in ms
+/// (wall clock; not part of the determinism contract, unlike trace.csv).
+pub fn write_timing(dir: &Path, phases: &[(&str, std::time::Duration)]) -> io::Result<()> {
+    let map: serde_json::Map<String, serde_json::Value> = phases
+        .iter()
+        .map(|(k, d)| (format!("{k}_ms"), serde_json::Value::from(d.as_secs_f64() * 1e3)))
+        .collect();
+    let json = serde_json::to_vec_pretty(&map).map_err(io::Error::other)?;
+    write_atomic(&dir.join("timing.json"), &json)
+}
+
 /// Writes `bytes` to `path` through a temporary file in the same folder.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
     let tmp = path.with_extension("partial");

@@ -279,7 +279,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     drop(inputs);
     stop_all(&mut services);
     node.cleanup_dead_nodes();
-    let (rows, end, misses, lost, incomplete) = result?;
+    let Collected { rows, end, misses, lost, incomplete, connect, run } = result?;
 
     let mode_name = if args.lockstep {
         "lockstep"
@@ -290,7 +290,11 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     summary.deadline_misses = misses;
     summary.samples_lost = lost.iter().map(|(_, n)| n).sum();
     summary.rows_incomplete = incomplete;
+    let t_write = Instant::now();
     output::write_run(&args.out, &summary, &rows)
+        .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
+    let write = t_write.elapsed();
+    output::write_timing(&args.out, &[("connect", connect), ("run", run), ("write", write)])
         .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
     print!("{}", summary.human());
     if !lost.is_empty() || incomplete > 0 {
@@ -325,7 +329,18 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     }
 }
 
-type Collected = (Vec<TraceRow>, End, u64, Vec<(String, u64)>, u64);
+/// What the collector gathered, and how long the phases took.
+struct Collected {
+    rows: Vec<TraceRow>,
+    end: End,
+    misses: u64,
+    lost: Vec<(String, u64)>,
+    incomplete: u64,
+    /// From the launcher's start until every service was connected.
+    connect: Duration,
+    /// From the start event until the last row was collected.
+    run: Duration,
+}
 
 fn run_pipeline(
     node: &Ipc,
@@ -356,7 +371,15 @@ fn run_pipeline(
             Some(_) => std::thread::sleep(Duration::from_millis(2)),
         }
         if let Some(sig) = ipc::pending_signal() {
-            return Ok((Vec::new(), End::Signal(sig), 0, Vec::new(), 0));
+            return Ok(Collected {
+                rows: Vec::new(),
+                end: End::Signal(sig),
+                misses: 0,
+                lost: Vec::new(),
+                incomplete: 0,
+                connect: t_launch.elapsed(),
+                run: Duration::ZERO,
+            });
         }
     }
     // Connect the collector to every publisher before the first sample.
@@ -368,6 +391,7 @@ fn run_pipeline(
         connected.as_secs_f64() * 1e3
     ));
     node.signal(world_simulator_start()).map_err(fail1)?;
+    let t_start = Instant::now();
 
     let ticks = scenario.ticks();
     let mut asm = RowAssembler::new(
@@ -448,7 +472,8 @@ fn run_pipeline(
     } else {
         0
     };
-    Ok((rows, end, asm.deadline_misses, inputs.lost(), incomplete))
+    let run = t_start.elapsed();
+    Ok(Collected { rows, end, misses: asm.deadline_misses, lost: inputs.lost(), incomplete, connect: connected, run })
 }
 
 fn world_simulator_start() -> &'static str {

@@ -42,6 +42,8 @@ pub enum Command {
     Score(score_cmd::ScoreArgs),
     /// A latency measurement run on a real-time pipeline: per hop, end to end, jitter, CPU, memory.
     Latency(latency::LatencyArgs),
+    /// Run the bare iceoryx2 ring (the transport's floor) on its own and print what it measured as JSON.
+    Ring(ring::RingRunArgs),
     /// One node of the bare iceoryx2 ring used as the baseline (spawned by `latency --baseline`).
     #[command(hide = true)]
     RingNode(ring::RingArgs),
@@ -95,6 +97,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Score(args) => score_cmd::run(&args),
         Command::Latency(args) => latency::run(&args),
         Command::RingNode(args) => ring::node(&args),
+        Command::Ring(args) => ring::run_standalone(&args),
     }
 }
 
@@ -138,9 +141,14 @@ pub fn simulate(args: &SimulateArgs) -> Result<(), Failure> {
         scenario.controller.anticipation = false;
     }
     check_out_dir(&args.out)?;
+    let t_run = std::time::Instant::now();
     let rows = reference::simulate(&scenario);
+    let run = t_run.elapsed();
     let summary = Summary::from_rows("in-process", &scenario, &rows);
-    output::write_run(&args.out, &summary, &rows).map_err(|e| Failure {
+    let t_write = std::time::Instant::now();
+    let written = output::write_run(&args.out, &summary, &rows)
+        .and_then(|()| output::write_timing(&args.out, &[("run", run), ("write", t_write.elapsed())]));
+    written.map_err(|e| Failure {
         error: anyhow::anyhow!("cannot write {}: {e}", args.out.display()),
         code: 1,
     })?;

@@ -225,3 +225,44 @@ pub fn run_ring(
     }
     serde_json::from_slice(&out.stdout).map_err(|e| fail(anyhow!("ring driver output: {e}")))
 }
+
+/// `anticipate ring`: the baseline on its own.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RingRunArgs {
+    /// Processes in the ring (= hops per round).
+    #[arg(long, default_value_t = 5)]
+    pub processes: usize,
+    /// Rounds.
+    #[arg(long, default_value_t = 10_000)]
+    pub ticks: u64,
+    /// Pass the token as fast as possible instead of on a real-time schedule.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Rounds per second in real time.
+    #[arg(long, default_value_t = 100.0)]
+    pub rate_hz: f64,
+}
+
+/// Runs the ring and prints what it measured as one JSON object.
+pub fn run_standalone(args: &RingRunArgs) -> Result<(), Failure> {
+    if args.processes < 2 || args.ticks == 0 || !(args.rate_hz > 0.0) {
+        return Err(Failure::usage(anyhow!("need --processes >= 2, --ticks >= 1 and --rate-hz > 0")));
+    }
+    let ns = Namespace::new(&format!("ring-{}", std::process::id())).map_err(Failure::usage)?;
+    let exe = std::env::current_exe().map_err(|e| Failure { error: e.into(), code: 1 })?;
+    let r = run_ring(&exe, &ns, args.processes, args.lockstep, args.ticks, args.rate_hz)?;
+    let mut sorted = r.round_trip_ns.clone();
+    sorted.sort_unstable();
+    let q = |p: f64| sorted.get(((sorted.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0) as f64 / 1e3;
+    let out = serde_json::json!({
+        "processes": r.processes,
+        "lockstep": args.lockstep,
+        "rounds": r.rounds,
+        "elapsed_ms": r.elapsed_ns as f64 / 1e6,
+        "us_per_round": r.elapsed_ns as f64 / 1e3 / r.rounds.max(1) as f64,
+        "round_trip_p50_us": q(0.5),
+        "round_trip_p99_us": q(0.99),
+    });
+    println!("{out}");
+    Ok(())
+}

@@ -1,0 +1,72 @@
+//! ns per tick of each pure stage and of the whole in-process loop
+//! (`cargo bench -p anticipation --bench model`).
+
+use anticipation::Scenario;
+use anticipation::model::{
+    AdaptiveResponse, AnticipatingResponse, Control, DelayedPerception, EventDetector, Params, PdController, Percept,
+    Ramp, State, World,
+};
+use anticipation::reference::ReferenceLoop;
+use criterion::{Criterion, black_box, criterion_group, criterion_main};
+
+fn stages(c: &mut Criterion) {
+    let s = Scenario::paper();
+    let mut g = c.benchmark_group("stage");
+    g.bench_function("world.step", |b| {
+        let mut w = World::new(s.dt(), s.segments());
+        b.iter(|| w.step(black_box(&Control::new(0.1, 0.2, 0.0, 0.0))))
+    });
+    g.bench_function("perception.record+percept", |b| {
+        let mut p = DelayedPerception::new(65, 0.0, 1);
+        let mut k = 0u64;
+        b.iter(|| {
+            p.record_state(k, State::repeat(1.0));
+            p.record_control(k, Control::zeros());
+            k += 1;
+            black_box(p.percept(k - 1))
+        })
+    });
+    g.bench_function("adaptive.step", |b| {
+        let mut a = AdaptiveResponse::new(Ramp, s.dt(), 1.0);
+        let p = Percept { x_tau: State::new(0.1, 0.2, 0.3, 0.4), u_tau: Control::zeros() };
+        b.iter(|| black_box(a.step(black_box(&p))))
+    });
+    g.bench_function("anticipating.step+controller", |b| {
+        let mut r = AnticipatingResponse::new(Ramp, s.dt(), 1.0, 65);
+        let pd = PdController { kp: 1.0, kd: 2.0 };
+        let alpha = Params::new(-2.0, -0.5);
+        b.iter(|| {
+            let u = pd.control(&r.y(), &alpha);
+            r.step(black_box(&State::new(0.1, 0.2, 0.3, 0.4)), &alpha, &u);
+        })
+    });
+    g.bench_function("detector.step", |b| {
+        let mut d = EventDetector::new(1000, 3.0);
+        let mut x = 0.5f64;
+        b.iter(|| {
+            x = (x * 3.7 * (1.0 - x)).clamp(1e-9, 1.0 - 1e-9);
+            black_box(d.step(black_box(x)))
+        })
+    });
+    g.finish();
+}
+
+fn whole_loop(c: &mut Criterion) {
+    let s = Scenario::paper();
+    c.bench_function("reference loop, per tick", |b| {
+        let mut lp = ReferenceLoop::new(&s);
+        b.iter(|| black_box(lp.step()))
+    });
+    c.bench_function("reference run, 10000 ticks", |b| b.iter(|| black_box(anticipation::reference::simulate(&s))));
+    c.bench_function("trace.csv of 10000 ticks", |b| {
+        let rows = anticipation::reference::simulate(&s);
+        let mut buf = Vec::with_capacity(6 << 20);
+        b.iter(|| {
+            buf.clear();
+            anticipation::output::write_trace(&mut buf, black_box(&rows))
+        })
+    });
+}
+
+criterion_group!(benches, stages, whole_loop);
+criterion_main!(benches);
