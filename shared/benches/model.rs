@@ -3,8 +3,8 @@
 
 use anticipation::Scenario;
 use anticipation::model::{
-    AdaptiveResponse, AnticipatingResponse, Control, DelayedPerception, EventDetector, Params, PdController, Percept,
-    Ramp, State, World,
+    AdaptiveResponse, AnticipatingResponse, Control, DelayedPerception, EventDetector, Params,
+    PdController, Percept, Ramp, State, World,
 };
 use anticipation::reference::ReferenceLoop;
 use criterion::{Criterion, black_box, criterion_group, criterion_main};
@@ -28,7 +28,10 @@ fn stages(c: &mut Criterion) {
     });
     g.bench_function("adaptive.step", |b| {
         let mut a = AdaptiveResponse::new(Ramp, s.dt(), 1.0);
-        let p = Percept { x_tau: State::new(0.1, 0.2, 0.3, 0.4), u_tau: Control::zeros() };
+        let p = Percept {
+            x_tau: State::new(0.1, 0.2, 0.3, 0.4),
+            u_tau: Control::zeros(),
+        };
         b.iter(|| black_box(a.step(black_box(&p))))
     });
     g.bench_function("anticipating.step+controller", |b| {
@@ -57,7 +60,9 @@ fn whole_loop(c: &mut Criterion) {
         let mut lp = ReferenceLoop::new(&s);
         b.iter(|| black_box(lp.step()))
     });
-    c.bench_function("reference run, 10000 ticks", |b| b.iter(|| black_box(anticipation::reference::simulate(&s))));
+    c.bench_function("reference run, 10000 ticks", |b| {
+        b.iter(|| black_box(anticipation::reference::simulate(&s)))
+    });
     c.bench_function("trace.csv of 10000 ticks", |b| {
         let rows = anticipation::reference::simulate(&s);
         let mut buf = Vec::with_capacity(6 << 20);

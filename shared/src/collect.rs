@@ -30,6 +30,9 @@ pub struct RowAssembler {
     pub incomplete: u64,
     /// Drive samples flagged with a deadline miss.
     pub deadline_misses: u64,
+    /// Ticks whose adaptive sample was a held output (a stage rejected a
+    /// non-finite input for that tick).
+    pub inputs_rejected: u64,
 }
 
 impl RowAssembler {
@@ -43,6 +46,7 @@ impl RowAssembler {
             pending: VecDeque::with_capacity(capacity.clamp(1, 4096)),
             incomplete: 0,
             deadline_misses: 0,
+            inputs_rejected: 0,
         }
     }
 
@@ -80,6 +84,9 @@ impl RowAssembler {
     }
     /// Adds an adaptive sample.
     pub fn adaptive(&mut self, s: AdaptiveSample) {
+        if s.header.flags & crate::samples::FLAG_INPUT_REJECTED != 0 {
+            self.inputs_rejected += 1;
+        }
         if let Some(p) = self.slot(s.header.tick) {
             p.adaptive = Some(s);
         }

@@ -264,6 +264,7 @@ impl Ipc {
     ) -> Result<Self, ConnectError> {
         init_logging();
         install_signal_handlers();
+        let _ = supervisor();
         let name = ns.node(process);
         let node_name = NodeName::new(&name).map_err(|e| ConnectError::Node {
             name: name.clone(),
@@ -419,6 +420,7 @@ impl Ipc {
             seq: 0,
             pending: false,
             lossy,
+            lock_step: self.mode == Mode::LockStep,
             last_tick: None,
         };
         out.refresh_lossy();
@@ -598,6 +600,30 @@ fn signal_flags() -> &'static [Arc<AtomicBool>; 3] {
     })
 }
 
+/// The variable through which a launcher tells its services its pid, so
+/// that they can tell when it is gone (they are re-parented).
+pub const SUPERVISOR_ENV: &str = "ANTICIPATE_SUPERVISOR_PID";
+
+/// The process this one should outlive: `ANTICIPATE_SUPERVISOR_PID` when a
+/// launcher set it, else the parent we had when first asked.
+fn supervisor() -> Option<rustix::process::Pid> {
+    static PARENT: std::sync::OnceLock<Option<rustix::process::Pid>> = std::sync::OnceLock::new();
+    *PARENT.get_or_init(|| {
+        let from_env = std::env::var(SUPERVISOR_ENV)
+            .ok()
+            .and_then(|v| v.parse::<i32>().ok());
+        match from_env {
+            Some(pid) => rustix::process::Pid::from_raw(pid),
+            None => rustix::process::getppid(),
+        }
+    })
+}
+
+/// Whether the process that started us has died (we were re-parented).
+pub fn orphaned() -> bool {
+    supervisor().is_some_and(|s| rustix::process::getppid() != Some(s))
+}
+
 /// Installs our handlers for SIGINT, SIGTERM and SIGHUP (idempotent).
 pub fn install_signal_handlers() {
     let _ = signal_flags();
@@ -621,6 +647,8 @@ pub struct Outbox<T: Topic + ZeroCopySend> {
     seq: u64,
     pending: bool,
     lossy: Arc<Mutex<Vec<u128>>>,
+    /// Only lock-step services apply backpressure, so only they need `lossy`.
+    lock_step: bool,
     last_tick: Option<u64>,
 }
 
@@ -664,7 +692,9 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
                 service: self.service_name.clone(),
                 detail: format!("{e:?}"),
             })?;
-            self.refresh_lossy();
+            if self.lock_step {
+                self.refresh_lossy();
+            }
         }
         Ok(())
     }
@@ -894,7 +924,6 @@ pub fn wait_loop<E: From<TransferError>>(
                 .map_err(|e| wait_err(format!("{e:?}")))?,
         );
     }
-    let parent = rustix::process::getppid();
     let mut last_check = Instant::now();
     let mut flow = f(Wake::Notified)?;
     loop {
@@ -924,7 +953,7 @@ pub fn wait_loop<E: From<TransferError>>(
         }
         if last_check.elapsed() >= WATCHDOG {
             last_check = Instant::now();
-            if rustix::process::getppid() != parent {
+            if orphaned() {
                 return Ok(Exit::Orphaned);
             }
         }

@@ -224,6 +224,9 @@ pub struct Summary {
     /// Ticks whose row could not be completed (left out of trace.csv).
     #[serde(default)]
     pub rows_incomplete: u64,
+    /// Ticks at which a stage rejected a non-finite input and held its output.
+    #[serde(default)]
+    pub inputs_rejected: u64,
 }
 
 impl Summary {
@@ -265,6 +268,7 @@ impl Summary {
             detector_threshold: scenario.detector.threshold,
             samples_lost: 0,
             rows_incomplete: 0,
+            inputs_rejected: 0,
         }
     }
 
@@ -324,6 +328,12 @@ impl Summary {
         if self.mode == "realtime" {
             s.push_str(&format!("deadline misses: {}\n", self.deadline_misses));
         }
+        if self.inputs_rejected > 0 {
+            s.push_str(&format!(
+                "FAULT: {} ticks had a non-finite input that a stage rejected (it held its last good output)\n",
+                self.inputs_rejected
+            ));
+        }
         s
     }
 }
@@ -344,7 +354,12 @@ pub fn write_run(dir: &Path, summary: &Summary, rows: &[TraceRow]) -> io::Result
 pub fn write_timing(dir: &Path, phases: &[(&str, std::time::Duration)]) -> io::Result<()> {
     let map: serde_json::Map<String, serde_json::Value> = phases
         .iter()
-        .map(|(k, d)| (format!("{k}_ms"), serde_json::Value::from(d.as_secs_f64() * 1e3)))
+        .map(|(k, d)| {
+            (
+                format!("{k}_ms"),
+                serde_json::Value::from(d.as_secs_f64() * 1e3),
+            )
+        })
         .collect();
     let json = serde_json::to_vec_pretty(&map).map_err(io::Error::other)?;
     write_atomic(&dir.join("timing.json"), &json)

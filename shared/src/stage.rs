@@ -154,6 +154,9 @@ pub fn linger(outputs: &[&dyn Drained], limit: Duration) -> Exit {
         if let Some(sig) = crate::ipc::pending_signal() {
             return Exit::Signal(sig);
         }
+        if crate::ipc::orphaned() {
+            return Exit::Orphaned;
+        }
     }
 }
 

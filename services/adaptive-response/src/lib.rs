@@ -31,7 +31,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 flags: 0,
                 ..p.header
             };
-            let sample = if all_finite(&p.x_tau) && all_finite(&p.u_tau) {
+            let flagged = p.header.flags & FLAG_INPUT_REJECTED != 0;
+            let sample = if !flagged && all_finite(&p.x_tau) && all_finite(&p.u_tau) {
                 let a = model.step(&Percept {
                     x_tau: State::from(p.x_tau),
                     u_tau: stage::control(p.u_tau),

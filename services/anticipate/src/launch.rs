@@ -259,6 +259,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         if args.lockstep {
             cmd.arg("--lockstep");
         }
+        cmd.env(ipc::SUPERVISOR_ENV, std::process::id().to_string());
         cmd.stdin(Stdio::null()).stdout(log).stderr(err);
         match cmd.spawn() {
             Ok(child) => services.push(Service {
@@ -279,7 +280,16 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     drop(inputs);
     stop_all(&mut services);
     node.cleanup_dead_nodes();
-    let Collected { rows, end, misses, lost, incomplete, connect, run } = result?;
+    let Collected {
+        rows,
+        end,
+        misses,
+        rejected,
+        lost,
+        incomplete,
+        connect,
+        run,
+    } = result?;
 
     let mode_name = if args.lockstep {
         "lockstep"
@@ -290,12 +300,16 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     summary.deadline_misses = misses;
     summary.samples_lost = lost.iter().map(|(_, n)| n).sum();
     summary.rows_incomplete = incomplete;
+    summary.inputs_rejected = rejected;
     let t_write = Instant::now();
     output::write_run(&args.out, &summary, &rows)
         .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
     let write = t_write.elapsed();
-    output::write_timing(&args.out, &[("connect", connect), ("run", run), ("write", write)])
-        .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
+    output::write_timing(
+        &args.out,
+        &[("connect", connect), ("run", run), ("write", write)],
+    )
+    .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
     print!("{}", summary.human());
     if !lost.is_empty() || incomplete > 0 {
         let per: Vec<String> = lost.iter().map(|(s, n)| format!("{s}: {n}")).collect();
@@ -334,6 +348,7 @@ struct Collected {
     rows: Vec<TraceRow>,
     end: End,
     misses: u64,
+    rejected: u64,
     lost: Vec<(String, u64)>,
     incomplete: u64,
     /// From the launcher's start until every service was connected.
@@ -375,6 +390,7 @@ fn run_pipeline(
                 rows: Vec::new(),
                 end: End::Signal(sig),
                 misses: 0,
+                rejected: 0,
                 lost: Vec::new(),
                 incomplete: 0,
                 connect: t_launch.elapsed(),
@@ -473,7 +489,16 @@ fn run_pipeline(
         0
     };
     let run = t_start.elapsed();
-    Ok(Collected { rows, end, misses: asm.deadline_misses, lost: inputs.lost(), incomplete, connect: connected, run })
+    Ok(Collected {
+        rows,
+        end,
+        misses: asm.deadline_misses,
+        rejected: asm.inputs_rejected,
+        lost: inputs.lost(),
+        incomplete,
+        connect: connected,
+        run,
+    })
 }
 
 fn world_simulator_start() -> &'static str {

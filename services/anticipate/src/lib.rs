@@ -146,8 +146,9 @@ pub fn simulate(args: &SimulateArgs) -> Result<(), Failure> {
     let run = t_run.elapsed();
     let summary = Summary::from_rows("in-process", &scenario, &rows);
     let t_write = std::time::Instant::now();
-    let written = output::write_run(&args.out, &summary, &rows)
-        .and_then(|()| output::write_timing(&args.out, &[("run", run), ("write", t_write.elapsed())]));
+    let written = output::write_run(&args.out, &summary, &rows).and_then(|()| {
+        output::write_timing(&args.out, &[("run", run), ("write", t_write.elapsed())])
+    });
     written.map_err(|e| Failure {
         error: anyhow::anyhow!("cannot write {}: {e}", args.out.display()),
         code: 1,

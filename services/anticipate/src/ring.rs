@@ -246,14 +246,32 @@ pub struct RingRunArgs {
 /// Runs the ring and prints what it measured as one JSON object.
 pub fn run_standalone(args: &RingRunArgs) -> Result<(), Failure> {
     if args.processes < 2 || args.ticks == 0 || !(args.rate_hz > 0.0) {
-        return Err(Failure::usage(anyhow!("need --processes >= 2, --ticks >= 1 and --rate-hz > 0")));
+        return Err(Failure::usage(anyhow!(
+            "need --processes >= 2, --ticks >= 1 and --rate-hz > 0"
+        )));
     }
     let ns = Namespace::new(&format!("ring-{}", std::process::id())).map_err(Failure::usage)?;
-    let exe = std::env::current_exe().map_err(|e| Failure { error: e.into(), code: 1 })?;
-    let r = run_ring(&exe, &ns, args.processes, args.lockstep, args.ticks, args.rate_hz)?;
+    let exe = std::env::current_exe().map_err(|e| Failure {
+        error: e.into(),
+        code: 1,
+    })?;
+    let r = run_ring(
+        &exe,
+        &ns,
+        args.processes,
+        args.lockstep,
+        args.ticks,
+        args.rate_hz,
+    )?;
     let mut sorted = r.round_trip_ns.clone();
     sorted.sort_unstable();
-    let q = |p: f64| sorted.get(((sorted.len() as f64 - 1.0) * p).round() as usize).copied().unwrap_or(0) as f64 / 1e3;
+    let q = |p: f64| {
+        sorted
+            .get(((sorted.len() as f64 - 1.0) * p).round() as usize)
+            .copied()
+            .unwrap_or(0) as f64
+            / 1e3
+    };
     let out = serde_json::json!({
         "processes": r.processes,
         "lockstep": args.lockstep,

@@ -28,20 +28,36 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let last = st.last_tick;
     let mut next = 0u64;
     let mut last_good: Option<Percept> = None;
+    // Never let a non-finite number into the delay line: a rejected drive
+    // sample is replaced by the last good one, and every percept made of it
+    // is flagged, so that the next stages hold instead of learning from it.
+    let mut held_x = State::zeros();
+    let mut held_u = [0.0; 2];
+    let mut rejected_ticks = anticipation::model::ring::TickRing::new(
+        usize::try_from(2 * (s.perception.delay_ticks + 2)).unwrap_or(usize::MAX),
+    );
+    let mut rejections = 0u64;
     let mut done = false;
 
     let exit = wait_loop::<StageError>(&[&drive], |_| {
         let mut newest: Option<Header> = None;
-        let mut rejected = false;
         drive.drain::<StageError>(|x| {
             let h = x.header;
-            if all_finite(&x.x) && all_finite(&x.u_applied) {
-                line.record_state(h.tick, State::from(x.x));
-                if h.tick > 0 {
-                    line.record_control(h.tick - 1, stage::control(x.u_applied));
-                }
+            let ok = all_finite(&x.x) && all_finite(&x.u_applied);
+            if ok {
+                held_x = State::from(x.x);
+                held_u = x.u_applied;
             } else {
-                rejected = true;
+                rejections += 1;
+                eprintln!(
+                    "delayed-perception: rejected drive sample of tick {} (non-finite number)",
+                    h.tick
+                );
+            }
+            rejected_ticks.insert(h.tick, !ok);
+            line.record_state(h.tick, held_x);
+            if h.tick > 0 {
+                line.record_control(h.tick - 1, stage::control(held_u));
             }
             newest = Some(Header {
                 received_ns: anticipation::clock::now_ns(),
@@ -72,7 +88,13 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                     FLAG_INPUT_REJECTED,
                 ),
             };
-            let flags = if rejected { FLAG_INPUT_REJECTED } else { p.1 };
+            let (xs, us) = line.sources(next);
+            let bad = |t: Option<u64>| t.and_then(|t| rejected_ticks.get(t)).unwrap_or(false);
+            let flags = if bad(Some(xs)) || bad(us.map(|u| u + 1)) {
+                FLAG_INPUT_REJECTED
+            } else {
+                p.1
+            };
             let header = Header {
                 tick: next,
                 origin_ns: h.origin_ns,
@@ -94,6 +116,9 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         }
         Ok(Flow::Wait(None))
     })?;
+    if rejections > 0 {
+        eprintln!("delayed-perception: {rejections} drive samples rejected in all");
+    }
     if !done {
         return Ok(exit);
     }
