@@ -247,14 +247,20 @@ fn non_finite_input_is_rejected_flagged_and_recovered_from() {
         drive.flush().unwrap_or_else(|e| panic!("{e}"));
         std::thread::sleep(Duration::from_millis(2));
         adaptive
-            .drain(|a| Ok::<_, ipc::TransferError>(got.push(a)))
+            .drain(|a| {
+                got.push(a);
+                Ok::<_, ipc::TransferError>(())
+            })
             .unwrap_or_else(|e| panic!("{e}"));
     }
     let t = Instant::now();
     while got.last().is_none_or(|a| a.header.tick < 299) && t.elapsed() < Duration::from_secs(5) {
         std::thread::sleep(Duration::from_millis(5));
         adaptive
-            .drain(|a| Ok::<_, ipc::TransferError>(got.push(a)))
+            .drain(|a| {
+                got.push(a);
+                Ok::<_, ipc::TransferError>(())
+            })
             .unwrap_or_else(|e| panic!("{e}"));
     }
     drop(services);

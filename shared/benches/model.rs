@@ -1,3 +1,4 @@
+#![allow(missing_docs)] // criterion_group! generates an undocumented function.
 //! ns per tick of each pure stage and of the whole in-process loop
 //! (`cargo bench -p anticipation --bench model`).
 
@@ -7,7 +8,8 @@ use anticipation::model::{
     PdController, Percept, Ramp, State, World,
 };
 use anticipation::reference::ReferenceLoop;
-use criterion::{Criterion, black_box, criterion_group, criterion_main};
+use criterion::{Criterion, criterion_group, criterion_main};
+use std::hint::black_box;
 
 fn stages(c: &mut Criterion) {
     let s = Scenario::paper();
@@ -73,5 +75,9 @@ fn whole_loop(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, stages, whole_loop);
+criterion_group! {
+    name = benches;
+    config = Criterion::default();
+    targets = stages, whole_loop
+}
 criterion_main!(benches);

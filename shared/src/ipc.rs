@@ -551,12 +551,12 @@ pub fn live_nodes(ns: &Namespace) -> Vec<String> {
     let prefix = format!("{}/", ns.as_str());
     let mut out = Vec::new();
     let _ = Node::<Ipc2>::list(&config(), |state| {
-        if let NodeState::Alive(view) = state {
-            if let Some(d) = view.details() {
-                let name = d.name().as_str();
-                if name.starts_with(&prefix) {
-                    out.push(name.to_owned());
-                }
+        if let NodeState::Alive(view) = state
+            && let Some(d) = view.details()
+        {
+            let name = d.name().as_str();
+            if name.starts_with(&prefix) {
+                out.push(name.to_owned());
             }
         }
         CallbackProgression::Continue

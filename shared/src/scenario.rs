@@ -14,6 +14,7 @@ pub const PAPER_TOML: &str = include_str!("../../deploy/scenarios/paper.toml");
 /// shown, which together make the report's experiment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
+#[derive(Default)]
 pub struct Scenario {
     /// `[time]`.
     pub time: TimeConfig,
@@ -106,19 +107,6 @@ pub struct DetectorConfig {
     pub window_s: f64,
     /// Threshold b_event on |b| (default 3), > 0.
     pub threshold: f64,
-}
-
-impl Default for Scenario {
-    fn default() -> Self {
-        Self {
-            time: TimeConfig::default(),
-            world: WorldConfig::default(),
-            perception: PerceptionConfig::default(),
-            response: ResponseConfig::default(),
-            controller: ControllerConfig::default(),
-            detector: DetectorConfig::default(),
-        }
-    }
 }
 
 impl Default for TimeConfig {

@@ -212,16 +212,20 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             Ok(())
         })?;
         percept.drain(|s| {
-            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().percept = Some(s))
+            let _: () = ticks.entry(s.header.tick).or_default().percept = Some(s);
+            Ok::<_, TransferError>(())
         })?;
         adaptive.drain(|s| {
-            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().adaptive = Some(s))
+            let _: () = ticks.entry(s.header.tick).or_default().adaptive = Some(s);
+            Ok::<_, TransferError>(())
         })?;
         control.drain(|s| {
-            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().control = Some(s))
+            let _: () = ticks.entry(s.header.tick).or_default().control = Some(s);
+            Ok::<_, TransferError>(())
         })?;
         detection.drain(|s| {
-            Ok::<_, TransferError>(ticks.entry(s.header.tick).or_default().detection = Some(s))
+            let _: () = ticks.entry(s.header.tick).or_default().detection = Some(s);
+            Ok::<_, TransferError>(())
         })?;
         bar.set_position((started.elapsed().as_secs_f64() * 10.0) as u64);
         let left = until.saturating_duration_since(Instant::now());
@@ -356,8 +360,8 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         {
             std::thread::sleep(Duration::from_millis(50));
         }
-        let ring_ns = Namespace::new(&format!("ring-{}", std::process::id()))
-            .map_err(|e| Failure::usage(e))?;
+        let ring_ns =
+            Namespace::new(&format!("ring-{}", std::process::id())).map_err(Failure::usage)?;
         let exe = std::env::current_exe().map_err(|e| Failure {
             error: e.into(),
             code: 1,

@@ -434,27 +434,34 @@ fn run_pipeline(
             &inputs.events,
         ],
         |_| {
-            inputs
-                .drive
-                .drain(|s| Ok::<_, TransferError>(asm.drive(s)))?;
-            inputs
-                .truth
-                .drain(|s| Ok::<_, TransferError>(asm.truth(s)))?;
-            inputs
-                .percept
-                .drain(|s| Ok::<_, TransferError>(asm.percept(s)))?;
-            inputs
-                .adaptive
-                .drain(|s| Ok::<_, TransferError>(asm.adaptive(s)))?;
-            inputs
-                .control
-                .drain(|s| Ok::<_, TransferError>(asm.control(s)))?;
-            inputs
-                .detection
-                .drain(|s| Ok::<_, TransferError>(asm.detection(s)))?;
-            inputs
-                .events
-                .drain(|_| Ok::<_, TransferError>(events += 1))?;
+            inputs.drive.drain(|s| {
+                asm.drive(s);
+                Ok::<_, TransferError>(())
+            })?;
+            inputs.truth.drain(|s| {
+                asm.truth(s);
+                Ok::<_, TransferError>(())
+            })?;
+            inputs.percept.drain(|s| {
+                asm.percept(s);
+                Ok::<_, TransferError>(())
+            })?;
+            inputs.adaptive.drain(|s| {
+                asm.adaptive(s);
+                Ok::<_, TransferError>(())
+            })?;
+            inputs.control.drain(|s| {
+                asm.control(s);
+                Ok::<_, TransferError>(())
+            })?;
+            inputs.detection.drain(|s| {
+                asm.detection(s);
+                Ok::<_, TransferError>(())
+            })?;
+            inputs.events.drain(|_| {
+                let _: () = events += 1;
+                Ok::<_, TransferError>(())
+            })?;
             asm.pop(&mut rows);
             if last_draw.elapsed() >= Duration::from_millis(200) || asm.next_tick() >= ticks {
                 last_draw = Instant::now();

@@ -245,7 +245,7 @@ pub struct RingRunArgs {
 
 /// Runs the ring and prints what it measured as one JSON object.
 pub fn run_standalone(args: &RingRunArgs) -> Result<(), Failure> {
-    if args.processes < 2 || args.ticks == 0 || !(args.rate_hz > 0.0) {
+    if args.processes < 2 || args.ticks == 0 || !args.rate_hz.is_finite() || args.rate_hz <= 0.0 {
         return Err(Failure::usage(anyhow!(
             "need --processes >= 2, --ticks >= 1 and --rate-hz > 0"
         )));

@@ -88,10 +88,10 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
     };
     let mut meta = std::collections::BTreeMap::new();
     for rec in mcap::read::ChunkFlattener::new(&bytes).map_err(|e| bad(e.to_string()))? {
-        if let mcap::records::Record::Metadata(m) = rec.map_err(|e| bad(e.to_string()))? {
-            if m.name == "anticipate" {
-                meta = m.metadata;
-            }
+        if let mcap::records::Record::Metadata(m) = rec.map_err(|e| bad(e.to_string()))?
+            && m.name == "anticipate"
+        {
+            meta = m.metadata;
         }
     }
     let info = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
