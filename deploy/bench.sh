@@ -124,6 +124,17 @@ window_s = 1.0")
   rate_rows+="| $r | $ticks | $miss | $(python3 -c "print(f'{100*$miss/max($ticks,1):.3f}')") | $lost |"$'\n'
 done
 
+echo "== pure model (criterion)" >&2
+cargo bench --quiet -p anticipation --bench model -- --noplot > "$work/criterion.txt" 2>&1 || true
+crit_table=$(python3 - "$work/criterion.txt" <<'PY'
+import re, sys
+text = open(sys.argv[1]).read()
+print("| benchmark | median |\n|---|---|")
+for m in re.finditer(r"^(\S.*?)\s*\n?\s*time:\s+\[\S+ \S+ (\S+ \S+) \S+ \S+\]", text, re.M):
+    print(f"| {m.group(1).strip()} | {m.group(2)} |")
+PY
+)
+
 cpu_model=$(grep -m1 'model name' /proc/cpuinfo | cut -d: -f2- | sed 's/^ //')
 lat_table=$(python3 - "$work/latency.json" <<'PY'
 import json, sys
@@ -187,7 +198,11 @@ Targets: loop p50 within 1.5x of the ring, p99 <= 100 µs, zero deadline
 misses, all five services together <= 2 % of one core, peak RSS <= 16 MiB each.
 The full JSON is \`deploy/latency-baseline.json\`.
 
-## 3. How cost grows
+## 3. The pure model (\`cargo bench -p anticipation --bench model\`)
+
+$crit_table
+
+## 4. How cost grows
 
 Ticks (lock-step, median of 3):
 
@@ -210,5 +225,6 @@ Rate (real time, $rate_s s each; delay scaled to stay 0.65 s; target: >= 5 kHz w
 | rate (Hz) | ticks | deadline misses | misses (%) | samples lost |
 |---|---|---|---|---|
 $rate_rows
+$(cat "$root/deploy/bench-notes.md")
 MD
 echo "wrote $out_md" >&2

@@ -215,3 +215,63 @@ fn a_second_pipeline_in_a_namespace_in_use_is_refused_and_the_first_is_unaffecte
     first.signal(rustix::process::Signal::TERM);
     assert_eq!(code(&first.wait().status), 0);
 }
+
+/// Contract: with sensor noise, lock-step is still byte-identical to the
+/// in-process run for the same seed, and another seed gives another trace.
+#[test]
+fn noisy_lockstep_run_is_byte_identical_to_simulate_for_the_same_seed() {
+    let tmp = tempdir();
+    let noisy = scenario_file(
+        tmp.path(),
+        "n.toml",
+        "[perception]\nnoise_std = 0.001\nseed = 7\n",
+    );
+    let other = scenario_file(
+        tmp.path(),
+        "m.toml",
+        "[perception]\nnoise_std = 0.001\nseed = 8\n",
+    );
+    let (ls, sim, sim2) = (
+        tmp.path().join("ls"),
+        tmp.path().join("sim"),
+        tmp.path().join("sim2"),
+    );
+    let n = noisy.to_str().unwrap_or_default();
+    let out = launch(
+        &namespace("noise"),
+        &ls,
+        &["--lockstep", "--scenario", n, "--no-plots"],
+    )
+    .wait();
+    assert_success("noisy lock-step run", &out);
+    assert_success(
+        "simulate",
+        &anticipate(&[
+            "simulate",
+            "--scenario",
+            n,
+            "--out",
+            sim.to_str().unwrap_or_default(),
+            "--no-plots",
+        ]),
+    );
+    let o = other.to_str().unwrap_or_default();
+    assert_success(
+        "simulate",
+        &anticipate(&[
+            "simulate",
+            "--scenario",
+            o,
+            "--out",
+            sim2.to_str().unwrap_or_default(),
+            "--no-plots",
+        ]),
+    );
+    let (a, b, c) = (
+        read(&ls.join("trace.csv")),
+        read(&sim.join("trace.csv")),
+        read(&sim2.join("trace.csv")),
+    );
+    assert!(a == b, "noisy lock-step trace differs from simulate's");
+    assert!(b != c, "the seed changes nothing");
+}
