@@ -275,3 +275,43 @@ fn noisy_lockstep_run_is_byte_identical_to_simulate_for_the_same_seed() {
     assert!(a == b, "noisy lock-step trace differs from simulate's");
     assert!(b != c, "the seed changes nothing");
 }
+
+/// Contract: every detector method runs the same in the pipeline as in process.
+#[test]
+fn lockstep_with_the_chi2_detector_is_byte_identical_to_simulate() {
+    let tmp = tempdir();
+    let scen = scenario_file(
+        tmp.path(),
+        "c.toml",
+        "[perception]\nnoise_std = 0.01\n[detector]\nmethod = \"chi2\"\n",
+    );
+    let sc = scen.to_str().unwrap_or_default();
+    let (ls, sim) = (tmp.path().join("ls"), tmp.path().join("sim"));
+    assert_success(
+        "lock-step",
+        &launch(
+            &namespace("chi2"),
+            &ls,
+            &["--lockstep", "--scenario", sc, "--no-plots"],
+        )
+        .wait(),
+    );
+    assert_success(
+        "simulate",
+        &anticipate(&[
+            "simulate",
+            "--scenario",
+            sc,
+            "--out",
+            sim.to_str().unwrap_or_default(),
+            "--no-plots",
+        ]),
+    );
+    assert!(read(&ls.join("trace.csv")) == read(&sim.join("trace.csv")));
+    let j = summary(&ls);
+    assert_eq!(
+        j["events"].as_array().map(Vec::len),
+        Some(2),
+        "chi2 on the noisy paper scenario: {j}"
+    );
+}

@@ -398,3 +398,59 @@ fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
     assert_eq!(&png.get(1..4).unwrap_or_default(), b"PNG");
     assert_success("pipeline", &p.wait());
 }
+
+#[test]
+fn evaluate_and_sweep_write_their_results() {
+    let tmp = tempdir();
+    let ev = tmp.path().join("ev");
+    let out = anticipate(&[
+        "evaluate",
+        "--scenarios",
+        "3",
+        "--calibration-hours",
+        "0.1",
+        "--out",
+        ev.to_str().unwrap_or_default(),
+    ]);
+    assert_success("evaluate", &out);
+    let j = json(&ev.join("evaluation.json"));
+    let names: Vec<String> = j["results"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+        .iter()
+        .map(|r| r["method"].as_str().unwrap_or_default().to_owned())
+        .collect();
+    assert_eq!(names.len(), 5, "{names:?}");
+    for r in j["results"].as_array().cloned().unwrap_or_default() {
+        let recall = r["recall"]["value"].as_f64().unwrap_or(-1.0);
+        assert!((0.0..=1.0).contains(&recall), "{r}");
+        assert!(
+            r["f1"]["lo"].as_f64().is_some()
+                && r["false_alarms_per_hour_suite"]["value"].as_f64().is_some(),
+            "{r}"
+        );
+    }
+    assert!(ev.join("evaluation.png").exists());
+    let sw = tmp.path().join("sw");
+    let out = anticipate(&[
+        "sweep",
+        "--set",
+        "perception.delay_ticks=60:120:30",
+        "--out",
+        sw.to_str().unwrap_or_default(),
+    ]);
+    assert_success("sweep", &out);
+    let s = json(&sw.join("sweep.json"));
+    assert_eq!(s["points"].as_array().map(Vec::len), Some(3));
+    // With anticipation the ball is held at 60 ticks and lost by 120 (see EVALUATION.md).
+    assert_eq!(s["synchronisation_lost_from"], 120.0, "{s}");
+    let bad = anticipate(&[
+        "sweep",
+        "--set",
+        "perception.delay_ticks=0:10:5",
+        "--out",
+        sw.to_str().unwrap_or_default(),
+    ]);
+    assert_eq!(code(&bad.status), 2, "{}", show(&bad));
+}

@@ -1,9 +1,9 @@
 //! The whole loop in one process, tick by tick, with the same pure structs the
 //! services use: the reference every other run mode is compared with.
 
+use crate::model::detectors::Detector;
 use crate::model::{
-    AdaptiveResponse, AnticipatingResponse, DelayedPerception, EventDetector, PdController, Ramp,
-    World,
+    AdaptiveResponse, AnticipatingResponse, DelayedPerception, PdController, Ramp, World,
 };
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
@@ -18,7 +18,7 @@ pub struct ReferenceLoop {
     adaptive: AdaptiveResponse<Ramp>,
     anticipating: AnticipatingResponse<Ramp>,
     controller: PdController,
-    detector: EventDetector,
+    detector: Detector,
 }
 
 impl ReferenceLoop {
@@ -37,7 +37,7 @@ impl ReferenceLoop {
                 kp: s.controller.kp,
                 kd: s.controller.kd,
             },
-            detector: EventDetector::new(s.window_samples(), s.detector.threshold),
+            detector: Detector::new(s.detector_params()),
         }
     }
 

@@ -105,8 +105,15 @@ pub struct ControllerConfig {
 pub struct DetectorConfig {
     /// Window of past V values, s; at least 2 samples (default 10).
     pub window_s: f64,
-    /// Threshold b_event on |b| (default 3), > 0.
+    /// Threshold (default 3), > 0: b_event on |b| for `paper`; h for
+    /// `cusum`; lambda for `page-hinkley`; unused by `chi2`.
     pub threshold: f64,
+    /// Which detector: `paper` (default), `chi2`, `cusum` or `page-hinkley`.
+    pub method: crate::model::detectors::Method,
+    /// False alarms per hour the `chi2` detector keeps to, > 0 (default 1).
+    pub false_alarms_per_hour: f64,
+    /// s after an event in which no other is reported, >= 0 (default 1; not for `paper`).
+    pub refractory_s: f64,
 }
 
 impl Default for TimeConfig {
@@ -170,6 +177,9 @@ impl Default for DetectorConfig {
         Self {
             window_s: 10.0,
             threshold: 3.0,
+            method: crate::model::detectors::Method::Paper,
+            false_alarms_per_hour: 1.0,
+            refractory_s: 1.0,
         }
     }
 }
@@ -425,6 +435,18 @@ impl Scenario {
             ));
         }
         positive("detector.threshold", self.detector.threshold)?;
+        positive(
+            "detector.false_alarms_per_hour",
+            self.detector.false_alarms_per_hour,
+        )?;
+        finite("detector.refractory_s", self.detector.refractory_s)?;
+        if self.detector.refractory_s < 0.0 {
+            return Err(bad(
+                "detector.refractory_s",
+                fmt_f64(self.detector.refractory_s),
+                "must be 0 or more",
+            ));
+        }
         Ok(())
     }
 
@@ -442,6 +464,18 @@ impl Scenario {
     /// The detector's window W in samples.
     pub fn window_samples(&self) -> usize {
         (self.detector.window_s * self.time.rate_hz).round() as usize
+    }
+
+    /// The detector's parameters.
+    pub fn detector_params(&self) -> crate::model::detectors::DetectorParams {
+        crate::model::detectors::DetectorParams {
+            method: self.detector.method,
+            window: self.window_samples(),
+            threshold: self.detector.threshold,
+            false_alarms_per_hour: self.detector.false_alarms_per_hour,
+            refractory_ticks: (self.detector.refractory_s * self.time.rate_hz).round() as u64,
+            rate_hz: self.time.rate_hz,
+        }
     }
 
     /// The planes with theta precomputed, for the world.

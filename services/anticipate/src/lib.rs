@@ -6,12 +6,14 @@ use anticipation::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
+pub mod evaluate;
 pub mod latency;
 pub mod launch;
 pub mod plot;
 pub mod ring;
 pub mod rundata;
 pub mod score_cmd;
+pub mod sweep;
 pub mod tools;
 
 /// Online event segmentation by adaptive strong anticipation (Nery and Ventura, RT-701-10).
@@ -40,6 +42,10 @@ pub enum Command {
     Plot(plot::PlotArgs),
     /// Match detected events to the true changes: delays, misses, false alarms, precision, recall, F1.
     Score(score_cmd::ScoreArgs),
+    /// Every detector on a suite of seeded random scenarios, calibrated to one false-alarm rate: recall, false alarms, delays, F1.
+    Evaluate(evaluate::EvaluateArgs),
+    /// Run the scenario across the values of one key, with and without anticipation (e.g. --set perception.delay_ticks=5:200:5).
+    Sweep(sweep::SweepArgs),
     /// A latency measurement run on a real-time pipeline: per hop, end to end, jitter, CPU, memory.
     Latency(latency::LatencyArgs),
     /// Run the bare iceoryx2 ring (the transport's floor) on its own and print what it measured as JSON.
@@ -96,6 +102,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Plot(args) => plot::run(&args),
         Command::Score(args) => score_cmd::run(&args),
         Command::Latency(args) => latency::run(&args),
+        Command::Sweep(args) => sweep::run(&args),
+        Command::Evaluate(args) => evaluate::run(&args),
         Command::RingNode(args) => ring::node(&args),
         Command::Ring(args) => ring::run_standalone(&args),
     }

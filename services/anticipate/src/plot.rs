@@ -503,3 +503,169 @@ pub fn latency_histogram(
     root.present()?;
     Ok(())
 }
+
+/// The sweep: RMS tracking error with and without anticipation against the
+/// swept value (log scale), with the values where events were missed marked.
+pub fn sweep_chart(
+    path: &Path,
+    sweep: &crate::sweep::Sweep,
+) -> Result<(), Box<dyn std::error::Error>> {
+    register_font().map_err(|e| e.error.to_string())?;
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let xs: Vec<f64> = sweep.points.iter().map(|p| p.value).collect();
+    let (x0, x1) = range(xs.iter().copied());
+    let finite = |v: f64| if v.is_finite() { v } else { 1e6 };
+    let ys = sweep
+        .points
+        .iter()
+        .flat_map(|p| [finite(p.rms_with_m), finite(p.rms_without_m)]);
+    let (lo, hi) = ys.fold((f64::MAX, f64::MIN), |(a, b), v| {
+        (a.min(v.max(1e-12)), b.max(v))
+    });
+    let (lo, hi) = if lo > hi {
+        (1e-6, 1.0)
+    } else {
+        (lo * 0.5, hi * 2.0)
+    };
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            format!("Tracking error against {} (in process)", sweep.key),
+            ("sans-serif", 26),
+        )
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(90)
+        .build_cartesian_2d(x0..x1, (lo..hi).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc(sweep.key.as_str())
+        .y_desc("RMS of the ball's distance from the image centre (m)")
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    let with: Vec<(f64, f64)> = sweep
+        .points
+        .iter()
+        .map(|p| (p.value, finite(p.rms_with_m)))
+        .collect();
+    let without: Vec<(f64, f64)> = sweep
+        .points
+        .iter()
+        .map(|p| (p.value, finite(p.rms_without_m)))
+        .collect();
+    chart
+        .draw_series(LineSeries::new(with.clone(), BLUE.stroke_width(2)))?
+        .label("with anticipation")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    chart
+        .draw_series(LineSeries::new(without, RED.stroke_width(2)))?
+        .label("without anticipation (controller fed y*)")
+        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
+    let missed: Vec<(f64, f64)> = sweep
+        .points
+        .iter()
+        .zip(&with)
+        .filter(|(p, _)| !p.events_found_with)
+        .map(|(_, w)| *w)
+        .collect();
+    chart
+        .draw_series(
+            missed
+                .iter()
+                .map(|&(x, y)| Cross::new((x, y), 6, BLACK.stroke_width(2))),
+        )?
+        .label("events missed (with anticipation)")
+        .legend(|(x, y)| Cross::new((x + 10, y), 5, BLACK.stroke_width(2)));
+    if let Some(v) = sweep.synchronisation_lost_from {
+        chart
+            .draw_series([PathElement::new([(v, lo), (v, hi)], BLACK.stroke_width(1))])?
+            .label(format!(
+                "anticipation no longer holds the ball within 1 cm: {v}"
+            ))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+    }
+    chart.draw_series(DashedLineSeries::new(
+        [(x0, 0.01), (x1, 0.01)],
+        6,
+        4,
+        BLACK.stroke_width(1),
+    ))?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}
+
+/// Each detector's median delay beyond the perception delay against its
+/// false alarms per hour in the suite, with 95 % bootstrap intervals.
+pub fn evaluation_chart(
+    path: &Path,
+    results: &[crate::evaluate::MethodResult],
+) -> Result<(), Box<dyn std::error::Error>> {
+    register_font().map_err(|e| e.error.to_string())?;
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let fin = |v: f64| if v.is_finite() { v } else { 0.0 };
+    let xmax = results
+        .iter()
+        .map(|r| fin(r.false_alarms_per_hour_suite.hi))
+        .fold(1.0, f64::max)
+        * 1.15;
+    let ymax = results
+        .iter()
+        .map(|r| fin(r.median_delay_s.hi))
+        .fold(0.05, f64::max)
+        * 1.15;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Detectors on the suite: delay against false alarms (95 % bootstrap intervals)",
+            ("sans-serif", 24),
+        )
+        .margin(15)
+        .x_label_area_size(50)
+        .y_label_area_size(90)
+        .build_cartesian_2d(0.0..xmax, 0.0..ymax)?;
+    chart
+        .configure_mesh()
+        .x_desc("false alarms per simulated hour (suite)")
+        .y_desc("median detection delay beyond tau (s)")
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    let colors = [BLACK, BLUE, RED, GREEN, MAGENTA, CYAN];
+    for (r, c) in results.iter().zip(colors.iter().cycle()) {
+        let (x, y) = (
+            fin(r.false_alarms_per_hour_suite.value),
+            fin(r.median_delay_s.value),
+        );
+        let (c, name) = (*c, r.method.clone());
+        chart.draw_series([
+            PathElement::new(
+                [
+                    (fin(r.false_alarms_per_hour_suite.lo), y),
+                    (fin(r.false_alarms_per_hour_suite.hi), y),
+                ],
+                c.stroke_width(1),
+            ),
+            PathElement::new(
+                [(x, fin(r.median_delay_s.lo)), (x, fin(r.median_delay_s.hi))],
+                c.stroke_width(1),
+            ),
+        ])?;
+        chart
+            .draw_series([Circle::new((x, y), 6, c.filled())])?
+            .label(format!("{name} (recall {:.2})", r.recall.value))
+            .legend(move |(px, py)| Circle::new((px + 8, py), 5, c.filled()));
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 16))
+        .draw()?;
+    root.present()?;
+    Ok(())
+}

@@ -1,7 +1,7 @@
 //! `event-detector`: a thin shell over `model::EventDetector`.
 
 use anticipation::ipc::{Exit, Flow, wait_loop};
-use anticipation::model::EventDetector;
+use anticipation::model::detectors::Detector;
 use anticipation::samples::{
     AdaptiveSample, DetectionSample, EventSample, FLAG_INPUT_REJECTED, Header,
 };
@@ -19,7 +19,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     input.await_publisher(STARTUP)?;
     let mut detections = st.publish::<DetectionSample>()?;
     let mut events = st.publish::<EventSample>()?;
-    let mut model = EventDetector::new(s.window_samples(), s.detector.threshold);
+    let mut model = Detector::new(s.detector_params());
     let last = st.last_tick;
     let mut count = 0u64;
     let mut done = false;

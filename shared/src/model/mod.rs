@@ -6,6 +6,7 @@ pub mod adaptive;
 pub mod anticipating;
 pub mod controller;
 pub mod detector;
+pub mod detectors;
 pub mod drive;
 pub mod perception;
 pub mod ring;

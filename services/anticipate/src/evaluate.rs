@@ -1,0 +1,411 @@
+//! `anticipate evaluate`: every detector on a suite of seeded random
+//! scenarios and on long change-free runs, each peer's threshold calibrated
+//! on the change-free runs to the same false-alarm rate; recall, false
+//! alarms per hour, delay beyond the perception delay and F1, with bootstrap
+//! confidence intervals.
+
+use crate::Failure;
+use anticipation::Scenario;
+use anticipation::model::detectors::{Detector, DetectorParams, Method};
+use anticipation::reference;
+use anticipation::scenario::SegmentConfig;
+use anyhow::anyhow;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::PathBuf;
+
+/// `anticipate evaluate`.
+#[derive(Debug, clap::Args)]
+pub struct EvaluateArgs {
+    /// Random scenarios with changes in the suite.
+    #[arg(long, default_value_t = 40)]
+    pub scenarios: usize,
+    /// Simulated hours of change-free runs (for calibration and false alarms).
+    #[arg(long, default_value_t = 2.0)]
+    pub calibration_hours: f64,
+    /// The false-alarm rate every detector is set to, per hour.
+    #[arg(long, default_value_t = 1.0)]
+    pub false_alarms_per_hour: f64,
+    /// Seed of the suite.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Output folder for evaluation.json and evaluation.png.
+    #[arg(long, value_name = "DIR", default_value = "out/evaluate")]
+    pub out: PathBuf,
+    /// Also write a Markdown report here (e.g. EVALUATION.md).
+    #[arg(long, value_name = "FILE")]
+    pub report: Option<PathBuf>,
+}
+
+/// One run's V stream and truth.
+struct Stream {
+    v: Vec<f64>,
+    changes: Vec<u64>,
+    delay: u64,
+    rate: f64,
+    noise: f64,
+}
+
+/// A random scenario of the suite (or a change-free one, with one plane).
+fn random_scenario(rng: &mut ChaCha8Rng, change_free_s: Option<f64>) -> Scenario {
+    let mut s = Scenario::paper();
+    let planes = if change_free_s.is_some() {
+        1
+    } else {
+        rng.random_range(2..=6)
+    };
+    let mut slopes: Vec<f64> = Vec::with_capacity(planes);
+    while slopes.len() < planes {
+        let x: f64 = rng.random_range(5.0..=40.0);
+        if slopes.last().is_none_or(|p: &f64| (x - p).abs() >= 5.0) {
+            slopes.push(x);
+        }
+    }
+    let mut total = 0.0;
+    s.world.segments = slopes
+        .iter()
+        .enumerate()
+        .map(|(i, slope)| {
+            // The first plane leaves the responses 40 s to learn from rest.
+            let d: f64 = if i == 0 {
+                rng.random_range(40.0..=60.0)
+            } else {
+                rng.random_range(15.0..=40.0)
+            };
+            total += d;
+            SegmentConfig {
+                slope_deg: *slope,
+                duration_s: (i + 1 < planes).then_some(d.round()),
+                length_m: None,
+            }
+        })
+        .collect();
+    s.time.duration_s = change_free_s.unwrap_or(total.round());
+    s.perception.noise_std = rng.random_range(0.0..=0.05);
+    s.perception.delay_ticks = rng.random_range(10..=100);
+    s.perception.seed = rng.random();
+    s
+}
+
+fn stream(s: &Scenario) -> Stream {
+    let rows = reference::simulate(s);
+    let changes = rows
+        .windows(2)
+        .filter(|w| w[1].segment != w[0].segment)
+        .map(|w| w[1].tick)
+        .collect();
+    Stream {
+        v: rows.iter().map(|r| r.v).collect(),
+        changes,
+        delay: s.perception.delay_ticks,
+        rate: s.time.rate_hz,
+        noise: s.perception.noise_std,
+    }
+}
+
+/// Event ticks of a detector over a stream.
+fn detect(p: DetectorParams, v: &[f64]) -> Vec<u64> {
+    let mut d = Detector::new(p);
+    v.iter()
+        .enumerate()
+        .filter(|(_, x)| d.step(**x).event)
+        .map(|(k, _)| k as u64)
+        .collect()
+}
+
+fn params(method: Method, threshold: f64, fa: f64, rate: f64) -> DetectorParams {
+    DetectorParams {
+        method,
+        window: (10.0 * rate) as usize,
+        threshold,
+        false_alarms_per_hour: fa,
+        refractory_ticks: rate as u64,
+        rate_hz: rate,
+    }
+}
+
+fn false_alarm_rate(method: Method, threshold: f64, fa: f64, free: &[Stream]) -> f64 {
+    let (mut alarms, mut hours) = (0usize, 0.0);
+    for s in free {
+        // Alarms while the responses learn from rest (first 60 s) do not count.
+        let warm = (60.0 * s.rate) as u64;
+        alarms += detect(params(method, threshold, fa, s.rate), &s.v)
+            .iter()
+            .filter(|k| **k >= warm)
+            .count();
+        hours += (s.v.len() as f64 - warm as f64).max(0.0) / s.rate / 3600.0;
+    }
+    alarms as f64 / hours.max(1e-9)
+}
+
+/// The threshold at which `method` makes `target` false alarms per hour on
+/// the change-free streams (bisection on a log scale).
+fn calibrate(method: Method, target: f64, free: &[Stream]) -> f64 {
+    let (mut lo, mut hi) = (0.1f64.ln(), 1e4f64.ln());
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if false_alarm_rate(method, mid.exp(), target, free) > target {
+            lo = mid
+        } else {
+            hi = mid
+        }
+    }
+    hi.exp()
+}
+
+/// Per scenario: (matched changes, changes, false alarms, delays beyond tau in s, hours).
+type PerScenario = (usize, usize, usize, Vec<f64>, f64);
+
+fn score_stream(p: DetectorParams, s: &Stream) -> PerScenario {
+    let events = detect(p, &s.v);
+    let margin = s.rate as u64; // 1 s beyond the perception delay, causal
+    let mut used = vec![false; events.len()];
+    let mut delays = Vec::new();
+    for c in &s.changes {
+        let seen = c + s.delay;
+        if let Some((i, e)) = events
+            .iter()
+            .enumerate()
+            .find(|(i, e)| !used[*i] && **e >= *c && **e <= seen + margin)
+        {
+            used[i] = true;
+            delays.push((*e as f64 - seen as f64) / s.rate);
+        }
+    }
+    let matched = delays.len();
+    (
+        matched,
+        s.changes.len(),
+        events.len() - matched,
+        delays,
+        s.v.len() as f64 / s.rate / 3600.0,
+    )
+}
+
+/// A metric with its 95 % bootstrap interval.
+#[derive(Debug, Clone, Serialize)]
+pub struct Ci {
+    /// The estimate.
+    pub value: f64,
+    /// 2.5th percentile of the bootstrap.
+    pub lo: f64,
+    /// 97.5th percentile of the bootstrap.
+    pub hi: f64,
+}
+
+/// One detector's results.
+#[derive(Debug, Clone, Serialize)]
+pub struct MethodResult {
+    /// The method's name.
+    pub method: String,
+    /// The threshold used (calibrated, except for `paper (b = 3)` and `chi2`).
+    pub threshold: f64,
+    /// False alarms per hour on the change-free runs.
+    pub false_alarms_per_hour_change_free: f64,
+    /// Changes detected / changes in the suite.
+    pub recall: Ci,
+    /// False alarms per simulated hour of the suite (learning transients included).
+    pub false_alarms_per_hour_suite: Ci,
+    /// Median delay beyond the perception delay, s.
+    pub median_delay_s: Ci,
+    /// 95th percentile of that delay, s.
+    pub p95_delay_s: f64,
+    /// F1 with a causal margin of 1 s beyond the perception delay.
+    pub f1: Ci,
+}
+
+fn quantile(v: &mut [f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+fn metrics(per: &[PerScenario]) -> (f64, f64, f64, f64, f64) {
+    let (m, c, fa, h) = per.iter().fold((0, 0, 0, 0.0), |a, p| {
+        (a.0 + p.0, a.1 + p.1, a.2 + p.2, a.3 + p.4)
+    });
+    let mut delays: Vec<f64> = per.iter().flat_map(|p| p.3.iter().copied()).collect();
+    let recall = m as f64 / c.max(1) as f64;
+    let precision = if m + fa == 0 {
+        1.0
+    } else {
+        m as f64 / (m + fa) as f64
+    };
+    let f1 = if recall + precision == 0.0 {
+        0.0
+    } else {
+        2.0 * recall * precision / (recall + precision)
+    };
+    let med = quantile(&mut delays, 0.5);
+    let p95 = quantile(&mut delays, 0.95);
+    (recall, fa as f64 / h.max(1e-9), med, p95, f1)
+}
+
+fn bootstrap(per: &[PerScenario], rng: &mut ChaCha8Rng) -> [Ci; 4] {
+    let (r, fa, med, _, f1) = metrics(per);
+    let mut samples: [Vec<f64>; 4] = Default::default();
+    for _ in 0..1000 {
+        let pick: Vec<PerScenario> = (0..per.len())
+            .map(|_| per[rng.random_range(0..per.len())].clone())
+            .collect();
+        let (a, b, c, _, d) = metrics(&pick);
+        for (s, x) in samples.iter_mut().zip([a, b, c, d]) {
+            if x.is_finite() {
+                s.push(x);
+            }
+        }
+    }
+    let ci = |v: f64, s: &mut Vec<f64>| Ci {
+        value: v,
+        lo: quantile(s, 0.025),
+        hi: quantile(s, 0.975),
+    };
+    let [s0, s1, s2, s3] = &mut samples;
+    [ci(r, s0), ci(fa, s1), ci(med, s2), ci(f1, s3)]
+}
+
+/// Runs the evaluation on both cores.
+pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
+    if args.scenarios == 0 || !(args.calibration_hours > 0.0 && args.calibration_hours.is_finite())
+    {
+        return Err(Failure::usage(anyhow!(
+            "need --scenarios >= 1 and --calibration-hours > 0"
+        )));
+    }
+    if !(args.false_alarms_per_hour > 0.0 && args.false_alarms_per_hour.is_finite()) {
+        return Err(Failure::usage(anyhow!(
+            "--false-alarms-per-hour must be > 0"
+        )));
+    }
+    crate::check_out_dir(&args.out)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(args.seed);
+    let suite: Vec<Scenario> = (0..args.scenarios)
+        .map(|_| random_scenario(&mut rng, None))
+        .collect();
+    let free_runs = 4usize;
+    let free_s = (args.calibration_hours * 3600.0 / free_runs as f64)
+        .round()
+        .max(120.0);
+    let free: Vec<Scenario> = (0..free_runs)
+        .map(|_| random_scenario(&mut rng, Some(free_s)))
+        .collect();
+    let all: Vec<&Scenario> = suite.iter().chain(&free).collect();
+    let bar = indicatif::ProgressBar::new(all.len() as u64);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let out = std::sync::Mutex::new(
+        (0..all.len())
+            .map(|_| None)
+            .collect::<Vec<Option<Stream>>>(),
+    );
+    std::thread::scope(|scope| {
+        for _ in 0..std::thread::available_parallelism().map_or(2, |n| n.get()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                    let Some(s) = all.get(i) else { break };
+                    let st = stream(s);
+                    if let Ok(mut o) = out.lock() {
+                        o[i] = Some(st);
+                    }
+                    bar.inc(1);
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    let mut streams: Vec<Stream> = out
+        .into_inner()
+        .unwrap_or_default()
+        .into_iter()
+        .flatten()
+        .collect();
+    let free_streams = streams.split_off(suite.len());
+    let target = args.false_alarms_per_hour;
+    let mut configs: Vec<(String, Method, f64)> =
+        vec![("paper (b = 3, the report's)".into(), Method::Paper, 3.0)];
+    for m in [Method::Paper, Method::Cusum, Method::PageHinkley] {
+        configs.push((
+            format!("{} (calibrated)", m.name()),
+            m,
+            calibrate(m, target, &free_streams),
+        ));
+    }
+    configs.push(("chi2 (ours, set to the rate)".into(), Method::Chi2, 0.0));
+    let mut results = Vec::new();
+    for (name, m, th) in &configs {
+        let per: Vec<PerScenario> = streams
+            .iter()
+            .map(|s| score_stream(params(*m, *th, target, s.rate), s))
+            .collect();
+        let [recall, fa, med, f1] = bootstrap(&per, &mut rng);
+        let (_, _, _, p95, _) = metrics(&per);
+        results.push(MethodResult {
+            method: name.clone(),
+            threshold: *th,
+            false_alarms_per_hour_change_free: false_alarm_rate(*m, *th, target, &free_streams),
+            recall,
+            false_alarms_per_hour_suite: fa,
+            median_delay_s: med,
+            p95_delay_s: p95,
+            f1,
+        });
+    }
+    let table = markdown_table(&results);
+    println!("{table}");
+    let noise_max = streams.iter().map(|s| s.noise).fold(0.0, f64::max);
+    let json = serde_json::json!({
+        "scenarios": args.scenarios, "seed": args.seed, "calibration_hours": args.calibration_hours,
+        "false_alarms_per_hour_target": target, "noise_std_max": noise_max,
+        "changes": streams.iter().map(|s| s.changes.len()).sum::<usize>(), "results": results,
+    });
+    let bytes = serde_json::to_vec_pretty(&json).map_err(|e| Failure {
+        error: e.into(),
+        code: 1,
+    })?;
+    anticipation::output::write_atomic(&args.out.join("evaluation.json"), &bytes)
+        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
+    let png = args.out.join("evaluation.png");
+    crate::plot::evaluation_chart(&png, &results).map_err(|e| Failure {
+        error: anyhow!("{e}"),
+        code: 1,
+    })?;
+    println!(
+        "wrote {} and {}",
+        args.out.join("evaluation.json").display(),
+        png.display()
+    );
+    if let Some(report) = &args.report {
+        let md = format!(
+            "Suite: {} seeded scenarios (seed {}), {} changes of plane, noise_std up to {:.3}; {} h of change-free runs for calibration; every detector set to {} false alarm(s) per hour.\n\n{table}",
+            args.scenarios, args.seed, json["changes"], noise_max, args.calibration_hours, target
+        );
+        anticipation::output::write_atomic(report, md.as_bytes())
+            .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", report.display())))?;
+        println!("wrote {}", report.display());
+    }
+    Ok(())
+}
+
+fn markdown_table(results: &[MethodResult]) -> String {
+    let ci = |c: &Ci, d: usize| format!("{:.d$} [{:.d$}, {:.d$}]", c.value, c.lo, c.hi);
+    let mut s = String::from(
+        "| detector | threshold | FA/h change-free | recall [95% CI] | FA/h in the suite [95% CI] | median delay beyond tau, s [95% CI] | p95 delay, s | F1 [95% CI] |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in results {
+        s.push_str(&format!(
+            "| {} | {:.3} | {:.2} | {} | {} | {} | {:.3} | {} |\n",
+            r.method,
+            r.threshold,
+            r.false_alarms_per_hour_change_free,
+            ci(&r.recall, 3),
+            ci(&r.false_alarms_per_hour_suite, 1),
+            ci(&r.median_delay_s, 3),
+            r.p95_delay_s,
+            ci(&r.f1, 3)
+        ));
+    }
+    s
+}

@@ -1,0 +1,296 @@
+//! Change detectors on the prediction-error stream V, beyond the report's
+//! rule: our calibrated detector and two standard peers. All O(1) per tick
+//! (amortised), no allocation after construction.
+//!
+//! **`chi2` (ours).** V = 1/2 |e|^2 is a sum of squares, not a normal
+//! variable: with Gaussian perception noise each component of e is close to
+//! Gaussian, so V is close to a weighted sum of chi-square variables. We fit
+//! the window of past V values (mean m, variance s^2) with the scaled
+//! chi-square of the same two moments (Satterthwaite): V ~ c chi2_nu with
+//! c = s^2 / (2 m) and nu = 2 m^2 / s^2, and report the surprise of V(k),
+//! b = -log10 P(chi2_nu > V(k) / c). An event is declared when the p-value
+//! falls below p = false_alarms_per_hour / (3600 rate_hz), once per
+//! excursion, and not again within the refractory period. Under the model,
+//! each change-free tick fires with probability p, so the false-alarm rate
+//! is at most the one the user set (clusters are merged by the refractory
+//! period, which makes it lower still).
+//!
+//! **`cusum`** (two-sided CUSUM, Page 1954) runs on V standardised by the
+//! same window statistics; **`page-hinkley`** on V's deviations from its
+//! mean since the last alarm, in the window's standard deviations. Their
+//! threshold `h` (or `lambda`) is the scenario's `detector.threshold`, which
+//! `anticipate evaluate` calibrates on change-free streams to a false-alarm
+//! rate, so that the comparison is fair.
+
+use super::detector::{DetectorOutput, EventDetector, WindowStats};
+use serde::{Deserialize, Serialize};
+
+/// Which detector a run uses (`[detector] method`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The report's rule: |b| > threshold on a windowed z-score.
+    #[default]
+    Paper,
+    /// Our calibrated detector: scaled chi-square surprise at a set false-alarm rate.
+    Chi2,
+    /// Two-sided CUSUM on the standardised V.
+    Cusum,
+    /// Page-Hinkley on the standardised V.
+    PageHinkley,
+}
+
+impl Method {
+    /// Every method, for evaluations.
+    pub const ALL: [Method; 4] = [
+        Method::Paper,
+        Method::Chi2,
+        Method::Cusum,
+        Method::PageHinkley,
+    ];
+
+    /// The name used in scenario files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Method::Paper => "paper",
+            Method::Chi2 => "chi2",
+            Method::Cusum => "cusum",
+            Method::PageHinkley => "page-hinkley",
+        }
+    }
+}
+
+/// What every detector is configured with.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct DetectorParams {
+    /// The method.
+    pub method: Method,
+    /// Window of past V values, samples (>= 2).
+    pub window: usize,
+    /// paper: b_event; cusum: h; page-hinkley: lambda (all in units of the
+    /// window's standard deviation). chi2 ignores it.
+    pub threshold: f64,
+    /// chi2: the false-alarm rate to keep, per hour of run.
+    pub false_alarms_per_hour: f64,
+    /// Ticks after an event during which no other is reported (not for paper).
+    pub refractory_ticks: u64,
+    /// Sampling rate, Hz (chi2 turns the hourly rate into a per-tick one).
+    pub rate_hz: f64,
+}
+
+/// Drift of CUSUM and Page-Hinkley, in window standard deviations.
+const DRIFT: f64 = 0.5;
+
+/// Any of the detectors, stepped the same way.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum Detector {
+    /// The report's rule.
+    Paper(EventDetector),
+    /// The others share the window and the refractory bookkeeping.
+    Other(OtherDetector),
+}
+
+/// State of the chi2, CUSUM and Page-Hinkley detectors.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OtherDetector {
+    params: DetectorParams,
+    window: WindowStats,
+    log10_p: f64,
+    above: bool,
+    quiet_until: u64,
+    tick: u64,
+    g_pos: f64,
+    g_neg: f64,
+    ph_up: f64,
+    ph_up_min: f64,
+    ph_down: f64,
+    ph_down_max: f64,
+    ph_n: f64,
+    ph_mean: f64,
+}
+
+impl Detector {
+    /// A detector of the given parameters.
+    pub fn new(p: DetectorParams) -> Self {
+        match p.method {
+            Method::Paper => Detector::Paper(EventDetector::new(p.window, p.threshold)),
+            _ => {
+                let per_tick = (p.false_alarms_per_hour / (3600.0 * p.rate_hz)).clamp(1e-300, 0.5);
+                Detector::Other(OtherDetector {
+                    params: p,
+                    window: WindowStats::new(p.window),
+                    log10_p: per_tick.log10(),
+                    above: false,
+                    quiet_until: 0,
+                    tick: 0,
+                    g_pos: 0.0,
+                    g_neg: 0.0,
+                    ph_up: 0.0,
+                    ph_up_min: 0.0,
+                    ph_down: 0.0,
+                    ph_down_max: 0.0,
+                    ph_n: 0.0,
+                    ph_mean: 0.0,
+                })
+            }
+        }
+    }
+
+    /// Consumes V(k).
+    pub fn step(&mut self, v: f64) -> DetectorOutput {
+        match self {
+            Detector::Paper(d) => d.step(v),
+            Detector::Other(d) => d.step(v),
+        }
+    }
+}
+
+impl OtherDetector {
+    fn step(&mut self, v: f64) -> DetectorOutput {
+        let k = self.tick;
+        self.tick += 1;
+        let ready = self.window.is_full();
+        let (m, s) = (self.window.mean(), self.window.std_dev());
+        self.window.push(v);
+        if !ready || s <= 0.0 || !v.is_finite() {
+            return DetectorOutput {
+                b: 0.0,
+                event: false,
+            };
+        }
+        let z = (v - m) / s;
+        let (b, fire) = match self.params.method {
+            Method::Chi2 => {
+                let b = chi2_surprise(v, m, s);
+                (b, b > -self.log10_p)
+            }
+            Method::Cusum => {
+                self.g_pos = (self.g_pos + z - DRIFT).max(0.0);
+                self.g_neg = (self.g_neg - z - DRIFT).max(0.0);
+                let g = self.g_pos.max(self.g_neg);
+                (g, g > self.params.threshold)
+            }
+            Method::PageHinkley | Method::Paper => {
+                // Page-Hinkley as in the data-stream literature: deviations
+                // from the mean since the last alarm (not the window's, which
+                // would make it CUSUM), in window standard deviations.
+                self.ph_n += 1.0;
+                self.ph_mean += (v - self.ph_mean) / self.ph_n;
+                let d = (v - self.ph_mean) / s;
+                self.ph_up += d - DRIFT;
+                self.ph_up_min = self.ph_up_min.min(self.ph_up);
+                self.ph_down += d + DRIFT;
+                self.ph_down_max = self.ph_down_max.max(self.ph_down);
+                let g = (self.ph_up - self.ph_up_min).max(self.ph_down_max - self.ph_down);
+                (g, g > self.params.threshold)
+            }
+        };
+        let event = fire && !self.above && k >= self.quiet_until;
+        self.above = fire;
+        if event {
+            self.quiet_until = k + self.params.refractory_ticks;
+            self.g_pos = 0.0;
+            self.g_neg = 0.0;
+            self.ph_up = 0.0;
+            self.ph_up_min = 0.0;
+            self.ph_down = 0.0;
+            self.ph_down_max = 0.0;
+            self.ph_n = 0.0;
+            self.ph_mean = 0.0;
+        }
+        DetectorOutput { b, event }
+    }
+}
+
+/// -log10 of the probability that a scaled chi-square with mean `m` and
+/// standard deviation `s` exceeds `v` (0 for v at or below the mean's left
+/// tail; capped at 300).
+pub fn chi2_surprise(v: f64, m: f64, s: f64) -> f64 {
+    if m <= 0.0 || s <= 0.0 || v <= 0.0 {
+        return 0.0;
+    }
+    let nu = (2.0 * m * m / (s * s)).clamp(1e-3, 1e6);
+    let c = m / nu;
+    let q = statrs::function::gamma::gamma_ur(nu / 2.0, v / c / 2.0);
+    if q > 0.0 {
+        (-q.log10()).clamp(0.0, 300.0)
+    } else {
+        300.0
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    fn params(method: Method, threshold: f64) -> DetectorParams {
+        DetectorParams {
+            method,
+            window: 200,
+            threshold,
+            false_alarms_per_hour: 1.0,
+            refractory_ticks: 100,
+            rate_hz: 100.0,
+        }
+    }
+
+    /// V of four independent Gaussian components of std `sd`.
+    fn noise_v(rng: &mut rand_chacha::ChaCha8Rng, sd: f64) -> f64 {
+        (0..4)
+            .map(|_| {
+                let z: f64 = StandardNormal.sample(rng);
+                0.5 * (sd * z).powi(2)
+            })
+            .sum()
+    }
+
+    #[test]
+    fn chi2_surprise_matches_the_chi_square_tail_when_v_is_one() {
+        // chi2 with 2 degrees of freedom: P(X > x) = exp(-x / 2).
+        let (m, s) = (2.0, 2.0); // nu = 2, c = 1
+        let b = chi2_surprise(6.0, m, s);
+        assert!((b - 3.0 / std::f64::consts::LN_10).abs() < 1e-9, "{b}");
+    }
+
+    #[test]
+    fn chi2_detector_keeps_its_false_alarm_rate_on_chi_square_noise() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let mut d = Detector::new(params(Method::Chi2, 0.0));
+        // Ten simulated hours at 100 Hz.
+        let events = (0..3_600_000)
+            .filter(|_| d.step(noise_v(&mut rng, 0.01)).event)
+            .count();
+        assert!(
+            events <= 30,
+            "{events} false alarms in 10 h at a set rate of 1 per hour"
+        );
+    }
+
+    #[test]
+    fn every_detector_finds_a_jump_in_the_error() {
+        for (m, th) in [
+            (Method::Paper, 3.0),
+            (Method::Chi2, 0.0),
+            (Method::Cusum, 10.0),
+            (Method::PageHinkley, 10.0),
+        ] {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+            let mut d = Detector::new(params(m, th));
+            let mut first = None;
+            for k in 0..2000u64 {
+                let sd = if k >= 1000 { 0.1 } else { 0.01 };
+                if d.step(noise_v(&mut rng, sd)).event && k >= 1000 && first.is_none() {
+                    first = Some(k);
+                }
+            }
+            let f = first.unwrap_or(u64::MAX);
+            assert!(
+                (1000..1010).contains(&f),
+                "{}: first event at {f}",
+                m.name()
+            );
+        }
+    }
+}
