@@ -8,28 +8,13 @@ use rustix::process::Signal;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-fn launch(ns: &str, out: &std::path::Path, extra: &[&str]) -> Proc {
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args(["launch", "--namespace", ns, "--out"])
-        .arg(out)
-        .args(["--no-plots"])
-        .args(extra);
-    Proc::spawn("anticipate launch", cmd)
+/// `launch` without the figures (these tests look at processes and files).
+fn launch_quiet(ns: &str, out: &std::path::Path, extra: &[&str]) -> Proc {
+    launch(ns, out, &[&["--no-plots"], extra].concat())
 }
 
 fn ns(s: &str) -> Namespace {
     Namespace::new(s).unwrap_or_default()
-}
-
-fn wait_until_up(name: &str) {
-    let start = Instant::now();
-    while ipc::live_nodes(&ns(name)).len() < 6 {
-        assert!(
-            start.elapsed() < Duration::from_secs(10),
-            "the pipeline never came up"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
 }
 
 fn pid_of(service: &str, namespace: &str) -> u32 {
@@ -143,7 +128,7 @@ fn kill_9_of_the_launcher_makes_the_services_leave_and_the_next_launch_starts() 
         "orphans gone {:?} after the launcher was killed",
         t.elapsed()
     );
-    let again = launch(&name, &tmp.path().join("b"), &["--lockstep"]).wait();
+    let again = launch_quiet(&name, &tmp.path().join("b"), &["--lockstep"]).wait();
     assert_success("launch after kill -9 of the launcher", &again);
     assert_namespace_clean(&name);
 }
@@ -312,7 +297,7 @@ fn a_foreign_payload_type_on_one_of_our_topics_is_a_clear_error_naming_it() {
         .publish_subscribe::<u64>()
         .create()
         .unwrap_or_else(|e| panic!("{e:?}"));
-    let out = launch(&name, &tmp.path().join("o"), &["--lockstep"]).wait();
+    let out = launch_quiet(&name, &tmp.path().join("o"), &["--lockstep"]).wait();
     assert_eq!(code(&out.status), 1, "{}", show(&out));
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains(&format!("{name}/drive")), "{err}");

@@ -3,16 +3,7 @@
 use anticipate_tests::*;
 use anticipation::ipc;
 use anticipation::topics::Namespace;
-use std::process::Command;
 use std::time::{Duration, Instant};
-
-fn launch(ns: &str, out: &std::path::Path, extra: &[&str]) -> Proc {
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args(["launch", "--namespace", ns, "--out"])
-        .arg(out)
-        .args(extra);
-    Proc::spawn("anticipate launch", cmd)
-}
 
 fn read(p: &std::path::Path) -> Vec<u8> {
     std::fs::read(p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))

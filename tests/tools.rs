@@ -2,36 +2,12 @@
 
 use anticipate_tests::*;
 use std::process::Command;
-use std::time::{Duration, Instant};
-
-fn launch(ns: &str, out: &std::path::Path, extra: &[&str]) -> Proc {
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args(["launch", "--namespace", ns, "--out"])
-        .arg(out)
-        .args(extra);
-    Proc::spawn("anticipate launch", cmd)
-}
+use std::time::Duration;
 
 fn tool(args: &[&str]) -> Proc {
     let mut cmd = Command::new(bin("anticipate"));
     cmd.args(args);
     Proc::spawn(&format!("anticipate {}", args[0]), cmd)
-}
-
-fn wait_until_up(ns: &str) {
-    let ns = anticipation::topics::Namespace::new(ns).unwrap_or_default();
-    let start = Instant::now();
-    while anticipation::ipc::live_nodes(&ns).len() < 6 {
-        assert!(
-            start.elapsed() < Duration::from_secs(10),
-            "the pipeline never came up"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
-}
-
-fn json(p: &std::path::Path) -> serde_json::Value {
-    serde_json::from_slice(&std::fs::read(p).unwrap_or_default()).unwrap_or(serde_json::Value::Null)
 }
 
 #[test]
@@ -198,7 +174,7 @@ fn score_of_the_paper_scenario_is_f1_one_with_delays_at_the_perception_delay() {
         "score",
         &anticipate(&["score", "--from", dir.to_str().unwrap_or_default()]),
     );
-    let s = json(&dir.join("score.json"));
+    let s = read_json(&dir.join("score.json"));
     assert_eq!(s["f1"], 1.0, "{s}");
     assert_eq!(s["false_alarms"], 0);
     for c in s["changes"].as_array().cloned().unwrap_or_default() {
@@ -318,8 +294,8 @@ fn a_frozen_tap_does_not_cost_the_realtime_pipeline_any_sample() {
     let out = p.wait();
     assert_success("run with frozen taps", &out);
     let (a, b) = (
-        json(&without.join("summary.json")),
-        json(&with.join("summary.json")),
+        read_json(&without.join("summary.json")),
+        read_json(&with.join("summary.json")),
     );
     println!(
         "deadline misses without taps: {}, with frozen taps: {}",
@@ -362,7 +338,7 @@ fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
     .wait();
     assert_success("latency", &out);
     println!("{}", String::from_utf8_lossy(&out.stdout));
-    let r = json(&out_json);
+    let r = read_json(&out_json);
     for hop in [
         "world-simulator -> delayed-perception",
         "delayed-perception -> adaptive-response",
@@ -413,7 +389,7 @@ fn evaluate_and_sweep_write_their_results() {
         ev.to_str().unwrap_or_default(),
     ]);
     assert_success("evaluate", &out);
-    let j = json(&ev.join("evaluation.json"));
+    let j = read_json(&ev.join("evaluation.json"));
     let names: Vec<String> = j["results"]
         .as_array()
         .cloned()
@@ -441,7 +417,7 @@ fn evaluate_and_sweep_write_their_results() {
         sw.to_str().unwrap_or_default(),
     ]);
     assert_success("sweep", &out);
-    let s = json(&sw.join("sweep.json"));
+    let s = read_json(&sw.join("sweep.json"));
     assert_eq!(s["points"].as_array().map(Vec::len), Some(3));
     // With anticipation the ball is held at 60 ticks and lost by 120 (see EVALUATION.md).
     assert_eq!(s["synchronisation_lost_from"], 120.0, "{s}");

@@ -200,6 +200,33 @@ pub fn processes_mentioning(needle: &str) -> Vec<u32> {
     pids
 }
 
+/// Starts `anticipate launch` under namespace `ns` writing to `out`, with `extra` arguments.
+pub fn launch(ns: &str, out: &Path, extra: &[&str]) -> Proc {
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["launch", "--namespace", ns, "--out"])
+        .arg(out)
+        .args(extra);
+    Proc::spawn("anticipate launch", cmd)
+}
+
+/// Waits (at most 10 s) until the launcher and the five services of `ns` are up.
+pub fn wait_until_up(ns: &str) {
+    let ns = anticipation::topics::Namespace::new(ns).unwrap_or_default();
+    let start = Instant::now();
+    while anticipation::ipc::live_nodes(&ns).len() < 6 {
+        assert!(
+            start.elapsed() < Duration::from_secs(10),
+            "the pipeline never came up"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// A JSON file's value (`Null` when it cannot be read).
+pub fn read_json(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap_or_default()).unwrap_or(serde_json::Value::Null)
+}
+
 /// Writes a scenario file into `dir` and returns its path.
 pub fn scenario_file(dir: &Path, name: &str, text: &str) -> PathBuf {
     let p = dir.join(name);
