@@ -114,35 +114,99 @@ pub fn read_trace(text: &str) -> Result<Vec<TraceRow>, TraceError> {
 /// Writes rows as `trace.csv` text.
 pub fn write_trace<W: Write>(out: W, rows: &[TraceRow]) -> io::Result<()> {
     let mut out = io::BufWriter::with_capacity(1 << 16, out);
-    let mut fbuf = ryu::Buffer::new();
-    let mut ibuf = itoa_like::Buffer::default();
+    let mut bufs = RowBuffers::default();
     out.write_all(TRACE_HEADER.as_bytes())?;
     out.write_all(b"\n")?;
     for r in rows {
-        out.write_all(ibuf.format(r.tick))?;
-        let floats = [r.t_s]
-            .into_iter()
-            .chain(r.x.iter().copied())
-            .chain(r.x_tau.iter().copied())
-            .chain(r.ystar.iter().copied())
-            .chain(r.alpha.iter().copied())
-            .chain(r.y.iter().copied())
-            .chain(r.u)
-            .chain([r.v, r.b]);
-        for v in floats {
-            out.write_all(b",")?;
-            out.write_all(fbuf.format(v).as_bytes())?;
-        }
-        out.write_all(if r.event { b",1" } else { b",0" })?;
-        for v in r.theta.iter() {
-            out.write_all(b",")?;
-            out.write_all(fbuf.format(*v).as_bytes())?;
-        }
-        out.write_all(b",")?;
-        out.write_all(ibuf.format(r.segment as u64))?;
-        out.write_all(b"\n")?;
+        write_row(&mut out, r, &mut bufs)?;
     }
     out.flush()
+}
+
+/// Formatting buffers reused from row to row (no allocation per row).
+#[derive(Default)]
+struct RowBuffers {
+    float: ryu::Buffer,
+    int: itoa_like::Buffer,
+}
+
+fn write_row<W: Write>(out: &mut W, r: &TraceRow, b: &mut RowBuffers) -> io::Result<()> {
+    out.write_all(b.int.format(r.tick))?;
+    let floats = [r.t_s]
+        .into_iter()
+        .chain(r.x.iter().copied())
+        .chain(r.x_tau.iter().copied())
+        .chain(r.ystar.iter().copied())
+        .chain(r.alpha.iter().copied())
+        .chain(r.y.iter().copied())
+        .chain(r.u)
+        .chain([r.v, r.b]);
+    for v in floats {
+        out.write_all(b",")?;
+        out.write_all(b.float.format(v).as_bytes())?;
+    }
+    out.write_all(if r.event { b",1" } else { b",0" })?;
+    for v in r.theta.iter() {
+        out.write_all(b",")?;
+        out.write_all(b.float.format(*v).as_bytes())?;
+    }
+    out.write_all(b",")?;
+    out.write_all(b.int.format(r.segment as u64))?;
+    out.write_all(b"\n")
+}
+
+/// Writes `DIR/trace.csv` row by row as a run goes, so that a long run's
+/// rows are never all held in memory. The rows go to `trace.csv.partial`,
+/// renamed to `trace.csv` by `finish`: a reader never sees half a file, and
+/// what was written before an interruption is whole rows.
+pub struct TraceWriter {
+    out: Option<io::BufWriter<std::fs::File>>,
+    partial: std::path::PathBuf,
+    path: std::path::PathBuf,
+    bufs: RowBuffers,
+}
+
+impl TraceWriter {
+    /// Starts `dir/trace.csv` (creating `dir`).
+    pub fn create(dir: &Path) -> io::Result<Self> {
+        std::fs::create_dir_all(dir)?;
+        let path = dir.join("trace.csv");
+        let partial = path.with_extension("csv.partial");
+        let mut out = io::BufWriter::with_capacity(1 << 16, std::fs::File::create(&partial)?);
+        out.write_all(TRACE_HEADER.as_bytes())?;
+        out.write_all(b"\n")?;
+        Ok(Self {
+            out: Some(out),
+            partial,
+            path,
+            bufs: RowBuffers::default(),
+        })
+    }
+
+    /// Appends one row.
+    pub fn push(&mut self, r: &TraceRow) -> io::Result<()> {
+        match &mut self.out {
+            Some(out) => write_row(out, r, &mut self.bufs),
+            None => Err(io::Error::other("trace.csv already finished")),
+        }
+    }
+
+    /// Flushes and renames the file to `trace.csv`.
+    pub fn finish(mut self) -> io::Result<()> {
+        if let Some(mut out) = self.out.take() {
+            out.flush()?;
+        }
+        std::fs::rename(&self.partial, &self.path)
+    }
+}
+
+impl Drop for TraceWriter {
+    /// A writer dropped without `finish` (a run that failed) leaves nothing.
+    fn drop(&mut self) {
+        if self.out.take().is_some() {
+            let _ = std::fs::remove_file(&self.partial);
+        }
+    }
 }
 
 mod itoa_like {
@@ -229,47 +293,83 @@ pub struct Summary {
     pub inputs_rejected: u64,
 }
 
-impl Summary {
-    /// The summary of a run of `scenario` from its rows.
-    pub fn from_rows(mode: &str, scenario: &crate::Scenario, rows: &[TraceRow]) -> Self {
-        let events = rows
-            .iter()
-            .filter(|r| r.event)
-            .map(|r| EventRecord {
-                tick: r.tick,
-                t_s: r.t_s,
-                b: r.b,
-            })
-            .collect();
-        let truth_changes = rows
-            .windows(2)
-            .filter(|w| w[1].segment != w[0].segment)
-            .map(|w| ChangeRecord {
-                tick: w[1].tick,
-                t_s: w[1].t_s,
-            })
-            .collect();
-        let last = rows.last();
-        let pos = |r: &TraceRow| (r.x[2] * r.x[2] + r.x[3] * r.x[3]).sqrt();
-        let n = rows.len().max(1) as f64;
-        Self {
+/// Builds a `Summary` row by row, in O(1) memory but for the events and
+/// the changes (a long run need not keep its rows).
+#[derive(Debug, Clone)]
+pub struct SummaryBuilder {
+    summary: Summary,
+    prev_segment: Option<usize>,
+    sum_sq: f64,
+}
+
+impl SummaryBuilder {
+    /// An empty summary of a run of `scenario` in `mode`.
+    pub fn new(mode: &str, scenario: &crate::Scenario) -> Self {
+        let summary = Summary {
             mode: mode.to_owned(),
-            ticks: rows.len() as u64,
+            ticks: 0,
             rate_hz: scenario.time.rate_hz,
             delay_ticks: scenario.perception.delay_ticks,
             anticipation: scenario.controller.anticipation,
-            events,
-            truth_changes,
-            alpha_final: last.map_or([0.0; 2], |r| [r.alpha[0], r.alpha[1]]),
-            theta_final: last.map_or([0.0; 2], |r| [r.theta[0], r.theta[1]]),
-            tracking_rms_m: (rows.iter().map(|r| pos(r).powi(2)).sum::<f64>() / n).sqrt(),
-            tracking_max_m: rows.iter().map(pos).fold(0.0, f64::max),
+            events: Vec::new(),
+            truth_changes: Vec::new(),
+            alpha_final: [0.0; 2],
+            theta_final: [0.0; 2],
+            tracking_rms_m: 0.0,
+            tracking_max_m: 0.0,
             deadline_misses: 0,
             detector_threshold: scenario.detector.threshold,
             samples_lost: 0,
             rows_incomplete: 0,
             inputs_rejected: 0,
+        };
+        Self {
+            summary,
+            prev_segment: None,
+            sum_sq: 0.0,
         }
+    }
+
+    /// Takes one row (in tick order).
+    pub fn push(&mut self, r: &TraceRow) {
+        let s = &mut self.summary;
+        if r.event {
+            s.events.push(EventRecord {
+                tick: r.tick,
+                t_s: r.t_s,
+                b: r.b,
+            });
+        }
+        if self.prev_segment.is_some_and(|p| p != r.segment) {
+            s.truth_changes.push(ChangeRecord {
+                tick: r.tick,
+                t_s: r.t_s,
+            });
+        }
+        self.prev_segment = Some(r.segment);
+        let pos = (r.x[2] * r.x[2] + r.x[3] * r.x[3]).sqrt();
+        self.sum_sq += pos.powi(2);
+        s.tracking_max_m = s.tracking_max_m.max(pos);
+        s.alpha_final = [r.alpha[0], r.alpha[1]];
+        s.theta_final = [r.theta[0], r.theta[1]];
+        s.ticks += 1;
+    }
+
+    /// The summary of the rows pushed so far.
+    pub fn finish(mut self) -> Summary {
+        self.summary.tracking_rms_m = (self.sum_sq / self.summary.ticks.max(1) as f64).sqrt();
+        self.summary
+    }
+}
+
+impl Summary {
+    /// The summary of a run of `scenario` from its rows.
+    pub fn from_rows(mode: &str, scenario: &crate::Scenario, rows: &[TraceRow]) -> Self {
+        let mut b = SummaryBuilder::new(mode, scenario);
+        for r in rows {
+            b.push(r);
+        }
+        b.finish()
     }
 
     /// A few lines for a person: events against the true changes, alpha against theta.
@@ -336,6 +436,12 @@ impl Summary {
         }
         s
     }
+}
+
+/// Writes `DIR/summary.json` (through a temporary file).
+pub fn write_summary(dir: &Path, summary: &Summary) -> io::Result<()> {
+    let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
+    write_atomic(&dir.join("summary.json"), &json)
 }
 
 /// Writes `DIR/trace.csv` and `DIR/summary.json`, creating DIR. Each file is

@@ -7,7 +7,7 @@ use anticipation::collect::RowAssembler;
 use anticipation::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
 };
-use anticipation::output::{self, Summary, TraceRow};
+use anticipation::output::{self, SummaryBuilder, TraceRow, TraceWriter};
 use anticipation::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
     PerceptSample,
@@ -281,7 +281,8 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     stop_all(&mut services);
     node.cleanup_dead_nodes();
     let Collected {
-        rows,
+        writer,
+        builder,
         end,
         misses,
         rejected,
@@ -291,18 +292,15 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         run,
     } = result?;
 
-    let mode_name = if args.lockstep {
-        "lockstep"
-    } else {
-        "realtime"
-    };
-    let mut summary = Summary::from_rows(mode_name, &scenario, &rows);
+    let mut summary = builder.finish();
     summary.deadline_misses = misses;
     summary.samples_lost = lost.iter().map(|(_, n)| n).sum();
     summary.rows_incomplete = incomplete;
     summary.inputs_rejected = rejected;
     let t_write = Instant::now();
-    output::write_run(&args.out, &summary, &rows)
+    writer
+        .finish()
+        .and_then(|()| output::write_summary(&args.out, &summary))
         .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
     let write = t_write.elapsed();
     output::write_timing(
@@ -324,7 +322,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         args.out.join("trace.csv").display(),
         logs.display()
     );
-    if !args.no_plots && !rows.is_empty() {
+    if !args.no_plots && summary.ticks > 0 {
         crate::plot_run(&args.out);
     }
     match end {
@@ -345,7 +343,10 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
 
 /// What the collector gathered, and how long the phases took.
 struct Collected {
-    rows: Vec<TraceRow>,
+    /// trace.csv so far (rows are written as they complete).
+    writer: TraceWriter,
+    /// The summary so far.
+    builder: SummaryBuilder,
     end: End,
     misses: u64,
     rejected: u64,
@@ -365,6 +366,18 @@ fn run_pipeline(
     args: &LaunchArgs,
     t_launch: Instant,
 ) -> Result<Collected, Failure> {
+    let mode_name = if args.lockstep {
+        "lockstep"
+    } else {
+        "realtime"
+    };
+    let mut writer = TraceWriter::create(&args.out).map_err(|e| {
+        fail1(anyhow!(
+            "cannot write {}: {e}",
+            args.out.join("trace.csv").display()
+        ))
+    })?;
+    let mut builder = SummaryBuilder::new(mode_name, scenario);
     // Wait until every service is connected, then start the world.
     let deadline = t_launch + Duration::from_secs_f64(args.connect_timeout_s.max(0.1));
     loop {
@@ -387,7 +400,8 @@ fn run_pipeline(
         }
         if let Some(sig) = ipc::pending_signal() {
             return Ok(Collected {
-                rows: Vec::new(),
+                writer,
+                builder,
                 end: End::Signal(sig),
                 misses: 0,
                 rejected: 0,
@@ -414,7 +428,9 @@ fn run_pipeline(
         scenario.time.rate_hz,
         ipc::buffer_for_delay(scenario.perception.delay_ticks) * 4,
     );
-    let mut rows: Vec<TraceRow> = Vec::with_capacity(usize::try_from(ticks).unwrap_or(0));
+    let mut batch: Vec<TraceRow> = Vec::with_capacity(4096);
+    let mut last_row: Option<TraceRow> = None;
+    let mut write_error: Option<std::io::Error> = None;
     let bar = ProgressBar::new(ticks);
     bar.set_style(
         ProgressStyle::with_template("{elapsed_precise} [{bar:30}] tick {pos}/{len} {msg}")
@@ -462,11 +478,19 @@ fn run_pipeline(
                 let _: () = events += 1;
                 Ok::<_, TransferError>(())
             })?;
-            asm.pop(&mut rows);
+            asm.pop(&mut batch);
+            for r in batch.drain(..) {
+                if let Err(e) = writer.push(&r) {
+                    write_error = Some(e);
+                    return Ok(Flow::Stop);
+                }
+                builder.push(&r);
+                last_row = Some(r);
+            }
             if last_draw.elapsed() >= Duration::from_millis(200) || asm.next_tick() >= ticks {
                 last_draw = Instant::now();
                 bar.set_position(asm.next_tick().min(ticks));
-                if let Some(r) = rows.last() {
+                if let Some(r) = &last_row {
                     bar.set_message(format!(
                         "events {events}  alpha [{:.4}, {:.4}]  theta [{:.4}, {:.4}]",
                         r.alpha[0], r.alpha[1], r.theta[0], r.theta[1]
@@ -480,6 +504,11 @@ fn run_pipeline(
                 end = End::Died(died);
                 return Ok(Flow::Stop);
             }
+            // Every service finished but some rows never completed (real
+            // time, a sample lost): nothing more will come.
+            if services.iter().all(|s| s.finished) {
+                return Ok(Flow::Stop);
+            }
             Ok(Flow::Wait(Some(Duration::from_millis(100))))
         },
     )
@@ -490,14 +519,27 @@ fn run_pipeline(
         Exit::Orphaned => end = End::Signal("SIGHUP"),
         Exit::Stopped => {}
     }
+    if let Some(e) = write_error {
+        return Err(fail1(anyhow!(
+            "cannot write {}: {e}",
+            args.out.join("trace.csv").display()
+        )));
+    }
     let incomplete = if matches!(end, End::Done) {
-        asm.finish(&mut rows)
+        asm.finish(&mut batch)
     } else {
         0
     };
+    for r in batch.drain(..) {
+        writer
+            .push(&r)
+            .map_err(|e| fail1(anyhow!("cannot write trace.csv: {e}")))?;
+        builder.push(&r);
+    }
     let run = t_start.elapsed();
     Ok(Collected {
-        rows,
+        writer,
+        builder,
         end,
         misses: asm.deadline_misses,
         rejected: asm.inputs_rejected,
