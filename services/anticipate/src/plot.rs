@@ -610,6 +610,8 @@ pub fn evaluation_chart(
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE)?;
     let fin = |v: f64| if v.is_finite() { v } else { 0.0 };
+    // False alarms on a log axis (0 is drawn at 0.1 per hour).
+    let fx = |v: f64| fin(v).max(0.1);
     let xmax = results
         .iter()
         .map(|r| fin(r.false_alarms_per_hour_suite.hi))
@@ -628,25 +630,25 @@ pub fn evaluation_chart(
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(90)
-        .build_cartesian_2d(0.0..xmax, 0.0..ymax)?;
+        .build_cartesian_2d((0.1..xmax.max(1.0)).log_scale(), 0.0..ymax)?;
     chart
         .configure_mesh()
-        .x_desc("false alarms per simulated hour (suite)")
+        .x_desc("false alarms per simulated hour in the suite (log; 0 drawn at 0.1)")
         .y_desc("median detection delay beyond tau (s)")
         .label_style(("sans-serif", 16))
         .draw()?;
     let colors = [BLACK, BLUE, RED, GREEN, MAGENTA, CYAN];
     for (r, c) in results.iter().zip(colors.iter().cycle()) {
         let (x, y) = (
-            fin(r.false_alarms_per_hour_suite.value),
+            fx(r.false_alarms_per_hour_suite.value),
             fin(r.median_delay_s.value),
         );
         let (c, name) = (*c, r.method.clone());
         chart.draw_series([
             PathElement::new(
                 [
-                    (fin(r.false_alarms_per_hour_suite.lo), y),
-                    (fin(r.false_alarms_per_hour_suite.hi), y),
+                    (fx(r.false_alarms_per_hour_suite.lo), y),
+                    (fx(r.false_alarms_per_hour_suite.hi), y),
                 ],
                 c.stroke_width(1),
             ),
