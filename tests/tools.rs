@@ -397,7 +397,7 @@ fn evaluate_and_sweep_write_their_results() {
         .iter()
         .map(|r| r["method"].as_str().unwrap_or_default().to_owned())
         .collect();
-    assert_eq!(names.len(), 5, "{names:?}");
+    assert_eq!(names.len(), 6, "{names:?}");
     for r in j["results"].as_array().cloned().unwrap_or_default() {
         let recall = r["recall"]["value"].as_f64().unwrap_or(-1.0);
         assert!((0.0..=1.0).contains(&recall), "{r}");

@@ -199,7 +199,8 @@ pub struct Ci {
 pub struct MethodResult {
     /// The method's name.
     pub method: String,
-    /// The threshold used (calibrated, except for `paper (b = 3)` and `chi2`).
+    /// The threshold used (calibrated, except for `paper (b = 3)`); for
+    /// `chi2`, its false-alarm setting per hour.
     pub threshold: f64,
     /// False alarms per hour on the change-free runs.
     pub false_alarms_per_hour_change_free: f64,
@@ -324,28 +325,56 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         .collect();
     let free_streams = streams.split_off(suite.len());
     let target = args.false_alarms_per_hour;
-    let mut configs: Vec<(String, Method, f64)> =
-        vec![("paper (b = 3, the report's)".into(), Method::Paper, 3.0)];
+    // (name, method, threshold, the rate chi2 is set to)
+    let mut configs: Vec<(String, Method, f64, f64)> = vec![(
+        "paper (b = 3, the report's)".into(),
+        Method::Paper,
+        3.0,
+        target,
+    )];
     for m in [Method::Paper, Method::Cusum, Method::PageHinkley] {
         configs.push((
             format!("{} (calibrated)", m.name()),
             m,
             calibrate(m, target, &free_streams),
+            target,
         ));
     }
-    configs.push(("chi2 (ours, set to the rate)".into(), Method::Chi2, 0.0));
+    configs.push((
+        "chi2 (ours, set to the rate)".into(),
+        Method::Chi2,
+        0.0,
+        target,
+    ));
+    // The same detector with its rate setting calibrated like the peers'
+    // thresholds: the largest setting whose change-free rate is the target.
+    let (mut lo, mut hi) = ((target * 1e-6).ln(), target.ln());
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if false_alarm_rate(Method::Chi2, 0.0, mid.exp(), &free_streams) > target {
+            hi = mid
+        } else {
+            lo = mid
+        }
+    }
+    configs.push((
+        "chi2 (ours, calibrated)".into(),
+        Method::Chi2,
+        0.0,
+        lo.exp(),
+    ));
     let mut results = Vec::new();
-    for (name, m, th) in &configs {
+    for (name, m, th, fa_set) in &configs {
         let per: Vec<PerScenario> = streams
             .iter()
-            .map(|s| score_stream(params(*m, *th, target, s.rate), s))
+            .map(|s| score_stream(params(*m, *th, *fa_set, s.rate), s))
             .collect();
         let [recall, fa, med, f1] = bootstrap(&per, &mut rng);
         let (_, _, _, p95, _) = metrics(&per);
         results.push(MethodResult {
             method: name.clone(),
-            threshold: *th,
-            false_alarms_per_hour_change_free: false_alarm_rate(*m, *th, target, &free_streams),
+            threshold: if *m == Method::Chi2 { *fa_set } else { *th },
+            false_alarms_per_hour_change_free: false_alarm_rate(*m, *th, *fa_set, &free_streams),
             recall,
             false_alarms_per_hour_suite: fa,
             median_delay_s: med,
@@ -392,7 +421,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
 fn markdown_table(results: &[MethodResult]) -> String {
     let ci = |c: &Ci, d: usize| format!("{:.d$} [{:.d$}, {:.d$}]", c.value, c.lo, c.hi);
     let mut s = String::from(
-        "| detector | threshold | FA/h change-free | recall [95% CI] | FA/h in the suite [95% CI] | median delay beyond tau, s [95% CI] | p95 delay, s | F1 [95% CI] |\n|---|---|---|---|---|---|---|---|\n",
+        "| detector | threshold (chi2: FA/h setting) | FA/h change-free | recall [95% CI] | FA/h in the suite [95% CI] | median delay beyond tau, s [95% CI] | p95 delay, s | F1 [95% CI] |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         s.push_str(&format!(
