@@ -12,19 +12,7 @@ fn tool(args: &[&str]) -> Proc {
 
 #[test]
 fn tap_prints_valid_json_lines_with_the_documented_fields() {
-    let tmp = tempdir();
-    let ns = namespace("tap");
-    let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
-    let p = launch(
-        &ns,
-        &tmp.path().join("o"),
-        &[
-            "--scenario",
-            scen.to_str().unwrap_or_default(),
-            "--no-plots",
-        ],
-    );
-    wait_until_up(&ns);
+    let (_tmp, ns, p) = running_pipeline("tap", SHORT_SCENARIO);
     let out = tool(&[
         "tap",
         "adaptive",
@@ -225,19 +213,7 @@ fn plot_writes_the_report_figures_as_png_of_the_expected_size() {
 
 #[test]
 fn topics_lists_every_live_topic_with_its_type_and_rate() {
-    let tmp = tempdir();
-    let ns = namespace("topics");
-    let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
-    let p = launch(
-        &ns,
-        &tmp.path().join("o"),
-        &[
-            "--scenario",
-            scen.to_str().unwrap_or_default(),
-            "--no-plots",
-        ],
-    );
-    wait_until_up(&ns);
+    let (_tmp, ns, p) = running_pipeline("topics", SHORT_SCENARIO);
     let out = tool(&["topics", "--namespace", &ns, "--duration-s", "0.3"]).wait();
     assert_success("topics", &out);
     let text = String::from_utf8_lossy(&out.stdout);
@@ -311,19 +287,7 @@ fn a_frozen_tap_does_not_cost_the_realtime_pipeline_any_sample() {
 
 #[test]
 fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
-    let tmp = tempdir();
-    let ns = namespace("latency");
-    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 3.0\n");
-    let p = launch(
-        &ns,
-        &tmp.path().join("o"),
-        &[
-            "--scenario",
-            scen.to_str().unwrap_or_default(),
-            "--no-plots",
-        ],
-    );
-    wait_until_up(&ns);
+    let (tmp, ns, p) = running_pipeline("latency", "[time]\nduration_s = 3.0\n");
     let out_json = tmp.path().join("lat.json");
     let out = tool(&[
         "latency",

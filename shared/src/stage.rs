@@ -160,6 +160,26 @@ pub fn linger(outputs: &[&dyn Drained], limit: Duration) -> Exit {
     }
 }
 
+/// Whether a sample says its producer rejected its input (`FLAG_INPUT_REJECTED`).
+pub fn rejected<T: crate::samples::HasHeader>(s: &T) -> bool {
+    s.header().flags & crate::samples::FLAG_INPUT_REJECTED != 0
+}
+
+/// The last good output again, under this tick's `header`, flagged
+/// `FLAG_INPUT_REJECTED`: what a stage publishes instead of letting a
+/// non-finite (or held) input into its state.
+pub fn held<T: crate::samples::HasHeader + Copy + Default>(
+    last_good: Option<T>,
+    header: crate::samples::Header,
+) -> T {
+    let mut s = last_good.unwrap_or_default();
+    *s.header_mut() = crate::samples::Header {
+        flags: crate::samples::FLAG_INPUT_REJECTED,
+        ..header
+    };
+    s
+}
+
 /// Converts a sample's `[f64; 4]` to a model state.
 pub fn state(v: [f64; 4]) -> State {
     State::from(v)

@@ -222,6 +222,26 @@ pub fn wait_until_up(ns: &str) {
     }
 }
 
+/// A real-time pipeline of `scenario` (TOML text) under the fresh namespace
+/// `namespace(tag)`, without figures, up and running when this returns.
+/// Returns the temporary folder (its output is `o/`), the namespace and the launcher.
+pub fn running_pipeline(tag: &str, scenario: &str) -> (tempfile::TempDir, String, Proc) {
+    let tmp = tempdir();
+    let ns = namespace(tag);
+    let scen = scenario_file(tmp.path(), "scenario.toml", scenario);
+    let p = launch(
+        &ns,
+        &tmp.path().join("o"),
+        &[
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+            "--no-plots",
+        ],
+    );
+    wait_until_up(&ns);
+    (tmp, ns, p)
+}
+
 /// A JSON file's value (`Null` when it cannot be read).
 pub fn read_json(p: &Path) -> serde_json::Value {
     serde_json::from_slice(&std::fs::read(p).unwrap_or_default()).unwrap_or(serde_json::Value::Null)

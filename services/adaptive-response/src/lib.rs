@@ -2,9 +2,7 @@
 
 use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AdaptiveResponse, Percept, Ramp, State};
-use anticipation::samples::{
-    AdaptiveSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite,
-};
+use anticipation::samples::{AdaptiveSample, Header, PerceptSample, all_finite};
 use anticipation::stage::STARTUP;
 use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::time::Duration;
@@ -31,7 +29,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 flags: 0,
                 ..p.header
             };
-            let flagged = p.header.flags & FLAG_INPUT_REJECTED != 0;
+            let flagged = stage::rejected(&p);
             let sample = if !flagged && all_finite(&p.x_tau) && all_finite(&p.u_tau) {
                 let a = model.step(&Percept {
                     x_tau: State::from(p.x_tau),
@@ -45,14 +43,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 }
             } else {
                 // Never let a non-finite number into the state: hold the last output.
-                let held = prev.unwrap_or_default();
-                AdaptiveSample {
-                    header: Header {
-                        flags: FLAG_INPUT_REJECTED,
-                        ..header
-                    },
-                    ..held
-                }
+                stage::held(prev, header)
             };
             prev = Some(sample);
             out.send(sample)?;

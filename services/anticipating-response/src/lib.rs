@@ -4,9 +4,7 @@
 
 use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AnticipatingResponse, Params, PdController, Ramp, State};
-use anticipation::samples::{
-    AdaptiveSample, ControlSample, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite,
-};
+use anticipation::samples::{AdaptiveSample, ControlSample, Header, PerceptSample, all_finite};
 use anticipation::stage::STARTUP;
 use anticipation::stage::{self, Stage, StageArgs, StageError};
 use std::collections::VecDeque;
@@ -72,8 +70,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 ..p.header
             };
             let ok = all_finite(&p.x_tau) && all_finite(&a.alpha) && all_finite(&a.ystar);
-            let rejected = p.header.flags & FLAG_INPUT_REJECTED != 0
-                || a.header.flags & FLAG_INPUT_REJECTED != 0;
+            let rejected = stage::rejected(&p) || stage::rejected(&a);
             let sample = if ok && !rejected {
                 let y = model.y();
                 let alpha = Params::from(a.alpha);
@@ -90,14 +87,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                     u: [u[0], u[1]],
                 }
             } else {
-                let held = prev.unwrap_or_default();
-                ControlSample {
-                    header: Header {
-                        flags: FLAG_INPUT_REJECTED,
-                        ..header
-                    },
-                    ..held
-                }
+                stage::held(prev, header)
             };
             prev = Some(sample);
             out.send(sample)?;

@@ -32,7 +32,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 flags: 0,
                 ..a.header
             };
-            if a.v.is_finite() && a.header.flags & FLAG_INPUT_REJECTED == 0 {
+            if a.v.is_finite() && !stage::rejected(&a) {
                 let d = model.step(a.v);
                 detections.send(DetectionSample {
                     header,
