@@ -33,6 +33,10 @@ pub struct RowAssembler {
     /// Ticks whose adaptive sample was a held output (a stage rejected a
     /// non-finite input for that tick).
     pub inputs_rejected: u64,
+    /// The newest tick seen per topic (drive, truth, percept, adaptive,
+    /// control, detection): ticks only grow on a topic, so a sample older
+    /// than its topic's newest that is still missing will never come.
+    newest: [Option<u64>; 6],
 }
 
 impl RowAssembler {
@@ -47,7 +51,29 @@ impl RowAssembler {
             incomplete: 0,
             deadline_misses: 0,
             inputs_rejected: 0,
+            newest: [None; 6],
         }
+    }
+
+    fn seen(&mut self, topic: usize, tick: u64) {
+        let n = &mut self.newest[topic];
+        *n = Some(n.map_or(tick, |t| t.max(tick)));
+    }
+
+    /// Whether a sample still missing from `p` (of tick `tick`) can still come.
+    fn may_complete(&self, tick: u64, p: &Partial) -> bool {
+        let missing = [
+            p.drive.is_none(),
+            p.truth.is_none(),
+            p.percept.is_none(),
+            p.adaptive.is_none(),
+            p.control.is_none(),
+            p.detection.is_none(),
+        ];
+        missing
+            .iter()
+            .zip(&self.newest)
+            .any(|(m, n)| *m && n.is_none_or(|n| n <= tick))
     }
 
     fn slot(&mut self, tick: u64) -> Option<&mut Partial> {
@@ -66,18 +92,21 @@ impl RowAssembler {
         if s.header.flags & FLAG_DEADLINE_MISSED != 0 {
             self.deadline_misses += 1;
         }
+        self.seen(0, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.drive = Some(s);
         }
     }
     /// Adds a ground-truth sample.
     pub fn truth(&mut self, s: GroundTruth) {
+        self.seen(1, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.truth = Some(s);
         }
     }
     /// Adds a percept sample.
     pub fn percept(&mut self, s: PerceptSample) {
+        self.seen(2, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.percept = Some(s);
         }
@@ -87,18 +116,21 @@ impl RowAssembler {
         if s.header.flags & crate::samples::FLAG_INPUT_REJECTED != 0 {
             self.inputs_rejected += 1;
         }
+        self.seen(3, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.adaptive = Some(s);
         }
     }
     /// Adds a control sample.
     pub fn control(&mut self, s: ControlSample) {
+        self.seen(4, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.control = Some(s);
         }
     }
     /// Adds a detection sample.
     pub fn detection(&mut self, s: DetectionSample) {
+        self.seen(5, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.detection = Some(s);
         }
@@ -110,12 +142,18 @@ impl RowAssembler {
     }
 
     /// Releases every complete row at the front, in tick order; gives up
-    /// incomplete ones once more than `capacity` ticks are pending.
+    /// an incomplete one as soon as its missing samples cannot come any more
+    /// (their topics have moved past it), or once more than `capacity`
+    /// ticks are pending.
     pub fn pop(&mut self, out: &mut Vec<TraceRow>) {
         while let Some(front) = self.pending.front().copied() {
             match self.row(self.base, &front) {
                 Some(row) => out.push(row),
-                None if self.pending.len() > self.capacity => self.incomplete += 1,
+                None if self.pending.len() > self.capacity
+                    || !self.may_complete(self.base, &front) =>
+                {
+                    self.incomplete += 1;
+                }
                 None => break,
             }
             self.pending.pop_front();
@@ -123,17 +161,19 @@ impl RowAssembler {
         }
     }
 
-    /// Gives up every pending row (end of a run); returns how many were incomplete.
+    /// Releases the complete rows still pending and gives up the others
+    /// (end of a run); returns how many rows were incomplete in all.
     pub fn finish(&mut self, out: &mut Vec<TraceRow>) -> u64 {
         self.pop(out);
-        let left = self
-            .pending
-            .iter()
-            .filter(|p| p.drive.is_some() || p.control.is_some())
-            .count() as u64;
-        self.incomplete += left;
-        self.pending.clear();
-        left
+        while let Some(front) = self.pending.pop_front() {
+            match self.row(self.base, &front) {
+                Some(row) => out.push(row),
+                None if front.drive.is_some() || front.control.is_some() => self.incomplete += 1,
+                None => {}
+            }
+            self.base += 1;
+        }
+        self.incomplete
     }
 
     fn row(&self, tick: u64, p: &Partial) -> Option<TraceRow> {

@@ -362,7 +362,7 @@ impl Ipc {
             .service_builder(&name)
             .event()
             .max_listeners(MAX_SUBSCRIBERS + 2)
-            .max_notifiers(MAX_PUBLISHERS + 2)
+            .max_notifiers(2 * MAX_PUBLISHERS + 2)
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| ConnectError::Service {
@@ -391,6 +391,10 @@ impl Ipc {
         };
         let lossy: Arc<Mutex<Vec<u128>>> = Arc::default();
         let handler_set = Arc::clone(&lossy);
+        // The handler's own view of the topic, to tell a slow reader from a
+        // dead one (iceoryx2 would wait on a dead reader's full buffer forever).
+        let watch = self.pubsub::<T>(topic, false)?;
+
         let publisher = service
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
@@ -401,10 +405,21 @@ impl Ipc {
                     .map(|l| l.contains(&info.receiver_port_id))
                     .unwrap_or(false);
                 if drop {
-                    BackpressureAction::DiscardData
-                } else {
-                    BackpressureAction::Retry
+                    return BackpressureAction::DiscardData;
                 }
+                if info.retries % 16 == 15 {
+                    // A reader whose process died and was cleaned up (the
+                    // launcher does at once) will never make room.
+                    let mut listed = false;
+                    watch.dynamic_config().list_subscribers(|d| {
+                        listed |= d.subscriber_id.value() == info.receiver_port_id;
+                        CallbackProgression::Continue
+                    });
+                    if !listed {
+                        return BackpressureAction::DiscardData;
+                    }
+                }
+                BackpressureAction::Retry
             })
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
@@ -422,6 +437,10 @@ impl Ipc {
             lossy,
             lock_step: self.mode == Mode::LockStep,
             last_tick: None,
+            last_sent: false,
+            replay: None,
+            unnotified: 0,
+            notify_every: (self.buffer / 2).max(1),
         };
         out.refresh_lossy();
         Ok(out)
@@ -479,6 +498,8 @@ impl Ipc {
             listener,
             next_seq: Cell::new(None),
             lost: Cell::new(0),
+            last_tick: Cell::new(None),
+            duplicates: Cell::new(0),
         })
     }
 
@@ -507,6 +528,24 @@ impl Ipc {
             service: s,
             detail: format!("{e:?}"),
         })?;
+        Ok(())
+    }
+
+    /// Notifies `<namespace>/<name>` once with the event id `id` (a stage
+    /// answering the launcher).
+    pub fn signal_id(&self, name: &str, id: usize) -> Result<(), ConnectError> {
+        let event = self.event(name)?;
+        let s = self.ns.service(name);
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
+        let n = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        n.notify_with_custom_event_id(EventId::new(id))
+            .map_err(|e| port(format!("{e:?}")))?;
         Ok(())
     }
 
@@ -650,12 +689,57 @@ pub struct Outbox<T: Topic + ZeroCopySend> {
     /// Only lock-step services apply backpressure, so only they need `lossy`.
     lock_step: bool,
     last_tick: Option<u64>,
+    last_sent: bool,
+    replay: Option<Replay<T>>,
+    /// Samples sent since readers were last woken.
+    unnotified: usize,
+    /// A long batch wakes its readers every this many samples, before their
+    /// buffers (at least twice as long) can fill: a publisher waiting on a
+    /// full reader that was never woken would wait forever.
+    notify_every: usize,
 }
+
+/// A lock-step publisher's memory for restarts: its last samples, and the
+/// pipeline readers it had at the start.
+struct Replay<T> {
+    ring: std::collections::VecDeque<T>,
+    capacity: usize,
+    /// The file the launcher keeps while it restarts a stage.
+    marker: std::path::PathBuf,
+    /// Port names of the pipeline's lossless readers at the first flush.
+    readers: Option<Vec<String>>,
+    /// Their port ids last seen.
+    ids: Vec<u128>,
+}
+
+/// Longest a lock-step publisher waits for a pipeline reader to come back
+/// (a restarted stage) before it gives up.
+const READER_RETURN: Duration = Duration::from_secs(30);
 
 impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// Marks the sample of `tick` with `FLAG_LAST_TICK` when it is sent.
     pub fn with_last_tick(mut self, tick: u64) -> Self {
         self.last_tick = Some(tick);
+        self
+    }
+
+    /// Keeps the last `capacity` samples sent, for a restarted reader (lock-step
+    /// only; real time needs no replay). A flush then also waits while one of
+    /// the pipeline's readers is missing (a crashed stage being restarted)
+    /// and, when it is back, sends the kept samples again: readers skip the
+    /// ticks they have, the restarted one takes up from its checkpoint.
+    /// `marker` is the file that exists while the launcher restarts a stage:
+    /// a reader that is missing without it has simply finished.
+    pub fn with_replay(mut self, capacity: usize, marker: std::path::PathBuf) -> Self {
+        if self.lock_step {
+            self.replay = Some(Replay {
+                ring: std::collections::VecDeque::with_capacity(capacity),
+                capacity: capacity.max(1),
+                marker,
+                readers: None,
+                ids: Vec::new(),
+            });
+        }
         self
     }
 
@@ -666,12 +750,31 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         h.seq = self.seq;
         if self.last_tick == Some(h.tick) {
             h.flags |= crate::samples::FLAG_LAST_TICK;
+            self.last_sent = true;
         }
         h.published_ns = crate::clock::now_ns();
+        self.send_as_is(sample)?;
+        if let Some(r) = &mut self.replay {
+            if r.ring.len() == r.capacity {
+                r.ring.pop_front();
+            }
+            r.ring.push_back(sample);
+        }
+        self.seq += 1;
+        self.pending = true;
+        Ok(())
+    }
+
+    fn send_as_is(&mut self, sample: T) -> Result<(), TransferError> {
         let err = |e: String| TransferError::Send {
             service: self.service_name.clone(),
             detail: e,
         };
+        if self.unnotified >= self.notify_every {
+            self.unnotified = 0;
+            self.notifier.notify().map_err(|e| err(format!("{e:?}")))?;
+        }
+        self.unnotified += 1;
         let slot = self
             .publisher
             .loan_uninit()
@@ -679,8 +782,105 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         slot.write_payload(sample)
             .send()
             .map_err(|e| err(format!("{e:?}")))?;
-        self.seq += 1;
-        self.pending = true;
+        Ok(())
+    }
+
+    /// Says that this publisher has sent all it will (a topic without a
+    /// sample at every tick, like `events`): its readers may now leave.
+    pub fn finished(&mut self) {
+        self.last_sent = true;
+    }
+
+    /// The sequence number the next sample gets (for a checkpoint).
+    pub fn seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// Continues the sequence of a previous life of this publisher (from a
+    /// checkpoint), so that readers see no gap and no restart.
+    pub fn resume_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+
+    /// The pipeline's own lossless readers now: (port name, port id).
+    fn pipeline_readers(&self) -> Vec<(String, u128)> {
+        let mut out = Vec::new();
+        self.factory.dynamic_config().list_subscribers(|d| {
+            let name = d.subscriber_name.as_str();
+            let role = name.strip_prefix(LOSSLESS_PREFIX).unwrap_or("");
+            if crate::topics::SERVICES.contains(&role) || role == crate::topics::COLLECTOR {
+                out.push((name.to_owned(), d.subscriber_id.value()));
+            }
+            CallbackProgression::Continue
+        });
+        out
+    }
+
+    /// With `with_replay`: waits while a pipeline reader is missing and
+    /// sends the kept samples again when one has come back. Runs at every
+    /// flush; a stage also calls it when the launcher announces a restart
+    /// (an idle publisher has nothing to flush).
+    pub fn check_readers(&mut self) -> Result<(), TransferError> {
+        let Some(r) = &self.replay else {
+            return Ok(());
+        };
+        let mut now = self.pipeline_readers();
+        let Some(wanted) = r.readers.clone() else {
+            let r = self.replay.as_mut().map(|r| {
+                r.readers = Some(now.iter().map(|(n, _)| n.clone()).collect());
+                r.ids = now.iter().map(|(_, i)| *i).collect();
+            });
+            let _ = r;
+            return Ok(());
+        };
+        let until = Instant::now() + READER_RETURN;
+        // Readers leave when they have all they need (the perception needs
+        // no drive sample of the last d ticks, and after the last tick all
+        // leave): wait only while the one being restarted (the marker holds
+        // its name) is missing.
+        let restarting = |marker: &std::path::Path| {
+            let name = std::fs::read_to_string(marker).unwrap_or_default();
+            format!("{LOSSLESS_PREFIX}{}", name.trim())
+        };
+        while let Some(gone) = wanted.iter().find(|w| {
+            !self.last_sent && !now.iter().any(|(n, _)| n == *w) && **w == restarting(&r.marker)
+        }) {
+            if pending_signal().is_some() || orphaned() {
+                return Ok(());
+            }
+            if Instant::now() >= until {
+                return Err(TransferError::Send {
+                    service: self.service_name.clone(),
+                    detail: format!(
+                        "reader {gone} left and did not come back within {} s",
+                        READER_RETURN.as_secs()
+                    ),
+                });
+            }
+            // Only while a stage is being restarted: iceoryx2 has no event
+            // for "a subscriber appeared".
+            std::thread::sleep(Duration::from_millis(1));
+            now = self.pipeline_readers();
+        }
+        let known = &r.ids;
+        let returned = now.iter().any(|(_, id)| !known.contains(id));
+        let ring: Vec<T> = if returned {
+            r.ring.iter().copied().collect()
+        } else {
+            Vec::new()
+        };
+        if let Some(r) = self.replay.as_mut() {
+            r.ids = now.iter().map(|(_, i)| *i).collect();
+        }
+        if returned {
+            for s in ring {
+                self.send_as_is(s)?;
+            }
+            self.notifier.notify().map_err(|e| TransferError::Send {
+                service: self.service_name.clone(),
+                detail: format!("{e:?}"),
+            })?;
+        }
         Ok(())
     }
 
@@ -688,12 +888,14 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     pub fn flush(&mut self) -> Result<(), TransferError> {
         if self.pending {
             self.pending = false;
+            self.unnotified = 0;
             self.notifier.notify().map_err(|e| TransferError::Send {
                 service: self.service_name.clone(),
                 detail: format!("{e:?}"),
             })?;
             if self.lock_step {
                 self.refresh_lossy();
+                self.check_readers()?;
             }
         }
         Ok(())
@@ -740,6 +942,18 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
     listener: Listener<Ipc2>,
     next_seq: Cell<Option<u64>>,
     lost: Cell<u64>,
+    last_tick: Cell<Option<u64>>,
+    duplicates: Cell<u64>,
+}
+
+/// Where a reader stands in a topic's stream: what a checkpoint keeps of an
+/// `Inbox`, so that a restarted stage skips what it had already read.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct ReadPosition {
+    /// The last tick handed to the stage.
+    pub last_tick: Option<u64>,
+    /// The sequence number expected next.
+    pub next_seq: Option<u64>,
 }
 
 impl<T: Topic + ZeroCopySend> Inbox<T> {
@@ -762,7 +976,15 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
             let Some(sample) = s else { break };
             let v: T = *sample;
             drop(sample);
-            let seq = v.header().seq;
+            let h = *v.header();
+            // Ticks only grow on a topic: an old one is a replay after a
+            // restart (or a restarted publisher sending again), already seen.
+            if self.last_tick.get().is_some_and(|t| h.tick <= t) {
+                self.duplicates.set(self.duplicates.get() + 1);
+                continue;
+            }
+            self.last_tick.set(Some(h.tick));
+            let seq = h.seq;
             if let Some(want) = self.next_seq.get() {
                 // A restarted publisher starts again at 0: not a loss.
                 if seq > want {
@@ -813,6 +1035,26 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
         self.lost.get()
     }
 
+    /// Samples dropped because their tick had been read already (replays).
+    pub fn duplicates(&self) -> u64 {
+        self.duplicates.get()
+    }
+
+    /// Where this reader stands (for a checkpoint).
+    pub fn position(&self) -> ReadPosition {
+        ReadPosition {
+            last_tick: self.last_tick.get(),
+            next_seq: self.next_seq.get(),
+        }
+    }
+
+    /// Continues from a checkpoint's position: ticks up to its `last_tick`
+    /// are skipped, and sequence gaps after it count as losses.
+    pub fn resume_at(&self, p: ReadPosition) {
+        self.last_tick.set(p.last_tick);
+        self.next_seq.set(p.next_seq);
+    }
+
     /// Publishers connected to the topic now.
     pub fn publishers(&self) -> usize {
         self.factory.dynamic_config().number_of_publishers()
@@ -855,6 +1097,37 @@ impl SignalInbox {
         let mut fired = false;
         let _ = self.listener.try_wait(|_| fired = true);
         fired
+    }
+
+    /// The event ids notified since the last call (see `Ipc::signal_id`).
+    pub fn fired_ids(&self) -> Vec<usize> {
+        let mut ids = Vec::new();
+        let _ = self.listener.try_wait(|id| ids.push(id.id.as_value()));
+        ids
+    }
+}
+
+/// An input a stage reconnects when another stage was restarted.
+pub trait Connectable {
+    /// Connects to the topic's publishers now (see `Inbox::connect`).
+    fn reconnect(&self) -> Result<(), ConnectError>;
+}
+
+impl<T: Topic + ZeroCopySend> Connectable for Inbox<T> {
+    fn reconnect(&self) -> Result<(), ConnectError> {
+        self.connect()
+    }
+}
+
+/// An output that replays to a restarted reader (see `Outbox::with_replay`).
+pub trait Guarded {
+    /// See `Outbox::check_readers`.
+    fn guard(&mut self) -> Result<(), TransferError>;
+}
+
+impl<T: Topic + ZeroCopySend> Guarded for Outbox<T> {
+    fn guard(&mut self) -> Result<(), TransferError> {
+        self.check_readers()
     }
 }
 

@@ -251,6 +251,22 @@ pub struct ChangeRecord {
     pub t_s: f64,
 }
 
+/// One restart of a crashed service (`anticipate launch --restart`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RestartRecord {
+    /// The service.
+    pub service: String,
+    /// How it ended, e.g. "was killed by signal 9 (SIGKILL)".
+    pub cause: String,
+    /// The newest tick the collector had of its output when it died.
+    pub died_at_tick: Option<u64>,
+    /// The tick of the checkpoint it resumed from (none: from the start).
+    pub resumed_from_tick: Option<u64>,
+    /// From noticing the crash until the restarted service's first new
+    /// output reached the collector, ms (none: it never did).
+    pub recovery_ms: Option<f64>,
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -291,6 +307,9 @@ pub struct Summary {
     /// Ticks at which a stage rejected a non-finite input and held its output.
     #[serde(default)]
     pub inputs_rejected: u64,
+    /// Services restarted after a crash (`--restart`), in order.
+    #[serde(default)]
+    pub restarts: Vec<RestartRecord>,
 }
 
 /// Builds a `Summary` row by row, in O(1) memory but for the events and
@@ -322,6 +341,7 @@ impl SummaryBuilder {
             samples_lost: 0,
             rows_incomplete: 0,
             inputs_rejected: 0,
+            restarts: Vec::new(),
         };
         Self {
             summary,
@@ -432,6 +452,20 @@ impl Summary {
             s.push_str(&format!(
                 "FAULT: {} ticks had a non-finite input that a stage rejected (it held its last good output)\n",
                 self.inputs_rejected
+            ));
+        }
+        for r in &self.restarts {
+            let at = |t: Option<u64>| t.map_or_else(|| "the start".to_owned(), |t| format!("tick {t}"));
+            s.push_str(&format!(
+                "RESTART: {} {} at {}; resumed from the checkpoint of {}; {}\n",
+                r.service,
+                r.cause,
+                at(r.died_at_tick),
+                at(r.resumed_from_tick),
+                match r.recovery_ms {
+                    Some(ms) => format!("its output was back after {ms:.0} ms"),
+                    None => "its output never came back".to_owned(),
+                }
             ));
         }
         s

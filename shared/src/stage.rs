@@ -28,7 +28,48 @@ pub struct StageArgs {
     /// Feed the controller y* instead of y (overrides the scenario).
     #[arg(long)]
     pub no_anticipation: bool,
+    /// Save this stage's state to FILE every `CHECKPOINT_EVERY` ticks
+    /// (bincode), so that it can be restarted (`anticipate launch --restart`).
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Start from the state in the --checkpoint file (a restart).
+    #[arg(long, requires = "checkpoint")]
+    pub resume: bool,
+    /// Fault injection for tests: SIGKILL this process when it reaches tick N.
+    #[arg(long, value_name = "N", hide = true)]
+    pub crash_at_tick: Option<u64>,
 }
+
+/// Ticks between two checkpoints of a stage. It bounds what a restarted
+/// stage must re-read; it must stay below the subscriber buffer
+/// (`ipc::buffer_for_delay`, at least 256) minus the perception delay plus
+/// 64, so that a restarted stage cannot overrun a reader that is still
+/// connecting.
+pub const CHECKPOINT_EVERY: u64 = 32;
+
+/// What a lock-step publisher keeps for a restarted reader, in samples:
+/// more than the reader's buffer, the ticks since its last checkpoint and
+/// the largest batch together (see `ipc::Outbox::with_replay`).
+pub fn replay_capacity(delay_ticks: u64) -> usize {
+    4 * ipc::buffer_for_delay(delay_ticks)
+}
+
+/// The file, beside the checkpoints, that the launcher keeps while it
+/// restarts a stage (see `ipc::Outbox::with_replay`).
+pub fn restart_marker(checkpoint: &std::path::Path) -> PathBuf {
+    checkpoint.with_file_name("restarting")
+}
+
+/// The events of a restart: the launcher fires `RECONNECT` once a
+/// restarted stage's ports exist; every stage then connects to the new
+/// ports, replays to a returned reader and answers on `RECONNECTED` with
+/// its index in `topics::SERVICES`; when the restarted stage's readers
+/// have answered, the launcher fires `RESUME` and the restarted stage goes on.
+pub const RECONNECT: &str = "restart/reconnect";
+/// See `RECONNECT`.
+pub const RECONNECTED: &str = "restart/reconnected";
+/// See `RECONNECT`.
+pub const RESUME: &str = "restart/resume";
 
 /// Why a service stopped with an error.
 #[derive(Debug)]
@@ -39,6 +80,8 @@ pub enum StageError {
     Connect(ConnectError),
     /// A sample could not be moved.
     Transfer(TransferError),
+    /// A checkpoint could not be written or read.
+    Checkpoint(CheckpointError),
 }
 
 impl fmt::Display for StageError {
@@ -47,11 +90,27 @@ impl fmt::Display for StageError {
             Self::Scenario(e) => e.fmt(f),
             Self::Connect(e) => e.fmt(f),
             Self::Transfer(e) => e.fmt(f),
+            Self::Checkpoint(e) => e.fmt(f),
         }
     }
 }
 
 impl std::error::Error for StageError {}
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug)]
+pub struct CheckpointError {
+    /// The checkpoint file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub detail: String,
+}
+
+impl fmt::Display for CheckpointError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "checkpoint {}: {}", self.path.display(), self.detail)
+    }
+}
 
 impl From<ScenarioError> for StageError {
     fn from(e: ScenarioError) -> Self {
@@ -61,6 +120,11 @@ impl From<ScenarioError> for StageError {
 impl From<ConnectError> for StageError {
     fn from(e: ConnectError) -> Self {
         Self::Connect(e)
+    }
+}
+impl From<CheckpointError> for StageError {
+    fn from(e: CheckpointError) -> Self {
+        Self::Checkpoint(e)
     }
 }
 impl From<TransferError> for StageError {
@@ -87,6 +151,9 @@ pub struct Stage {
     pub ipc: Ipc,
     /// The last tick of the run.
     pub last_tick: u64,
+    /// With --checkpoint: the restart marker (lock-step publishers then keep
+    /// history for a restarted reader).
+    restart_marker: Option<PathBuf>,
 }
 
 impl Stage {
@@ -107,10 +174,12 @@ impl Stage {
         let buffer = ipc::buffer_for_delay(scenario.perception.delay_ticks);
         let ipc = Ipc::new(&args.namespace, process, mode, buffer)?;
         let last_tick = scenario.ticks() - 1;
+        let restart_marker = args.checkpoint.as_deref().map(restart_marker);
         Ok(Self {
             scenario,
             ipc,
             last_tick,
+            restart_marker,
         })
     }
 
@@ -118,12 +187,243 @@ impl Stage {
     pub fn publish<T: crate::topics::Topic + iceoryx2::prelude::ZeroCopySend>(
         &self,
     ) -> Result<ipc::Outbox<T>, ConnectError> {
-        Ok(self.ipc.publish::<T>()?.with_last_tick(self.last_tick))
+        let out = self.ipc.publish::<T>()?.with_last_tick(self.last_tick);
+        Ok(match &self.restart_marker {
+            Some(m) => out.with_replay(
+                replay_capacity(self.scenario.perception.delay_ticks),
+                m.clone(),
+            ),
+            None => out,
+        })
     }
 
     /// Whether this is a real-time run.
     pub fn realtime(&self) -> bool {
         self.ipc.mode() == Mode::RealTime
+    }
+}
+
+/// A stage's saved state: its own progress `P` (the pure structs and the
+/// shell's bookkeeping) and where its ports stood.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Snapshot<P> {
+    /// The tick the state is at (the first field: the launcher reads it
+    /// alone to report where a restart resumes).
+    pub tick: u64,
+    /// Each output's next sequence number, in the stage's order.
+    pub sent: Vec<u64>,
+    /// Each input's position, in the stage's order.
+    pub read: Vec<ipc::ReadPosition>,
+    /// The stage's own state.
+    pub progress: P,
+}
+
+/// Reads the tick of a checkpoint file without knowing its stage.
+pub fn checkpoint_tick(path: &std::path::Path) -> Option<u64> {
+    let bytes = std::fs::read(path).ok()?;
+    bincode::serde::decode_from_slice::<u64, _>(&bytes, bincode::config::standard())
+        .ok()
+        .map(|(t, _)| t)
+}
+
+/// Saves a stage's state every `CHECKPOINT_EVERY` ticks (with
+/// `--checkpoint`), reads it back on `--resume`, and plays the stage's
+/// part in a restart (`RECONNECT`).
+pub struct Checkpoints {
+    path: Option<PathBuf>,
+    resume: bool,
+    crash_at: Option<u64>,
+    next_due: std::cell::Cell<u64>,
+    index: usize,
+    reconnect: Option<ipc::SignalInbox>,
+    resume_signal: Option<ipc::SignalInbox>,
+}
+
+impl Checkpoints {
+    /// The checkpoints of the stage `process` as its arguments ask. Call
+    /// it before creating the stage's publishers (the launcher's restart
+    /// events may follow right after).
+    pub fn new(args: &StageArgs, stage: &Stage, process: &str) -> Result<Self, StageError> {
+        let reconnect = match args.checkpoint {
+            Some(_) => Some(stage.ipc.signal_listener(RECONNECT)?),
+            None => None,
+        };
+        let resume_signal = match args.resume {
+            true => Some(stage.ipc.signal_listener(RESUME)?),
+            false => None,
+        };
+        Ok(Self {
+            path: args.checkpoint.clone(),
+            resume: args.resume,
+            crash_at: args.crash_at_tick,
+            next_due: std::cell::Cell::new(0),
+            index: crate::topics::SERVICES
+                .iter()
+                .position(|s| *s == process)
+                .unwrap_or(0),
+            reconnect,
+            resume_signal,
+        })
+    }
+
+    /// Whether this stage is restartable (its publishers then keep history).
+    pub fn enabled(&self) -> bool {
+        self.path.is_some()
+    }
+
+    /// The saved state, on `--resume` (none if the stage crashed before
+    /// its first checkpoint: it then starts from the beginning).
+    pub fn load<P: serde::de::DeserializeOwned>(
+        &self,
+    ) -> Result<Option<Snapshot<P>>, StageError> {
+        let Some(path) = self.path.as_ref().filter(|_| self.resume) else {
+            return Ok(None);
+        };
+        let err = |detail: String| CheckpointError {
+            path: path.clone(),
+            detail,
+        };
+        let bytes = match std::fs::read(path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(err(e.to_string()).into()),
+        };
+        let (snap, _): (Snapshot<P>, usize) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
+                .map_err(|e| err(format!("cannot decode: {e}")))?;
+        self.next_due.set(snap.tick + CHECKPOINT_EVERY);
+        Ok(Some(snap))
+    }
+
+    /// Whether a checkpoint is due at `tick` (and the crash test point).
+    pub fn due(&self, tick: u64) -> bool {
+        if self.crash_at.is_some_and(|c| tick >= c) {
+            // Fault injection (hidden --crash-at-tick): die as a crash would.
+            let _ = rustix::process::kill_process(
+                rustix::process::getpid(),
+                rustix::process::Signal::KILL,
+            );
+        }
+        self.path.is_some() && tick >= self.next_due.get()
+    }
+
+    /// Writes the state (atomically: a crash while saving leaves the
+    /// previous checkpoint).
+    pub fn save<P: serde::Serialize>(&self, snap: &Snapshot<P>) -> Result<(), StageError> {
+        let Some(path) = &self.path else {
+            return Ok(());
+        };
+        let err = |detail: String| CheckpointError {
+            path: path.clone(),
+            detail,
+        };
+        let bytes = bincode::serde::encode_to_vec(snap, bincode::config::standard())
+            .map_err(|e| err(format!("cannot encode: {e}")))?;
+        crate::output::write_atomic(path, &bytes).map_err(|e| err(e.to_string()))?;
+        self.next_due.set(snap.tick + CHECKPOINT_EVERY);
+        Ok(())
+    }
+
+    /// On a restart of another stage (`RECONNECT`): connects `inputs` to the
+    /// new ports, lets `outputs` replay to a returned reader, and answers.
+    pub fn serve(
+        &self,
+        ipc: &Ipc,
+        inputs: &[&dyn ipc::Connectable],
+        outputs: &mut [&mut dyn ipc::Guarded],
+    ) -> Result<(), StageError> {
+        let Some(r) = &self.reconnect else {
+            return Ok(());
+        };
+        if !r.fired() {
+            return Ok(());
+        }
+        for i in inputs {
+            i.reconnect()?;
+        }
+        for o in outputs.iter_mut() {
+            o.guard()?;
+        }
+        ipc.signal_id(RECONNECTED, self.index)?;
+        Ok(())
+    }
+
+    /// What the stage's wait loop sleeps on: `inputs` and the restart event.
+    pub fn wake_set<'a>(&'a self, inputs: &[&'a dyn ipc::Wakeable]) -> Vec<&'a dyn ipc::Wakeable> {
+        let mut v = inputs.to_vec();
+        if let Some(r) = &self.reconnect {
+            v.push(r);
+        }
+        v
+    }
+
+    /// After a resume: waits (at most `STARTUP`) until the launcher says
+    /// that the readers of this stage's outputs are connected.
+    pub fn await_resume(&self, ipc: &Ipc) -> Result<(), StageError> {
+        let Some(go) = &self.resume_signal else {
+            return Ok(());
+        };
+        // Tell the launcher that this stage's ports are up.
+        ipc.signal_id(RECONNECTED, self.index)?;
+        let until = Instant::now() + STARTUP;
+        while !go.fired() {
+            if Instant::now() >= until || crate::ipc::pending_signal().is_some() {
+                return Err(ConnectError::Port {
+                    service: ipc.namespace().service(RESUME),
+                    detail: format!(
+                        "the launcher did not say to resume within {} s",
+                        STARTUP.as_secs()
+                    ),
+                }
+                .into());
+            }
+            // Once per restart: iceoryx2's blocking wait needs a waitset.
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // The launcher's RECONNECT of this restart was for the others.
+        if let Some(r) = &self.reconnect {
+            let _ = r.fired();
+        }
+        Ok(())
+    }
+}
+
+/// An output a finished stage keeps alive (see `Checkpoints::linger`).
+pub trait Lingering: Drained + ipc::Guarded {}
+impl<T: Drained + ipc::Guarded> Lingering for T {}
+
+impl Checkpoints {
+    /// `linger`, and meanwhile plays this stage's part in a restart of
+    /// another one (a restarted reader may still need this stage's history).
+    pub fn linger(
+        &self,
+        ipc: &Ipc,
+        outputs: &mut [&mut dyn Lingering],
+        limit: Duration,
+    ) -> Result<Exit, StageError> {
+        let until = Instant::now() + limit;
+        loop {
+            if outputs.iter().all(|o| o.readers() == 0) || Instant::now() >= until {
+                return Ok(Exit::Stopped);
+            }
+            if let Some(r) = &self.reconnect
+                && r.fired()
+            {
+                for o in outputs.iter_mut() {
+                    o.guard()?;
+                }
+                ipc.signal_id(RECONNECTED, self.index)?;
+            }
+            // A short sleep, only while shutting down: iceoryx2 has no event
+            // for "a subscriber left".
+            std::thread::sleep(Duration::from_millis(5));
+            if let Some(sig) = crate::ipc::pending_signal() {
+                return Ok(Exit::Signal(sig));
+            }
+            if crate::ipc::orphaned() {
+                return Ok(Exit::Orphaned);
+            }
+        }
     }
 }
 

@@ -77,6 +77,21 @@ pub const SERVICES: [&str; 5] = [
     "event-detector",
 ];
 
+/// The role (subscriber port name) of the launcher's collector.
+pub const COLLECTOR: &str = "collector";
+
+/// The services that read a service's topics (besides the collector), as
+/// docs/topics.md lists them: whom a restarted service must wait for.
+pub fn readers_of(service: &str) -> &'static [&'static str] {
+    match service {
+        "world-simulator" => &["delayed-perception"],
+        "delayed-perception" => &["adaptive-response", "anticipating-response"],
+        "adaptive-response" => &["anticipating-response", "event-detector"],
+        "anticipating-response" => &["world-simulator"],
+        _ => &[],
+    }
+}
+
 /// The default namespace.
 pub const DEFAULT_NAMESPACE: &str = "anticipate";
 

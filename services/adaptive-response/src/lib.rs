@@ -4,36 +4,57 @@ use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AdaptiveResponse, Percept, Ramp, State};
 use anticipation::samples::{AdaptiveSample, Header, PerceptSample, all_finite};
 use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
 use std::time::Duration;
+
+/// Everything the adaptive response carries from tick to tick (what a checkpoint saves).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Progress {
+    model: AdaptiveResponse<Ramp>,
+    /// The last output (held when an input is rejected).
+    prev: Option<AdaptiveSample>,
+}
 
 /// Runs the adaptive response until its last tick is published and read.
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "adaptive-response")?;
     let s = &st.scenario;
+    let ckpt = Checkpoints::new(args, &st, "adaptive-response")?;
     let input = st
         .ipc
         .subscribe::<PerceptSample>("adaptive-response", true, true)?;
     input.await_publisher(STARTUP)?;
-    let mut out = st.publish::<AdaptiveSample>()?;
-    let mut model = AdaptiveResponse::new(Ramp, s.dt(), s.response.learning_rate);
+    let mut out = st
+        .publish::<AdaptiveSample>()?;
+    let mut p = Progress {
+        model: AdaptiveResponse::new(Ramp, s.dt(), s.response.learning_rate),
+        prev: None,
+    };
+    if let Some(snap) = ckpt.load::<Progress>()? {
+        eprintln!("adaptive-response: resuming from the checkpoint of tick {}", snap.tick);
+        out.resume_seq(snap.sent[0]);
+        input.resume_at(snap.read[0]);
+        p = snap.progress;
+    }
+    ckpt.await_resume(&st.ipc)?;
     let last = st.last_tick;
-    let mut prev: Option<AdaptiveSample> = None;
     let mut done = false;
 
-    let exit = wait_loop::<StageError>(&[&input], |_| {
-        input.drain::<StageError>(|p| {
+    let wake = ckpt.wake_set(&[&input]);
+    let exit = wait_loop::<StageError>(&wake, |_| {
+        ckpt.serve(&st.ipc, &[&input], &mut [&mut out])?;
+        input.drain::<StageError>(|x| {
             let received_ns = anticipation::clock::now_ns();
             let header = Header {
                 received_ns,
                 flags: 0,
-                ..p.header
+                ..x.header
             };
-            let flagged = stage::rejected(&p);
-            let sample = if !flagged && all_finite(&p.x_tau) && all_finite(&p.u_tau) {
-                let a = model.step(&Percept {
-                    x_tau: State::from(p.x_tau),
-                    u_tau: stage::control(p.u_tau),
+            let flagged = stage::rejected(&x);
+            let sample = if !flagged && all_finite(&x.x_tau) && all_finite(&x.u_tau) {
+                let a = p.model.step(&Percept {
+                    x_tau: State::from(x.x_tau),
+                    u_tau: stage::control(x.u_tau),
                 });
                 AdaptiveSample {
                     header,
@@ -43,11 +64,20 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 }
             } else {
                 // Never let a non-finite number into the state: hold the last output.
-                stage::held(prev, header)
+                stage::held(p.prev, header)
             };
-            prev = Some(sample);
+            p.prev = Some(sample);
             out.send(sample)?;
-            done |= p.header.tick >= last;
+            let tick = x.header.tick;
+            if ckpt.due(tick) {
+                ckpt.save(&Snapshot {
+                    tick,
+                    sent: vec![out.seq()],
+                    read: vec![input.position()],
+                    progress: &p,
+                })?;
+            }
+            done |= tick >= last;
             Ok(())
         })?;
         out.flush()?;
@@ -57,5 +87,5 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         return Ok(exit);
     }
     drop(input);
-    Ok(stage::linger(&[&out], Duration::from_secs(10)))
+    ckpt.linger(&st.ipc, &mut [&mut out], Duration::from_secs(10))
 }

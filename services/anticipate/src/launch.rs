@@ -12,10 +12,10 @@ use anticipation::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
     PerceptSample,
 };
-use anticipation::topics::{Namespace, SERVICES};
+use anticipation::stage;
+use anticipation::topics::{self, Namespace, SERVICES};
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::fs::File;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -52,13 +52,101 @@ pub struct LaunchArgs {
     /// Seconds the services (and tools) get to connect.
     #[arg(long, value_name = "S", default_value_t = 5.0)]
     pub connect_timeout_s: f64,
+    /// Restart a service that crashes, from its last checkpoint: every
+    /// service then saves its state every 32 ticks into DIR/checkpoints/,
+    /// and in lock-step the trace stays identical to an uninterrupted run.
+    #[arg(long)]
+    pub restart: bool,
+    /// With --restart: most restarts of one service before the run is given up.
+    #[arg(long, value_name = "N", default_value_t = 3)]
+    pub max_restarts: u32,
 }
+
+/// The variable that makes one service crash (SIGKILL itself) at a tick, to
+/// try `--restart`: `ANTICIPATE_FAULT=<service>@<tick>` (first start only).
+pub const FAULT_ENV: &str = "ANTICIPATE_FAULT";
 
 /// A launched service.
 struct Service {
     name: &'static str,
     child: Child,
     finished: bool,
+    restarts: u32,
+}
+
+/// How to start (and restart) the services.
+struct Spawner {
+    bin_dir: PathBuf,
+    ns: Namespace,
+    scenario_file: PathBuf,
+    lockstep: bool,
+    logs: PathBuf,
+    /// With --restart: where each service keeps its checkpoint.
+    checkpoints: Option<PathBuf>,
+    /// From `ANTICIPATE_FAULT`: (service, tick).
+    fault: Option<(String, u64)>,
+}
+
+impl Spawner {
+    fn checkpoint(&self, name: &str) -> Option<PathBuf> {
+        self.checkpoints
+            .as_ref()
+            .map(|d| d.join(format!("{name}.ckpt")))
+    }
+
+    /// The restart marker (see `stage::restart_marker`).
+    fn marker(&self) -> Option<PathBuf> {
+        self.checkpoint("marker").map(|c| stage::restart_marker(&c))
+    }
+
+    /// Starts `name`; `resume` restarts it from its checkpoint. Its log is
+    /// appended to, so that a restarted service's log follows the crashed one's.
+    fn spawn(&self, name: &'static str, resume: bool) -> anyhow::Result<Child> {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.logs.join(format!("{name}.log")))
+            .map_err(|e| anyhow!("cannot create log for {name}: {e}"))?;
+        let err = log.try_clone()?;
+        let mut cmd = Command::new(service_binary(&self.bin_dir, name));
+        cmd.arg("--namespace")
+            .arg(self.ns.as_str())
+            .arg("--scenario")
+            .arg(&self.scenario_file);
+        if self.lockstep {
+            cmd.arg("--lockstep");
+        }
+        if let Some(c) = self.checkpoint(name) {
+            cmd.arg("--checkpoint").arg(c);
+            if resume {
+                cmd.arg("--resume");
+            }
+        }
+        if let Some((_, tick)) = self.fault.as_ref().filter(|(s, _)| s == name && !resume) {
+            cmd.arg("--crash-at-tick").arg(tick.to_string());
+        }
+        cmd.env(ipc::SUPERVISOR_ENV, std::process::id().to_string());
+        cmd.stdin(Stdio::null()).stdout(log).stderr(err);
+        cmd.spawn().map_err(|e| anyhow!("cannot start {name}: {e}"))
+    }
+}
+
+/// Parses `ANTICIPATE_FAULT` (`<service>@<tick>`).
+fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
+    let Ok(v) = std::env::var(FAULT_ENV) else {
+        return Ok(None);
+    };
+    let parsed = v.split_once('@').and_then(|(s, t)| {
+        let t = t.parse::<u64>().ok()?;
+        SERVICES.contains(&s).then(|| (s.to_owned(), t))
+    });
+    match parsed {
+        Some(f) => Ok(Some(f)),
+        None => Err(Failure::usage(anyhow!(
+            "{FAULT_ENV}={v:?} must be <service>@<tick> with a service of: {}",
+            SERVICES.join(", ")
+        ))),
+    }
 }
 
 /// How the run ended, for the exit code.
@@ -154,6 +242,18 @@ impl Inputs {
         self.events.connect()
     }
 
+    /// The newest tick the collector has of `service`'s output.
+    fn output_of(&self, service: &str) -> Option<u64> {
+        let t = match service {
+            "world-simulator" => self.drive.position(),
+            "delayed-perception" => self.percept.position(),
+            "adaptive-response" => self.adaptive.position(),
+            "anticipating-response" => self.control.position(),
+            _ => self.detection.position(),
+        };
+        t.last_tick
+    }
+
     /// Samples lost per topic (sequence gaps), topics without losses left out.
     fn lost(&self) -> Vec<(String, u64)> {
         [
@@ -202,6 +302,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
             )));
         }
     }
+    let fault = fault_from_env()?;
     check_out_dir(&args.out)?;
     let logs = args.out.join("logs");
     std::fs::create_dir_all(&logs)
@@ -246,35 +347,57 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     let inputs = Inputs::open(&node).map_err(fail1)?;
 
     let t_launch = Instant::now();
+    let spawner = Spawner {
+        bin_dir,
+        ns: ns.clone(),
+        scenario_file,
+        lockstep: args.lockstep,
+        logs: logs.clone(),
+        checkpoints: args.restart.then(|| args.out.join("checkpoints")),
+        fault,
+    };
+    if let Some(dir) = &spawner.checkpoints {
+        // A checkpoint of an earlier run must never be resumed from.
+        let _ = std::fs::remove_dir_all(dir);
+        std::fs::create_dir_all(dir)
+            .map_err(|e| Failure::usage(anyhow!("cannot create {}: {e}", dir.display())))?;
+    }
+    let acks = match args.restart {
+        true => Some(node.signal_listener(stage::RECONNECTED).map_err(fail1)?),
+        false => None,
+    };
     let mut services = Vec::with_capacity(SERVICES.len());
     for name in SERVICES {
-        let log = File::create(logs.join(format!("{name}.log")))
-            .map_err(|e| Failure::usage(anyhow!("cannot create log for {name}: {e}")))?;
-        let err = log.try_clone().map_err(|e| fail1(anyhow!("{e}")))?;
-        let mut cmd = Command::new(service_binary(&bin_dir, name));
-        cmd.arg("--namespace")
-            .arg(ns.as_str())
-            .arg("--scenario")
-            .arg(&scenario_file);
-        if args.lockstep {
-            cmd.arg("--lockstep");
-        }
-        cmd.env(ipc::SUPERVISOR_ENV, std::process::id().to_string());
-        cmd.stdin(Stdio::null()).stdout(log).stderr(err);
-        match cmd.spawn() {
+        // A fresh log per run.
+        let _ = std::fs::remove_file(logs.join(format!("{name}.log")));
+        match spawner.spawn(name, false) {
             Ok(child) => services.push(Service {
                 name,
                 child,
                 finished: false,
+                restarts: 0,
             }),
             Err(e) => {
                 stop_all(&mut services);
-                return Err(fail1(anyhow!("cannot start {name}: {e}")));
+                return Err(fail1(e));
             }
         }
     }
 
-    let result = run_pipeline(&node, &inputs, &mut services, &scenario, args, t_launch);
+    let supervisor = Supervisor {
+        spawner: &spawner,
+        acks: acks.as_ref(),
+        max_restarts: args.max_restarts,
+    };
+    let result = run_pipeline(
+        &node,
+        &inputs,
+        &mut services,
+        &supervisor,
+        &scenario,
+        args,
+        t_launch,
+    );
     // Leave the topics first: stages that finished linger until their
     // lossless readers are gone.
     drop(inputs);
@@ -288,6 +411,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         rejected,
         lost,
         incomplete,
+        restarts,
         connect,
         run,
     } = result?;
@@ -297,6 +421,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     summary.samples_lost = lost.iter().map(|(_, n)| n).sum();
     summary.rows_incomplete = incomplete;
     summary.inputs_rejected = rejected;
+    summary.restarts = restarts;
     let t_write = Instant::now();
     writer
         .finish()
@@ -352,6 +477,7 @@ struct Collected {
     rejected: u64,
     lost: Vec<(String, u64)>,
     incomplete: u64,
+    restarts: Vec<output::RestartRecord>,
     /// From the launcher's start until every service was connected.
     connect: Duration,
     /// From the start event until the last row was collected.
@@ -362,6 +488,7 @@ fn run_pipeline(
     node: &Ipc,
     inputs: &Inputs,
     services: &mut [Service],
+    supervisor: &Supervisor<'_>,
     scenario: &anticipation::Scenario,
     args: &LaunchArgs,
     t_launch: Instant,
@@ -407,6 +534,7 @@ fn run_pipeline(
                 rejected: 0,
                 lost: Vec::new(),
                 incomplete: 0,
+                restarts: Vec::new(),
                 connect: t_launch.elapsed(),
                 run: Duration::ZERO,
             });
@@ -438,6 +566,8 @@ fn run_pipeline(
     );
     let mut events = 0u64;
     let mut end = End::Done;
+    let mut restarts = Restarts::default();
+    let mut fatal: Option<Failure> = None;
     let mut last_draw = Instant::now();
     let exit = wait_loop::<TransferError>(
         &[
@@ -500,20 +630,32 @@ fn run_pipeline(
             if asm.next_tick() >= ticks {
                 return Ok(Flow::Stop);
             }
-            if let Some(died) = check_children(services) {
-                end = End::Died(died);
-                return Ok(Flow::Stop);
+            match restarts.poll(supervisor, node, inputs, services) {
+                Ok(None) => {}
+                Ok(Some(died)) => {
+                    end = End::Died(died);
+                    return Ok(Flow::Stop);
+                }
+                Err(e) => {
+                    fatal = Some(e);
+                    return Ok(Flow::Stop);
+                }
             }
             // Every service finished but some rows never completed (real
             // time, a sample lost): nothing more will come.
             if services.iter().all(|s| s.finished) {
                 return Ok(Flow::Stop);
             }
-            Ok(Flow::Wait(Some(Duration::from_millis(100))))
+            let poll = if restarts.busy() { 1 } else { 100 };
+            Ok(Flow::Wait(Some(Duration::from_millis(poll))))
         },
     )
     .map_err(fail1)?;
     bar.finish_and_clear();
+    if let Some(f) = fatal {
+        return Err(f);
+    }
+    restarts.watch(inputs);
     match exit {
         Exit::Signal(s) => end = End::Signal(s),
         Exit::Orphaned => end = End::Signal("SIGHUP"),
@@ -528,7 +670,7 @@ fn run_pipeline(
     let incomplete = if matches!(end, End::Done) {
         asm.finish(&mut batch)
     } else {
-        0
+        asm.incomplete
     };
     for r in batch.drain(..) {
         writer
@@ -545,6 +687,7 @@ fn run_pipeline(
         rejected: asm.inputs_rejected,
         lost: inputs.lost(),
         incomplete,
+        restarts: restarts.records,
         connect: connected,
         run,
     })
@@ -558,20 +701,198 @@ fn tracing_line(s: &str) {
     eprintln!("anticipate: {s}");
 }
 
-/// The first service that has exited, said with how.
+/// The first service that has failed, said with how.
 fn check_children(services: &mut [Service]) -> Option<String> {
-    for s in services.iter_mut() {
+    failed_child(services).map(|(i, how)| format!("{} {how}", services[i].name))
+}
+
+/// The first service that has failed: its index and how it ended.
+fn failed_child(services: &mut [Service]) -> Option<(usize, String)> {
+    for (i, s) in services.iter_mut().enumerate() {
         if s.finished {
             continue;
         }
         if let Ok(Some(status)) = s.child.try_wait() {
             s.finished = true;
             if !status.success() {
-                return Some(format!("{} {}", s.name, describe(status)));
+                return Some((i, describe(status)));
             }
         }
     }
     None
+}
+
+/// What `--restart` needs while the run goes on.
+struct Supervisor<'a> {
+    spawner: &'a Spawner,
+    /// The launcher's listener on `stage::RECONNECTED` (with --restart).
+    acks: Option<&'a ipc::SignalInbox>,
+    max_restarts: u32,
+}
+
+/// Longest a restart may take, from the crash to the restarted service going on.
+const RESTART_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Where a restart stands.
+enum Phase {
+    /// Started again; waiting for it to say its ports are up.
+    Spawned,
+    /// `RECONNECT` fired; waiting for these readers (indices in `SERVICES`).
+    Acks(Vec<usize>),
+}
+
+/// A restart in progress.
+struct Restarting {
+    /// Index into the services.
+    index: usize,
+    phase: Phase,
+    noticed: Instant,
+}
+
+/// The restarts of one run: the one in progress and the records.
+#[derive(Default)]
+struct Restarts {
+    current: Option<Restarting>,
+    records: Vec<output::RestartRecord>,
+    /// Records whose service's output has not come back yet: (record, since).
+    watching: Vec<(usize, Instant)>,
+}
+
+impl Restarts {
+    /// One step of supervision: notices a failed service, restarts it (with
+    /// --restart) and drives the handshake. Returns why the run must end.
+    fn poll(
+        &mut self,
+        sup: &Supervisor<'_>,
+        node: &Ipc,
+        inputs: &Inputs,
+        services: &mut [Service],
+    ) -> Result<Option<String>, Failure> {
+        self.watch(inputs);
+        let Some(acks) = sup.acks else {
+            return Ok(check_children(services));
+        };
+        let Some(r) = &mut self.current else {
+            let Some((i, how)) = failed_child(services) else {
+                return Ok(None);
+            };
+            let name = services[i].name;
+            if services[i].restarts >= sup.max_restarts {
+                return Ok(Some(format!(
+                    "{name} {how} (restarted {} times already)",
+                    services[i].restarts
+                )));
+            }
+            let died_at_tick = inputs.output_of(name);
+            // First the marker (publishers wait for a missing reader only
+            // while it exists), then free the dead ports: a lock-step publisher may be blocked on
+            // the dead reader's full buffer.
+            if let Some(m) = sup.spawner.marker() {
+                output::write_atomic(&m, name.as_bytes()).map_err(|e| {
+                    fail1(anyhow!("cannot write {}: {e}", m.display()))
+                })?;
+            }
+            node.cleanup_dead_nodes();
+            let resumed_from_tick = sup
+                .spawner
+                .checkpoint(name)
+                .and_then(|p| stage::checkpoint_tick(&p));
+            tracing_line(&format!(
+                "RESTART: {name} {how} at tick {}; restarting it from its checkpoint",
+                died_at_tick.map_or_else(|| "-".to_owned(), |t| t.to_string())
+            ));
+            let _ = acks.fired_ids(); // stale answers of an earlier restart
+            services[i].child = sup.spawner.spawn(name, true).map_err(fail1)?;
+            services[i].finished = false;
+            services[i].restarts += 1;
+            self.records.push(output::RestartRecord {
+                service: name.to_owned(),
+                cause: how,
+                died_at_tick,
+                resumed_from_tick,
+                recovery_ms: None,
+            });
+            self.current = Some(Restarting {
+                index: i,
+                phase: Phase::Spawned,
+                noticed: Instant::now(),
+            });
+            return Ok(None);
+        };
+        let name = services[r.index].name;
+        if let Ok(Some(status)) = services[r.index].child.try_wait() {
+            services[r.index].finished = true;
+            return Ok(Some(format!(
+                "{name} {} while being restarted",
+                describe(status)
+            )));
+        }
+        if r.noticed.elapsed() > RESTART_TIMEOUT {
+            return Ok(Some(format!(
+                "{name} was restarted but did not come back within {} s",
+                RESTART_TIMEOUT.as_secs()
+            )));
+        }
+        let ids = acks.fired_ids();
+        match &mut r.phase {
+            Phase::Spawned => {
+                let me = SERVICES.iter().position(|s| *s == name).unwrap_or(0);
+                if ids.contains(&me) {
+                    // Its ports exist: every stage connects to them.
+                    // Readers that have finished and left answer no more.
+                    let readers = topics::readers_of(name)
+                        .iter()
+                        .filter_map(|n| SERVICES.iter().position(|s| s == n))
+                        .filter(|&j| {
+                            // (A failed one is reported when this restart is done.)
+                            let exited = services[j].child.try_wait().ok().flatten();
+                            if exited.is_some_and(|st| st.success()) {
+                                services[j].finished = true;
+                            }
+                            exited.is_none()
+                        })
+                        .collect();
+                    node.signal(stage::RECONNECT).map_err(fail1)?;
+                    r.phase = Phase::Acks(readers);
+                }
+            }
+            Phase::Acks(waiting) => waiting.retain(|w| !ids.contains(w)),
+        }
+        if matches!(&r.phase, Phase::Acks(w) if w.is_empty()) {
+            inputs.connect().map_err(fail1)?;
+            node.signal(stage::RESUME).map_err(fail1)?;
+            if let Some(m) = sup.spawner.marker() {
+                let _ = std::fs::remove_file(m);
+            }
+            self.watching
+                .push((self.records.len() - 1, r.noticed));
+            self.current = None;
+        }
+        Ok(None)
+    }
+
+    /// Whether a restart is in progress (the collector then polls faster).
+    fn busy(&self) -> bool {
+        self.current.is_some()
+    }
+
+    /// Notes the recovery of restarted services whose output is back.
+    fn watch(&mut self, inputs: &Inputs) {
+        let records = &mut self.records;
+        self.watching.retain(|(i, since)| {
+            let r = &mut records[*i];
+            let newest = inputs.output_of(&r.service);
+            let back = match (newest, r.died_at_tick) {
+                (Some(n), Some(d)) => n > d,
+                (Some(_), None) => true,
+                (None, _) => false,
+            };
+            if back {
+                r.recovery_ms = Some(since.elapsed().as_secs_f64() * 1e3);
+            }
+            !back
+        });
+    }
 }
 
 fn describe(status: std::process::ExitStatus) -> String {

@@ -6,14 +6,27 @@ use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AnticipatingResponse, Params, PdController, Ramp, State};
 use anticipation::samples::{AdaptiveSample, ControlSample, Header, PerceptSample, all_finite};
 use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
 use std::collections::VecDeque;
 use std::time::Duration;
+
+/// Everything the anticipating response carries from tick to tick (what a
+/// checkpoint saves).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Progress {
+    model: AnticipatingResponse<Ramp>,
+    /// Percepts and adaptive samples waiting for their partner.
+    pq: VecDeque<PerceptSample>,
+    aq: VecDeque<AdaptiveSample>,
+    /// The last output (held when an input is rejected).
+    prev: Option<ControlSample>,
+}
 
 /// Runs the anticipating response and the controller until the last tick is published and read.
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "anticipating-response")?;
     let s = &st.scenario;
+    let ckpt = Checkpoints::new(args, &st, "anticipating-response")?;
     let percepts = st
         .ipc
         .subscribe::<PerceptSample>("anticipating-response", true, true)?;
@@ -22,13 +35,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         .subscribe::<AdaptiveSample>("anticipating-response", true, true)?;
     percepts.await_publisher(STARTUP)?;
     adaptives.await_publisher(STARTUP)?;
-    let mut out = st.publish::<ControlSample>()?;
-    let mut model = AnticipatingResponse::new(
-        Ramp,
-        s.dt(),
-        s.response.coupling_k,
-        s.perception.delay_ticks,
-    );
+    let mut out = st
+        .publish::<ControlSample>()?;
     let controller = PdController {
         kp: s.controller.kp,
         kd: s.controller.kd,
@@ -36,43 +44,64 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let anticipation = s.controller.anticipation;
     let last = st.last_tick;
     let cap = anticipation::ipc::buffer_for_delay(s.perception.delay_ticks);
-    let mut pq: VecDeque<PerceptSample> = VecDeque::with_capacity(cap);
-    let mut aq: VecDeque<AdaptiveSample> = VecDeque::with_capacity(cap);
-    let mut prev: Option<ControlSample> = None;
+    let mut p = Progress {
+        model: AnticipatingResponse::new(
+            Ramp,
+            s.dt(),
+            s.response.coupling_k,
+            s.perception.delay_ticks,
+        ),
+        pq: VecDeque::with_capacity(cap),
+        aq: VecDeque::with_capacity(cap),
+        prev: None,
+    };
+    if let Some(snap) = ckpt.load::<Progress>()? {
+        eprintln!(
+            "anticipating-response: resuming from the checkpoint of tick {}",
+            snap.tick
+        );
+        out.resume_seq(snap.sent[0]);
+        percepts.resume_at(snap.read[0]);
+        adaptives.resume_at(snap.read[1]);
+        p = snap.progress;
+    }
+    ckpt.await_resume(&st.ipc)?;
     let mut done = false;
 
-    let exit = wait_loop::<StageError>(&[&percepts, &adaptives], |_| {
-        percepts.drain::<StageError>(|p| {
-            pq.push_back(p);
+    let wake = ckpt.wake_set(&[&percepts, &adaptives]);
+    let exit = wait_loop::<StageError>(&wake, |_| {
+        ckpt.serve(&st.ipc, &[&percepts, &adaptives], &mut [&mut out])?;
+        percepts.drain::<StageError>(|x| {
+            p.pq.push_back(x);
             Ok(())
         })?;
         adaptives.drain::<StageError>(|a| {
-            aq.push_back(a);
+            p.aq.push_back(a);
             Ok(())
         })?;
         // Join the two streams on the tick; a tick one of them lost (real
         // time only) is skipped.
-        while let (Some(p), Some(a)) = (pq.front().copied(), aq.front().copied()) {
-            if p.header.tick < a.header.tick {
-                pq.pop_front();
+        while let (Some(x), Some(a)) = (p.pq.front().copied(), p.aq.front().copied()) {
+            if x.header.tick < a.header.tick {
+                p.pq.pop_front();
                 continue;
             }
-            if a.header.tick < p.header.tick {
-                aq.pop_front();
+            if a.header.tick < x.header.tick {
+                p.aq.pop_front();
                 continue;
             }
-            pq.pop_front();
-            aq.pop_front();
+            p.pq.pop_front();
+            p.aq.pop_front();
             let received_ns = anticipation::clock::now_ns();
             let header = Header {
                 received_ns,
                 flags: 0,
-                ..p.header
+                ..x.header
             };
-            let ok = all_finite(&p.x_tau) && all_finite(&a.alpha) && all_finite(&a.ystar);
-            let rejected = stage::rejected(&p) || stage::rejected(&a);
+            let ok = all_finite(&x.x_tau) && all_finite(&a.alpha) && all_finite(&a.ystar);
+            let rejected = stage::rejected(&x) || stage::rejected(&a);
             let sample = if ok && !rejected {
-                let y = model.y();
+                let y = p.model.y();
                 let alpha = Params::from(a.alpha);
                 let fed = if anticipation {
                     y
@@ -80,18 +109,27 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                     State::from(a.ystar)
                 };
                 let u = controller.control(&fed, &alpha);
-                model.step(&State::from(p.x_tau), &alpha, &u);
+                p.model.step(&State::from(x.x_tau), &alpha, &u);
                 ControlSample {
                     header,
                     y: stage::array4(&y),
                     u: [u[0], u[1]],
                 }
             } else {
-                stage::held(prev, header)
+                stage::held(p.prev, header)
             };
-            prev = Some(sample);
+            p.prev = Some(sample);
             out.send(sample)?;
-            done |= p.header.tick >= last;
+            let tick = x.header.tick;
+            if ckpt.due(tick) {
+                ckpt.save(&Snapshot {
+                    tick,
+                    sent: vec![out.seq()],
+                    read: vec![percepts.position(), adaptives.position()],
+                    progress: &p,
+                })?;
+            }
+            done |= tick >= last;
         }
         out.flush()?;
         Ok(if done { Flow::Stop } else { Flow::Wait(None) })
@@ -101,5 +139,5 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     }
     drop(percepts);
     drop(adaptives);
-    Ok(stage::linger(&[&out], Duration::from_secs(10)))
+    ckpt.linger(&st.ipc, &mut [&mut out], Duration::from_secs(10))
 }

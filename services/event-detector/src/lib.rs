@@ -6,25 +6,46 @@ use anticipation::samples::{
     AdaptiveSample, DetectionSample, EventSample, FLAG_INPUT_REJECTED, Header,
 };
 use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
 use std::time::Duration;
+
+/// Everything the detector carries from tick to tick (what a checkpoint saves).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Progress {
+    model: Detector,
+    /// Events reported so far.
+    count: u64,
+}
 
 /// Runs the detector until its last tick is published and read.
 pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let st = Stage::open(args, "event-detector")?;
     let s = &st.scenario;
+    let ckpt = Checkpoints::new(args, &st, "event-detector")?;
     let input = st
         .ipc
         .subscribe::<AdaptiveSample>("event-detector", true, true)?;
     input.await_publisher(STARTUP)?;
     let mut detections = st.publish::<DetectionSample>()?;
     let mut events = st.publish::<EventSample>()?;
-    let mut model = Detector::new(s.detector_params());
+    let mut p = Progress {
+        model: Detector::new(s.detector_params()),
+        count: 0,
+    };
+    if let Some(snap) = ckpt.load::<Progress>()? {
+        eprintln!("event-detector: resuming from the checkpoint of tick {}", snap.tick);
+        detections.resume_seq(snap.sent[0]);
+        events.resume_seq(snap.sent[1]);
+        input.resume_at(snap.read[0]);
+        p = snap.progress;
+    }
+    ckpt.await_resume(&st.ipc)?;
     let last = st.last_tick;
-    let mut count = 0u64;
     let mut done = false;
 
-    let exit = wait_loop::<StageError>(&[&input], |_| {
+    let wake = ckpt.wake_set(&[&input]);
+    let exit = wait_loop::<StageError>(&wake, |_| {
+        ckpt.serve(&st.ipc, &[&input], &mut [&mut detections, &mut events])?;
         input.drain::<StageError>(|a| {
             let received_ns = anticipation::clock::now_ns();
             let header = Header {
@@ -33,7 +54,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 ..a.header
             };
             if a.v.is_finite() && !stage::rejected(&a) {
-                let d = model.step(a.v);
+                let d = p.model.step(a.v);
                 detections.send(DetectionSample {
                     header,
                     b: d.b,
@@ -41,12 +62,12 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                     reserved: 0,
                 })?;
                 if d.event {
-                    count += 1;
+                    p.count += 1;
                     events.send(EventSample {
                         header,
                         b: d.b,
                         v: a.v,
-                        count,
+                        count: p.count,
                     })?;
                 }
             } else {
@@ -62,9 +83,21 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                     reserved: 0,
                 })?;
             }
-            done |= a.header.tick >= last;
+            let tick = a.header.tick;
+            if ckpt.due(tick) {
+                ckpt.save(&Snapshot {
+                    tick,
+                    sent: vec![detections.seq(), events.seq()],
+                    read: vec![input.position()],
+                    progress: &p,
+                })?;
+            }
+            done |= tick >= last;
             Ok(())
         })?;
+        if done {
+            events.finished();
+        }
         detections.flush()?;
         events.flush()?;
         Ok(if done { Flow::Stop } else { Flow::Wait(None) })
@@ -73,8 +106,9 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         return Ok(exit);
     }
     drop(input);
-    Ok(stage::linger(
-        &[&detections, &events],
+    ckpt.linger(
+        &st.ipc,
+        &mut [&mut detections, &mut events],
         Duration::from_secs(10),
-    ))
+    )
 }

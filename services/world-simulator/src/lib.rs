@@ -4,63 +4,62 @@
 //! x(k + 1) follows as soon as u(k) arrives.
 
 use anticipation::clock;
-use anticipation::ipc::{Exit, Flow, wait_loop};
+use anticipation::ipc::{Exit, Flow, Inbox, Outbox, wait_loop};
 use anticipation::model::{Control, World};
 use anticipation::samples::{
     ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth, Header, all_finite,
 };
-use anticipation::stage::{self, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
+use std::collections::VecDeque;
 use std::time::Duration;
 
 /// Name of the bare event the launcher fires once every service is connected.
 pub const START_EVENT: &str = "start";
 
-/// Runs the world until its last tick is published and read.
-pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
-    let st = Stage::open(args, "world-simulator")?;
-    let s = &st.scenario;
-    let controls = st
-        .ipc
-        .subscribe::<ControlSample>("world-simulator", true, true)?;
-    let start = st.ipc.signal_listener(START_EVENT)?;
-    let mut drive = st.publish::<DriveState>()?;
-    let mut truth = st.publish::<GroundTruth>()?;
-    let mut world = World::new(s.dt(), s.segments());
-    let period_ns = (1e9 / s.time.rate_hz).round() as u64;
-    let realtime = st.realtime();
-    let last = st.last_tick;
+/// A control received: (tick, u, when it arrived in ns).
+type Received = (u64, Control, u64);
 
-    let mut started = false;
-    let mut t0 = 0u64;
-    // The freshest control received: (tick, u, when it arrived).
-    let mut freshest: Option<(u64, Control, u64)> = None;
-    // Controls received ahead of use, in lock-step (u(k) for k >= world tick).
-    let mut queue: std::collections::VecDeque<(u64, Control, u64)> =
-        std::collections::VecDeque::new();
-    let mut applied = [0.0f64; 2];
-    let mut received_ns = 0u64;
-    let mut misses = 0u64;
-    let mut done = false;
+/// Everything the world carries from tick to tick (what a checkpoint saves).
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Progress {
+    world: World,
+    /// When tick 0 was published (CLOCK_MONOTONIC ns, the same in every process).
+    t0: u64,
+    /// Real time: the freshest control received.
+    freshest: Option<Received>,
+    /// Lock-step: controls received ahead of use (u(k) for k >= world tick).
+    queue: VecDeque<Received>,
+    /// The control applied last.
+    applied: [f64; 2],
+    /// When that control arrived.
+    received_ns: u64,
+    /// Deadlines missed so far.
+    misses: u64,
+}
 
-    let mut publish = |world: &World,
-                       applied: [f64; 2],
-                       received_ns: u64,
-                       flags: u32|
-     -> Result<(), StageError> {
-        let k = world.tick();
+/// The world's two outputs.
+struct Outputs {
+    drive: Outbox<DriveState>,
+    truth: Outbox<GroundTruth>,
+}
+
+impl Outputs {
+    /// Publishes x(k) and the ground truth of the world's current tick.
+    fn publish(&mut self, p: &Progress, flags: u32) -> Result<(), StageError> {
+        let world = &p.world;
         let header = Header {
-            tick: k,
+            tick: world.tick(),
             origin_ns: clock::now_ns(),
-            received_ns,
+            received_ns: p.received_ns,
             flags,
             ..Header::default()
         };
-        drive.send(DriveState {
+        self.drive.send(DriveState {
             header,
             x: stage::array4(&world.x()),
-            u_applied: applied,
+            u_applied: p.applied,
         })?;
-        truth.send(GroundTruth {
+        self.truth.send(GroundTruth {
             header,
             theta: [world.theta()[0], world.theta()[1]],
             ball: stage::array4(&world.ball()),
@@ -68,19 +67,88 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
             segment: u32::try_from(world.segment()).unwrap_or(u32::MAX),
             reserved: 0,
         })?;
-        drive.flush()?;
-        truth.flush()?;
+        self.drive.flush()?;
+        self.truth.flush()?;
         Ok(())
-    };
+    }
 
-    let exit = wait_loop::<StageError>(&[&controls, &start], |_wake| {
+    /// Saves `p` if a checkpoint is due.
+    fn checkpoint(
+        &self,
+        ckpt: &Checkpoints,
+        controls: &Inbox<ControlSample>,
+        p: &Progress,
+    ) -> Result<(), StageError> {
+        let tick = p.world.tick();
+        if ckpt.due(tick) {
+            ckpt.save(&Snapshot {
+                tick,
+                sent: vec![self.drive.seq(), self.truth.seq()],
+                read: vec![controls.position()],
+                progress: p,
+            })?;
+        }
+        Ok(())
+    }
+}
+
+/// Runs the world until its last tick is published and read.
+pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
+    let st = Stage::open(args, "world-simulator")?;
+    let s = &st.scenario;
+    let ckpt = Checkpoints::new(args, &st, "world-simulator")?;
+    let controls = st
+        .ipc
+        .subscribe::<ControlSample>("world-simulator", true, true)?;
+    let start = st.ipc.signal_listener(START_EVENT)?;
+    let mut out = Outputs {
+        drive: st.publish::<DriveState>()?,
+        truth: st.publish::<GroundTruth>()?,
+    };
+    let period_ns = (1e9 / s.time.rate_hz).round() as u64;
+    let realtime = st.realtime();
+    let last = st.last_tick;
+
+    let mut p = Progress {
+        world: World::new(s.dt(), s.segments()),
+        t0: 0,
+        freshest: None,
+        queue: VecDeque::new(),
+        applied: [0.0; 2],
+        received_ns: 0,
+        misses: 0,
+    };
+    let resumed = ckpt.load::<Progress>()?;
+    // A restart goes on at once (the start event fired long ago), from the
+    // beginning if it crashed before its first checkpoint.
+    let mut started = resumed.is_some();
+    let mut fresh_restart = args.resume && resumed.is_none();
+    if let Some(snap) = resumed {
+        eprintln!("world-simulator: resuming from the checkpoint of tick {}", snap.tick);
+        out.drive.resume_seq(snap.sent[0]);
+        out.truth.resume_seq(snap.sent[1]);
+        controls.resume_at(snap.read[0]);
+        p = snap.progress;
+    }
+    ckpt.await_resume(&st.ipc)?;
+    let mut done = false;
+
+    let wake = ckpt.wake_set(&[&controls, &start]);
+    let exit = wait_loop::<StageError>(&wake, |_wake| {
+        ckpt.serve(
+            &st.ipc,
+            &[&controls],
+            &mut [&mut out.drive, &mut out.truth],
+        )?;
         if !started {
-            if !start.fired() {
+            if !start.fired() && !std::mem::take(&mut fresh_restart) {
                 return Ok(Flow::Wait(None));
             }
             started = true;
-            t0 = clock::now_ns();
-            publish(&world, applied, t0, 0)?;
+            p.t0 = clock::now_ns();
+            p.received_ns = p.t0;
+            out.publish(&p, 0)?;
+            out.checkpoint(&ckpt, &controls, &p)?;
             if last == 0 {
                 done = true;
                 return Ok(Flow::Stop);
@@ -92,19 +160,19 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
             if all_finite(&c.u) {
                 let entry = (c.header.tick, stage::control(c.u), now);
                 if realtime {
-                    if freshest.is_none_or(|f| f.0 <= entry.0) {
-                        freshest = Some(entry);
+                    if p.freshest.is_none_or(|f| f.0 <= entry.0) {
+                        p.freshest = Some(entry);
                     }
                 } else {
-                    queue.push_back(entry);
+                    p.queue.push_back(entry);
                 }
             }
             Ok(())
         })?;
         if realtime {
-            let k = world.tick();
-            let deadline = t0 + (k + 1) * period_ns;
-            let have_own = freshest.is_some_and(|f| f.0 == k);
+            let k = p.world.tick();
+            let deadline = p.t0 + (k + 1) * period_ns;
+            let have_own = p.freshest.is_some_and(|f| f.0 == k);
             if have_own && now < deadline {
                 // u(k) is here early: step exactly on the tick.
                 clock::sleep_until_ns(deadline);
@@ -113,41 +181,45 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                     deadline - clock::now_ns(),
                 ))));
             }
-            // The tick's deadline: apply the freshest u (hold the last one if none).
-            let (u, flags) = match freshest {
+            // The tick's deadline: apply the freshest u (hold the last one if
+            // none; after a restart this catches up, one missed tick at a time).
+            let (u, flags) = match p.freshest {
                 Some((t, u, at)) => {
-                    received_ns = at;
+                    p.received_ns = at;
                     (u, if t == k { 0 } else { FLAG_DEADLINE_MISSED })
                 }
                 None => (Control::zeros(), FLAG_DEADLINE_MISSED),
             };
             if flags != 0 {
-                misses += 1;
+                p.misses += 1;
             }
-            applied = [u[0], u[1]];
-            world.step(&u);
-            publish(&world, applied, received_ns, flags)?;
+            p.applied = [u[0], u[1]];
+            p.world.step(&u);
+            out.publish(&p, flags)?;
+            out.checkpoint(&ckpt, &controls, &p)?;
         } else {
-            while let Some(&(t, u, at)) = queue.front() {
-                if t < world.tick() {
-                    queue.pop_front();
+            while let Some(&(t, u, at)) = p.queue.front() {
+                if t < p.world.tick() {
+                    p.queue.pop_front();
                     continue;
                 }
-                if t > world.tick() || world.tick() >= last {
+                if t > p.world.tick() || p.world.tick() >= last {
                     break;
                 }
-                queue.pop_front();
-                applied = [u[0], u[1]];
-                world.step(&u);
-                publish(&world, applied, at, 0)?;
+                p.queue.pop_front();
+                p.applied = [u[0], u[1]];
+                p.received_ns = at;
+                p.world.step(&u);
+                out.publish(&p, 0)?;
+                out.checkpoint(&ckpt, &controls, &p)?;
             }
         }
-        if world.tick() >= last {
+        if p.world.tick() >= last {
             done = true;
             return Ok(Flow::Stop);
         }
         if realtime {
-            let deadline = t0 + (world.tick() + 1) * period_ns;
+            let deadline = p.t0 + (p.world.tick() + 1) * period_ns;
             Ok(Flow::Wait(Some(Duration::from_nanos(
                 deadline.saturating_sub(clock::now_ns()),
             ))))
@@ -156,11 +228,11 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         }
     })?;
     if realtime {
-        eprintln!("world-simulator: {misses} deadline misses");
+        eprintln!("world-simulator: {} deadline misses", p.misses);
     }
     if !done {
         return Ok(exit);
     }
     drop(controls);
-    Ok(stage::linger(&[&drive, &truth], Duration::from_secs(10)))
+    ckpt.linger(&st.ipc, &mut [&mut out.drive, &mut out.truth], Duration::from_secs(10))
 }

@@ -1,0 +1,173 @@
+//! `anticipate launch --restart`: a crashed service is restarted from its
+//! checkpoint; in lock-step the trace stays byte-identical to an
+//! uninterrupted run, in real time the pipeline recovers and counts what it
+//! missed. Against the real binaries.
+
+use anticipate_tests::*;
+use anticipation::topics::SERVICES;
+use std::path::Path;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+/// `anticipate launch --restart --no-plots`, with `ANTICIPATE_FAULT` when given.
+fn launch_restartable(ns: &str, out: &Path, fault: Option<&str>, extra: &[&str]) -> Proc {
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["launch", "--restart", "--no-plots", "--namespace", ns, "--out"])
+        .arg(out)
+        .args(extra);
+    if let Some(f) = fault {
+        cmd.env("ANTICIPATE_FAULT", f);
+    }
+    Proc::spawn("anticipate launch --restart", cmd)
+}
+
+fn simulate(out: &Path, extra: &[&str]) -> Vec<u8> {
+    let o = out.to_str().unwrap_or_default();
+    assert_success(
+        "simulate",
+        &anticipate(&[&["simulate", "--no-plots", "--out", o], extra].concat()),
+    );
+    std::fs::read(out.join("trace.csv")).unwrap_or_default()
+}
+
+/// The one restart recorded in summary.json: (service, died at, resumed from).
+fn the_restart(out: &Path) -> (String, Option<u64>, Option<u64>, Option<f64>) {
+    let s = read_json(&out.join("summary.json"));
+    let r = s["restarts"].as_array().cloned().unwrap_or_default();
+    assert_eq!(r.len(), 1, "restarts: {r:?}");
+    (
+        r[0]["service"].as_str().unwrap_or_default().to_owned(),
+        r[0]["died_at_tick"].as_u64(),
+        r[0]["resumed_from_tick"].as_u64(),
+        r[0]["recovery_ms"].as_f64(),
+    )
+}
+
+/// Each service crashes once (SIGKILL of itself at a chosen tick: before
+/// its second checkpoint, in the middle, near the end); the lock-step trace
+/// equals `simulate`'s byte for byte.
+#[test]
+fn lockstep_trace_is_byte_identical_after_a_crash_of_any_service() {
+    let tmp = tempdir();
+    let reference = simulate(&tmp.path().join("ref"), &[]);
+    let ticks = [5000, 17, 9990, 4321, 2500];
+    for (service, tick) in SERVICES.iter().zip(ticks) {
+        let out = tmp.path().join(service);
+        let ns = namespace(&format!("rs-{}", &service[..5]));
+        let fault = format!("{service}@{tick}");
+        let o = launch_restartable(&ns, &out, Some(&fault), &["--lockstep"]).wait();
+        assert_success(&fault, &o);
+        let stdout = String::from_utf8_lossy(&o.stdout);
+        assert!(stdout.contains(&format!("RESTART: {service}")), "{fault}: {stdout}");
+        let (who, died, resumed, _) = the_restart(&out);
+        assert_eq!(who, *service);
+        println!("{fault}: died at {died:?}, resumed from {resumed:?}");
+        assert!(resumed <= died, "{fault}: resumed {resumed:?} after died {died:?}");
+        let trace = std::fs::read(out.join("trace.csv")).unwrap_or_default();
+        assert!(trace == reference, "{fault}: trace.csv differs from simulate's");
+    }
+}
+
+/// A kill -9 from outside, at a moment nobody chose, during a long
+/// lock-step run: the trace still equals `simulate`'s.
+#[test]
+fn lockstep_survives_an_external_kill_9() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "long.toml", "[time]\nduration_s = 600.0\n");
+    let s = scen.to_str().unwrap_or_default();
+    let reference = simulate(&tmp.path().join("ref"), &["--scenario", s]);
+    let out = tmp.path().join("o");
+    let ns = namespace("rs-ext");
+    let p = launch_restartable(&ns, &out, None, &["--lockstep", "--scenario", s]);
+    // Kill once the stage has checkpointed some way into the run.
+    let ckpt = out.join("checkpoints").join("adaptive-response.ckpt");
+    let start = Instant::now();
+    while anticipation::stage::checkpoint_tick(&ckpt).is_none_or(|t| t < 5000) {
+        assert!(start.elapsed() < Duration::from_secs(60), "no checkpoint came");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let victim = processes_mentioning(&format!("--namespace {ns} "))
+        .into_iter()
+        .find(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains("adaptive-response"))
+                .unwrap_or(false)
+        });
+    let Some(victim) = victim else {
+        panic!("no adaptive-response process");
+    };
+    if let Some(pid) = rustix::process::Pid::from_raw(victim as i32) {
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::KILL);
+    }
+    let o = p.wait();
+    assert_success("launch --restart after kill -9", &o);
+    let (who, died, resumed, _) = the_restart(&out);
+    println!("killed {who} at tick {died:?}; resumed from {resumed:?}");
+    assert_eq!(who, "adaptive-response");
+    let trace = std::fs::read(out.join("trace.csv")).unwrap_or_default();
+    assert!(trace == reference, "trace.csv differs from simulate's");
+}
+
+/// Real time: kill -9 of the anticipating response mid-run. The launcher
+/// restarts it, the run goes on to its end, the restart is recorded with
+/// its recovery time, and every tick is either in trace.csv or counted as
+/// incomplete.
+#[test]
+fn realtime_recovers_from_a_kill_9_and_counts_what_it_missed() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "short.toml", SHORT_SCENARIO);
+    let out = tmp.path().join("o");
+    let ns = namespace("rs-rt");
+    let p = launch_restartable(
+        &ns,
+        &out,
+        None,
+        &["--scenario", scen.to_str().unwrap_or_default()],
+    );
+    wait_until_up(&ns);
+    std::thread::sleep(Duration::from_millis(2000));
+    let victim = processes_mentioning(&format!("--namespace {ns} "))
+        .into_iter()
+        .find(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains("anticipating-response"))
+                .unwrap_or(false)
+        });
+    let Some(victim) = victim else {
+        panic!("no anticipating-response process");
+    };
+    if let Some(pid) = rustix::process::Pid::from_raw(victim as i32) {
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::KILL);
+    }
+    let o = p.wait();
+    assert_success("real-time launch --restart after kill -9", &o);
+    let (who, died, _, recovery) = the_restart(&out);
+    let s = read_json(&out.join("summary.json"));
+    let (ticks, incomplete, misses) = (
+        s["ticks"].as_u64().unwrap_or(0),
+        s["rows_incomplete"].as_u64().unwrap_or(0),
+        s["deadline_misses"].as_u64().unwrap_or(0),
+    );
+    println!(
+        "{who} died at {died:?}; output back after {recovery:?} ms; rows {ticks}, incomplete {incomplete}, deadline misses {misses}"
+    );
+    assert_eq!(who, "anticipating-response");
+    assert!(recovery.is_some(), "the restarted service's output never came back");
+    assert_eq!(ticks + incomplete, 600, "every tick is a row or counted");
+    // The run went on after the crash: its last rows are there.
+    let text = std::fs::read_to_string(out.join("trace.csv")).unwrap_or_default();
+    let rows = anticipation::output::read_trace(&text).unwrap_or_default();
+    assert_eq!(rows.last().map(|r| r.tick), Some(599));
+}
+
+/// A malformed fault-injection variable is refused before anything starts.
+#[test]
+fn a_bad_fault_variable_is_refused() {
+    let tmp = tempdir();
+    let out = tmp.path().join("o");
+    let o = launch_restartable("rs-bad", &out, Some("nobody@12"), &["--lockstep"]).wait();
+    assert_eq!(code(&o.status), 2, "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("ANTICIPATE_FAULT"), "{err}");
+    assert!(!out.exists(), "nothing is written");
+}
