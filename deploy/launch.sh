@@ -4,7 +4,8 @@
 # Builds the release binaries if they are missing or stale, then hands over to
 # `anticipate launch`, which starts, watches, collects and stops the services.
 #
-#   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation]
+#   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation] [--restart]
+#   (every option: deploy/launch.sh --help)
 #
 # Exit code: 0 when the run completes (or is stopped by SIGTERM/SIGHUP), 130
 # after Ctrl-C, 2 for bad input, 1 when a service fails.

@@ -12,9 +12,16 @@ use std::time::{Duration, Instant};
 /// `anticipate launch --restart --no-plots`, with `ANTICIPATE_FAULT` when given.
 fn launch_restartable(ns: &str, out: &Path, fault: Option<&str>, extra: &[&str]) -> Proc {
     let mut cmd = Command::new(bin("anticipate"));
-    cmd.args(["launch", "--restart", "--no-plots", "--namespace", ns, "--out"])
-        .arg(out)
-        .args(extra);
+    cmd.args([
+        "launch",
+        "--restart",
+        "--no-plots",
+        "--namespace",
+        ns,
+        "--out",
+    ])
+    .arg(out)
+    .args(extra);
     if let Some(f) = fault {
         cmd.env("ANTICIPATE_FAULT", f);
     }
@@ -58,13 +65,22 @@ fn lockstep_trace_is_byte_identical_after_a_crash_of_any_service() {
         let o = launch_restartable(&ns, &out, Some(&fault), &["--lockstep"]).wait();
         assert_success(&fault, &o);
         let stdout = String::from_utf8_lossy(&o.stdout);
-        assert!(stdout.contains(&format!("RESTART: {service}")), "{fault}: {stdout}");
+        assert!(
+            stdout.contains(&format!("RESTART: {service}")),
+            "{fault}: {stdout}"
+        );
         let (who, died, resumed, _) = the_restart(&out);
         assert_eq!(who, *service);
         println!("{fault}: died at {died:?}, resumed from {resumed:?}");
-        assert!(resumed <= died, "{fault}: resumed {resumed:?} after died {died:?}");
+        assert!(
+            resumed <= died,
+            "{fault}: resumed {resumed:?} after died {died:?}"
+        );
         let trace = std::fs::read(out.join("trace.csv")).unwrap_or_default();
-        assert!(trace == reference, "{fault}: trace.csv differs from simulate's");
+        assert!(
+            trace == reference,
+            "{fault}: trace.csv differs from simulate's"
+        );
     }
 }
 
@@ -80,10 +96,16 @@ fn lockstep_survives_an_external_kill_9() {
     let ns = namespace("rs-ext");
     let p = launch_restartable(&ns, &out, None, &["--lockstep", "--scenario", s]);
     // Kill once the stage has checkpointed some way into the run.
-    let ckpt = out.join("checkpoints").join("adaptive-response.ckpt");
+    let dir = anticipation::stage::checkpoint_dir(
+        &anticipation::topics::Namespace::new(&ns).unwrap_or_default(),
+    );
+    let ckpt = dir.join("adaptive-response.ckpt");
     let start = Instant::now();
     while anticipation::stage::checkpoint_tick(&ckpt).is_none_or(|t| t < 5000) {
-        assert!(start.elapsed() < Duration::from_secs(60), "no checkpoint came");
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "no checkpoint came"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
     let victim = processes_mentioning(&format!("--namespace {ns} "))
@@ -101,6 +123,7 @@ fn lockstep_survives_an_external_kill_9() {
     }
     let o = p.wait();
     assert_success("launch --restart after kill -9", &o);
+    assert!(!dir.exists(), "the checkpoints are removed at the end");
     let (who, died, resumed, _) = the_restart(&out);
     println!("killed {who} at tick {died:?}; resumed from {resumed:?}");
     assert_eq!(who, "adaptive-response");
@@ -152,7 +175,10 @@ fn realtime_recovers_from_a_kill_9_and_counts_what_it_missed() {
         "{who} died at {died:?}; output back after {recovery:?} ms; rows {ticks}, incomplete {incomplete}, deadline misses {misses}"
     );
     assert_eq!(who, "anticipating-response");
-    assert!(recovery.is_some(), "the restarted service's output never came back");
+    assert!(
+        recovery.is_some(),
+        "the restarted service's output never came back"
+    );
     assert_eq!(ticks + incomplete, 600, "every tick is a row or counted");
     // The run went on after the crash: its last rows are there.
     let text = std::fs::read_to_string(out.join("trace.csv")).unwrap_or_default();

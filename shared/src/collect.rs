@@ -202,3 +202,86 @@ impl RowAssembler {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::Header;
+
+    fn h(tick: u64) -> Header {
+        Header {
+            tick,
+            ..Header::default()
+        }
+    }
+
+    /// Feeds every topic's sample of `tick` but `skip_control`.
+    fn feed(a: &mut RowAssembler, tick: u64, skip_control: bool) {
+        a.drive(DriveState {
+            header: h(tick),
+            ..DriveState::default()
+        });
+        a.truth(GroundTruth {
+            header: h(tick),
+            ..GroundTruth::default()
+        });
+        a.percept(PerceptSample {
+            header: h(tick),
+            ..PerceptSample::default()
+        });
+        a.adaptive(AdaptiveSample {
+            header: h(tick),
+            ..AdaptiveSample::default()
+        });
+        if !skip_control {
+            a.control(ControlSample {
+                header: h(tick),
+                ..ControlSample::default()
+            });
+        }
+        a.detection(DetectionSample {
+            header: h(tick),
+            ..DetectionSample::default()
+        });
+    }
+
+    /// A row whose missing sample can still come is held; once its topic
+    /// has moved past it, it is given up and the complete rows behind it
+    /// are released (a restarted stage in real time skips the ticks it
+    /// missed).
+    #[test]
+    fn a_row_is_given_up_once_its_missing_sample_cannot_come() {
+        let mut a = RowAssembler::new(100.0, 1000);
+        let mut out = Vec::new();
+        feed(&mut a, 0, false);
+        feed(&mut a, 1, true);
+        a.pop(&mut out);
+        assert_eq!(out.len(), 1, "row 1 waits for its control");
+        assert_eq!(a.incomplete, 0);
+        feed(&mut a, 2, false);
+        a.pop(&mut out);
+        assert_eq!(out.iter().map(|r| r.tick).collect::<Vec<_>>(), [0, 2]);
+        assert_eq!(a.incomplete, 1);
+    }
+
+    /// At the end, complete rows still pending are written, not dropped.
+    #[test]
+    fn finish_keeps_the_complete_rows_behind_an_incomplete_one() {
+        let mut a = RowAssembler::new(100.0, 1000);
+        let mut out = Vec::new();
+        feed(&mut a, 0, true);
+        a.drive(DriveState {
+            header: h(1),
+            ..DriveState::default()
+        });
+        a.pop(&mut out);
+        assert!(out.is_empty());
+        assert_eq!(a.finish(&mut out), 2);
+        assert!(out.is_empty());
+        let mut b = RowAssembler::new(100.0, 1000);
+        feed(&mut b, 0, true);
+        feed(&mut b, 1, false);
+        assert_eq!(b.finish(&mut out), 1);
+        assert_eq!(out.iter().map(|r| r.tick).collect::<Vec<_>>(), [1]);
+    }
+}

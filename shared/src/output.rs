@@ -455,7 +455,8 @@ impl Summary {
             ));
         }
         for r in &self.restarts {
-            let at = |t: Option<u64>| t.map_or_else(|| "the start".to_owned(), |t| format!("tick {t}"));
+            let at =
+                |t: Option<u64>| t.map_or_else(|| "the start".to_owned(), |t| format!("tick {t}"));
             s.push_str(&format!(
                 "RESTART: {} {} at {}; resumed from the checkpoint of {}; {}\n",
                 r.service,

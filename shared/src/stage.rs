@@ -54,6 +54,21 @@ pub fn replay_capacity(delay_ticks: u64) -> usize {
     4 * ipc::buffer_for_delay(delay_ticks)
 }
 
+/// Where `anticipate launch --restart` keeps the checkpoints of a namespace's
+/// services: in memory (`/dev/shm/anticipate-<namespace>/`, private to the
+/// user), since they guard against a process crash, not a machine crash,
+/// and a file on disk costs ten times as much to replace (BENCHMARKS.md).
+/// Falls back to the temporary folder where there is no /dev/shm.
+pub fn checkpoint_dir(ns: &crate::topics::Namespace) -> PathBuf {
+    let shm = std::path::Path::new("/dev/shm");
+    let base = if shm.is_dir() {
+        shm.to_path_buf()
+    } else {
+        std::env::temp_dir()
+    };
+    base.join(format!("anticipate-{}", ns.as_str()))
+}
+
 /// The file, beside the checkpoints, that the launcher keeps while it
 /// restarts a stage (see `ipc::Outbox::with_replay`).
 pub fn restart_marker(checkpoint: &std::path::Path) -> PathBuf {
@@ -273,9 +288,7 @@ impl Checkpoints {
 
     /// The saved state, on `--resume` (none if the stage crashed before
     /// its first checkpoint: it then starts from the beginning).
-    pub fn load<P: serde::de::DeserializeOwned>(
-        &self,
-    ) -> Result<Option<Snapshot<P>>, StageError> {
+    pub fn load<P: serde::de::DeserializeOwned>(&self) -> Result<Option<Snapshot<P>>, StageError> {
         let Some(path) = self.path.as_ref().filter(|_| self.resume) else {
             return Ok(None);
         };

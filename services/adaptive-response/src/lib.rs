@@ -24,14 +24,16 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         .ipc
         .subscribe::<PerceptSample>("adaptive-response", true, true)?;
     input.await_publisher(STARTUP)?;
-    let mut out = st
-        .publish::<AdaptiveSample>()?;
+    let mut out = st.publish::<AdaptiveSample>()?;
     let mut p = Progress {
         model: AdaptiveResponse::new(Ramp, s.dt(), s.response.learning_rate),
         prev: None,
     };
     if let Some(snap) = ckpt.load::<Progress>()? {
-        eprintln!("adaptive-response: resuming from the checkpoint of tick {}", snap.tick);
+        eprintln!(
+            "adaptive-response: resuming from the checkpoint of tick {}",
+            snap.tick
+        );
         out.resume_seq(snap.sent[0]);
         input.resume_at(snap.read[0]);
         p = snap.progress;

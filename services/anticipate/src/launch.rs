@@ -53,8 +53,9 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "S", default_value_t = 5.0)]
     pub connect_timeout_s: f64,
     /// Restart a service that crashes, from its last checkpoint: every
-    /// service then saves its state every 32 ticks into DIR/checkpoints/,
-    /// and in lock-step the trace stays identical to an uninterrupted run.
+    /// service then saves its state every 32 ticks (in
+    /// /dev/shm/anticipate-NS/), and in lock-step the trace stays identical
+    /// to an uninterrupted run.
     #[arg(long)]
     pub restart: bool,
     /// With --restart: most restarts of one service before the run is given up.
@@ -353,14 +354,18 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         scenario_file,
         lockstep: args.lockstep,
         logs: logs.clone(),
-        checkpoints: args.restart.then(|| args.out.join("checkpoints")),
+        checkpoints: args.restart.then(|| stage::checkpoint_dir(ns)),
         fault,
     };
     if let Some(dir) = &spawner.checkpoints {
         // A checkpoint of an earlier run must never be resumed from.
         let _ = std::fs::remove_dir_all(dir);
-        std::fs::create_dir_all(dir)
-            .map_err(|e| Failure::usage(anyhow!("cannot create {}: {e}", dir.display())))?;
+        use std::os::unix::fs::DirBuilderExt;
+        std::fs::DirBuilder::new()
+            .mode(0o700)
+            .recursive(true)
+            .create(dir)
+            .map_err(|e| fail1(anyhow!("cannot create {}: {e}", dir.display())))?;
     }
     let acks = match args.restart {
         true => Some(node.signal_listener(stage::RECONNECTED).map_err(fail1)?),
@@ -403,6 +408,9 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     drop(inputs);
     stop_all(&mut services);
     node.cleanup_dead_nodes();
+    if let Some(dir) = &spawner.checkpoints {
+        let _ = std::fs::remove_dir_all(dir);
+    }
     let Collected {
         writer,
         builder,
@@ -788,9 +796,8 @@ impl Restarts {
             // while it exists), then free the dead ports: a lock-step publisher may be blocked on
             // the dead reader's full buffer.
             if let Some(m) = sup.spawner.marker() {
-                output::write_atomic(&m, name.as_bytes()).map_err(|e| {
-                    fail1(anyhow!("cannot write {}: {e}", m.display()))
-                })?;
+                output::write_atomic(&m, name.as_bytes())
+                    .map_err(|e| fail1(anyhow!("cannot write {}: {e}", m.display())))?;
             }
             node.cleanup_dead_nodes();
             let resumed_from_tick = sup
@@ -864,8 +871,7 @@ impl Restarts {
             if let Some(m) = sup.spawner.marker() {
                 let _ = std::fs::remove_file(m);
             }
-            self.watching
-                .push((self.records.len() - 1, r.noticed));
+            self.watching.push((self.records.len() - 1, r.noticed));
             self.current = None;
         }
         Ok(None)

@@ -35,8 +35,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         .subscribe::<AdaptiveSample>("anticipating-response", true, true)?;
     percepts.await_publisher(STARTUP)?;
     adaptives.await_publisher(STARTUP)?;
-    let mut out = st
-        .publish::<ControlSample>()?;
+    let mut out = st.publish::<ControlSample>()?;
     let controller = PdController {
         kp: s.controller.kp,
         kd: s.controller.kd,

@@ -35,8 +35,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         .ipc
         .subscribe::<DriveState>("delayed-perception", true, true)?;
     drive.await_publisher(STARTUP)?;
-    let mut out = st
-        .publish::<PerceptSample>()?;
+    let mut out = st.publish::<PerceptSample>()?;
     let mut p = Progress {
         line: DelayedPerception::new(
             s.perception.delay_ticks,
@@ -56,7 +55,10 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         rejections: 0,
     };
     if let Some(snap) = ckpt.load::<Progress>()? {
-        eprintln!("delayed-perception: resuming from the checkpoint of tick {}", snap.tick);
+        eprintln!(
+            "delayed-perception: resuming from the checkpoint of tick {}",
+            snap.tick
+        );
         out.resume_seq(snap.sent[0]);
         drive.resume_at(snap.read[0]);
         p = snap.progress;

@@ -33,7 +33,10 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         count: 0,
     };
     if let Some(snap) = ckpt.load::<Progress>()? {
-        eprintln!("event-detector: resuming from the checkpoint of tick {}", snap.tick);
+        eprintln!(
+            "event-detector: resuming from the checkpoint of tick {}",
+            snap.tick
+        );
         detections.resume_seq(snap.sent[0]);
         events.resume_seq(snap.sent[1]);
         input.resume_at(snap.read[0]);

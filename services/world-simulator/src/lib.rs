@@ -124,7 +124,10 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let mut started = resumed.is_some();
     let mut fresh_restart = args.resume && resumed.is_none();
     if let Some(snap) = resumed {
-        eprintln!("world-simulator: resuming from the checkpoint of tick {}", snap.tick);
+        eprintln!(
+            "world-simulator: resuming from the checkpoint of tick {}",
+            snap.tick
+        );
         out.drive.resume_seq(snap.sent[0]);
         out.truth.resume_seq(snap.sent[1]);
         controls.resume_at(snap.read[0]);
@@ -135,11 +138,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
 
     let wake = ckpt.wake_set(&[&controls, &start]);
     let exit = wait_loop::<StageError>(&wake, |_wake| {
-        ckpt.serve(
-            &st.ipc,
-            &[&controls],
-            &mut [&mut out.drive, &mut out.truth],
-        )?;
+        ckpt.serve(&st.ipc, &[&controls], &mut [&mut out.drive, &mut out.truth])?;
         if !started {
             if !start.fired() && !std::mem::take(&mut fresh_restart) {
                 return Ok(Flow::Wait(None));
@@ -234,5 +233,9 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         return Ok(exit);
     }
     drop(controls);
-    ckpt.linger(&st.ipc, &mut [&mut out.drive, &mut out.truth], Duration::from_secs(10))
+    ckpt.linger(
+        &st.ipc,
+        &mut [&mut out.drive, &mut out.truth],
+        Duration::from_secs(10),
+    )
 }
