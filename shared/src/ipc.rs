@@ -499,7 +499,6 @@ impl Ipc {
             next_seq: Cell::new(None),
             lost: Cell::new(0),
             last_tick: Cell::new(None),
-            duplicates: Cell::new(0),
         })
     }
 
@@ -710,6 +709,8 @@ struct Replay<T> {
     readers: Option<Vec<String>>,
     /// Their port ids last seen.
     ids: Vec<u128>,
+    /// The ids seen now (kept, so that a flush allocates nothing).
+    scratch: Vec<u128>,
 }
 
 /// Longest a lock-step publisher waits for a pipeline reader to come back
@@ -738,6 +739,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
                 marker,
                 readers: None,
                 ids: Vec::new(),
+                scratch: Vec::new(),
             });
         }
         self
@@ -802,17 +804,23 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         self.seq = seq;
     }
 
-    /// The pipeline's own lossless readers now: (port name, port id).
-    fn pipeline_readers(&self) -> Vec<(String, u128)> {
-        let mut out = Vec::new();
+    /// Calls `f` with the port name and id of each of the pipeline's own
+    /// lossless readers now.
+    fn each_pipeline_reader(&self, mut f: impl FnMut(&str, u128)) {
         self.factory.dynamic_config().list_subscribers(|d| {
             let name = d.subscriber_name.as_str();
             let role = name.strip_prefix(LOSSLESS_PREFIX).unwrap_or("");
             if crate::topics::SERVICES.contains(&role) || role == crate::topics::COLLECTOR {
-                out.push((name.to_owned(), d.subscriber_id.value()));
+                f(name, d.subscriber_id.value());
             }
             CallbackProgression::Continue
         });
+    }
+
+    /// The pipeline's own lossless readers now: (port name, port id).
+    fn pipeline_readers(&self) -> Vec<(String, u128)> {
+        let mut out = Vec::new();
+        self.each_pipeline_reader(|n, id| out.push((n.to_owned(), id)));
         out
     }
 
@@ -821,16 +829,31 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// flush; a stage also calls it when the launcher announces a restart
     /// (an idle publisher has nothing to flush).
     pub fn check_readers(&mut self) -> Result<(), TransferError> {
-        let Some(r) = &self.replay else {
+        let Some(mut r) = self.replay.take() else {
             return Ok(());
         };
+        // The common case, once per batch: the same readers as before.
+        let mut scratch = std::mem::take(&mut r.scratch);
+        scratch.clear();
+        self.each_pipeline_reader(|_, id| scratch.push(id));
+        let unchanged = r.readers.is_some() && scratch == r.ids;
+        r.scratch = scratch;
+        if unchanged {
+            self.replay = Some(r);
+            return Ok(());
+        }
+        let result = self.readers_changed(&mut r);
+        self.replay = Some(r);
+        result
+    }
+
+    /// `check_readers` when the pipeline's readers are not those of the last flush.
+    fn readers_changed(&mut self, r: &mut Replay<T>) -> Result<(), TransferError> {
         let mut now = self.pipeline_readers();
         let Some(wanted) = r.readers.clone() else {
-            let r = self.replay.as_mut().map(|r| {
-                r.readers = Some(now.iter().map(|(n, _)| n.clone()).collect());
-                r.ids = now.iter().map(|(_, i)| *i).collect();
-            });
-            let _ = r;
+            // The first flush: these are the pipeline's readers.
+            r.readers = Some(now.iter().map(|(n, _)| n.clone()).collect());
+            r.ids = now.iter().map(|(_, i)| *i).collect();
             return Ok(());
         };
         let until = Instant::now() + READER_RETURN;
@@ -862,19 +885,11 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
             std::thread::sleep(Duration::from_millis(1));
             now = self.pipeline_readers();
         }
-        let known = &r.ids;
-        let returned = now.iter().any(|(_, id)| !known.contains(id));
-        let ring: Vec<T> = if returned {
-            r.ring.iter().copied().collect()
-        } else {
-            Vec::new()
-        };
-        if let Some(r) = self.replay.as_mut() {
-            r.ids = now.iter().map(|(_, i)| *i).collect();
-        }
+        let returned = now.iter().any(|(_, id)| !r.ids.contains(id));
+        r.ids = now.iter().map(|(_, i)| *i).collect();
         if returned {
-            for s in ring {
-                self.send_as_is(s)?;
+            for s in &r.ring {
+                self.send_as_is(*s)?;
             }
             self.notifier.notify().map_err(|e| TransferError::Send {
                 service: self.service_name.clone(),
@@ -943,7 +958,6 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
     next_seq: Cell<Option<u64>>,
     lost: Cell<u64>,
     last_tick: Cell<Option<u64>>,
-    duplicates: Cell<u64>,
 }
 
 /// Where a reader stands in a topic's stream: what a checkpoint keeps of an
@@ -980,7 +994,6 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
             // Ticks only grow on a topic: an old one is a replay after a
             // restart (or a restarted publisher sending again), already seen.
             if self.last_tick.get().is_some_and(|t| h.tick <= t) {
-                self.duplicates.set(self.duplicates.get() + 1);
                 continue;
             }
             self.last_tick.set(Some(h.tick));
@@ -1033,11 +1046,6 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
     /// Samples lost so far (gaps in the sequence numbers).
     pub fn lost(&self) -> u64 {
         self.lost.get()
-    }
-
-    /// Samples dropped because their tick had been read already (replays).
-    pub fn duplicates(&self) -> u64 {
-        self.duplicates.get()
     }
 
     /// Where this reader stands (for a checkpoint).
@@ -1107,27 +1115,47 @@ impl SignalInbox {
     }
 }
 
-/// An input a stage reconnects when another stage was restarted.
-pub trait Connectable {
+/// A stage's input, as a checkpoint and a restart see it.
+pub trait Input {
     /// Connects to the topic's publishers now (see `Inbox::connect`).
     fn reconnect(&self) -> Result<(), ConnectError>;
+    /// See `Inbox::position`.
+    fn position(&self) -> ReadPosition;
+    /// See `Inbox::resume_at`.
+    fn resume_at(&self, p: ReadPosition);
 }
 
-impl<T: Topic + ZeroCopySend> Connectable for Inbox<T> {
+impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
     fn reconnect(&self) -> Result<(), ConnectError> {
         self.connect()
     }
+    fn position(&self) -> ReadPosition {
+        Inbox::position(self)
+    }
+    fn resume_at(&self, p: ReadPosition) {
+        Inbox::resume_at(self, p);
+    }
 }
 
-/// An output that replays to a restarted reader (see `Outbox::with_replay`).
-pub trait Guarded {
+/// A stage's output, as a checkpoint and a restart see it.
+pub trait Output {
     /// See `Outbox::check_readers`.
     fn guard(&mut self) -> Result<(), TransferError>;
+    /// See `Outbox::seq`.
+    fn seq(&self) -> u64;
+    /// See `Outbox::resume_seq`.
+    fn resume_seq(&mut self, seq: u64);
 }
 
-impl<T: Topic + ZeroCopySend> Guarded for Outbox<T> {
+impl<T: Topic + ZeroCopySend> Output for Outbox<T> {
     fn guard(&mut self) -> Result<(), TransferError> {
         self.check_readers()
+    }
+    fn seq(&self) -> u64 {
+        Outbox::seq(self)
+    }
+    fn resume_seq(&mut self, seq: u64) {
+        Outbox::resume_seq(self, seq);
     }
 }
 

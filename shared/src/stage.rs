@@ -41,10 +41,8 @@ pub struct StageArgs {
 }
 
 /// Ticks between two checkpoints of a stage. It bounds what a restarted
-/// stage must re-read; it must stay below the subscriber buffer
-/// (`ipc::buffer_for_delay`, at least 256) minus the perception delay plus
-/// 64, so that a restarted stage cannot overrun a reader that is still
-/// connecting.
+/// stage must re-read, which the publishers' history (`replay_capacity`)
+/// must cover together with a reader's buffer and a batch.
 pub const CHECKPOINT_EVERY: u64 = 32;
 
 /// What a lock-step publisher keeps for a restarted reader, in samples:
@@ -245,6 +243,7 @@ pub fn checkpoint_tick(path: &std::path::Path) -> Option<u64> {
 /// `--checkpoint`), reads it back on `--resume`, and plays the stage's
 /// part in a restart (`RECONNECT`).
 pub struct Checkpoints {
+    process: &'static str,
     path: Option<PathBuf>,
     resume: bool,
     crash_at: Option<u64>,
@@ -258,7 +257,7 @@ impl Checkpoints {
     /// The checkpoints of the stage `process` as its arguments ask. Call
     /// it before creating the stage's publishers (the launcher's restart
     /// events may follow right after).
-    pub fn new(args: &StageArgs, stage: &Stage, process: &str) -> Result<Self, StageError> {
+    pub fn new(args: &StageArgs, stage: &Stage, process: &'static str) -> Result<Self, StageError> {
         let reconnect = match args.checkpoint {
             Some(_) => Some(stage.ipc.signal_listener(RECONNECT)?),
             None => None,
@@ -268,6 +267,7 @@ impl Checkpoints {
             false => None,
         };
         Ok(Self {
+            process,
             path: args.checkpoint.clone(),
             resume: args.resume,
             crash_at: args.crash_at_tick,
@@ -281,14 +281,52 @@ impl Checkpoints {
         })
     }
 
-    /// Whether this stage is restartable (its publishers then keep history).
-    pub fn enabled(&self) -> bool {
-        self.path.is_some()
+    /// On `--resume`: the saved progress, with the sequence numbers of
+    /// `outputs` and the positions of `inputs` (in the order they were
+    /// saved) restored. None if the stage crashed before its first
+    /// checkpoint: it then starts from the beginning.
+    pub fn resume<P: serde::de::DeserializeOwned>(
+        &self,
+        outputs: &mut [&mut dyn ipc::Output],
+        inputs: &[&dyn ipc::Input],
+    ) -> Result<Option<P>, StageError> {
+        let Some(snap) = self.load::<P>()? else {
+            return Ok(None);
+        };
+        eprintln!(
+            "{}: resuming from the checkpoint of tick {}",
+            self.process, snap.tick
+        );
+        for (o, seq) in outputs.iter_mut().zip(&snap.sent) {
+            o.resume_seq(*seq);
+        }
+        for (i, pos) in inputs.iter().zip(&snap.read) {
+            i.resume_at(*pos);
+        }
+        Ok(Some(snap.progress))
     }
 
-    /// The saved state, on `--resume` (none if the stage crashed before
-    /// its first checkpoint: it then starts from the beginning).
-    pub fn load<P: serde::de::DeserializeOwned>(&self) -> Result<Option<Snapshot<P>>, StageError> {
+    /// Saves `progress` at `tick` with where `outputs` and `inputs` stand,
+    /// if a checkpoint is due.
+    pub fn save_if_due<P: serde::Serialize>(
+        &self,
+        tick: u64,
+        outputs: &[&dyn ipc::Output],
+        inputs: &[&dyn ipc::Input],
+        progress: &P,
+    ) -> Result<(), StageError> {
+        if !self.due(tick) {
+            return Ok(());
+        }
+        self.save(&Snapshot {
+            tick,
+            sent: outputs.iter().map(|o| o.seq()).collect(),
+            read: inputs.iter().map(|i| i.position()).collect(),
+            progress,
+        })
+    }
+
+    fn load<P: serde::de::DeserializeOwned>(&self) -> Result<Option<Snapshot<P>>, StageError> {
         let Some(path) = self.path.as_ref().filter(|_| self.resume) else {
             return Ok(None);
         };
@@ -309,7 +347,7 @@ impl Checkpoints {
     }
 
     /// Whether a checkpoint is due at `tick` (and the crash test point).
-    pub fn due(&self, tick: u64) -> bool {
+    fn due(&self, tick: u64) -> bool {
         if self.crash_at.is_some_and(|c| tick >= c) {
             // Fault injection (hidden --crash-at-tick): die as a crash would.
             let _ = rustix::process::kill_process(
@@ -322,7 +360,7 @@ impl Checkpoints {
 
     /// Writes the state (atomically: a crash while saving leaves the
     /// previous checkpoint).
-    pub fn save<P: serde::Serialize>(&self, snap: &Snapshot<P>) -> Result<(), StageError> {
+    fn save<P: serde::Serialize>(&self, snap: &Snapshot<P>) -> Result<(), StageError> {
         let Some(path) = &self.path else {
             return Ok(());
         };
@@ -342,8 +380,8 @@ impl Checkpoints {
     pub fn serve(
         &self,
         ipc: &Ipc,
-        inputs: &[&dyn ipc::Connectable],
-        outputs: &mut [&mut dyn ipc::Guarded],
+        inputs: &[&dyn ipc::Input],
+        outputs: &mut [&mut dyn ipc::Output],
     ) -> Result<(), StageError> {
         let Some(r) = &self.reconnect else {
             return Ok(());
@@ -402,8 +440,8 @@ impl Checkpoints {
 }
 
 /// An output a finished stage keeps alive (see `Checkpoints::linger`).
-pub trait Lingering: Drained + ipc::Guarded {}
-impl<T: Drained + ipc::Guarded> Lingering for T {}
+pub trait Lingering: Drained + ipc::Output {}
+impl<T: Drained + ipc::Output> Lingering for T {}
 
 impl Checkpoints {
     /// `linger`, and meanwhile plays this stage's part in a restart of
@@ -414,11 +452,7 @@ impl Checkpoints {
         outputs: &mut [&mut dyn Lingering],
         limit: Duration,
     ) -> Result<Exit, StageError> {
-        let until = Instant::now() + limit;
-        loop {
-            if outputs.iter().all(|o| o.readers() == 0) || Instant::now() >= until {
-                return Ok(Exit::Stopped);
-            }
+        linger_serving(outputs, limit, |outputs| {
             if let Some(r) = &self.reconnect
                 && r.fired()
             {
@@ -427,16 +461,8 @@ impl Checkpoints {
                 }
                 ipc.signal_id(RECONNECTED, self.index)?;
             }
-            // A short sleep, only while shutting down: iceoryx2 has no event
-            // for "a subscriber left".
-            std::thread::sleep(Duration::from_millis(5));
-            if let Some(sig) = crate::ipc::pending_signal() {
-                return Ok(Exit::Signal(sig));
-            }
-            if crate::ipc::orphaned() {
-                return Ok(Exit::Orphaned);
-            }
-        }
+            Ok(())
+        })
     }
 }
 
@@ -455,20 +481,31 @@ impl<T: crate::topics::Topic + iceoryx2::prelude::ZeroCopySend> Drained for ipc:
 /// After its last tick a stage keeps its outputs alive until every lossless
 /// reader (the next stages, the collector) has left, so that nothing it
 /// published is lost with it; at most `limit`, or until a signal.
-pub fn linger(outputs: &[&dyn Drained], limit: Duration) -> Exit {
+pub fn linger(outputs: &mut [&mut dyn Lingering], limit: Duration) -> Exit {
+    // Serving nothing cannot fail.
+    linger_serving(outputs, limit, |_| Ok(())).unwrap_or(Exit::Stopped)
+}
+
+/// `linger`, calling `serve` between two looks at the readers.
+fn linger_serving(
+    outputs: &mut [&mut dyn Lingering],
+    limit: Duration,
+    mut serve: impl FnMut(&mut [&mut dyn Lingering]) -> Result<(), StageError>,
+) -> Result<Exit, StageError> {
     let until = Instant::now() + limit;
     loop {
         if outputs.iter().all(|o| o.readers() == 0) || Instant::now() >= until {
-            return Exit::Stopped;
+            return Ok(Exit::Stopped);
         }
+        serve(outputs)?;
         // A short sleep, only while shutting down: iceoryx2 has no event for
         // "a subscriber left".
         std::thread::sleep(Duration::from_millis(5));
         if let Some(sig) = crate::ipc::pending_signal() {
-            return Exit::Signal(sig);
+            return Ok(Exit::Signal(sig));
         }
         if crate::ipc::orphaned() {
-            return Exit::Orphaned;
+            return Ok(Exit::Orphaned);
         }
     }
 }

@@ -4,7 +4,7 @@ use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AdaptiveResponse, Percept, Ramp, State};
 use anticipation::samples::{AdaptiveSample, Header, PerceptSample, all_finite};
 use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
 use std::time::Duration;
 
 /// Everything the adaptive response carries from tick to tick (what a checkpoint saves).
@@ -29,14 +29,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         model: AdaptiveResponse::new(Ramp, s.dt(), s.response.learning_rate),
         prev: None,
     };
-    if let Some(snap) = ckpt.load::<Progress>()? {
-        eprintln!(
-            "adaptive-response: resuming from the checkpoint of tick {}",
-            snap.tick
-        );
-        out.resume_seq(snap.sent[0]);
-        input.resume_at(snap.read[0]);
-        p = snap.progress;
+    if let Some(saved) = ckpt.resume(&mut [&mut out], &[&input])? {
+        p = saved;
     }
     ckpt.await_resume(&st.ipc)?;
     let last = st.last_tick;
@@ -71,14 +65,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
             p.prev = Some(sample);
             out.send(sample)?;
             let tick = x.header.tick;
-            if ckpt.due(tick) {
-                ckpt.save(&Snapshot {
-                    tick,
-                    sent: vec![out.seq()],
-                    read: vec![input.position()],
-                    progress: &p,
-                })?;
-            }
+            ckpt.save_if_due(tick, &[&out], &[&input], &p)?;
             done |= tick >= last;
             Ok(())
         })?;

@@ -167,7 +167,7 @@ pub fn node(args: &RingArgs) -> Result<(), Failure> {
     })
     .map_err(|e| fail(e.into()))?;
     // Let the next node take the last token before our publisher goes.
-    anticipation::stage::linger(&[&out], Duration::from_secs(2));
+    anticipation::stage::linger(&mut [&mut out], Duration::from_secs(2));
     Ok(())
 }
 

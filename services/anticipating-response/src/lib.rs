@@ -6,7 +6,7 @@ use anticipation::ipc::{Exit, Flow, wait_loop};
 use anticipation::model::{AnticipatingResponse, Params, PdController, Ramp, State};
 use anticipation::samples::{AdaptiveSample, ControlSample, Header, PerceptSample, all_finite};
 use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -54,15 +54,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         aq: VecDeque::with_capacity(cap),
         prev: None,
     };
-    if let Some(snap) = ckpt.load::<Progress>()? {
-        eprintln!(
-            "anticipating-response: resuming from the checkpoint of tick {}",
-            snap.tick
-        );
-        out.resume_seq(snap.sent[0]);
-        percepts.resume_at(snap.read[0]);
-        adaptives.resume_at(snap.read[1]);
-        p = snap.progress;
+    if let Some(saved) = ckpt.resume(&mut [&mut out], &[&percepts, &adaptives])? {
+        p = saved;
     }
     ckpt.await_resume(&st.ipc)?;
     let mut done = false;
@@ -120,14 +113,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
             p.prev = Some(sample);
             out.send(sample)?;
             let tick = x.header.tick;
-            if ckpt.due(tick) {
-                ckpt.save(&Snapshot {
-                    tick,
-                    sent: vec![out.seq()],
-                    read: vec![percepts.position(), adaptives.position()],
-                    progress: &p,
-                })?;
-            }
+            ckpt.save_if_due(tick, &[&out], &[&percepts, &adaptives], &p)?;
             done |= tick >= last;
         }
         out.flush()?;

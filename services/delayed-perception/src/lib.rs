@@ -7,7 +7,7 @@ use anticipation::model::ring::TickRing;
 use anticipation::model::{DelayedPerception, Percept, State};
 use anticipation::samples::{DriveState, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
 use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
 use std::time::Duration;
 
 /// Everything the delay line carries from tick to tick (what a checkpoint saves).
@@ -54,14 +54,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         ),
         rejections: 0,
     };
-    if let Some(snap) = ckpt.load::<Progress>()? {
-        eprintln!(
-            "delayed-perception: resuming from the checkpoint of tick {}",
-            snap.tick
-        );
-        out.resume_seq(snap.sent[0]);
-        drive.resume_at(snap.read[0]);
-        p = snap.progress;
+    if let Some(saved) = ckpt.resume(&mut [&mut out], &[&drive])? {
+        p = saved;
     }
     ckpt.await_resume(&st.ipc)?;
     let realtime = st.realtime();
@@ -144,14 +138,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         out.flush()?;
         // A consistent cut: every drive sample read is in the line, every
         // percept it allows is published.
-        if ckpt.due(h.tick) {
-            ckpt.save(&Snapshot {
-                tick: h.tick,
-                sent: vec![out.seq()],
-                read: vec![drive.position()],
-                progress: &p,
-            })?;
-        }
+        ckpt.save_if_due(h.tick, &[&out], &[&drive], &p)?;
         if p.next > last {
             done = true;
             return Ok(Flow::Stop);

@@ -6,7 +6,7 @@ use anticipation::samples::{
     AdaptiveSample, DetectionSample, EventSample, FLAG_INPUT_REJECTED, Header,
 };
 use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
 use std::time::Duration;
 
 /// Everything the detector carries from tick to tick (what a checkpoint saves).
@@ -32,15 +32,8 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         model: Detector::new(s.detector_params()),
         count: 0,
     };
-    if let Some(snap) = ckpt.load::<Progress>()? {
-        eprintln!(
-            "event-detector: resuming from the checkpoint of tick {}",
-            snap.tick
-        );
-        detections.resume_seq(snap.sent[0]);
-        events.resume_seq(snap.sent[1]);
-        input.resume_at(snap.read[0]);
-        p = snap.progress;
+    if let Some(saved) = ckpt.resume(&mut [&mut detections, &mut events], &[&input])? {
+        p = saved;
     }
     ckpt.await_resume(&st.ipc)?;
     let last = st.last_tick;
@@ -87,14 +80,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 })?;
             }
             let tick = a.header.tick;
-            if ckpt.due(tick) {
-                ckpt.save(&Snapshot {
-                    tick,
-                    sent: vec![detections.seq(), events.seq()],
-                    read: vec![input.position()],
-                    progress: &p,
-                })?;
-            }
+            ckpt.save_if_due(tick, &[&detections, &events], &[&input], &p)?;
             done |= tick >= last;
             Ok(())
         })?;

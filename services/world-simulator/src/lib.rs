@@ -9,7 +9,7 @@ use anticipation::model::{Control, World};
 use anticipation::samples::{
     ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth, Header, all_finite,
 };
-use anticipation::stage::{self, Checkpoints, Snapshot, Stage, StageArgs, StageError};
+use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -79,16 +79,7 @@ impl Outputs {
         controls: &Inbox<ControlSample>,
         p: &Progress,
     ) -> Result<(), StageError> {
-        let tick = p.world.tick();
-        if ckpt.due(tick) {
-            ckpt.save(&Snapshot {
-                tick,
-                sent: vec![self.drive.seq(), self.truth.seq()],
-                read: vec![controls.position()],
-                progress: p,
-            })?;
-        }
-        Ok(())
+        ckpt.save_if_due(p.world.tick(), &[&self.drive, &self.truth], &[controls], p)
     }
 }
 
@@ -118,20 +109,13 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
         received_ns: 0,
         misses: 0,
     };
-    let resumed = ckpt.load::<Progress>()?;
+    let resumed = ckpt.resume(&mut [&mut out.drive, &mut out.truth], &[&controls])?;
     // A restart goes on at once (the start event fired long ago), from the
     // beginning if it crashed before its first checkpoint.
     let mut started = resumed.is_some();
     let mut fresh_restart = args.resume && resumed.is_none();
-    if let Some(snap) = resumed {
-        eprintln!(
-            "world-simulator: resuming from the checkpoint of tick {}",
-            snap.tick
-        );
-        out.drive.resume_seq(snap.sent[0]);
-        out.truth.resume_seq(snap.sent[1]);
-        controls.resume_at(snap.read[0]);
-        p = snap.progress;
+    if let Some(saved) = resumed {
+        p = saved;
     }
     ckpt.await_resume(&st.ipc)?;
     let mut done = false;
