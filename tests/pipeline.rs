@@ -267,42 +267,51 @@ fn noisy_lockstep_run_is_byte_identical_to_simulate_for_the_same_seed() {
     assert!(b != c, "the seed changes nothing");
 }
 
-/// Contract: every detector method runs the same in the pipeline as in process.
+/// Contract: every detector method runs the same in the pipeline as in
+/// process (`bocpd` at the threshold `anticipate evaluate` calibrated).
 #[test]
-fn lockstep_with_the_chi2_detector_is_byte_identical_to_simulate() {
+fn lockstep_with_the_chi2_and_bocpd_detectors_is_byte_identical_to_simulate() {
     let tmp = tempdir();
-    let scen = scenario_file(
-        tmp.path(),
-        "c.toml",
-        "[perception]\nnoise_std = 0.01\n[detector]\nmethod = \"chi2\"\n",
-    );
-    let sc = scen.to_str().unwrap_or_default();
-    let (ls, sim) = (tmp.path().join("ls"), tmp.path().join("sim"));
-    assert_success(
-        "lock-step",
-        &launch(
-            &namespace("chi2"),
-            &ls,
-            &["--lockstep", "--scenario", sc, "--no-plots"],
-        )
-        .wait(),
-    );
-    assert_success(
-        "simulate",
-        &anticipate(&[
+    for (method, extra) in [("chi2", ""), ("bocpd", "threshold = 0.9\n")] {
+        let scen = scenario_file(
+            tmp.path(),
+            &format!("{method}.toml"),
+            &format!("[perception]\nnoise_std = 0.01\n[detector]\nmethod = \"{method}\"\n{extra}"),
+        );
+        let sc = scen.to_str().unwrap_or_default();
+        let (ls, sim) = (
+            tmp.path().join(format!("ls-{method}")),
+            tmp.path().join(format!("sim-{method}")),
+        );
+        assert_success(
+            "lock-step",
+            &launch(
+                &namespace(method),
+                &ls,
+                &["--lockstep", "--scenario", sc, "--no-plots"],
+            )
+            .wait(),
+        );
+        assert_success(
             "simulate",
-            "--scenario",
-            sc,
-            "--out",
-            sim.to_str().unwrap_or_default(),
-            "--no-plots",
-        ]),
-    );
-    assert!(read(&ls.join("trace.csv")) == read(&sim.join("trace.csv")));
-    let j = summary(&ls);
-    assert_eq!(
-        j["events"].as_array().map(Vec::len),
-        Some(2),
-        "chi2 on the noisy paper scenario: {j}"
-    );
+            &anticipate(&[
+                "simulate",
+                "--scenario",
+                sc,
+                "--out",
+                sim.to_str().unwrap_or_default(),
+                "--no-plots",
+            ]),
+        );
+        assert!(
+            read(&ls.join("trace.csv")) == read(&sim.join("trace.csv")),
+            "{method}: lock-step trace differs from simulate's"
+        );
+        let j = summary(&ls);
+        assert_eq!(
+            j["events"].as_array().map(Vec::len),
+            Some(2),
+            "{method} on the noisy paper scenario: {j}"
+        );
+    }
 }

@@ -53,6 +53,26 @@ fn stages(c: &mut Criterion) {
             black_box(d.step(black_box(x)))
         })
     });
+    // Every method of `[detector] method`, on the same chaotic stand-in for V.
+    for method in anticipation::model::detectors::Method::ALL {
+        g.bench_function(format!("detectors.{}.step", method.name()), |b| {
+            let mut d = anticipation::model::detectors::Detector::new(
+                anticipation::model::detectors::DetectorParams {
+                    method,
+                    window: 1000,
+                    threshold: 3.0,
+                    false_alarms_per_hour: 1.0,
+                    refractory_ticks: 100,
+                    rate_hz: 100.0,
+                },
+            );
+            let mut x = 0.5f64;
+            b.iter(|| {
+                x = (x * 3.7 * (1.0 - x)).clamp(1e-9, 1.0 - 1e-9);
+                black_box(d.step(black_box(x)))
+            })
+        });
+    }
     g.finish();
 }
 

@@ -106,9 +106,10 @@ pub struct DetectorConfig {
     /// Window of past V values, s; at least 2 samples (default 10).
     pub window_s: f64,
     /// Threshold (default 3), > 0: b_event on |b| for `paper`; h for
-    /// `cusum`; lambda for `page-hinkley`; unused by `chi2`.
+    /// `cusum`; lambda for `page-hinkley`; -log10(1 - P) for `bocpd`;
+    /// unused by `chi2`.
     pub threshold: f64,
-    /// Which detector: `paper` (default), `chi2`, `cusum` or `page-hinkley`.
+    /// Which detector: `paper` (default), `chi2`, `cusum`, `page-hinkley` or `bocpd`.
     pub method: crate::model::detectors::Method,
     /// False alarms per hour the `chi2` detector keeps to, > 0 (default 1).
     pub false_alarms_per_hour: f64,

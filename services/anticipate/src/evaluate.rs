@@ -6,7 +6,7 @@
 
 use crate::Failure;
 use anticipation::Scenario;
-use anticipation::model::detectors::{Detector, DetectorParams, Method};
+use anticipation::model::detectors::{self, Detector, DetectorParams, Method};
 use anticipation::reference;
 use anticipation::scenario::SegmentConfig;
 use anyhow::anyhow;
@@ -41,6 +41,9 @@ pub struct EvaluateArgs {
 /// One run's V stream and truth.
 struct Stream {
     v: Vec<f64>,
+    /// The `bocpd` statistic over `v` (it does not depend on the threshold,
+    /// and is the costliest to compute: once per stream).
+    bocpd: Vec<f64>,
     changes: Vec<u64>,
     delay: u64,
     rate: f64,
@@ -95,8 +98,12 @@ fn stream(s: &Scenario) -> Stream {
         .filter(|w| w[1].segment != w[0].segment)
         .map(|w| w[1].tick)
         .collect();
+    let v: Vec<f64> = rows.iter().map(|r| r.v).collect();
+    let mut d = Detector::new(params(Method::Bocpd, f64::INFINITY, 1.0, s.time.rate_hz));
+    let bocpd = v.iter().map(|x| d.step(*x).b).collect();
     Stream {
-        v: rows.iter().map(|r| r.v).collect(),
+        v,
+        bocpd,
         changes,
         delay: s.perception.delay_ticks,
         rate: s.time.rate_hz,
@@ -105,9 +112,12 @@ fn stream(s: &Scenario) -> Stream {
 }
 
 /// Event ticks of a detector over a stream.
-fn detect(p: DetectorParams, v: &[f64]) -> Vec<u64> {
+fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
+    if p.method == Method::Bocpd {
+        return detectors::events_over(&s.bocpd, p.threshold, p.refractory_ticks);
+    }
     let mut d = Detector::new(p);
-    v.iter()
+    s.v.iter()
         .enumerate()
         .filter(|(_, x)| d.step(**x).event)
         .map(|(k, _)| k as u64)
@@ -130,7 +140,7 @@ fn false_alarm_rate(method: Method, threshold: f64, fa: f64, free: &[Stream]) ->
     for s in free {
         // Alarms while the responses learn from rest (first 60 s) do not count.
         let warm = (60.0 * s.rate) as u64;
-        alarms += detect(params(method, threshold, fa, s.rate), &s.v)
+        alarms += detect(params(method, threshold, fa, s.rate), s)
             .iter()
             .filter(|k| **k >= warm)
             .count();
@@ -158,7 +168,7 @@ fn calibrate(method: Method, target: f64, free: &[Stream]) -> f64 {
 type PerScenario = (usize, usize, usize, Vec<f64>, f64);
 
 fn score_stream(p: DetectorParams, s: &Stream) -> PerScenario {
-    let events = detect(p, &s.v);
+    let events = detect(p, s);
     let margin = s.rate as u64; // 1 s beyond the perception delay, causal
     let mut used = vec![false; events.len()];
     let mut delays = Vec::new();
@@ -332,7 +342,12 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         3.0,
         target,
     )];
-    for m in [Method::Paper, Method::Cusum, Method::PageHinkley] {
+    for m in [
+        Method::Paper,
+        Method::Cusum,
+        Method::PageHinkley,
+        Method::Bocpd,
+    ] {
         configs.push((
             format!("{} (calibrated)", m.name()),
             m,
