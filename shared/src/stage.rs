@@ -68,9 +68,12 @@ pub fn checkpoint_dir(ns: &crate::topics::Namespace) -> PathBuf {
 }
 
 /// The file, beside the checkpoints, that the launcher keeps while it
-/// restarts a stage (see `ipc::Outbox::with_replay`).
+/// restarts a stage; it holds the stage's name (see `ipc::Outbox::with_replay`).
+pub const RESTART_MARKER: &str = "restarting";
+
+/// The restart marker beside the checkpoint file `checkpoint`.
 pub fn restart_marker(checkpoint: &std::path::Path) -> PathBuf {
-    checkpoint.with_file_name("restarting")
+    checkpoint.with_file_name(RESTART_MARKER)
 }
 
 /// The events of a restart: the launcher fires `RECONNECT` once a

@@ -97,7 +97,9 @@ impl Spawner {
 
     /// The restart marker (see `stage::restart_marker`).
     fn marker(&self) -> Option<PathBuf> {
-        self.checkpoint("marker").map(|c| stage::restart_marker(&c))
+        self.checkpoints
+            .as_ref()
+            .map(|d| d.join(stage::RESTART_MARKER))
     }
 
     /// Starts `name`; `resume` restarts it from its checkpoint. Its log is
