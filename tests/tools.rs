@@ -361,7 +361,13 @@ fn evaluate_and_sweep_write_their_results() {
         .iter()
         .map(|r| r["method"].as_str().unwrap_or_default().to_owned())
         .collect();
-    assert_eq!(names.len(), 6, "{names:?}");
+    assert_eq!(names.len(), 7, "{names:?}");
+    for peer in ["cusum", "page-hinkley", "bocpd", "chi2"] {
+        assert!(
+            names.iter().any(|n| n.starts_with(peer)),
+            "{peer}: {names:?}"
+        );
+    }
     for r in j["results"].as_array().cloned().unwrap_or_default() {
         let recall = r["recall"]["value"].as_f64().unwrap_or(-1.0);
         assert!((0.0..=1.0).contains(&recall), "{r}");
