@@ -270,9 +270,13 @@ fn noisy_lockstep_run_is_byte_identical_to_simulate_for_the_same_seed() {
 /// Contract: every detector method runs the same in the pipeline as in
 /// process (`bocpd` at the threshold `anticipate evaluate` calibrated).
 #[test]
-fn lockstep_with_the_chi2_and_bocpd_detectors_is_byte_identical_to_simulate() {
+fn lockstep_with_the_other_detectors_is_byte_identical_to_simulate() {
     let tmp = tempdir();
-    for (method, extra) in [("chi2", ""), ("bocpd", "threshold = 0.9\n")] {
+    for (method, extra) in [
+        ("peak-ratio", ""),
+        ("chi2", ""),
+        ("bocpd", "threshold = 0.9\n"),
+    ] {
         let scen = scenario_file(
             tmp.path(),
             &format!("{method}.toml"),

@@ -64,6 +64,7 @@ fn stages(c: &mut Criterion) {
                     false_alarms_per_hour: 1.0,
                     refractory_ticks: 100,
                     rate_hz: 100.0,
+                    hold: 400,
                 },
             );
             let mut x = 0.5f64;

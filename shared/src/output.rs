@@ -295,7 +295,8 @@ pub struct Summary {
     /// Ticks where the world did not have u(k) by its deadline (real time only).
     #[serde(default)]
     pub deadline_misses: u64,
-    /// The detector's threshold b_event.
+    /// The level of b above which the detector fires (b_event for `paper`;
+    /// for `chi2` and `peak-ratio` the one their false-alarm rate implies).
     #[serde(default)]
     pub detector_threshold: f64,
     /// Samples the collector missed (sequence gaps over all topics; 0 in lock-step).
@@ -337,7 +338,7 @@ impl SummaryBuilder {
             tracking_rms_m: 0.0,
             tracking_max_m: 0.0,
             deadline_misses: 0,
-            detector_threshold: scenario.detector.threshold,
+            detector_threshold: scenario.detector_params().b_threshold(),
             samples_lost: 0,
             rows_incomplete: 0,
             inputs_rejected: 0,

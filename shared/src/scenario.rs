@@ -109,12 +109,18 @@ pub struct DetectorConfig {
     /// `cusum`; lambda for `page-hinkley`; -log10(1 - P) for `bocpd`;
     /// unused by `chi2`.
     pub threshold: f64,
-    /// Which detector: `paper` (default), `chi2`, `cusum`, `page-hinkley` or `bocpd`.
+    /// Which detector: `paper` (default), `peak-ratio`, `chi2`, `cusum`,
+    /// `page-hinkley` or `bocpd`.
     pub method: crate::model::detectors::Method,
-    /// False alarms per hour the `chi2` detector keeps to, > 0 (default 1).
+    /// False alarms per hour `peak-ratio` and `chi2` keep to, > 0 (default 1).
     pub false_alarms_per_hour: f64,
     /// s after an event in which no other is reported, >= 0 (default 1; not for `paper`).
     pub refractory_s: f64,
+    /// `peak-ratio`: s of past V whose maximum V is compared with, ending
+    /// 0.3 s before the tick; at least 4 samples (default 4). Keep it longer than the
+    /// learning transient's half-period pi / sqrt(learning_rate - 1/4)
+    /// (3.6 s at the default learning rate).
+    pub hold_s: f64,
 }
 
 impl Default for TimeConfig {
@@ -181,6 +187,7 @@ impl Default for DetectorConfig {
             method: crate::model::detectors::Method::Paper,
             false_alarms_per_hour: 1.0,
             refractory_s: 1.0,
+            hold_s: 4.0,
         }
     }
 }
@@ -448,6 +455,14 @@ impl Scenario {
                 "must be 0 or more",
             ));
         }
+        positive("detector.hold_s", self.detector.hold_s)?;
+        if (self.detector.hold_s * self.time.rate_hz).round() < 4.0 {
+            return Err(bad(
+                "detector.hold_s",
+                fmt_f64(self.detector.hold_s),
+                "must span at least 4 samples",
+            ));
+        }
         Ok(())
     }
 
@@ -476,6 +491,7 @@ impl Scenario {
             false_alarms_per_hour: self.detector.false_alarms_per_hour,
             refractory_ticks: (self.detector.refractory_s * self.time.rate_hz).round() as u64,
             rate_hz: self.time.rate_hz,
+            hold: (self.detector.hold_s * self.time.rate_hz).round() as usize,
         }
     }
 

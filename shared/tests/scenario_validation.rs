@@ -70,6 +70,12 @@ fn window_shorter_than_two_samples_is_rejected() {
 }
 
 #[test]
+fn hold_shorter_than_four_samples_is_rejected() {
+    assert_names("[detector]\nhold_s = 0.02\n", "detector.hold_s", "0.02");
+    assert_names("[detector]\nhold_s = -1.0\n", "detector.hold_s", "-1.0");
+}
+
+#[test]
 fn non_positive_rate_is_rejected() {
     assert_names("[time]\nrate_hz = 0.0\n", "time.rate_hz", "0.0");
     assert_names("[time]\nrate_hz = -5.0\n", "time.rate_hz", "-5.0");

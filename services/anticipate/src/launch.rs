@@ -335,7 +335,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         }
         .to_owned(),
         anticipation: scenario.controller.anticipation,
-        threshold: scenario.detector.threshold,
+        threshold: scenario.detector_params().b_threshold(),
     });
     let peers = node.live_peers();
     if !peers.is_empty() {

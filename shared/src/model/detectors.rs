@@ -1,8 +1,11 @@
 //! Change detectors on the prediction-error stream V, beyond the report's
-//! rule: our calibrated detector and three standard peers. All but `bocpd`
-//! O(1) per tick (amortised); none allocates after construction.
+//! rule: our two calibrated detectors and three standard peers. All but
+//! `bocpd` O(1) per tick (amortised); none allocates after construction.
 //!
-//! **`chi2` (ours).** V = 1/2 |e|^2 is a sum of squares, not a normal
+//! **`peak-ratio` (ours, recommended)** compares V with its own maximum
+//! over the last seconds; it is explained in [`super::peak_ratio`].
+//!
+//! **`chi2` (ours, the first design).** V = 1/2 |e|^2 is a sum of squares, not a normal
 //! variable: with Gaussian perception noise each component of e is close to
 //! Gaussian, so V is close to a weighted sum of chi-square variables. We fit
 //! the window of past V values (mean m, variance s^2) with the scaled
@@ -39,6 +42,7 @@
 //! recursion on the same stream gave b up to 3.4 and none.
 
 use super::detector::{DetectorOutput, EventDetector, WindowStats};
+pub use super::peak_ratio::PeakRatioDetector;
 use serde::{Deserialize, Serialize};
 
 /// Which detector a run uses (`[detector] method`).
@@ -54,18 +58,21 @@ pub enum Method {
     Cusum,
     /// Page-Hinkley on the standardised V.
     PageHinkley,
-    /// Bayesian online change-point detection on ln V.
+    /// Bayesian online change-point detection on the cube root of V.
     Bocpd,
+    /// Ours: V against its own peak over the last seconds, at a set false-alarm rate.
+    PeakRatio,
 }
 
 impl Method {
     /// Every method, for evaluations.
-    pub const ALL: [Method; 5] = [
+    pub const ALL: [Method; 6] = [
         Method::Paper,
         Method::Chi2,
         Method::Cusum,
         Method::PageHinkley,
         Method::Bocpd,
+        Method::PeakRatio,
     ];
 
     /// The name used in scenario files.
@@ -76,6 +83,7 @@ impl Method {
             Method::Cusum => "cusum",
             Method::PageHinkley => "page-hinkley",
             Method::Bocpd => "bocpd",
+            Method::PeakRatio => "peak-ratio",
         }
     }
 }
@@ -88,14 +96,36 @@ pub struct DetectorParams {
     /// Window of past V values, samples (>= 2).
     pub window: usize,
     /// paper: b_event; cusum: h; page-hinkley: lambda (all in units of the
-    /// window's standard deviation); bocpd: -log10(1 - P). chi2 ignores it.
+    /// window's standard deviation); bocpd: -log10(1 - P). chi2 and
+    /// peak-ratio ignore it.
     pub threshold: f64,
-    /// chi2: the false-alarm rate to keep, per hour of run.
+    /// chi2 and peak-ratio: the false-alarm rate to keep, per hour of run.
     pub false_alarms_per_hour: f64,
     /// Ticks after an event during which no other is reported (not for paper).
     pub refractory_ticks: u64,
-    /// Sampling rate, Hz (chi2 turns the hourly rate into a per-tick one).
+    /// Sampling rate, Hz (chi2 and peak-ratio turn the hourly rate into a per-tick one).
     pub rate_hz: f64,
+    /// peak-ratio: samples of the hold whose maximum V is compared with (>= 4).
+    pub hold: usize,
+}
+
+impl DetectorParams {
+    /// The level of b above which an event fires (|b| for `paper`): the
+    /// threshold for the methods that take one, and the one implied by the
+    /// false-alarm rate for `chi2` (-log10 p) and `peak-ratio` (log10 r).
+    pub fn b_threshold(&self) -> f64 {
+        match self.method {
+            Method::Chi2 => -(self.false_alarms_per_hour / (3600.0 * self.rate_hz))
+                .clamp(1e-300, 0.5)
+                .log10(),
+            Method::PeakRatio => super::peak_ratio::record_ratio(
+                self.hold.max(1),
+                self.false_alarms_per_hour / (3600.0 * self.rate_hz),
+            )
+            .log10(),
+            Method::Paper | Method::Cusum | Method::PageHinkley | Method::Bocpd => self.threshold,
+        }
+    }
 }
 
 /// When a statistic above its threshold becomes an event: once per
@@ -151,6 +181,8 @@ pub enum Detector {
     Other(OtherDetector),
     /// Bayesian online change-point detection.
     Bocpd(Box<BocpdDetector>),
+    /// Ours: V against its recent peak.
+    PeakRatio(PeakRatioDetector),
 }
 /// State of the chi2, CUSUM and Page-Hinkley detectors.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -312,6 +344,12 @@ impl Detector {
         match p.method {
             Method::Paper => Detector::Paper(EventDetector::new(p.window, p.threshold)),
             Method::Bocpd => Detector::Bocpd(Box::new(BocpdDetector::new(p))),
+            Method::PeakRatio => Detector::PeakRatio(PeakRatioDetector::new(
+                p.hold,
+                p.rate_hz,
+                p.false_alarms_per_hour,
+                p.refractory_ticks,
+            )),
             _ => {
                 let per_tick = (p.false_alarms_per_hour / (3600.0 * p.rate_hz)).clamp(1e-300, 0.5);
                 Detector::Other(OtherDetector {
@@ -339,6 +377,7 @@ impl Detector {
             Detector::Paper(d) => d.step(v),
             Detector::Other(d) => d.step(v),
             Detector::Bocpd(d) => d.step(v),
+            Detector::PeakRatio(d) => d.step(v),
         }
     }
 }
@@ -368,7 +407,7 @@ impl OtherDetector {
                 let g = self.g_pos.max(self.g_neg);
                 (g, g > self.params.threshold)
             }
-            Method::PageHinkley | Method::Paper | Method::Bocpd => {
+            Method::PageHinkley | Method::Paper | Method::Bocpd | Method::PeakRatio => {
                 // Page-Hinkley as in the data-stream literature: deviations
                 // from the mean since the last alarm (not the window's, which
                 // would make it CUSUM), in window standard deviations.
@@ -429,6 +468,7 @@ mod tests {
             false_alarms_per_hour: 1.0,
             refractory_ticks: 100,
             rate_hz: 100.0,
+            hold: 400,
         }
     }
 
@@ -472,6 +512,7 @@ mod tests {
             (Method::Cusum, 10.0),
             (Method::PageHinkley, 10.0),
             (Method::Bocpd, 5.0),
+            (Method::PeakRatio, 0.0),
         ] {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
             let mut d = Detector::new(params(m, th));

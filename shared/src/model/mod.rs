@@ -8,6 +8,7 @@ pub mod controller;
 pub mod detector;
 pub mod detectors;
 pub mod drive;
+pub mod peak_ratio;
 pub mod perception;
 pub mod ring;
 pub mod world;

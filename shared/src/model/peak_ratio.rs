@@ -1,0 +1,364 @@
+//! The `peak-ratio` detector (ours): V against its own recent peak.
+//!
+//! **Why.** Between changes V is sensor noise plus the decaying learning
+//! transient of the last change. That transient is a damped oscillation:
+//! for each velocity component Chen's rule gives e' = (alpha - theta) - e,
+//! alpha' = -gamma e, so e follows s^2 + s + gamma = 0, and V ~ e^-t
+//! sin^2(omega t) with omega = sqrt(gamma - 1/4). Its peaks come every
+//! pi / omega (3.6 s at gamma = 1), each e^(-pi / omega) (1/37) of the one
+//! before. So without a change V does not rise above its maximum over the
+//! last few seconds but by noise, at any noise level and however recent the
+//! last change; after a change of plane it grows far beyond it (the
+//! velocity error grows linearly, V quadratically). A window's mean and
+//! variance instead are dominated by the transient's older, larger values,
+//! which is where windowed detectors miss a change that comes 15 s after
+//! the previous one.
+//!
+//! **The statistic.** For a scale L (one sample, and the mean of the last
+//! four), R_L(k) = S_L(k) / M_L(k): S_L(k) is the mean of V over the last L
+//! ticks and M_L(k) the maximum of S_L over the `hold` ticks that end a gap
+//! g = 0.3 s before k (so that a rise in progress is not its own
+//! reference). b(k) = log10 max(R_1, R_4); V below 1e-20 counts as 1e-20
+//! (the rounding noise of a synchronised response). It is scale-free:
+//! nothing about the noise level is estimated. The single sample reacts
+//! first to a large jump; the four-sample mean, whose noise is smaller,
+//! sooner to a rise out of strong noise. An event fires when b rises above
+//! log10 r, once per excursion and not again within the refractory period.
+//! O(1) amortised per tick (a monotone deque per scale for the running
+//! maximum); no allocation after construction.
+//!
+//! **Calibration to a false-alarm rate.** Suppose V(k) and the samples of
+//! the hold are independent exponential variables (V made of two Gaussian
+//! components of equal variance: a chi-square with 2 degrees of freedom).
+//! Whatever their scale, for the single sample and a hold of n,
+//!
+//! P(R_1 > r) = E[exp(-r M)] = n! Gamma(r + 1) / Gamma(n + r + 1)
+//!
+//! (M, the maximum of n unit exponentials, has P(M <= m) = (1 - e^-m)^n;
+//! substitute u = e^-m and the integral is n B(r + 1, n)). For the
+//! four-sample mean S_4(k) ~ Gamma(4) and M_4 is at least the maximum of the
+//! floor(n / 4) disjoint four-sample means of the hold, so P(R_4 > r) is at
+//! most the record probability of Gamma(4) over that many independent
+//! blocks, which we integrate numerically. We take the r at which the sum of
+//! the two is p = false_alarms_per_hour / (3600 rate_hz). The expected
+//! number of ticks above r per hour is then at most the set rate, whatever
+//! the dependence between ticks, and events are fewer still (one per
+//! excursion, refractory). With more Gaussian components of V (our e has
+//! four, and V's moments on change-free runs give 4.0 degrees of freedom)
+//! the tails of the ratios are lighter, so the set rate is an upper bound;
+//! with a single dominant component it is exceeded. Set to 1 per hour, on
+//! 20 h of independent chi-square noise: 0.75 events per hour with two
+//! components, none with four, 4.35 with one (`cargo run --release -p
+//! anticipation --example peak_ratio_rate`).
+//!
+//! **Its assumption** is the shape of the learning transient: the hold
+//! (`detector.hold_s`, 4 s) must outlast the half-period pi / omega between
+//! the transient's peaks of V, or a later peak of the same transient is
+//! taken for a change.
+
+use super::detector::DetectorOutput;
+use super::detectors::Alarm;
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+
+/// Gap between the tick tested and the newest sample of the hold, s.
+pub const GAP_S: f64 = 0.3;
+/// V below this counts as this.
+pub const V_FLOOR: f64 = 1e-20;
+/// The scales: V itself and the mean of its last four samples.
+const SCALES: [usize; 2] = [1, 4];
+
+/// P(X > r max(Y_1..Y_m)) for independent Gamma(`shape`) variables, shape 1
+/// (exponential, in closed form) or 4 (Simpson's rule over the density of
+/// the maximum).
+fn record_probability(shape: usize, m: usize, r: f64) -> f64 {
+    use statrs::function::gamma::ln_gamma;
+    if m == 0 {
+        return 1.0;
+    }
+    let m = m as f64;
+    if shape == 1 {
+        return (ln_gamma(m + 1.0) + ln_gamma(r + 1.0) - ln_gamma(m + r + 1.0)).exp();
+    }
+    // Gamma(4): survival e^-y (1 + y + y^2/2 + y^3/6), density y^3 e^-y / 6.
+    let survival = |y: f64| (-y).exp() * (1.0 + y + y * y / 2.0 + y * y * y / 6.0);
+    let density = |y: f64| y * y * y * (-y).exp() / 6.0;
+    let (n, top) = (4000, 60.0 + 2.0 * m.ln());
+    let h = top / n as f64;
+    let integrand = |i: usize| {
+        let x = i as f64 * h;
+        let s = survival(x);
+        if s >= 1.0 {
+            return 0.0;
+        }
+        m * ((m - 1.0) * (-s).ln_1p()).exp() * density(x) * survival(r * x)
+    };
+    let sum: f64 = (0..=n)
+        .map(|i| {
+            let w = if i == 0 || i == n {
+                1.0
+            } else if i % 2 == 1 {
+                4.0
+            } else {
+                2.0
+            };
+            w * integrand(i)
+        })
+        .sum();
+    sum * h / 3.0
+}
+
+/// The probability per tick that b exceeds log10 `r` with a hold of `n`
+/// samples under the model: the two scales' record probabilities summed.
+pub fn false_alarm_probability(n: usize, r: f64) -> f64 {
+    record_probability(1, n, r) + record_probability(4, n / 4, r)
+}
+
+/// The ratio r at which `false_alarm_probability(n, r)` is `p`.
+pub fn record_ratio(n: usize, p: f64) -> f64 {
+    let p = p.clamp(1e-300, 1.0);
+    // The probability falls from 2 at r = 0; bracket, then bisect.
+    let (mut lo, mut hi) = (0.0, 1.0);
+    while false_alarm_probability(n, hi) > p && hi < 1e6 {
+        lo = hi;
+        hi *= 2.0;
+    }
+    for _ in 0..60 {
+        let mid = 0.5 * (lo + hi);
+        if false_alarm_probability(n, mid) > p {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    hi
+}
+
+/// One scale: the mean of the last `len` samples against its maximum over the hold.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Scale {
+    len: usize,
+    /// The last `len` samples.
+    recent: VecDeque<f64>,
+    /// The last `gap` means, oldest first, not yet in the hold.
+    pending: VecDeque<f64>,
+    /// (tick, mean) over the hold, means strictly decreasing: the front is the maximum.
+    hold: VecDeque<(u64, f64)>,
+}
+
+impl Scale {
+    fn new(len: usize, gap: usize, hold_len: usize) -> Self {
+        Self {
+            len,
+            recent: VecDeque::with_capacity(len + 1),
+            pending: VecDeque::with_capacity(gap + 1),
+            hold: VecDeque::with_capacity(hold_len + 1),
+        }
+    }
+
+    /// log10(S(k) / M(k)) before x(k) enters the hold, if the hold has a maximum.
+    fn step(&mut self, k: u64, x: f64, gap: usize, hold_len: usize) -> Option<f64> {
+        self.recent.push_back(x);
+        if self.recent.len() > self.len {
+            self.recent.pop_front();
+        }
+        let mean = self.recent.iter().sum::<f64>() / self.recent.len() as f64;
+        let ratio = self.hold.front().map(|&(_, peak)| (mean / peak).log10());
+        self.pending.push_back(mean);
+        if self.pending.len() > gap {
+            let entering = self.pending.pop_front().unwrap_or(mean);
+            let j = k - gap as u64;
+            while self.hold.back().is_some_and(|&(_, y)| y <= entering) {
+                self.hold.pop_back();
+            }
+            self.hold.push_back((j, entering));
+            while self
+                .hold
+                .front()
+                .is_some_and(|&(i, _)| i + hold_len as u64 <= j)
+            {
+                self.hold.pop_front();
+            }
+        }
+        ratio
+    }
+}
+
+/// State of the `peak-ratio` detector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PeakRatioDetector {
+    scales: Vec<Scale>,
+    gap: usize,
+    hold_len: usize,
+    /// log10 r: the threshold on b.
+    threshold: f64,
+    alarm: Alarm,
+    tick: u64,
+}
+
+impl PeakRatioDetector {
+    /// A detector whose hold has `hold_len` samples at `rate_hz`, firing
+    /// at `false_alarms_per_hour` under the exponential model.
+    pub fn new(
+        hold_len: usize,
+        rate_hz: f64,
+        false_alarms_per_hour: f64,
+        refractory_ticks: u64,
+    ) -> Self {
+        let hold_len = hold_len.max(1);
+        let gap = ((GAP_S * rate_hz).round() as usize).max(SCALES[1]);
+        let p = false_alarms_per_hour / (3600.0 * rate_hz);
+        Self {
+            scales: SCALES
+                .iter()
+                .map(|l| Scale::new(*l, gap, hold_len))
+                .collect(),
+            gap,
+            hold_len,
+            threshold: record_ratio(hold_len, p).log10(),
+            alarm: Alarm::new(refractory_ticks),
+            tick: 0,
+        }
+    }
+
+    /// The threshold on b, log10 r.
+    pub fn threshold(&self) -> f64 {
+        self.threshold
+    }
+
+    /// Consumes V(k).
+    pub fn step(&mut self, v: f64) -> DetectorOutput {
+        let k = self.tick;
+        self.tick += 1;
+        if !v.is_finite() {
+            return DetectorOutput {
+                b: 0.0,
+                event: false,
+            };
+        }
+        let x = v.max(V_FLOOR);
+        let (gap, hold_len) = (self.gap, self.hold_len);
+        let mut b = f64::NEG_INFINITY;
+        for s in &mut self.scales {
+            if let Some(r) = s.step(k, x, gap, hold_len) {
+                b = b.max(r);
+            }
+        }
+        // Every scale's hold is full (and its mean complete) from here on.
+        let ready = k >= (gap + hold_len + SCALES[1]) as u64;
+        let b = if ready { b } else { 0.0 };
+        let event = self.alarm.check(k, b > self.threshold);
+        DetectorOutput { b, event }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand_distr::{Distribution, StandardNormal};
+
+    /// V of `components` independent standard Gaussians, scaled by `sd`.
+    fn chi2_v(rng: &mut rand_chacha::ChaCha8Rng, components: usize, sd: f64) -> f64 {
+        (0..components)
+            .map(|_| {
+                let z: f64 = StandardNormal.sample(rng);
+                0.5 * (sd * z).powi(2)
+            })
+            .sum()
+    }
+
+    #[test]
+    fn record_probabilities_match_their_closed_forms() {
+        // n = 1: P(X > r Y) = 1 / (r + 1) for two unit exponentials.
+        assert!((record_probability(1, 1, 3.0) - 0.25).abs() < 1e-12);
+        // r = 1: the newest of m + 1 exchangeable samples is the largest
+        // with probability 1 / (m + 1), for any distribution.
+        for m in [1, 10, 92, 1000] {
+            let want = 1.0 / (m as f64 + 1.0);
+            for shape in [1, 4] {
+                let got = record_probability(shape, m, 1.0);
+                assert!((got / want - 1.0).abs() < 1e-6, "{shape} {m}: {got}");
+            }
+        }
+        // Gamma(4) against Gamma(4), m = 1, r = 2: P(X > 2Y) =
+        // P(Beta(4, 4) < 1/3) = sum_{j=4..7} C(7, j) 2^(7-j) / 3^7 = 379 / 2187.
+        let got = record_probability(4, 1, 2.0);
+        assert!((got - 379.0 / 2187.0).abs() < 1e-6, "{got}");
+        // The threshold meets its probability; 1 per hour at 100 Hz with a 4 s hold.
+        let p = 1.0 / 360_000.0;
+        let r = record_ratio(400, p);
+        assert!((false_alarm_probability(400, r) / p - 1.0).abs() < 1e-6);
+        assert!((2.3..2.6).contains(&r), "{r}");
+    }
+
+    #[test]
+    fn the_hold_is_the_maximum_of_the_samples_a_gap_before() {
+        // The single-sample scale alone: gap = 3 samples at 10 Hz, hold of
+        // 5, so the hold of tick k is ticks k-8 ..= k-4.
+        let mut s = Scale::new(1, 3, 5);
+        let v = [
+            1.0, 8.0, 2.0, 3.0, 4.0, 1.0, 1.0, 1.0, 1.0, 2.0, 2.0, 2.0, 2.0,
+        ];
+        let b: Vec<Option<f64>> = (0..v.len()).map(|k| s.step(k as u64, v[k], 3, 5)).collect();
+        assert_eq!(&b[..4], &[None; 4]);
+        let ratio = |k: usize, peak: f64| (b[k].unwrap_or(f64::NAN) - (v[k] / peak).log10()).abs();
+        // k = 8: hold = ticks 0..=4, peak 8; k = 9: ticks 1..=5, peak 8;
+        // k = 10: ticks 2..=6, peak 4; k = 12: ticks 4..=8, peak 4.
+        for (k, peak) in [(8, 8.0), (9, 8.0), (10, 4.0), (12, 4.0)] {
+            assert!(ratio(k, peak) < 1e-12, "k = {k}: {:?}", b[k]);
+        }
+        // The four-sample scale compares means: at k = 12 its mean is 2 and
+        // the largest mean of ticks 1..=8 (means of k-3..=k) is (8+2+3+4)/4.
+        let mut s = Scale::new(4, 3, 5);
+        let b: Vec<Option<f64>> = (0..v.len()).map(|k| s.step(k as u64, v[k], 3, 5)).collect();
+        let want = (2.0f64 / (17.0 / 4.0)).log10();
+        assert!(
+            (b[12].unwrap_or(f64::NAN) - want).abs() < 1e-12,
+            "{:?}",
+            b[12]
+        );
+    }
+
+    /// Events per hour on `hours` of independent chi-square noise.
+    fn alarms_per_hour(components: usize, hours: f64, seed: u64) -> f64 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut d = PeakRatioDetector::new(400, 100.0, 1.0, 100);
+        let ticks = (hours * 360_000.0) as usize;
+        let events = (0..ticks)
+            .filter(|_| d.step(chi2_v(&mut rng, components, 0.01)).event)
+            .count();
+        events as f64 / hours
+    }
+
+    #[test]
+    fn keeps_its_false_alarm_rate_on_two_and_four_component_noise() {
+        // The model is exact for two components; 10 h at a set rate of 1/h:
+        // Poisson(10) stays below 22 with probability 0.9997.
+        let two = alarms_per_hour(2, 10.0, 7);
+        assert!(two <= 2.2, "{two} per hour with two components");
+        let four = alarms_per_hour(4, 10.0, 8);
+        assert!(four <= two.max(1.0), "{four} per hour with four components");
+    }
+
+    #[test]
+    fn ignores_a_decaying_learning_transient_and_finds_a_change_within_it() {
+        // V of a damped oscillation (gamma = 1) from a change at t = 0, then
+        // a second change 15 s later whose error grows linearly; noise 1e-3.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut d = PeakRatioDetector::new(400, 100.0, 1.0, 100);
+        let omega = 0.75f64.sqrt();
+        let mut events = Vec::new();
+        for k in 0..3000u64 {
+            let t = k as f64 / 100.0;
+            let e1 = 0.8 * (-t / 2.0).exp() * (omega * t).sin() / omega;
+            let e2 = if t >= 15.0 { 0.8 * (t - 15.0) } else { 0.0 };
+            let v = 0.5 * (e1 + e2).powi(2) + chi2_v(&mut rng, 4, 1e-3);
+            if d.step(v).event {
+                events.push(k);
+            }
+        }
+        assert_eq!(events.len(), 1, "{events:?}");
+        assert!((1500..1520).contains(&events[0]), "{events:?}");
+    }
+}
