@@ -44,6 +44,9 @@ struct Stream {
     /// The `bocpd` statistic over `v` (it does not depend on the threshold,
     /// and is the costliest to compute: once per stream).
     bocpd: Vec<f64>,
+    /// The `peak-ratio` statistic over `v` (nor does it: calibrating its
+    /// rate setting then only moves the threshold).
+    peak: Vec<f64>,
     changes: Vec<u64>,
     delay: u64,
     rate: f64,
@@ -99,11 +102,14 @@ fn stream(s: &Scenario) -> Stream {
         .map(|w| w[1].tick)
         .collect();
     let v: Vec<f64> = rows.iter().map(|r| r.v).collect();
-    let mut d = Detector::new(params(Method::Bocpd, f64::INFINITY, 1.0, s.time.rate_hz));
-    let bocpd = v.iter().map(|x| d.step(*x).b).collect();
+    let statistic = |method| {
+        let mut d = Detector::new(params(method, f64::INFINITY, 1.0, s.time.rate_hz));
+        v.iter().map(|x| d.step(*x).b).collect()
+    };
     Stream {
+        bocpd: statistic(Method::Bocpd),
+        peak: statistic(Method::PeakRatio),
         v,
-        bocpd,
         changes,
         delay: s.perception.delay_ticks,
         rate: s.time.rate_hz,
@@ -113,8 +119,12 @@ fn stream(s: &Scenario) -> Stream {
 
 /// Event ticks of a detector over a stream.
 fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
-    if p.method == Method::Bocpd {
-        return detectors::events_over(&s.bocpd, p.threshold, p.refractory_ticks);
+    match p.method {
+        Method::Bocpd => return detectors::events_over(&s.bocpd, p.threshold, p.refractory_ticks),
+        Method::PeakRatio => {
+            return detectors::events_over(&s.peak, p.b_threshold(), p.refractory_ticks);
+        }
+        _ => {}
     }
     let mut d = Detector::new(p);
     s.v.iter()
@@ -124,14 +134,17 @@ fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
         .collect()
 }
 
+/// The default scenario's detector settings with this method, threshold and rate setting.
 fn params(method: Method, threshold: f64, fa: f64, rate: f64) -> DetectorParams {
+    let d = anticipation::scenario::DetectorConfig::default();
     DetectorParams {
         method,
-        window: (10.0 * rate) as usize,
+        window: (d.window_s * rate).round() as usize,
         threshold,
         false_alarms_per_hour: fa,
-        refractory_ticks: rate as u64,
+        refractory_ticks: (d.refractory_s * rate).round() as u64,
         rate_hz: rate,
+        hold: (d.hold_s * rate).round() as usize,
     }
 }
 
@@ -162,6 +175,28 @@ fn calibrate(method: Method, target: f64, free: &[Stream]) -> f64 {
         }
     }
     hi.exp()
+}
+
+/// The largest rate setting at which `method` (one set by its false-alarm
+/// rate) makes at most `target` false alarms per hour on the change-free
+/// streams: the same calibration as the peers' thresholds (a conservative
+/// model is set above the target, an optimistic one below).
+fn calibrate_rate(method: Method, target: f64, free: &[Stream]) -> f64 {
+    let (mut lo, mut hi) = ((target * 1e-6).ln(), (target * 1e4).ln());
+    for _ in 0..30 {
+        let mid = 0.5 * (lo + hi);
+        if false_alarm_rate(method, 0.0, mid.exp(), free) > target {
+            hi = mid
+        } else {
+            lo = mid
+        }
+    }
+    lo.exp()
+}
+
+/// Whether `method` is set by its false-alarm rate rather than by a threshold.
+fn set_by_rate(method: Method) -> bool {
+    matches!(method, Method::Chi2 | Method::PeakRatio)
 }
 
 /// Per scenario: (matched changes, changes, false alarms, delays beyond tau in s, hours).
@@ -210,7 +245,7 @@ pub struct MethodResult {
     /// The method's name.
     pub method: String,
     /// The threshold used (calibrated, except for `paper (b = 3)`); for
-    /// `chi2`, its false-alarm setting per hour.
+    /// `peak-ratio` and `chi2`, their false-alarm setting per hour.
     pub threshold: f64,
     /// False alarms per hour on the change-free runs.
     pub false_alarms_per_hour_change_free: f64,
@@ -335,19 +370,36 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         .collect();
     let free_streams = streams.split_off(suite.len());
     let target = args.false_alarms_per_hour;
-    // (name, method, threshold, the rate chi2 is set to)
+    // (name, method, threshold, the rate a rate-set method is set to)
     let mut configs: Vec<(String, Method, f64, f64)> = vec![(
         "paper (b = 3, the report's)".into(),
         Method::Paper,
         3.0,
         target,
     )];
-    for m in [
+    configs.push((
+        "paper (calibrated)".into(),
         Method::Paper,
-        Method::Cusum,
-        Method::PageHinkley,
-        Method::Bocpd,
-    ] {
+        calibrate(Method::Paper, target, &free_streams),
+        target,
+    ));
+    // Ours, set to the rate by their models, and with the rate setting
+    // calibrated like the peers' thresholds.
+    for m in [Method::PeakRatio, Method::Chi2] {
+        configs.push((
+            format!("{} (ours, set to the rate)", m.name()),
+            m,
+            0.0,
+            target,
+        ));
+        configs.push((
+            format!("{} (ours, calibrated)", m.name()),
+            m,
+            0.0,
+            calibrate_rate(m, target, &free_streams),
+        ));
+    }
+    for m in [Method::Cusum, Method::PageHinkley, Method::Bocpd] {
         configs.push((
             format!("{} (calibrated)", m.name()),
             m,
@@ -355,29 +407,6 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
             target,
         ));
     }
-    configs.push((
-        "chi2 (ours, set to the rate)".into(),
-        Method::Chi2,
-        0.0,
-        target,
-    ));
-    // The same detector with its rate setting calibrated like the peers'
-    // thresholds: the largest setting whose change-free rate is the target.
-    let (mut lo, mut hi) = ((target * 1e-6).ln(), target.ln());
-    for _ in 0..30 {
-        let mid = 0.5 * (lo + hi);
-        if false_alarm_rate(Method::Chi2, 0.0, mid.exp(), &free_streams) > target {
-            hi = mid
-        } else {
-            lo = mid
-        }
-    }
-    configs.push((
-        "chi2 (ours, calibrated)".into(),
-        Method::Chi2,
-        0.0,
-        lo.exp(),
-    ));
     let mut results = Vec::new();
     for (name, m, th, fa_set) in &configs {
         let per: Vec<PerScenario> = streams
@@ -388,7 +417,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         let (_, _, _, p95, _) = metrics(&per);
         results.push(MethodResult {
             method: name.clone(),
-            threshold: if *m == Method::Chi2 { *fa_set } else { *th },
+            threshold: if set_by_rate(*m) { *fa_set } else { *th },
             false_alarms_per_hour_change_free: false_alarm_rate(*m, *th, *fa_set, &free_streams),
             recall,
             false_alarms_per_hour_suite: fa,
@@ -436,7 +465,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
 fn markdown_table(results: &[MethodResult]) -> String {
     let ci = |c: &Ci, d: usize| format!("{:.d$} [{:.d$}, {:.d$}]", c.value, c.lo, c.hi);
     let mut s = String::from(
-        "| detector | threshold (chi2: FA/h setting) | FA/h change-free | recall [95% CI] | FA/h in the suite [95% CI] | median delay beyond tau, s [95% CI] | p95 delay, s | F1 [95% CI] |\n|---|---|---|---|---|---|---|---|\n",
+        "| detector | threshold (ours: FA/h setting) | FA/h change-free | recall [95% CI] | FA/h in the suite [95% CI] | median delay beyond tau, s [95% CI] | p95 delay, s | F1 [95% CI] |\n|---|---|---|---|---|---|---|---|\n",
     );
     for r in results {
         s.push_str(&format!(

@@ -637,7 +637,17 @@ pub fn evaluation_chart(
         .y_desc("median detection delay beyond tau (s)")
         .label_style(("sans-serif", 16))
         .draw()?;
-    let colors = [BLACK, BLUE, RED, GREEN, MAGENTA, CYAN];
+    let colors = [
+        BLACK,
+        RGBColor(128, 128, 128),
+        RED,
+        RGBColor(255, 140, 0),
+        BLUE,
+        CYAN,
+        GREEN,
+        MAGENTA,
+        RGBColor(139, 69, 19),
+    ];
     for (r, c) in results.iter().zip(colors.iter().cycle()) {
         let (x, y) = (
             fx(r.false_alarms_per_hour_suite.value),
