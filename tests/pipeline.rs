@@ -317,5 +317,6 @@ fn lockstep_with_the_other_detectors_is_byte_identical_to_simulate() {
             Some(2),
             "{method} on the noisy paper scenario: {j}"
         );
+        assert_eq!(j["detector_method"], method, "{j}");
     }
 }

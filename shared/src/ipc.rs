@@ -180,14 +180,16 @@ pub struct RunInfo {
     pub mode: String,
     /// Whether the controller is fed y (true) or y* (false).
     pub anticipation: bool,
-    /// The detector's threshold b_event.
+    /// The level of b above which the detector fires (b_event for `paper`).
     pub threshold: f64,
+    /// The detector's method (`[detector] method`, e.g. `paper`).
+    pub method: String,
 }
 
 impl RunInfo {
     /// The run's facts as key-value pairs (`anticipate.rate_hz`, ...), as
     /// iceoryx2 attributes and MCAP metadata carry them.
-    pub fn pairs(&self) -> [(&'static str, String); 6] {
+    pub fn pairs(&self) -> [(&'static str, String); 7] {
         [
             ("anticipate.rate_hz", format!("{:?}", self.rate_hz)),
             ("anticipate.delay_ticks", self.delay_ticks.to_string()),
@@ -195,6 +197,7 @@ impl RunInfo {
             ("anticipate.mode", self.mode.clone()),
             ("anticipate.anticipation", self.anticipation.to_string()),
             ("anticipate.threshold", format!("{:?}", self.threshold)),
+            ("anticipate.method", self.method.clone()),
         ]
     }
 
@@ -207,6 +210,8 @@ impl RunInfo {
             mode: get("anticipate.mode")?,
             anticipation: get("anticipate.anticipation")?.parse().ok()?,
             threshold: get("anticipate.threshold")?.parse().ok()?,
+            // Recordings made before the method was recorded used the report's rule.
+            method: get("anticipate.method").unwrap_or_else(|| "paper".to_owned()),
         })
     }
 

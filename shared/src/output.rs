@@ -267,6 +267,11 @@ pub struct RestartRecord {
     pub recovery_ms: Option<f64>,
 }
 
+/// The method of summaries written before it was recorded.
+fn paper_method() -> String {
+    "paper".to_owned()
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -299,6 +304,9 @@ pub struct Summary {
     /// for `chi2` and `peak-ratio` the one their false-alarm rate implies).
     #[serde(default)]
     pub detector_threshold: f64,
+    /// The detector's method (`[detector] method`).
+    #[serde(default = "paper_method")]
+    pub detector_method: String,
     /// Samples the collector missed (sequence gaps over all topics; 0 in lock-step).
     #[serde(default)]
     pub samples_lost: u64,
@@ -339,6 +347,7 @@ impl SummaryBuilder {
             tracking_max_m: 0.0,
             deadline_misses: 0,
             detector_threshold: scenario.detector_params().b_threshold(),
+            detector_method: scenario.detector.method.name().to_owned(),
             samples_lost: 0,
             rows_incomplete: 0,
             inputs_rejected: 0,

@@ -336,6 +336,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         .to_owned(),
         anticipation: scenario.controller.anticipation,
         threshold: scenario.detector_params().b_threshold(),
+        method: scenario.detector.method.name().to_owned(),
     });
     let peers = node.live_peers();
     if !peers.is_empty() {

@@ -230,14 +230,29 @@ pub fn render_all(data: &rundata::RunData, out: &Path) -> Result<Vec<PathBuf>, F
     let thr = data.info.threshold;
     let b: Vec<f64> = rows.iter().map(|r| r.b).collect();
     let series = [("b", b, BLUE, false)];
+    // The report's rule fires on |b|; the others on b alone.
+    let (title, levels) = if data.info.method == "paper" {
+        (
+            format!("Normalised prediction error b with the threshold +-{thr} (values clipped)"),
+            vec![thr, -thr],
+        )
+    } else {
+        (
+            format!(
+                "Statistic b of the {} detector with its threshold {thr:.3} (values clipped)",
+                data.info.method
+            ),
+            vec![thr],
+        )
+    };
     line_chart(
         &f,
-        &format!("Normalised prediction error b with the threshold +-{thr} (values clipped)"),
+        &title,
         "t (s)",
         "b",
         &t,
         &series,
-        Some((-2.0 * thr, 4.0 * thr, thr)),
+        Some((-2.0 * thr, 4.0 * thr, &levels)),
     )
     .map_err(err)?;
     files.push(f);
@@ -283,7 +298,7 @@ fn line_chart(
     ylabel: &str,
     t: &[f64],
     series: &[Series<'_>],
-    clip: Option<(f64, f64, f64)>,
+    clip: Option<(f64, f64, &[f64])>,
 ) -> Result<(), Box<dyn std::error::Error>> {
     let root = BitMapBackend::new(path, SIZE).into_drawing_area();
     root.fill(&WHITE)?;
@@ -320,8 +335,8 @@ fn line_chart(
                 .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
         }
     }
-    if let Some((_, _, thr)) = clip {
-        for level in [thr, -thr] {
+    if let Some((_, _, levels)) = clip {
+        for (i, &level) in levels.iter().enumerate() {
             chart
                 .draw_series(DashedLineSeries::new(
                     [(x0, level), (x1, level)],
@@ -329,7 +344,7 @@ fn line_chart(
                     4,
                     BLACK.stroke_width(1),
                 ))?
-                .label(if level > 0.0 { "threshold" } else { "" })
+                .label(if i == 0 { "threshold" } else { "" })
                 .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
         }
     }

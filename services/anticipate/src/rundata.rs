@@ -30,7 +30,9 @@ impl RunData {
         s.perception.delay_ticks = self.info.delay_ticks;
         s.controller.anticipation = self.info.anticipation;
         s.detector.threshold = self.info.threshold;
-        Summary::from_rows(&self.info.mode, &s, &self.rows)
+        let mut summary = Summary::from_rows(&self.info.mode, &s, &self.rows);
+        summary.detector_method = self.info.method.clone();
+        summary
     }
 }
 
@@ -70,6 +72,7 @@ fn load_dir(dir: &Path) -> Result<RunData, Failure> {
         } else {
             3.0
         },
+        method: summary.detector_method.clone(),
     };
     Ok(RunData {
         rows,
