@@ -456,7 +456,9 @@ impl Scenario {
             ));
         }
         positive("detector.hold_s", self.detector.hold_s)?;
-        if (self.detector.hold_s * self.time.rate_hz).round() < 4.0 {
+        if (self.detector.hold_s * self.time.rate_hz).round()
+            < crate::model::peak_ratio::MIN_HOLD as f64
+        {
             return Err(bad(
                 "detector.hold_s",
                 fmt_f64(self.detector.hold_s),

@@ -105,7 +105,8 @@ pub struct DetectorParams {
     pub refractory_ticks: u64,
     /// Sampling rate, Hz (chi2 and peak-ratio turn the hourly rate into a per-tick one).
     pub rate_hz: f64,
-    /// peak-ratio: samples of the hold whose maximum V is compared with (>= 4).
+    /// peak-ratio: samples of the hold whose maximum V is compared with
+    /// (at least `peak_ratio::MIN_HOLD`, 4).
     pub hold: usize,
 }
 
@@ -119,7 +120,7 @@ impl DetectorParams {
                 .clamp(1e-300, 0.5)
                 .log10(),
             Method::PeakRatio => super::peak_ratio::record_ratio(
-                self.hold.max(1),
+                self.hold.max(super::peak_ratio::MIN_HOLD),
                 self.false_alarms_per_hour / (3600.0 * self.rate_hz),
             )
             .log10(),
@@ -455,7 +456,7 @@ pub fn chi2_surprise(v: f64, m: f64, s: f64) -> f64 {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_distr::{Distribution, StandardNormal};
@@ -472,9 +473,10 @@ mod tests {
         }
     }
 
-    /// V of four independent Gaussian components of std `sd`.
-    fn noise_v(rng: &mut rand_chacha::ChaCha8Rng, sd: f64) -> f64 {
-        (0..4)
+    /// V of `components` independent Gaussian components of std `sd`: a
+    /// scaled chi-square (also the peak-ratio tests' noise).
+    pub(crate) fn noise_v(rng: &mut rand_chacha::ChaCha8Rng, components: usize, sd: f64) -> f64 {
+        (0..components)
             .map(|_| {
                 let z: f64 = StandardNormal.sample(rng);
                 0.5 * (sd * z).powi(2)
@@ -496,7 +498,7 @@ mod tests {
         let mut d = Detector::new(params(Method::Chi2, 0.0));
         // Ten simulated hours at 100 Hz.
         let events = (0..3_600_000)
-            .filter(|_| d.step(noise_v(&mut rng, 0.01)).event)
+            .filter(|_| d.step(noise_v(&mut rng, 4, 0.01)).event)
             .count();
         assert!(
             events <= 30,
@@ -519,7 +521,7 @@ mod tests {
             let mut first = None;
             for k in 0..2000u64 {
                 let sd = if k >= 1000 { 0.1 } else { 0.01 };
-                if d.step(noise_v(&mut rng, sd)).event && k >= 1000 && first.is_none() {
+                if d.step(noise_v(&mut rng, 4, sd)).event && k >= 1000 && first.is_none() {
                     first = Some(k);
                 }
             }

@@ -67,19 +67,25 @@ pub const GAP_S: f64 = 0.3;
 pub const V_FLOOR: f64 = 1e-20;
 /// The scales: V itself and the mean of its last four samples.
 const SCALES: [usize; 2] = [1, 4];
+/// The shortest hold, samples: one block of the longest scale.
+pub const MIN_HOLD: usize = SCALES[1];
 
-/// P(X > r max(Y_1..Y_m)) for independent Gamma(`shape`) variables, shape 1
-/// (exponential, in closed form) or 4 (Simpson's rule over the density of
-/// the maximum).
-fn record_probability(shape: usize, m: usize, r: f64) -> f64 {
+/// P(X > r max(Y_1..Y_m)) for independent unit exponentials:
+/// m! Gamma(r + 1) / Gamma(m + r + 1).
+fn exponential_record(m: usize, r: f64) -> f64 {
     use statrs::function::gamma::ln_gamma;
+    let m = m as f64;
+    (ln_gamma(m + 1.0) + ln_gamma(r + 1.0) - ln_gamma(m + r + 1.0)).exp()
+}
+
+/// P(X > r max(Y_1..Y_m)) for independent Gamma(4) variables (the sum of
+/// four exponentials): Simpson's rule over the density of the maximum,
+/// m F(y)^(m-1) f(y), times P(X > r y). 1 when there is nothing to exceed.
+fn gamma4_record(m: usize, r: f64) -> f64 {
     if m == 0 {
         return 1.0;
     }
     let m = m as f64;
-    if shape == 1 {
-        return (ln_gamma(m + 1.0) + ln_gamma(r + 1.0) - ln_gamma(m + r + 1.0)).exp();
-    }
     // Gamma(4): survival e^-y (1 + y + y^2/2 + y^3/6), density y^3 e^-y / 6.
     let survival = |y: f64| (-y).exp() * (1.0 + y + y * y / 2.0 + y * y * y / 6.0);
     let density = |y: f64| y * y * y * (-y).exp() / 6.0;
@@ -111,7 +117,7 @@ fn record_probability(shape: usize, m: usize, r: f64) -> f64 {
 /// The probability per tick that b exceeds log10 `r` with a hold of `n`
 /// samples under the model: the two scales' record probabilities summed.
 pub fn false_alarm_probability(n: usize, r: f64) -> f64 {
-    record_probability(1, n, r) + record_probability(4, n / 4, r)
+    exponential_record(n, r) + gamma4_record(n / SCALES[1], r)
 }
 
 /// The ratio r at which `false_alarm_probability(n, r)` is `p`.
@@ -197,15 +203,15 @@ pub struct PeakRatioDetector {
 }
 
 impl PeakRatioDetector {
-    /// A detector whose hold has `hold_len` samples at `rate_hz`, firing
-    /// at `false_alarms_per_hour` under the exponential model.
+    /// A detector whose hold has `hold_len` samples (at least `MIN_HOLD`)
+    /// at `rate_hz`, firing at `false_alarms_per_hour` under the exponential model.
     pub fn new(
         hold_len: usize,
         rate_hz: f64,
         false_alarms_per_hour: f64,
         refractory_ticks: u64,
     ) -> Self {
-        let hold_len = hold_len.max(1);
+        let hold_len = hold_len.max(MIN_HOLD);
         let gap = ((GAP_S * rate_hz).round() as usize).max(SCALES[1]);
         let p = false_alarms_per_hour / (3600.0 * rate_hz);
         Self {
@@ -254,36 +260,25 @@ impl PeakRatioDetector {
 
 #[cfg(test)]
 mod tests {
+    use super::super::detectors::tests::noise_v as chi2_v;
     use super::*;
     use rand::SeedableRng;
-    use rand_distr::{Distribution, StandardNormal};
-
-    /// V of `components` independent standard Gaussians, scaled by `sd`.
-    fn chi2_v(rng: &mut rand_chacha::ChaCha8Rng, components: usize, sd: f64) -> f64 {
-        (0..components)
-            .map(|_| {
-                let z: f64 = StandardNormal.sample(rng);
-                0.5 * (sd * z).powi(2)
-            })
-            .sum()
-    }
 
     #[test]
     fn record_probabilities_match_their_closed_forms() {
         // n = 1: P(X > r Y) = 1 / (r + 1) for two unit exponentials.
-        assert!((record_probability(1, 1, 3.0) - 0.25).abs() < 1e-12);
+        assert!((exponential_record(1, 3.0) - 0.25).abs() < 1e-12);
         // r = 1: the newest of m + 1 exchangeable samples is the largest
         // with probability 1 / (m + 1), for any distribution.
         for m in [1, 10, 92, 1000] {
             let want = 1.0 / (m as f64 + 1.0);
-            for shape in [1, 4] {
-                let got = record_probability(shape, m, 1.0);
+            for (shape, got) in [(1, exponential_record(m, 1.0)), (4, gamma4_record(m, 1.0))] {
                 assert!((got / want - 1.0).abs() < 1e-6, "{shape} {m}: {got}");
             }
         }
         // Gamma(4) against Gamma(4), m = 1, r = 2: P(X > 2Y) =
         // P(Beta(4, 4) < 1/3) = sum_{j=4..7} C(7, j) 2^(7-j) / 3^7 = 379 / 2187.
-        let got = record_probability(4, 1, 2.0);
+        let got = gamma4_record(1, 2.0);
         assert!((got - 379.0 / 2187.0).abs() < 1e-6, "{got}");
         // The threshold meets its probability; 1 per hour at 100 Hz with a 4 s hold.
         let p = 1.0 / 360_000.0;
