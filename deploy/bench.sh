@@ -9,16 +9,11 @@
 # target is stated for 600), BENCH_RATE_S (10), BENCH_OUT (BENCHMARKS.md).
 # Needs python3 for the statistics (medians, percent) only.
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$root"
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 reps="${BENCH_REPS:-5}"
 lat_s="${BENCH_LATENCY_S:-60}"
 rate_s="${BENCH_RATE_S:-10}"
 out_md="${BENCH_OUT:-BENCHMARKS.md}"
-cargo build --release --quiet --workspace --bins
-bin="$root/target/release"
-work="$(mktemp -d)"
-trap 'rm -rf "$work"' EXIT
 ns="bench$$"
 
 json() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, {'d': d}))" "$@"; }

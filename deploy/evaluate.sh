@@ -4,15 +4,11 @@
 #
 #   deploy/evaluate.sh
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$root"
-cargo build --release --quiet -p anticipate
-bin="$root/target/release/anticipate"
-work="$(mktemp -d)"
-trap 'rm -rf "$work"' EXIT
-"$bin" evaluate --scenarios 40 --seed 1 --calibration-hours 2 --out "$work/ev" --report "$work/suite.md" > /dev/null
-"$bin" sweep --set perception.delay_ticks=5:200:5 --out "$work/sweep" > "$work/sweep.txt"
-"$bin" sweep --set perception.delay_ticks=90:110:1 --out "$work/fine" > "$work/fine.txt"
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
+anticipate="$bin/anticipate"
+"$anticipate" evaluate --scenarios 40 --seed 1 --calibration-hours 2 --out "$work/ev" --report "$work/suite.md" > /dev/null
+"$anticipate" sweep --set perception.delay_ticks=5:200:5 --out "$work/sweep" > "$work/sweep.txt"
+"$anticipate" sweep --set perception.delay_ticks=90:110:1 --out "$work/fine" > "$work/fine.txt"
 mkdir -p docs/figures
 cp "$work/ev/evaluation.png" docs/figures/evaluation.png
 cp "$work/sweep/sweep.png" docs/figures/sweep_delay.png

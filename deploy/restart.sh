@@ -10,12 +10,7 @@
 #
 #   deploy/restart.sh
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$root"
-cargo build --release --quiet --workspace --bins
-bin="$root/target/release"
-work="$(mktemp -d)"
-trap 'rm -rf "$work"' EXIT
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 services="world-simulator delayed-perception adaptive-response anticipating-response event-detector"
 cat > "$work/short.toml" <<TOML
 [time]

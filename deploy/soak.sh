@@ -6,14 +6,9 @@
 #
 #   deploy/soak.sh            # SOAK_S=600 SOAK_RATE=1000 by default
 set -euo pipefail
-root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$root"
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 secs="${SOAK_S:-600}"
 rate="${SOAK_RATE:-1000}"
-cargo build --release --quiet --workspace --bins
-bin="$root/target/release"
-work="$(mktemp -d)"
-trap 'rm -rf "$work"' EXIT
 ns="soak$$"
 cat > "$work/soak.toml" <<TOML
 [time]
