@@ -645,7 +645,7 @@ pub fn evaluation_chart(
         .margin(15)
         .x_label_area_size(50)
         .y_label_area_size(90)
-        .build_cartesian_2d((0.1..xmax.max(1.0)).log_scale(), 0.0..ymax)?;
+        .build_cartesian_2d((0.05..xmax.max(1.0)).log_scale(), 0.0..ymax)?;
     chart
         .configure_mesh()
         .x_desc("false alarms per simulated hour in the suite (log; 0 drawn at 0.1)")
@@ -663,7 +663,11 @@ pub fn evaluation_chart(
         MAGENTA,
         RGBColor(139, 69, 19),
     ];
-    for (r, c) in results.iter().zip(colors.iter().cycle()) {
+    // Detectors at the same point (e.g. none with a false alarm) show as
+    // rings: each is drawn smaller than the one before.
+    let rings = results.len() as i32;
+    for (i, (r, c)) in results.iter().zip(colors.iter().cycle()).enumerate() {
+        let radius = 4 + 2 * (rings - i as i32);
         let (x, y) = (
             fx(r.false_alarms_per_hour_suite.value),
             fin(r.median_delay_s.value),
@@ -683,7 +687,10 @@ pub fn evaluation_chart(
             ),
         ])?;
         chart
-            .draw_series([Circle::new((x, y), 6, c.filled())])?
+            .draw_series([
+                Circle::new((x, y), radius, c.filled()),
+                Circle::new((x, y), radius, WHITE.stroke_width(1)),
+            ])?
             .label(format!("{name} (recall {:.2})", r.recall.value))
             .legend(move |(px, py)| Circle::new((px + 8, py), 5, c.filled()));
     }
