@@ -6,7 +6,8 @@
 #   deploy/bench.sh
 #
 # Knobs (environment): BENCH_REPS (5), BENCH_LATENCY_S (60; the issue's
-# target is stated for 600), BENCH_RATE_S (10), BENCH_OUT (BENCHMARKS.md).
+# target is stated for 600), BENCH_RATE_S (10), BENCH_OUT (BENCHMARKS.md;
+# elsewhere, the latency JSON is written beside it, not to deploy/).
 # Needs python3 for the statistics (medians, percent) only.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
@@ -14,6 +15,9 @@ reps="${BENCH_REPS:-5}"
 lat_s="${BENCH_LATENCY_S:-60}"
 rate_s="${BENCH_RATE_S:-10}"
 out_md="${BENCH_OUT:-BENCHMARKS.md}"
+# The latency JSON goes beside the report: a trial run elsewhere leaves the
+# committed figures alone.
+if [ "$out_md" = BENCHMARKS.md ]; then lat_json=deploy/latency-baseline.json; else lat_json="${out_md%.md}.latency.json"; fi
 ns="bench$$"
 
 json() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, {'d': d}))" "$@"; }
@@ -85,7 +89,7 @@ lpid=$!
 sleep 1
 "$bin/anticipate" latency --namespace "$ns" --duration "$lat_s" --baseline --out "$work/latency.json" > "$work/latency.txt"
 wait "$lpid" || true
-cp "$work/latency.json" "$root/deploy/latency-baseline.json"
+cp "$work/latency.json" "$lat_json"
 
 echo "== scaling: attached taps" >&2
 tap_rows=""
@@ -191,7 +195,7 @@ $lat_table
 
 Targets: loop p50 within 1.5x of the ring, p99 <= 100 µs, zero deadline
 misses, all five services together <= 2 % of one core, peak RSS <= 16 MiB each.
-The full JSON is \`deploy/latency-baseline.json\`.
+The full JSON is \`$lat_json\`.
 
 ## 3. The pure model (\`cargo bench -p anticipation --bench model\`)
 
