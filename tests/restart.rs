@@ -100,6 +100,37 @@ fn lockstep_trace_is_byte_identical_after_a_crash_of_any_service() {
     }
 }
 
+/// The same for the event detector with our `peak-ratio` detector on
+/// noisy perception: its running maxima survive the checkpoint.
+#[test]
+fn lockstep_trace_is_byte_identical_after_a_crash_with_the_peak_ratio_detector() {
+    let tmp = tempdir();
+    let scen = scenario_file(
+        tmp.path(),
+        "peak.toml",
+        "[perception]\nnoise_std = 0.02\n[detector]\nmethod = \"peak-ratio\"\n",
+    );
+    let s = scen.to_str().unwrap_or_default();
+    let reference = simulate(&tmp.path().join("ref"), &["--scenario", s]);
+    let out = tmp.path().join("ls");
+    let fault = "event-detector@3370";
+    let o = launch_restartable(
+        &namespace("rs-peak"),
+        &out,
+        Some(fault),
+        &["--lockstep", "--scenario", s],
+    )
+    .wait();
+    assert_success(fault, &o);
+    let (who, _, resumed, _) = the_restart(&out);
+    assert_eq!(who, "event-detector");
+    assert!(resumed.is_some(), "no checkpoint to resume from");
+    let trace = std::fs::read(out.join("trace.csv")).unwrap_or_default();
+    assert!(trace == reference, "trace.csv differs from simulate's");
+    let j = read_json(&out.join("summary.json"));
+    assert_eq!(j["events"].as_array().map(Vec::len), Some(2), "{j}");
+}
+
 /// A kill -9 from outside, at a moment nobody chose, during a long
 /// lock-step run: the trace still equals `simulate`'s.
 #[test]

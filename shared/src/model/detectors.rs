@@ -506,6 +506,35 @@ pub(crate) mod tests {
         );
     }
 
+    /// What `--restart` relies on: a detector saved mid-run (bincode, as
+    /// the checkpoints are) goes on exactly as the one that was not.
+    #[test]
+    fn every_detector_resumes_identically_from_its_checkpoint() {
+        let config = bincode::config::standard();
+        for m in Method::ALL {
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+            let mut d = Detector::new(params(m, 3.0));
+            let v: Vec<f64> = (0..3000u64)
+                .map(|k| noise_v(&mut rng, 4, if k >= 2000 { 0.1 } else { 0.01 }))
+                .collect();
+            for x in &v[..1500] {
+                d.step(*x);
+            }
+            let bytes = bincode::serde::encode_to_vec(&d, config).unwrap_or_default();
+            let (mut resumed, _): (Detector, usize) =
+                bincode::serde::decode_from_slice(&bytes, config)
+                    .unwrap_or_else(|e| panic!("{}: {e}", m.name()));
+            for (k, x) in v[1500..].iter().enumerate() {
+                let (a, b) = (d.step(*x), resumed.step(*x));
+                assert!(
+                    a.b.to_bits() == b.b.to_bits() && a.event == b.event,
+                    "{} differs {k} ticks after the checkpoint",
+                    m.name()
+                );
+            }
+        }
+    }
+
     #[test]
     fn every_detector_finds_a_jump_in_the_error() {
         for (m, th) in [
