@@ -377,6 +377,18 @@ fn evaluate_and_sweep_write_their_results() {
             "{r}"
         );
     }
+    // Every other detector's delays paired with ours, change by change.
+    let pairs = j["paired_delays"].as_array().cloned().unwrap_or_default();
+    assert_eq!(pairs.len(), 8, "{pairs:?}");
+    for p in &pairs {
+        assert_eq!(p["reference"], "peak-ratio (ours, calibrated)", "{p}");
+        let n = p["changes_both_find"].as_u64().unwrap_or(u64::MAX);
+        let split = ["reference_sooner", "same_tick", "reference_later"]
+            .iter()
+            .map(|k| p[*k].as_u64().unwrap_or(0))
+            .sum::<u64>();
+        assert_eq!(split, n, "{p}");
+    }
     assert!(ev.join("evaluation.png").exists());
     let sw = tmp.path().join("sw");
     let out = anticipate(&[

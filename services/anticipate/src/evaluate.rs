@@ -199,33 +199,43 @@ fn set_by_rate(method: Method) -> bool {
     matches!(method, Method::Chi2 | Method::PeakRatio)
 }
 
-/// Per scenario: (matched changes, changes, false alarms, delays beyond tau in s, hours).
-type PerScenario = (usize, usize, usize, Vec<f64>, f64);
+/// One detector on one scenario.
+#[derive(Debug, Clone)]
+struct PerScenario {
+    /// Per change of plane: its detection's delay beyond tau, s, if found.
+    delays: Vec<Option<f64>>,
+    false_alarms: usize,
+    hours: f64,
+}
+
+impl PerScenario {
+    fn found(&self) -> impl Iterator<Item = f64> + '_ {
+        self.delays.iter().flatten().copied()
+    }
+}
 
 fn score_stream(p: DetectorParams, s: &Stream) -> PerScenario {
     let events = detect(p, s);
     let margin = s.rate as u64; // 1 s beyond the perception delay, causal
     let mut used = vec![false; events.len()];
-    let mut delays = Vec::new();
-    for c in &s.changes {
-        let seen = c + s.delay;
-        if let Some((i, e)) = events
-            .iter()
-            .enumerate()
-            .find(|(i, e)| !used[*i] && **e >= *c && **e <= seen + margin)
-        {
+    let delays: Vec<Option<f64>> = s
+        .changes
+        .iter()
+        .map(|c| {
+            let seen = c + s.delay;
+            let (i, e) = events
+                .iter()
+                .enumerate()
+                .find(|(i, e)| !used[*i] && **e >= *c && **e <= seen + margin)?;
             used[i] = true;
-            delays.push((*e as f64 - seen as f64) / s.rate);
-        }
-    }
-    let matched = delays.len();
-    (
-        matched,
-        s.changes.len(),
-        events.len() - matched,
+            Some((*e as f64 - seen as f64) / s.rate)
+        })
+        .collect();
+    PerScenario {
+        false_alarms: used.iter().filter(|u| !**u).count(),
         delays,
-        s.v.len() as f64 / s.rate / 3600.0,
-    )
+        hours: s.v.len() as f64 / s.rate / 3600.0,
+    }
 }
 
 /// A metric with its 95 % bootstrap interval.
@@ -269,11 +279,14 @@ fn quantile(v: &mut [f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-fn metrics(per: &[PerScenario]) -> (f64, f64, f64, f64, f64) {
-    let (m, c, fa, h) = per.iter().fold((0, 0, 0, 0.0), |a, p| {
-        (a.0 + p.0, a.1 + p.1, a.2 + p.2, a.3 + p.4)
-    });
-    let mut delays: Vec<f64> = per.iter().flat_map(|p| p.3.iter().copied()).collect();
+fn metrics(per: &[&PerScenario]) -> (f64, f64, f64, f64, f64) {
+    let mut delays: Vec<f64> = per.iter().flat_map(|p| p.found()).collect();
+    let (m, c) = (
+        delays.len(),
+        per.iter().map(|p| p.delays.len()).sum::<usize>(),
+    );
+    let fa: usize = per.iter().map(|p| p.false_alarms).sum();
+    let h: f64 = per.iter().map(|p| p.hours).sum();
     let recall = m as f64 / c.max(1) as f64;
     let precision = if m + fa == 0 {
         1.0
@@ -290,27 +303,113 @@ fn metrics(per: &[PerScenario]) -> (f64, f64, f64, f64, f64) {
     (recall, fa as f64 / h.max(1e-9), med, p95, f1)
 }
 
-fn bootstrap(per: &[PerScenario], rng: &mut ChaCha8Rng) -> [Ci; 4] {
-    let (r, fa, med, _, f1) = metrics(per);
+/// Bootstrap resamples: each a draw of scenario indices with replacement.
+const RESAMPLES: usize = 1000;
+
+fn resamples(n: usize, rng: &mut ChaCha8Rng) -> Vec<Vec<usize>> {
+    (0..RESAMPLES)
+        .map(|_| (0..n).map(|_| rng.random_range(0..n)).collect())
+        .collect()
+}
+
+fn ci(value: f64, samples: &mut [f64]) -> Ci {
+    Ci {
+        value,
+        lo: quantile(samples, 0.025),
+        hi: quantile(samples, 0.975),
+    }
+}
+
+fn bootstrap(per: &[PerScenario], picks: &[Vec<usize>]) -> [Ci; 4] {
+    let all: Vec<&PerScenario> = per.iter().collect();
+    let (r, fa, med, _, f1) = metrics(&all);
     let mut samples: [Vec<f64>; 4] = Default::default();
-    for _ in 0..1000 {
-        let pick: Vec<PerScenario> = (0..per.len())
-            .map(|_| per[rng.random_range(0..per.len())].clone())
-            .collect();
-        let (a, b, c, _, d) = metrics(&pick);
+    for pick in picks {
+        let drawn: Vec<&PerScenario> = pick.iter().map(|i| &per[*i]).collect();
+        let (a, b, c, _, d) = metrics(&drawn);
         for (s, x) in samples.iter_mut().zip([a, b, c, d]) {
             if x.is_finite() {
                 s.push(x);
             }
         }
     }
-    let ci = |v: f64, s: &mut Vec<f64>| Ci {
-        value: v,
-        lo: quantile(s, 0.025),
-        hi: quantile(s, 0.975),
-    };
     let [s0, s1, s2, s3] = &mut samples;
     [ci(r, s0), ci(fa, s1), ci(med, s2), ci(f1, s3)]
+}
+
+/// One detector's delays against the reference's, on the changes both find.
+#[derive(Debug, Clone, Serialize)]
+pub struct PairedDelays {
+    /// The detector.
+    pub method: String,
+    /// What it is compared with.
+    pub reference: String,
+    /// Changes both detect.
+    pub changes_both_find: usize,
+    /// Median of (its delay - the reference's), s: positive when the
+    /// reference is faster.
+    pub median_difference_s: Ci,
+    /// 5th percentile of that difference, s (where ours is slowest).
+    pub p5_difference_s: f64,
+    /// 95th percentile of that difference, s (where ours is fastest).
+    pub p95_difference_s: f64,
+    /// Changes the reference finds sooner, at the same tick, and later.
+    pub reference_sooner: usize,
+    /// (see `reference_sooner`)
+    pub same_tick: usize,
+    /// (see `reference_sooner`)
+    pub reference_later: usize,
+}
+
+/// The differences (theirs - reference's) on the changes both find.
+fn differences<'a>(
+    theirs: impl Iterator<Item = &'a PerScenario>,
+    reference: impl Iterator<Item = &'a PerScenario>,
+) -> Vec<f64> {
+    theirs
+        .zip(reference)
+        .flat_map(|(t, r)| t.delays.iter().zip(&r.delays))
+        .filter_map(|(t, r)| Some((*t)? - (*r)?))
+        .collect()
+}
+
+fn paired(
+    name: &str,
+    theirs: &[PerScenario],
+    reference_name: &str,
+    reference: &[PerScenario],
+    picks: &[Vec<usize>],
+) -> PairedDelays {
+    let mut d = differences(theirs.iter(), reference.iter());
+    // A tick is 1 / rate; differences below a thousandth of it are rounding.
+    let count = |f: &dyn Fn(f64) -> bool| d.iter().filter(|x| f(**x)).count();
+    let (sooner, same, later) = (
+        count(&|x| x > 1e-9),
+        count(&|x| x.abs() <= 1e-9),
+        count(&|x| x < -1e-9),
+    );
+    let mut samples: Vec<f64> = picks
+        .iter()
+        .map(|pick| {
+            let mut d = differences(
+                pick.iter().map(|i| &theirs[*i]),
+                pick.iter().map(|i| &reference[*i]),
+            );
+            quantile(&mut d, 0.5)
+        })
+        .filter(|x| x.is_finite())
+        .collect();
+    PairedDelays {
+        method: name.to_owned(),
+        reference: reference_name.to_owned(),
+        changes_both_find: d.len(),
+        median_difference_s: ci(quantile(&mut d, 0.5), &mut samples),
+        p5_difference_s: quantile(&mut d, 0.05),
+        p95_difference_s: quantile(&mut d, 0.95),
+        reference_sooner: sooner,
+        same_tick: same,
+        reference_later: later,
+    }
 }
 
 /// Runs the evaluation on both cores.
@@ -408,13 +507,18 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         ));
     }
     let mut results = Vec::new();
+    // The same resamples for every detector, so that their intervals and
+    // the paired differences are computed over the same draws.
+    let picks = resamples(streams.len(), &mut rng);
+    let mut scored: Vec<Vec<PerScenario>> = Vec::new();
     for (name, m, th, fa_set) in &configs {
         let per: Vec<PerScenario> = streams
             .iter()
             .map(|s| score_stream(params(*m, *th, *fa_set, s.rate), s))
             .collect();
-        let [recall, fa, med, f1] = bootstrap(&per, &mut rng);
-        let (_, _, _, p95, _) = metrics(&per);
+        let [recall, fa, med, f1] = bootstrap(&per, &picks);
+        let (_, _, _, p95, _) = metrics(&per.iter().collect::<Vec<_>>());
+        scored.push(per);
         results.push(MethodResult {
             method: name.clone(),
             threshold: if set_by_rate(*m) { *fa_set } else { *th },
@@ -426,13 +530,33 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
             f1,
         });
     }
-    let table = markdown_table(&results);
+    // Every other detector against ours at the matched rate.
+    let reference = configs
+        .iter()
+        .position(|c| c.0 == PAIRED_REFERENCE)
+        .unwrap_or(0);
+    let pairs: Vec<PairedDelays> = configs
+        .iter()
+        .enumerate()
+        .filter(|(i, _)| *i != reference)
+        .map(|(i, c)| {
+            paired(
+                &c.0,
+                &scored[i],
+                &configs[reference].0,
+                &scored[reference],
+                &picks,
+            )
+        })
+        .collect();
+    let table = format!("{}\n{}", markdown_table(&results), paired_table(&pairs));
     println!("{table}");
     let noise_max = streams.iter().map(|s| s.noise).fold(0.0, f64::max);
     let json = serde_json::json!({
         "scenarios": args.scenarios, "seed": args.seed, "calibration_hours": args.calibration_hours,
         "false_alarms_per_hour_target": target, "noise_std_max": noise_max,
         "changes": streams.iter().map(|s| s.changes.len()).sum::<usize>(), "results": results,
+        "paired_delays": pairs,
     });
     let bytes = serde_json::to_vec_pretty(&json).map_err(|e| Failure {
         error: e.into(),
@@ -460,6 +584,32 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         println!("wrote {}", report.display());
     }
     Ok(())
+}
+
+/// The detector every other one's delays are paired with.
+const PAIRED_REFERENCE: &str = "peak-ratio (ours, calibrated)";
+
+fn paired_table(pairs: &[PairedDelays]) -> String {
+    let mut s = format!(
+        "Delays paired with `{PAIRED_REFERENCE}`, on the changes both find (difference = the detector's delay - ours; positive: ours is sooner):\n\n| detector | changes both find | median difference, s [95% CI] | 5th / 95th percentile, s | ours sooner / same tick / ours later |\n|---|---|---|---|---|\n"
+    );
+    for p in pairs {
+        let c = &p.median_difference_s;
+        s.push_str(&format!(
+            "| {} | {} | {:.3} [{:.3}, {:.3}] | {:.3} / {:.3} | {} / {} / {} |\n",
+            p.method,
+            p.changes_both_find,
+            c.value,
+            c.lo,
+            c.hi,
+            p.p5_difference_s,
+            p.p95_difference_s,
+            p.reference_sooner,
+            p.same_tick,
+            p.reference_later
+        ));
+    }
+    s
 }
 
 fn markdown_table(results: &[MethodResult]) -> String {
