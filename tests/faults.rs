@@ -97,6 +97,50 @@ fn kill_9_of_any_service_is_reported_cleaned_up_and_the_next_launch_starts() {
     }
 }
 
+/// A lock-step stage that stops making progress (frozen with SIGSTOP) does
+/// not hang the launcher: after the stall timeout it ends the run, says
+/// where every topic stood, stops everything and exits 1.
+#[test]
+fn a_stalled_lockstep_pipeline_is_ended_with_where_it_stood() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "long.toml", "[time]\nduration_s = 6000.0\n");
+    let name = namespace("stall");
+    let p = launch_quiet(
+        &name,
+        &tmp.path().join("o"),
+        &[
+            "--lockstep",
+            "--stall-timeout-s",
+            "2",
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+        ],
+    );
+    // Freeze it once rows are being written (the run has started).
+    let partial = tmp.path().join("o").join("trace.csv.partial");
+    let start = Instant::now();
+    while std::fs::metadata(&partial).map_or(0, |m| m.len()) < 100_000 {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the run did not start"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    kill(pid_of("adaptive-response", &name), Signal::STOP);
+    let out = p.wait();
+    assert_eq!(code(&out.status), 1, "{}", show(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("made no progress for 2 s") && err.contains("adaptive-response"),
+        "{err}"
+    );
+    assert!(
+        processes_mentioning(&format!("--namespace {name} ")).is_empty(),
+        "processes left"
+    );
+    assert_namespace_clean(&name);
+}
+
 /// kill -9 of the launcher: the orphans leave by themselves, and the next
 /// launch in the namespace cleans up after the launcher and starts.
 #[test]

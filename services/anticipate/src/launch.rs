@@ -52,6 +52,11 @@ pub struct LaunchArgs {
     /// Seconds the services (and tools) get to connect.
     #[arg(long, value_name = "S", default_value_t = 5.0)]
     pub connect_timeout_s: f64,
+    /// Lock-step: end the run when no row completes for this long, s
+    /// (longer than any wait a stage makes by design: a publisher waits at
+    /// most 30 s for a restarted reader).
+    #[arg(long, value_name = "S", default_value_t = 60.0)]
+    pub stall_timeout_s: f64,
     /// Restart a service that crashes, from its last checkpoint: every
     /// service then saves its state every 32 ticks (in
     /// /dev/shm/anticipate-NS/), and in lock-step the trace stays identical
@@ -281,6 +286,16 @@ fn service_binary(dir: &Path, name: &str) -> PathBuf {
 
 /// Runs the pipeline.
 pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
+    for (flag, v) in [
+        ("--connect-timeout-s", args.connect_timeout_s),
+        ("--stall-timeout-s", args.stall_timeout_s),
+    ] {
+        if !(v > 0.0 && v < 1e9) {
+            return Err(Failure::usage(anyhow!(
+                "{flag} must be a number of seconds above 0, not {v}"
+            )));
+        }
+    }
     let mut scenario = load_scenario(args.scenario.as_deref())?;
     if args.no_anticipation {
         scenario.controller.anticipation = false;
@@ -580,6 +595,9 @@ fn run_pipeline(
     let mut restarts = Restarts::default();
     let mut fatal: Option<Failure> = None;
     let mut last_draw = Instant::now();
+    // Lock-step: the newest complete row and when it came (see STALL).
+    let mut progress = (asm.next_tick(), Instant::now());
+    let stall = Duration::from_secs_f64(args.stall_timeout_s.max(0.1));
     let exit = wait_loop::<TransferError>(
         &[
             &inputs.drive,
@@ -639,6 +657,12 @@ fn run_pipeline(
                 }
             }
             if asm.next_tick() >= ticks {
+                return Ok(Flow::Stop);
+            }
+            if asm.next_tick() > progress.0 {
+                progress = (asm.next_tick(), Instant::now());
+            } else if args.lockstep && !restarts.busy() && progress.1.elapsed() > stall {
+                end = End::Died(stalled(progress.0, inputs, stall));
                 return Ok(Flow::Stop);
             }
             match restarts.poll(supervisor, node, inputs, services) {
@@ -743,6 +767,25 @@ struct Supervisor<'a> {
 
 /// Longest a restart may take, from the crash to the restarted service going on.
 const RESTART_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Why a lock-step run that stopped making progress is ended: where each
+/// topic stands, so that the stage that holds the others up can be seen.
+fn stalled(next_row: u64, inputs: &Inputs, after: Duration) -> String {
+    let newest = SERVICES
+        .iter()
+        .map(|s| {
+            let t = inputs
+                .output_of(s)
+                .map_or_else(|| "none".to_owned(), |t| t.to_string());
+            format!("{s} {t}")
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!(
+        "the lock-step pipeline made no progress for {:.0} s: row {next_row} never completed (newest tick received from {newest}; see the logs)",
+        after.as_secs_f64()
+    )
+}
 
 /// Where a restart stands.
 enum Phase {
