@@ -37,7 +37,8 @@ pub const MAX_PUBLISHERS: usize = 2;
 pub const MAX_NODES: usize = 32;
 /// Subscriber names that start with this are never dropped in lock-step mode.
 pub const LOSSLESS_PREFIX: &str = "lossless-";
-/// Longest a wait lasts before the loop checks that its parent still lives.
+/// Longest a wait lasts before the loop checks that its parent still lives
+/// (and, for a wait without a timeout, looks at its inputs once more).
 const WATCHDOG: Duration = Duration::from_millis(250);
 
 /// How a pipeline moves.
@@ -1187,7 +1188,8 @@ impl Wakeable for SignalInbox {
 pub enum Wake {
     /// At least one attached inbox was notified (or this is the first call).
     Notified,
-    /// The timeout the callback asked for passed.
+    /// The timeout the callback asked for passed (or, when it asked for
+    /// none, the periodic look at its inputs: see `wait_loop`).
     Timeout,
 }
 
@@ -1212,8 +1214,12 @@ pub enum Exit {
 }
 
 /// Sleeps until one of `inboxes` is notified or the callback's timeout
-/// passes, and calls `f` each time (once at the start, too). Never polls:
-/// the process blocks in the kernel between wake-ups.
+/// passes, and calls `f` each time (once at the start, too). The process
+/// blocks in the kernel between wake-ups. A wait without a timeout
+/// (`Flow::Wait(None)`) still calls `f` every `WATCHDOG` (250 ms): should a
+/// notification ever be missed, a lock-step stage then loses a quarter of
+/// a second instead of hanging the pipeline (callbacks drain their inputs
+/// and take a call without new samples as a no-op).
 pub fn wait_loop<E: From<TransferError>>(
     inboxes: &[&dyn Wakeable],
     mut f: impl FnMut(Wake) -> Result<Flow, E>,
@@ -1268,9 +1274,12 @@ pub fn wait_loop<E: From<TransferError>>(
         } else if started.elapsed() >= asked.min(timeout) && asked <= timeout {
             flow = f(Wake::Timeout)?;
         }
-        // Otherwise the watchdog cut a longer wait short: wait again.
+        // Otherwise the watchdog cut a longer wait short: wait again, or
+        // look again when the callback asked for no timeout.
         else if asked != Duration::MAX {
             flow = Flow::Wait(Some(asked.saturating_sub(started.elapsed())));
+        } else {
+            flow = f(Wake::Timeout)?;
         }
     }
 }
