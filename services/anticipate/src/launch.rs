@@ -595,9 +595,9 @@ fn run_pipeline(
     let mut restarts = Restarts::default();
     let mut fatal: Option<Failure> = None;
     let mut last_draw = Instant::now();
-    // Lock-step: the newest complete row and when it came (see STALL).
+    // Lock-step: the newest complete row and when it came (see --stall-timeout-s).
     let mut progress = (asm.next_tick(), Instant::now());
-    let stall = Duration::from_secs_f64(args.stall_timeout_s.max(0.1));
+    let stall = Duration::from_secs_f64(args.stall_timeout_s);
     let exit = wait_loop::<TransferError>(
         &[
             &inputs.drive,

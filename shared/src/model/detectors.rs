@@ -119,11 +119,11 @@ impl DetectorParams {
             Method::Chi2 => -(self.false_alarms_per_hour / (3600.0 * self.rate_hz))
                 .clamp(1e-300, 0.5)
                 .log10(),
-            Method::PeakRatio => super::peak_ratio::record_ratio(
-                self.hold.max(super::peak_ratio::MIN_HOLD),
-                self.false_alarms_per_hour / (3600.0 * self.rate_hz),
-            )
-            .log10(),
+            Method::PeakRatio => super::peak_ratio::threshold_for(
+                self.hold,
+                self.rate_hz,
+                self.false_alarms_per_hour,
+            ),
             Method::Paper | Method::Cusum | Method::PageHinkley | Method::Bocpd => self.threshold,
         }
     }
@@ -190,7 +190,8 @@ pub enum Detector {
 pub struct OtherDetector {
     params: DetectorParams,
     window: WindowStats,
-    log10_p: f64,
+    /// The level b is compared with (`DetectorParams::b_threshold`).
+    level: f64,
     alarm: Alarm,
     tick: u64,
     g_pos: f64,
@@ -351,24 +352,21 @@ impl Detector {
                 p.false_alarms_per_hour,
                 p.refractory_ticks,
             )),
-            _ => {
-                let per_tick = (p.false_alarms_per_hour / (3600.0 * p.rate_hz)).clamp(1e-300, 0.5);
-                Detector::Other(OtherDetector {
-                    params: p,
-                    window: WindowStats::new(p.window),
-                    log10_p: per_tick.log10(),
-                    alarm: Alarm::new(p.refractory_ticks),
-                    tick: 0,
-                    g_pos: 0.0,
-                    g_neg: 0.0,
-                    ph_up: 0.0,
-                    ph_up_min: 0.0,
-                    ph_down: 0.0,
-                    ph_down_max: 0.0,
-                    ph_n: 0.0,
-                    ph_mean: 0.0,
-                })
-            }
+            _ => Detector::Other(OtherDetector {
+                params: p,
+                window: WindowStats::new(p.window),
+                level: p.b_threshold(),
+                alarm: Alarm::new(p.refractory_ticks),
+                tick: 0,
+                g_pos: 0.0,
+                g_neg: 0.0,
+                ph_up: 0.0,
+                ph_up_min: 0.0,
+                ph_down: 0.0,
+                ph_down_max: 0.0,
+                ph_n: 0.0,
+                ph_mean: 0.0,
+            }),
         }
     }
 
@@ -400,7 +398,7 @@ impl OtherDetector {
         let (b, fire) = match self.params.method {
             Method::Chi2 => {
                 let b = chi2_surprise(v, m, s);
-                (b, b > -self.log10_p)
+                (b, b > self.level)
             }
             Method::Cusum => {
                 self.g_pos = (self.g_pos + z - DRIFT).max(0.0);

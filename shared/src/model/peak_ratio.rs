@@ -140,6 +140,16 @@ pub fn record_ratio(n: usize, p: f64) -> f64 {
     hi
 }
 
+/// log10 r, the threshold on b, for a hold of `hold_len` samples (at least
+/// `MIN_HOLD`) at `rate_hz` and a set rate of `false_alarms_per_hour`.
+pub fn threshold_for(hold_len: usize, rate_hz: f64, false_alarms_per_hour: f64) -> f64 {
+    record_ratio(
+        hold_len.max(MIN_HOLD),
+        false_alarms_per_hour / (3600.0 * rate_hz),
+    )
+    .log10()
+}
+
 /// One scale: the mean of the last `len` samples against its maximum over the hold.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Scale {
@@ -213,7 +223,6 @@ impl PeakRatioDetector {
     ) -> Self {
         let hold_len = hold_len.max(MIN_HOLD);
         let gap = ((GAP_S * rate_hz).round() as usize).max(SCALES[1]);
-        let p = false_alarms_per_hour / (3600.0 * rate_hz);
         Self {
             scales: SCALES
                 .iter()
@@ -221,7 +230,7 @@ impl PeakRatioDetector {
                 .collect(),
             gap,
             hold_len,
-            threshold: record_ratio(hold_len, p).log10(),
+            threshold: threshold_for(hold_len, rate_hz, false_alarms_per_hour),
             alarm: Alarm::new(refractory_ticks),
             tick: 0,
         }
