@@ -124,7 +124,7 @@ window_s = 1.0")
 done
 
 echo "== pure model (criterion)" >&2
-cargo bench --quiet -p anticipation --bench model -- --noplot > "$work/criterion.txt" 2>&1 || true
+cargo bench --quiet -p anticipate-model --bench model -- --noplot > "$work/criterion.txt" 2>&1 || true
 crit_table=$(python3 - "$work/criterion.txt" <<'PY'
 import re, sys
 text = open(sys.argv[1]).read()
@@ -163,7 +163,7 @@ cat > "$out_md" <<MD
 # Benchmarks
 
 Regenerate with \`deploy/bench.sh\` (whole-process figures below) and
-\`cargo bench -p anticipation --bench model\` (the pure model). Medians of
+\`cargo bench -p anticipate-model --bench model\` (the pure model). Medians of
 $reps alternated runs unless stated; ratios are of medians measured in the
 same run of the script.
 
@@ -197,7 +197,7 @@ Targets: loop p50 within 1.5x of the ring, p99 <= 100 µs, zero deadline
 misses, all five services together <= 2 % of one core, peak RSS <= 16 MiB each.
 The full JSON is \`$lat_json\`.
 
-## 3. The pure model (\`cargo bench -p anticipation --bench model\`)
+## 3. The pure model (\`cargo bench -p anticipate-model --bench model\`)
 
 $crit_table
 

@@ -23,7 +23,7 @@ fn simulate_writes_summary_and_trace_of_the_paper_scenario() {
     let trace = std::fs::read_to_string(out.join("trace.csv")).unwrap_or_default();
     assert_eq!(
         trace.lines().next(),
-        Some(anticipation::output::TRACE_HEADER)
+        Some(anticipate_model::output::TRACE_HEADER)
     );
     assert_eq!(trace.lines().count(), 10_001);
 }
@@ -69,7 +69,7 @@ fn unknown_flag_and_missing_file_exit_with_code_2() {
     ]);
     assert_eq!(code(&o.status), 2, "{}", show(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.toml"));
-    for s in anticipation::topics::SERVICES {
+    for s in anticipate_ipc::topics::SERVICES {
         let o = std::process::Command::new(bin(s))
             .arg("--frobnicate")
             .output()

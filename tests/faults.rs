@@ -1,9 +1,9 @@
 //! Faults, signals, bad input and access, against the real binaries.
 
+use anticipate_ipc::ipc::{self, Ipc, Mode};
+use anticipate_ipc::samples::{AdaptiveSample, DriveState, FLAG_INPUT_REJECTED, Header};
+use anticipate_ipc::topics::Namespace;
 use anticipate_tests::*;
-use anticipation::ipc::{self, Ipc, Mode};
-use anticipation::samples::{AdaptiveSample, DriveState, FLAG_INPUT_REJECTED, Header};
-use anticipation::topics::Namespace;
 use rustix::process::Signal;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -62,7 +62,7 @@ fn assert_namespace_clean(name: &str) {
 fn kill_9_of_any_service_is_reported_cleaned_up_and_the_next_launch_starts() {
     let tmp = tempdir();
     let scen = scenario_file(tmp.path(), "long.toml", LONG);
-    for service in anticipation::topics::SERVICES {
+    for service in anticipate_ipc::topics::SERVICES {
         let name = namespace(&format!("k9-{}", &service[..5]));
         let p = launch(
             &name,
@@ -204,7 +204,7 @@ fn sigint_and_sighup_stop_everything_and_leave_valid_outputs() {
         );
         assert_namespace_clean(&name);
         let trace = std::fs::read_to_string(dir.join("trace.csv")).unwrap_or_default();
-        let rows = anticipation::output::read_trace(&trace)
+        let rows = anticipate_model::output::read_trace(&trace)
             .unwrap_or_else(|e| panic!("{sig:?}: invalid trace: {e}"));
         assert!(!rows.is_empty());
         let summary: serde_json::Value =

@@ -1,8 +1,8 @@
 //! The five-process pipeline, end to end: real binaries, real iceoryx2.
 
+use anticipate_ipc::ipc;
+use anticipate_ipc::topics::Namespace;
 use anticipate_tests::*;
-use anticipation::ipc;
-use anticipation::topics::Namespace;
 use std::time::{Duration, Instant};
 
 fn read(p: &std::path::Path) -> Vec<u8> {
@@ -54,7 +54,7 @@ fn realtime_run_brings_up_all_five_and_matches_lockstep_when_no_deadline_is_miss
     let sc = scen.to_str().unwrap_or_default();
     let out = launch(&namespace("realtime"), &rt, &["--scenario", sc]).wait();
     assert_success("real-time run", &out);
-    for s in anticipation::topics::SERVICES {
+    for s in anticipate_ipc::topics::SERVICES {
         let log =
             std::fs::read_to_string(rt.join("logs").join(format!("{s}.log"))).unwrap_or_default();
         assert!(

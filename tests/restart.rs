@@ -3,8 +3,8 @@
 //! uninterrupted run, in real time the pipeline recovers and counts what it
 //! missed. Against the real binaries.
 
+use anticipate_ipc::topics::SERVICES;
 use anticipate_tests::*;
-use anticipation::topics::SERVICES;
 use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -143,12 +143,12 @@ fn lockstep_survives_an_external_kill_9() {
     let ns = namespace("rs-ext");
     let p = launch_restartable(&ns, &out, None, &["--lockstep", "--scenario", s]);
     // Kill once the stage has checkpointed some way into the run.
-    let dir = anticipation::stage::checkpoint_dir(
-        &anticipation::topics::Namespace::new(&ns).unwrap_or_default(),
+    let dir = anticipate_ipc::stage::checkpoint_dir(
+        &anticipate_ipc::topics::Namespace::new(&ns).unwrap_or_default(),
     );
     let ckpt = dir.join("adaptive-response.ckpt");
     let start = Instant::now();
-    while anticipation::stage::checkpoint_tick(&ckpt).is_none_or(|t| t < 5000) {
+    while anticipate_ipc::stage::checkpoint_tick(&ckpt).is_none_or(|t| t < 5000) {
         assert!(
             start.elapsed() < Duration::from_secs(60),
             "no checkpoint came"
@@ -205,7 +205,7 @@ fn realtime_recovers_from_a_kill_9_and_counts_what_it_missed() {
     assert_eq!(ticks + incomplete, 600, "every tick is a row or counted");
     // The run went on after the crash: its last rows are there.
     let text = std::fs::read_to_string(out.join("trace.csv")).unwrap_or_default();
-    let rows = anticipation::output::read_trace(&text).unwrap_or_default();
+    let rows = anticipate_model::output::read_trace(&text).unwrap_or_default();
     assert_eq!(rows.last().map(|r| r.tick), Some(599));
 }
 

@@ -211,9 +211,9 @@ pub fn launch(ns: &str, out: &Path, extra: &[&str]) -> Proc {
 
 /// Waits (at most 10 s) until the launcher and the five services of `ns` are up.
 pub fn wait_until_up(ns: &str) {
-    let ns = anticipation::topics::Namespace::new(ns).unwrap_or_default();
+    let ns = anticipate_ipc::topics::Namespace::new(ns).unwrap_or_default();
     let start = Instant::now();
-    while anticipation::ipc::live_nodes(&ns).len() < 6 {
+    while anticipate_ipc::ipc::live_nodes(&ns).len() < 6 {
         assert!(
             start.elapsed() < Duration::from_secs(10),
             "the pipeline never came up"

@@ -1,10 +1,10 @@
 //! `adaptive-response`: a thin shell over `model::AdaptiveResponse`.
 
-use anticipation::ipc::{Exit, Flow, wait_loop};
-use anticipation::model::{AdaptiveResponse, Percept, Ramp, State};
-use anticipation::samples::{AdaptiveSample, Header, PerceptSample, all_finite};
-use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_ipc::ipc::{Exit, Flow, wait_loop};
+use anticipate_ipc::samples::{AdaptiveSample, Header, PerceptSample, all_finite};
+use anticipate_ipc::stage::STARTUP;
+use anticipate_ipc::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_model::{AdaptiveResponse, Percept, Ramp, State};
 use std::time::Duration;
 
 /// Everything the adaptive response carries from tick to tick (what a checkpoint saves).
@@ -40,7 +40,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let exit = wait_loop::<StageError>(&wake, |_| {
         ckpt.serve(&st.ipc, &[&input], &mut [&mut out])?;
         input.drain::<StageError>(|x| {
-            let received_ns = anticipation::clock::now_ns();
+            let received_ns = anticipate_ipc::clock::now_ns();
             let header = Header {
                 received_ns,
                 flags: 0,

@@ -5,10 +5,10 @@
 //! confidence intervals.
 
 use crate::Failure;
-use anticipation::Scenario;
-use anticipation::model::detectors::{self, Detector, DetectorParams, Method};
-use anticipation::reference;
-use anticipation::scenario::SegmentConfig;
+use anticipate_model::Scenario;
+use anticipate_model::detectors::{self, Detector, DetectorParams, Method};
+use anticipate_model::reference;
+use anticipate_model::scenario::SegmentConfig;
 use anyhow::anyhow;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -136,7 +136,7 @@ fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
 
 /// The default scenario's detector settings with this method, threshold and rate setting.
 fn params(method: Method, threshold: f64, fa: f64, rate: f64) -> DetectorParams {
-    let d = anticipation::scenario::DetectorConfig::default();
+    let d = anticipate_model::scenario::DetectorConfig::default();
     DetectorParams {
         method,
         window: (d.window_s * rate).round() as usize,
@@ -562,7 +562,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         error: e.into(),
         code: 1,
     })?;
-    anticipation::output::write_atomic(&args.out.join("evaluation.json"), &bytes)
+    anticipate_model::output::write_atomic(&args.out.join("evaluation.json"), &bytes)
         .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
     let png = args.out.join("evaluation.png");
     crate::plot::evaluation_chart(&png, &results).map_err(|e| Failure {
@@ -579,7 +579,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
             "Suite: {} seeded scenarios (seed {}), {} changes of plane, noise_std up to {:.3}; {} h of change-free runs for calibration; every detector set to {} false alarm(s) per hour.\n\n{table}",
             args.scenarios, args.seed, json["changes"], noise_max, args.calibration_hours, target
         );
-        anticipation::output::write_atomic(report, md.as_bytes())
+        anticipate_model::output::write_atomic(report, md.as_bytes())
             .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", report.display())))?;
         println!("wrote {}", report.display());
     }

@@ -3,12 +3,12 @@
 
 use crate::ring::{self, RingResult};
 use crate::{Failure, tools};
-use anticipation::ipc::{Flow, Inbox, TransferError, wait_loop};
-use anticipation::samples::{
+use anticipate_ipc::ipc::{Flow, Inbox, TransferError, wait_loop};
+use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, FLAG_DEADLINE_MISSED,
     FLAG_LAST_TICK, PerceptSample,
 };
-use anticipation::topics::{self, Namespace};
+use anticipate_ipc::topics::{self, Namespace};
 use anyhow::anyhow;
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -353,7 +353,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         // the two do not share the machine.
         let ns = args.namespace.clone();
         let wait_end = Instant::now() + Duration::from_secs(5);
-        while !anticipation::ipc::live_nodes(&ns)
+        while !anticipate_ipc::ipc::live_nodes(&ns)
             .iter()
             .all(|n| !n.ends_with("/world-simulator"))
             && Instant::now() < wait_end
@@ -385,7 +385,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         error: e.into(),
         code: 1,
     })?;
-    anticipation::output::write_atomic(&args.out, &json)
+    anticipate_model::output::write_atomic(&args.out, &json)
         .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
     let png = args.out.with_extension("png");
     crate::plot::latency_histogram(&png, &lp, ring_hist.as_ref()).map_err(|e| Failure {
@@ -396,9 +396,9 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn tools_not_running(e: anticipation::ipc::ConnectError, ns: &Namespace) -> Failure {
+fn tools_not_running(e: anticipate_ipc::ipc::ConnectError, ns: &Namespace) -> Failure {
     match e {
-        anticipation::ipc::ConnectError::NotRunning { .. } => Failure {
+        anticipate_ipc::ipc::ConnectError::NotRunning { .. } => Failure {
             error: anyhow!("no pipeline is running under namespace {ns}"),
             code: 1,
         },

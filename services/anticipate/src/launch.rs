@@ -3,17 +3,17 @@
 //! end (done, a signal, a dead service) stops the rest and cleans up.
 
 use crate::{Failure, check_out_dir, load_scenario};
-use anticipation::collect::RowAssembler;
-use anticipation::ipc::{
+use anticipate_ipc::collect::RowAssembler;
+use anticipate_ipc::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
 };
-use anticipation::output::{self, SummaryBuilder, TraceRow, TraceWriter};
-use anticipation::samples::{
+use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
     PerceptSample,
 };
-use anticipation::stage;
-use anticipation::topics::{self, Namespace, SERVICES};
+use anticipate_ipc::stage;
+use anticipate_ipc::topics::{self, Namespace, SERVICES};
+use anticipate_model::output::{self, SummaryBuilder, TraceRow, TraceWriter};
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -33,7 +33,7 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "DIR", default_value = "out")]
     pub out: PathBuf,
     /// Namespace prefix of every topic and node of this pipeline.
-    #[arg(long, value_name = "NS", default_value = anticipation::topics::DEFAULT_NAMESPACE)]
+    #[arg(long, value_name = "NS", default_value = anticipate_ipc::topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
     /// Feed the controller y* instead of y (the report's fig. 3).
     #[arg(long)]
@@ -515,7 +515,7 @@ fn run_pipeline(
     inputs: &Inputs,
     services: &mut [Service],
     supervisor: &Supervisor<'_>,
-    scenario: &anticipation::Scenario,
+    scenario: &anticipate_model::Scenario,
     args: &LaunchArgs,
     t_launch: Instant,
 ) -> Result<Collected, Failure> {

@@ -1,8 +1,8 @@
 //! The `anticipate` command line as a library: each subcommand is a function
-//! that can be called in-process. Model arithmetic lives in `anticipation`.
+//! that can be called in-process. Model arithmetic lives in `anticipate-model`, transport in `anticipate-ipc`.
 
-use anticipation::output::{self, Summary};
-use anticipation::{Scenario, reference};
+use anticipate_model::output::{self, Summary};
+use anticipate_model::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 

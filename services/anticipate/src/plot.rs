@@ -2,7 +2,7 @@
 //! or an MCAP recording.
 
 use crate::{Failure, rundata};
-use anticipation::output::TraceRow;
+use anticipate_model::output::TraceRow;
 use anyhow::anyhow;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

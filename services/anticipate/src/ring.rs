@@ -4,10 +4,10 @@
 //! What it costs is the floor our pipeline is compared with.
 
 use crate::Failure;
-use anticipation::clock;
-use anticipation::ipc::{Exit, Flow, Ipc, Mode, TransferError, wait_loop};
-use anticipation::samples::{FLAG_LAST_TICK, Header, RingToken};
-use anticipation::topics::Namespace;
+use anticipate_ipc::clock;
+use anticipate_ipc::ipc::{Exit, Flow, Ipc, Mode, TransferError, wait_loop};
+use anticipate_ipc::samples::{FLAG_LAST_TICK, Header, RingToken};
+use anticipate_ipc::topics::Namespace;
 use anyhow::anyhow;
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -80,23 +80,24 @@ pub fn node(args: &RingArgs) -> Result<(), Failure> {
         let mut sent = 0u64;
         let mut got = 0u64;
         let mut rtt = Vec::with_capacity(usize::try_from(args.ticks).unwrap_or(0));
-        let send =
-            |out: &mut anticipation::ipc::Outbox<RingToken>, k: u64| -> Result<(), TransferError> {
-                let flags = if k + 1 == args.ticks {
-                    FLAG_LAST_TICK
-                } else {
-                    0
-                };
-                out.send(RingToken {
-                    header: Header {
-                        tick: k,
-                        origin_ns: clock::now_ns(),
-                        flags,
-                        ..Header::default()
-                    },
-                })?;
-                out.flush()
+        let send = |out: &mut anticipate_ipc::ipc::Outbox<RingToken>,
+                    k: u64|
+         -> Result<(), TransferError> {
+            let flags = if k + 1 == args.ticks {
+                FLAG_LAST_TICK
+            } else {
+                0
             };
+            out.send(RingToken {
+                header: Header {
+                    tick: k,
+                    origin_ns: clock::now_ns(),
+                    flags,
+                    ..Header::default()
+                },
+            })?;
+            out.flush()
+        };
         let start = if args.lockstep { clock::now_ns() } else { t0 };
         if args.lockstep {
             send(&mut out, 0).map_err(|e| fail(e.into()))?;
@@ -167,7 +168,7 @@ pub fn node(args: &RingArgs) -> Result<(), Failure> {
     })
     .map_err(|e| fail(e.into()))?;
     // Let the next node take the last token before our publisher goes.
-    anticipation::stage::linger(&mut [&mut out], Duration::from_secs(2));
+    anticipate_ipc::stage::linger(&mut [&mut out], Duration::from_secs(2));
     Ok(())
 }
 

@@ -2,12 +2,12 @@
 //! `trace.csv`) or from an MCAP recording, into trace rows and the run's facts.
 
 use crate::Failure;
-use anticipation::collect::RowAssembler;
-use anticipation::ipc::RunInfo;
-use anticipation::output::{self, Summary, TraceRow};
-use anticipation::samples::{
+use anticipate_ipc::collect::RowAssembler;
+use anticipate_ipc::ipc::RunInfo;
+use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, GroundTruth, PerceptSample,
 };
+use anticipate_model::output::{self, Summary, TraceRow};
 use anyhow::anyhow;
 use std::path::Path;
 
@@ -25,7 +25,7 @@ pub struct RunData {
 impl RunData {
     /// The summary of the rows.
     pub fn summary(&self) -> Summary {
-        let mut s = anticipation::Scenario::default();
+        let mut s = anticipate_model::Scenario::default();
         s.time.rate_hz = self.info.rate_hz;
         s.perception.delay_ticks = self.info.delay_ticks;
         s.controller.anticipation = self.info.anticipation;

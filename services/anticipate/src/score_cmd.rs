@@ -1,7 +1,7 @@
 //! `anticipate score`: detected events against the true changes.
 
 use crate::{Failure, rundata};
-use anticipation::score::score;
+use anticipate_model::score::score;
 use anyhow::anyhow;
 use std::path::PathBuf;
 
@@ -63,7 +63,7 @@ pub fn run(args: &ScoreArgs) -> Result<(), Failure> {
         error: e.into(),
         code: 1,
     })?;
-    anticipation::output::write_atomic(&out, &json)
+    anticipate_model::output::write_atomic(&out, &json)
         .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", out.display())))?;
     println!("wrote {}", out.display());
     Ok(())

@@ -3,10 +3,10 @@
 //! events are still found, as JSON, CSV and a plot.
 
 use crate::{Failure, load_scenario};
-use anticipation::Scenario;
-use anticipation::output::Summary;
-use anticipation::reference;
-use anticipation::score::score;
+use anticipate_model::Scenario;
+use anticipate_model::output::Summary;
+use anticipate_model::reference;
+use anticipate_model::score::score;
 use anyhow::anyhow;
 use serde::Serialize;
 use std::path::PathBuf;
@@ -121,7 +121,7 @@ fn with_value(base: &Scenario, key: &str, value: f64) -> Result<Scenario, Failur
 /// are left out: they are the same with and without anticipation).
 const SETTLED_S: f64 = 13.0;
 
-fn settled_rms(rows: &[anticipation::output::TraceRow], rate_hz: f64) -> f64 {
+fn settled_rms(rows: &[anticipate_model::output::TraceRow], rate_hz: f64) -> f64 {
     let n = rows.len();
     let span = (SETTLED_S * rate_hz) as usize;
     let mut ends: Vec<usize> = rows
@@ -258,7 +258,7 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
         error: e.into(),
         code: 1,
     })?;
-    anticipation::output::write_atomic(&args.out.join("sweep.json"), &json)
+    anticipate_model::output::write_atomic(&args.out.join("sweep.json"), &json)
         .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
     let mut csv = format!(
         "{key},rms_with_m,rms_without_m,events_found_with,events_found_without,events_with\n"
@@ -274,7 +274,7 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
             p.events_with
         ));
     }
-    anticipation::output::write_atomic(&args.out.join("sweep.csv"), csv.as_bytes())
+    anticipate_model::output::write_atomic(&args.out.join("sweep.csv"), csv.as_bytes())
         .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
     crate::plot::sweep_chart(&args.out.join("sweep.png"), &sweep).map_err(|e| Failure {
         error: anyhow!("{e}"),

@@ -3,14 +3,14 @@
 //! its own samples) except `record --lossless` in lock-step mode.
 
 use crate::Failure;
-use anticipation::ipc::{
+use anticipate_ipc::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
 };
-use anticipation::samples::{
+use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, FLAG_LAST_TICK,
     GroundTruth, PerceptSample,
 };
-use anticipation::topics::{self, Namespace, Topic};
+use anticipate_ipc::topics::{self, Namespace, Topic};
 use anyhow::anyhow;
 use iceoryx2::prelude::ZeroCopySend;
 use std::io::Write;
@@ -319,7 +319,7 @@ impl<T: Topic + ZeroCopySend> Channel for TopicChannel<T> {
             let header = mcap::records::MessageHeader {
                 channel_id: self.channel,
                 sequence: u32::try_from(h.seq).unwrap_or(u32::MAX),
-                log_time: anticipation::clock::now_ns(),
+                log_time: anticipate_ipc::clock::now_ns(),
                 publish_time: h.published_ns,
             };
             w.write_to_known_channel(&header, &buf)

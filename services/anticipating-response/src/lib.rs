@@ -2,11 +2,11 @@
 //! and `model::PdController`. Tick k needs the percept and the adaptive
 //! sample of tick k; it publishes y(k) and u(k).
 
-use anticipation::ipc::{Exit, Flow, wait_loop};
-use anticipation::model::{AnticipatingResponse, Params, PdController, Ramp, State};
-use anticipation::samples::{AdaptiveSample, ControlSample, Header, PerceptSample, all_finite};
-use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_ipc::ipc::{Exit, Flow, wait_loop};
+use anticipate_ipc::samples::{AdaptiveSample, ControlSample, Header, PerceptSample, all_finite};
+use anticipate_ipc::stage::STARTUP;
+use anticipate_ipc::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_model::{AnticipatingResponse, Params, PdController, Ramp, State};
 use std::collections::VecDeque;
 use std::time::Duration;
 
@@ -42,7 +42,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     };
     let anticipation = s.controller.anticipation;
     let last = st.last_tick;
-    let cap = anticipation::ipc::buffer_for_delay(s.perception.delay_ticks);
+    let cap = anticipate_ipc::ipc::buffer_for_delay(s.perception.delay_ticks);
     let mut p = Progress {
         model: AnticipatingResponse::new(
             Ramp,
@@ -84,7 +84,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
             }
             p.pq.pop_front();
             p.aq.pop_front();
-            let received_ns = anticipation::clock::now_ns();
+            let received_ns = anticipate_ipc::clock::now_ns();
             let header = Header {
                 received_ns,
                 flags: 0,

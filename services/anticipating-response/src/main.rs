@@ -1,7 +1,7 @@
 //! `anticipating-response`: The anticipating response and the camera controller: publishes y(k) and the control u(k).
 
 fn main() -> std::process::ExitCode {
-    anticipation::stage::main(
+    anticipate_ipc::stage::main(
         "anticipating-response",
         "The anticipating response and the camera controller: publishes y(k) and the control u(k).",
         anticipating_response::run,

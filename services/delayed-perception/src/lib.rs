@@ -2,12 +2,12 @@
 //! u_tau it publishes is the control the world reports having applied
 //! (carried in each drive sample), the efference copy of a real robot.
 
-use anticipation::ipc::{Exit, Flow, wait_loop};
-use anticipation::model::ring::TickRing;
-use anticipation::model::{DelayedPerception, Percept, State};
-use anticipation::samples::{DriveState, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
-use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_ipc::ipc::{Exit, Flow, wait_loop};
+use anticipate_ipc::samples::{DriveState, FLAG_INPUT_REJECTED, Header, PerceptSample, all_finite};
+use anticipate_ipc::stage::STARTUP;
+use anticipate_ipc::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_model::ring::TickRing;
+use anticipate_model::{DelayedPerception, Percept, State};
 use std::time::Duration;
 
 /// Everything the delay line carries from tick to tick (what a checkpoint saves).
@@ -85,7 +85,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
                 p.line.record_control(h.tick - 1, stage::control(p.held_u));
             }
             newest = Some(Header {
-                received_ns: anticipation::clock::now_ns(),
+                received_ns: anticipate_ipc::clock::now_ns(),
                 ..h
             });
             Ok(())

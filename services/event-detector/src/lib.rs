@@ -1,12 +1,12 @@
 //! `event-detector`: a thin shell over `model::EventDetector`.
 
-use anticipation::ipc::{Exit, Flow, wait_loop};
-use anticipation::model::detectors::Detector;
-use anticipation::samples::{
+use anticipate_ipc::ipc::{Exit, Flow, wait_loop};
+use anticipate_ipc::samples::{
     AdaptiveSample, DetectionSample, EventSample, FLAG_INPUT_REJECTED, Header,
 };
-use anticipation::stage::STARTUP;
-use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_ipc::stage::STARTUP;
+use anticipate_ipc::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_model::detectors::Detector;
 use std::time::Duration;
 
 /// Everything the detector carries from tick to tick (what a checkpoint saves).
@@ -43,7 +43,7 @@ pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
     let exit = wait_loop::<StageError>(&wake, |_| {
         ckpt.serve(&st.ipc, &[&input], &mut [&mut detections, &mut events])?;
         input.drain::<StageError>(|a| {
-            let received_ns = anticipation::clock::now_ns();
+            let received_ns = anticipate_ipc::clock::now_ns();
             let header = Header {
                 received_ns,
                 flags: 0,

@@ -3,13 +3,13 @@
 //! drift) and the freshest u it has is applied at each deadline; in lock-step
 //! x(k + 1) follows as soon as u(k) arrives.
 
-use anticipation::clock;
-use anticipation::ipc::{Exit, Flow, Inbox, Outbox, wait_loop};
-use anticipation::model::{Control, World};
-use anticipation::samples::{
+use anticipate_ipc::clock;
+use anticipate_ipc::ipc::{Exit, Flow, Inbox, Outbox, wait_loop};
+use anticipate_ipc::samples::{
     ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth, Header, all_finite,
 };
-use anticipation::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_ipc::stage::{self, Checkpoints, Stage, StageArgs, StageError};
+use anticipate_model::{Control, World};
 use std::collections::VecDeque;
 use std::time::Duration;
 

@@ -2,8 +2,8 @@
 //! ydot = f(y) + F alpha + u + k (x_tau - y_tau), y_tau = y(k - d). Once
 //! synchronised, y(k) = x(k): it runs the perception delay ahead of x_tau.
 
-use super::ring::TickRing;
-use super::{Control, DriveModel, Params, Ramp, State};
+use crate::ring::TickRing;
+use crate::{Control, DriveModel, Params, Ramp, State};
 use serde::{Deserialize, Serialize};
 
 /// y and its own delay line.
@@ -74,7 +74,7 @@ mod tests {
         let dt = 0.01;
         let mut xs = vec![State::zeros()];
         // A drive steered by a P controller fed with y: x'' = theta - y_pos.
-        let pd = super::super::PdController { kp: 1.0, kd: 0.0 };
+        let pd = crate::PdController { kp: 1.0, kd: 0.0 };
         let mut r = AnticipatingResponse::new(Ramp, dt, 1.0, d);
         for k in 0..4000usize {
             let x = xs[k];

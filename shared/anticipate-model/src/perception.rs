@@ -2,8 +2,8 @@
 //! initial state and u = 0 before the first delayed sample exists (NOTES.md),
 //! plus optional seeded Gaussian sensor noise on every perceived component.
 
-use super::ring::TickRing;
-use super::{Control, State};
+use crate::ring::TickRing;
+use crate::{Control, State};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};

@@ -1,12 +1,12 @@
 //! Reassembles trace rows from the pipeline's topics: the sink side of the
 //! output contract. Pure (no IPC): the launcher feeds it what it receives.
 
-use crate::model::{Params, State};
-use crate::output::TraceRow;
 use crate::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth,
     PerceptSample,
 };
+use anticipate_model::output::TraceRow;
+use anticipate_model::{Params, State};
 use std::collections::VecDeque;
 
 #[derive(Debug, Clone, Copy, Default)]

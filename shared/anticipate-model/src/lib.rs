@@ -1,6 +1,9 @@
 //! The report's model as plain structs, each with a `step`: world, perception
 //! delay, adaptive response, anticipating response, controller and event
-//! detector. Pure arithmetic: no clock, no I/O, no IPC, no allocation per tick.
+//! detector; the scenario schema, the in-process reference loop, scoring and
+//! the output files. Pure arithmetic in the model: no clock, no I/O, no IPC,
+//! no allocation per tick. Must not depend on iceoryx2, clap, signal-hook,
+//! plotters or mcap.
 
 pub mod adaptive;
 pub mod anticipating;
@@ -13,12 +16,18 @@ pub mod perception;
 pub mod ring;
 pub mod world;
 
+pub mod output;
+pub mod reference;
+pub mod scenario;
+pub mod score;
+
 pub use adaptive::{AdaptiveOutput, AdaptiveResponse};
 pub use anticipating::AnticipatingResponse;
 pub use controller::PdController;
 pub use detector::{DetectorOutput, EventDetector, WindowStats};
 pub use drive::{DriveModel, Ramp};
 pub use perception::{DelayedPerception, Percept};
+pub use scenario::{Scenario, ScenarioError};
 pub use world::{Segment, SegmentEnd, World};
 
 /// A state of the drive or of a response, `[vel1, vel2, pos1, pos2]` (m/s, m/s,

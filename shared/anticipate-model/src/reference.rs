@@ -1,12 +1,10 @@
 //! The whole loop in one process, tick by tick, with the same pure structs the
 //! services use: the reference every other run mode is compared with.
 
-use crate::model::detectors::Detector;
-use crate::model::{
-    AdaptiveResponse, AnticipatingResponse, DelayedPerception, PdController, Ramp, World,
-};
+use crate::detectors::Detector;
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
+use crate::{AdaptiveResponse, AnticipatingResponse, DelayedPerception, PdController, Ramp, World};
 
 /// Every stage of the architecture, wired as in the report's figure 1.
 #[derive(Debug, Clone)]

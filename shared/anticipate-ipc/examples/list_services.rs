@@ -1,11 +1,11 @@
 //! Prints the live services and nodes of a namespace (a debugging aid).
 fn main() {
-    let ns = anticipation::topics::Namespace::new(
+    let ns = anticipate_ipc::topics::Namespace::new(
         &std::env::args()
             .nth(1)
             .unwrap_or_else(|| "anticipate".into()),
     )
     .unwrap_or_default();
-    println!("services: {:?}", anticipation::ipc::live_services(&ns));
-    println!("nodes: {:?}", anticipation::ipc::live_nodes(&ns));
+    println!("services: {:?}", anticipate_ipc::ipc::live_services(&ns));
+    println!("nodes: {:?}", anticipate_ipc::ipc::live_nodes(&ns));
 }

@@ -3,7 +3,7 @@
 //! `bocpd` O(1) per tick (amortised); none allocates after construction.
 //!
 //! **`peak-ratio` (ours, recommended)** compares V with its own maximum
-//! over the last seconds; it is explained in [`super::peak_ratio`].
+//! over the last seconds; it is explained in [`crate::peak_ratio`].
 //!
 //! **`chi2` (ours, the first design).** V = 1/2 |e|^2 is a sum of squares, not a normal
 //! variable: with Gaussian perception noise each component of e is close to
@@ -41,8 +41,8 @@
 //! now": b up to 10 and 2,970 alarms in an hour at b > 6, where the full
 //! recursion on the same stream gave b up to 3.4 and none.
 
-use super::detector::{DetectorOutput, EventDetector, WindowStats};
-pub use super::peak_ratio::PeakRatioDetector;
+use crate::detector::{DetectorOutput, EventDetector, WindowStats};
+pub use crate::peak_ratio::PeakRatioDetector;
 use serde::{Deserialize, Serialize};
 
 /// Which detector a run uses (`[detector] method`).
@@ -119,7 +119,7 @@ impl DetectorParams {
             Method::Chi2 => -(self.false_alarms_per_hour / (3600.0 * self.rate_hz))
                 .clamp(1e-300, 0.5)
                 .log10(),
-            Method::PeakRatio => super::peak_ratio::threshold_for(
+            Method::PeakRatio => crate::peak_ratio::threshold_for(
                 self.hold,
                 self.rate_hz,
                 self.false_alarms_per_hour,

@@ -2,8 +2,8 @@
 //! independent chi-square noise with 1, 2 and 4 components (V = 1/2 sum of
 //! squared standard Gaussians): the figures quoted in its doc comment.
 //!
-//! `cargo run --release -p anticipation --example peak_ratio_rate`
-use anticipation::model::detectors::PeakRatioDetector;
+//! `cargo run --release -p anticipate-model --example peak_ratio_rate`
+use anticipate_model::detectors::PeakRatioDetector;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 fn main() {

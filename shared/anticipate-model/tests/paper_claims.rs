@@ -1,9 +1,9 @@
 //! The report's claims (NOTES.md, "What a faithful run shows") checked on the
 //! default scenario with the in-process reference run.
 
-use anticipation::Scenario;
-use anticipation::output::{Summary, TraceRow};
-use anticipation::reference::simulate;
+use anticipate_model::Scenario;
+use anticipate_model::output::{Summary, TraceRow};
+use anticipate_model::reference::simulate;
 
 fn run(anticipation: bool) -> Vec<TraceRow> {
     let mut s = Scenario::paper();

@@ -2,7 +2,7 @@
 //! public contract, documented in the README. Floats are written in their
 //! shortest round-trip form, so traces of two runs compare byte for byte.
 
-use crate::model::{Params, State};
+use crate::{Params, State};
 use serde::{Deserialize, Serialize};
 use std::io::{self, Write};
 use std::path::Path;

@@ -3,9 +3,9 @@
 //! plus one pure struct of `model` wired to its topics.
 
 use crate::ipc::{self, ConnectError, Exit, Ipc, Mode, TransferError};
-use crate::model::{Control, State};
-use crate::scenario::{Scenario, ScenarioError};
 use crate::topics::Namespace;
+use anticipate_model::scenario::{Scenario, ScenarioError};
+use anticipate_model::{Control, State};
 use std::fmt;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -373,7 +373,7 @@ impl Checkpoints {
         };
         let bytes = bincode::serde::encode_to_vec(snap, bincode::config::standard())
             .map_err(|e| err(format!("cannot encode: {e}")))?;
-        crate::output::write_atomic(path, &bytes).map_err(|e| err(e.to_string()))?;
+        anticipate_model::output::write_atomic(path, &bytes).map_err(|e| err(e.to_string()))?;
         self.next_due.set(snap.tick + CHECKPOINT_EVERY);
         Ok(())
     }

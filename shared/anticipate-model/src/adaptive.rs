@@ -2,8 +2,8 @@
 //! using V = 1/2 e^T e (eq. 9) and e = y* - x_tau.
 
 #[cfg(test)]
-use super::Control;
-use super::{DriveModel, Params, Percept, Ramp, State};
+use crate::Control;
+use crate::{DriveModel, Params, Percept, Ramp, State};
 use serde::{Deserialize, Serialize};
 
 /// What the adaptive response publishes at tick k.

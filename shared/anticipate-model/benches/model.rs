@@ -1,13 +1,13 @@
 #![allow(missing_docs)] // criterion_group! generates an undocumented function.
 //! ns per tick of each pure stage and of the whole in-process loop
-//! (`cargo bench -p anticipation --bench model`).
+//! (`cargo bench -p anticipate-model --bench model`).
 
-use anticipation::Scenario;
-use anticipation::model::{
+use anticipate_model::Scenario;
+use anticipate_model::reference::ReferenceLoop;
+use anticipate_model::{
     AdaptiveResponse, AnticipatingResponse, Control, DelayedPerception, EventDetector, Params,
     PdController, Percept, Ramp, State, World,
 };
-use anticipation::reference::ReferenceLoop;
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
 
@@ -54,10 +54,10 @@ fn stages(c: &mut Criterion) {
         })
     });
     // Every method of `[detector] method`, on the same chaotic stand-in for V.
-    for method in anticipation::model::detectors::Method::ALL {
+    for method in anticipate_model::detectors::Method::ALL {
         g.bench_function(format!("detectors.{}.step", method.name()), |b| {
-            let mut d = anticipation::model::detectors::Detector::new(
-                anticipation::model::detectors::DetectorParams {
+            let mut d = anticipate_model::detectors::Detector::new(
+                anticipate_model::detectors::DetectorParams {
                     method,
                     window: 1000,
                     threshold: 3.0,
@@ -84,14 +84,14 @@ fn whole_loop(c: &mut Criterion) {
         b.iter(|| black_box(lp.step()))
     });
     c.bench_function("reference run, 10000 ticks", |b| {
-        b.iter(|| black_box(anticipation::reference::simulate(&s)))
+        b.iter(|| black_box(anticipate_model::reference::simulate(&s)))
     });
     c.bench_function("trace.csv of 10000 ticks", |b| {
-        let rows = anticipation::reference::simulate(&s);
+        let rows = anticipate_model::reference::simulate(&s);
         let mut buf = Vec::with_capacity(6 << 20);
         b.iter(|| {
             buf.clear();
-            anticipation::output::write_trace(&mut buf, black_box(&rows))
+            anticipate_model::output::write_trace(&mut buf, black_box(&rows))
         })
     });
 }

@@ -1,7 +1,7 @@
 //! No input makes the scenario loader panic or hang: arbitrary bytes,
 //! arbitrary TOML-looking text, and the real file with bytes flipped.
 
-use anticipation::Scenario;
+use anticipate_model::Scenario;
 use proptest::prelude::*;
 
 proptest! {
@@ -27,9 +27,9 @@ proptest! {
 
     #[test]
     fn the_paper_file_with_a_byte_changed_is_loaded_or_refused_without_panicking(
-        pos in 0usize..anticipation::scenario::PAPER_TOML.len(), byte in any::<u8>()
+        pos in 0usize..anticipate_model::scenario::PAPER_TOML.len(), byte in any::<u8>()
     ) {
-        let mut bytes = anticipation::scenario::PAPER_TOML.as_bytes().to_vec();
+        let mut bytes = anticipate_model::scenario::PAPER_TOML.as_bytes().to_vec();
         bytes[pos] = byte;
         let text = String::from_utf8_lossy(&bytes);
         if let Ok(s) = Scenario::from_toml_str(&text, "fuzz.toml") {

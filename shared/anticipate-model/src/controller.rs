@@ -1,7 +1,7 @@
 //! The camera's PD controller (eq. 21): cddot = kp y_pos + kd y_vel + alpha,
 //! which with a synchronised response gives ydd = -kp y - kd yd (eq. 22).
 
-use super::{Control, Params, State};
+use crate::{Control, Params, State};
 use serde::{Deserialize, Serialize};
 
 /// Gains of eq. (21). The report takes kd^2 = 4 kp (a double pole at -kd/2).

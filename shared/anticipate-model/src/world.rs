@@ -1,7 +1,7 @@
 //! The drive system: a ball rolling down a sequence of planes (eq. 11a), seen
 //! by a camera driven in acceleration; x = v - c in the image plane (eq. 6).
 
-use super::{Control, DriveModel, Params, Ramp, State};
+use crate::{Control, DriveModel, Params, Ramp, State};
 use serde::{Deserialize, Serialize};
 
 /// Where the ball leaves a plane.

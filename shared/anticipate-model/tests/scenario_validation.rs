@@ -1,7 +1,7 @@
 //! Scenario files: each kind of bad input is rejected with an error naming the
 //! origin, the key and the value.
 
-use anticipation::{Scenario, ScenarioError};
+use anticipate_model::{Scenario, ScenarioError};
 
 fn err(text: &str) -> String {
     match Scenario::from_toml_str(text, "bad.toml") {

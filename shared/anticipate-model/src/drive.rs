@@ -1,7 +1,7 @@
 //! The structure of the drive, `xdot = f(x) + F(x) theta + u` (eq. 10), behind a
 //! small trait so that another drive with its own f and F can be plugged in.
 
-use super::{Params, State};
+use crate::{Params, State};
 use nalgebra::Matrix4x2;
 use serde::{Deserialize, Serialize};
 
