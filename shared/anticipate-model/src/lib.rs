@@ -23,12 +23,12 @@ pub mod score;
 
 pub use adaptive::{AdaptiveOutput, AdaptiveResponse};
 pub use anticipating::AnticipatingResponse;
-pub use controller::PdController;
+pub use controller::{CameraControl, PdController};
 pub use detector::{DetectorOutput, EventDetector, WindowStats};
 pub use drive::{DriveModel, Ramp};
-pub use perception::{DelayedPerception, Percept};
+pub use perception::{CheckedPerception, DelayedPerception, Percept};
 pub use scenario::{Scenario, ScenarioError};
-pub use world::{Segment, SegmentEnd, World};
+pub use world::{Applied, ControlSchedule, Segment, SegmentEnd, World};
 
 /// A state of the drive or of a response, `[vel1, vel2, pos1, pos2]` (m/s, m/s,
 /// m, m), velocities first as in the report.

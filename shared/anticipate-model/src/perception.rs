@@ -10,7 +10,7 @@ use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
 /// What the architecture perceives at tick k.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Percept {
     /// x_tau(k): the drive state d ticks ago, plus sensor noise (m/s, m).
     pub x_tau: State,
@@ -98,6 +98,71 @@ impl DelayedPerception {
             let z: f64 = StandardNormal.sample(&mut rng);
             self.noise_std * z
         })
+    }
+}
+
+/// The delay line as a pipeline stage sees it: fed with the world's samples
+/// as they arrive, some of which may hold a non-finite number. Such a
+/// sample never enters the line: the last good state and control stand in
+/// for it, and every percept made of it is marked, so that the next stages
+/// hold their output instead of learning from it.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CheckedPerception {
+    line: DelayedPerception,
+    /// The last finite x and u (stand-ins for a rejected one).
+    held_x: State,
+    held_u: Control,
+    /// Which recent ticks of the world were rejected.
+    rejected: TickRing<bool>,
+    /// How many samples were rejected so far.
+    rejections: u64,
+}
+
+impl CheckedPerception {
+    /// Wraps a delay line.
+    pub fn new(line: DelayedPerception) -> Self {
+        let capacity = usize::try_from(2 * (line.delay() + 2)).unwrap_or(usize::MAX);
+        Self {
+            line,
+            held_x: State::zeros(),
+            held_u: Control::zeros(),
+            rejected: TickRing::new(capacity),
+            rejections: 0,
+        }
+    }
+
+    /// Records what the world reported at `tick`: x(k) and the control
+    /// u(k - 1) it applied to get there. Returns false when either holds a
+    /// non-finite number (the sample is then rejected).
+    pub fn record(&mut self, tick: u64, x: State, u_applied: Control) -> bool {
+        let ok = x.iter().chain(u_applied.iter()).all(|v| v.is_finite());
+        if ok {
+            self.held_x = x;
+            self.held_u = u_applied;
+        } else {
+            self.rejections += 1;
+        }
+        self.rejected.insert(tick, !ok);
+        self.line.record_state(tick, self.held_x);
+        if tick > 0 {
+            self.line.record_control(tick - 1, self.held_u);
+        }
+        ok
+    }
+
+    /// The percept of `tick` and whether it is made of a rejected sample;
+    /// `None` while its sources have not arrived.
+    pub fn percept(&self, tick: u64) -> Option<(Percept, bool)> {
+        let q = self.line.percept(tick)?;
+        let (xs, us) = self.line.sources(tick);
+        let bad = |t: u64| self.rejected.get(t).unwrap_or(false);
+        // u(k - d) came with the world's sample of tick k - d + 1.
+        Some((q, bad(xs) || us.is_some_and(|u| bad(u + 1))))
+    }
+
+    /// How many samples were rejected so far.
+    pub fn rejections(&self) -> u64 {
+        self.rejections
     }
 }
 

@@ -1,41 +1,96 @@
-//! The whole loop in one process, tick by tick, with the same pure structs the
-//! services use: the reference every other run mode is compared with.
+//! The whole loop in one process, tick by tick, with the same pure structs
+//! and the same constructors the services use: the reference every other
+//! run mode is compared with. The constructors here are the only place where
+//! a scenario's numbers become a stage's parameters.
 
 use crate::detectors::Detector;
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
-use crate::{AdaptiveResponse, AnticipatingResponse, DelayedPerception, PdController, Ramp, World};
+use crate::{
+    AdaptiveResponse, AnticipatingResponse, CameraControl, CheckedPerception, Control,
+    DelayedPerception, PdController, Ramp, World,
+};
+
+impl World {
+    /// The world at tick 0 of a (validated) scenario.
+    pub fn for_scenario(s: &Scenario) -> Self {
+        World::new(s.dt(), s.segments())
+    }
+}
+
+impl DelayedPerception {
+    /// The perception delay and sensor noise of a scenario.
+    pub fn for_scenario(s: &Scenario) -> Self {
+        let p = &s.perception;
+        DelayedPerception::new(p.delay_ticks, p.noise_std, p.seed)
+    }
+}
+
+impl CheckedPerception {
+    /// `DelayedPerception::for_scenario`, guarded against non-finite input.
+    pub fn for_scenario(s: &Scenario) -> Self {
+        CheckedPerception::new(DelayedPerception::for_scenario(s))
+    }
+}
+
+impl AdaptiveResponse<Ramp> {
+    /// The adaptive response at rest, learning at the scenario's rate.
+    pub fn for_scenario(s: &Scenario) -> Self {
+        AdaptiveResponse::new(Ramp, s.dt(), s.response.learning_rate)
+    }
+}
+
+impl CameraControl {
+    /// The anticipating response at rest and the controller of a scenario.
+    pub fn for_scenario(s: &Scenario) -> Self {
+        let r = &s.response;
+        CameraControl {
+            response: AnticipatingResponse::new(
+                Ramp,
+                s.dt(),
+                r.coupling_k,
+                s.perception.delay_ticks,
+            ),
+            controller: PdController {
+                kp: s.controller.kp,
+                kd: s.controller.kd,
+            },
+            anticipation: s.controller.anticipation,
+        }
+    }
+}
+
+impl Detector {
+    /// The scenario's event detector.
+    pub fn for_scenario(s: &Scenario) -> Self {
+        Detector::new(s.detector_params())
+    }
+}
 
 /// Every stage of the architecture, wired as in the report's figure 1.
 #[derive(Debug, Clone)]
 pub struct ReferenceLoop {
     rate_hz: f64,
-    anticipation: bool,
     world: World,
-    perception: DelayedPerception,
+    perception: CheckedPerception,
+    /// u(k - 1), as the world reports it with x(k).
+    applied: Control,
     adaptive: AdaptiveResponse<Ramp>,
-    anticipating: AnticipatingResponse<Ramp>,
-    controller: PdController,
+    control: CameraControl,
     detector: Detector,
 }
 
 impl ReferenceLoop {
     /// The loop at tick 0 of a (validated) scenario.
     pub fn new(s: &Scenario) -> Self {
-        let dt = s.dt();
-        let d = s.perception.delay_ticks;
         Self {
             rate_hz: s.time.rate_hz,
-            anticipation: s.controller.anticipation,
-            world: World::new(dt, s.segments()),
-            perception: DelayedPerception::new(d, s.perception.noise_std, s.perception.seed),
-            adaptive: AdaptiveResponse::new(Ramp, dt, s.response.learning_rate),
-            anticipating: AnticipatingResponse::new(Ramp, dt, s.response.coupling_k, d),
-            controller: PdController {
-                kp: s.controller.kp,
-                kd: s.controller.kd,
-            },
-            detector: Detector::new(s.detector_params()),
+            world: World::for_scenario(s),
+            perception: CheckedPerception::for_scenario(s),
+            applied: Control::zeros(),
+            adaptive: AdaptiveResponse::for_scenario(s),
+            control: CameraControl::for_scenario(s),
+            detector: Detector::for_scenario(s),
         }
     }
 
@@ -43,18 +98,15 @@ impl ReferenceLoop {
     pub fn step(&mut self) -> TraceRow {
         let k = self.world.tick();
         let x = self.world.x();
-        self.perception.record_state(k, x);
+        self.perception.record(k, x, self.applied);
         // x(k - d) and u(k - d) were recorded in earlier ticks (d >= 1).
-        let p = self
+        let (p, _) = self
             .perception
             .percept(k)
             .unwrap_or_else(|| unreachable!("percept of tick {k} missing"));
         let a = self.adaptive.step(&p);
-        let y = self.anticipating.y();
-        let fed = if self.anticipation { y } else { a.ystar };
-        let u = self.controller.control(&fed, &a.alpha);
-        self.anticipating.step(&p.x_tau, &a.alpha, &u);
-        self.perception.record_control(k, u);
+        let (y, u) = self.control.step(&p.x_tau, &a.ystar, &a.alpha);
+        self.applied = u;
         let det = self.detector.step(a.v);
         let row = TraceRow {
             tick: k,

@@ -122,6 +122,105 @@ impl World {
     }
 }
 
+/// A control as it reached the world: (its tick, u, when it arrived in ns).
+type Arrived = (u64, Control, u64);
+
+/// The control the world applies over one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Applied {
+    /// u, m/s^2.
+    pub u: Control,
+    /// When it arrived (ns); `None` when no control has arrived yet.
+    pub received_ns: Option<u64>,
+    /// Whether it is not u(k) itself (real time: u(k) was late).
+    pub missed: bool,
+}
+
+/// Which control the world applies at each tick. In real time, at tick k's
+/// deadline, the freshest control it has: u(k) if it came in time, else the
+/// last one (a deadline miss; zero before the first). In lock-step, u(k) at
+/// tick k, waiting for it. Pure: arrival times are the caller's.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum ControlSchedule {
+    /// Real time: the freshest control received.
+    RealTime(Option<Arrived>),
+    /// Lock-step: controls received ahead of use (u(k) for k >= the world's tick).
+    LockStep(std::collections::VecDeque<Arrived>),
+}
+
+impl ControlSchedule {
+    /// An empty schedule for a real-time or a lock-step run.
+    pub fn new(realtime: bool) -> Self {
+        if realtime {
+            Self::RealTime(None)
+        } else {
+            Self::LockStep(std::collections::VecDeque::new())
+        }
+    }
+
+    /// u(`tick`) arrived at `at_ns`. A control with a non-finite number is
+    /// never applied.
+    pub fn offer(&mut self, tick: u64, u: Control, at_ns: u64) {
+        if !u.iter().all(|v| v.is_finite()) {
+            return;
+        }
+        match self {
+            Self::RealTime(f) => {
+                if f.is_none_or(|f| f.0 <= tick) {
+                    *f = Some((tick, u, at_ns));
+                }
+            }
+            Self::LockStep(q) => q.push_back((tick, u, at_ns)),
+        }
+    }
+
+    /// Real time: whether u(k) itself has arrived.
+    pub fn has(&self, k: u64) -> bool {
+        matches!(self, Self::RealTime(Some(f)) if f.0 == k)
+    }
+
+    /// Real time, at tick k's deadline: the freshest control (after a
+    /// restart this catches up, one missed tick at a time).
+    pub fn at_deadline(&self, k: u64) -> Applied {
+        match self {
+            Self::RealTime(Some((t, u, at))) => Applied {
+                u: *u,
+                received_ns: Some(*at),
+                missed: *t != k,
+            },
+            _ => Applied {
+                u: Control::zeros(),
+                received_ns: None,
+                missed: true,
+            },
+        }
+    }
+
+    /// Lock-step: u(k) for the world's tick `k` if it has arrived and `k`
+    /// is not the last tick; older controls are dropped.
+    pub fn next_for(&mut self, k: u64, last: u64) -> Option<Applied> {
+        let Self::LockStep(q) = self else {
+            return None;
+        };
+        while let Some(&(t, u, at)) = q.front() {
+            if t < k {
+                q.pop_front();
+                continue;
+            }
+            if t > k || k >= last {
+                return None;
+            }
+            q.pop_front();
+            return Some(Applied {
+                u,
+                received_ns: Some(at),
+                missed: false,
+            });
+        }
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
