@@ -3,7 +3,7 @@
 //! uninterrupted run, in real time the pipeline recovers and counts what it
 //! missed. Against the real binaries.
 
-use anticipate_ipc::topics::SERVICES;
+use anticipate_ipc::graph::SERVICES;
 use anticipate_tests::*;
 use std::path::Path;
 use std::process::Command;

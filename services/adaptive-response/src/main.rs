@@ -1,9 +1,8 @@
-//! `adaptive-response`: The adaptive response: learns alpha online (Chen and Lu) and publishes y*(k), alpha(k) and V(k).
+//! The `adaptive-response` service binary: see the library.
 
-fn main() -> std::process::ExitCode {
-    anticipate_ipc::stage::main(
-        "adaptive-response",
-        "The adaptive response: learns alpha online (Chen and Lu) and publishes y*(k), alpha(k) and V(k).",
-        adaptive_response::run,
-    )
+use std::process::ExitCode;
+
+/// Runs the stage with the service command line.
+fn main() -> ExitCode {
+    anticipate_ipc::stage::main::<adaptive_response::Adaptive>()
 }

@@ -152,7 +152,7 @@ pub fn service_pids(ns: &Namespace) -> BTreeMap<String, u32> {
         let ours = args
             .windows(2)
             .any(|w| w[0] == "--namespace" && w[1] == ns.as_str());
-        if ours && topics::SERVICES.contains(&name) {
+        if ours && anticipate_ipc::graph::SERVICES.contains(&name) {
             out.insert(name.to_owned(), pid);
         }
     }

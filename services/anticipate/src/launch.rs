@@ -4,6 +4,7 @@
 
 use crate::{Failure, check_out_dir, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
+use anticipate_ipc::graph::{self, SERVICES};
 use anticipate_ipc::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
 };
@@ -12,7 +13,7 @@ use anticipate_ipc::samples::{
     PerceptSample,
 };
 use anticipate_ipc::stage;
-use anticipate_ipc::topics::{self, Namespace, SERVICES};
+use anticipate_ipc::topics::Namespace;
 use anticipate_model::output::{self, SummaryBuilder, TraceRow, TraceWriter};
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -574,7 +575,7 @@ fn run_pipeline(
         services.len(),
         connected.as_secs_f64() * 1e3
     ));
-    node.signal(world_simulator_start()).map_err(fail1)?;
+    node.signal(stage::START_EVENT).map_err(fail1)?;
     let t_start = Instant::now();
 
     let ticks = scenario.ticks();
@@ -726,10 +727,6 @@ fn run_pipeline(
         connect: connected,
         run,
     })
-}
-
-fn world_simulator_start() -> &'static str {
-    "start"
 }
 
 fn tracing_line(s: &str) {
@@ -893,7 +890,7 @@ impl Restarts {
                 if ids.contains(&me) {
                     // Its ports exist: every stage connects to them.
                     // Readers that have finished and left answer no more.
-                    let readers = topics::readers_of(name)
+                    let readers = graph::readers_of(name)
                         .iter()
                         .filter_map(|n| SERVICES.iter().position(|s| s == n))
                         .filter(|&j| {

@@ -1,9 +1,8 @@
-//! `anticipating-response`: The anticipating response and the camera controller: publishes y(k) and the control u(k).
+//! The `anticipating-response` service binary: see the library.
 
-fn main() -> std::process::ExitCode {
-    anticipate_ipc::stage::main(
-        "anticipating-response",
-        "The anticipating response and the camera controller: publishes y(k) and the control u(k).",
-        anticipating_response::run,
-    )
+use std::process::ExitCode;
+
+/// Runs the stage with the service command line.
+fn main() -> ExitCode {
+    anticipate_ipc::stage::main::<anticipating_response::Anticipate>()
 }

@@ -1,9 +1,8 @@
-//! `delayed-perception`: The perception delay: publishes x_tau(k) = x(k - d) and u_tau(k) = u(k - d).
+//! The `delayed-perception` service binary: see the library.
 
-fn main() -> std::process::ExitCode {
-    anticipate_ipc::stage::main(
-        "delayed-perception",
-        "The perception delay: publishes x_tau(k) = x(k - d) and u_tau(k) = u(k - d).",
-        delayed_perception::run,
-    )
+use std::process::ExitCode;
+
+/// Runs the stage with the service command line.
+fn main() -> ExitCode {
+    anticipate_ipc::stage::main::<delayed_perception::Perception>()
 }

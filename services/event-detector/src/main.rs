@@ -1,9 +1,8 @@
-//! `event-detector`: The event detector: publishes b(k) every tick and an event at each boundary.
+//! The `event-detector` service binary: see the library.
 
-fn main() -> std::process::ExitCode {
-    anticipate_ipc::stage::main(
-        "event-detector",
-        "The event detector: publishes b(k) every tick and an event at each boundary.",
-        event_detector::run,
-    )
+use std::process::ExitCode;
+
+/// Runs the stage with the service command line.
+fn main() -> ExitCode {
+    anticipate_ipc::stage::main::<event_detector::Detect>()
 }

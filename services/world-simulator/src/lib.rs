@@ -1,225 +1,94 @@
-//! `world-simulator`: a thin shell over `model::World`. It owns the scenario
-//! clock: in real time tick k is published at t0 + k / rate_hz (absolute, no
-//! drift) and the freshest u it has is applied at each deadline; in lock-step
-//! x(k + 1) follows as soon as u(k) arrives.
+//! `world-simulator`: the `Stage` over `model::ScheduledWorld`. It owns the
+//! scenario clock: in real time tick k is published at t0 + k / rate_hz
+//! (absolute, no drift) and the freshest u it has is applied at each
+//! deadline; in lock-step x(k + 1) follows as soon as u(k) arrives.
 
 use anticipate_ipc::clock;
-use anticipate_ipc::ipc::{Exit, Flow, Inbox, Outbox, wait_loop};
-use anticipate_ipc::samples::{
-    ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth, Header, all_finite,
-};
-use anticipate_ipc::stage::{self, Checkpoints, Stage, StageArgs, StageError};
-use anticipate_model::{Control, World};
-use std::collections::VecDeque;
-use std::time::Duration;
+use anticipate_ipc::ipc::{Flow, TransferError};
+use anticipate_ipc::samples::{ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth};
+use anticipate_ipc::samples::{Header, control};
+use anticipate_ipc::stage::{Context, Out, Sent, Stage};
+use anticipate_model::{Applied, ScheduledWorld};
 
-/// Name of the bare event the launcher fires once every service is connected.
-pub const START_EVENT: &str = "start";
-
-/// A control received: (tick, u, when it arrived in ns).
-type Received = (u64, Control, u64);
-
-/// Everything the world carries from tick to tick (what a checkpoint saves).
+/// Everything the world carries from tick to tick.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct Progress {
-    world: World,
-    /// When tick 0 was published (CLOCK_MONOTONIC ns, the same in every process).
-    t0: u64,
-    /// Real time: the freshest control received.
-    freshest: Option<Received>,
-    /// Lock-step: controls received ahead of use (u(k) for k >= world tick).
-    queue: VecDeque<Received>,
-    /// The control applied last.
-    applied: [f64; 2],
-    /// When that control arrived.
-    received_ns: u64,
-    /// Deadlines missed so far.
-    misses: u64,
-}
+pub struct Drive(ScheduledWorld);
 
-/// The world's two outputs.
-struct Outputs {
-    drive: Outbox<DriveState>,
-    truth: Outbox<GroundTruth>,
-}
-
-impl Outputs {
+impl Drive {
     /// Publishes x(k) and the ground truth of the world's current tick.
-    fn publish(&mut self, p: &Progress, flags: u32) -> Result<(), StageError> {
-        let world = &p.world;
-        let header = Header {
-            tick: world.tick(),
-            origin_ns: clock::now_ns(),
-            received_ns: p.received_ns,
+    fn publish(&mut self, out: &mut Out<Self>, flags: u32) -> Sent {
+        let header = Header::new(
+            self.0.world.tick(),
+            clock::now_ns(),
+            self.0.received_ns,
             flags,
-            ..Header::default()
-        };
-        self.drive.send(DriveState {
-            header,
-            x: stage::array4(&world.x()),
-            u_applied: p.applied,
-        })?;
-        self.truth.send(GroundTruth {
-            header,
-            theta: [world.theta()[0], world.theta()[1]],
-            ball: stage::array4(&world.ball()),
-            camera: stage::array4(&world.camera()),
-            segment: u32::try_from(world.segment()).unwrap_or(u32::MAX),
-            reserved: 0,
-        })?;
-        self.drive.flush()?;
-        self.truth.flush()?;
+        );
+        out.0.send(DriveState::new(header, &self.0))?;
+        out.1.send(GroundTruth::new(header, &self.0.world))
+    }
+
+    /// Applies a control over one tick and publishes the next.
+    fn apply(&mut self, a: Applied, out: &mut Out<Self>) -> Sent {
+        self.0.apply(a);
+        self.publish(out, if a.missed { FLAG_DEADLINE_MISSED } else { 0 })
+    }
+}
+
+impl Stage for Drive {
+    const NAME: &'static str = "world-simulator";
+    const ABOUT: &'static str = "The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).";
+    type Inputs = (ControlSample,);
+    type Outputs = (DriveState, GroundTruth);
+
+    fn new(cx: &Context) -> Self {
+        Self(ScheduledWorld::for_scenario(&cx.scenario, cx.realtime))
+    }
+
+    fn tick(&self) -> Option<u64> {
+        Some(self.0.world.tick())
+    }
+
+    fn start(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
+        self.0.start(cx.now_ns);
+        self.publish(out, 0)
+    }
+
+    fn input(&mut self, cx: &Context, c: ControlSample, _: &mut Out<Self>) -> Sent {
+        // A control with a non-finite number is never applied.
+        self.0.offer(c.header.tick, control(c.u), cx.now_ns);
         Ok(())
     }
 
-    /// Saves `p` if a checkpoint is due.
-    fn checkpoint(
-        &self,
-        ckpt: &Checkpoints,
-        controls: &Inbox<ControlSample>,
-        p: &Progress,
-    ) -> Result<(), StageError> {
-        ckpt.save_if_due(p.world.tick(), &[&self.drive, &self.truth], &[controls], p)
+    fn poll(&mut self, cx: &Context, out: &mut Out<Self>) -> Result<Flow, TransferError> {
+        if !cx.realtime {
+            while let Some(a) = self.0.next_control(cx.last_tick) {
+                self.apply(a, out)?;
+            }
+            return Ok(Flow::Wait(None));
+        }
+        let k = self.0.world.tick();
+        let deadline = self.0.deadline_ns(cx.scenario.period_ns());
+        if self.0.schedule.has(k) && cx.now_ns < deadline {
+            // u(k) is here early: step exactly on the tick.
+            clock::sleep_until_ns(deadline);
+        } else if clock::now_ns() < deadline {
+            return Ok(Flow::until(deadline));
+        }
+        // The deadline: the freshest u, or the last one held (a miss).
+        self.apply(self.0.schedule.at_deadline(k), out)?;
+        Ok(Flow::until(self.0.deadline_ns(cx.scenario.period_ns())))
+    }
+
+    fn report(&self, cx: &Context) -> Option<String> {
+        let misses = self.0.misses;
+        cx.realtime.then(|| format!("{misses} deadline misses"))
     }
 }
 
-/// Runs the world until its last tick is published and read.
-pub fn run(args: &StageArgs) -> Result<Exit, StageError> {
-    let st = Stage::open(args, "world-simulator")?;
-    let s = &st.scenario;
-    let ckpt = Checkpoints::new(args, &st, "world-simulator")?;
-    let controls = st
-        .ipc
-        .subscribe::<ControlSample>("world-simulator", true, true)?;
-    let start = st.ipc.signal_listener(START_EVENT)?;
-    let mut out = Outputs {
-        drive: st.publish::<DriveState>()?,
-        truth: st.publish::<GroundTruth>()?,
-    };
-    let period_ns = (1e9 / s.time.rate_hz).round() as u64;
-    let realtime = st.realtime();
-    let last = st.last_tick;
-
-    let mut p = Progress {
-        world: World::new(s.dt(), s.segments()),
-        t0: 0,
-        freshest: None,
-        queue: VecDeque::new(),
-        applied: [0.0; 2],
-        received_ns: 0,
-        misses: 0,
-    };
-    let resumed = ckpt.resume(&mut [&mut out.drive, &mut out.truth], &[&controls])?;
-    // A restart goes on at once (the start event fired long ago), from the
-    // beginning if it crashed before its first checkpoint.
-    let mut started = resumed.is_some();
-    let mut fresh_restart = args.resume && resumed.is_none();
-    if let Some(saved) = resumed {
-        p = saved;
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn its_ports_are_its_row_of_the_graph() {
+        assert!(anticipate_ipc::stage::check_graph::<super::Drive>().is_ok());
     }
-    ckpt.await_resume(&st.ipc)?;
-    let mut done = false;
-
-    let wake = ckpt.wake_set(&[&controls, &start]);
-    let exit = wait_loop::<StageError>(&wake, |_wake| {
-        ckpt.serve(&st.ipc, &[&controls], &mut [&mut out.drive, &mut out.truth])?;
-        if !started {
-            if !start.fired() && !std::mem::take(&mut fresh_restart) {
-                return Ok(Flow::Wait(None));
-            }
-            started = true;
-            p.t0 = clock::now_ns();
-            p.received_ns = p.t0;
-            out.publish(&p, 0)?;
-            out.checkpoint(&ckpt, &controls, &p)?;
-            if last == 0 {
-                done = true;
-                return Ok(Flow::Stop);
-            }
-        }
-        let now = clock::now_ns();
-        controls.drain::<StageError>(|c| {
-            // A control with a non-finite number is never applied.
-            if all_finite(&c.u) {
-                let entry = (c.header.tick, stage::control(c.u), now);
-                if realtime {
-                    if p.freshest.is_none_or(|f| f.0 <= entry.0) {
-                        p.freshest = Some(entry);
-                    }
-                } else {
-                    p.queue.push_back(entry);
-                }
-            }
-            Ok(())
-        })?;
-        if realtime {
-            let k = p.world.tick();
-            let deadline = p.t0 + (k + 1) * period_ns;
-            let have_own = p.freshest.is_some_and(|f| f.0 == k);
-            if have_own && now < deadline {
-                // u(k) is here early: step exactly on the tick.
-                clock::sleep_until_ns(deadline);
-            } else if clock::now_ns() < deadline {
-                return Ok(Flow::Wait(Some(Duration::from_nanos(
-                    deadline - clock::now_ns(),
-                ))));
-            }
-            // The tick's deadline: apply the freshest u (hold the last one if
-            // none; after a restart this catches up, one missed tick at a time).
-            let (u, flags) = match p.freshest {
-                Some((t, u, at)) => {
-                    p.received_ns = at;
-                    (u, if t == k { 0 } else { FLAG_DEADLINE_MISSED })
-                }
-                None => (Control::zeros(), FLAG_DEADLINE_MISSED),
-            };
-            if flags != 0 {
-                p.misses += 1;
-            }
-            p.applied = [u[0], u[1]];
-            p.world.step(&u);
-            out.publish(&p, flags)?;
-            out.checkpoint(&ckpt, &controls, &p)?;
-        } else {
-            while let Some(&(t, u, at)) = p.queue.front() {
-                if t < p.world.tick() {
-                    p.queue.pop_front();
-                    continue;
-                }
-                if t > p.world.tick() || p.world.tick() >= last {
-                    break;
-                }
-                p.queue.pop_front();
-                p.applied = [u[0], u[1]];
-                p.received_ns = at;
-                p.world.step(&u);
-                out.publish(&p, 0)?;
-                out.checkpoint(&ckpt, &controls, &p)?;
-            }
-        }
-        if p.world.tick() >= last {
-            done = true;
-            return Ok(Flow::Stop);
-        }
-        if realtime {
-            let deadline = p.t0 + (p.world.tick() + 1) * period_ns;
-            Ok(Flow::Wait(Some(Duration::from_nanos(
-                deadline.saturating_sub(clock::now_ns()),
-            ))))
-        } else {
-            Ok(Flow::Wait(None))
-        }
-    })?;
-    if realtime {
-        eprintln!("world-simulator: {} deadline misses", p.misses);
-    }
-    if !done {
-        return Ok(exit);
-    }
-    drop(controls);
-    ckpt.linger(
-        &st.ipc,
-        &mut [&mut out.drive, &mut out.truth],
-        Duration::from_secs(10),
-    )
 }

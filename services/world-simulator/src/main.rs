@@ -1,9 +1,8 @@
-//! `world-simulator`: The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).
+//! The `world-simulator` service binary: see the library.
 
-fn main() -> std::process::ExitCode {
-    anticipate_ipc::stage::main(
-        "world-simulator",
-        "The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).",
-        world_simulator::run,
-    )
+use std::process::ExitCode;
+
+/// Runs the stage with the service command line.
+fn main() -> ExitCode {
+    anticipate_ipc::stage::main::<world_simulator::Drive>()
 }

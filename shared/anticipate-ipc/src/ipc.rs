@@ -152,6 +152,11 @@ impl fmt::Display for TransferError {
 
 impl std::error::Error for TransferError {}
 
+/// A sample type that can travel on a topic: the adapter's bound, so that
+/// no code outside it names iceoryx2's `ZeroCopySend`.
+pub trait Wire: Topic + ZeroCopySend {}
+impl<T: Topic + ZeroCopySend> Wire for T {}
+
 /// The iceoryx2 configuration every process of ours uses: iceoryx2's
 /// defaults, set in code so that no config file is looked for (and no
 /// warning printed about a missing one).
@@ -578,7 +583,7 @@ impl Ipc {
     /// Names of the live pipeline nodes (the launcher and the five services,
     /// not tools) of this namespace other than this process.
     pub fn live_peers(&self) -> Vec<String> {
-        let pipeline: Vec<String> = crate::topics::SERVICES
+        let pipeline: Vec<String> = crate::graph::SERVICES
             .iter()
             .chain(&["launcher"])
             .map(|p| self.ns.node(p))
@@ -816,7 +821,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         self.factory.dynamic_config().list_subscribers(|d| {
             let name = d.subscriber_name.as_str();
             let role = name.strip_prefix(LOSSLESS_PREFIX).unwrap_or("");
-            if crate::topics::SERVICES.contains(&role) || role == crate::topics::COLLECTOR {
+            if crate::graph::SERVICES.contains(&role) || role == crate::graph::COLLECTOR {
                 f(name, d.subscriber_id.value());
             }
             CallbackProgression::Continue
@@ -1121,19 +1126,26 @@ impl SignalInbox {
     }
 }
 
-/// A stage's input, as a checkpoint and a restart see it.
+/// A stage's input, as the stage runner sees it.
 pub trait Input {
     /// Connects to the topic's publishers now (see `Inbox::connect`).
     fn reconnect(&self) -> Result<(), ConnectError>;
+    /// See `Inbox::await_publisher`.
+    fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError>;
     /// See `Inbox::position`.
     fn position(&self) -> ReadPosition;
     /// See `Inbox::resume_at`.
     fn resume_at(&self, p: ReadPosition);
+    /// What a wait loop sleeps on for this input.
+    fn wakeable(&self) -> &dyn Wakeable;
 }
 
 impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
     fn reconnect(&self) -> Result<(), ConnectError> {
         self.connect()
+    }
+    fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
+        Inbox::await_publisher(self, timeout)
     }
     fn position(&self) -> ReadPosition {
         Inbox::position(self)
@@ -1141,27 +1153,50 @@ impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
     fn resume_at(&self, p: ReadPosition) {
         Inbox::resume_at(self, p);
     }
+    fn wakeable(&self) -> &dyn Wakeable {
+        self
+    }
 }
 
-/// A stage's output, as a checkpoint and a restart see it.
+/// A stage's output, as the stage runner sees it.
 pub trait Output {
     /// See `Outbox::check_readers`.
     fn guard(&mut self) -> Result<(), TransferError>;
+    /// See `Outbox::flush`.
+    fn flush(&mut self) -> Result<(), TransferError>;
     /// See `Outbox::seq`.
     fn seq(&self) -> u64;
     /// See `Outbox::resume_seq`.
     fn resume_seq(&mut self, seq: u64);
+    /// See `Outbox::finished`.
+    fn finish(&mut self);
+    /// Whether the last tick's sample was sent (or `finish` called).
+    fn sent_last(&self) -> bool;
+    /// See `Outbox::lossless_subscribers`.
+    fn lossless_readers(&self) -> usize;
 }
 
 impl<T: Topic + ZeroCopySend> Output for Outbox<T> {
     fn guard(&mut self) -> Result<(), TransferError> {
         self.check_readers()
     }
+    fn flush(&mut self) -> Result<(), TransferError> {
+        Outbox::flush(self)
+    }
     fn seq(&self) -> u64 {
         Outbox::seq(self)
     }
     fn resume_seq(&mut self, seq: u64) {
         Outbox::resume_seq(self, seq);
+    }
+    fn finish(&mut self) {
+        self.finished();
+    }
+    fn sent_last(&self) -> bool {
+        self.last_sent
+    }
+    fn lossless_readers(&self) -> usize {
+        self.lossless_subscribers()
     }
 }
 
@@ -1200,6 +1235,14 @@ pub enum Flow {
     Wait(Option<Duration>),
     /// Leave the loop.
     Stop,
+}
+
+impl Flow {
+    /// Sleep until a notification or until `deadline_ns` (CLOCK_MONOTONIC).
+    pub fn until(deadline_ns: u64) -> Self {
+        let now = crate::clock::now_ns();
+        Self::Wait(Some(Duration::from_nanos(deadline_ns.saturating_sub(now))))
+    }
 }
 
 /// Why `wait_loop` returned.

@@ -8,6 +8,9 @@
 
 // The derive needs the trait in scope; this is a type-level dependency only:
 // no code here talks to iceoryx2 (that is `ipc`).
+use anticipate_model::{
+    AdaptiveOutput, Control, DetectorOutput, Params, Percept, ScheduledWorld, State, World,
+};
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
@@ -284,6 +287,149 @@ has_header!(
 /// Whether every float of a sample's payload is finite.
 pub fn all_finite(values: &[f64]) -> bool {
     values.iter().all(|v| v.is_finite())
+}
+
+/// A sample's `[f64; 4]` as a model state.
+pub fn state(v: [f64; 4]) -> State {
+    State::from(v)
+}
+
+/// A model state as a sample's `[f64; 4]`.
+pub fn array4(s: &State) -> [f64; 4] {
+    [s[0], s[1], s[2], s[3]]
+}
+
+/// A sample's `[u0, u1]` as the model's control `[u0, u1, 0, 0]`.
+pub fn control(u: [f64; 2]) -> Control {
+    Control::new(u[0], u[1], 0.0, 0.0)
+}
+
+impl Header {
+    /// The header of a sample of `tick` (`seq` and `published_ns` are set
+    /// when it is sent).
+    pub fn new(tick: u64, origin_ns: u64, received_ns: u64, flags: u32) -> Self {
+        Self {
+            tick,
+            origin_ns,
+            received_ns,
+            flags,
+            ..Self::default()
+        }
+    }
+}
+
+impl DriveState {
+    /// x(k) of the world, reached with the control it applied last.
+    pub fn new(header: Header, w: &ScheduledWorld) -> Self {
+        Self {
+            header,
+            x: array4(&w.world.x()),
+            u_applied: [w.applied[0], w.applied[1]],
+        }
+    }
+}
+
+impl GroundTruth {
+    /// The ground truth of `world` now.
+    pub fn new(header: Header, world: &World) -> Self {
+        Self {
+            header,
+            theta: [world.theta()[0], world.theta()[1]],
+            ball: array4(&world.ball()),
+            camera: array4(&world.camera()),
+            segment: u32::try_from(world.segment()).unwrap_or(u32::MAX),
+            reserved: 0,
+        }
+    }
+}
+
+impl ControlSample {
+    /// y(k) and u(k).
+    pub fn new(header: Header, y: &State, u: &Control) -> Self {
+        Self {
+            header,
+            y: array4(y),
+            u: [u[0], u[1]],
+        }
+    }
+}
+
+impl DetectionSample {
+    /// b(k) and whether tick k is an event boundary.
+    pub fn new(header: Header, d: &DetectorOutput) -> Self {
+        Self {
+            header,
+            b: d.b,
+            event: u32::from(d.event),
+            reserved: 0,
+        }
+    }
+
+    /// The sample of a tick whose V was rejected: b = 0, no event, flagged
+    /// `FLAG_INPUT_REJECTED` (a held V is not a new observation of the error).
+    pub fn rejected(header: Header) -> Self {
+        Self {
+            header: Header {
+                flags: FLAG_INPUT_REJECTED,
+                ..header
+            },
+            ..Self::default()
+        }
+    }
+}
+
+impl EventSample {
+    /// The `count`-th event boundary, found at V = `v`.
+    pub fn new(header: Header, d: &DetectorOutput, v: f64, count: u64) -> Self {
+        Self {
+            header,
+            b: d.b,
+            v,
+            count,
+        }
+    }
+}
+
+impl PerceptSample {
+    /// The percept of tick `header.tick`.
+    pub fn new(header: Header, p: &Percept) -> Self {
+        Self {
+            header,
+            x_tau: array4(&p.x_tau),
+            u_tau: [p.u_tau[0], p.u_tau[1]],
+        }
+    }
+
+    /// The model's percept, if every number is finite.
+    pub fn percept(&self) -> Option<Percept> {
+        (all_finite(&self.x_tau) && all_finite(&self.u_tau)).then(|| Percept {
+            x_tau: state(self.x_tau),
+            u_tau: control(self.u_tau),
+        })
+    }
+}
+
+impl AdaptiveSample {
+    /// The adaptive response's output of tick `header.tick`.
+    pub fn new(header: Header, a: &AdaptiveOutput) -> Self {
+        Self {
+            header,
+            ystar: array4(&a.ystar),
+            alpha: [a.alpha[0], a.alpha[1]],
+            v: a.v,
+        }
+    }
+
+    /// The model's output, if every number is finite.
+    pub fn output(&self) -> Option<AdaptiveOutput> {
+        (all_finite(&self.ystar) && all_finite(&self.alpha) && self.v.is_finite()).then(|| {
+            AdaptiveOutput {
+                ystar: state(self.ystar),
+                alpha: Params::from(self.alpha),
+                v: self.v,
+            }
+        })
+    }
 }
 
 #[cfg(test)]

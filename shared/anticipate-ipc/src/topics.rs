@@ -2,6 +2,7 @@
 //! namespace prefix (`<namespace>/<topic>`, default namespace `anticipate`).
 //! The user-facing description of each is docs/topics.md.
 
+use crate::graph::GRAPH;
 use crate::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
     PerceptSample,
@@ -57,40 +58,26 @@ impl Topic for crate::samples::RingToken {
     const NAME: &'static str = "ring/0";
 }
 
-/// Every topic's name, in pipeline order.
-pub const ALL: [&str; 7] = [
-    DriveState::NAME,
-    GroundTruth::NAME,
-    PerceptSample::NAME,
-    AdaptiveSample::NAME,
-    ControlSample::NAME,
-    DetectionSample::NAME,
-    EventSample::NAME,
-];
-
-/// The five services of the pipeline, in start order.
-pub const SERVICES: [&str; 5] = [
-    "world-simulator",
-    "delayed-perception",
-    "adaptive-response",
-    "anticipating-response",
-    "event-detector",
-];
-
-/// The role (subscriber port name) of the launcher's collector.
-pub const COLLECTOR: &str = "collector";
-
-/// The services that read a service's topics (besides the collector), as
-/// docs/topics.md lists them: whom a restarted service must wait for.
-pub fn readers_of(service: &str) -> &'static [&'static str] {
-    match service {
-        "world-simulator" => &["delayed-perception"],
-        "delayed-perception" => &["adaptive-response", "anticipating-response"],
-        "adaptive-response" => &["anticipating-response", "event-detector"],
-        "anticipating-response" => &["world-simulator"],
-        _ => &[],
+/// Every topic's name, in the order the graph's rows write them
+/// (`graph::topics`); each is the `NAME` of one sample type above.
+pub const ALL: [&str; 7] = {
+    let mut names = [""; 7];
+    let (mut i, mut n) = (0, 0);
+    while i < GRAPH.len() {
+        let mut j = 0;
+        while j < GRAPH[i].writes.len() {
+            names[n] = GRAPH[i].writes[j];
+            n += 1;
+            j += 1;
+        }
+        i += 1;
     }
-}
+    assert!(
+        n == names.len(),
+        "topics::ALL must hold every topic of the graph"
+    );
+    names
+};
 
 /// The default namespace.
 pub const DEFAULT_NAMESPACE: &str = "anticipate";
@@ -168,6 +155,20 @@ impl std::str::FromStr for Namespace {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_topic_of_the_graph_is_the_name_of_a_sample_type() {
+        let typed = [
+            DriveState::NAME,
+            GroundTruth::NAME,
+            PerceptSample::NAME,
+            AdaptiveSample::NAME,
+            ControlSample::NAME,
+            DetectionSample::NAME,
+            EventSample::NAME,
+        ];
+        assert_eq!(ALL, typed);
+    }
 
     #[test]
     fn namespaces_are_checked_and_prefix_every_name() {

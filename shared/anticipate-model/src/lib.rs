@@ -28,7 +28,7 @@ pub use detector::{DetectorOutput, EventDetector, WindowStats};
 pub use drive::{DriveModel, Ramp};
 pub use perception::{CheckedPerception, DelayedPerception, Percept};
 pub use scenario::{Scenario, ScenarioError};
-pub use world::{Applied, ControlSchedule, Segment, SegmentEnd, World};
+pub use world::{Applied, ControlSchedule, ScheduledWorld, Segment, SegmentEnd, World};
 
 /// A state of the drive or of a response, `[vel1, vel2, pos1, pos2]` (m/s, m/s,
 /// m, m), velocities first as in the report.

@@ -7,14 +7,21 @@ use crate::detectors::Detector;
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
 use crate::{
-    AdaptiveResponse, AnticipatingResponse, CameraControl, CheckedPerception, Control,
-    DelayedPerception, PdController, Ramp, World,
+    AdaptiveResponse, AnticipatingResponse, CameraControl, CheckedPerception, DelayedPerception,
+    PdController, Ramp, ScheduledWorld, World,
 };
 
 impl World {
     /// The world at tick 0 of a (validated) scenario.
     pub fn for_scenario(s: &Scenario) -> Self {
         World::new(s.dt(), s.segments())
+    }
+}
+
+impl ScheduledWorld {
+    /// `World::for_scenario` with its control schedule.
+    pub fn for_scenario(s: &Scenario, realtime: bool) -> Self {
+        ScheduledWorld::new(World::for_scenario(s), realtime)
     }
 }
 
@@ -71,10 +78,9 @@ impl Detector {
 #[derive(Debug, Clone)]
 pub struct ReferenceLoop {
     rate_hz: f64,
-    world: World,
+    last_tick: u64,
+    world: ScheduledWorld,
     perception: CheckedPerception,
-    /// u(k - 1), as the world reports it with x(k).
-    applied: Control,
     adaptive: AdaptiveResponse<Ramp>,
     control: CameraControl,
     detector: Detector,
@@ -85,9 +91,9 @@ impl ReferenceLoop {
     pub fn new(s: &Scenario) -> Self {
         Self {
             rate_hz: s.time.rate_hz,
-            world: World::for_scenario(s),
+            last_tick: s.ticks() - 1,
+            world: ScheduledWorld::for_scenario(s, false),
             perception: CheckedPerception::for_scenario(s),
-            applied: Control::zeros(),
             adaptive: AdaptiveResponse::for_scenario(s),
             control: CameraControl::for_scenario(s),
             detector: Detector::for_scenario(s),
@@ -96,9 +102,9 @@ impl ReferenceLoop {
 
     /// Runs tick k and returns its trace row; the world moves on to k + 1.
     pub fn step(&mut self) -> TraceRow {
-        let k = self.world.tick();
-        let x = self.world.x();
-        self.perception.record(k, x, self.applied);
+        let world = &self.world.world;
+        let (k, x) = (world.tick(), world.x());
+        self.perception.record(k, x, self.world.applied);
         // x(k - d) and u(k - d) were recorded in earlier ticks (d >= 1).
         let (p, _) = self
             .perception
@@ -106,7 +112,6 @@ impl ReferenceLoop {
             .unwrap_or_else(|| unreachable!("percept of tick {k} missing"));
         let a = self.adaptive.step(&p);
         let (y, u) = self.control.step(&p.x_tau, &a.ystar, &a.alpha);
-        self.applied = u;
         let det = self.detector.step(a.v);
         let row = TraceRow {
             tick: k,
@@ -120,10 +125,15 @@ impl ReferenceLoop {
             v: a.v,
             b: det.b,
             event: det.event,
-            theta: self.world.theta(),
-            segment: self.world.segment(),
+            theta: world.theta(),
+            segment: world.segment(),
         };
-        self.world.step(&u);
+        // As the pipeline's world does: u(k) arrives and is applied to tick
+        // k (except after the last tick).
+        self.world.offer(k, u, 0);
+        if let Some(a) = self.world.next_control(self.last_tick) {
+            self.world.apply(a);
+        }
         row
     }
 }

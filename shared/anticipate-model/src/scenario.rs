@@ -471,6 +471,11 @@ impl Scenario {
         1.0 / self.time.rate_hz
     }
 
+    /// The sampling period in whole nanoseconds (the real-time schedule's step).
+    pub fn period_ns(&self) -> u64 {
+        (1e9 / self.time.rate_hz).round() as u64
+    }
+
     /// The number of ticks of the run, round(duration_s * rate_hz).
     pub fn ticks(&self) -> u64 {
         // Validated to lie in [1, 1e12], so the cast is exact.

@@ -221,6 +221,71 @@ impl ControlSchedule {
     }
 }
 
+/// The world as `world-simulator` (and the reference loop) runs it: with
+/// its control schedule, the control applied last and when it arrived, and
+/// the deadlines missed so far.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ScheduledWorld {
+    /// The drive.
+    pub world: World,
+    /// Which control it applies at each tick.
+    pub schedule: ControlSchedule,
+    /// The control applied last (m/s^2; zero before the first tick).
+    pub applied: Control,
+    /// When that control arrived (ns).
+    pub received_ns: u64,
+    /// Ticks at which u(k) itself was not there in time.
+    pub misses: u64,
+    /// When tick 0 was published (ns; the real-time schedule's origin).
+    pub t0_ns: u64,
+}
+
+impl ScheduledWorld {
+    /// A world at tick 0, scheduled for a real-time or a lock-step run.
+    pub fn new(world: World, realtime: bool) -> Self {
+        Self {
+            world,
+            schedule: ControlSchedule::new(realtime),
+            applied: Control::zeros(),
+            received_ns: 0,
+            misses: 0,
+            t0_ns: 0,
+        }
+    }
+
+    /// Tick 0 is published at `now_ns`: the schedule starts.
+    pub fn start(&mut self, now_ns: u64) {
+        self.t0_ns = now_ns;
+        self.received_ns = now_ns;
+    }
+
+    /// u(`tick`) arrived at `at_ns` (see `ControlSchedule::offer`).
+    pub fn offer(&mut self, tick: u64, u: Control, at_ns: u64) {
+        self.schedule.offer(tick, u, at_ns);
+    }
+
+    /// Real time: when the current tick ends and the next control is
+    /// applied, with a period of `period_ns` (absolute: no drift).
+    pub fn deadline_ns(&self, period_ns: u64) -> u64 {
+        self.t0_ns + (self.world.tick() + 1) * period_ns
+    }
+
+    /// Lock-step: u(k) for the current tick k, if it has arrived.
+    pub fn next_control(&mut self, last_tick: u64) -> Option<Applied> {
+        self.schedule.next_for(self.world.tick(), last_tick)
+    }
+
+    /// Applies a control over one tick: tick k becomes k + 1.
+    pub fn apply(&mut self, a: Applied) {
+        if let Some(at) = a.received_ns {
+            self.received_ns = at;
+        }
+        self.misses += u64::from(a.missed);
+        self.applied = a.u;
+        self.world.step(&a.u);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

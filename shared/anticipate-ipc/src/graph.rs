@@ -1,0 +1,203 @@
+//! The pipeline as data: one row per service, with the topics it reads (and
+//! how) and the topics it writes. The launcher's readiness and connection
+//! checks, the collector, the restart bookkeeping, the stage runner's check
+//! of each stage's ports and the test against docs/topics.md all derive from
+//! `GRAPH`; adding a stage is one row here and one `Stage` impl.
+
+/// How a stage reads a topic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// From upstream: the stage waits (at start-up) for the topic's
+    /// publisher before it creates its own publishers, so that "every
+    /// publisher exists" implies "every upstream reader is connected".
+    Upstream,
+    /// Closes the control loop (the world's `control`): its publisher comes
+    /// later, so it is not waited for. A stage that reads only such topics
+    /// is the pipeline's source: it starts on the launcher's `start` event.
+    Feedback,
+}
+
+/// One topic a stage reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Read {
+    /// The topic's name (`topics::Topic::NAME`).
+    pub topic: &'static str,
+    /// How it is read.
+    pub role: Role,
+}
+
+/// One service of the pipeline. (Where it runs, spawned by the launcher or
+/// placed elsewhere, will be a property of its row.)
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Row {
+    /// The service's name: its binary, its iceoryx2 node `<namespace>/<service>`
+    /// and the role (port name) of its subscribers.
+    pub service: &'static str,
+    /// The topics it reads, in the order its `Stage::Inputs` lists them.
+    pub reads: &'static [Read],
+    /// The topics it writes, in the order its `Stage::Outputs` lists them.
+    pub writes: &'static [&'static str],
+}
+
+impl Row {
+    /// Whether this is the pipeline's source (no upstream input): it waits
+    /// for the launcher's `start` event before its first output.
+    pub fn is_source(&self) -> bool {
+        self.reads.iter().all(|r| r.role == Role::Feedback)
+    }
+}
+
+const fn up(topic: &'static str) -> Read {
+    Read {
+        topic,
+        role: Role::Upstream,
+    }
+}
+
+/// The pipeline of the report's figure 1, in start order.
+pub const GRAPH: [Row; 5] = [
+    Row {
+        service: "world-simulator",
+        reads: &[Read {
+            topic: "control",
+            role: Role::Feedback,
+        }],
+        writes: &["drive", "truth"],
+    },
+    Row {
+        service: "delayed-perception",
+        reads: &[up("drive")],
+        writes: &["percept"],
+    },
+    Row {
+        service: "adaptive-response",
+        reads: &[up("percept")],
+        writes: &["adaptive"],
+    },
+    Row {
+        service: "anticipating-response",
+        reads: &[up("percept"), up("adaptive")],
+        writes: &["control"],
+    },
+    Row {
+        service: "event-detector",
+        reads: &[up("adaptive")],
+        writes: &["detection", "events"],
+    },
+];
+
+/// The services, in start order.
+pub const SERVICES: [&str; GRAPH.len()] = {
+    let mut names = [""; GRAPH.len()];
+    let mut i = 0;
+    while i < GRAPH.len() {
+        names[i] = GRAPH[i].service;
+        i += 1;
+    }
+    names
+};
+
+/// The role (subscriber port name) of the launcher's collector, which
+/// reads every topic of the graph.
+pub const COLLECTOR: &str = "collector";
+
+/// The row of a service.
+pub fn row(service: &str) -> Option<&'static Row> {
+    GRAPH.iter().find(|r| r.service == service)
+}
+
+/// Every topic, in the order the rows write them.
+pub fn topics() -> impl Iterator<Item = &'static str> {
+    GRAPH.iter().flat_map(|r| r.writes.iter().copied())
+}
+
+/// The service that writes `topic`.
+pub fn writer_of(topic: &str) -> Option<&'static str> {
+    GRAPH
+        .iter()
+        .find(|r| r.writes.contains(&topic))
+        .map(|r| r.service)
+}
+
+/// The services that read `topic` (the collector aside).
+pub fn readers_of_topic(topic: &str) -> impl Iterator<Item = &'static str> + '_ {
+    GRAPH
+        .iter()
+        .filter(move |r| r.reads.iter().any(|i| i.topic == topic))
+        .map(|r| r.service)
+}
+
+/// The services that read any of `service`'s topics (the collector aside):
+/// whom a restarted service must wait for.
+pub fn readers_of(service: &str) -> Vec<&'static str> {
+    let writes = row(service).map_or(&[][..], |r| r.writes);
+    GRAPH
+        .iter()
+        .filter(|r| r.reads.iter().any(|i| writes.contains(&i.topic)))
+        .map(|r| r.service)
+        .collect()
+}
+
+/// A service's index in `SERVICES` (the event id of its restart answers).
+pub fn index_of(service: &str) -> Option<usize> {
+    SERVICES.iter().position(|s| *s == service)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_topic_has_one_writer_and_every_read_topic_is_written() {
+        let all: Vec<_> = topics().collect();
+        let mut dedup = all.clone();
+        dedup.sort_unstable();
+        dedup.dedup();
+        assert_eq!(dedup.len(), all.len(), "a topic with two writers: {all:?}");
+        for r in &GRAPH {
+            for i in r.reads {
+                assert!(all.contains(&i.topic), "{} reads {}", r.service, i.topic);
+            }
+        }
+    }
+
+    #[test]
+    fn the_world_is_the_only_source_and_readers_follow_from_the_rows() {
+        let sources: Vec<_> = GRAPH.iter().filter(|r| r.is_source()).collect();
+        assert_eq!(sources.len(), 1);
+        assert_eq!(sources[0].service, "world-simulator");
+        assert_eq!(
+            readers_of("delayed-perception"),
+            ["adaptive-response", "anticipating-response"]
+        );
+        assert_eq!(readers_of("anticipating-response"), ["world-simulator"]);
+        assert!(readers_of("event-detector").is_empty());
+        assert_eq!(readers_of_topic("truth").count(), 0);
+    }
+
+    /// docs/topics.md's table says who publishes and who reads each topic:
+    /// it must say what this table says.
+    #[test]
+    fn docs_topics_md_lists_the_graph() {
+        let doc = include_str!("../../../docs/topics.md");
+        for topic in topics() {
+            let cell = format!("| `{topic}` |");
+            let line = doc
+                .lines()
+                .find(|l| l.starts_with(&cell))
+                .unwrap_or_else(|| panic!("docs/topics.md has no row for {topic}"));
+            let cols: Vec<&str> = line.split('|').map(str::trim).collect();
+            // | topic | type | published by | read by (pipeline) | rate |
+            assert_eq!(Some(cols[3]), writer_of(topic), "publisher of {topic}");
+            let mut want: Vec<&str> = readers_of_topic(topic).collect();
+            want.push(COLLECTOR);
+            let listed: Vec<&str> = cols[4]
+                .split([',', '('])
+                .map(str::trim)
+                .map(|s| s.trim_end_matches(" only"))
+                .filter(|s| want.contains(s) || SERVICES.contains(s))
+                .collect();
+            assert_eq!(listed, want, "readers of {topic} in docs/topics.md");
+        }
+    }
+}

@@ -1,0 +1,263 @@
+//! A stage's checkpoints (bincode files saved every `CHECKPOINT_EVERY`
+//! ticks with `--checkpoint`, read back on `--resume`) and its part in the
+//! launcher's restart protocol (`RECONNECT`, `RECONNECTED`, `RESUME`).
+
+use super::{Opened, StageArgs, StageError};
+use crate::ipc::{self, ConnectError, Input, Ipc, ReadPosition, SignalInbox, Wakeable};
+use crate::topics::Namespace;
+use std::cell::Cell;
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// Ticks between two checkpoints of a stage. It bounds what a restarted
+/// stage must re-read, which the publishers' history (`replay_capacity`)
+/// must cover together with a reader's buffer and a batch.
+pub const CHECKPOINT_EVERY: u64 = 32;
+
+/// What a lock-step publisher keeps for a restarted reader, in samples:
+/// more than the reader's buffer, the ticks since its last checkpoint and
+/// the largest batch together (see `ipc::Outbox::with_replay`).
+pub fn replay_capacity(delay_ticks: u64) -> usize {
+    4 * ipc::buffer_for_delay(delay_ticks)
+}
+
+/// Where `anticipate launch --restart` keeps the checkpoints of a namespace's
+/// services: in memory (`/dev/shm/anticipate-<namespace>/`, private to the
+/// user), since they guard against a process crash, not a machine crash,
+/// and a file on disk costs ten times as much to replace (BENCHMARKS.md).
+/// Falls back to the temporary folder where there is no /dev/shm.
+pub fn checkpoint_dir(ns: &Namespace) -> PathBuf {
+    let shm = Path::new("/dev/shm");
+    let base = if shm.is_dir() {
+        shm.to_path_buf()
+    } else {
+        std::env::temp_dir()
+    };
+    base.join(format!("anticipate-{}", ns.as_str()))
+}
+
+/// The file, beside the checkpoints, that the launcher keeps while it
+/// restarts a stage; it holds the stage's name (see `ipc::Outbox::with_replay`).
+pub const RESTART_MARKER: &str = "restarting";
+
+/// The restart marker beside the checkpoint file `checkpoint`.
+pub fn restart_marker(checkpoint: &Path) -> PathBuf {
+    checkpoint.with_file_name(RESTART_MARKER)
+}
+
+/// The events of a restart: the launcher fires `RECONNECT` once a
+/// restarted stage's ports exist; every stage then connects to the new
+/// ports, replays to a returned reader and answers on `RECONNECTED` with
+/// its index in `graph::SERVICES`; when the restarted stage's readers
+/// have answered, the launcher fires `RESUME` and the restarted stage goes on.
+pub const RECONNECT: &str = "restart/reconnect";
+/// See `RECONNECT`.
+pub const RECONNECTED: &str = "restart/reconnected";
+/// See `RECONNECT`.
+pub const RESUME: &str = "restart/resume";
+
+/// Why a checkpoint could not be written or read.
+#[derive(Debug)]
+pub struct CheckpointError {
+    /// The checkpoint file.
+    pub path: PathBuf,
+    /// What went wrong.
+    pub detail: String,
+}
+
+impl fmt::Display for CheckpointError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "checkpoint {}: {}", self.path.display(), self.detail)
+    }
+}
+
+/// A stage's saved state: the stage `P` and where its ports stood.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Snapshot<P> {
+    /// The tick the state is at (the first field: the launcher reads it
+    /// alone to report where a restart resumes).
+    tick: u64,
+    /// Each output's next sequence number, in the order of the graph row.
+    sent: Vec<u64>,
+    /// Each input's position, in the order of the graph row.
+    read: Vec<ReadPosition>,
+    /// The stage's own state.
+    progress: P,
+}
+
+/// Reads the tick of a checkpoint file without knowing its stage.
+pub fn checkpoint_tick(path: &Path) -> Option<u64> {
+    let bytes = std::fs::read(path).ok()?;
+    bincode::serde::decode_from_slice::<u64, _>(&bytes, bincode::config::standard())
+        .ok()
+        .map(|(t, _)| t)
+}
+
+/// A stage's checkpoints and its part in a restart.
+pub(super) struct Checkpoints {
+    process: &'static str,
+    path: Option<PathBuf>,
+    resume: bool,
+    crash_at: Option<u64>,
+    next_due: Cell<u64>,
+    index: usize,
+    reconnect: Option<SignalInbox>,
+    resume_signal: Option<SignalInbox>,
+}
+
+impl Checkpoints {
+    /// The checkpoints of the stage `process` as its arguments ask. Made
+    /// before the stage's publishers (the launcher's restart events may
+    /// follow right after).
+    pub(super) fn new(
+        args: &StageArgs,
+        node: &Opened,
+        process: &'static str,
+    ) -> Result<Self, StageError> {
+        let reconnect = match args.checkpoint {
+            Some(_) => Some(node.ipc.signal_listener(RECONNECT)?),
+            None => None,
+        };
+        let resume_signal = match args.resume {
+            true => Some(node.ipc.signal_listener(RESUME)?),
+            false => None,
+        };
+        Ok(Self {
+            process,
+            path: args.checkpoint.clone(),
+            resume: args.resume,
+            crash_at: args.crash_at_tick,
+            next_due: Cell::new(0),
+            index: crate::graph::index_of(process).unwrap_or(0),
+            reconnect,
+            resume_signal,
+        })
+    }
+
+    /// On `--resume`: the saved state and each output's next sequence
+    /// number, with the positions of the inputs restored. None if the stage
+    /// crashed before its first checkpoint: it then starts from the beginning.
+    pub(super) fn resume<P: serde::de::DeserializeOwned>(
+        &self,
+        inputs: &[&dyn Input],
+    ) -> Result<Option<(P, Vec<u64>)>, StageError> {
+        let Some(snap) = self.load::<P>()? else {
+            return Ok(None);
+        };
+        eprintln!(
+            "{}: resuming from the checkpoint of tick {}",
+            self.process, snap.tick
+        );
+        for (i, pos) in inputs.iter().zip(&snap.read) {
+            i.resume_at(*pos);
+        }
+        Ok(Some((snap.progress, snap.sent)))
+    }
+
+    /// Whether a checkpoint is due at `tick` (and the crash test point).
+    pub(super) fn due(&self, tick: u64) -> bool {
+        if self.crash_at.is_some_and(|c| tick >= c) {
+            // Fault injection (hidden --crash-at-tick): die as a crash would.
+            let _ = rustix::process::kill_process(
+                rustix::process::getpid(),
+                rustix::process::Signal::KILL,
+            );
+        }
+        self.path.is_some() && tick >= self.next_due.get()
+    }
+
+    /// Saves `progress` at `tick` with where the ports stand (atomically: a
+    /// crash while saving leaves the previous checkpoint).
+    pub(super) fn save<P: serde::Serialize>(
+        &self,
+        tick: u64,
+        sent: Vec<u64>,
+        inputs: &[&dyn Input],
+        progress: &P,
+    ) -> Result<(), StageError> {
+        let Some(path) = &self.path else {
+            return Ok(());
+        };
+        let err = |detail: String| CheckpointError {
+            path: path.clone(),
+            detail,
+        };
+        let snap = Snapshot {
+            tick,
+            sent,
+            read: inputs.iter().map(|i| i.position()).collect(),
+            progress,
+        };
+        let bytes = bincode::serde::encode_to_vec(&snap, bincode::config::standard())
+            .map_err(|e| err(format!("cannot encode: {e}")))?;
+        anticipate_model::output::write_atomic(path, &bytes).map_err(|e| err(e.to_string()))?;
+        self.next_due.set(tick + CHECKPOINT_EVERY);
+        Ok(())
+    }
+
+    fn load<P: serde::de::DeserializeOwned>(&self) -> Result<Option<Snapshot<P>>, StageError> {
+        let Some(path) = self.path.as_ref().filter(|_| self.resume) else {
+            return Ok(None);
+        };
+        let err = |detail: String| CheckpointError {
+            path: path.clone(),
+            detail,
+        };
+        let bytes = match std::fs::read(path) {
+            Ok(b) => b,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
+            Err(e) => return Err(err(e.to_string()).into()),
+        };
+        let (snap, _): (Snapshot<P>, usize) =
+            bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
+                .map_err(|e| err(format!("cannot decode: {e}")))?;
+        self.next_due.set(snap.tick + CHECKPOINT_EVERY);
+        Ok(Some(snap))
+    }
+
+    /// Whether the launcher announced a restart of another stage since the
+    /// last call (`RECONNECT`).
+    pub(super) fn restart_announced(&self) -> bool {
+        self.reconnect.as_ref().is_some_and(|r| r.fired())
+    }
+
+    /// Answers the launcher (`RECONNECTED`): this stage is ready.
+    pub(super) fn answer(&self, ipc: &Ipc) -> Result<(), ConnectError> {
+        ipc.signal_id(RECONNECTED, self.index)
+    }
+
+    /// The restart event, for the stage's wait set.
+    pub(super) fn wakeable(&self) -> Option<&dyn Wakeable> {
+        self.reconnect.as_ref().map(|r| r as &dyn Wakeable)
+    }
+
+    /// After a resume: waits (at most `STARTUP`) until the launcher says
+    /// that the readers of this stage's outputs are connected.
+    pub(super) fn await_resume(&self, ipc: &Ipc) -> Result<(), StageError> {
+        let Some(go) = &self.resume_signal else {
+            return Ok(());
+        };
+        // Tell the launcher that this stage's ports are up.
+        self.answer(ipc)?;
+        let startup = super::STARTUP;
+        let until = Instant::now() + startup;
+        while !go.fired() {
+            if Instant::now() >= until || ipc::pending_signal().is_some() {
+                return Err(ConnectError::Port {
+                    service: ipc.namespace().service(RESUME),
+                    detail: format!(
+                        "the launcher did not say to resume within {} s",
+                        startup.as_secs()
+                    ),
+                }
+                .into());
+            }
+            // Once per restart: iceoryx2's blocking wait needs a waitset.
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        // The launcher's RECONNECT of this restart was for the others.
+        let _ = self.restart_announced();
+        Ok(())
+    }
+}

@@ -1,0 +1,491 @@
+//! What a pipeline service is: a `Stage` (its inputs, its outputs, its
+//! state and its step) and one generic runner (`run`) that owns everything
+//! else: the command line, waiting, draining, flushing, checkpoints,
+//! restart and reconnect, linger and signals. A service crate is its
+//! `Stage` impl and a `main` that calls `stage::main::<S>()`.
+
+mod checkpoint;
+mod run;
+
+pub use checkpoint::{
+    CHECKPOINT_EVERY, CheckpointError, RECONNECT, RECONNECTED, RESTART_MARKER, RESUME,
+    checkpoint_dir, checkpoint_tick, replay_capacity, restart_marker,
+};
+pub use run::{LINGER, START_EVENT, STARTUP, linger, run};
+
+use crate::ipc::{
+    ConnectError, Exit, Flow, Inbox, Input, Ipc, Outbox, Output, TransferError, Wire,
+};
+use crate::samples::{FLAG_INPUT_REJECTED, HasHeader, Header};
+use crate::topics::Namespace;
+use anticipate_model::scenario::{Scenario, ScenarioError};
+use either::Either;
+use std::fmt;
+use std::path::PathBuf;
+
+/// One service of the pipeline: a pure state with a step, wired by `run` to
+/// the topics of its row in `graph::GRAPH`. `Self` is what a checkpoint
+/// saves, so it holds everything the stage carries from tick to tick.
+pub trait Stage: Sized + serde::Serialize + serde::de::DeserializeOwned {
+    /// The service's name: its row in `graph::GRAPH` and its binary.
+    const NAME: &'static str;
+    /// One line on what it does (its `--help`).
+    const ABOUT: &'static str;
+    /// The samples it reads, in the order of its graph row: `(A,)` or `(A, B)`.
+    type Inputs: Inputs;
+    /// The samples it writes, in the order of its graph row.
+    type Outputs: Outputs;
+
+    /// The state at tick 0 of a run.
+    fn new(cx: &Context) -> Self;
+
+    /// The tick the state is at (what a checkpoint is labelled with);
+    /// by default the newest tick read.
+    fn tick(&self) -> Option<u64> {
+        None
+    }
+
+    /// One input sample, in the order it arrived on its topic.
+    fn input(&mut self, cx: &Context, sample: In<Self>, out: &mut Out<Self>) -> Sent;
+
+    /// After the inputs of a wake-up: publishes what has become due and
+    /// says how long to sleep at most.
+    fn poll(&mut self, _cx: &Context, _out: &mut Out<Self>) -> Result<Flow, TransferError> {
+        Ok(Flow::Wait(None))
+    }
+
+    /// The source only: its first output, when the launcher says start.
+    fn start(&mut self, _cx: &Context, _out: &mut Out<Self>) -> Sent {
+        Ok(())
+    }
+
+    /// A line for the service's log when its loop ends.
+    fn report(&self, _cx: &Context) -> Option<String> {
+        None
+    }
+}
+
+/// What sending returns.
+pub type Sent = Result<(), TransferError>;
+
+/// What a stage receives: its input sample type, or `Either` of two.
+pub type In<S> = <<S as Stage>::Inputs as Inputs>::Sample;
+/// Where a stage sends: a tuple of publishers, one per output.
+pub type Out<S> = <<S as Stage>::Outputs as Outputs>::Ports;
+
+/// What a stage knows of its run.
+#[derive(Debug, Clone)]
+pub struct Context {
+    /// The validated scenario (with `--no-anticipation` applied).
+    pub scenario: Scenario,
+    /// Real time (true) or lock-step.
+    pub realtime: bool,
+    /// The last tick of the run.
+    pub last_tick: u64,
+    /// When this wake-up began (CLOCK_MONOTONIC ns).
+    pub now_ns: u64,
+}
+
+/// The topics a stage reads, as a tuple of sample types.
+pub trait Inputs {
+    /// The subscribers, one per sample type.
+    type Ports;
+    /// One sample received.
+    type Sample;
+    /// The topics' names, in order.
+    fn topics() -> Vec<&'static str>;
+    /// Subscribes to every topic as `role` (lossless, creating the topic if needed).
+    fn open(ipc: &Ipc, role: &str) -> Result<Self::Ports, ConnectError>;
+    /// Each subscriber, in order.
+    fn each(ports: &Self::Ports) -> Vec<&dyn Input>;
+    /// Hands every waiting sample to `f`, topic by topic.
+    fn drain<E: From<TransferError>>(
+        ports: &Self::Ports,
+        f: impl FnMut(Self::Sample) -> Result<(), E>,
+    ) -> Result<(), E>;
+}
+
+impl<A: Wire> Inputs for (A,) {
+    type Ports = (Inbox<A>,);
+    type Sample = A;
+    fn topics() -> Vec<&'static str> {
+        vec![A::NAME]
+    }
+    fn open(ipc: &Ipc, role: &str) -> Result<Self::Ports, ConnectError> {
+        Ok((ipc.subscribe(role, true, true)?,))
+    }
+    fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
+        vec![&ports.0]
+    }
+    fn drain<E: From<TransferError>>(
+        ports: &Self::Ports,
+        f: impl FnMut(A) -> Result<(), E>,
+    ) -> Result<(), E> {
+        ports.0.drain(f).map(|_| ())
+    }
+}
+
+impl<A: Wire, B: Wire> Inputs for (A, B) {
+    type Ports = (Inbox<A>, Inbox<B>);
+    type Sample = Either<A, B>;
+    fn topics() -> Vec<&'static str> {
+        vec![A::NAME, B::NAME]
+    }
+    fn open(ipc: &Ipc, role: &str) -> Result<Self::Ports, ConnectError> {
+        Ok((
+            ipc.subscribe(role, true, true)?,
+            ipc.subscribe(role, true, true)?,
+        ))
+    }
+    fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
+        vec![&ports.0, &ports.1]
+    }
+    fn drain<E: From<TransferError>>(
+        ports: &Self::Ports,
+        mut f: impl FnMut(Either<A, B>) -> Result<(), E>,
+    ) -> Result<(), E> {
+        ports.0.drain(|a| f(Either::Left(a)))?;
+        ports.1.drain(|b| f(Either::Right(b))).map(|_| ())
+    }
+}
+
+/// The topics a stage writes, as a tuple of sample types.
+pub trait Outputs {
+    /// The publishers, one per sample type.
+    type Ports;
+    /// The topics' names, in order.
+    fn topics() -> Vec<&'static str>;
+    /// Creates the publishers.
+    fn open(node: &Opened) -> Result<Self::Ports, ConnectError>;
+    /// Calls `f` on each publisher, in order, until it fails.
+    fn each(
+        ports: &mut Self::Ports,
+        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
+    ) -> Result<(), TransferError>;
+}
+
+impl<A: Wire> Outputs for (A,) {
+    type Ports = (Outbox<A>,);
+    fn topics() -> Vec<&'static str> {
+        vec![A::NAME]
+    }
+    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
+        Ok((node.publish()?,))
+    }
+    fn each(
+        ports: &mut Self::Ports,
+        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
+    ) -> Result<(), TransferError> {
+        f(&mut ports.0)
+    }
+}
+
+impl<A: Wire, B: Wire> Outputs for (A, B) {
+    type Ports = (Outbox<A>, Outbox<B>);
+    fn topics() -> Vec<&'static str> {
+        vec![A::NAME, B::NAME]
+    }
+    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
+        Ok((node.publish()?, node.publish()?))
+    }
+    fn each(
+        ports: &mut Self::Ports,
+        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
+    ) -> Result<(), TransferError> {
+        f(&mut ports.0)?;
+        f(&mut ports.1)
+    }
+}
+
+/// A service's scenario and its connection to the namespace, as `run` opens them.
+pub struct Opened {
+    /// The validated scenario.
+    pub scenario: Scenario,
+    /// The IPC connection.
+    pub ipc: Ipc,
+    /// The last tick of the run.
+    pub last_tick: u64,
+    /// With --checkpoint: the restart marker (lock-step publishers then keep
+    /// history for a restarted reader).
+    restart_marker: Option<PathBuf>,
+}
+
+impl Opened {
+    /// Loads the scenario and creates the node `<namespace>/<process>`.
+    fn open(args: &StageArgs, process: &str) -> Result<Self, StageError> {
+        let mut scenario = match &args.scenario {
+            Some(p) => Scenario::load(p)?,
+            None => Scenario::paper(),
+        };
+        if args.no_anticipation {
+            scenario.controller.anticipation = false;
+        }
+        let mode = if args.lockstep {
+            crate::ipc::Mode::LockStep
+        } else {
+            crate::ipc::Mode::RealTime
+        };
+        let buffer = crate::ipc::buffer_for_delay(scenario.perception.delay_ticks);
+        let ipc = Ipc::new(&args.namespace, process, mode, buffer)?;
+        let last_tick = scenario.ticks() - 1;
+        let restart_marker = args.checkpoint.as_deref().map(restart_marker);
+        Ok(Self {
+            scenario,
+            ipc,
+            last_tick,
+            restart_marker,
+        })
+    }
+
+    /// The publisher of a topic; its last-tick sample is flagged `FLAG_LAST_TICK`.
+    pub fn publish<T: Wire>(&self) -> Result<Outbox<T>, ConnectError> {
+        let out = self.ipc.publish::<T>()?.with_last_tick(self.last_tick);
+        Ok(match &self.restart_marker {
+            Some(m) => out.with_replay(
+                replay_capacity(self.scenario.perception.delay_ticks),
+                m.clone(),
+            ),
+            None => out,
+        })
+    }
+
+    /// Whether this is a real-time run.
+    pub fn realtime(&self) -> bool {
+        self.ipc.mode() == crate::ipc::Mode::RealTime
+    }
+}
+
+/// The command line every service takes.
+#[derive(Debug, Clone, clap::Args)]
+pub struct StageArgs {
+    /// Scenario file (TOML); default: the built-in report experiment.
+    #[arg(long, value_name = "FILE")]
+    pub scenario: Option<PathBuf>,
+    /// Namespace prefix of every topic and node.
+    #[arg(long, value_name = "NS", default_value = crate::topics::DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+    /// Deterministic lock-step mode instead of real time.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Feed the controller y* instead of y (overrides the scenario).
+    #[arg(long)]
+    pub no_anticipation: bool,
+    /// Save this stage's state to FILE every `CHECKPOINT_EVERY` ticks
+    /// (bincode), so that it can be restarted (`anticipate launch --restart`).
+    #[arg(long, value_name = "FILE")]
+    pub checkpoint: Option<PathBuf>,
+    /// Start from the state in the --checkpoint file (a restart).
+    #[arg(long, requires = "checkpoint")]
+    pub resume: bool,
+    /// Fault injection for tests: SIGKILL this process when it reaches tick N.
+    #[arg(long, value_name = "N", hide = true)]
+    pub crash_at_tick: Option<u64>,
+}
+
+/// Why a service stopped with an error.
+#[derive(Debug)]
+pub enum StageError {
+    /// The scenario file is bad.
+    Scenario(ScenarioError),
+    /// The pipeline could not be joined.
+    Connect(ConnectError),
+    /// A sample could not be moved.
+    Transfer(TransferError),
+    /// A checkpoint could not be written or read.
+    Checkpoint(CheckpointError),
+    /// The stage's sample types are not the topics its row in
+    /// `graph::GRAPH` names (a programming error, caught by each service's tests).
+    Graph {
+        /// The service.
+        service: &'static str,
+        /// What differs.
+        detail: String,
+    },
+}
+
+impl fmt::Display for StageError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Scenario(e) => e.fmt(f),
+            Self::Connect(e) => e.fmt(f),
+            Self::Transfer(e) => e.fmt(f),
+            Self::Checkpoint(e) => e.fmt(f),
+            Self::Graph { service, detail } => {
+                write!(f, "{service} does not match its row in the graph: {detail}")
+            }
+        }
+    }
+}
+
+impl std::error::Error for StageError {}
+
+impl From<ScenarioError> for StageError {
+    fn from(e: ScenarioError) -> Self {
+        Self::Scenario(e)
+    }
+}
+impl From<ConnectError> for StageError {
+    fn from(e: ConnectError) -> Self {
+        Self::Connect(e)
+    }
+}
+impl From<CheckpointError> for StageError {
+    fn from(e: CheckpointError) -> Self {
+        Self::Checkpoint(e)
+    }
+}
+impl From<TransferError> for StageError {
+    fn from(e: TransferError) -> Self {
+        Self::Transfer(e)
+    }
+}
+
+impl StageError {
+    /// The process exit code: 2 for bad input, 1 otherwise.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            Self::Scenario(_) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// Checks that a stage's sample types are the topics of its graph row.
+pub fn check_graph<S: Stage>() -> Result<&'static crate::graph::Row, StageError> {
+    let err = |detail: String| StageError::Graph {
+        service: S::NAME,
+        detail,
+    };
+    let row = crate::graph::row(S::NAME).ok_or_else(|| err("no such row".to_owned()))?;
+    let reads: Vec<&str> = row.reads.iter().map(|r| r.topic).collect();
+    if S::Inputs::topics() != reads {
+        return Err(err(format!(
+            "reads {:?}, the graph says {reads:?}",
+            S::Inputs::topics()
+        )));
+    }
+    if S::Outputs::topics() != row.writes {
+        return Err(err(format!(
+            "writes {:?}, the graph says {:?}",
+            S::Outputs::topics(),
+            row.writes
+        )));
+    }
+    Ok(row)
+}
+
+/// Two tick-ordered streams joined on the tick: a stage that needs both
+/// samples of tick k pushes what arrives and pops the pairs. A tick one of
+/// them lost (real time only) is skipped.
+#[derive(Debug, Clone, Default, serde::Serialize, serde::Deserialize)]
+pub struct Join<A, B> {
+    left: std::collections::VecDeque<A>,
+    right: std::collections::VecDeque<B>,
+}
+
+impl<A: HasHeader + Copy, B: HasHeader + Copy> Join<A, B> {
+    /// Room for `capacity` samples of each stream before it reallocates.
+    pub fn with_capacity(capacity: usize) -> Self {
+        Self {
+            left: std::collections::VecDeque::with_capacity(capacity),
+            right: std::collections::VecDeque::with_capacity(capacity),
+        }
+    }
+
+    /// A sample of either stream.
+    pub fn push(&mut self, s: Either<A, B>) {
+        match s {
+            Either::Left(a) => self.left.push_back(a),
+            Either::Right(b) => self.right.push_back(b),
+        }
+    }
+
+    /// The oldest complete pair, if any.
+    pub fn pop(&mut self) -> Option<(A, B)> {
+        loop {
+            let (a, b) = (*self.left.front()?, *self.right.front()?);
+            let (ta, tb) = (a.header().tick, b.header().tick);
+            if ta <= tb {
+                self.left.pop_front();
+            }
+            if tb <= ta {
+                self.right.pop_front();
+            }
+            if ta == tb {
+                return Some((a, b));
+            }
+        }
+    }
+}
+
+/// Whether a sample says its producer rejected its input (`FLAG_INPUT_REJECTED`).
+pub fn rejected<T: HasHeader>(s: &T) -> bool {
+    s.header().flags & FLAG_INPUT_REJECTED != 0
+}
+
+/// The header of a stage's output for the input header `h`: same tick and
+/// origin, received now, no flags.
+pub fn received(h: Header) -> Header {
+    Header {
+        received_ns: crate::clock::now_ns(),
+        flags: 0,
+        ..h
+    }
+}
+
+/// The last good output again, under this tick's `header`, flagged
+/// `FLAG_INPUT_REJECTED`: what a stage publishes instead of letting a
+/// non-finite (or held) input into its state.
+pub fn held<T: HasHeader + Copy + Default>(last_good: Option<T>, header: Header) -> T {
+    let mut s = last_good.unwrap_or_default();
+    *s.header_mut() = Header {
+        flags: FLAG_INPUT_REJECTED,
+        ..header
+    };
+    s
+}
+
+/// Logs how a service ended, for the launcher's per-service log.
+pub fn report_exit(process: &str, exit: Exit) {
+    match exit {
+        Exit::Stopped => eprintln!("{process}: done"),
+        Exit::Signal(s) => eprintln!("{process}: stopped by {s}"),
+        Exit::Orphaned => eprintln!("{process}: the launcher is gone; stopping"),
+    }
+}
+
+/// Maps a stage's end to its exit code.
+pub fn exit_code(exit: Exit) -> u8 {
+    match exit {
+        Exit::Stopped | Exit::Signal(_) => 0,
+        Exit::Orphaned => 1,
+    }
+}
+
+/// The whole `main` of a service: parses `StageArgs`, runs the stage,
+/// reports how it ended and turns that into the exit code (2 for bad input).
+pub fn main<S: Stage>() -> std::process::ExitCode {
+    use clap::{Args, Command, FromArgMatches};
+    let cmd = StageArgs::augment_args(
+        Command::new(S::NAME)
+            .about(S::ABOUT)
+            .version(env!("CARGO_PKG_VERSION")),
+    );
+    let args = match cmd
+        .try_get_matches()
+        .and_then(|m| StageArgs::from_arg_matches(&m))
+    {
+        Ok(a) => a,
+        Err(e) => e.exit(),
+    };
+    match run::<S>(&args) {
+        Ok(exit) => {
+            report_exit(S::NAME, exit);
+            std::process::ExitCode::from(exit_code(exit))
+        }
+        Err(e) => {
+            eprintln!("{}: {e}", S::NAME);
+            std::process::ExitCode::from(e.exit_code())
+        }
+    }
+}

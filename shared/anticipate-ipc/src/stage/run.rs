@@ -1,0 +1,195 @@
+//! The one runner of every stage: opens its ports as its graph row says,
+//! resumes it from a checkpoint, and loops (sleep until an input arrives,
+//! hand each sample to the stage, publish, checkpoint) until its last tick
+//! is out; then it keeps its outputs alive until their readers have left.
+
+use super::checkpoint::Checkpoints;
+use super::{Context, Inputs, Opened, Out, Outputs, Stage, StageArgs, StageError, check_graph};
+use crate::graph::Role;
+use crate::ipc::{self, Exit, Flow, Output, TransferError, Wakeable, wait_loop};
+use std::time::{Duration, Instant};
+
+/// How long a stage waits at start-up for the publishers of its inputs.
+pub const STARTUP: Duration = Duration::from_secs(10);
+
+/// How long a finished stage keeps its outputs alive at most, for readers
+/// that have not yet taken all it published.
+pub const LINGER: Duration = Duration::from_secs(10);
+
+/// The name of the bare event the launcher fires once every service is
+/// connected: the source stage starts on it.
+pub const START_EVENT: &str = "start";
+
+/// Runs the stage `S` until its last tick is published and read, or a
+/// signal, or the launcher's death.
+pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
+    let row = check_graph::<S>()?;
+    let node = Opened::open(args, S::NAME)?;
+    let ckpt = Checkpoints::new(args, &node, S::NAME)?;
+    let inputs = S::Inputs::open(&node.ipc, S::NAME)?;
+    let input_ports = S::Inputs::each(&inputs);
+    let start = match row.is_source() {
+        true => Some(node.ipc.signal_listener(START_EVENT)?),
+        false => None,
+    };
+    for (port, read) in input_ports.iter().zip(row.reads) {
+        if read.role == Role::Upstream {
+            port.await_publisher(STARTUP)?;
+        }
+    }
+    let mut out = S::Outputs::open(&node)?;
+    let mut cx = Context {
+        scenario: node.scenario.clone(),
+        realtime: node.realtime(),
+        last_tick: node.last_tick,
+        now_ns: 0,
+    };
+    let resumed = match ckpt.resume::<S>(&input_ports)? {
+        Some((saved, sent)) => {
+            let mut seqs = sent.into_iter();
+            S::Outputs::each(&mut out, &mut |o| {
+                if let Some(seq) = seqs.next() {
+                    o.resume_seq(seq);
+                }
+                Ok(())
+            })?;
+            Some(saved)
+        }
+        None => None,
+    };
+    // A restarted source goes on at once (the start event fired long ago),
+    // from the beginning if it crashed before its first checkpoint.
+    let mut started = start.is_none() || resumed.is_some();
+    let mut fresh_restart = args.resume && resumed.is_none();
+    let mut stage = resumed.unwrap_or_else(|| S::new(&cx));
+    ckpt.await_resume(&node.ipc)?;
+
+    let mut wake: Vec<&dyn Wakeable> = input_ports.iter().map(|i| i.wakeable()).collect();
+    wake.extend(start.as_ref().map(|s| s as &dyn Wakeable));
+    wake.extend(ckpt.wakeable());
+    let mut done = false;
+    let exit = wait_loop::<StageError>(&wake, |_| {
+        serve::<S>(&ckpt, &node, &input_ports, &mut out)?;
+        if !started {
+            let go = start.as_ref().is_some_and(|s| s.fired());
+            if !go && !std::mem::take(&mut fresh_restart) {
+                return Ok(Flow::Wait(None));
+            }
+            started = true;
+            cx.now_ns = crate::clock::now_ns();
+            stage.start(&cx, &mut out)?;
+        }
+        cx.now_ns = crate::clock::now_ns();
+        S::Inputs::drain::<StageError>(&inputs, |s| Ok(stage.input(&cx, s, &mut out)?))?;
+        let flow = stage.poll(&cx, &mut out)?;
+        let mut last = false;
+        S::Outputs::each(&mut out, &mut |o| {
+            last |= o.sent_last();
+            Ok(())
+        })?;
+        // Outputs without a sample at every tick (`events`) are done too.
+        S::Outputs::each(&mut out, &mut |o| {
+            if last {
+                o.finish();
+            }
+            o.flush()
+        })?;
+        let newest = input_ports
+            .iter()
+            .filter_map(|i| i.position().last_tick)
+            .max();
+        let tick = stage.tick().or(newest).unwrap_or(0);
+        if ckpt.due(tick) {
+            // A consistent cut: every sample read is in the state, every
+            // sample that state implies is published.
+            let mut sent = Vec::new();
+            S::Outputs::each(&mut out, &mut |o| {
+                sent.push(o.seq());
+                Ok(())
+            })?;
+            ckpt.save(tick, sent, &input_ports, &stage)?;
+        }
+        done = last;
+        Ok(if last { Flow::Stop } else { flow })
+    })?;
+    if let Some(line) = stage.report(&cx) {
+        eprintln!("{}: {line}", S::NAME);
+    }
+    if !done {
+        return Ok(exit);
+    }
+    drop(input_ports);
+    drop(inputs);
+    linger_serving(
+        |f| S::Outputs::each(&mut out, f),
+        LINGER,
+        || ckpt.restart_announced(),
+        || ckpt.answer(&node.ipc),
+    )
+}
+
+/// On a restart of another stage (`RECONNECT`): connects the inputs to
+/// the new ports, lets the outputs replay to a returned reader, and answers.
+fn serve<S: Stage>(
+    ckpt: &Checkpoints,
+    node: &Opened,
+    inputs: &[&dyn ipc::Input],
+    out: &mut Out<S>,
+) -> Result<(), StageError> {
+    if !ckpt.restart_announced() {
+        return Ok(());
+    }
+    for i in inputs {
+        i.reconnect()?;
+    }
+    S::Outputs::each(out, &mut |o| o.guard())?;
+    ckpt.answer(&node.ipc)?;
+    Ok(())
+}
+
+/// After its last tick a stage keeps its outputs alive until every lossless
+/// reader (the next stages, the collector) has left, so that nothing it
+/// published is lost with it; at most `limit`, or until a signal.
+pub fn linger(outputs: &mut [&mut dyn Output], limit: Duration) -> Exit {
+    let each = |f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>| {
+        outputs.iter_mut().try_for_each(|o| f(&mut **o))
+    };
+    // Serving nothing cannot fail.
+    linger_serving::<StageError>(each, limit, || false, || Ok(())).unwrap_or(Exit::Stopped)
+}
+
+/// `linger`, and meanwhile plays this stage's part in a restart of another
+/// one (a restarted reader may still need this stage's history).
+fn linger_serving<E: From<TransferError> + From<ipc::ConnectError>>(
+    mut each: impl FnMut(
+        &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
+    ) -> Result<(), TransferError>,
+    limit: Duration,
+    announced: impl Fn() -> bool,
+    answer: impl Fn() -> Result<(), ipc::ConnectError>,
+) -> Result<Exit, E> {
+    let until = Instant::now() + limit;
+    loop {
+        let mut readers = 0;
+        each(&mut |o| {
+            readers += o.lossless_readers();
+            Ok(())
+        })?;
+        if readers == 0 || Instant::now() >= until {
+            return Ok(Exit::Stopped);
+        }
+        if announced() {
+            each(&mut |o| o.guard())?;
+            answer()?;
+        }
+        // A short sleep, only while shutting down: iceoryx2 has no event for
+        // "a subscriber left".
+        std::thread::sleep(Duration::from_millis(5));
+        if let Some(sig) = ipc::pending_signal() {
+            return Ok(Exit::Signal(sig));
+        }
+        if ipc::orphaned() {
+            return Ok(Exit::Orphaned);
+        }
+    }
+}
