@@ -6,7 +6,7 @@
 
 use crate::Failure;
 use anticipate_model::Scenario;
-use anticipate_model::detectors::{self, Detector, DetectorParams, Method};
+use anticipate_model::detect::{self, Detector, DetectorParams, Method};
 use anticipate_model::reference;
 use anticipate_model::scenario::SegmentConfig;
 use anyhow::anyhow;
@@ -120,9 +120,9 @@ fn stream(s: &Scenario) -> Stream {
 /// Event ticks of a detector over a stream.
 fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
     match p.method {
-        Method::Bocpd => return detectors::events_over(&s.bocpd, p.threshold, p.refractory_ticks),
+        Method::Bocpd => return detect::events_over(&s.bocpd, p.threshold, p.refractory_ticks),
         Method::PeakRatio => {
-            return detectors::events_over(&s.peak, p.b_threshold(), p.refractory_ticks);
+            return detect::events_over(&s.peak, p.b_threshold(), p.refractory_ticks);
         }
         _ => {}
     }

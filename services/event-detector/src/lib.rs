@@ -1,9 +1,9 @@
-//! `event-detector`: the `Stage` over `model::detectors::Detector`: reads V,
+//! `event-detector`: the `Stage` over `model::detect::Detector`: reads V,
 //! publishes b(k) every tick and an event at each boundary.
 
 use anticipate_ipc::samples::{AdaptiveSample, DetectionSample, EventSample};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
-use anticipate_model::detectors::Detector;
+use anticipate_model::detect::Detector;
 
 /// Everything the detector carries from tick to tick.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]

@@ -5,8 +5,8 @@
 use anticipate_model::Scenario;
 use anticipate_model::reference::ReferenceLoop;
 use anticipate_model::{
-    AdaptiveResponse, AnticipatingResponse, Control, DelayedPerception, EventDetector, Params,
-    PdController, Percept, Ramp, State, World,
+    AdaptiveResponse, AnticipatingResponse, Control, DelayedPerception, Params, PdController,
+    Percept, Ramp, State, World,
 };
 use criterion::{Criterion, criterion_group, criterion_main};
 use std::hint::black_box;
@@ -46,7 +46,7 @@ fn stages(c: &mut Criterion) {
         })
     });
     g.bench_function("detector.step", |b| {
-        let mut d = EventDetector::new(1000, 3.0);
+        let mut d = anticipate_model::detect::EventDetector::new(1000, 3.0);
         let mut x = 0.5f64;
         b.iter(|| {
             x = (x * 3.7 * (1.0 - x)).clamp(1e-9, 1.0 - 1e-9);
@@ -54,10 +54,10 @@ fn stages(c: &mut Criterion) {
         })
     });
     // Every method of `[detector] method`, on the same chaotic stand-in for V.
-    for method in anticipate_model::detectors::Method::ALL {
+    for method in anticipate_model::detect::Method::ALL {
         g.bench_function(format!("detectors.{}.step", method.name()), |b| {
-            let mut d = anticipate_model::detectors::Detector::new(
-                anticipate_model::detectors::DetectorParams {
+            let mut d =
+                anticipate_model::detect::Detector::new(anticipate_model::detect::DetectorParams {
                     method,
                     window: 1000,
                     threshold: 3.0,
@@ -65,8 +65,7 @@ fn stages(c: &mut Criterion) {
                     refractory_ticks: 100,
                     rate_hz: 100.0,
                     hold: 400,
-                },
-            );
+                });
             let mut x = 0.5f64;
             b.iter(|| {
                 x = (x * 3.7 * (1.0 - x)).clamp(1e-9, 1.0 - 1e-9);

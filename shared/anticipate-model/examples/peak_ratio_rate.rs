@@ -3,7 +3,7 @@
 //! squared standard Gaussians): the figures quoted in its doc comment.
 //!
 //! `cargo run --release -p anticipate-model --example peak_ratio_rate`
-use anticipate_model::detectors::PeakRatioDetector;
+use anticipate_model::detect::PeakRatioDetector;
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 fn main() {

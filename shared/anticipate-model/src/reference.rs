@@ -3,7 +3,7 @@
 //! run mode is compared with. The constructors here are the only place where
 //! a scenario's numbers become a stage's parameters.
 
-use crate::detectors::Detector;
+use crate::detect::Detector;
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
 use crate::{

@@ -111,7 +111,7 @@ pub struct DetectorConfig {
     pub threshold: f64,
     /// Which detector: `paper` (default), `peak-ratio`, `chi2`, `cusum`,
     /// `page-hinkley` or `bocpd`.
-    pub method: crate::detectors::Method,
+    pub method: crate::detect::Method,
     /// False alarms per hour `peak-ratio` and `chi2` keep to, > 0 (default 1).
     pub false_alarms_per_hour: f64,
     /// s after an event in which no other is reported, >= 0 (default 1; not for `paper`).
@@ -184,7 +184,7 @@ impl Default for DetectorConfig {
         Self {
             window_s: 10.0,
             threshold: 3.0,
-            method: crate::detectors::Method::Paper,
+            method: crate::detect::Method::Paper,
             false_alarms_per_hour: 1.0,
             refractory_s: 1.0,
             hold_s: 4.0,
@@ -456,7 +456,9 @@ impl Scenario {
             ));
         }
         positive("detector.hold_s", self.detector.hold_s)?;
-        if (self.detector.hold_s * self.time.rate_hz).round() < crate::peak_ratio::MIN_HOLD as f64 {
+        if (self.detector.hold_s * self.time.rate_hz).round()
+            < crate::detect::peak_ratio::MIN_HOLD as f64
+        {
             return Err(bad(
                 "detector.hold_s",
                 fmt_f64(self.detector.hold_s),
@@ -488,8 +490,8 @@ impl Scenario {
     }
 
     /// The detector's parameters.
-    pub fn detector_params(&self) -> crate::detectors::DetectorParams {
-        crate::detectors::DetectorParams {
+    pub fn detector_params(&self) -> crate::detect::DetectorParams {
+        crate::detect::DetectorParams {
             method: self.detector.method,
             window: self.window_samples(),
             threshold: self.detector.threshold,

@@ -56,8 +56,7 @@
 //! the transient's peaks of V, or a later peak of the same transient is
 //! taken for a change.
 
-use crate::detector::DetectorOutput;
-use crate::detectors::Alarm;
+use super::{Alarm, DetectorOutput};
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
@@ -269,8 +268,8 @@ impl PeakRatioDetector {
 
 #[cfg(test)]
 mod tests {
+    use super::super::tests::noise_v as chi2_v;
     use super::*;
-    use crate::detectors::tests::noise_v as chi2_v;
     use rand::SeedableRng;
 
     #[test]

@@ -1,6 +1,5 @@
-//! The event detector of Event Segmentation Theory as the report casts it
-//! (eq. est): b(k) = (V(k) - mu) / sigma over the W values of V before k, and
-//! an event boundary when |b| rises above the threshold.
+//! Mean and standard deviation over a sliding window of V, exact and O(1)
+//! amortised: the statistics the report's detector and the windowed peers use.
 
 use serde::{Deserialize, Serialize};
 
@@ -142,52 +141,6 @@ impl WindowStats {
     }
 }
 
-/// What the detector publishes at tick k.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct DetectorOutput {
-    /// b(k) = (V(k) - mu) / sigma (eq. est), dimensionless; 0 while the window
-    /// is not yet full or when sigma = 0.
-    pub b: f64,
-    /// True at the tick where |b| rises above the threshold: one event per
-    /// excursion, not one per sample above it.
-    pub event: bool,
-}
-
-/// The report's detector: a window of W values of V and a threshold b_event.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EventDetector {
-    window: WindowStats,
-    threshold: f64,
-    above: bool,
-}
-
-impl EventDetector {
-    /// A detector over `window` samples (W >= 2) with threshold `threshold`
-    /// (b_event > 0; report: 3).
-    pub fn new(window: usize, threshold: f64) -> Self {
-        Self {
-            window: WindowStats::new(window),
-            threshold,
-            above: false,
-        }
-    }
-
-    /// Consumes V(k): b(k) against the W values before k, then V(k) joins the window.
-    pub fn step(&mut self, v: f64) -> DetectorOutput {
-        let sigma = self.window.std_dev();
-        let b = if self.window.is_full() && sigma > 0.0 {
-            (v - self.window.mean()) / sigma
-        } else {
-            0.0
-        };
-        let above = b.abs() > self.threshold;
-        let event = above && !self.above;
-        self.above = above;
-        self.window.push(v);
-        DetectorOutput { b, event }
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -240,34 +193,5 @@ mod tests {
         let (m, s) = two_pass(&small[20..]);
         assert!((w.mean() - m).abs() < 1e-32, "{} vs {m}", w.mean());
         assert!((w.std_dev() - s).abs() < 1e-32, "{} vs {s}", w.std_dev());
-    }
-
-    #[test]
-    fn detector_reports_one_event_per_excursion_above_the_threshold() {
-        let mut d = EventDetector::new(4, 3.0);
-        let mut events = Vec::new();
-        let series = [
-            1.0, 2.0, 1.0, 2.0, 1.0, 100.0, 200.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 1.0, 2.0, 500.0,
-        ];
-        for (k, v) in series.iter().enumerate() {
-            if d.step(*v).event {
-                events.push(k);
-            }
-        }
-        assert_eq!(events, vec![5, 15]);
-    }
-
-    #[test]
-    fn detector_reports_b_zero_until_the_window_is_full_and_when_sigma_is_zero() {
-        let mut d = EventDetector::new(3, 3.0);
-        for _ in 0..3 {
-            assert_eq!(d.step(1.0).b, 0.0);
-        }
-        let out = d.step(50.0);
-        assert_eq!(
-            (out.b, out.event),
-            (0.0, false),
-            "sigma of three equal values is 0"
-        );
     }
 }
