@@ -1,5 +1,5 @@
 //! `anticipating-response`: the `Stage` over `model::CameraControl` (the
-//! anticipating response, eq. 9, and the controller, eq. 13). Tick k needs
+//! anticipating response, eq. 14, and the controller, eq. 21). Tick k needs
 //! the percept and the adaptive sample of tick k; it publishes y(k) and u(k).
 
 use anticipate_ipc::samples::{AdaptiveSample, ControlSample, PerceptSample};

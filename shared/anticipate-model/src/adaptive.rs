@@ -1,4 +1,4 @@
-//! The adaptive response (eq. 13) with Chen and Lu's learning rule (eq. 19),
+//! The adaptive response (eq. 13) with Chen and Lu's learning rule (eq. 7),
 //! using V = 1/2 e^T e (eq. 9) and e = y* - x_tau.
 
 #[cfg(test)]
@@ -58,7 +58,7 @@ impl<D: DriveModel> AdaptiveResponse<D> {
         let big_f = self.drive.big_f(&p.x_tau);
         // (eq. 13) with Chen's controller (eq. 8): f(y*) + U = f(x_tau) - e.
         let ystar_dot: State = self.drive.f(&p.x_tau) + big_f * self.alpha + p.u_tau - e;
-        // (eq. 19) with grad V = e^T, scaled by the learning rate.
+        // (eq. 7) with grad V = e^T, scaled by the learning rate.
         let alpha_dot: Params = -(big_f.transpose() * e) * self.learning_rate;
         self.ystar += ystar_dot * self.dt;
         self.alpha += alpha_dot * self.dt;

@@ -16,13 +16,13 @@ pub trait DriveModel {
 }
 
 /// The report's drive: a point in the image plane moved by a constant
-/// acceleration (a ball rolling down a plane, eq. 15). f(z) = [0, 0, z_vel1,
-/// z_vel2], F = [[1,0],[0,1],[0,0],[0,0]].
+/// acceleration (a ball rolling down a plane, eq. 19). f(z) = [0, 0, z_vel1,
+/// z_vel2], `F = [[1,0],[0,1],[0,0],[0,0]]`.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct Ramp;
 
 impl Ramp {
-    /// theta of eq. (15) for a plane of slope `slope_rad` (radians) under gravity
+    /// theta of eq. (19) for a plane of slope `slope_rad` (radians) under gravity
     /// `g` (m/s^2): `[-g sin(b) cos(b), -g sin(b)^2]`, the ball's horizontal and
     /// vertical acceleration.
     pub fn theta(g: f64, slope_rad: f64) -> Params {

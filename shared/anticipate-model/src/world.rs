@@ -1,5 +1,5 @@
-//! The drive system: a ball rolling down a sequence of planes (eq. 11a), seen
-//! by a camera driven in acceleration; x = v - c in the image plane (eq. 6).
+//! The drive system: a ball rolling down a sequence of planes (eq. 17), seen
+//! by a camera driven in acceleration; x = v - c in the image plane (eq. 18).
 
 use crate::{Control, DriveModel, Params, Ramp, State};
 use serde::{Deserialize, Serialize};
@@ -18,7 +18,7 @@ pub enum SegmentEnd {
 /// One plane of the scenario, with its drive parameters precomputed.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Segment {
-    /// theta of eq. (15) on this plane, m/s^2.
+    /// theta of eq. (19) on this plane, m/s^2.
     pub theta: Params,
     /// Where the ball leaves it.
     pub end: SegmentEnd,
@@ -97,8 +97,8 @@ impl World {
         let theta = self.theta();
         let cddot = Params::new(-u[0], -u[1]);
         let ramp = Ramp;
-        // Forward Euler of eq. (11a) for the ball and of the double integrator
-        // for the camera; x = v - c then follows eq. (6).
+        // Forward Euler of eq. (17) for the ball and of the double integrator
+        // for the camera; x = v - c then follows eq. (18).
         self.ball += (ramp.f(&self.ball) + ramp.big_f(&self.ball) * theta) * self.dt;
         self.camera += (ramp.f(&self.camera) + ramp.big_f(&self.camera) * cddot) * self.dt;
         self.tick += 1;

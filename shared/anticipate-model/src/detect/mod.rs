@@ -25,7 +25,7 @@ use serde::{Deserialize, Serialize};
 /// What the detector publishes at tick k.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct DetectorOutput {
-    /// b(k) = (V(k) - mu) / sigma (eq. est), dimensionless; 0 while the window
+    /// b(k) = (V(k) - mu) / sigma (eq. 16), dimensionless; 0 while the window
     /// is not yet full or when sigma = 0.
     pub b: f64,
     /// True at the tick where |b| rises above the threshold: one event per
