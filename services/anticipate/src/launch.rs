@@ -4,14 +4,9 @@
 
 use crate::{Failure, check_out_dir, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
+use anticipate_ipc::collector::Collector;
 use anticipate_ipc::graph::{self, SERVICES};
-use anticipate_ipc::ipc::{
-    self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
-};
-use anticipate_ipc::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
-    PerceptSample,
-};
+use anticipate_ipc::ipc::{self, Exit, Flow, Ipc, Mode, RunInfo, TransferError, wait_loop};
 use anticipate_ipc::stage;
 use anticipate_ipc::topics::Namespace;
 use anticipate_model::output::{self, SummaryBuilder, TraceRow, TraceWriter};
@@ -165,122 +160,6 @@ enum End {
     Died(String),
 }
 
-struct Inputs {
-    drive: Inbox<DriveState>,
-    truth: Inbox<GroundTruth>,
-    percept: Inbox<PerceptSample>,
-    adaptive: Inbox<AdaptiveSample>,
-    control: Inbox<ControlSample>,
-    detection: Inbox<DetectionSample>,
-    events: Inbox<EventSample>,
-}
-
-impl Inputs {
-    fn open(ipc: &Ipc) -> Result<Self, ConnectError> {
-        const ROLE: &str = "collector";
-        Ok(Self {
-            drive: ipc.subscribe(ROLE, true, true)?,
-            truth: ipc.subscribe(ROLE, true, true)?,
-            percept: ipc.subscribe(ROLE, true, true)?,
-            adaptive: ipc.subscribe(ROLE, true, true)?,
-            control: ipc.subscribe(ROLE, true, true)?,
-            detection: ipc.subscribe(ROLE, true, true)?,
-            events: ipc.subscribe(ROLE, true, true)?,
-        })
-    }
-
-    /// Which service is not connected yet, if any: every topic needs its
-    /// publisher and the pipeline's own subscribers (plus this collector).
-    fn missing(&self, tools: usize) -> Option<&'static str> {
-        let need = [
-            (
-                "world-simulator",
-                self.drive.publishers(),
-                self.drive.subscribers(),
-                2,
-            ),
-            (
-                "world-simulator",
-                self.truth.publishers(),
-                self.truth.subscribers(),
-                1,
-            ),
-            (
-                "delayed-perception",
-                self.percept.publishers(),
-                self.percept.subscribers(),
-                3,
-            ),
-            (
-                "adaptive-response",
-                self.adaptive.publishers(),
-                self.adaptive.subscribers(),
-                3,
-            ),
-            (
-                "anticipating-response",
-                self.control.publishers(),
-                self.control.subscribers(),
-                2,
-            ),
-            (
-                "event-detector",
-                self.detection.publishers(),
-                self.detection.subscribers(),
-                1,
-            ),
-        ];
-        if let Some((name, ..)) = need.iter().find(|(_, p, s, n)| *p == 0 || s < n) {
-            return Some(name);
-        }
-        // Tools are counted on `drive`, the topic `record` opens last.
-        if self.drive.subscribers() < 2 + tools {
-            Some("the tools (--wait-for-tools)")
-        } else {
-            None
-        }
-    }
-
-    fn connect(&self) -> Result<(), ConnectError> {
-        self.drive.connect()?;
-        self.truth.connect()?;
-        self.percept.connect()?;
-        self.adaptive.connect()?;
-        self.control.connect()?;
-        self.detection.connect()?;
-        self.events.connect()
-    }
-
-    /// The newest tick the collector has of `service`'s output.
-    fn output_of(&self, service: &str) -> Option<u64> {
-        let t = match service {
-            "world-simulator" => self.drive.position(),
-            "delayed-perception" => self.percept.position(),
-            "adaptive-response" => self.adaptive.position(),
-            "anticipating-response" => self.control.position(),
-            _ => self.detection.position(),
-        };
-        t.last_tick
-    }
-
-    /// Samples lost per topic (sequence gaps), topics without losses left out.
-    fn lost(&self) -> Vec<(String, u64)> {
-        [
-            (self.drive.service_name(), self.drive.lost()),
-            (self.truth.service_name(), self.truth.lost()),
-            (self.percept.service_name(), self.percept.lost()),
-            (self.adaptive.service_name(), self.adaptive.lost()),
-            (self.control.service_name(), self.control.lost()),
-            (self.detection.service_name(), self.detection.lost()),
-            (self.events.service_name(), self.events.lost()),
-        ]
-        .into_iter()
-        .filter(|(_, n)| *n > 0)
-        .map(|(s, n)| (s.to_owned(), n))
-        .collect()
-    }
-}
-
 fn service_binary(dir: &Path, name: &str) -> PathBuf {
     dir.join(name)
 }
@@ -364,7 +243,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
             code: 1,
         });
     }
-    let inputs = Inputs::open(&node).map_err(fail1)?;
+    let inputs = Collector::open(&node).map_err(fail1)?;
 
     let t_launch = Instant::now();
     let spawner = Spawner {
@@ -513,7 +392,7 @@ struct Collected {
 
 fn run_pipeline(
     node: &Ipc,
-    inputs: &Inputs,
+    inputs: &Collector,
     services: &mut [Service],
     supervisor: &Supervisor<'_>,
     scenario: &anticipate_model::Scenario,
@@ -599,93 +478,56 @@ fn run_pipeline(
     // Lock-step: the newest complete row and when it came (see --stall-timeout-s).
     let mut progress = (asm.next_tick(), Instant::now());
     let stall = Duration::from_secs_f64(args.stall_timeout_s);
-    let exit = wait_loop::<TransferError>(
-        &[
-            &inputs.drive,
-            &inputs.truth,
-            &inputs.percept,
-            &inputs.adaptive,
-            &inputs.control,
-            &inputs.detection,
-            &inputs.events,
-        ],
-        |_| {
-            inputs.drive.drain(|s| {
-                asm.drive(s);
-                Ok::<_, TransferError>(())
-            })?;
-            inputs.truth.drain(|s| {
-                asm.truth(s);
-                Ok::<_, TransferError>(())
-            })?;
-            inputs.percept.drain(|s| {
-                asm.percept(s);
-                Ok::<_, TransferError>(())
-            })?;
-            inputs.adaptive.drain(|s| {
-                asm.adaptive(s);
-                Ok::<_, TransferError>(())
-            })?;
-            inputs.control.drain(|s| {
-                asm.control(s);
-                Ok::<_, TransferError>(())
-            })?;
-            inputs.detection.drain(|s| {
-                asm.detection(s);
-                Ok::<_, TransferError>(())
-            })?;
-            inputs.events.drain(|_| {
-                let _: () = events += 1;
-                Ok::<_, TransferError>(())
-            })?;
-            asm.pop(&mut batch);
-            for r in batch.drain(..) {
-                if let Err(e) = writer.push(&r) {
-                    write_error = Some(e);
-                    return Ok(Flow::Stop);
-                }
-                builder.push(&r);
-                last_row = Some(r);
-            }
-            if last_draw.elapsed() >= Duration::from_millis(200) || asm.next_tick() >= ticks {
-                last_draw = Instant::now();
-                bar.set_position(asm.next_tick().min(ticks));
-                if let Some(r) = &last_row {
-                    bar.set_message(format!(
-                        "events {events}  alpha [{:.4}, {:.4}]  theta [{:.4}, {:.4}]",
-                        r.alpha[0], r.alpha[1], r.theta[0], r.theta[1]
-                    ));
-                }
-            }
-            if asm.next_tick() >= ticks {
+    let wake = inputs.wakeables();
+    let exit = wait_loop::<TransferError>(&wake, |_| {
+        events += inputs.drain(&mut asm)?;
+        asm.pop(&mut batch);
+        for r in batch.drain(..) {
+            if let Err(e) = writer.push(&r) {
+                write_error = Some(e);
                 return Ok(Flow::Stop);
             }
-            if asm.next_tick() > progress.0 {
-                progress = (asm.next_tick(), Instant::now());
-            } else if args.lockstep && !restarts.busy() && progress.1.elapsed() > stall {
-                end = End::Died(stalled(progress.0, inputs, stall));
+            builder.push(&r);
+            last_row = Some(r);
+        }
+        if last_draw.elapsed() >= Duration::from_millis(200) || asm.next_tick() >= ticks {
+            last_draw = Instant::now();
+            bar.set_position(asm.next_tick().min(ticks));
+            if let Some(r) = &last_row {
+                bar.set_message(format!(
+                    "events {events}  alpha [{:.4}, {:.4}]  theta [{:.4}, {:.4}]",
+                    r.alpha[0], r.alpha[1], r.theta[0], r.theta[1]
+                ));
+            }
+        }
+        if asm.next_tick() >= ticks {
+            return Ok(Flow::Stop);
+        }
+        if asm.next_tick() > progress.0 {
+            progress = (asm.next_tick(), Instant::now());
+        } else if args.lockstep && !restarts.busy() && progress.1.elapsed() > stall {
+            end = End::Died(stalled(progress.0, inputs, stall));
+            return Ok(Flow::Stop);
+        }
+        match restarts.poll(supervisor, node, inputs, services) {
+            Ok(None) => {}
+            Ok(Some(died)) => {
+                end = End::Died(died);
                 return Ok(Flow::Stop);
             }
-            match restarts.poll(supervisor, node, inputs, services) {
-                Ok(None) => {}
-                Ok(Some(died)) => {
-                    end = End::Died(died);
-                    return Ok(Flow::Stop);
-                }
-                Err(e) => {
-                    fatal = Some(e);
-                    return Ok(Flow::Stop);
-                }
-            }
-            // Every service finished but some rows never completed (real
-            // time, a sample lost): nothing more will come.
-            if services.iter().all(|s| s.finished) {
+            Err(e) => {
+                fatal = Some(e);
                 return Ok(Flow::Stop);
             }
-            let poll = if restarts.busy() { 1 } else { 100 };
-            Ok(Flow::Wait(Some(Duration::from_millis(poll))))
-        },
-    )
+        }
+        // Every service finished but some rows never completed (real
+        // time, a sample lost): nothing more will come.
+        if services.iter().all(|s| s.finished) {
+            return Ok(Flow::Stop);
+        }
+        let poll = if restarts.busy() { 1 } else { 100 };
+        Ok(Flow::Wait(Some(Duration::from_millis(poll))))
+    })
     .map_err(fail1)?;
     bar.finish_and_clear();
     if let Some(f) = fatal {
@@ -767,7 +609,7 @@ const RESTART_TIMEOUT: Duration = Duration::from_secs(10);
 
 /// Why a lock-step run that stopped making progress is ended: where each
 /// topic stands, so that the stage that holds the others up can be seen.
-fn stalled(next_row: u64, inputs: &Inputs, after: Duration) -> String {
+fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
     let newest = SERVICES
         .iter()
         .map(|s| {
@@ -816,7 +658,7 @@ impl Restarts {
         &mut self,
         sup: &Supervisor<'_>,
         node: &Ipc,
-        inputs: &Inputs,
+        inputs: &Collector,
         services: &mut [Service],
     ) -> Result<Option<String>, Failure> {
         self.watch(inputs);
@@ -886,13 +728,13 @@ impl Restarts {
         let ids = acks.fired_ids();
         match &mut r.phase {
             Phase::Spawned => {
-                let me = SERVICES.iter().position(|s| *s == name).unwrap_or(0);
+                let me = graph::index_of(name).unwrap_or(0);
                 if ids.contains(&me) {
                     // Its ports exist: every stage connects to them.
                     // Readers that have finished and left answer no more.
                     let readers = graph::readers_of(name)
                         .iter()
-                        .filter_map(|n| SERVICES.iter().position(|s| s == n))
+                        .filter_map(|n| graph::index_of(n))
                         .filter(|&j| {
                             // (A failed one is reported when this restart is done.)
                             let exited = services[j].child.try_wait().ok().flatten();
@@ -926,7 +768,7 @@ impl Restarts {
     }
 
     /// Notes the recovery of restarted services whose output is back.
-    fn watch(&mut self, inputs: &Inputs) {
+    fn watch(&mut self, inputs: &Collector) {
         let records = &mut self.records;
         self.watching.retain(|(i, since)| {
             let r = &mut records[*i];

@@ -1022,6 +1022,14 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
         Ok(n)
     }
 
+    /// `drain` with a callback that cannot fail.
+    pub fn take_all(&self, mut f: impl FnMut(T)) -> Result<usize, TransferError> {
+        self.drain(|s| {
+            f(s);
+            Ok::<_, TransferError>(())
+        })
+    }
+
     /// Connects to every publisher of the topic now. iceoryx2 connects a
     /// subscriber lazily, on its next receive; a publisher that fills the
     /// buffer of a subscriber that has not connected yet drops samples
@@ -1138,6 +1146,16 @@ pub trait Input {
     fn resume_at(&self, p: ReadPosition);
     /// What a wait loop sleeps on for this input.
     fn wakeable(&self) -> &dyn Wakeable;
+    /// The topic's name (`Topic::NAME`).
+    fn topic(&self) -> &'static str;
+    /// See `Inbox::publishers`.
+    fn publishers(&self) -> usize;
+    /// See `Inbox::subscribers`.
+    fn subscribers(&self) -> usize;
+    /// See `Inbox::lost`.
+    fn lost(&self) -> u64;
+    /// See `Inbox::service_name`.
+    fn service_name(&self) -> &str;
 }
 
 impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
@@ -1155,6 +1173,21 @@ impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
     }
     fn wakeable(&self) -> &dyn Wakeable {
         self
+    }
+    fn topic(&self) -> &'static str {
+        T::NAME
+    }
+    fn publishers(&self) -> usize {
+        Inbox::publishers(self)
+    }
+    fn subscribers(&self) -> usize {
+        Inbox::subscribers(self)
+    }
+    fn lost(&self) -> u64 {
+        Inbox::lost(self)
+    }
+    fn service_name(&self) -> &str {
+        Inbox::service_name(self)
     }
 }
 

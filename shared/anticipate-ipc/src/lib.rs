@@ -5,6 +5,7 @@
 
 pub mod clock;
 pub mod collect;
+pub mod collector;
 pub mod graph;
 pub mod ipc;
 pub mod samples;
