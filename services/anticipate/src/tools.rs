@@ -4,7 +4,7 @@
 
 use crate::Failure;
 use anticipate_ipc::ipc::{
-    self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, wait_loop,
+    self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, Wire, wait_loop,
 };
 use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, FLAG_LAST_TICK,
@@ -12,7 +12,6 @@ use anticipate_ipc::samples::{
 };
 use anticipate_ipc::topics::{self, Namespace, Topic};
 use anyhow::anyhow;
-use iceoryx2::prelude::ZeroCopySend;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -103,7 +102,7 @@ struct TopicRow {
     count: u64,
 }
 
-fn probe<T: Topic + ZeroCopySend>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
+fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
     let inbox = match ipc.subscribe::<T>("topics", false, false) {
         Ok(i) => i,
         Err(ConnectError::NotRunning { .. }) => return Ok(None),
@@ -184,7 +183,7 @@ pub fn tap(args: &TapArgs) -> Result<(), Failure> {
     with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args))
 }
 
-fn tap_topic<T: Topic + ZeroCopySend>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
+fn tap_topic<T: Wire>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
     let inbox = ipc
         .subscribe::<T>("tap", false, false)
         .map_err(|e| not_running(e, &args.namespace))?;
@@ -293,14 +292,14 @@ impl std::fmt::Display for RecordError {
 
 impl std::error::Error for RecordError {}
 
-struct TopicChannel<T: Topic + ZeroCopySend> {
+struct TopicChannel<T: Wire> {
     inbox: Inbox<T>,
     channel: u16,
     count: std::cell::Cell<u64>,
     ended: std::cell::Cell<bool>,
 }
 
-impl<T: Topic + ZeroCopySend> Channel for TopicChannel<T> {
+impl<T: Wire> Channel for TopicChannel<T> {
     fn name(&self) -> &'static str {
         T::NAME
     }
@@ -339,7 +338,7 @@ impl<T: Topic + ZeroCopySend> Channel for TopicChannel<T> {
     }
 }
 
-fn open_channel<T: Topic + ZeroCopySend>(
+fn open_channel<T: Wire>(
     ipc: &Ipc,
     lossless: bool,
     w: &mut McapWriter,

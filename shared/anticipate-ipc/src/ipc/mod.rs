@@ -1,0 +1,470 @@
+//! The one module that talks to iceoryx2. Services and tools publish with an
+//! `Outbox`, subscribe with an `Inbox` and sleep in `wait_loop`; the wake-up
+//! strategy, the buffer sizes and the overflow policy are decided here alone.
+//!
+//! Policy. Real-time services are created with safe overflow: a full
+//! subscriber buffer loses its oldest sample, so no reader can block a
+//! writer. Lock-step services have no overflow: a publisher waits for a
+//! "lossless" subscriber (the pipeline's own, the collector, `record
+//! --lossless`) to make room, and drops the sample only for the others (taps).
+
+mod error;
+mod facts;
+mod inbox;
+mod outbox;
+mod supervise;
+mod wait;
+
+pub use error::{ConnectError, TransferError};
+pub use facts::RunInfo;
+pub use inbox::{Inbox, ReadPosition, SignalInbox};
+pub use outbox::Outbox;
+use supervise::supervisor;
+pub use supervise::{SUPERVISOR_ENV, install_signal_handlers, orphaned, pending_signal};
+pub use wait::{Exit, Flow, Input, Output, Wake, Wakeable, wait_loop};
+
+use crate::topics::{Namespace, Topic};
+use iceoryx2::config::Config;
+use iceoryx2::node::{Node, NodeView};
+use iceoryx2::port::BackpressureAction;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::cell::Cell;
+use std::fmt;
+use std::sync::{Arc, Mutex};
+
+/// The iceoryx2 service kind every port of ours uses (inter-process, shared memory).
+type Ipc2 = ipc::Service;
+
+/// Most subscribers a topic accepts: the pipeline's own (at most 3 per topic)
+/// plus room for 8 tools and more.
+pub const MAX_SUBSCRIBERS: usize = 16;
+/// Most publishers a topic accepts: its stage, and one more (a restarted
+/// stage, or a test injecting samples).
+pub const MAX_PUBLISHERS: usize = 2;
+/// Most processes that may open one service.
+pub const MAX_NODES: usize = 32;
+/// Subscriber names that start with this are never dropped in lock-step mode.
+pub const LOSSLESS_PREFIX: &str = "lossless-";
+/// How a pipeline moves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// The world ticks on the wall clock; readers that fall behind lose samples.
+    RealTime,
+    /// Every stage processes every tick in order; nothing is dropped for the
+    /// pipeline's own subscribers.
+    LockStep,
+}
+
+/// The subscriber buffer (samples) that lock-step needs for a perception
+/// delay of `delay_ticks`: the world may run `delay_ticks + 1` ticks ahead of
+/// the controller, and every stage drains a whole batch per wake-up.
+pub fn buffer_for_delay(delay_ticks: u64) -> usize {
+    usize::try_from(2 * delay_ticks + 64)
+        .unwrap_or(usize::MAX)
+        .max(256)
+}
+
+/// A sample type that can travel on a topic: the adapter's bound, so that
+/// no code outside it names iceoryx2's `ZeroCopySend`.
+pub trait Wire: Topic + ZeroCopySend {}
+impl<T: Topic + ZeroCopySend> Wire for T {}
+
+/// The iceoryx2 configuration every process of ours uses: iceoryx2's
+/// defaults, set in code so that no config file is looked for (and no
+/// warning printed about a missing one).
+pub fn config() -> Config {
+    let mut c = Config::default();
+    c.global.node.cleanup_dead_nodes_on_creation = true;
+    c.global.node.cleanup_dead_nodes_on_destruction = true;
+    c
+}
+
+/// Sets iceoryx2's log level from `IOX2_LOG_LEVEL`, default warnings and up.
+pub fn init_logging() {
+    set_log_level_from_env_or(LogLevel::Warn);
+}
+
+/// This process's connection to a namespace.
+pub struct Ipc {
+    node: Node<Ipc2>,
+    ns: Namespace,
+    mode: Mode,
+    buffer: usize,
+    run_info: Option<RunInfo>,
+}
+
+impl fmt::Debug for Ipc {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Ipc")
+            .field("ns", &self.ns)
+            .field("mode", &self.mode)
+            .finish()
+    }
+}
+
+impl Ipc {
+    /// Creates this process's node `<namespace>/<process>`. `buffer` is the
+    /// subscriber buffer the pipeline's topics are created with
+    /// (`buffer_for_delay`).
+    pub fn new(
+        ns: &Namespace,
+        process: &str,
+        mode: Mode,
+        buffer: usize,
+    ) -> Result<Self, ConnectError> {
+        init_logging();
+        install_signal_handlers();
+        let _ = supervisor();
+        let name = ns.node(process);
+        let node_name = NodeName::new(&name).map_err(|e| ConnectError::Node {
+            name: name.clone(),
+            detail: format!("{e:?}"),
+        })?;
+        let node = NodeBuilder::new()
+            .name(&node_name)
+            .config(&config())
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc2>()
+            .map_err(|e| ConnectError::Node {
+                name: name.clone(),
+                detail: format!("{e:?}"),
+            })?;
+        Ok(Self {
+            node,
+            ns: ns.clone(),
+            mode,
+            buffer,
+            run_info: None,
+        })
+    }
+
+    /// Attaches `info` to the `drive` topic when this process creates it
+    /// (the launcher does, before the services start), for tools to read.
+    pub fn describe_run(&mut self, info: RunInfo) {
+        self.run_info = Some(info);
+    }
+
+    /// The namespace.
+    pub fn namespace(&self) -> &Namespace {
+        &self.ns
+    }
+
+    /// The mode.
+    pub fn mode(&self) -> Mode {
+        self.mode
+    }
+
+    fn service_name(&self, topic: &str) -> Result<(String, ServiceName), ConnectError> {
+        let s = self.ns.service(topic);
+        let name = ServiceName::new(&s).map_err(|e| ConnectError::Service {
+            service: s.clone(),
+            detail: format!("{e:?}"),
+        })?;
+        Ok((s, name))
+    }
+
+    fn pubsub<T: Topic + ZeroCopySend>(
+        &self,
+        topic: &str,
+        create: bool,
+    ) -> Result<PubSubFactory<Ipc2, T, ()>, ConnectError> {
+        let (s, name) = self.service_name(topic)?;
+        let builder = self.node.service_builder(&name).publish_subscribe::<T>();
+        if create {
+            let builder = builder
+                .max_subscribers(MAX_SUBSCRIBERS)
+                .max_publishers(MAX_PUBLISHERS)
+                .max_nodes(MAX_NODES)
+                .subscriber_max_buffer_size(self.buffer)
+                .subscriber_max_borrowed_samples(2)
+                .history_size(0)
+                .enable_safe_overflow(self.mode == Mode::RealTime);
+            let verifier = match &self.run_info {
+                Some(info) if T::NAME == <crate::samples::DriveState as Topic>::NAME => {
+                    info.verifier()
+                }
+                _ => None,
+            };
+            let res = match verifier {
+                Some(v) => builder.open_or_create_with_attributes(&v),
+                None => builder.open_or_create(),
+            };
+            res.map_err(|e| ConnectError::Service {
+                service: s.clone(),
+                detail: format!("{e:?}"),
+            })
+        } else {
+            builder.open().map_err(|e| match e {
+                iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist => {
+                    ConnectError::NotRunning { service: s.clone() }
+                }
+                e => ConnectError::Service { service: s.clone(), detail: format!("{e:?}") },
+            })
+        }
+    }
+
+    fn event(
+        &self,
+        topic: &str,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Ipc2>, ConnectError> {
+        let (s, name) = self.service_name(topic)?;
+        self.node
+            .service_builder(&name)
+            .event()
+            .max_listeners(MAX_SUBSCRIBERS + 2)
+            .max_notifiers(2 * MAX_PUBLISHERS + 2)
+            .max_nodes(MAX_NODES)
+            .open_or_create()
+            .map_err(|e| ConnectError::Service {
+                service: format!("{s} (event)"),
+                detail: format!("{e:?}"),
+            })
+    }
+
+    /// The publisher of a topic, creating the topic if needed (pipeline stages).
+    pub fn publish<T: Topic + ZeroCopySend>(&self) -> Result<Outbox<T>, ConnectError> {
+        self.publish_on::<T>(T::NAME)
+    }
+
+    /// The publisher of `T` samples on the topic `<namespace>/<topic>` (for
+    /// topics outside the pipeline's contract, like the baseline ring's).
+    pub fn publish_on<T: Topic + ZeroCopySend>(
+        &self,
+        topic: &str,
+    ) -> Result<Outbox<T>, ConnectError> {
+        let service = self.pubsub::<T>(topic, true)?;
+        let event = self.event(topic)?;
+        let s = self.ns.service(topic);
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
+        let lossy: Arc<Mutex<Vec<u128>>> = Arc::default();
+        let handler_set = Arc::clone(&lossy);
+        // The handler's own view of the topic, to tell a slow reader from a
+        // dead one (iceoryx2 would wait on a dead reader's full buffer forever).
+        let watch = self.pubsub::<T>(topic, false)?;
+
+        let publisher = service
+            .publisher_builder()
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
+                // Only lock-step services ever get here (real-time ones overflow).
+                let drop = handler_set
+                    .lock()
+                    .map(|l| l.contains(&info.receiver_port_id))
+                    .unwrap_or(false);
+                if drop {
+                    return BackpressureAction::DiscardData;
+                }
+                if info.retries % 16 == 15 {
+                    // A reader whose process died and was cleaned up (the
+                    // launcher does at once) will never make room.
+                    let mut listed = false;
+                    watch.dynamic_config().list_subscribers(|d| {
+                        listed |= d.subscriber_id.value() == info.receiver_port_id;
+                        CallbackProgression::Continue
+                    });
+                    if !listed {
+                        return BackpressureAction::DiscardData;
+                    }
+                }
+                BackpressureAction::Retry
+            })
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let mut out = Outbox {
+            service_name: s,
+            factory: service,
+            publisher,
+            notifier,
+            seq: 0,
+            pending: false,
+            lossy,
+            lock_step: self.mode == Mode::LockStep,
+            last_tick: None,
+            last_sent: false,
+            replay: None,
+            unnotified: 0,
+            notify_every: (self.buffer / 2).max(1),
+        };
+        out.refresh_lossy();
+        Ok(out)
+    }
+
+    /// A subscriber of a topic. Pipeline stages (`create`) make the topic if
+    /// it does not exist yet; tools only open it and fail with
+    /// `ConnectError::NotRunning` if there is no pipeline. `lossless`
+    /// subscribers are never dropped from in lock-step mode.
+    pub fn subscribe<T: Topic + ZeroCopySend>(
+        &self,
+        role: &str,
+        lossless: bool,
+        create: bool,
+    ) -> Result<Inbox<T>, ConnectError> {
+        self.subscribe_on::<T>(T::NAME, role, lossless, create)
+    }
+
+    /// A subscriber of `T` samples on `<namespace>/<topic>`; see `subscribe`.
+    pub fn subscribe_on<T: Topic + ZeroCopySend>(
+        &self,
+        topic: &str,
+        role: &str,
+        lossless: bool,
+        create: bool,
+    ) -> Result<Inbox<T>, ConnectError> {
+        let service = self.pubsub::<T>(topic, create)?;
+        let event = self.event(topic)?;
+        let s = self.ns.service(topic);
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
+        let name = if lossless {
+            format!("{LOSSLESS_PREFIX}{role}")
+        } else {
+            role.to_owned()
+        };
+        let port_name = PortName::new(&name).map_err(|e| port(format!("{e:?}")))?;
+        let max = service.static_config().subscriber_max_buffer_size();
+        let subscriber = service
+            .subscriber_builder()
+            .name(&port_name)
+            .buffer_size(self.buffer.min(max))
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        Ok(Inbox {
+            service_name: s,
+            factory: service,
+            subscriber,
+            listener,
+            next_seq: Cell::new(None),
+            lost: Cell::new(0),
+            last_tick: Cell::new(None),
+        })
+    }
+
+    /// The run's description on the `drive` topic (without subscribing, so
+    /// that a launcher waiting for tools does not count this look).
+    pub fn run_info(&self) -> Result<Option<RunInfo>, ConnectError> {
+        let f = self.pubsub::<crate::samples::DriveState>(
+            <crate::samples::DriveState as Topic>::NAME,
+            false,
+        )?;
+        Ok(RunInfo::from_attributes(f.attributes()))
+    }
+
+    /// Notifies `<namespace>/<name>` once (a bare event, e.g. the start signal).
+    pub fn signal(&self, name: &str) -> Result<(), ConnectError> {
+        let event = self.event(name)?;
+        let s = self.ns.service(name);
+        let n = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| ConnectError::Port {
+                service: s.clone(),
+                detail: format!("{e:?}"),
+            })?;
+        n.notify().map_err(|e| ConnectError::Port {
+            service: s,
+            detail: format!("{e:?}"),
+        })?;
+        Ok(())
+    }
+
+    /// Notifies `<namespace>/<name>` once with the event id `id` (a stage
+    /// answering the launcher).
+    pub fn signal_id(&self, name: &str, id: usize) -> Result<(), ConnectError> {
+        let event = self.event(name)?;
+        let s = self.ns.service(name);
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
+        let n = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        n.notify_with_custom_event_id(EventId::new(id))
+            .map_err(|e| port(format!("{e:?}")))?;
+        Ok(())
+    }
+
+    /// A listener on the bare event `<namespace>/<name>`.
+    pub fn signal_listener(&self, name: &str) -> Result<SignalInbox, ConnectError> {
+        let event = self.event(name)?;
+        let s = self.ns.service(name);
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| ConnectError::Port {
+                service: s,
+                detail: format!("{e:?}"),
+            })?;
+        Ok(SignalInbox { listener })
+    }
+
+    /// Removes the iceoryx2 resources that dead processes left behind (of
+    /// every namespace; iceoryx2 cannot tell whose they were). Returns how
+    /// many dead nodes were cleaned.
+    pub fn cleanup_dead_nodes(&self) -> u64 {
+        self.node.try_cleanup_dead_nodes().cleanups
+    }
+
+    /// Names of the live pipeline nodes (the launcher and the five services,
+    /// not tools) of this namespace other than this process.
+    pub fn live_peers(&self) -> Vec<String> {
+        let pipeline: Vec<String> = crate::graph::SERVICES
+            .iter()
+            .chain(&["launcher"])
+            .map(|p| self.ns.node(p))
+            .collect();
+        live_nodes(&self.ns)
+            .into_iter()
+            .filter(|n| *n != self.node.name().as_str() && pipeline.contains(n))
+            .collect()
+    }
+}
+
+/// The names of the live iceoryx2 nodes of a namespace.
+pub fn live_nodes(ns: &Namespace) -> Vec<String> {
+    let prefix = format!("{}/", ns.as_str());
+    let mut out = Vec::new();
+    let _ = Node::<Ipc2>::list(&config(), |state| {
+        if let NodeState::Alive(view) = state
+            && let Some(d) = view.details()
+        {
+            let name = d.name().as_str();
+            if name.starts_with(&prefix) {
+                out.push(name.to_owned());
+            }
+        }
+        CallbackProgression::Continue
+    });
+    out
+}
+
+/// The names of the services of a namespace that exist now.
+pub fn live_services(ns: &Namespace) -> Vec<String> {
+    let prefix = format!("{}/", ns.as_str());
+    let mut out = Vec::new();
+    let _ = Ipc2::list(&config(), |details| {
+        let name = details.static_details.name().as_str();
+        if name.starts_with(&prefix) {
+            out.push(name.to_owned());
+        }
+        CallbackProgression::Continue
+    });
+    out.sort();
+    out.dedup();
+    out
+}

@@ -1,0 +1,284 @@
+//! The sending side of a topic: sequence numbers, batching of wake-ups,
+//! lock-step backpressure and the replay to a restarted reader.
+
+use super::{Ipc2, LOSSLESS_PREFIX, TransferError, orphaned, pending_signal};
+use crate::topics::Topic;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// The sending side of a topic.
+pub struct Outbox<T: Topic + ZeroCopySend> {
+    pub(super) service_name: String,
+    pub(super) factory: PubSubFactory<Ipc2, T, ()>,
+    pub(super) publisher: Publisher<Ipc2, T, ()>,
+    pub(super) notifier: Notifier<Ipc2>,
+    pub(super) seq: u64,
+    pub(super) pending: bool,
+    pub(super) lossy: Arc<Mutex<Vec<u128>>>,
+    /// Only lock-step services apply backpressure, so only they need `lossy`.
+    pub(super) lock_step: bool,
+    pub(super) last_tick: Option<u64>,
+    pub(super) last_sent: bool,
+    pub(super) replay: Option<Replay<T>>,
+    /// Samples sent since readers were last woken.
+    pub(super) unnotified: usize,
+    /// A long batch wakes its readers every this many samples, before their
+    /// buffers (at least twice as long) can fill: a publisher waiting on a
+    /// full reader that was never woken would wait forever.
+    pub(super) notify_every: usize,
+}
+
+/// A lock-step publisher's memory for restarts: its last samples, and the
+/// pipeline readers it had at the start.
+pub(super) struct Replay<T> {
+    pub(super) ring: std::collections::VecDeque<T>,
+    pub(super) capacity: usize,
+    /// The file the launcher keeps while it restarts a stage.
+    pub(super) marker: std::path::PathBuf,
+    /// Port names of the pipeline's lossless readers at the first flush.
+    pub(super) readers: Option<Vec<String>>,
+    /// Their port ids last seen.
+    pub(super) ids: Vec<u128>,
+    /// The ids seen now (kept, so that a flush allocates nothing).
+    pub(super) scratch: Vec<u128>,
+}
+
+/// Longest a lock-step publisher waits for a pipeline reader to come back
+/// (a restarted stage) before it gives up.
+const READER_RETURN: Duration = Duration::from_secs(30);
+
+impl<T: Topic + ZeroCopySend> Outbox<T> {
+    /// Marks the sample of `tick` with `FLAG_LAST_TICK` when it is sent.
+    pub fn with_last_tick(mut self, tick: u64) -> Self {
+        self.last_tick = Some(tick);
+        self
+    }
+
+    /// Keeps the last `capacity` samples sent, for a restarted reader (lock-step
+    /// only; real time needs no replay). A flush then also waits while one of
+    /// the pipeline's readers is missing (a crashed stage being restarted)
+    /// and, when it is back, sends the kept samples again: readers skip the
+    /// ticks they have, the restarted one takes up from its checkpoint.
+    /// `marker` is the file that exists while the launcher restarts a stage:
+    /// a reader that is missing without it has simply finished.
+    pub fn with_replay(mut self, capacity: usize, marker: std::path::PathBuf) -> Self {
+        if self.lock_step {
+            self.replay = Some(Replay {
+                ring: std::collections::VecDeque::with_capacity(capacity),
+                capacity: capacity.max(1),
+                marker,
+                readers: None,
+                ids: Vec::new(),
+                scratch: Vec::new(),
+            });
+        }
+        self
+    }
+
+    /// Publishes one sample; the header's `seq` and `published_ns` are set
+    /// here. Readers are woken by `flush`, once per batch.
+    pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
+        let h = sample.header_mut();
+        h.seq = self.seq;
+        if self.last_tick == Some(h.tick) {
+            h.flags |= crate::samples::FLAG_LAST_TICK;
+            self.last_sent = true;
+        }
+        h.published_ns = crate::clock::now_ns();
+        self.send_as_is(sample)?;
+        if let Some(r) = &mut self.replay {
+            if r.ring.len() == r.capacity {
+                r.ring.pop_front();
+            }
+            r.ring.push_back(sample);
+        }
+        self.seq += 1;
+        self.pending = true;
+        Ok(())
+    }
+
+    fn send_as_is(&mut self, sample: T) -> Result<(), TransferError> {
+        let err = |e: String| TransferError::Send {
+            service: self.service_name.clone(),
+            detail: e,
+        };
+        if self.unnotified >= self.notify_every {
+            self.unnotified = 0;
+            self.notifier.notify().map_err(|e| err(format!("{e:?}")))?;
+        }
+        self.unnotified += 1;
+        let slot = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| err(format!("{e:?}")))?;
+        slot.write_payload(sample)
+            .send()
+            .map_err(|e| err(format!("{e:?}")))?;
+        Ok(())
+    }
+
+    /// Says that this publisher has sent all it will (a topic without a
+    /// sample at every tick, like `events`): its readers may now leave.
+    pub fn finished(&mut self) {
+        self.last_sent = true;
+    }
+
+    /// The sequence number the next sample gets (for a checkpoint).
+    pub fn seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// Continues the sequence of a previous life of this publisher (from a
+    /// checkpoint), so that readers see no gap and no restart.
+    pub fn resume_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+
+    /// Calls `f` with the port name and id of each of the pipeline's own
+    /// lossless readers now.
+    fn each_pipeline_reader(&self, mut f: impl FnMut(&str, u128)) {
+        self.factory.dynamic_config().list_subscribers(|d| {
+            let name = d.subscriber_name.as_str();
+            let role = name.strip_prefix(LOSSLESS_PREFIX).unwrap_or("");
+            if crate::graph::SERVICES.contains(&role) || role == crate::graph::COLLECTOR {
+                f(name, d.subscriber_id.value());
+            }
+            CallbackProgression::Continue
+        });
+    }
+
+    /// The pipeline's own lossless readers now: (port name, port id).
+    fn pipeline_readers(&self) -> Vec<(String, u128)> {
+        let mut out = Vec::new();
+        self.each_pipeline_reader(|n, id| out.push((n.to_owned(), id)));
+        out
+    }
+
+    /// With `with_replay`: waits while a pipeline reader is missing and
+    /// sends the kept samples again when one has come back. Runs at every
+    /// flush; a stage also calls it when the launcher announces a restart
+    /// (an idle publisher has nothing to flush).
+    pub fn check_readers(&mut self) -> Result<(), TransferError> {
+        let Some(mut r) = self.replay.take() else {
+            return Ok(());
+        };
+        // The common case, once per batch: the same readers as before.
+        let mut scratch = std::mem::take(&mut r.scratch);
+        scratch.clear();
+        self.each_pipeline_reader(|_, id| scratch.push(id));
+        let unchanged = r.readers.is_some() && scratch == r.ids;
+        r.scratch = scratch;
+        if unchanged {
+            self.replay = Some(r);
+            return Ok(());
+        }
+        let result = self.readers_changed(&mut r);
+        self.replay = Some(r);
+        result
+    }
+
+    /// `check_readers` when the pipeline's readers are not those of the last flush.
+    fn readers_changed(&mut self, r: &mut Replay<T>) -> Result<(), TransferError> {
+        let mut now = self.pipeline_readers();
+        let Some(wanted) = r.readers.clone() else {
+            // The first flush: these are the pipeline's readers.
+            r.readers = Some(now.iter().map(|(n, _)| n.clone()).collect());
+            r.ids = now.iter().map(|(_, i)| *i).collect();
+            return Ok(());
+        };
+        let until = Instant::now() + READER_RETURN;
+        // Readers leave when they have all they need (the perception needs
+        // no drive sample of the last d ticks, and after the last tick all
+        // leave): wait only while the one being restarted (the marker holds
+        // its name) is missing.
+        let restarting = |marker: &std::path::Path| {
+            let name = std::fs::read_to_string(marker).unwrap_or_default();
+            format!("{LOSSLESS_PREFIX}{}", name.trim())
+        };
+        while let Some(gone) = wanted.iter().find(|w| {
+            !self.last_sent && !now.iter().any(|(n, _)| n == *w) && **w == restarting(&r.marker)
+        }) {
+            if pending_signal().is_some() || orphaned() {
+                return Ok(());
+            }
+            if Instant::now() >= until {
+                return Err(TransferError::Send {
+                    service: self.service_name.clone(),
+                    detail: format!(
+                        "reader {gone} left and did not come back within {} s",
+                        READER_RETURN.as_secs()
+                    ),
+                });
+            }
+            // Only while a stage is being restarted: iceoryx2 has no event
+            // for "a subscriber appeared".
+            std::thread::sleep(Duration::from_millis(1));
+            now = self.pipeline_readers();
+        }
+        let returned = now.iter().any(|(_, id)| !r.ids.contains(id));
+        r.ids = now.iter().map(|(_, i)| *i).collect();
+        if returned {
+            for s in &r.ring {
+                self.send_as_is(*s)?;
+            }
+            self.notifier.notify().map_err(|e| TransferError::Send {
+                service: self.service_name.clone(),
+                detail: format!("{e:?}"),
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Wakes every reader if anything was sent since the last flush.
+    pub fn flush(&mut self) -> Result<(), TransferError> {
+        if self.pending {
+            self.pending = false;
+            self.unnotified = 0;
+            self.notifier.notify().map_err(|e| TransferError::Send {
+                service: self.service_name.clone(),
+                detail: format!("{e:?}"),
+            })?;
+            if self.lock_step {
+                self.refresh_lossy();
+                self.check_readers()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Re-reads which subscribers may be dropped from under backpressure.
+    /// Called once per batch: a new subscriber cannot fill its buffer within
+    /// one batch, which is shorter than any buffer (`buffer_for_delay`).
+    pub(super) fn refresh_lossy(&mut self) {
+        if let Ok(mut l) = self.lossy.lock() {
+            l.clear();
+            self.factory.dynamic_config().list_subscribers(|d| {
+                if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
+                    l.push(d.subscriber_id.value());
+                }
+                CallbackProgression::Continue
+            });
+        }
+    }
+
+    /// How many lossless subscribers (the pipeline's own, the collector) read this topic now.
+    pub fn lossless_subscribers(&self) -> usize {
+        let mut n = 0;
+        self.factory.dynamic_config().list_subscribers(|d| {
+            if d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
+                n += 1;
+            }
+            CallbackProgression::Continue
+        });
+        n
+    }
+
+    /// The service name.
+    pub fn service_name(&self) -> &str {
+        &self.service_name
+    }
+}

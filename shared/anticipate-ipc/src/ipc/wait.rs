@@ -1,0 +1,248 @@
+//! Waiting: what a stage's runner sees of its ports (`Input`, `Output`),
+//! what a wait loop can sleep on (`Wakeable`), and the loop itself.
+
+use super::{ConnectError, Inbox, Ipc2, Outbox, ReadPosition, SignalInbox, TransferError};
+use super::{orphaned, pending_signal};
+use crate::topics::Topic;
+use iceoryx2::prelude::*;
+use std::time::{Duration, Instant};
+
+/// Longest a wait lasts before the loop checks that its parent still lives
+/// (and, for a wait without a timeout, looks at its inputs once more).
+const WATCHDOG: Duration = Duration::from_millis(250);
+
+/// A stage's input, as the stage runner sees it.
+pub trait Input {
+    /// Connects to the topic's publishers now (see `Inbox::connect`).
+    fn reconnect(&self) -> Result<(), ConnectError>;
+    /// See `Inbox::await_publisher`.
+    fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError>;
+    /// See `Inbox::position`.
+    fn position(&self) -> ReadPosition;
+    /// See `Inbox::resume_at`.
+    fn resume_at(&self, p: ReadPosition);
+    /// What a wait loop sleeps on for this input.
+    fn wakeable(&self) -> &dyn Wakeable;
+    /// The topic's name (`Topic::NAME`).
+    fn topic(&self) -> &'static str;
+    /// See `Inbox::publishers`.
+    fn publishers(&self) -> usize;
+    /// See `Inbox::subscribers`.
+    fn subscribers(&self) -> usize;
+    /// See `Inbox::lost`.
+    fn lost(&self) -> u64;
+    /// See `Inbox::service_name`.
+    fn service_name(&self) -> &str;
+}
+
+impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
+    fn reconnect(&self) -> Result<(), ConnectError> {
+        self.connect()
+    }
+    fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
+        Inbox::await_publisher(self, timeout)
+    }
+    fn position(&self) -> ReadPosition {
+        Inbox::position(self)
+    }
+    fn resume_at(&self, p: ReadPosition) {
+        Inbox::resume_at(self, p);
+    }
+    fn wakeable(&self) -> &dyn Wakeable {
+        self
+    }
+    fn topic(&self) -> &'static str {
+        T::NAME
+    }
+    fn publishers(&self) -> usize {
+        Inbox::publishers(self)
+    }
+    fn subscribers(&self) -> usize {
+        Inbox::subscribers(self)
+    }
+    fn lost(&self) -> u64 {
+        Inbox::lost(self)
+    }
+    fn service_name(&self) -> &str {
+        Inbox::service_name(self)
+    }
+}
+
+/// A stage's output, as the stage runner sees it.
+pub trait Output {
+    /// See `Outbox::check_readers`.
+    fn guard(&mut self) -> Result<(), TransferError>;
+    /// See `Outbox::flush`.
+    fn flush(&mut self) -> Result<(), TransferError>;
+    /// See `Outbox::seq`.
+    fn seq(&self) -> u64;
+    /// See `Outbox::resume_seq`.
+    fn resume_seq(&mut self, seq: u64);
+    /// See `Outbox::finished`.
+    fn finish(&mut self);
+    /// Whether the last tick's sample was sent (or `finish` called).
+    fn sent_last(&self) -> bool;
+    /// See `Outbox::lossless_subscribers`.
+    fn lossless_readers(&self) -> usize;
+}
+
+impl<T: Topic + ZeroCopySend> Output for Outbox<T> {
+    fn guard(&mut self) -> Result<(), TransferError> {
+        self.check_readers()
+    }
+    fn flush(&mut self) -> Result<(), TransferError> {
+        Outbox::flush(self)
+    }
+    fn seq(&self) -> u64 {
+        Outbox::seq(self)
+    }
+    fn resume_seq(&mut self, seq: u64) {
+        Outbox::resume_seq(self, seq);
+    }
+    fn finish(&mut self) {
+        self.finished();
+    }
+    fn sent_last(&self) -> bool {
+        self.last_sent
+    }
+    fn lossless_readers(&self) -> usize {
+        self.lossless_subscribers()
+    }
+}
+
+/// Something a wait loop can sleep on.
+pub trait Wakeable: sealed::Listens {}
+impl<T: sealed::Listens> Wakeable for T {}
+
+/// The listener behind a `Wakeable`: the adapter's own, so that no
+/// iceoryx2 type is part of the public interface.
+mod sealed {
+    use super::{Inbox, Ipc2, SignalInbox, Topic};
+    use iceoryx2::port::listener::Listener;
+    use iceoryx2::prelude::ZeroCopySend;
+
+    pub trait Listens {
+        fn listener(&self) -> &Listener<Ipc2>;
+    }
+
+    impl<T: Topic + ZeroCopySend> Listens for Inbox<T> {
+        fn listener(&self) -> &Listener<Ipc2> {
+            &self.listener
+        }
+    }
+
+    impl Listens for SignalInbox {
+        fn listener(&self) -> &Listener<Ipc2> {
+            &self.listener
+        }
+    }
+}
+
+/// Why `wait_loop` woke its callback.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// At least one attached inbox was notified (or this is the first call).
+    Notified,
+    /// The timeout the callback asked for passed (or, when it asked for
+    /// none, the periodic look at its inputs: see `wait_loop`).
+    Timeout,
+}
+
+/// What the callback wants next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Sleep until a notification, or at most this long.
+    Wait(Option<Duration>),
+    /// Leave the loop.
+    Stop,
+}
+
+impl Flow {
+    /// Sleep until a notification or until `deadline_ns` (CLOCK_MONOTONIC).
+    pub fn until(deadline_ns: u64) -> Self {
+        let now = crate::clock::now_ns();
+        Self::Wait(Some(Duration::from_nanos(deadline_ns.saturating_sub(now))))
+    }
+}
+
+/// Why `wait_loop` returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Exit {
+    /// The callback said `Flow::Stop`.
+    Stopped,
+    /// SIGINT, SIGTERM or SIGHUP.
+    Signal(&'static str),
+    /// The process that started us died (we were re-parented).
+    Orphaned,
+}
+
+/// Sleeps until one of `inboxes` is notified or the callback's timeout
+/// passes, and calls `f` each time (once at the start, too). The process
+/// blocks in the kernel between wake-ups. A wait without a timeout
+/// (`Flow::Wait(None)`) still calls `f` every `WATCHDOG` (250 ms): should a
+/// notification ever be missed, a lock-step stage then loses a quarter of
+/// a second instead of hanging the pipeline (callbacks drain their inputs
+/// and take a call without new samples as a no-op).
+pub fn wait_loop<E: From<TransferError>>(
+    inboxes: &[&dyn Wakeable],
+    mut f: impl FnMut(Wake) -> Result<Flow, E>,
+) -> Result<Exit, E> {
+    let wait_err = |e: String| E::from(TransferError::Wait { detail: e });
+    let ws = WaitSetBuilder::new()
+        .signal_handling_mode(SignalHandlingMode::Disabled)
+        .create::<Ipc2>()
+        .map_err(|e| wait_err(format!("{e:?}")))?;
+    let mut guards = Vec::with_capacity(inboxes.len());
+    for i in inboxes {
+        guards.push(
+            ws.attach_notification(i.listener())
+                .map_err(|e| wait_err(format!("{e:?}")))?,
+        );
+    }
+    let mut last_check = Instant::now();
+    let mut flow = f(Wake::Notified)?;
+    loop {
+        let timeout = match flow {
+            Flow::Stop => return Ok(Exit::Stopped),
+            Flow::Wait(t) => t.map_or(WATCHDOG, |t| t.min(WATCHDOG)),
+        };
+        let asked = match flow {
+            Flow::Wait(Some(t)) => t,
+            _ => Duration::MAX,
+        };
+        let started = Instant::now();
+        let mut notified = false;
+        let res = ws
+            .wait_and_process_once_with_timeout(
+                |_| {
+                    notified = true;
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| wait_err(format!("{e:?}")))?;
+        // An interrupted wait (any signal) lands here too: only ours end the loop.
+        let _ = res;
+        if let Some(sig) = pending_signal() {
+            return Ok(Exit::Signal(sig));
+        }
+        if last_check.elapsed() >= WATCHDOG {
+            last_check = Instant::now();
+            if orphaned() {
+                return Ok(Exit::Orphaned);
+            }
+        }
+        if notified {
+            flow = f(Wake::Notified)?;
+        } else if started.elapsed() >= asked.min(timeout) && asked <= timeout {
+            flow = f(Wake::Timeout)?;
+        }
+        // Otherwise the watchdog cut a longer wait short: wait again, or
+        // look again when the callback asked for no timeout.
+        else if asked != Duration::MAX {
+            flow = Flow::Wait(Some(asked.saturating_sub(started.elapsed())));
+        } else {
+            flow = f(Wake::Timeout)?;
+        }
+    }
+}
