@@ -150,7 +150,7 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
 
     /// The run's description, if the launcher attached one to this topic.
     pub fn run_info(&self) -> Option<RunInfo> {
-        RunInfo::from_attributes(self.factory.attributes())
+        super::facts::from_attributes(self.factory.attributes())
     }
 
     /// The payload type name the topic was created with.

@@ -15,8 +15,8 @@ mod outbox;
 mod supervise;
 mod wait;
 
+pub use anticipate_model::output::RunInfo;
 pub use error::{ConnectError, TransferError};
-pub use facts::RunInfo;
 pub use inbox::{Inbox, ReadPosition, SignalInbox};
 pub use outbox::Outbox;
 use supervise::supervisor;
@@ -182,7 +182,7 @@ impl Ipc {
                 .enable_safe_overflow(self.mode == Mode::RealTime);
             let verifier = match &self.run_info {
                 Some(info) if T::NAME == <crate::samples::DriveState as Topic>::NAME => {
-                    info.verifier()
+                    facts::verifier(info)
                 }
                 _ => None,
             };
@@ -360,7 +360,7 @@ impl Ipc {
             <crate::samples::DriveState as Topic>::NAME,
             false,
         )?;
-        Ok(RunInfo::from_attributes(f.attributes()))
+        Ok(facts::from_attributes(f.attributes()))
     }
 
     /// Notifies `<namespace>/<name>` once (a bare event, e.g. the start signal).
