@@ -388,9 +388,11 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     anticipate_model::output::write_atomic(&args.out, &json)
         .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
     let png = args.out.with_extension("png");
-    crate::plot::latency_histogram(&png, &lp, ring_hist.as_ref()).map_err(|e| Failure {
-        error: anyhow!("{e}"),
-        code: 1,
+    anticipate_research::charts::latency_histogram(&png, &lp, ring_hist.as_ref()).map_err(|e| {
+        Failure {
+            error: anyhow!("{e}"),
+            code: 1,
+        }
     })?;
     println!("wrote {} and {}", args.out.display(), png.display());
     Ok(())

@@ -7,34 +7,11 @@ use anticipate_ipc::ipc::RunInfo;
 use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveState, GroundTruth, PerceptSample,
 };
-use anticipate_model::output::{self, Summary, TraceRow};
+use anticipate_model::output::{self, Summary};
 use anyhow::anyhow;
 use std::path::Path;
 
-/// A run read back.
-#[derive(Debug)]
-pub struct RunData {
-    /// Its rows in tick order.
-    pub rows: Vec<TraceRow>,
-    /// Rate, delay, mode, anticipation, threshold.
-    pub info: RunInfo,
-    /// Ball state v(k) per row, when the source has it (MCAP `truth`).
-    pub ball: Option<Vec<[f64; 4]>>,
-}
-
-impl RunData {
-    /// The summary of the rows.
-    pub fn summary(&self) -> Summary {
-        let mut s = anticipate_model::Scenario::default();
-        s.time.rate_hz = self.info.rate_hz;
-        s.perception.delay_ticks = self.info.delay_ticks;
-        s.controller.anticipation = self.info.anticipation;
-        s.detector.threshold = self.info.threshold;
-        let mut summary = Summary::from_rows(&self.info.mode, &s, &self.rows);
-        summary.detector_method = self.info.method.clone();
-        summary
-    }
-}
+pub use anticipate_research::RunData;
 
 /// Loads `from`: a folder written by `simulate` or `launch`, or an `.mcap` file written by `record`.
 pub fn load(from: &Path) -> Result<RunData, Failure> {

@@ -65,7 +65,11 @@ pub fn score(
                     change_t_s: c.t_s,
                     detected_tick: Some(e.tick),
                     delay_s: Some(delay),
-                    delay_beyond_perception_s: Some(delay - delay_ticks as f64 / rate_hz),
+                    // Whole ticks first, one rounding: 1 tick at 100 Hz is 0.01, not
+                    // 0.010000000000000009.
+                    delay_beyond_perception_s: Some(
+                        (e.tick as f64 - c.tick as f64 - delay_ticks as f64) / rate_hz,
+                    ),
                 }
             }
             None => Match {
