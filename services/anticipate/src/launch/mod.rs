@@ -2,10 +2,16 @@
 //! connected, fires the start event, collects every tick's row, and on any
 //! end (done, a signal, a dead service) stops the rest and cleans up.
 
+mod children;
+mod restart;
+
+use children::{Service, Spawner, check_children, service_binary, stop_all};
+use restart::{Restarts, Supervisor};
+
 use crate::{Failure, check_out_dir, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
-use anticipate_ipc::graph::{self, SERVICES};
+use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::ipc::{self, Exit, Flow, Ipc, Mode, RunInfo, TransferError, wait_loop};
 use anticipate_ipc::stage;
 use anticipate_ipc::topics::Namespace;
@@ -13,7 +19,6 @@ use anticipate_model::output::{self, SummaryBuilder, TraceRow, TraceWriter};
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// `anticipate launch` (what `deploy/launch.sh` runs).
@@ -68,73 +73,6 @@ pub struct LaunchArgs {
 /// try `--restart`: `ANTICIPATE_FAULT=<service>@<tick>` (first start only).
 pub const FAULT_ENV: &str = "ANTICIPATE_FAULT";
 
-/// A launched service.
-struct Service {
-    name: &'static str,
-    child: Child,
-    finished: bool,
-    restarts: u32,
-}
-
-/// How to start (and restart) the services.
-struct Spawner {
-    bin_dir: PathBuf,
-    ns: Namespace,
-    scenario_file: PathBuf,
-    lockstep: bool,
-    logs: PathBuf,
-    /// With --restart: where each service keeps its checkpoint.
-    checkpoints: Option<PathBuf>,
-    /// From `ANTICIPATE_FAULT`: (service, tick).
-    fault: Option<(String, u64)>,
-}
-
-impl Spawner {
-    fn checkpoint(&self, name: &str) -> Option<PathBuf> {
-        self.checkpoints
-            .as_ref()
-            .map(|d| d.join(format!("{name}.ckpt")))
-    }
-
-    /// The restart marker (see `stage::restart_marker`).
-    fn marker(&self) -> Option<PathBuf> {
-        self.checkpoints
-            .as_ref()
-            .map(|d| d.join(stage::RESTART_MARKER))
-    }
-
-    /// Starts `name`; `resume` restarts it from its checkpoint. Its log is
-    /// appended to, so that a restarted service's log follows the crashed one's.
-    fn spawn(&self, name: &'static str, resume: bool) -> anyhow::Result<Child> {
-        let log = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(self.logs.join(format!("{name}.log")))
-            .map_err(|e| anyhow!("cannot create log for {name}: {e}"))?;
-        let err = log.try_clone()?;
-        let mut cmd = Command::new(service_binary(&self.bin_dir, name));
-        cmd.arg("--namespace")
-            .arg(self.ns.as_str())
-            .arg("--scenario")
-            .arg(&self.scenario_file);
-        if self.lockstep {
-            cmd.arg("--lockstep");
-        }
-        if let Some(c) = self.checkpoint(name) {
-            cmd.arg("--checkpoint").arg(c);
-            if resume {
-                cmd.arg("--resume");
-            }
-        }
-        if let Some((_, tick)) = self.fault.as_ref().filter(|(s, _)| s == name && !resume) {
-            cmd.arg("--crash-at-tick").arg(tick.to_string());
-        }
-        cmd.env(ipc::SUPERVISOR_ENV, std::process::id().to_string());
-        cmd.stdin(Stdio::null()).stdout(log).stderr(err);
-        cmd.spawn().map_err(|e| anyhow!("cannot start {name}: {e}"))
-    }
-}
-
 /// Parses `ANTICIPATE_FAULT` (`<service>@<tick>`).
 fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
     let Ok(v) = std::env::var(FAULT_ENV) else {
@@ -158,10 +96,6 @@ enum End {
     Done,
     Signal(&'static str),
     Died(String),
-}
-
-fn service_binary(dir: &Path, name: &str) -> PathBuf {
-    dir.join(name)
 }
 
 /// Runs the pipeline.
@@ -575,38 +509,6 @@ fn tracing_line(s: &str) {
     eprintln!("anticipate: {s}");
 }
 
-/// The first service that has failed, said with how.
-fn check_children(services: &mut [Service]) -> Option<String> {
-    failed_child(services).map(|(i, how)| format!("{} {how}", services[i].name))
-}
-
-/// The first service that has failed: its index and how it ended.
-fn failed_child(services: &mut [Service]) -> Option<(usize, String)> {
-    for (i, s) in services.iter_mut().enumerate() {
-        if s.finished {
-            continue;
-        }
-        if let Ok(Some(status)) = s.child.try_wait() {
-            s.finished = true;
-            if !status.success() {
-                return Some((i, describe(status)));
-            }
-        }
-    }
-    None
-}
-
-/// What `--restart` needs while the run goes on.
-struct Supervisor<'a> {
-    spawner: &'a Spawner,
-    /// The launcher's listener on `stage::RECONNECTED` (with --restart).
-    acks: Option<&'a ipc::SignalInbox>,
-    max_restarts: u32,
-}
-
-/// Longest a restart may take, from the crash to the restarted service going on.
-const RESTART_TIMEOUT: Duration = Duration::from_secs(10);
-
 /// Why a lock-step run that stopped making progress is ended: where each
 /// topic stands, so that the stage that holds the others up can be seen.
 fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
@@ -624,219 +526,6 @@ fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
         "the lock-step pipeline made no progress for {:.0} s: row {next_row} never completed (newest tick received from {newest}; see the logs)",
         after.as_secs_f64()
     )
-}
-
-/// Where a restart stands.
-enum Phase {
-    /// Started again; waiting for it to say its ports are up.
-    Spawned,
-    /// `RECONNECT` fired; waiting for these readers (indices in `SERVICES`).
-    Acks(Vec<usize>),
-}
-
-/// A restart in progress.
-struct Restarting {
-    /// Index into the services.
-    index: usize,
-    phase: Phase,
-    noticed: Instant,
-}
-
-/// The restarts of one run: the one in progress and the records.
-#[derive(Default)]
-struct Restarts {
-    current: Option<Restarting>,
-    records: Vec<output::RestartRecord>,
-    /// Records whose service's output has not come back yet: (record, since).
-    watching: Vec<(usize, Instant)>,
-}
-
-impl Restarts {
-    /// One step of supervision: notices a failed service, restarts it (with
-    /// --restart) and drives the handshake. Returns why the run must end.
-    fn poll(
-        &mut self,
-        sup: &Supervisor<'_>,
-        node: &Ipc,
-        inputs: &Collector,
-        services: &mut [Service],
-    ) -> Result<Option<String>, Failure> {
-        self.watch(inputs);
-        let Some(acks) = sup.acks else {
-            return Ok(check_children(services));
-        };
-        let Some(r) = &mut self.current else {
-            let Some((i, how)) = failed_child(services) else {
-                return Ok(None);
-            };
-            let name = services[i].name;
-            if services[i].restarts >= sup.max_restarts {
-                return Ok(Some(format!(
-                    "{name} {how} (restarted {} times already)",
-                    services[i].restarts
-                )));
-            }
-            let died_at_tick = inputs.output_of(name);
-            // First the marker (publishers wait for a missing reader only
-            // while it exists), then free the dead ports: a lock-step publisher may be blocked on
-            // the dead reader's full buffer.
-            if let Some(m) = sup.spawner.marker() {
-                output::write_atomic(&m, name.as_bytes())
-                    .map_err(|e| fail1(anyhow!("cannot write {}: {e}", m.display())))?;
-            }
-            node.cleanup_dead_nodes();
-            let resumed_from_tick = sup
-                .spawner
-                .checkpoint(name)
-                .and_then(|p| stage::checkpoint_tick(&p));
-            tracing_line(&format!(
-                "RESTART: {name} {how} at tick {}; restarting it from its checkpoint",
-                died_at_tick.map_or_else(|| "-".to_owned(), |t| t.to_string())
-            ));
-            let _ = acks.fired_ids(); // stale answers of an earlier restart
-            services[i].child = sup.spawner.spawn(name, true).map_err(fail1)?;
-            services[i].finished = false;
-            services[i].restarts += 1;
-            self.records.push(output::RestartRecord {
-                service: name.to_owned(),
-                cause: how,
-                died_at_tick,
-                resumed_from_tick,
-                recovery_ms: None,
-            });
-            self.current = Some(Restarting {
-                index: i,
-                phase: Phase::Spawned,
-                noticed: Instant::now(),
-            });
-            return Ok(None);
-        };
-        let name = services[r.index].name;
-        if let Ok(Some(status)) = services[r.index].child.try_wait() {
-            services[r.index].finished = true;
-            return Ok(Some(format!(
-                "{name} {} while being restarted",
-                describe(status)
-            )));
-        }
-        if r.noticed.elapsed() > RESTART_TIMEOUT {
-            return Ok(Some(format!(
-                "{name} was restarted but did not come back within {} s",
-                RESTART_TIMEOUT.as_secs()
-            )));
-        }
-        let ids = acks.fired_ids();
-        match &mut r.phase {
-            Phase::Spawned => {
-                let me = graph::index_of(name).unwrap_or(0);
-                if ids.contains(&me) {
-                    // Its ports exist: every stage connects to them.
-                    // Readers that have finished and left answer no more.
-                    let readers = graph::readers_of(name)
-                        .iter()
-                        .filter_map(|n| graph::index_of(n))
-                        .filter(|&j| {
-                            // (A failed one is reported when this restart is done.)
-                            let exited = services[j].child.try_wait().ok().flatten();
-                            if exited.is_some_and(|st| st.success()) {
-                                services[j].finished = true;
-                            }
-                            exited.is_none()
-                        })
-                        .collect();
-                    node.signal(stage::RECONNECT).map_err(fail1)?;
-                    r.phase = Phase::Acks(readers);
-                }
-            }
-            Phase::Acks(waiting) => waiting.retain(|w| !ids.contains(w)),
-        }
-        if matches!(&r.phase, Phase::Acks(w) if w.is_empty()) {
-            inputs.connect().map_err(fail1)?;
-            node.signal(stage::RESUME).map_err(fail1)?;
-            if let Some(m) = sup.spawner.marker() {
-                let _ = std::fs::remove_file(m);
-            }
-            self.watching.push((self.records.len() - 1, r.noticed));
-            self.current = None;
-        }
-        Ok(None)
-    }
-
-    /// Whether a restart is in progress (the collector then polls faster).
-    fn busy(&self) -> bool {
-        self.current.is_some()
-    }
-
-    /// Notes the recovery of restarted services whose output is back.
-    fn watch(&mut self, inputs: &Collector) {
-        let records = &mut self.records;
-        self.watching.retain(|(i, since)| {
-            let r = &mut records[*i];
-            let newest = inputs.output_of(&r.service);
-            let back = match (newest, r.died_at_tick) {
-                (Some(n), Some(d)) => n > d,
-                (Some(_), None) => true,
-                (None, _) => false,
-            };
-            if back {
-                r.recovery_ms = Some(since.elapsed().as_secs_f64() * 1e3);
-            }
-            !back
-        });
-    }
-}
-
-fn describe(status: std::process::ExitStatus) -> String {
-    use std::os::unix::process::ExitStatusExt;
-    match (status.code(), status.signal()) {
-        (_, Some(sig)) => format!("was killed by signal {sig} ({})", signal_name(sig)),
-        (Some(c), None) => format!("exited with code {c}"),
-        (None, None) => "ended".to_owned(),
-    }
-}
-
-fn signal_name(sig: i32) -> &'static str {
-    match sig {
-        1 => "SIGHUP",
-        2 => "SIGINT",
-        6 => "SIGABRT",
-        9 => "SIGKILL",
-        11 => "SIGSEGV",
-        15 => "SIGTERM",
-        _ => "signal",
-    }
-}
-
-/// Lets finished services leave, then SIGTERM, then SIGKILL whoever remains.
-fn stop_all(services: &mut [Service]) {
-    let grace = Instant::now() + Duration::from_millis(300);
-    let alive = |services: &mut [Service]| {
-        services.iter_mut().filter(|s| !s.finished).fold(0, |n, s| {
-            if let Ok(Some(_)) = s.child.try_wait() {
-                s.finished = true;
-                n
-            } else {
-                n + 1
-            }
-        })
-    };
-    while alive(services) > 0 && Instant::now() < grace {
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    for s in services.iter_mut().filter(|s| !s.finished) {
-        if let Some(pid) = rustix::process::Pid::from_raw(s.child.id() as i32) {
-            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
-        }
-    }
-    let hard = Instant::now() + Duration::from_millis(1500);
-    while alive(services) > 0 && Instant::now() < hard {
-        std::thread::sleep(Duration::from_millis(2));
-    }
-    for s in services.iter_mut().filter(|s| !s.finished) {
-        let _ = s.child.kill();
-        let _ = s.child.wait();
-        s.finished = true;
-    }
 }
 
 fn fail1(e: impl Into<anyhow::Error>) -> Failure {

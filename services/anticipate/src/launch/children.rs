@@ -1,0 +1,155 @@
+//! The launcher's children: how the services are spawned (and respawned
+//! under `--restart`), how a failed one is noticed and said, and how all of
+//! them are stopped.
+
+use anticipate_ipc::topics::Namespace;
+use anticipate_ipc::{ipc, stage};
+use anyhow::anyhow;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// A launched service.
+pub(super) struct Service {
+    pub(super) name: &'static str,
+    pub(super) child: Child,
+    pub(super) finished: bool,
+    pub(super) restarts: u32,
+}
+
+/// How to start (and restart) the services.
+pub(super) struct Spawner {
+    pub(super) bin_dir: PathBuf,
+    pub(super) ns: Namespace,
+    pub(super) scenario_file: PathBuf,
+    pub(super) lockstep: bool,
+    pub(super) logs: PathBuf,
+    /// With --restart: where each service keeps its checkpoint.
+    pub(super) checkpoints: Option<PathBuf>,
+    /// From `ANTICIPATE_FAULT`: (service, tick).
+    pub(super) fault: Option<(String, u64)>,
+}
+
+impl Spawner {
+    pub(super) fn checkpoint(&self, name: &str) -> Option<PathBuf> {
+        self.checkpoints
+            .as_ref()
+            .map(|d| d.join(format!("{name}.ckpt")))
+    }
+
+    /// The restart marker (see `stage::restart_marker`).
+    pub(super) fn marker(&self) -> Option<PathBuf> {
+        self.checkpoints
+            .as_ref()
+            .map(|d| d.join(stage::RESTART_MARKER))
+    }
+
+    /// Starts `name`; `resume` restarts it from its checkpoint. Its log is
+    /// appended to, so that a restarted service's log follows the crashed one's.
+    pub(super) fn spawn(&self, name: &'static str, resume: bool) -> anyhow::Result<Child> {
+        let log = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(self.logs.join(format!("{name}.log")))
+            .map_err(|e| anyhow!("cannot create log for {name}: {e}"))?;
+        let err = log.try_clone()?;
+        let mut cmd = Command::new(service_binary(&self.bin_dir, name));
+        cmd.arg("--namespace")
+            .arg(self.ns.as_str())
+            .arg("--scenario")
+            .arg(&self.scenario_file);
+        if self.lockstep {
+            cmd.arg("--lockstep");
+        }
+        if let Some(c) = self.checkpoint(name) {
+            cmd.arg("--checkpoint").arg(c);
+            if resume {
+                cmd.arg("--resume");
+            }
+        }
+        if let Some((_, tick)) = self.fault.as_ref().filter(|(s, _)| s == name && !resume) {
+            cmd.arg("--crash-at-tick").arg(tick.to_string());
+        }
+        cmd.env(ipc::SUPERVISOR_ENV, std::process::id().to_string());
+        cmd.stdin(Stdio::null()).stdout(log).stderr(err);
+        cmd.spawn().map_err(|e| anyhow!("cannot start {name}: {e}"))
+    }
+}
+
+pub(super) fn service_binary(dir: &Path, name: &str) -> PathBuf {
+    dir.join(name)
+}
+
+/// The first service that has failed, said with how.
+pub(super) fn check_children(services: &mut [Service]) -> Option<String> {
+    failed_child(services).map(|(i, how)| format!("{} {how}", services[i].name))
+}
+
+/// The first service that has failed: its index and how it ended.
+pub(super) fn failed_child(services: &mut [Service]) -> Option<(usize, String)> {
+    for (i, s) in services.iter_mut().enumerate() {
+        if s.finished {
+            continue;
+        }
+        if let Ok(Some(status)) = s.child.try_wait() {
+            s.finished = true;
+            if !status.success() {
+                return Some((i, describe(status)));
+            }
+        }
+    }
+    None
+}
+
+pub(super) fn describe(status: std::process::ExitStatus) -> String {
+    use std::os::unix::process::ExitStatusExt;
+    match (status.code(), status.signal()) {
+        (_, Some(sig)) => format!("was killed by signal {sig} ({})", signal_name(sig)),
+        (Some(c), None) => format!("exited with code {c}"),
+        (None, None) => "ended".to_owned(),
+    }
+}
+
+pub(super) fn signal_name(sig: i32) -> &'static str {
+    match sig {
+        1 => "SIGHUP",
+        2 => "SIGINT",
+        6 => "SIGABRT",
+        9 => "SIGKILL",
+        11 => "SIGSEGV",
+        15 => "SIGTERM",
+        _ => "signal",
+    }
+}
+
+/// Lets finished services leave, then SIGTERM, then SIGKILL whoever remains.
+pub(super) fn stop_all(services: &mut [Service]) {
+    let grace = Instant::now() + Duration::from_millis(300);
+    let alive = |services: &mut [Service]| {
+        services.iter_mut().filter(|s| !s.finished).fold(0, |n, s| {
+            if let Ok(Some(_)) = s.child.try_wait() {
+                s.finished = true;
+                n
+            } else {
+                n + 1
+            }
+        })
+    };
+    while alive(services) > 0 && Instant::now() < grace {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for s in services.iter_mut().filter(|s| !s.finished) {
+        if let Some(pid) = rustix::process::Pid::from_raw(s.child.id() as i32) {
+            let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        }
+    }
+    let hard = Instant::now() + Duration::from_millis(1500);
+    while alive(services) > 0 && Instant::now() < hard {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    for s in services.iter_mut().filter(|s| !s.finished) {
+        let _ = s.child.kill();
+        let _ = s.child.wait();
+        s.finished = true;
+    }
+}

@@ -1,0 +1,185 @@
+//! `--restart`: noticing a crashed service, respawning it from its
+//! checkpoint, the reconnect handshake with the other stages, and the
+//! records the summary keeps.
+
+use super::children::{Service, Spawner, check_children, describe, failed_child};
+use super::{fail1, tracing_line};
+use crate::Failure;
+use anticipate_ipc::collector::Collector;
+use anticipate_ipc::graph;
+use anticipate_ipc::ipc::{self, Ipc};
+use anticipate_ipc::stage;
+use anticipate_model::output;
+use anyhow::anyhow;
+use std::time::{Duration, Instant};
+
+/// What `--restart` needs while the run goes on.
+pub(super) struct Supervisor<'a> {
+    pub(super) spawner: &'a Spawner,
+    /// The launcher's listener on `stage::RECONNECTED` (with --restart).
+    pub(super) acks: Option<&'a ipc::SignalInbox>,
+    pub(super) max_restarts: u32,
+}
+
+/// Longest a restart may take, from the crash to the restarted service going on.
+pub(super) const RESTART_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Where a restart stands.
+pub(super) enum Phase {
+    /// Started again; waiting for it to say its ports are up.
+    Spawned,
+    /// `RECONNECT` fired; waiting for these readers (indices in `SERVICES`).
+    Acks(Vec<usize>),
+}
+
+/// A restart in progress.
+pub(super) struct Restarting {
+    /// Index into the services.
+    pub(super) index: usize,
+    pub(super) phase: Phase,
+    pub(super) noticed: Instant,
+}
+
+/// The restarts of one run: the one in progress and the records.
+#[derive(Default)]
+pub(super) struct Restarts {
+    pub(super) current: Option<Restarting>,
+    pub(super) records: Vec<output::RestartRecord>,
+    /// Records whose service's output has not come back yet: (record, since).
+    pub(super) watching: Vec<(usize, Instant)>,
+}
+
+impl Restarts {
+    /// One step of supervision: notices a failed service, restarts it (with
+    /// --restart) and drives the handshake. Returns why the run must end.
+    pub(super) fn poll(
+        &mut self,
+        sup: &Supervisor<'_>,
+        node: &Ipc,
+        inputs: &Collector,
+        services: &mut [Service],
+    ) -> Result<Option<String>, Failure> {
+        self.watch(inputs);
+        let Some(acks) = sup.acks else {
+            return Ok(check_children(services));
+        };
+        let Some(r) = &mut self.current else {
+            let Some((i, how)) = failed_child(services) else {
+                return Ok(None);
+            };
+            let name = services[i].name;
+            if services[i].restarts >= sup.max_restarts {
+                return Ok(Some(format!(
+                    "{name} {how} (restarted {} times already)",
+                    services[i].restarts
+                )));
+            }
+            let died_at_tick = inputs.output_of(name);
+            // First the marker (publishers wait for a missing reader only
+            // while it exists), then free the dead ports: a lock-step publisher may be blocked on
+            // the dead reader's full buffer.
+            if let Some(m) = sup.spawner.marker() {
+                output::write_atomic(&m, name.as_bytes())
+                    .map_err(|e| fail1(anyhow!("cannot write {}: {e}", m.display())))?;
+            }
+            node.cleanup_dead_nodes();
+            let resumed_from_tick = sup
+                .spawner
+                .checkpoint(name)
+                .and_then(|p| stage::checkpoint_tick(&p));
+            tracing_line(&format!(
+                "RESTART: {name} {how} at tick {}; restarting it from its checkpoint",
+                died_at_tick.map_or_else(|| "-".to_owned(), |t| t.to_string())
+            ));
+            let _ = acks.fired_ids(); // stale answers of an earlier restart
+            services[i].child = sup.spawner.spawn(name, true).map_err(fail1)?;
+            services[i].finished = false;
+            services[i].restarts += 1;
+            self.records.push(output::RestartRecord {
+                service: name.to_owned(),
+                cause: how,
+                died_at_tick,
+                resumed_from_tick,
+                recovery_ms: None,
+            });
+            self.current = Some(Restarting {
+                index: i,
+                phase: Phase::Spawned,
+                noticed: Instant::now(),
+            });
+            return Ok(None);
+        };
+        let name = services[r.index].name;
+        if let Ok(Some(status)) = services[r.index].child.try_wait() {
+            services[r.index].finished = true;
+            return Ok(Some(format!(
+                "{name} {} while being restarted",
+                describe(status)
+            )));
+        }
+        if r.noticed.elapsed() > RESTART_TIMEOUT {
+            return Ok(Some(format!(
+                "{name} was restarted but did not come back within {} s",
+                RESTART_TIMEOUT.as_secs()
+            )));
+        }
+        let ids = acks.fired_ids();
+        match &mut r.phase {
+            Phase::Spawned => {
+                let me = graph::index_of(name).unwrap_or(0);
+                if ids.contains(&me) {
+                    // Its ports exist: every stage connects to them.
+                    // Readers that have finished and left answer no more.
+                    let readers = graph::readers_of(name)
+                        .iter()
+                        .filter_map(|n| graph::index_of(n))
+                        .filter(|&j| {
+                            // (A failed one is reported when this restart is done.)
+                            let exited = services[j].child.try_wait().ok().flatten();
+                            if exited.is_some_and(|st| st.success()) {
+                                services[j].finished = true;
+                            }
+                            exited.is_none()
+                        })
+                        .collect();
+                    node.signal(stage::RECONNECT).map_err(fail1)?;
+                    r.phase = Phase::Acks(readers);
+                }
+            }
+            Phase::Acks(waiting) => waiting.retain(|w| !ids.contains(w)),
+        }
+        if matches!(&r.phase, Phase::Acks(w) if w.is_empty()) {
+            inputs.connect().map_err(fail1)?;
+            node.signal(stage::RESUME).map_err(fail1)?;
+            if let Some(m) = sup.spawner.marker() {
+                let _ = std::fs::remove_file(m);
+            }
+            self.watching.push((self.records.len() - 1, r.noticed));
+            self.current = None;
+        }
+        Ok(None)
+    }
+
+    /// Whether a restart is in progress (the collector then polls faster).
+    pub(super) fn busy(&self) -> bool {
+        self.current.is_some()
+    }
+
+    /// Notes the recovery of restarted services whose output is back.
+    pub(super) fn watch(&mut self, inputs: &Collector) {
+        let records = &mut self.records;
+        self.watching.retain(|(i, since)| {
+            let r = &mut records[*i];
+            let newest = inputs.output_of(&r.service);
+            let back = match (newest, r.died_at_tick) {
+                (Some(n), Some(d)) => n > d,
+                (Some(_), None) => true,
+                (None, _) => false,
+            };
+            if back {
+                r.recovery_ms = Some(since.elapsed().as_secs_f64() * 1e3);
+            }
+            !back
+        });
+    }
+}
