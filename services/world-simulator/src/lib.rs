@@ -17,12 +17,7 @@ pub struct Drive(ScheduledWorld);
 impl Drive {
     /// Publishes x(k) and the ground truth of the world's current tick.
     fn publish(&mut self, out: &mut Out<Self>, flags: u32) -> Sent {
-        let header = Header::new(
-            self.0.world.tick(),
-            clock::now_ns(),
-            self.0.received_ns,
-            flags,
-        );
+        let header = Header::originating(self.0.world.tick(), self.0.received_ns, flags);
         out.0.send(DriveState::new(header, &self.0))?;
         out.1.send(GroundTruth::new(header, &self.0.world))
     }

@@ -316,6 +316,12 @@ impl Header {
             ..Self::default()
         }
     }
+
+    /// The header of a sample that originates now (the world's x(k)):
+    /// `origin_ns` is the current time.
+    pub fn originating(tick: u64, received_ns: u64, flags: u32) -> Self {
+        Self::new(tick, crate::clock::now_ns(), received_ns, flags)
+    }
 }
 
 impl DriveState {

@@ -1,0 +1,122 @@
+//! The shape of the workspace, as the architecture promises it: small
+//! files, thin services, and a model crate that stands without the IPC,
+//! the command line or the plotting.
+
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Code lines of a Rust file: blank lines, comment lines and `#[cfg(test)]`
+/// modules not counted.
+fn code_lines(path: &Path) -> usize {
+    let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let (mut n, mut test_depth, mut cfg_test) = (0usize, 0i64, false);
+    for line in text.lines() {
+        let t = line.trim();
+        if test_depth > 0 {
+            test_depth += line.matches('{').count() as i64 - line.matches('}').count() as i64;
+            continue;
+        }
+        if t.starts_with("#[cfg(test)]") {
+            cfg_test = true;
+            continue;
+        }
+        if cfg_test && (t.starts_with("mod ") || t.starts_with("pub(crate) mod ")) {
+            test_depth = line.matches('{').count() as i64 - line.matches('}').count() as i64;
+            cfg_test = false;
+            continue;
+        }
+        cfg_test = false;
+        if !t.is_empty() && !t.starts_with("//") {
+            n += 1;
+        }
+    }
+    n
+}
+
+/// Every `.rs` file under `dir`'s `src` folders.
+fn sources(dir: &Path, out: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let p = e.path();
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        if p.is_dir() && !matches!(name, "tests" | "benches" | "examples" | "target") {
+            sources(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs")
+            && p.components().any(|c| c.as_os_str() == "src")
+        {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn no_source_file_in_services_or_shared_has_more_than_500_code_lines() {
+    let mut files = Vec::new();
+    sources(&root().join("services"), &mut files);
+    sources(&root().join("shared"), &mut files);
+    assert!(files.len() > 20, "found only {files:?}");
+    let long: Vec<_> = files
+        .iter()
+        .map(|f| (code_lines(f), f))
+        .filter(|(n, _)| *n > 500)
+        .collect();
+    assert!(long.is_empty(), "files over 500 code lines: {long:?}");
+}
+
+#[test]
+fn every_service_is_a_stage_impl_of_at_most_60_code_lines_and_a_short_main() {
+    for s in anticipate_ipc::graph::SERVICES {
+        let dir = root().join("services").join(s).join("src");
+        let lib = code_lines(&dir.join("lib.rs"));
+        assert!(lib <= 60, "{s}: lib.rs has {lib} code lines");
+        let main = std::fs::read_to_string(dir.join("main.rs")).unwrap_or_default();
+        assert!(
+            main.lines().count() <= 9,
+            "{s}: main.rs has {} lines",
+            main.lines().count()
+        );
+        assert!(
+            main.contains("stage::main::<"),
+            "{s}: main.rs does not run its Stage"
+        );
+        let text = std::fs::read_to_string(dir.join("lib.rs")).unwrap_or_default();
+        assert!(text.contains("impl Stage for"), "{s}: no Stage impl");
+    }
+}
+
+#[test]
+fn the_model_crate_depends_on_no_ipc_command_line_or_plotting_crate() {
+    let out = std::process::Command::new(env!("CARGO"))
+        .args([
+            "tree",
+            "--offline",
+            "-p",
+            "anticipate-model",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+        ])
+        .current_dir(root())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run cargo tree: {e}"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let tree = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        tree.contains("nalgebra"),
+        "unexpected cargo tree output: {tree}"
+    );
+    for banned in ["iceoryx2", "clap", "signal-hook", "plotters", "mcap"] {
+        let found = tree.lines().find(|l| l.split(' ').next() == Some(banned));
+        assert!(found.is_none(), "anticipate-model depends on {banned}");
+    }
+}
