@@ -187,7 +187,10 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         })?;
     }
     let info = ipc.run_info().ok().flatten();
-    if info.as_ref().is_some_and(|i| i.mode == "lockstep") {
+    if info
+        .as_ref()
+        .is_some_and(|i| i.mode == anticipate_model::output::RunMode::LockStep)
+    {
         return Err(Failure::usage(anyhow!(
             "the pipeline under {} runs in lock-step; latency needs a real-time run",
             args.namespace

@@ -152,7 +152,11 @@ pub fn simulate(args: &SimulateArgs) -> Result<(), Failure> {
     let t_run = std::time::Instant::now();
     let rows = reference::simulate(&scenario);
     let run = t_run.elapsed();
-    let summary = Summary::from_rows("in-process", &scenario, &rows);
+    let summary = Summary::from_rows(
+        anticipate_model::output::RunMode::InProcess,
+        &scenario,
+        &rows,
+    );
     let t_write = std::time::Instant::now();
     let written = output::write_run(&args.out, &summary, &rows).and_then(|()| {
         output::write_timing(&args.out, &[("run", run), ("write", t_write.elapsed())])

@@ -42,7 +42,7 @@ fn load_dir(dir: &Path) -> Result<RunData, Failure> {
         rate_hz: summary.rate_hz,
         delay_ticks: summary.delay_ticks,
         ticks: summary.ticks,
-        mode: summary.mode.clone(),
+        mode: summary.mode,
         anticipation: summary.anticipation,
         threshold: if summary.detector_threshold > 0.0 {
             summary.detector_threshold

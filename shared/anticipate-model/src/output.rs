@@ -272,11 +272,61 @@ fn paper_method() -> String {
     "paper".to_owned()
 }
 
+/// How a run was made: the `mode` of `summary.json` and of the run facts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RunMode {
+    /// `anticipate simulate`: the reference loop in one process.
+    #[serde(rename = "in-process")]
+    InProcess,
+    /// The five processes in deterministic lock-step.
+    #[serde(rename = "lockstep")]
+    LockStep,
+    /// The five processes on the wall clock.
+    #[serde(rename = "realtime")]
+    RealTime,
+}
+
+impl RunMode {
+    /// The pipeline's mode: lock-step or real time.
+    pub fn pipeline(lockstep: bool) -> Self {
+        if lockstep {
+            Self::LockStep
+        } else {
+            Self::RealTime
+        }
+    }
+
+    /// The name written in the files: `in-process`, `lockstep` or `realtime`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Self::InProcess => "in-process",
+            Self::LockStep => "lockstep",
+            Self::RealTime => "realtime",
+        }
+    }
+}
+
+impl std::fmt::Display for RunMode {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+impl std::str::FromStr for RunMode {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        [Self::InProcess, Self::LockStep, Self::RealTime]
+            .into_iter()
+            .find(|m| m.as_str() == s)
+            .ok_or_else(|| format!("unknown run mode {s:?}"))
+    }
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
     /// `in-process`, `lockstep` or `realtime`.
-    pub mode: String,
+    pub mode: RunMode,
     /// Ticks in the run.
     pub ticks: u64,
     /// Sampling rate, Hz.
@@ -332,9 +382,9 @@ pub struct SummaryBuilder {
 
 impl SummaryBuilder {
     /// An empty summary of a run of `scenario` in `mode`.
-    pub fn new(mode: &str, scenario: &crate::Scenario) -> Self {
+    pub fn new(mode: RunMode, scenario: &crate::Scenario) -> Self {
         let summary = Summary {
-            mode: mode.to_owned(),
+            mode,
             ticks: 0,
             rate_hz: scenario.time.rate_hz,
             delay_ticks: scenario.perception.delay_ticks,
@@ -394,7 +444,7 @@ impl SummaryBuilder {
 
 impl Summary {
     /// The summary of a run of `scenario` from its rows.
-    pub fn from_rows(mode: &str, scenario: &crate::Scenario, rows: &[TraceRow]) -> Self {
+    pub fn from_rows(mode: RunMode, scenario: &crate::Scenario, rows: &[TraceRow]) -> Self {
         let mut b = SummaryBuilder::new(mode, scenario);
         for r in rows {
             b.push(r);
@@ -455,7 +505,7 @@ impl Summary {
             "ball in the image: RMS {:.4} m, max {:.4} m from the centre\n",
             self.tracking_rms_m, self.tracking_max_m
         ));
-        if self.mode == "realtime" {
+        if self.mode == RunMode::RealTime {
             s.push_str(&format!("deadline misses: {}\n", self.deadline_misses));
         }
         if self.inputs_rejected > 0 {
@@ -535,7 +585,7 @@ pub struct RunInfo {
     /// Ticks in the run.
     pub ticks: u64,
     /// `realtime` or `lockstep`.
-    pub mode: String,
+    pub mode: RunMode,
     /// Whether the controller is fed y (true) or y* (false).
     pub anticipation: bool,
     /// The level of b above which the detector fires (b_event for `paper`).
@@ -552,7 +602,7 @@ impl RunInfo {
             ("anticipate.rate_hz", format!("{:?}", self.rate_hz)),
             ("anticipate.delay_ticks", self.delay_ticks.to_string()),
             ("anticipate.ticks", self.ticks.to_string()),
-            ("anticipate.mode", self.mode.clone()),
+            ("anticipate.mode", self.mode.to_string()),
             ("anticipate.anticipation", self.anticipation.to_string()),
             ("anticipate.threshold", format!("{:?}", self.threshold)),
             ("anticipate.method", self.method.clone()),
@@ -565,7 +615,7 @@ impl RunInfo {
             rate_hz: get("anticipate.rate_hz")?.parse().ok()?,
             delay_ticks: get("anticipate.delay_ticks")?.parse().ok()?,
             ticks: get("anticipate.ticks")?.parse().ok()?,
-            mode: get("anticipate.mode")?,
+            mode: get("anticipate.mode")?.parse().ok()?,
             anticipation: get("anticipate.anticipation")?.parse().ok()?,
             threshold: get("anticipate.threshold")?.parse().ok()?,
             // Recordings made before the method was recorded used the report's rule.

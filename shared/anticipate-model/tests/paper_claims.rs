@@ -21,7 +21,11 @@ fn max_image_pos(rows: &[TraceRow], from_s: f64, to_s: f64) -> f64 {
 #[test]
 fn paper_scenario_reports_exactly_two_events_one_perception_delay_after_each_change() {
     let rows = run(true);
-    let s = Summary::from_rows("in-process", &Scenario::paper(), &rows);
+    let s = Summary::from_rows(
+        anticipate_model::output::RunMode::InProcess,
+        &Scenario::paper(),
+        &rows,
+    );
     let changes: Vec<u64> = s.truth_changes.iter().map(|c| c.tick).collect();
     assert_eq!(changes, vec![3300, 6600]);
     let events: Vec<u64> = s.events.iter().map(|e| e.tick).collect();

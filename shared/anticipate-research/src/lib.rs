@@ -33,7 +33,7 @@ impl RunData {
         s.perception.delay_ticks = self.info.delay_ticks;
         s.controller.anticipation = self.info.anticipation;
         s.detector.threshold = self.info.threshold;
-        let mut summary = Summary::from_rows(&self.info.mode, &s, &self.rows);
+        let mut summary = Summary::from_rows(self.info.mode, &s, &self.rows);
         summary.detector_method = self.info.method.clone();
         summary
     }

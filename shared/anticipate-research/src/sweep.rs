@@ -134,7 +134,7 @@ fn settled_rms(rows: &[anticipate_model::output::TraceRow], rate_hz: f64) -> f64
 
 fn evaluate(s: &Scenario) -> (f64, bool, usize) {
     let rows = reference::simulate(s);
-    let summary = Summary::from_rows("in-process", s, &rows);
+    let summary = Summary::from_rows(anticipate_model::output::RunMode::InProcess, s, &rows);
     let settled = settled_rms(&rows, s.time.rate_hz);
     let diverged = !settled.is_finite() || settled > 1e6;
     let margin = s.perception.delay_ticks as f64 / s.time.rate_hz + 1.0;

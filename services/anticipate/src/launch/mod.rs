@@ -15,7 +15,7 @@ use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::ipc::{self, Exit, Flow, Ipc, Mode, RunInfo, TransferError, wait_loop};
 use anticipate_ipc::stage;
 use anticipate_ipc::topics::Namespace;
-use anticipate_model::output::{self, SummaryBuilder, TraceRow, TraceWriter};
+use anticipate_model::output::{self, RunMode, SummaryBuilder, TraceRow, TraceWriter};
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::{Path, PathBuf};
@@ -157,12 +157,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         rate_hz: scenario.time.rate_hz,
         delay_ticks: scenario.perception.delay_ticks,
         ticks: scenario.ticks(),
-        mode: if args.lockstep {
-            "lockstep"
-        } else {
-            "realtime"
-        }
-        .to_owned(),
+        mode: RunMode::pipeline(args.lockstep),
         anticipation: scenario.controller.anticipation,
         threshold: scenario.detector_params().b_threshold(),
         method: scenario.detector.method.name().to_owned(),
@@ -333,18 +328,13 @@ fn run_pipeline(
     args: &LaunchArgs,
     t_launch: Instant,
 ) -> Result<Collected, Failure> {
-    let mode_name = if args.lockstep {
-        "lockstep"
-    } else {
-        "realtime"
-    };
     let mut writer = TraceWriter::create(&args.out).map_err(|e| {
         fail1(anyhow!(
             "cannot write {}: {e}",
             args.out.join("trace.csv").display()
         ))
     })?;
-    let mut builder = SummaryBuilder::new(mode_name, scenario);
+    let mut builder = SummaryBuilder::new(RunMode::pipeline(args.lockstep), scenario);
     // Wait until every service is connected, then start the world.
     let deadline = t_launch + Duration::from_secs_f64(args.connect_timeout_s.max(0.1));
     loop {
