@@ -1,7 +1,7 @@
 //! Faults, signals, bad input and access, against the real binaries.
 
 use anticipate_ipc::ipc::{self, Ipc, Mode};
-use anticipate_ipc::samples::{AdaptiveSample, DriveState, FLAG_INPUT_REJECTED, Header};
+use anticipate_ipc::samples::{AdaptiveSample, DriveSample, FLAG_INPUT_REJECTED, Header};
 use anticipate_ipc::topics::Namespace;
 use anticipate_tests::*;
 use rustix::process::Signal;
@@ -233,7 +233,9 @@ fn non_finite_input_is_rejected_flagged_and_recovered_from() {
     let adaptive = me
         .subscribe::<AdaptiveSample>("test", true, true)
         .unwrap_or_else(|e| panic!("{e}"));
-    let mut drive = me.publish::<DriveState>().unwrap_or_else(|e| panic!("{e}"));
+    let mut drive = me
+        .publish::<DriveSample>()
+        .unwrap_or_else(|e| panic!("{e}"));
     let services: Vec<Proc> = [
         "delayed-perception",
         "adaptive-response",
@@ -264,7 +266,7 @@ fn non_finite_input_is_rejected_flagged_and_recovered_from() {
             [0.001 * k as f64, 0.0, 0.0, 0.0]
         };
         drive
-            .send(DriveState {
+            .send(DriveSample {
                 header: Header {
                     tick: k,
                     ..Header::default()

@@ -5,7 +5,7 @@ use crate::ring::{self, RingResult};
 use crate::{Failure, tools};
 use anticipate_ipc::ipc::{Flow, Inbox, TransferError, wait_loop};
 use anticipate_ipc::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, FLAG_DEADLINE_MISSED,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_DEADLINE_MISSED,
     FLAG_LAST_TICK, PerceptSample,
 };
 use anticipate_ipc::topics::{self, Namespace};
@@ -109,7 +109,7 @@ pub struct Report {
 
 #[derive(Default, Clone, Copy)]
 struct Tick {
-    drive: Option<DriveState>,
+    drive: Option<DriveSample>,
     percept: Option<PerceptSample>,
     adaptive: Option<AdaptiveSample>,
     control: Option<ControlSample>,
@@ -169,7 +169,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     }
     let ipc = tools::attach(&args.namespace, "latency")?;
     let nr = |e| tools_not_running(e, &args.namespace);
-    let drive: Inbox<DriveState> = ipc.subscribe("latency", false, false).map_err(nr)?;
+    let drive: Inbox<DriveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
     let percept: Inbox<PerceptSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
     let adaptive: Inbox<AdaptiveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
     let control: Inbox<ControlSample> = ipc.subscribe("latency", false, false).map_err(nr)?;

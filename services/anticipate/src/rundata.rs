@@ -5,7 +5,7 @@ use crate::Failure;
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::ipc::RunInfo;
 use anticipate_ipc::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, GroundTruth, PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, PerceptSample, TruthSample,
 };
 use anticipate_model::output::{self, Summary};
 use anyhow::anyhow;
@@ -90,9 +90,9 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
             .to_owned();
         let json = |e: serde_json::Error| bad(format!("message on {}: {e}", msg.channel.topic));
         match topic.as_str() {
-            "drive" => asm.drive(serde_json::from_slice::<DriveState>(&msg.data).map_err(json)?),
+            "drive" => asm.drive(serde_json::from_slice::<DriveSample>(&msg.data).map_err(json)?),
             "truth" => {
-                let t: GroundTruth = serde_json::from_slice(&msg.data).map_err(json)?;
+                let t: TruthSample = serde_json::from_slice(&msg.data).map_err(json)?;
                 balls.push((t.header.tick, t.ball));
                 asm.truth(t);
             }

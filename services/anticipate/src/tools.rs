@@ -7,8 +7,8 @@ use anticipate_ipc::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, Wire, wait_loop,
 };
 use anticipate_ipc::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, FLAG_LAST_TICK,
-    GroundTruth, PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, FLAG_LAST_TICK,
+    PerceptSample, TruthSample,
 };
 use anticipate_ipc::topics::{self, Namespace, Topic};
 use anyhow::anyhow;
@@ -21,11 +21,11 @@ macro_rules! with_topic {
     ($name:expr, $T:ident => $body:expr) => {
         match $name {
             "drive" => {
-                type $T = DriveState;
+                type $T = DriveSample;
                 $body
             }
             "truth" => {
-                type $T = GroundTruth;
+                type $T = TruthSample;
                 $body
             }
             "percept" => {
@@ -426,7 +426,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
             ipc.run_info()
         } else {
             Err(ConnectError::NotRunning {
-                service: args.namespace.service(DriveState::NAME),
+                service: args.namespace.service(DriveSample::NAME),
             })
         };
         match probe {
@@ -457,7 +457,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     // `drive` last: a launcher waiting for tools (--wait-for-tools) counts
     // them there, so every other topic is already attached when it starts.
     let mut names = names.to_vec();
-    names.sort_by_key(|n| n == DriveState::NAME);
+    names.sort_by_key(|n| n == DriveSample::NAME);
     for n in &names {
         channels
             .push(with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?);

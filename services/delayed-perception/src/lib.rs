@@ -4,7 +4,7 @@
 //! each drive sample), the efference copy of a real robot.
 
 use anticipate_ipc::ipc::{Flow, TransferError};
-use anticipate_ipc::samples::{DriveState, FLAG_INPUT_REJECTED, Header, PerceptSample};
+use anticipate_ipc::samples::{DriveSample, FLAG_INPUT_REJECTED, Header, PerceptSample};
 use anticipate_ipc::samples::{control, state};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
 use anticipate_model::{CheckedPerception, Percept};
@@ -25,7 +25,7 @@ impl Stage for Perception {
     const NAME: &'static str = "delayed-perception";
     const ABOUT: &'static str =
         "The perception delay: publishes x_tau(k) = x(k - d) and u_tau(k) = u(k - d).";
-    type Inputs = (DriveState,);
+    type Inputs = (DriveSample,);
     type Outputs = (PerceptSample,);
 
     fn new(cx: &Context) -> Self {
@@ -38,7 +38,7 @@ impl Stage for Perception {
         }
     }
 
-    fn input(&mut self, _: &Context, x: DriveState, _: &mut Out<Self>) -> Sent {
+    fn input(&mut self, _: &Context, x: DriveSample, _: &mut Out<Self>) -> Sent {
         let k = x.header.tick;
         if !self.line.record(k, state(x.x), control(x.u_applied)) {
             eprintln!("delayed-perception: rejected drive sample of tick {k} (non-finite number)");

@@ -5,7 +5,7 @@
 
 use anticipate_ipc::clock;
 use anticipate_ipc::ipc::{Flow, TransferError};
-use anticipate_ipc::samples::{ControlSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth};
+use anticipate_ipc::samples::{ControlSample, DriveSample, FLAG_DEADLINE_MISSED, TruthSample};
 use anticipate_ipc::samples::{Header, control};
 use anticipate_ipc::stage::{Context, Out, Sent, Stage};
 use anticipate_model::{Applied, ScheduledWorld};
@@ -18,8 +18,8 @@ impl Drive {
     /// Publishes x(k) and the ground truth of the world's current tick.
     fn publish(&mut self, out: &mut Out<Self>, flags: u32) -> Sent {
         let header = Header::originating(self.0.world.tick(), self.0.received_ns, flags);
-        out.0.send(DriveState::new(header, &self.0))?;
-        out.1.send(GroundTruth::new(header, &self.0.world))
+        out.0.send(DriveSample::new(header, &self.0))?;
+        out.1.send(TruthSample::new(header, &self.0.world))
     }
 
     /// Applies a control over one tick and publishes the next.
@@ -33,7 +33,7 @@ impl Stage for Drive {
     const NAME: &'static str = "world-simulator";
     const ABOUT: &'static str = "The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).";
     type Inputs = (ControlSample,);
-    type Outputs = (DriveState, GroundTruth);
+    type Outputs = (DriveSample, TruthSample);
 
     fn new(cx: &Context) -> Self {
         Self(ScheduledWorld::for_scenario(&cx.scenario, cx.realtime))

@@ -2,8 +2,8 @@
 //! output contract. Pure (no IPC): the launcher feeds it what it receives.
 
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, FLAG_DEADLINE_MISSED, GroundTruth,
-    PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_DEADLINE_MISSED,
+    PerceptSample, TruthSample,
 };
 use anticipate_model::output::TraceRow;
 use anticipate_model::{Params, State};
@@ -11,8 +11,8 @@ use std::collections::VecDeque;
 
 #[derive(Debug, Clone, Copy, Default)]
 struct Partial {
-    drive: Option<DriveState>,
-    truth: Option<GroundTruth>,
+    drive: Option<DriveSample>,
+    truth: Option<TruthSample>,
     percept: Option<PerceptSample>,
     adaptive: Option<AdaptiveSample>,
     control: Option<ControlSample>,
@@ -88,7 +88,7 @@ impl RowAssembler {
     }
 
     /// Adds a drive sample.
-    pub fn drive(&mut self, s: DriveState) {
+    pub fn drive(&mut self, s: DriveSample) {
         if s.header.flags & FLAG_DEADLINE_MISSED != 0 {
             self.deadline_misses += 1;
         }
@@ -98,7 +98,7 @@ impl RowAssembler {
         }
     }
     /// Adds a ground-truth sample.
-    pub fn truth(&mut self, s: GroundTruth) {
+    pub fn truth(&mut self, s: TruthSample) {
         self.seen(1, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.truth = Some(s);
@@ -217,13 +217,13 @@ mod tests {
 
     /// Feeds every topic's sample of `tick` but `skip_control`.
     fn feed(a: &mut RowAssembler, tick: u64, skip_control: bool) {
-        a.drive(DriveState {
+        a.drive(DriveSample {
             header: h(tick),
-            ..DriveState::default()
+            ..DriveSample::default()
         });
-        a.truth(GroundTruth {
+        a.truth(TruthSample {
             header: h(tick),
-            ..GroundTruth::default()
+            ..TruthSample::default()
         });
         a.percept(PerceptSample {
             header: h(tick),
@@ -270,9 +270,9 @@ mod tests {
         let mut a = RowAssembler::new(100.0, 1000);
         let mut out = Vec::new();
         feed(&mut a, 0, true);
-        a.drive(DriveState {
+        a.drive(DriveSample {
             header: h(1),
-            ..DriveState::default()
+            ..DriveSample::default()
         });
         a.pop(&mut out);
         assert!(out.is_empty());

@@ -6,14 +6,14 @@ use crate::collect::RowAssembler;
 use crate::graph::{self, COLLECTOR};
 use crate::ipc::{ConnectError, Inbox, Input, Ipc, TransferError, Wakeable};
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
-    PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, PerceptSample,
+    TruthSample,
 };
 
 /// The collector's subscribers, one per topic.
 pub struct Collector {
-    drive: Inbox<DriveState>,
-    truth: Inbox<GroundTruth>,
+    drive: Inbox<DriveSample>,
+    truth: Inbox<TruthSample>,
     percept: Inbox<PerceptSample>,
     adaptive: Inbox<AdaptiveSample>,
     control: Inbox<ControlSample>,

@@ -91,7 +91,9 @@ macro_rules! has_header {
     schemars::JsonSchema,
 )]
 #[type_name("anticipate::DriveState")]
-pub struct DriveState {
+// The schema keeps the name recordings have always carried.
+#[schemars(rename = "DriveState")]
+pub struct DriveSample {
     /// Common header.
     pub header: Header,
     /// x(k) = v(k) - c(k), `[vel1, vel2, pos1, pos2]`.
@@ -116,7 +118,8 @@ pub struct DriveState {
     schemars::JsonSchema,
 )]
 #[type_name("anticipate::GroundTruth")]
-pub struct GroundTruth {
+#[schemars(rename = "GroundTruth")]
+pub struct TruthSample {
     /// Common header.
     pub header: Header,
     /// theta(k), the true drive parameters.
@@ -275,8 +278,8 @@ pub struct RingToken {
 
 has_header!(
     RingToken,
-    DriveState,
-    GroundTruth,
+    DriveSample,
+    TruthSample,
     PerceptSample,
     AdaptiveSample,
     ControlSample,
@@ -324,7 +327,7 @@ impl Header {
     }
 }
 
-impl DriveState {
+impl DriveSample {
     /// x(k) of the world, reached with the control it applied last.
     pub fn new(header: Header, w: &ScheduledWorld) -> Self {
         Self {
@@ -335,7 +338,7 @@ impl DriveState {
     }
 }
 
-impl GroundTruth {
+impl TruthSample {
     /// The ground truth of `world` now.
     pub fn new(header: Header, world: &World) -> Self {
         Self {
@@ -446,8 +449,8 @@ mod tests {
     #[test]
     fn sample_sizes_are_the_documented_ones_in_docs_topics_md() {
         assert_eq!(size_of::<Header>(), 48);
-        assert_eq!(size_of::<DriveState>(), 96);
-        assert_eq!(size_of::<GroundTruth>(), 136);
+        assert_eq!(size_of::<DriveSample>(), 96);
+        assert_eq!(size_of::<TruthSample>(), 136);
         assert_eq!(size_of::<PerceptSample>(), 96);
         assert_eq!(size_of::<AdaptiveSample>(), 104);
         assert_eq!(size_of::<ControlSample>(), 96);

@@ -4,8 +4,8 @@
 
 use crate::graph::GRAPH;
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveState, EventSample, GroundTruth,
-    PerceptSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, PerceptSample,
+    TruthSample,
 };
 use std::fmt;
 
@@ -25,11 +25,11 @@ pub trait Topic:
 }
 
 /// `drive`: x(k) from `world-simulator`.
-impl Topic for DriveState {
+impl Topic for DriveSample {
     const NAME: &'static str = "drive";
 }
 /// `truth`: ground truth from `world-simulator`.
-impl Topic for GroundTruth {
+impl Topic for TruthSample {
     const NAME: &'static str = "truth";
 }
 /// `percept`: x_tau(k), u_tau(k) from `delayed-perception`.
@@ -159,8 +159,8 @@ mod tests {
     #[test]
     fn every_topic_of_the_graph_is_the_name_of_a_sample_type() {
         let typed = [
-            DriveState::NAME,
-            GroundTruth::NAME,
+            DriveSample::NAME,
+            TruthSample::NAME,
             PerceptSample::NAME,
             AdaptiveSample::NAME,
             ControlSample::NAME,

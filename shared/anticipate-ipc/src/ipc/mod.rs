@@ -181,7 +181,7 @@ impl Ipc {
                 .history_size(0)
                 .enable_safe_overflow(self.mode == Mode::RealTime);
             let verifier = match &self.run_info {
-                Some(info) if T::NAME == <crate::samples::DriveState as Topic>::NAME => {
+                Some(info) if T::NAME == <crate::samples::DriveSample as Topic>::NAME => {
                     facts::verifier(info)
                 }
                 _ => None,
@@ -356,8 +356,8 @@ impl Ipc {
     /// The run's description on the `drive` topic (without subscribing, so
     /// that a launcher waiting for tools does not count this look).
     pub fn run_info(&self) -> Result<Option<RunInfo>, ConnectError> {
-        let f = self.pubsub::<crate::samples::DriveState>(
-            <crate::samples::DriveState as Topic>::NAME,
+        let f = self.pubsub::<crate::samples::DriveSample>(
+            <crate::samples::DriveSample as Topic>::NAME,
             false,
         )?;
         Ok(facts::from_attributes(f.attributes()))
