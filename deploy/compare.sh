@@ -1,0 +1,82 @@
+#!/usr/bin/env bash
+# A refactor's proof, in one sitting: the binaries of another build (BEFORE,
+# e.g. a copy of target/release made on the old commit) against this
+# checkout's. Traces must be byte-identical (simulate and lock-step, on the
+# paper scenario and on a noisy peak-ratio one); the figures bench.sh
+# reports for lock-step throughput, the real-time loop against the bare ring
+# and the cost at rest are measured alternately (before, after, before, ...)
+# and printed side by side with their ratio.
+#
+#   cp -r target/release /tmp/before   # on the old commit, after cargo build --release
+#   deploy/compare.sh /tmp/before
+#
+# Knobs: COMPARE_REPS (5 lock-step runs each), COMPARE_LATENCY_S (30 s of
+# real time each, twice: the ring baseline runs as long again).
+set -euo pipefail
+before="${1:?usage: deploy/compare.sh BEFORE_BIN_DIR}"
+[ -x "$before/anticipate" ] || { echo "no anticipate binary in $before" >&2; exit 2; }
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
+after="$bin"
+reps="${COMPARE_REPS:-5}"
+lat_s="${COMPARE_LATENCY_S:-30}"
+ns="cmp$$"
+
+json() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, {'d': d}))" "$@"; }
+median() { python3 -c "import sys,statistics; print(f'{statistics.median(float(x) for x in sys.argv[1:]):.2f}')" "$@"; }
+
+printf '[perception]\nnoise_std = 0.02\nseed = 7\n[detector]\nmethod = "peak-ratio"\n' > "$work/noisy.toml"
+echo "== traces" >&2
+for scen in "" "--scenario $work/noisy.toml"; do
+  for side in before after; do
+    b="$before"; [ $side = after ] && b="$after"
+    # shellcheck disable=SC2086
+    "$b/anticipate" simulate $scen --no-plots --out "$work/$side-sim" > /dev/null
+    # shellcheck disable=SC2086
+    "$b/anticipate" launch --lockstep $scen --namespace "$ns" --no-plots --out "$work/$side-ls" > /dev/null 2>&1
+    cmp -s "$work/$side-sim/trace.csv" "$work/$side-ls/trace.csv" \
+      || { echo "$side: lock-step trace differs from simulate's ($scen)" >&2; exit 1; }
+  done
+  cmp -s "$work/before-sim/trace.csv" "$work/after-sim/trace.csv" \
+    || { echo "traces differ between the builds (${scen:-paper scenario})" >&2; exit 1; }
+  echo "${scen:-paper scenario}: byte-identical, sha256 $(sha256sum < "$work/after-sim/trace.csv" | cut -c1-16)" >&2
+done
+
+echo "== lock-step, 10,000 ticks ($reps x each, alternating)" >&2
+lb=(); la=()
+for i in $(seq "$reps"); do
+  "$before/anticipate" launch --lockstep --namespace "$ns" --no-plots --out "$work/ls" > /dev/null 2>&1
+  lb+=("$(json "$work/ls/timing.json" "d['run_ms']")")
+  "$after/anticipate" launch --lockstep --namespace "$ns" --no-plots --out "$work/ls" > /dev/null 2>&1
+  la+=("$(json "$work/ls/timing.json" "d['run_ms']")")
+done
+
+echo "== real time, ${lat_s} s each with the ring baseline" >&2
+printf '[time]\nduration_s = %s.0\n' "$((lat_s + 3))" > "$work/lat.toml"
+for side in before after; do
+  b="$before"; [ $side = after ] && b="$after"
+  "$b/anticipate" launch --namespace "$ns" --scenario "$work/lat.toml" --no-plots --out "$work/rt" > /dev/null 2>&1 &
+  pid=$!
+  sleep 1
+  "$b/anticipate" latency --namespace "$ns" --duration "$lat_s" --baseline --out "$work/$side-lat.json" > /dev/null
+  wait "$pid" || true
+done
+
+python3 - "$work" "$(median "${lb[@]}")" "$(median "${la[@]}")" <<'PY'
+import json, sys
+work, lb, la = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+b = json.load(open(f"{work}/before-lat.json")); a = json.load(open(f"{work}/after-lat.json"))
+cpu = lambda d: sum(p["cpu_percent"] for p in d["processes"].values())
+rows = [
+    ("lock-step 10k ticks, median run (ms)", lb, la),
+    ("real-time control loop p50 (us)", b["loop_latency"]["p50_us"], a["loop_latency"]["p50_us"]),
+    ("real-time control loop p99 (us)", b["loop_latency"]["p99_us"], a["loop_latency"]["p99_us"]),
+    ("bare ring p50 in the same run (us)", b["baseline"]["p50_us"], a["baseline"]["p50_us"]),
+    ("loop p50 / ring p50", b["ratio_to_baseline"][0], a["ratio_to_baseline"][0]),
+    ("five services, CPU (% of one core)", cpu(b), cpu(a)),
+    ("deadline misses", b["deadline_misses"], a["deadline_misses"]),
+]
+print("| measured | before | after | after / before |\n|---|---|---|---|")
+for name, x, y in rows:
+    r = f"{y / x:.2f}" if x else "-"
+    print(f"| {name} | {x:.2f} | {y:.2f} | {r} |")
+PY
