@@ -11,39 +11,33 @@
 //! is at most the one the user set (clusters are merged by the refractory
 //! period, which makes it lower still).
 
-use super::{Alarm, DetectorOutput, DetectorParams, QUIET, WindowStats, standardise};
+use super::{DetectorOutput, DetectorParams, QUIET, Windowed};
 use serde::{Deserialize, Serialize};
 
 /// State of the `chi2` detector.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Chi2Detector {
-    window: WindowStats,
+    window: Windowed,
     /// The level b is compared with (`DetectorParams::b_threshold`).
     level: f64,
-    alarm: Alarm,
-    tick: u64,
 }
 
 impl Chi2Detector {
     /// A detector of these parameters.
     pub fn new(p: &DetectorParams) -> Self {
         Self {
-            window: WindowStats::new(p.window),
+            window: Windowed::new(p),
             level: p.b_threshold(),
-            alarm: Alarm::new(p.refractory_ticks),
-            tick: 0,
         }
     }
 
     /// Consumes V(k).
     pub fn step(&mut self, v: f64) -> DetectorOutput {
-        let k = self.tick;
-        self.tick += 1;
-        let Some((m, s)) = standardise(&mut self.window, v) else {
+        let (k, Some((m, s))) = self.window.observe(v) else {
             return QUIET;
         };
         let b = chi2_surprise(v, m, s);
-        let event = self.alarm.check(k, b > self.level);
+        let event = self.window.alarm.check(k, b > self.level);
         DetectorOutput { b, event }
     }
 }

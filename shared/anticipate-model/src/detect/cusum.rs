@@ -3,17 +3,15 @@
 //! which `anticipate evaluate` calibrates on change-free streams to a
 //! false-alarm rate, so that the comparison with the other detectors is fair.
 
-use super::{Alarm, DRIFT, DetectorOutput, DetectorParams, QUIET, WindowStats, standardise};
+use super::{DRIFT, DetectorOutput, DetectorParams, QUIET, Windowed};
 use serde::{Deserialize, Serialize};
 
 /// State of the `cusum` detector.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct CusumDetector {
-    window: WindowStats,
+    window: Windowed,
     /// The threshold h, in window standard deviations.
     h: f64,
-    alarm: Alarm,
-    tick: u64,
     g_pos: f64,
     g_neg: f64,
 }
@@ -22,10 +20,8 @@ impl CusumDetector {
     /// A detector of these parameters.
     pub fn new(p: &DetectorParams) -> Self {
         Self {
-            window: WindowStats::new(p.window),
+            window: Windowed::new(p),
             h: p.threshold,
-            alarm: Alarm::new(p.refractory_ticks),
-            tick: 0,
             g_pos: 0.0,
             g_neg: 0.0,
         }
@@ -33,16 +29,14 @@ impl CusumDetector {
 
     /// Consumes V(k).
     pub fn step(&mut self, v: f64) -> DetectorOutput {
-        let k = self.tick;
-        self.tick += 1;
-        let Some((m, s)) = standardise(&mut self.window, v) else {
+        let (k, Some((m, s))) = self.window.observe(v) else {
             return QUIET;
         };
         let z = (v - m) / s;
         self.g_pos = (self.g_pos + z - DRIFT).max(0.0);
         self.g_neg = (self.g_neg - z - DRIFT).max(0.0);
         let g = self.g_pos.max(self.g_neg);
-        let event = self.alarm.check(k, g > self.h);
+        let event = self.window.alarm.check(k, g > self.h);
         if event {
             self.g_pos = 0.0;
             self.g_neg = 0.0;

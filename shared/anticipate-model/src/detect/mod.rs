@@ -207,14 +207,35 @@ impl Detector {
     }
 }
 
-/// The window statistics a windowed detector compares V(k) with: the
-/// mean and standard deviation of the values before k, once the window is
-/// full (and its spread not zero); V(k) then joins the window.
-fn standardise(window: &mut WindowStats, v: f64) -> Option<(f64, f64)> {
-    let ready = window.is_full();
-    let (m, s) = (window.mean(), window.std_dev());
-    window.push(v);
-    (ready && s > 0.0 && v.is_finite()).then_some((m, s))
+/// What the windowed detectors (`chi2`, `cusum`, `page-hinkley`) share:
+/// the window of past V, the alarm and the tick count.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Windowed {
+    window: WindowStats,
+    alarm: Alarm,
+    tick: u64,
+}
+
+impl Windowed {
+    fn new(p: &DetectorParams) -> Self {
+        Self {
+            window: WindowStats::new(p.window),
+            alarm: Alarm::new(p.refractory_ticks),
+            tick: 0,
+        }
+    }
+
+    /// Tick k of V(k): the mean and standard deviation of the values before
+    /// k, once the window is full (and its spread not zero); V(k) then joins
+    /// the window.
+    fn observe(&mut self, v: f64) -> (u64, Option<(f64, f64)>) {
+        let k = self.tick;
+        self.tick += 1;
+        let ready = self.window.is_full();
+        let (m, s) = (self.window.mean(), self.window.std_dev());
+        self.window.push(v);
+        (k, (ready && s > 0.0 && v.is_finite()).then_some((m, s)))
+    }
 }
 
 /// The output of a tick without a statistic.

@@ -3,17 +3,15 @@
 //! scenario's `detector.threshold` (calibrated by `anticipate evaluate` as for
 //! `cusum`).
 
-use super::{Alarm, DRIFT, DetectorOutput, DetectorParams, QUIET, WindowStats, standardise};
+use super::{DRIFT, DetectorOutput, DetectorParams, QUIET, Windowed};
 use serde::{Deserialize, Serialize};
 
 /// State of the `page-hinkley` detector.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PageHinkleyDetector {
-    window: WindowStats,
+    window: Windowed,
     /// The threshold lambda, in window standard deviations.
     lambda: f64,
-    alarm: Alarm,
-    tick: u64,
     up: f64,
     up_min: f64,
     down: f64,
@@ -26,10 +24,8 @@ impl PageHinkleyDetector {
     /// A detector of these parameters.
     pub fn new(p: &DetectorParams) -> Self {
         Self {
-            window: WindowStats::new(p.window),
+            window: Windowed::new(p),
             lambda: p.threshold,
-            alarm: Alarm::new(p.refractory_ticks),
-            tick: 0,
             up: 0.0,
             up_min: 0.0,
             down: 0.0,
@@ -41,9 +37,7 @@ impl PageHinkleyDetector {
 
     /// Consumes V(k).
     pub fn step(&mut self, v: f64) -> DetectorOutput {
-        let k = self.tick;
-        self.tick += 1;
-        let Some((_, s)) = standardise(&mut self.window, v) else {
+        let (k, Some((_, s))) = self.window.observe(v) else {
             return QUIET;
         };
         // Page-Hinkley as in the data-stream literature: deviations from
@@ -57,7 +51,7 @@ impl PageHinkleyDetector {
         self.down += d + DRIFT;
         self.down_max = self.down_max.max(self.down);
         let g = (self.up - self.up_min).max(self.down_max - self.down);
-        let event = self.alarm.check(k, g > self.lambda);
+        let event = self.window.alarm.check(k, g > self.lambda);
         if event {
             (self.up, self.up_min, self.down, self.down_max) = (0.0, 0.0, 0.0, 0.0);
             (self.n, self.mean) = (0.0, 0.0);
