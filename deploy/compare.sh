@@ -42,12 +42,17 @@ for scen in "" "--scenario $work/noisy.toml"; do
 done
 
 echo "== lock-step, 10,000 ticks ($reps x each, alternating)" >&2
-lb=(); la=()
+lb=(); la=(); rb=(); ra=()
 for i in $(seq "$reps"); do
   "$before/anticipate" launch --lockstep --namespace "$ns" --no-plots --out "$work/ls" > /dev/null 2>&1
   lb+=("$(json "$work/ls/timing.json" "d['run_ms']")")
   "$after/anticipate" launch --lockstep --namespace "$ns" --no-plots --out "$work/ls" > /dev/null 2>&1
   la+=("$(json "$work/ls/timing.json" "d['run_ms']")")
+  # With --restart: checkpoints and the publishers' history on.
+  "$before/anticipate" launch --lockstep --restart --namespace "$ns" --no-plots --out "$work/ls" > /dev/null 2>&1
+  rb+=("$(json "$work/ls/timing.json" "d['run_ms']")")
+  "$after/anticipate" launch --lockstep --restart --namespace "$ns" --no-plots --out "$work/ls" > /dev/null 2>&1
+  ra+=("$(json "$work/ls/timing.json" "d['run_ms']")")
 done
 
 echo "== real time, ${lat_s} s each with the ring baseline" >&2
@@ -61,13 +66,14 @@ for side in before after; do
   wait "$pid" || true
 done
 
-python3 - "$work" "$(median "${lb[@]}")" "$(median "${la[@]}")" <<'PY'
+python3 - "$work" "$(median "${lb[@]}")" "$(median "${la[@]}")" "$(median "${rb[@]}")" "$(median "${ra[@]}")" <<'PY'
 import json, sys
-work, lb, la = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+work, lb, la, rb, ra = sys.argv[1], *map(float, sys.argv[2:6])
 b = json.load(open(f"{work}/before-lat.json")); a = json.load(open(f"{work}/after-lat.json"))
 cpu = lambda d: sum(p["cpu_percent"] for p in d["processes"].values())
 rows = [
     ("lock-step 10k ticks, median run (ms)", lb, la),
+    ("the same with --restart (ms)", rb, ra),
     ("real-time control loop p50 (us)", b["loop_latency"]["p50_us"], a["loop_latency"]["p50_us"]),
     ("real-time control loop p99 (us)", b["loop_latency"]["p99_us"], a["loop_latency"]["p99_us"]),
     ("bare ring p50 in the same run (us)", b["baseline"]["p50_us"], a["baseline"]["p50_us"]),
