@@ -10,15 +10,18 @@
 #   cp -r target/release /tmp/before   # on the old commit, after cargo build --release
 #   deploy/compare.sh /tmp/before
 #
-# Knobs: COMPARE_REPS (5 lock-step runs each), COMPARE_LATENCY_S (30 s of
-# real time each, twice: the ring baseline runs as long again).
+# Knobs: COMPARE_REPS (5 lock-step runs each), COMPARE_RT_REPS (3 real-time
+# runs each), COMPARE_LATENCY_S (20 s of real time per run, twice: the ring
+# baseline runs as long again). Real-time figures are medians over the runs:
+# this VM's own noise moves them by 20 to 30 % from one run to the next.
 set -euo pipefail
 before="${1:?usage: deploy/compare.sh BEFORE_BIN_DIR}"
 [ -x "$before/anticipate" ] || { echo "no anticipate binary in $before" >&2; exit 2; }
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 after="$bin"
 reps="${COMPARE_REPS:-5}"
-lat_s="${COMPARE_LATENCY_S:-30}"
+lat_s="${COMPARE_LATENCY_S:-20}"
+rt_reps="${COMPARE_RT_REPS:-3}"
 ns="cmp$$"
 
 json() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, {'d': d}))" "$@"; }
@@ -55,32 +58,36 @@ for i in $(seq "$reps"); do
   ra+=("$(json "$work/ls/timing.json" "d['run_ms']")")
 done
 
-echo "== real time, ${lat_s} s each with the ring baseline" >&2
+echo "== real time, $rt_reps x ${lat_s} s each with the ring baseline, alternating" >&2
 printf '[time]\nduration_s = %s.0\n' "$((lat_s + 3))" > "$work/lat.toml"
-for side in before after; do
-  b="$before"; [ $side = after ] && b="$after"
-  "$b/anticipate" launch --namespace "$ns" --scenario "$work/lat.toml" --no-plots --out "$work/rt" > /dev/null 2>&1 &
-  pid=$!
-  sleep 1
-  "$b/anticipate" latency --namespace "$ns" --duration "$lat_s" --baseline --out "$work/$side-lat.json" > /dev/null
-  wait "$pid" || true
+for i in $(seq "$rt_reps"); do
+  for side in before after; do
+    b="$before"; [ $side = after ] && b="$after"
+    "$b/anticipate" launch --namespace "$ns" --scenario "$work/lat.toml" --no-plots --out "$work/rt" > /dev/null 2>&1 &
+    pid=$!
+    sleep 1
+    "$b/anticipate" latency --namespace "$ns" --duration "$lat_s" --baseline --out "$work/$side-lat-$i.json" > /dev/null
+    wait "$pid" || true
+  done
 done
 
-python3 - "$work" "$(median "${lb[@]}")" "$(median "${la[@]}")" "$(median "${rb[@]}")" "$(median "${ra[@]}")" <<'PY'
-import json, sys
-work, lb, la, rb, ra = sys.argv[1], *map(float, sys.argv[2:6])
-b = json.load(open(f"{work}/before-lat.json")); a = json.load(open(f"{work}/after-lat.json"))
+python3 - "$work" "$rt_reps" "$(median "${lb[@]}")" "$(median "${la[@]}")" "$(median "${rb[@]}")" "$(median "${ra[@]}")" <<'PY'
+import json, statistics, sys
+work, n = sys.argv[1], int(sys.argv[2])
+lb, la, rb, ra = map(float, sys.argv[3:7])
+runs = {s: [json.load(open(f"{work}/{s}-lat-{i}.json")) for i in range(1, n + 1)] for s in ("before", "after")}
+med = lambda side, f: statistics.median(f(d) for d in runs[side])
 cpu = lambda d: sum(p["cpu_percent"] for p in d["processes"].values())
-rows = [
-    ("lock-step 10k ticks, median run (ms)", lb, la),
-    ("the same with --restart (ms)", rb, ra),
-    ("real-time control loop p50 (us)", b["loop_latency"]["p50_us"], a["loop_latency"]["p50_us"]),
-    ("real-time control loop p99 (us)", b["loop_latency"]["p99_us"], a["loop_latency"]["p99_us"]),
-    ("bare ring p50 in the same run (us)", b["baseline"]["p50_us"], a["baseline"]["p50_us"]),
-    ("loop p50 / ring p50", b["ratio_to_baseline"][0], a["ratio_to_baseline"][0]),
-    ("five services, CPU (% of one core)", cpu(b), cpu(a)),
-    ("deadline misses", b["deadline_misses"], a["deadline_misses"]),
+figures = [
+    ("real-time control loop p50 (us)", lambda d: d["loop_latency"]["p50_us"]),
+    ("real-time control loop p99 (us)", lambda d: d["loop_latency"]["p99_us"]),
+    ("bare ring p50 in the same run (us)", lambda d: d["baseline"]["p50_us"]),
+    ("loop p50 / ring p50", lambda d: d["ratio_to_baseline"][0]),
+    ("five services, CPU (% of one core)", cpu),
+    ("deadline misses", lambda d: d["deadline_misses"]),
 ]
+rows = [("lock-step 10k ticks, median run (ms)", lb, la), ("the same with --restart (ms)", rb, ra)]
+rows += [(f"{name}, median of {n}", med("before", f), med("after", f)) for name, f in figures]
 print("| measured | before | after | after / before |\n|---|---|---|---|")
 for name, x, y in rows:
     r = f"{y / x:.2f}" if x else "-"
