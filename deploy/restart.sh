@@ -61,7 +61,7 @@ plain="$(median "$work/plain.txt")"
 restartable="$(median "$work/restartable.txt")"
 {
   echo
-  echo "Lock-step, the default scenario (10,000 ticks): uninterrupted, median of 5 alternated runs: $plain ms without \`--restart\`, $restartable ms with it (checkpoints every 32 ticks, history kept). With the service crashing itself at tick 5000:"
+  echo "Lock-step, the default scenario (10,000 ticks): uninterrupted, median of 5 alternated runs: $plain ms without \`--restart\`, $restartable ms with it (checkpoints once per batch when 32 ticks have passed, history kept). With the service crashing itself at tick 5000:"
   echo
   echo "| service | resumed from | trace.csv == simulate's | run (ms) |"
   echo "|---|---|---|---|"
