@@ -4,7 +4,9 @@
 # removed at exit).
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$root"
-cargo build --release --quiet --workspace --bins
-bin="$root/target/release"
+target="${CARGO_TARGET_DIR:-$root/target}"
+source "$root/deploy/build.sh"
+build_binaries release
+bin="$target/release"
 work="$(mktemp -d)"
 trap 'rm -rf "$work"' EXIT

@@ -12,5 +12,6 @@
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 target="${CARGO_TARGET_DIR:-$root/target}"
-cargo build --release --quiet --manifest-path "$root/Cargo.toml" --workspace --bins
+source "$root/deploy/build.sh"
+build_binaries release
 exec "$target/release/anticipate" launch --bin-dir "$target/release" "$@"

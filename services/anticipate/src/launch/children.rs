@@ -2,6 +2,7 @@
 //! under `--restart`), how a failed one is noticed and said, and how all of
 //! them are stopped.
 
+use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::topics::Namespace;
 use anticipate_ipc::{ipc, stage};
 use anyhow::anyhow;
@@ -78,6 +79,51 @@ impl Spawner {
 
 pub(super) fn service_binary(dir: &Path, name: &str) -> PathBuf {
     dir.join(name)
+}
+
+/// The folder of the five service binaries: `bin_dir` if given, else the
+/// folder of this executable, else the first folder on PATH that holds all
+/// five. The error names what is missing and every folder looked in.
+pub(super) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow::Error> {
+    let has_all = |d: &Path| SERVICES.iter().all(|s| service_binary(d, s).is_file());
+    let candidates: Vec<PathBuf> = match bin_dir {
+        Some(d) => vec![d.to_path_buf()],
+        None => std::env::current_exe()
+            .ok()
+            .and_then(|p| p.parent().map(Path::to_path_buf))
+            .into_iter()
+            .chain(
+                std::env::var_os("PATH")
+                    .iter()
+                    .flat_map(std::env::split_paths),
+            )
+            .collect(),
+    };
+    if let Some(d) = candidates.iter().find(|d| has_all(d)) {
+        return Ok(d.clone());
+    }
+    let looked: Vec<String> = candidates.iter().map(|d| d.display().to_string()).collect();
+    let missing: Vec<&str> = match candidates.first() {
+        Some(d) => SERVICES
+            .iter()
+            .copied()
+            .filter(|s| !service_binary(d, s).is_file())
+            .collect(),
+        None => SERVICES.to_vec(),
+    };
+    Err(anyhow!(
+        "service binaries not found: {} missing in {}{} (build them with `cargo build --release`, or install the set with deploy/install.sh)",
+        missing.join(", "),
+        looked.first().map_or("", String::as_str),
+        if looked.len() > 1 {
+            format!(
+                ", and no folder on PATH holds all five (looked in {})",
+                looked[1..].join(", ")
+            )
+        } else {
+            String::new()
+        }
+    ))
 }
 
 /// The first service that has failed, said with how.

@@ -5,7 +5,7 @@
 mod children;
 mod restart;
 
-use children::{Service, Spawner, check_children, service_binary, stop_all};
+use children::{Service, Spawner, check_children, stop_all};
 use restart::{Restarts, Supervisor};
 
 use crate::{Failure, check_out_dir, load_scenario};
@@ -18,7 +18,7 @@ use anticipate_ipc::topics::Namespace;
 use anticipate_model::output::{self, RunMode, SummaryBuilder, TraceRow, TraceWriter};
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 /// `anticipate launch` (what `deploy/launch.sh` runs).
@@ -42,7 +42,8 @@ pub struct LaunchArgs {
     /// Do not render the figures (PNG) into DIR at the end.
     #[arg(long)]
     pub no_plots: bool,
-    /// Folder holding the service binaries (default: the folder of this executable).
+    /// Folder holding the service binaries (default: the folder of this
+    /// executable, else the first folder on PATH that holds all five).
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
     /// Before starting, wait until this many tools (e.g. `anticipate record
@@ -114,26 +115,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     if args.no_anticipation {
         scenario.controller.anticipation = false;
     }
-    let bin_dir = match &args.bin_dir {
-        Some(d) => d.clone(),
-        None => std::env::current_exe()
-            .ok()
-            .and_then(|p| p.parent().map(Path::to_path_buf))
-            .ok_or_else(|| {
-                Failure::usage(anyhow!(
-                    "cannot locate the service binaries; pass --bin-dir"
-                ))
-            })?,
-    };
-    for name in SERVICES {
-        let bin = service_binary(&bin_dir, name);
-        if !bin.is_file() {
-            return Err(Failure::usage(anyhow!(
-                "service binary {} not found (build with cargo build --release)",
-                bin.display()
-            )));
-        }
-    }
+    let bin_dir = children::locate_services(args.bin_dir.as_deref()).map_err(Failure::usage)?;
     let fault = fault_from_env()?;
     check_out_dir(&args.out)?;
     let logs = args.out.join("logs");

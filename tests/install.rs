@@ -1,0 +1,129 @@
+//! `deploy/install.sh` puts the whole set into one folder, after which the
+//! command line launches the pipeline from any directory; `launch` finds the
+//! services beside itself or on PATH, and says where it looked when it
+//! cannot.
+
+use anticipate_tests::*;
+use std::path::Path;
+use std::process::Command;
+
+/// The debug build, which the tests have built already (`bin_dir`).
+fn install_into(dest: &Path) {
+    let _ = bin_dir();
+    let o = Command::new("bash")
+        .arg(root().join("deploy/install.sh"))
+        .args(["--debug", "--root"])
+        .arg(dest)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"));
+    assert_success("install.sh", &o);
+}
+
+/// A lock-step run of the installed set, started from another directory,
+/// writes the trace `simulate` writes, byte for byte.
+#[test]
+fn the_installed_set_runs_a_lockstep_pipeline_from_any_directory() {
+    let tmp = tempdir();
+    let dest = tmp.path().join("root");
+    install_into(&dest);
+    for name in anticipate_ipc::graph::SERVICES
+        .iter()
+        .chain(&["anticipate"])
+    {
+        assert!(
+            dest.join("bin").join(name).is_file(),
+            "{name} not installed"
+        );
+    }
+    let elsewhere = tmp.path().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap_or_default();
+    let ns = namespace("inst");
+    let o = Command::new(dest.join("bin/anticipate"))
+        .args([
+            "launch",
+            "--lockstep",
+            "--no-plots",
+            "--namespace",
+            &ns,
+            "--out",
+            "out",
+        ])
+        .current_dir(&elsewhere)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run the installed anticipate: {e}"));
+    assert_success("installed launch", &o);
+    let reference = tmp.path().join("ref");
+    assert_success(
+        "simulate",
+        &anticipate(&[
+            "simulate",
+            "--no-plots",
+            "--out",
+            reference.to_str().unwrap_or_default(),
+        ]),
+    );
+    let a = std::fs::read(elsewhere.join("out/trace.csv")).unwrap_or_default();
+    let b = std::fs::read(reference.join("trace.csv")).unwrap_or_default();
+    assert!(
+        !a.is_empty() && a == b,
+        "the installed lock-step trace differs from simulate's"
+    );
+}
+
+/// `anticipate` alone in a folder: the services are taken from PATH, and
+/// without them there the error names what is missing and every folder
+/// looked in (exit code 2).
+#[test]
+fn launch_finds_the_services_on_path_and_names_where_it_looked_when_they_are_not() {
+    let tmp = tempdir();
+    let alone = tmp.path().join("alone");
+    std::fs::create_dir_all(&alone).unwrap_or_default();
+    std::fs::copy(bin("anticipate"), alone.join("anticipate"))
+        .unwrap_or_else(|e| panic!("cannot copy anticipate: {e}"));
+    let ns = namespace("path");
+    let out = tmp.path().join("out");
+    let run = |path: &str| {
+        Command::new(alone.join("anticipate"))
+            .args([
+                "launch",
+                "--lockstep",
+                "--no-plots",
+                "--namespace",
+                &ns,
+                "--out",
+            ])
+            .arg(&out)
+            .env("PATH", path)
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run anticipate: {e}"))
+    };
+    let on_path = format!("/nonexistent:{}:/usr/bin:/bin", bin_dir().display());
+    assert_success("launch with the services on PATH", &run(&on_path));
+    assert!(out.join("trace.csv").is_file());
+
+    let o = run("/nonexistent:/usr/bin");
+    assert_eq!(code(&o.status), 2, "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    for needle in [
+        "world-simulator",
+        &alone.display().to_string(),
+        "/nonexistent",
+        "/usr/bin",
+    ] {
+        assert!(
+            err.contains(needle),
+            "the error does not name {needle}: {err}"
+        );
+    }
+}
+
+#[test]
+fn install_refuses_an_unknown_argument_with_exit_code_2() {
+    let o = Command::new("bash")
+        .arg(root().join("deploy/install.sh"))
+        .arg("--frobnicate")
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"));
+    assert_eq!(code(&o.status), 2, "{}", show(&o));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--frobnicate"));
+}
