@@ -71,7 +71,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         code: 1,
     })?;
     anticipate_model::output::write_atomic(&args.out.join("evaluation.json"), &bytes)
-        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
+        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
     let png = args.out.join("evaluation.png");
     anticipate_research::charts::evaluation_chart(&png, &ev.results).map_err(|e| Failure {
         error: anyhow!("{e}"),
@@ -88,7 +88,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
             args.scenarios, args.seed, json["changes"], noise_max, args.calibration_hours, target
         );
         anticipate_model::output::write_atomic(report, md.as_bytes())
-            .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", report.display())))?;
+            .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
         println!("wrote {}", report.display());
     }
     Ok(())

@@ -389,7 +389,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         code: 1,
     })?;
     anticipate_model::output::write_atomic(&args.out, &json)
-        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
+        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
     let png = args.out.with_extension("png");
     anticipate_research::charts::latency_histogram(&png, &lp, ring_hist.as_ref()).map_err(|e| {
         Failure {

@@ -162,7 +162,7 @@ pub fn simulate(args: &SimulateArgs) -> Result<(), Failure> {
         output::write_timing(&args.out, &[("run", run), ("write", t_write.elapsed())])
     });
     written.map_err(|e| Failure {
-        error: anyhow::anyhow!("cannot write {}: {e}", args.out.display()),
+        error: anyhow::anyhow!("cannot write {e}"),
         code: 1,
     })?;
     print!("{}", summary.human());

@@ -64,7 +64,7 @@ pub fn run(args: &ScoreArgs) -> Result<(), Failure> {
         code: 1,
     })?;
     anticipate_model::output::write_atomic(&out, &json)
-        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", out.display())))?;
+        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
     println!("wrote {}", out.display());
     Ok(())
 }

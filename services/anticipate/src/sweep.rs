@@ -74,7 +74,7 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
         code: 1,
     })?;
     anticipate_model::output::write_atomic(&args.out.join("sweep.json"), &json)
-        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
+        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
     let mut csv = format!(
         "{key},rms_with_m,rms_without_m,events_found_with,events_found_without,events_with\n"
     );
@@ -90,7 +90,7 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
         ));
     }
     anticipate_model::output::write_atomic(&args.out.join("sweep.csv"), csv.as_bytes())
-        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
+        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
     anticipate_research::charts::sweep_chart(&args.out.join("sweep.png"), &sweep).map_err(|e| {
         Failure {
             error: anyhow!("{e}"),

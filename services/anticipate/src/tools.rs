@@ -385,7 +385,7 @@ pub fn record(args: &RecordArgs) -> Result<(), Failure> {
     }
     let partial = args.out.with_extension("mcap.partial");
     let file = std::fs::File::create(&partial)
-        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", partial.display())))?;
+        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", args.out.display())))?;
     match record_into(args, &names, file) {
         Ok(exit) => {
             std::fs::rename(&partial, &args.out).map_err(|e| {
@@ -407,8 +407,13 @@ pub fn record(args: &RecordArgs) -> Result<(), Failure> {
             }
         }
         Err(e) => {
+            // Nothing half-written is left; an earlier recording at
+            // `args.out` stays as it was.
             let _ = std::fs::remove_file(&partial);
-            Err(e)
+            Err(Failure {
+                error: e.error.context(format!("recording {}", args.out.display())),
+                code: e.code,
+            })
         }
     }
 }

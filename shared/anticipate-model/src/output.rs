@@ -167,36 +167,76 @@ pub struct TraceWriter {
 }
 
 impl TraceWriter {
-    /// Starts `dir/trace.csv` (creating `dir`).
+    /// Starts `dir/trace.csv` (creating `dir`). Errors name the file.
     pub fn create(dir: &Path) -> io::Result<Self> {
-        std::fs::create_dir_all(dir)?;
+        std::fs::create_dir_all(dir).map_err(|e| naming(dir, e))?;
         let path = dir.join("trace.csv");
         let partial = path.with_extension("csv.partial");
-        let mut out = io::BufWriter::with_capacity(1 << 16, std::fs::File::create(&partial)?);
-        out.write_all(TRACE_HEADER.as_bytes())?;
-        out.write_all(b"\n")?;
-        Ok(Self {
-            out: Some(out),
+        let file = std::fs::File::create(&partial).map_err(|e| naming(&path, e))?;
+        let mut w = Self {
+            out: Some(io::BufWriter::with_capacity(1 << 16, file)),
             partial,
             path,
             bufs: RowBuffers::default(),
-        })
+        };
+        if let Some(out) = &mut w.out {
+            let header = out
+                .write_all(TRACE_HEADER.as_bytes())
+                .and_then(|()| out.write_all(b"\n"));
+            // Dropping `w` removes the partial file.
+            header.map_err(|e| naming(&w.path, e))?;
+        }
+        Ok(w)
     }
 
-    /// Appends one row.
+    /// Appends one row. An error names the file; the partial file is
+    /// removed when the writer is dropped.
     pub fn push(&mut self, r: &TraceRow) -> io::Result<()> {
         match &mut self.out {
-            Some(out) => write_row(out, r, &mut self.bufs),
+            Some(out) => write_row(out, r, &mut self.bufs).map_err(|e| naming(&self.path, e)),
             None => Err(io::Error::other("trace.csv already finished")),
         }
     }
 
-    /// Flushes and renames the file to `trace.csv`.
+    /// Flushes and renames the file to `trace.csv`; on failure nothing is
+    /// left of it (an earlier `trace.csv` stays as it was).
     pub fn finish(mut self) -> io::Result<()> {
-        if let Some(mut out) = self.out.take() {
-            out.flush()?;
+        let flushed = match self.out.as_mut() {
+            Some(out) => out.flush(),
+            None => Ok(()),
+        };
+        flushed.map_err(|e| naming(&self.path, e))?;
+        self.out = None;
+        std::fs::rename(&self.partial, &self.path).map_err(|e| {
+            let _ = std::fs::remove_file(&self.partial);
+            naming(&self.path, e)
+        })
+    }
+}
+
+impl TraceWriter {
+    /// `finish`, with `summary.json` beside it: both are renamed into place
+    /// only once both are whole, so a failure leaves the previous pair as
+    /// it was and nothing new behind.
+    pub fn finish_with_summary(self, summary: &Summary) -> io::Result<()> {
+        let dir = self
+            .path
+            .parent()
+            .map(Path::to_path_buf)
+            .unwrap_or_default();
+        let path = dir.join("summary.json");
+        let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
+        let tmp = partial_of(&path);
+        // On an error `self` is dropped, which removes the partial trace.
+        std::fs::write(&tmp, &json).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            naming(&path, e)
+        })?;
+        if let Err(e) = self.finish() {
+            let _ = std::fs::remove_file(&tmp);
+            return Err(e);
         }
-        std::fs::rename(&self.partial, &self.path)
+        std::fs::rename(&tmp, &path).map_err(|e| naming(&path, e))
     }
 }
 
@@ -539,15 +579,34 @@ pub fn write_summary(dir: &Path, summary: &Summary) -> io::Result<()> {
     write_atomic(&dir.join("summary.json"), &json)
 }
 
-/// Writes `DIR/trace.csv` and `DIR/summary.json`, creating DIR. Each file is
-/// written to a temporary name and renamed, so a reader never sees half a file.
+/// Writes `DIR/trace.csv` and `DIR/summary.json`, creating DIR. Both are
+/// written to temporary names first and renamed only when both are whole:
+/// a reader never sees half a file, and a failure (a full disk) leaves
+/// nothing new behind and the previous pair as it was. Errors name the file.
 pub fn write_run(dir: &Path, summary: &Summary, rows: &[TraceRow]) -> io::Result<()> {
-    std::fs::create_dir_all(dir)?;
+    std::fs::create_dir_all(dir).map_err(|e| naming(dir, e))?;
     let mut csv = Vec::with_capacity(rows.len() * 400);
     write_trace(&mut csv, rows)?;
-    write_atomic(&dir.join("trace.csv"), &csv)?;
     let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
-    write_atomic(&dir.join("summary.json"), &json)
+    let files = [
+        (dir.join("trace.csv"), csv),
+        (dir.join("summary.json"), json),
+    ];
+    let mut written: Vec<std::path::PathBuf> = Vec::new();
+    for (path, bytes) in &files {
+        let tmp = partial_of(path);
+        if let Err(e) = std::fs::write(&tmp, bytes) {
+            for t in written.iter().chain([&tmp]) {
+                let _ = std::fs::remove_file(t);
+            }
+            return Err(naming(path, e));
+        }
+        written.push(tmp);
+    }
+    for (path, _) in &files {
+        std::fs::rename(partial_of(path), path).map_err(|e| naming(path, e))?;
+    }
+    Ok(())
 }
 
 /// Writes `DIR/timing.json`: how long each phase of the run took, in ms
@@ -566,11 +625,28 @@ pub fn write_timing(dir: &Path, phases: &[(&str, std::time::Duration)]) -> io::R
     write_atomic(&dir.join("timing.json"), &json)
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same folder.
+/// Writes `bytes` to `path` through a temporary file in the same folder: a
+/// reader never sees half a file, and a failure (a full disk, a read-only
+/// folder) leaves no temporary file and an earlier `path` as it was. The
+/// error names `path`.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
-    let tmp = path.with_extension("partial");
-    std::fs::write(&tmp, bytes)?;
-    std::fs::rename(&tmp, path)
+    let tmp = partial_of(path);
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            naming(path, e)
+        })
+}
+
+/// The temporary name `write_atomic` writes `path` under.
+fn partial_of(path: &Path) -> std::path::PathBuf {
+    path.with_extension("partial")
+}
+
+/// `e`, with the file it is about in front of its message (the kind kept).
+pub fn naming(path: &Path, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }
 
 /// A run's facts: what a tool needs to know of a run it attaches to or

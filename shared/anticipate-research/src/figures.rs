@@ -227,6 +227,22 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
     Ok(files)
 }
 
+/// Draws a PNG through a temporary file beside `path` (`NAME.partial.png`:
+/// the extension tells plotters the format), renamed when whole and removed
+/// on failure, so that a full disk leaves no half figure and an earlier one
+/// as it was. The error names `path`.
+pub(crate) fn atomic_png(
+    path: &Path,
+    draw: impl FnOnce(&Path) -> Result<(), Box<dyn std::error::Error>>,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let tmp = path.with_extension("partial.png");
+    let res = draw(&tmp).and_then(|()| Ok(std::fs::rename(&tmp, path)?));
+    if res.is_err() {
+        let _ = std::fs::remove_file(&tmp);
+    }
+    res.map_err(|e| format!("{}: {e}", path.display()).into())
+}
+
 /// The ball's vertical position v2: from the recording when it has it, else
 /// integrated from theta with the world's own forward Euler (the ball's
 /// motion does not depend on the camera).
@@ -268,62 +284,70 @@ pub(crate) fn line_chart(
     series: &[Series<'_>],
     clip: Option<(f64, f64, &[f64])>,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (x0, x1) = range(t.iter().copied());
-    let (y0, y1) = match clip {
-        Some((lo, hi, _)) => (lo, hi),
-        None => range(series.iter().flat_map(|s| s.1.iter().copied())),
-    };
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 26))
-        .margin(15)
-        .x_label_area_size(50)
-        .y_label_area_size(80)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
-    chart
-        .configure_mesh()
-        .x_desc(xlabel)
-        .y_desc(ylabel)
-        .label_style(("sans-serif", 16))
-        .draw()?;
-    for (name, ys, color, dashed) in series {
-        let pts = t.iter().copied().zip(ys.iter().map(|y| y.clamp(y0, y1)));
-        let style = color.stroke_width(if *dashed { 1 } else { 2 });
-        let c = *color;
-        if *dashed {
-            chart
-                .draw_series(DashedLineSeries::new(pts, 8, 6, style))?
-                .label(*name)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(1)));
-        } else {
-            chart
-                .draw_series(LineSeries::new(pts, style))?
-                .label(*name)
-                .legend(move |(x, y)| PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2)));
+    atomic_png(path, |tmp| {
+        let root = BitMapBackend::new(tmp, SIZE).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (x0, x1) = range(t.iter().copied());
+        let (y0, y1) = match clip {
+            Some((lo, hi, _)) => (lo, hi),
+            None => range(series.iter().flat_map(|s| s.1.iter().copied())),
+        };
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 26))
+            .margin(15)
+            .x_label_area_size(50)
+            .y_label_area_size(80)
+            .build_cartesian_2d(x0..x1, y0..y1)?;
+        chart
+            .configure_mesh()
+            .x_desc(xlabel)
+            .y_desc(ylabel)
+            .label_style(("sans-serif", 16))
+            .draw()?;
+        for (name, ys, color, dashed) in series {
+            let pts = t.iter().copied().zip(ys.iter().map(|y| y.clamp(y0, y1)));
+            let style = color.stroke_width(if *dashed { 1 } else { 2 });
+            let c = *color;
+            if *dashed {
+                chart
+                    .draw_series(DashedLineSeries::new(pts, 8, 6, style))?
+                    .label(*name)
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], c.stroke_width(1))
+                    });
+            } else {
+                chart
+                    .draw_series(LineSeries::new(pts, style))?
+                    .label(*name)
+                    .legend(move |(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], c.stroke_width(2))
+                    });
+            }
         }
-    }
-    if let Some((_, _, levels)) = clip {
-        for (i, &level) in levels.iter().enumerate() {
-            chart
-                .draw_series(DashedLineSeries::new(
-                    [(x0, level), (x1, level)],
-                    6,
-                    4,
-                    BLACK.stroke_width(1),
-                ))?
-                .label(if i == 0 { "threshold" } else { "" })
-                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        if let Some((_, _, levels)) = clip {
+            for (i, &level) in levels.iter().enumerate() {
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(x0, level), (x1, level)],
+                        6,
+                        4,
+                        BLACK.stroke_width(1),
+                    ))?
+                    .label(if i == 0 { "threshold" } else { "" })
+                    .legend(|(x, y)| {
+                        PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1))
+                    });
+            }
         }
-    }
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font(("sans-serif", 16))
-        .draw()?;
-    root.present()?;
-    Ok(())
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 16))
+            .draw()?;
+        root.present()?;
+        Ok(())
+    })
 }
 
 pub(crate) fn events_chart(
@@ -334,76 +358,78 @@ pub(crate) fn events_chart(
     changes: &[f64],
     tau: f64,
 ) -> Result<(), Box<dyn std::error::Error>> {
-    let root = BitMapBackend::new(path, (SIZE.0, SIZE.1 + 300)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, bottom) = root.split_vertically((SIZE.1 + 300) / 2);
-    let zoom = match events.first().or(changes.first()) {
-        Some(&e) => (e - 2.0 * tau.max(0.5), e + 2.0 * tau.max(0.5)),
-        None => range(t.iter().copied()),
-    };
-    for (area, (x0, x1), title) in [
-        (
-            &top,
-            range(t.iter().copied()),
-            "Ball v2 with the detected events (report fig. 6)".to_owned(),
-        ),
-        (
-            &bottom,
-            zoom,
-            format!(
-                "Zoom on the first event: it comes one perception delay (tau = {tau:.2} s) after the change"
+    atomic_png(path, |tmp| {
+        let root = BitMapBackend::new(tmp, (SIZE.0, SIZE.1 + 300)).into_drawing_area();
+        root.fill(&WHITE)?;
+        let (top, bottom) = root.split_vertically((SIZE.1 + 300) / 2);
+        let zoom = match events.first().or(changes.first()) {
+            Some(&e) => (e - 2.0 * tau.max(0.5), e + 2.0 * tau.max(0.5)),
+            None => range(t.iter().copied()),
+        };
+        for (area, (x0, x1), title) in [
+            (
+                &top,
+                range(t.iter().copied()),
+                "Ball v2 with the detected events (report fig. 6)".to_owned(),
             ),
-        ),
-    ] {
-        let sel: Vec<(f64, f64)> = t
-            .iter()
-            .copied()
-            .zip(v2.iter().copied())
-            .filter(|(x, _)| *x >= x0 && *x <= x1)
-            .collect();
-        let (y0, y1) = range(sel.iter().map(|p| p.1));
-        let mut chart = ChartBuilder::on(area)
-            .caption(title, ("sans-serif", 22))
-            .margin(15)
-            .x_label_area_size(45)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x0..x1, y0..y1)?;
-        chart
-            .configure_mesh()
-            .x_desc("t (s)")
-            .y_desc("v2, ball height (m)")
-            .label_style(("sans-serif", 16))
-            .draw()?;
-        chart
-            .draw_series(LineSeries::new(sel, BLUE.stroke_width(2)))?
-            .label("ball v2")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
-        let inside = |x: &&f64| **x >= x0 && **x <= x1;
-        chart
-            .draw_series(
-                events
-                    .iter()
-                    .filter(inside)
-                    .map(|&e| PathElement::new([(e, y0), (e, y1)], RED.stroke_width(2))),
-            )?
-            .label("event detected")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
-        chart
-            .draw_series(
-                changes
-                    .iter()
-                    .filter(inside)
-                    .map(|&c| PathElement::new([(c, y0), (c, y1)], BLACK.stroke_width(1))),
-            )?
-            .label("true change of plane")
-            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font(("sans-serif", 16))
-            .draw()?;
-    }
-    root.present()?;
-    Ok(())
+            (
+                &bottom,
+                zoom,
+                format!(
+                    "Zoom on the first event: it comes one perception delay (tau = {tau:.2} s) after the change"
+                ),
+            ),
+        ] {
+            let sel: Vec<(f64, f64)> = t
+                .iter()
+                .copied()
+                .zip(v2.iter().copied())
+                .filter(|(x, _)| *x >= x0 && *x <= x1)
+                .collect();
+            let (y0, y1) = range(sel.iter().map(|p| p.1));
+            let mut chart = ChartBuilder::on(area)
+                .caption(title, ("sans-serif", 22))
+                .margin(15)
+                .x_label_area_size(45)
+                .y_label_area_size(80)
+                .build_cartesian_2d(x0..x1, y0..y1)?;
+            chart
+                .configure_mesh()
+                .x_desc("t (s)")
+                .y_desc("v2, ball height (m)")
+                .label_style(("sans-serif", 16))
+                .draw()?;
+            chart
+                .draw_series(LineSeries::new(sel, BLUE.stroke_width(2)))?
+                .label("ball v2")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+            let inside = |x: &&f64| **x >= x0 && **x <= x1;
+            chart
+                .draw_series(
+                    events
+                        .iter()
+                        .filter(inside)
+                        .map(|&e| PathElement::new([(e, y0), (e, y1)], RED.stroke_width(2))),
+                )?
+                .label("event detected")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
+            chart
+                .draw_series(
+                    changes
+                        .iter()
+                        .filter(inside)
+                        .map(|&c| PathElement::new([(c, y0), (c, y1)], BLACK.stroke_width(1))),
+                )?
+                .label("true change of plane")
+                .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 16))
+                .draw()?;
+        }
+        root.present()?;
+        Ok(())
+    })
 }

@@ -124,7 +124,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     // Every service reads the same resolved scenario.
     let scenario_file = logs.join("scenario.toml");
     output::write_atomic(&scenario_file, scenario.to_toml_string().as_bytes())
-        .map_err(|e| Failure::usage(anyhow!("cannot write {}: {e}", scenario_file.display())))?;
+        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
 
     let mode = if args.lockstep {
         Mode::LockStep
@@ -241,15 +241,14 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     summary.restarts = restarts;
     let t_write = Instant::now();
     writer
-        .finish()
-        .and_then(|()| output::write_summary(&args.out, &summary))
-        .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
+        .finish_with_summary(&summary)
+        .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
     let write = t_write.elapsed();
     output::write_timing(
         &args.out,
         &[("connect", connect), ("run", run), ("write", write)],
     )
-    .map_err(|e| fail1(anyhow!("cannot write {}: {e}", args.out.display())))?;
+    .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
     print!("{}", summary.human());
     if !lost.is_empty() || incomplete > 0 {
         let per: Vec<String> = lost.iter().map(|(s, n)| format!("{s}: {n}")).collect();
@@ -310,12 +309,8 @@ fn run_pipeline(
     args: &LaunchArgs,
     t_launch: Instant,
 ) -> Result<Collected, Failure> {
-    let mut writer = TraceWriter::create(&args.out).map_err(|e| {
-        fail1(anyhow!(
-            "cannot write {}: {e}",
-            args.out.join("trace.csv").display()
-        ))
-    })?;
+    let mut writer =
+        TraceWriter::create(&args.out).map_err(|e| fail1(anyhow!("cannot write {e}")))?;
     let mut builder = SummaryBuilder::new(RunMode::pipeline(args.lockstep), scenario);
     // Wait until every service is connected, then start the world.
     let deadline = t_launch + Duration::from_secs_f64(args.connect_timeout_s.max(0.1));
@@ -446,10 +441,7 @@ fn run_pipeline(
         Exit::Stopped => {}
     }
     if let Some(e) = write_error {
-        return Err(fail1(anyhow!(
-            "cannot write {}: {e}",
-            args.out.join("trace.csv").display()
-        )));
+        return Err(fail1(anyhow!("cannot write {e}")));
     }
     let incomplete = if matches!(end, End::Done) {
         asm.finish(&mut batch)
@@ -459,7 +451,7 @@ fn run_pipeline(
     for r in batch.drain(..) {
         writer
             .push(&r)
-            .map_err(|e| fail1(anyhow!("cannot write trace.csv: {e}")))?;
+            .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
         builder.push(&r);
     }
     let run = t_start.elapsed();

@@ -80,7 +80,7 @@ impl Restarts {
             // the dead reader's full buffer.
             if let Some(m) = sup.spawner.marker() {
                 output::write_atomic(&m, name.as_bytes())
-                    .map_err(|e| fail1(anyhow!("cannot write {}: {e}", m.display())))?;
+                    .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
             }
             node.cleanup_dead_nodes();
             let resumed_from_tick = sup
