@@ -183,3 +183,45 @@ fn plot_on_a_full_disk_names_the_figure_and_leaves_no_half_png() {
         partials(&disk.path)
     );
 }
+
+/// Fills `disk` but for `free` bytes.
+fn fill(disk: &Path, free: u64) {
+    let st = rustix::fs::statvfs(disk).unwrap_or_else(|e| panic!("statvfs: {e}"));
+    let avail = st.f_bavail * st.f_frsize;
+    let filler = vec![0u8; avail.saturating_sub(free) as usize];
+    // Whatever does not fit is fine: the point is a disk with little room.
+    let _ = std::fs::write(disk.join("filler"), filler);
+}
+
+#[test]
+fn sweep_and_evaluate_on_a_full_disk_name_their_file_and_leave_nothing_half_written() {
+    let Some(disk) = SmallDisk::mount() else {
+        return;
+    };
+    fill(&disk.path, 4096);
+    let sw = disk.path.join("sweep");
+    let o = anticipate(&[
+        "sweep",
+        "--set",
+        "perception.delay_ticks=20:40:20",
+        "--out",
+        arg(&sw),
+    ]);
+    assert_failed_naming("sweep", &o, "sweep.");
+    let ev = disk.path.join("eval");
+    let o = anticipate(&[
+        "evaluate",
+        "--scenarios",
+        "1",
+        "--calibration-hours",
+        "0.04",
+        "--out",
+        arg(&ev),
+    ]);
+    assert_failed_naming("evaluate", &o, "evaluation.");
+    assert!(
+        partials(&disk.path).is_empty(),
+        "left behind: {:?}",
+        partials(&disk.path)
+    );
+}
