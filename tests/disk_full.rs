@@ -225,3 +225,35 @@ fn sweep_and_evaluate_on_a_full_disk_name_their_file_and_leave_nothing_half_writ
         partials(&disk.path)
     );
 }
+
+/// `record` and `latency` attached to a real-time pipeline, writing onto a
+/// nearly full disk: each names its file, exits non-zero, and leaves
+/// nothing half-written; the pipeline itself (writing elsewhere) is unharmed.
+#[test]
+fn record_and_latency_on_a_full_disk_name_their_file_and_leave_nothing_half_written() {
+    let Some(disk) = SmallDisk::mount() else {
+        return;
+    };
+    fill(&disk.path, 4096);
+    let (_tmp, ns, _launcher) = running_pipeline("fullrec", "[time]\nduration_s = 20.0\n");
+    let rec = disk.path.join("run.mcap");
+    let o = anticipate(&["record", "--namespace", &ns, "--out", arg(&rec)]);
+    assert_failed_naming("record", &o, "run.mcap");
+    let lat = disk.path.join("latency.json");
+    let o = anticipate(&[
+        "latency",
+        "--namespace",
+        &ns,
+        "--duration",
+        "1",
+        "--out",
+        arg(&lat),
+    ]);
+    assert_failed_naming("latency", &o, "latency");
+    assert!(
+        partials(&disk.path).is_empty(),
+        "left behind: {:?}",
+        partials(&disk.path)
+    );
+    assert!(!rec.exists() && !lat.exists());
+}

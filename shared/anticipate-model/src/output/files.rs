@@ -1,0 +1,84 @@
+//! Writing the output files safely: through a temporary name in the same
+//! folder, renamed when whole; on a failure (a full disk) nothing is left
+//! behind, an earlier file stays as it was, and the error names the file.
+
+use super::trace::write_trace;
+use super::{Summary, TraceRow};
+use std::io;
+use std::path::Path;
+
+/// Writes `DIR/summary.json` (through a temporary file).
+pub fn write_summary(dir: &Path, summary: &Summary) -> io::Result<()> {
+    let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
+    write_atomic(&dir.join("summary.json"), &json)
+}
+
+/// Writes `DIR/trace.csv` and `DIR/summary.json`, creating DIR. Both are
+/// written to temporary names first and renamed only when both are whole:
+/// a reader never sees half a file, and a failure (a full disk) leaves
+/// nothing new behind and the previous pair as it was. Errors name the file.
+pub fn write_run(dir: &Path, summary: &Summary, rows: &[TraceRow]) -> io::Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| naming(dir, e))?;
+    let mut csv = Vec::with_capacity(rows.len() * 400);
+    write_trace(&mut csv, rows)?;
+    let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
+    let files = [
+        (dir.join("trace.csv"), csv),
+        (dir.join("summary.json"), json),
+    ];
+    let mut written: Vec<std::path::PathBuf> = Vec::new();
+    for (path, bytes) in &files {
+        let tmp = partial_of(path);
+        if let Err(e) = std::fs::write(&tmp, bytes) {
+            for t in written.iter().chain([&tmp]) {
+                let _ = std::fs::remove_file(t);
+            }
+            return Err(naming(path, e));
+        }
+        written.push(tmp);
+    }
+    for (path, _) in &files {
+        std::fs::rename(partial_of(path), path).map_err(|e| naming(path, e))?;
+    }
+    Ok(())
+}
+
+/// Writes `DIR/timing.json`: how long each phase of the run took, in ms
+/// (wall clock; not part of the determinism contract, unlike trace.csv).
+pub fn write_timing(dir: &Path, phases: &[(&str, std::time::Duration)]) -> io::Result<()> {
+    let map: serde_json::Map<String, serde_json::Value> = phases
+        .iter()
+        .map(|(k, d)| {
+            (
+                format!("{k}_ms"),
+                serde_json::Value::from(d.as_secs_f64() * 1e3),
+            )
+        })
+        .collect();
+    let json = serde_json::to_vec_pretty(&map).map_err(io::Error::other)?;
+    write_atomic(&dir.join("timing.json"), &json)
+}
+
+/// Writes `bytes` to `path` through a temporary file in the same folder: a
+/// reader never sees half a file, and a failure (a full disk, a read-only
+/// folder) leaves no temporary file and an earlier `path` as it was. The
+/// error names `path`.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    let tmp = partial_of(path);
+    std::fs::write(&tmp, bytes)
+        .and_then(|()| std::fs::rename(&tmp, path))
+        .map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            naming(path, e)
+        })
+}
+
+/// The temporary name `write_atomic` writes `path` under.
+pub(super) fn partial_of(path: &Path) -> std::path::PathBuf {
+    path.with_extension("partial")
+}
+
+/// `e`, with the file it is about in front of its message (the kind kept).
+pub fn naming(path: &Path, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
+}
