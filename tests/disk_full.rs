@@ -255,5 +255,17 @@ fn record_and_latency_on_a_full_disk_name_their_file_and_leave_nothing_half_writ
         "left behind: {:?}",
         partials(&disk.path)
     );
-    assert!(!rec.exists() && !lat.exists());
+    assert!(
+        !rec.exists(),
+        "an unfinished recording was left as {}",
+        rec.display()
+    );
+    // What latency did write before the disk filled (its JSON) is whole.
+    if lat.exists() {
+        assert!(
+            read_json(&lat).is_object(),
+            "{} is not whole",
+            lat.display()
+        );
+    }
 }

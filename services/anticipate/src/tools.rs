@@ -322,7 +322,7 @@ impl<T: Wire> Channel for TopicChannel<T> {
                 publish_time: h.published_ns,
             };
             w.write_to_known_channel(&header, &buf)
-                .map_err(|e| RecordError::Write(e.to_string()))?;
+                .map_err(|e| RecordError::Write(format!("{:#}", anyhow::Error::new(e))))?;
             self.count.set(self.count.get() + 1);
             Ok(())
         })
