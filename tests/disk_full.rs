@@ -53,6 +53,11 @@ fn partials(dir: &Path) -> Vec<PathBuf> {
     out
 }
 
+fn assert_nothing_half_written(disk: &Path) {
+    let left = partials(disk);
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
+
 fn assert_failed_naming(what: &str, o: &Output, file: &str) {
     assert_ne!(
         code(&o.status),
@@ -97,11 +102,7 @@ fn simulate_on_a_full_disk_names_the_file_and_keeps_the_previous_run() {
     // The report's 10,000 rows do not fit in what is left of 1 MiB.
     let o = anticipate(&["simulate", "--no-plots", "--out", arg(&out)]);
     assert_failed_naming("simulate", &o, "trace.csv");
-    assert!(
-        partials(&disk.path).is_empty(),
-        "left behind: {:?}",
-        partials(&disk.path)
-    );
+    assert_nothing_half_written(&disk.path);
     for (f, old) in ["trace.csv", "summary.json"].iter().zip(before) {
         assert_eq!(
             std::fs::read(out.join(f)).unwrap_or_default(),
@@ -137,11 +138,7 @@ fn launch_on_a_full_disk_names_the_trace_and_the_next_launch_works() {
         arg(&disk.path.join("l")),
     ]);
     assert_failed_naming("launch", &o, "trace.csv");
-    assert!(
-        partials(&disk.path).is_empty(),
-        "left behind: {:?}",
-        partials(&disk.path)
-    );
+    assert_nothing_half_written(&disk.path);
     let next = disk.path.join("next");
     let o = anticipate(&[
         "launch",
@@ -177,11 +174,7 @@ fn plot_on_a_full_disk_names_the_figure_and_leaves_no_half_png() {
         arg(&disk.path.join("plots")),
     ]);
     assert_failed_naming("plot", &o, ".png");
-    assert!(
-        partials(&disk.path).is_empty(),
-        "left behind: {:?}",
-        partials(&disk.path)
-    );
+    assert_nothing_half_written(&disk.path);
 }
 
 /// Fills `disk` but for `free` bytes.
@@ -219,11 +212,7 @@ fn sweep_and_evaluate_on_a_full_disk_name_their_file_and_leave_nothing_half_writ
         arg(&ev),
     ]);
     assert_failed_naming("evaluate", &o, "evaluation.");
-    assert!(
-        partials(&disk.path).is_empty(),
-        "left behind: {:?}",
-        partials(&disk.path)
-    );
+    assert_nothing_half_written(&disk.path);
 }
 
 /// `record` and `latency` attached to a real-time pipeline, writing onto a
@@ -250,11 +239,7 @@ fn record_and_latency_on_a_full_disk_name_their_file_and_leave_nothing_half_writ
         arg(&lat),
     ]);
     assert_failed_naming("latency", &o, "latency");
-    assert!(
-        partials(&disk.path).is_empty(),
-        "left behind: {:?}",
-        partials(&disk.path)
-    );
+    assert_nothing_half_written(&disk.path);
     assert!(
         !rec.exists(),
         "an unfinished recording was left as {}",

@@ -7,16 +7,20 @@ use anticipate_tests::*;
 use std::path::Path;
 use std::process::Command;
 
+/// `deploy/install.sh` with these arguments.
+fn install_sh(args: &[&str]) -> std::process::Output {
+    Command::new("bash")
+        .arg(root().join("deploy/install.sh"))
+        .args(args)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"))
+}
+
 /// The debug build, which the tests have built already (`bin_dir`).
 fn install_into(dest: &Path) {
     let _ = bin_dir();
-    let o = Command::new("bash")
-        .arg(root().join("deploy/install.sh"))
-        .args(["--debug", "--root"])
-        .arg(dest)
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"));
-    assert_success("install.sh", &o);
+    let dest = dest.to_str().unwrap_or_default();
+    assert_success("install.sh", &install_sh(&["--debug", "--root", dest]));
 }
 
 /// A lock-step run of the installed set, started from another directory,
@@ -119,11 +123,7 @@ fn launch_finds_the_services_on_path_and_names_where_it_looked_when_they_are_not
 
 #[test]
 fn install_refuses_an_unknown_argument_with_exit_code_2() {
-    let o = Command::new("bash")
-        .arg(root().join("deploy/install.sh"))
-        .arg("--frobnicate")
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"));
+    let o = install_sh(&["--frobnicate"]);
     assert_eq!(code(&o.status), 2, "{}", show(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--frobnicate"));
 }
