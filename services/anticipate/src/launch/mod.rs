@@ -60,9 +60,9 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "S", default_value_t = 60.0)]
     pub stall_timeout_s: f64,
     /// Restart a service that crashes, from its last checkpoint: every
-    /// service then saves its state every 32 ticks (in
-    /// /dev/shm/anticipate-NS/), and in lock-step the trace stays identical
-    /// to an uninterrupted run.
+    /// service then saves its state after a batch once 32 ticks have passed
+    /// (in /dev/shm/anticipate-NS/), and in lock-step the trace stays
+    /// identical to an uninterrupted run.
     #[arg(long)]
     pub restart: bool,
     /// With --restart: most restarts of one service before the run is given up.

@@ -270,8 +270,9 @@ pub struct StageArgs {
     /// Feed the controller y* instead of y (overrides the scenario).
     #[arg(long)]
     pub no_anticipation: bool,
-    /// Save this stage's state to FILE every `CHECKPOINT_EVERY` ticks
-    /// (bincode), so that it can be restarted (`anticipate launch --restart`).
+    /// Save this stage's state to FILE (bincode) after a batch once
+    /// `CHECKPOINT_EVERY` ticks have passed, so that it can be restarted
+    /// (`anticipate launch --restart`).
     #[arg(long, value_name = "FILE")]
     pub checkpoint: Option<PathBuf>,
     /// Start from the state in the --checkpoint file (a restart).
