@@ -77,6 +77,12 @@ fn tools_say_clearly_when_no_pipeline_runs_and_do_not_hang() {
 
 #[test]
 fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
+    let unix_ns = || {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    };
+    let before = unix_ns();
     let tmp = tempdir();
     let ns = namespace("record");
     let file = tmp.path().join("run.mcap");
@@ -100,7 +106,9 @@ fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
     assert_success("pipeline", &p.wait());
     // An independent reader: the mcap crate.
     let bytes = std::fs::read(&file).unwrap_or_default();
+    let after = unix_ns();
     let mut counts = std::collections::BTreeMap::<String, Vec<u64>>::new();
+    let mut drive_log_times = Vec::new();
     for m in mcap::MessageStream::new(&bytes).unwrap_or_else(|e| panic!("not MCAP: {e}")) {
         let m = m.unwrap_or_else(|e| panic!("bad message: {e}"));
         assert_eq!(m.channel.message_encoding, "json");
@@ -109,6 +117,9 @@ fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
             Some("jsonschema")
         );
         let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap_or_default();
+        if m.channel.topic == format!("{ns}/drive") {
+            drive_log_times.push(m.log_time);
+        }
         counts
             .entry(m.channel.topic.clone())
             .or_default()
@@ -135,6 +146,16 @@ fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
         );
     }
     assert_eq!(counts.get(&format!("{ns}/events")).map(Vec::len), Some(2));
+    // log_time is Unix time (viewers' timelines show when the run was), and
+    // in lock-step the tick's time from the start: 10 ms apart at 100 Hz.
+    let t0 = drive_log_times.first().copied().unwrap_or_default();
+    assert!(
+        (before..=after).contains(&t0),
+        "log_time of tick 0 {t0} is not between {before} and {after} (Unix ns)"
+    );
+    for (k, t) in drive_log_times.iter().enumerate() {
+        assert_eq!(*t - t0, k as u64 * 10_000_000, "log_time of tick {k}");
+    }
     // The recording is a run of its own for score and plot.
     let out = anticipate(&["score", "--from", file.to_str().unwrap_or_default()]);
     assert_success("score of the recording", &out);

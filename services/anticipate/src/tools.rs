@@ -261,11 +261,64 @@ type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
 trait Channel {
     fn name(&self) -> &'static str;
     fn wakeable(&self) -> &dyn ipc::Wakeable;
-    /// Writes every waiting sample; returns how many.
-    fn drain_into(&self, w: &mut McapWriter) -> Result<usize, RecordError>;
+    /// Writes every waiting sample, stamped by `stamps`; returns how many.
+    fn drain_into(&self, w: &mut McapWriter, stamps: &Stamps) -> Result<usize, RecordError>;
     fn ended(&self) -> bool;
     fn count(&self) -> u64;
     fn lost(&self) -> u64;
+}
+
+/// How `record` stamps its MCAP messages: Unix-epoch nanoseconds, so that
+/// viewers' timelines show when the run happened (the samples' own headers
+/// keep their CLOCK_MONOTONIC stamps). Real time: `log_time` is the wall
+/// clock at the recorder's start plus the monotonic time since then at which
+/// the sample was received. Lock-step: the tick's time from the run's start,
+/// `start + tick / rate_hz`. `publish_time` is the sample's `published_ns`
+/// on the same wall clock.
+struct Stamps {
+    /// Unix time minus CLOCK_MONOTONIC, ns.
+    unix_minus_mono: i128,
+    /// Lock-step: the period, ns.
+    tick_ns: Option<u64>,
+    /// Lock-step: the Unix time of tick 0, from the first sample.
+    start: std::cell::Cell<Option<u64>>,
+}
+
+impl Stamps {
+    fn new(info: Option<&RunInfo>) -> Self {
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i128);
+        let mono = i128::from(anticipate_ipc::clock::now_ns());
+        let lockstep = info.filter(|i| i.mode == anticipate_model::output::RunMode::LockStep);
+        Self {
+            unix_minus_mono: wall - mono,
+            tick_ns: lockstep.map(|i| (1e9 / i.rate_hz).round() as u64),
+            start: std::cell::Cell::new(None),
+        }
+    }
+
+    /// A CLOCK_MONOTONIC time as Unix-epoch ns.
+    fn unix(&self, mono_ns: u64) -> u64 {
+        u64::try_from(i128::from(mono_ns) + self.unix_minus_mono).unwrap_or(0)
+    }
+
+    /// The `log_time` of a sample with header `h`, received at `received_ns`.
+    fn log_time(&self, h: &anticipate_ipc::samples::Header, received_ns: u64) -> u64 {
+        let Some(tick_ns) = self.tick_ns else {
+            return self.unix(received_ns);
+        };
+        let start = match self.start.get() {
+            Some(s) => s,
+            None => {
+                // x(k) was published at `origin_ns`: tick 0 k periods before.
+                let s = self.unix(h.origin_ns).saturating_sub(h.tick * tick_ns);
+                self.start.set(Some(s));
+                s
+            }
+        };
+        start + h.tick * tick_ns
+    }
 }
 
 /// Why recording stopped early.
@@ -306,7 +359,7 @@ impl<T: Wire> Channel for TopicChannel<T> {
     fn wakeable(&self) -> &dyn ipc::Wakeable {
         &self.inbox
     }
-    fn drain_into(&self, w: &mut McapWriter) -> Result<usize, RecordError> {
+    fn drain_into(&self, w: &mut McapWriter, stamps: &Stamps) -> Result<usize, RecordError> {
         let mut buf = Vec::with_capacity(512);
         self.inbox.drain(|s: T| {
             let h = *s.header();
@@ -318,8 +371,8 @@ impl<T: Wire> Channel for TopicChannel<T> {
             let header = mcap::records::MessageHeader {
                 channel_id: self.channel,
                 sequence: u32::try_from(h.seq).unwrap_or(u32::MAX),
-                log_time: anticipate_ipc::clock::now_ns(),
-                publish_time: h.published_ns,
+                log_time: stamps.log_time(&h, anticipate_ipc::clock::now_ns()),
+                publish_time: stamps.unix(h.published_ns),
             };
             w.write_to_known_channel(&header, &buf)
                 .map_err(|e| RecordError::Write(format!("{:#}", anyhow::Error::new(e))))?;
@@ -467,7 +520,8 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         channels
             .push(with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?);
     }
-    let exit = run_recorder(&channels, &mut w)?;
+    let stamps = Stamps::new(info.as_ref());
+    let exit = run_recorder(&channels, &mut w, &stamps)?;
     w.finish().map_err(fail1)?;
     eprintln!("{:<24} {:>10} {:>8}", "topic", "received", "missed");
     for c in &channels {
@@ -481,13 +535,17 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     Ok(exit)
 }
 
-fn run_recorder(channels: &[Box<dyn Channel>], w: &mut McapWriter) -> Result<Exit, Failure> {
+fn run_recorder(
+    channels: &[Box<dyn Channel>],
+    w: &mut McapWriter,
+    stamps: &Stamps,
+) -> Result<Exit, Failure> {
     let wakeables: Vec<&dyn ipc::Wakeable> = channels.iter().map(|c| c.wakeable()).collect();
     let mut idle_since = Instant::now();
     wait_loop::<RecordError>(&wakeables, |_| {
         let mut got = 0;
         for c in channels {
-            got += c.drain_into(w)?;
+            got += c.drain_into(w, stamps)?;
         }
         if got > 0 {
             idle_since = Instant::now();
@@ -500,7 +558,7 @@ fn run_recorder(channels: &[Box<dyn Channel>], w: &mut McapWriter) -> Result<Exi
             .all(|c| c.ended())
         {
             for c in channels {
-                c.drain_into(w)?;
+                c.drain_into(w, stamps)?;
             }
             return Ok(Flow::Stop);
         }
@@ -511,4 +569,47 @@ fn run_recorder(channels: &[Box<dyn Channel>], w: &mut McapWriter) -> Result<Exi
         Ok(Flow::Wait(Some(Duration::from_millis(500))))
     })
     .map_err(fail1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unix_now() -> u64 {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    }
+
+    #[test]
+    fn realtime_recordings_are_stamped_with_the_wall_clock_of_reception() {
+        let stamps = Stamps::new(None);
+        let h = anticipate_ipc::samples::Header::new(7, 0, 0, 0);
+        let t = stamps.log_time(&h, anticipate_ipc::clock::now_ns());
+        let now = unix_now();
+        assert!(
+            now.abs_diff(t) < 1_000_000_000,
+            "{t} vs the wall clock {now}"
+        );
+    }
+
+    #[test]
+    fn lockstep_recordings_are_stamped_with_the_ticks_time_from_the_start() {
+        let info = RunInfo {
+            rate_hz: 100.0,
+            delay_ticks: 65,
+            ticks: 10_000,
+            mode: anticipate_model::output::RunMode::LockStep,
+            anticipation: true,
+            threshold: 3.0,
+            method: "paper".to_owned(),
+        };
+        let stamps = Stamps::new(Some(&info));
+        let origin = anticipate_ipc::clock::now_ns();
+        // The first sample seen is of tick 5: tick 0 was 50 ms before it.
+        let first = stamps.log_time(&anticipate_ipc::samples::Header::new(5, origin, 0, 0), 0);
+        let later = stamps.log_time(&anticipate_ipc::samples::Header::new(9, 0, 0, 0), 0);
+        assert_eq!(later - first, 40_000_000);
+        assert_eq!(first, stamps.unix(origin));
+    }
 }
