@@ -30,19 +30,7 @@ fn launch_restartable(ns: &str, out: &Path, fault: Option<&str>, extra: &[&str])
 
 /// kill -9 of the process of `service` in namespace `ns`.
 fn kill_9(ns: &str, service: &str) {
-    let victim = processes_mentioning(&format!("--namespace {ns} "))
-        .into_iter()
-        .find(|pid| {
-            std::fs::read(format!("/proc/{pid}/cmdline"))
-                .map(|c| String::from_utf8_lossy(&c).contains(service))
-                .unwrap_or(false)
-        });
-    let Some(victim) = victim else {
-        panic!("no {service} process in {ns}");
-    };
-    if let Some(pid) = rustix::process::Pid::from_raw(victim as i32) {
-        let _ = rustix::process::kill_process(pid, rustix::process::Signal::KILL);
-    }
+    signal_service(ns, service, rustix::process::Signal::KILL);
 }
 
 fn simulate(out: &Path, extra: &[&str]) -> Vec<u8> {

@@ -345,6 +345,20 @@ fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
     );
     assert!(r["tick_jitter"]["count"].as_u64().unwrap_or(0) > 50);
     assert!(r["deadline_misses"].is_u64() && r["samples_lost_by_tool"].is_u64());
+    let causes = &r["deadline_miss_causes"];
+    assert_eq!(
+        causes["world_late"]
+            .as_u64()
+            .zip(causes["control_late"].as_u64())
+            .map(|(w, c)| w + c),
+        r["deadline_misses"].as_u64(),
+        "the causes of the misses do not add up: {r}"
+    );
+    assert!(
+        r["longest_world_stall_ms"]
+            .as_f64()
+            .is_some_and(|ms| ms >= 0.0)
+    );
     assert_eq!(r["processes"].as_object().map(|o| o.len()), Some(5), "{r}");
     for (name, p) in r["processes"].as_object().cloned().unwrap_or_default() {
         assert!(p["peak_rss_kib"].as_u64().unwrap_or(0) > 0, "{name}: {p}");

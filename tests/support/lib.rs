@@ -257,3 +257,20 @@ pub fn scenario_file(dir: &Path, name: &str, text: &str) -> PathBuf {
 /// A short scenario for real-time tests: 6 s, one change at 4 s, delay 20
 /// ticks, a 1 s detector window and a fast learning rate.
 pub const SHORT_SCENARIO: &str = "[time]\nduration_s = 6.0\n[world]\nsegments = [ { slope_deg = 15.0, duration_s = 4.0 }, { slope_deg = 30.0 } ]\n[perception]\ndelay_ticks = 20\n[response]\nlearning_rate = 5.0\n[detector]\nwindow_s = 1.0\n";
+
+/// Sends `sig` to the process of `service` in namespace `ns`.
+pub fn signal_service(ns: &str, service: &str, sig: rustix::process::Signal) {
+    let victim = processes_mentioning(&format!("--namespace {ns} "))
+        .into_iter()
+        .find(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .map(|c| String::from_utf8_lossy(&c).contains(service))
+                .unwrap_or(false)
+        });
+    let Some(victim) = victim else {
+        panic!("no {service} process in {ns}");
+    };
+    if let Some(pid) = rustix::process::Pid::from_raw(victim as i32) {
+        let _ = rustix::process::kill_process(pid, sig);
+    }
+}

@@ -95,6 +95,10 @@ pub struct Report {
     pub tick_jitter: Stats,
     /// Ticks where the world held an old control.
     pub deadline_misses: u64,
+    /// Why (as in summary.json): the host ran the world late, or u(k) was late.
+    pub deadline_miss_causes: anticipate_model::output::MissCauses,
+    /// The longest the host kept the world from running on time, ms.
+    pub longest_world_stall_ms: f64,
     /// Samples this tool missed (its own losses; the pipeline's are in summary.json).
     pub samples_lost_by_tool: u64,
     /// Ticks that some stage never published (lost inside the pipeline).
@@ -266,7 +270,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
 
     let mut hops: BTreeMap<&str, Histogram<u64>> = BTreeMap::new();
     let (mut lp, mut jitter) = (hist(), hist());
-    let mut misses = 0;
+    let mut misses = anticipate_model::output::MissClassifier::new(rate);
     let mut missing = 0;
     let mut rec = |name: &'static str, from: u64, to: u64| {
         if to >= from {
@@ -318,9 +322,9 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             );
         }
         if let (Some(d), Some(n)) = (t.drive, next) {
-            if n.header.flags & FLAG_DEADLINE_MISSED != 0 {
-                misses += 1;
-            } else if n.header.received_ns >= d.header.origin_ns {
+            let missed = n.header.flags & FLAG_DEADLINE_MISSED != 0;
+            misses.drive(n.header.tick, n.header.origin_ns, missed);
+            if !missed && n.header.received_ns >= d.header.origin_ns {
                 let _ = lp.record(n.header.received_ns - d.header.origin_ns);
             }
             let dt = n.header.origin_ns as i64 - d.header.origin_ns as i64 - period_ns;
@@ -343,7 +347,9 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             .collect(),
         loop_latency: stats(&lp),
         tick_jitter: stats(&jitter),
-        deadline_misses: misses,
+        deadline_misses: misses.misses(),
+        deadline_miss_causes: misses.causes,
+        longest_world_stall_ms: misses.longest_stall_ns as f64 / 1e6,
         samples_lost_by_tool: lost,
         ticks_missing_in_pipeline: missing,
         processes,
@@ -440,8 +446,14 @@ fn print_report(r: &Report) {
         println!("control loop / baseline ring: p50 {p50:.2}x, p99 {p99:.2}x");
     }
     println!(
-        "ticks {}  deadline misses {}  ticks missing in the pipeline {}  samples lost by this tool {}",
-        r.ticks, r.deadline_misses, r.ticks_missing_in_pipeline, r.samples_lost_by_tool
+        "ticks {}  deadline misses {} ({} while the host did not run the world on time, longest stall {:.0} ms; {} late controls)  ticks missing in the pipeline {}  samples lost by this tool {}",
+        r.ticks,
+        r.deadline_misses,
+        r.deadline_miss_causes.world_late,
+        r.longest_world_stall_ms,
+        r.deadline_miss_causes.control_late,
+        r.ticks_missing_in_pipeline,
+        r.samples_lost_by_tool
     );
     for (n, p) in &r.processes {
         println!(

@@ -5,7 +5,7 @@ use crate::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_DEADLINE_MISSED,
     PerceptSample, TruthSample,
 };
-use anticipate_model::output::TraceRow;
+use anticipate_model::output::{MissClassifier, TraceRow};
 use anticipate_model::{Params, State};
 use std::collections::VecDeque;
 
@@ -28,8 +28,8 @@ pub struct RowAssembler {
     pending: VecDeque<Partial>,
     /// Rows given up on because a sample of theirs never came (real time only).
     pub incomplete: u64,
-    /// Drive samples flagged with a deadline miss.
-    pub deadline_misses: u64,
+    /// Drive samples flagged with a deadline miss, by cause.
+    pub misses: MissClassifier,
     /// Ticks whose adaptive sample was a held output (a stage rejected a
     /// non-finite input for that tick).
     pub inputs_rejected: u64,
@@ -49,7 +49,7 @@ impl RowAssembler {
             base: 0,
             pending: VecDeque::with_capacity(capacity.clamp(1, 4096)),
             incomplete: 0,
-            deadline_misses: 0,
+            misses: MissClassifier::new(rate_hz),
             inputs_rejected: 0,
             newest: [None; 6],
         }
@@ -89,9 +89,9 @@ impl RowAssembler {
 
     /// Adds a drive sample.
     pub fn drive(&mut self, s: DriveSample) {
-        if s.header.flags & FLAG_DEADLINE_MISSED != 0 {
-            self.deadline_misses += 1;
-        }
+        let h = s.header;
+        let missed = h.flags & FLAG_DEADLINE_MISSED != 0;
+        self.misses.drive(h.tick, h.origin_ns, missed);
         self.seen(0, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.drive = Some(s);

@@ -15,7 +15,9 @@ use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::ipc::{self, Exit, Flow, Ipc, Mode, RunInfo, TransferError, wait_loop};
 use anticipate_ipc::stage;
 use anticipate_ipc::topics::Namespace;
-use anticipate_model::output::{self, RunMode, SummaryBuilder, TraceRow, TraceWriter};
+use anticipate_model::output::{
+    self, MissClassifier, RunMode, SummaryBuilder, TraceRow, TraceWriter,
+};
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
@@ -234,7 +236,9 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     } = result?;
 
     let mut summary = builder.finish();
-    summary.deadline_misses = misses;
+    summary.deadline_misses = misses.misses();
+    summary.deadline_miss_causes = misses.causes;
+    summary.longest_world_stall_ms = misses.longest_stall_ns as f64 / 1e6;
     summary.samples_lost = lost.iter().map(|(_, n)| n).sum();
     summary.rows_incomplete = incomplete;
     summary.inputs_rejected = rejected;
@@ -289,7 +293,7 @@ struct Collected {
     /// The summary so far.
     builder: SummaryBuilder,
     end: End,
-    misses: u64,
+    misses: MissClassifier,
     rejected: u64,
     lost: Vec<(String, u64)>,
     incomplete: u64,
@@ -337,7 +341,7 @@ fn run_pipeline(
                 writer,
                 builder,
                 end: End::Signal(sig),
-                misses: 0,
+                misses: MissClassifier::new(scenario.time.rate_hz),
                 rejected: 0,
                 lost: Vec::new(),
                 incomplete: 0,
@@ -459,7 +463,7 @@ fn run_pipeline(
         writer,
         builder,
         end,
-        misses: asm.deadline_misses,
+        misses: asm.misses,
         rejected: asm.inputs_rejected,
         lost: inputs.lost(),
         incomplete,

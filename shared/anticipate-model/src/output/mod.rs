@@ -101,6 +101,78 @@ impl std::str::FromStr for RunMode {
     }
 }
 
+/// Why the world missed its deadlines (`summary.json`'s
+/// `deadline_miss_causes`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MissCauses {
+    /// Misses because the host did not run the world on time: the tick
+    /// before went out more than half a period late (after a stall the world
+    /// catches up one tick at a time, and the controls of those ticks cannot
+    /// be there yet).
+    pub world_late: u64,
+    /// Misses with the world on time: u(k) came after its deadline.
+    pub control_late: u64,
+}
+
+/// Tells the causes of deadline misses apart from the drive samples: the
+/// world publishes x(k) at its deadline t0 + k period, so `origin_ns(k) - t0
+/// - k period` is how late the host ran the world at tick k (t0 is taken as
+/// the earliest `origin_ns - k period` seen). A miss at tick k + 1 (u(k)
+/// not there) is the host's when x(k) went out more than half a period
+/// late: the control then had less than half of its period. Pure: the
+/// collector and `anticipate latency` feed it what they receive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MissClassifier {
+    period_ns: u64,
+    t0: Option<u64>,
+    /// The previous drive sample's tick and lateness.
+    prev: Option<(u64, u64)>,
+    /// The misses so far, by cause.
+    pub causes: MissCauses,
+    /// The world's largest lateness so far, ns.
+    pub longest_stall_ns: u64,
+}
+
+impl MissClassifier {
+    /// A classifier for a run at `rate_hz`.
+    pub fn new(rate_hz: f64) -> Self {
+        Self {
+            period_ns: (1e9 / rate_hz).round() as u64,
+            t0: None,
+            prev: None,
+            causes: MissCauses::default(),
+            longest_stall_ns: 0,
+        }
+    }
+
+    /// The drive sample of tick `tick`, published at `origin_ns`, flagged
+    /// `missed` when u(tick - 1) had not come by the deadline.
+    pub fn drive(&mut self, tick: u64, origin_ns: u64, missed: bool) {
+        let start = origin_ns.saturating_sub(tick.saturating_mul(self.period_ns));
+        let t0 = *self.t0.insert(self.t0.map_or(start, |t| t.min(start)));
+        let late = start - t0;
+        self.longest_stall_ns = self.longest_stall_ns.max(late);
+        if missed {
+            // Without the tick before (a loss), this tick's own lateness.
+            let before = self
+                .prev
+                .filter(|(t, _)| t + 1 == tick)
+                .map_or(late, |(_, l)| l);
+            if before > self.period_ns / 2 {
+                self.causes.world_late += 1;
+            } else {
+                self.causes.control_late += 1;
+            }
+        }
+        self.prev = Some((tick, late));
+    }
+
+    /// All misses so far.
+    pub fn misses(&self) -> u64 {
+        self.causes.world_late + self.causes.control_late
+    }
+}
+
 /// `summary.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Summary {
@@ -129,6 +201,13 @@ pub struct Summary {
     /// Ticks where the world did not have u(k) by its deadline (real time only).
     #[serde(default)]
     pub deadline_misses: u64,
+    /// Why: they add up to `deadline_misses`.
+    #[serde(default)]
+    pub deadline_miss_causes: MissCauses,
+    /// The longest the host kept the world from running on time, ms (real
+    /// time; the world's lateness at its worst tick).
+    #[serde(default)]
+    pub longest_world_stall_ms: f64,
     /// The level of b above which the detector fires (b_event for `paper`;
     /// for `chi2` and `peak-ratio` the one their false-alarm rate implies).
     #[serde(default)]
@@ -175,6 +254,8 @@ impl SummaryBuilder {
             tracking_rms_m: 0.0,
             tracking_max_m: 0.0,
             deadline_misses: 0,
+            deadline_miss_causes: MissCauses::default(),
+            longest_world_stall_ms: 0.0,
             detector_threshold: scenario.detector_params().b_threshold(),
             detector_method: scenario.detector.method.name().to_owned(),
             samples_lost: 0,
@@ -285,7 +366,18 @@ impl Summary {
             self.tracking_rms_m, self.tracking_max_m
         ));
         if self.mode == RunMode::RealTime {
-            s.push_str(&format!("deadline misses: {}\n", self.deadline_misses));
+            let c = self.deadline_miss_causes;
+            s.push_str(&match self.deadline_misses {
+                0 => "deadline misses: 0\n".to_owned(),
+                n => format!(
+                    "{n} deadline {}: {} while the host did not run the world on time (longest stall {:.0} ms), {} late {}\n",
+                    if n == 1 { "miss" } else { "misses" },
+                    c.world_late,
+                    self.longest_world_stall_ms,
+                    c.control_late,
+                    if c.control_late == 1 { "control" } else { "controls" }
+                ),
+            });
         }
         if self.inputs_rejected > 0 {
             s.push_str(&format!(
@@ -367,6 +459,26 @@ impl RunInfo {
 mod tests {
     use super::*;
     use crate::{Params, State};
+
+    #[test]
+    fn misses_after_a_stall_of_the_world_are_the_hosts_and_others_late_controls() {
+        let p = 10_000_000; // 100 Hz
+        let mut m = MissClassifier::new(100.0);
+        for k in 0..10u64 {
+            m.drive(k, 5_000 + k * p + 200_000, false);
+        }
+        // A late control with the world on time.
+        m.drive(10, 5_000 + 10 * p + 300_000, true);
+        // The host stalls the world for 77 ms before tick 11; it then
+        // catches up tick by tick, each without its control.
+        for k in 11..19u64 {
+            m.drive(k, 5_000 + 11 * p + 77_000_000 + (k - 11) * 20_000, k > 11);
+        }
+        assert_eq!(m.causes.control_late, 1);
+        assert_eq!(m.causes.world_late, 7);
+        assert_eq!(m.misses(), 8);
+        assert_eq!(m.longest_stall_ns, 77_000_000 - 200_000);
+    }
 
     #[test]
     fn trace_floats_read_back_bit_exactly() {
