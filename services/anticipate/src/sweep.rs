@@ -3,7 +3,7 @@
 //! sweep.json, sweep.csv and sweep.png.
 
 use crate::{Failure, load_scenario};
-use anticipate_research::sweep::{SweepError, parse_range, sweep, with_value};
+use anticipate_research::sweep::{SweepError, parse_range, scenarios, sweep};
 use anyhow::anyhow;
 use std::path::PathBuf;
 
@@ -27,12 +27,10 @@ pub fn run(args: &SweepArgs) -> Result<(), Failure> {
     let (key, values) = parse_range(&args.set).map_err(usage)?;
     let base = load_scenario(args.scenario.as_deref())?;
     // Every value is validated before anything is run or written.
-    for v in &values {
-        with_value(&base, &key, *v).map_err(usage)?;
-    }
+    let runs = scenarios(&base, &key, &values).map_err(usage)?;
     crate::check_out_dir(&args.out)?;
     let bar = indicatif::ProgressBar::new(values.len() as u64);
-    let sweep = sweep(&base, &key, &values, &|_| bar.inc(1)).map_err(usage)?;
+    let sweep = sweep(&key, &runs, &|_| bar.inc(1));
     bar.finish_and_clear();
     let needed = sweep.anticipation_needed_from;
     println!(

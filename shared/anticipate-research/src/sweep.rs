@@ -149,19 +149,23 @@ fn evaluate(s: &Scenario) -> (f64, bool, usize) {
     (rms, sc.misses == 0 && !diverged, summary.events.len())
 }
 
-/// Runs `base` with `key` at each of `values` (validated scenarios, see
-/// `with_value`), with and without anticipation, on every core; `progress`
-/// is called once per value with the number of values.
-pub fn sweep(
+/// `base` with `key` at each of `values`, every one validated (see
+/// `with_value`): what `sweep` runs.
+pub fn scenarios(
     base: &Scenario,
     key: &str,
     values: &[f64],
-    progress: &(dyn Fn(usize) + Sync),
-) -> Result<Sweep, SweepError> {
-    let scenarios: Vec<(f64, Scenario)> = values
+) -> Result<Vec<(f64, Scenario)>, SweepError> {
+    values
         .iter()
         .map(|v| with_value(base, key, *v).map(|s| (*v, s)))
-        .collect::<Result<_, _>>()?;
+        .collect()
+}
+
+/// Runs each of `scenarios` (from `scenarios`) with and without
+/// anticipation, on every core; `progress` is called once per value with
+/// the number of values.
+pub fn sweep(key: &str, scenarios: &[(f64, Scenario)], progress: &(dyn Fn(usize) + Sync)) -> Sweep {
     let points: Vec<Point> = scenarios
         .par_iter()
         .map(|(value, s)| {
@@ -188,13 +192,12 @@ pub fn sweep(
         .iter()
         .find(|p| p.rms_with_m.is_nan() || p.rms_with_m > 0.01)
         .map(|p| p.value);
-    let sweep = Sweep {
+    Sweep {
         key: key.to_owned(),
         points,
         anticipation_needed_from: needed,
         synchronisation_lost_from: lost,
-    };
-    Ok(sweep)
+    }
 }
 
 #[cfg(test)]

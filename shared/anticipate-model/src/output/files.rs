@@ -7,12 +7,6 @@ use super::{Summary, TraceRow};
 use std::io;
 use std::path::Path;
 
-/// Writes `DIR/summary.json` (through a temporary file).
-pub fn write_summary(dir: &Path, summary: &Summary) -> io::Result<()> {
-    let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
-    write_atomic(&dir.join("summary.json"), &json)
-}
-
 /// Writes `DIR/trace.csv` and `DIR/summary.json`, creating DIR. Both are
 /// written to temporary names first and renamed only when both are whole:
 /// a reader never sees half a file, and a failure (a full disk) leaves
@@ -79,6 +73,6 @@ pub(super) fn partial_of(path: &Path) -> std::path::PathBuf {
 }
 
 /// `e`, with the file it is about in front of its message (the kind kept).
-pub fn naming(path: &Path, e: io::Error) -> io::Error {
+pub(super) fn naming(path: &Path, e: io::Error) -> io::Error {
     io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }

@@ -5,7 +5,7 @@
 mod files;
 mod trace;
 
-pub use files::{naming, write_atomic, write_run, write_summary, write_timing};
+pub use files::{write_atomic, write_run, write_timing};
 pub use trace::{TRACE_HEADER, TraceError, TraceRow, TraceWriter, read_trace, write_trace};
 
 use serde::{Deserialize, Serialize};
