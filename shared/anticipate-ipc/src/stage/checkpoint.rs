@@ -157,14 +157,21 @@ impl Checkpoints {
 
     /// Whether a checkpoint is due at `tick` (and the crash test point).
     pub(super) fn due(&self, tick: u64) -> bool {
+        self.crash_point(tick);
+        self.path.is_some() && tick >= self.next_due.get()
+    }
+
+    /// Fault injection (hidden --crash-at-tick): at `tick` or later, die as
+    /// a crash would. The runner calls it for every input sample, before the
+    /// stage handles it (so that the crash comes with output still to send),
+    /// and at every checkpoint check.
+    pub(super) fn crash_point(&self, tick: u64) {
         if self.crash_at.is_some_and(|c| tick >= c) {
-            // Fault injection (hidden --crash-at-tick): die as a crash would.
             let _ = rustix::process::kill_process(
                 rustix::process::getpid(),
                 rustix::process::Signal::KILL,
             );
         }
-        self.path.is_some() && tick >= self.next_due.get()
     }
 
     /// Saves `progress` at `tick` with where the ports stand (atomically: a

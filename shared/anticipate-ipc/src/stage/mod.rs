@@ -98,6 +98,8 @@ pub trait Inputs {
     fn open(ipc: &Ipc, role: &str) -> Result<Self::Ports, ConnectError>;
     /// Each subscriber, in order.
     fn each(ports: &Self::Ports) -> Vec<&dyn Input>;
+    /// The tick a received sample belongs to.
+    fn tick_of(s: &Self::Sample) -> u64;
     /// Hands every waiting sample to `f`, topic by topic.
     fn drain<E: From<TransferError>>(
         ports: &Self::Ports,
@@ -116,6 +118,9 @@ impl<A: Wire> Inputs for (A,) {
     }
     fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
         vec![&ports.0]
+    }
+    fn tick_of(s: &A) -> u64 {
+        s.header().tick
     }
     fn drain<E: From<TransferError>>(
         ports: &Self::Ports,
@@ -139,6 +144,9 @@ impl<A: Wire, B: Wire> Inputs for (A, B) {
     }
     fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
         vec![&ports.0, &ports.1]
+    }
+    fn tick_of(s: &Either<A, B>) -> u64 {
+        either::for_both!(s, x => x.header().tick)
     }
     fn drain<E: From<TransferError>>(
         ports: &Self::Ports,

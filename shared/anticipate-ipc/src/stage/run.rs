@@ -80,7 +80,10 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
             stage.start(&cx, &mut out)?;
         }
         cx.now_ns = crate::clock::now_ns();
-        S::Inputs::drain::<StageError>(&inputs, |s| Ok(stage.input(&cx, s, &mut out)?))?;
+        S::Inputs::drain::<StageError>(&inputs, |s| {
+            ckpt.crash_point(S::Inputs::tick_of(&s));
+            Ok(stage.input(&cx, s, &mut out)?)
+        })?;
         let flow = stage.poll(&cx, &mut out)?;
         let mut last = false;
         S::Outputs::each(&mut out, &mut |o| {
