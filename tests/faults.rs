@@ -335,6 +335,7 @@ fn a_foreign_payload_type_on_one_of_our_topics_is_a_clear_error_naming_it() {
     let tmp = tempdir();
     let name = namespace("foreign");
     let node = NodeBuilder::new()
+        .config(&anticipate_ipc::ipc::config())
         .create::<ipc::Service>()
         .unwrap_or_else(|e| panic!("{e:?}"));
     let svc_name = ServiceName::new(&format!("{name}/drive")).unwrap_or_else(|e| panic!("{e:?}"));
@@ -367,16 +368,15 @@ fn iceoryx2_files_of_a_run_are_readable_and_writable_by_the_owner_only() {
     );
     wait_until_up(&name);
     let mut checked = 0;
-    let mut dirs = vec![
-        std::path::PathBuf::from("/dev/shm"),
-        std::path::PathBuf::from("/tmp/iceoryx2"),
-    ];
+    let domain = anticipate_ipc::ipc::domain();
+    let prefix = domain.prefix();
+    let mut dirs = vec![std::path::PathBuf::from("/dev/shm"), domain.root_path()];
     while let Some(d) = dirs.pop() {
         for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
             let Ok(m) = e.metadata() else { continue };
             if m.is_dir() {
                 dirs.push(e.path());
-            } else if e.file_name().to_string_lossy().starts_with("iox2_")
+            } else if e.file_name().to_string_lossy().starts_with(&prefix)
                 && !e.file_name().to_string_lossy().ends_with(".global_mgmt")
                 && m.uid() == rustix::process::getuid().as_raw()
             {

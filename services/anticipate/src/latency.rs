@@ -172,7 +172,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         )));
     }
     let ipc = tools::attach(&args.namespace, "latency")?;
-    let nr = |e| tools_not_running(e, &args.namespace);
+    let nr = |e| tools::not_running(e, &args.namespace);
     let drive: Inbox<DriveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
     let percept: Inbox<PerceptSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
     let adaptive: Inbox<AdaptiveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
@@ -405,19 +405,6 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     })?;
     println!("wrote {} and {}", args.out.display(), png.display());
     Ok(())
-}
-
-fn tools_not_running(e: anticipate_ipc::ipc::ConnectError, ns: &Namespace) -> Failure {
-    match e {
-        anticipate_ipc::ipc::ConnectError::NotRunning { .. } => Failure {
-            error: anyhow!("no pipeline is running under namespace {ns}"),
-            code: 1,
-        },
-        e => Failure {
-            error: e.into(),
-            code: 1,
-        },
-    }
 }
 
 fn print_report(r: &Report) {

@@ -187,6 +187,8 @@ pub fn run_ring(
     for i in (0..processes).rev() {
         let mut cmd = Command::new(exe);
         cmd.args([
+            "--domain",
+            anticipate_ipc::ipc::domain().as_str(),
             "ring-node",
             "--namespace",
             ns.as_str(),

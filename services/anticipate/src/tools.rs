@@ -74,13 +74,19 @@ fn fail1(e: impl Into<anyhow::Error>) -> Failure {
     }
 }
 
-fn not_running(e: ConnectError, ns: &Namespace) -> Failure {
+/// The error of a tool that found no pipeline to attach to (other errors unchanged).
+pub fn not_running(e: ConnectError, ns: &Namespace) -> Failure {
     match e {
-        ConnectError::NotRunning { .. } => {
-            fail1(anyhow!("no pipeline is running under namespace {ns}"))
-        }
+        ConnectError::NotRunning { .. } => no_pipeline(ns),
         e => fail1(e),
     }
+}
+
+fn no_pipeline(ns: &Namespace) -> Failure {
+    fail1(anyhow!(
+        "no pipeline is running under namespace {ns} in domain {} (see `anticipate domain`)",
+        anticipate_ipc::ipc::domain()
+    ))
 }
 
 /// `anticipate topics`.
@@ -139,10 +145,7 @@ pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
         rows.extend(row);
     }
     if rows.is_empty() {
-        return Err(fail1(anyhow!(
-            "no pipeline is running under namespace {}",
-            args.namespace
-        )));
+        return Err(no_pipeline(&args.namespace));
     }
     println!(
         "{:<28} {:<26} {:>10} {:>11} {:>10}",

@@ -23,7 +23,7 @@ pub fn replay_capacity(delay_ticks: u64) -> usize {
 }
 
 /// Where `anticipate launch --restart` keeps the checkpoints of a namespace's
-/// services: in memory (`/dev/shm/anticipate-<namespace>/`, private to the
+/// services: in memory (`/dev/shm/anticipate-<domain>-<namespace>/`, private to the
 /// user), since they guard against a process crash, not a machine crash,
 /// and a file on disk costs ten times as much to replace (BENCHMARKS.md).
 /// Falls back to the temporary folder where there is no /dev/shm.
@@ -34,7 +34,11 @@ pub fn checkpoint_dir(ns: &Namespace) -> PathBuf {
     } else {
         std::env::temp_dir()
     };
-    base.join(format!("anticipate-{}", ns.as_str()))
+    base.join(format!(
+        "anticipate-{}-{}",
+        crate::ipc::domain(),
+        ns.as_str()
+    ))
 }
 
 /// The file, beside the checkpoints, that the launcher keeps while it

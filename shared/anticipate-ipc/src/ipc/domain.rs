@@ -1,0 +1,202 @@
+//! Domains: isolated iceoryx2 worlds on one machine. Every process of ours
+//! belongs to one, chosen by `--domain NAME` or `ANTICIPATE_DOMAIN`, by
+//! default one per Unix user (`user<uid>`), so that two users never meet
+//! and a user's tools find their own pipelines without a flag. A domain is
+//! iceoryx2's own mechanism (its `examples/rust/domains`): a root folder
+//! for the service and node files and a prefix for the shared-memory files.
+
+use iceoryx2::config::Config;
+use iceoryx2::prelude::{FileName, Path as IoxPath, SemanticString};
+use std::fmt;
+use std::path::{Path, PathBuf};
+use std::str::FromStr;
+use std::sync::OnceLock;
+
+/// The environment variable that names the domain (as `--domain` does).
+pub const DOMAIN_ENV: &str = "ANTICIPATE_DOMAIN";
+
+/// Longest domain name (it is part of file names).
+const MAX_LEN: usize = 32;
+
+/// A domain's name: 1 to 32 of `A-Z a-z 0-9 _ -`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Domain(String);
+
+impl FromStr for Domain {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let ok = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-';
+        if s.is_empty() || s.len() > MAX_LEN || !s.chars().all(ok) {
+            return Err(format!(
+                "domain {s:?} must be 1 to {MAX_LEN} of the characters A-Z a-z 0-9 _ -"
+            ));
+        }
+        Ok(Self(s.to_owned()))
+    }
+}
+
+impl fmt::Display for Domain {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl Domain {
+    /// This user's own domain, `user<uid>`.
+    pub fn for_user() -> Self {
+        Self(format!("user{}", rustix::process::getuid().as_raw()))
+    }
+
+    /// `ANTICIPATE_DOMAIN` if it is set, else this user's own domain.
+    pub fn from_env() -> Result<Self, String> {
+        match std::env::var(DOMAIN_ENV) {
+            Ok(v) => v.parse().map_err(|e| format!("{DOMAIN_ENV}: {e}")),
+            Err(_) => Ok(Self::for_user()),
+        }
+    }
+
+    /// The name.
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+
+    /// iceoryx2's root folder for this domain (its service and node files).
+    pub fn root_path(&self) -> PathBuf {
+        std::env::temp_dir().join(format!("anticipate-{}", self.0))
+    }
+
+    /// iceoryx2's prefix of this domain's files (in /dev/shm, among others).
+    pub fn prefix(&self) -> String {
+        format!("anticipate_{}_", self.0)
+    }
+
+    /// The iceoryx2 configuration of this domain: iceoryx2's defaults but
+    /// for the root folder and the prefix, with dead nodes cleaned up.
+    pub fn config(&self) -> Config {
+        let mut c = Config::default();
+        c.global.node.cleanup_dead_nodes_on_creation = true;
+        c.global.node.cleanup_dead_nodes_on_destruction = true;
+        // Both are short ASCII by construction (see `FromStr`).
+        if let Ok(p) = FileName::new(self.prefix().as_bytes()) {
+            c.global.prefix = p;
+        }
+        let mut root = self.root_path().display().to_string();
+        root.push('/');
+        if let Ok(p) = IoxPath::new(root.as_bytes()) {
+            c.global.set_root_path(&p);
+        }
+        c
+    }
+
+    /// The configuration as an iceoryx2 TOML file, for `iox2` (`iox2
+    /// --config FILE`, or as `$HOME/.config/iceoryx2/iceoryx2.toml`) and
+    /// the language bindings (`iceoryx2.config.from_file`).
+    pub fn iceoryx2_toml(&self) -> String {
+        let body = toml::to_string(&self.config()).unwrap_or_default();
+        format!(
+            "# iceoryx2 configuration of the anticipate domain {:?}\n# (written by `anticipate domain {} --iceoryx2-config`)\n{body}",
+            self.0, self.0
+        )
+    }
+
+    /// Why this user cannot use the domain's root folder, if it cannot: the
+    /// path, its owner and mode, and what to do. (A folder of another user
+    /// with a name of our domain is the usual cause.)
+    pub fn access_problem(&self) -> Option<String> {
+        let root = self.root_path();
+        let me = rustix::process::getuid().as_raw();
+        let owner = |p: &Path| -> Option<(u32, u32)> {
+            use std::os::unix::fs::MetadataExt;
+            std::fs::metadata(p)
+                .ok()
+                .map(|m| (m.uid(), m.mode() & 0o7777))
+        };
+        let writable = |p: &Path| rustix::fs::access(p, rustix::fs::Access::WRITE_OK).is_ok();
+        for p in [root.clone(), root.join("services"), root.join("nodes")] {
+            if let Some((uid, mode)) = owner(&p)
+                && !writable(&p)
+            {
+                return Some(format!(
+                    "iceoryx2's folder {} of domain {} belongs to uid {uid} (mode {mode:04o}) and this user (uid {me}) cannot write in it: use another domain (--domain NAME or {DOMAIN_ENV}; yours by default is {}), or have uid {uid} remove the folder",
+                    p.display(),
+                    self.0,
+                    Self::for_user()
+                ));
+            }
+        }
+        let shm = Path::new("/dev/shm");
+        if shm.is_dir() && !writable(shm) {
+            return Some(format!(
+                "this user (uid {me}) cannot write in /dev/shm, where iceoryx2 keeps the shared memory: mount it writable for all (mode 1777)"
+            ));
+        }
+        None
+    }
+}
+
+static CURRENT: OnceLock<Domain> = OnceLock::new();
+
+/// Sets this process's domain (a binary does, from `--domain`, before it
+/// opens anything). The first call wins; later ones return false.
+pub fn set_domain(d: Domain) -> bool {
+    CURRENT.set(d).is_ok()
+}
+
+/// This process's domain: the one set, else `ANTICIPATE_DOMAIN`, else this
+/// user's own.
+pub fn domain() -> &'static Domain {
+    CURRENT.get_or_init(|| Domain::from_env().unwrap_or_else(|_| Domain::for_user()))
+}
+
+/// iceoryx2's failure `e` at start-up, explained: the domain's access
+/// problem if there is one (iceoryx2 itself says only `InternalError`).
+pub(super) fn explain(e: impl fmt::Debug) -> String {
+    match domain().access_problem() {
+        Some(p) => p,
+        None => format!("{e:?} (domain {})", domain()),
+    }
+}
+
+/// The iceoryx2 configuration every port of this process uses.
+pub fn config() -> Config {
+    domain().config()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn domain(s: &str) -> Domain {
+        s.parse().unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    #[test]
+    fn names_are_checked() {
+        let _ = domain("lab-1_a");
+        for bad in ["", "a/b", "a b", "é", &"x".repeat(33)] {
+            match bad.parse::<Domain>() {
+                Ok(d) => panic!("{d} was accepted"),
+                Err(e) => assert!(e.contains("A-Z a-z 0-9"), "{e}"),
+            }
+        }
+    }
+
+    #[test]
+    fn the_config_names_the_domain_and_round_trips() {
+        let d = domain("lab");
+        let c = d.config();
+        assert_eq!(c.global.prefix.as_bytes(), b"anticipate_lab_");
+        let root = String::from_utf8_lossy(c.global.root_path().as_bytes()).into_owned();
+        assert!(root.ends_with("anticipate-lab/"), "{root}");
+        let back: Config = toml::from_str(&d.iceoryx2_toml()).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn two_domains_differ_in_root_and_prefix() {
+        let (a, b) = (domain("a"), domain("b"));
+        assert_ne!(a.root_path(), b.root_path());
+        assert_ne!(a.prefix(), b.prefix());
+        assert!(Domain::for_user().as_str().starts_with("user"));
+    }
+}
