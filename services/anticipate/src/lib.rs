@@ -6,6 +6,7 @@ use anticipate_model::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
+pub mod domain_cmd;
 pub mod evaluate;
 pub mod latency;
 pub mod launch;
@@ -20,6 +21,10 @@ pub mod tools;
 #[derive(Debug, Parser)]
 #[command(name = "anticipate", version, about)]
 pub struct Cli {
+    /// The domain: an isolated iceoryx2 world on this machine (default: this
+    /// user's own, user<UID>); see `anticipate domain`.
+    #[arg(long, global = true, value_name = "NAME", env = anticipate_ipc::ipc::DOMAIN_ENV)]
+    pub domain: Option<anticipate_ipc::ipc::Domain>,
     /// What to do.
     #[command(subcommand)]
     pub command: Command,
@@ -50,6 +55,10 @@ pub enum Command {
     Latency(latency::LatencyArgs),
     /// Run the bare iceoryx2 ring (the transport's floor) on its own and print what it measured as JSON.
     Ring(ring::RingRunArgs),
+    /// Show a domain (iceoryx2's folder and prefix, what runs in it), or print its iceoryx2 config for iox2 and the language bindings.
+    Domain(domain_cmd::DomainArgs),
+    /// Print the sample definitions for another language, generated from the Rust types: a C header or a Python ctypes module.
+    Headers(HeadersArgs),
     /// One node of the bare iceoryx2 ring used as the baseline (spawned by `latency --baseline`).
     #[command(hide = true)]
     RingNode(ring::RingArgs),
@@ -70,6 +79,24 @@ pub struct SimulateArgs {
     /// Do not render the figures (PNG) into DIR at the end.
     #[arg(long)]
     pub no_plots: bool,
+}
+
+/// `anticipate headers`.
+#[derive(Debug, clap::Args)]
+pub struct HeadersArgs {
+    /// The language.
+    #[arg(long, value_enum)]
+    pub lang: anticipate_ipc::headers::Lang,
+}
+
+/// `anticipate headers`: the definitions on stdout.
+pub fn headers(args: &HeadersArgs) -> Result<(), Failure> {
+    let text = anticipate_ipc::headers::generate(args.lang).map_err(|e| Failure {
+        error: anyhow::anyhow!("cannot generate the definitions: {e}"),
+        code: 1,
+    })?;
+    print!("{text}");
+    Ok(())
 }
 
 /// An error and the exit code it deserves: 2 for bad input (scenario,
@@ -93,6 +120,9 @@ impl Failure {
 
 /// Runs one subcommand.
 pub fn run(cli: Cli) -> Result<(), Failure> {
+    if let Some(d) = cli.domain {
+        anticipate_ipc::ipc::set_domain(d);
+    }
     match cli.command {
         Command::Simulate(args) => simulate(&args),
         Command::Launch(args) => launch::launch(&args),
@@ -104,6 +134,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Latency(args) => latency::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
+        Command::Domain(args) => domain_cmd::run(&args),
+        Command::Headers(args) => headers(&args),
         Command::RingNode(args) => ring::node(&args),
         Command::Ring(args) => ring::run_standalone(&args),
     }

@@ -10,6 +10,21 @@ use crate::samples::{
     TruthSample,
 };
 
+/// What the launcher still waits for before the start.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Missing {
+    /// The service (or "the tools").
+    pub service: &'static str,
+    /// What of it is missing, e.g. `no publisher on anticipate/drive yet`.
+    pub what: String,
+}
+
+impl std::fmt::Display for Missing {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.service, self.what)
+    }
+}
+
 /// The collector's subscribers, one per topic.
 pub struct Collector {
     drive: Inbox<DriveSample>,
@@ -53,19 +68,53 @@ impl Collector {
         self.ports().into_iter().map(|p| p.wakeable()).collect()
     }
 
-    /// Which service is not connected yet, if any: every topic needs its
-    /// writer and the readers the graph names, plus this collector; `tools`
-    /// more readers are awaited on `drive` (the topic `record` opens last).
-    pub fn missing(&self, tools: usize) -> Option<&'static str> {
+    /// What is not connected yet, if anything: every topic needs its writer
+    /// and the readers the graph names, plus this collector; `tools` more
+    /// readers are awaited on `drive` (the topic `record` opens last).
+    pub fn missing(&self, tools: usize) -> Option<Missing> {
         for p in self.ports() {
-            let readers = graph::readers_of_topic(p.topic()).count() + 1;
-            if p.publishers() == 0 || p.subscribers() < readers {
-                return graph::writer_of(p.topic());
+            let writer = graph::writer_of(p.topic()).unwrap_or_default();
+            if p.publishers() == 0 {
+                return Some(Missing {
+                    service: writer,
+                    what: format!("no publisher on {} yet", p.service_name()),
+                });
+            }
+            let readers: Vec<&str> = graph::readers_of_topic(p.topic()).collect();
+            if p.subscribers() < readers.len() + 1 {
+                // The pipeline's readers are named after their service.
+                let names = p.subscriber_names();
+                let absent = readers
+                    .iter()
+                    .copied()
+                    .find(|r| !names.iter().any(|n| n.ends_with(r)))
+                    .unwrap_or(graph::COLLECTOR);
+                return Some(Missing {
+                    service: absent,
+                    what: format!("not subscribed to {} yet", p.service_name()),
+                });
             }
         }
         let drive: &dyn Input = &self.drive;
         let drive_readers = graph::readers_of_topic(drive.topic()).count() + 1;
-        (self.drive.subscribers() < drive_readers + tools).then_some("the tools (--wait-for-tools)")
+        (self.drive.subscribers() < drive_readers + tools).then(|| Missing {
+            service: "the tools (--wait-for-tools)",
+            what: format!(
+                "{} of {tools} subscribed to {}",
+                self.drive.subscribers().saturating_sub(drive_readers),
+                drive.service_name()
+            ),
+        })
+    }
+
+    /// A topic of `service` that has no publisher any more, if any: the
+    /// service is gone (once iceoryx2 has cleaned up its dead node).
+    pub fn unpublished(&self, service: &str) -> Option<&str> {
+        let writes = graph::row(service)?.writes;
+        self.ports()
+            .into_iter()
+            .find(|p| writes.contains(&p.topic()) && p.publishers() == 0)
+            .map(|p| p.service_name())
     }
 
     /// Connects to every publisher now (before the first sample).

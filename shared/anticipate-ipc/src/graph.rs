@@ -26,8 +26,8 @@ pub struct Read {
     pub role: Role,
 }
 
-/// One service of the pipeline. (Where it runs, spawned by the launcher or
-/// placed elsewhere, will be a property of its row.)
+/// One service of the pipeline (where it runs in a given run is its
+/// `Placement` in that run's `Plan`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Row {
     /// The service's name: its binary, its iceoryx2 node `<namespace>/<service>`
@@ -199,5 +199,61 @@ mod tests {
                 .collect();
             assert_eq!(listed, want, "readers of {topic} in docs/topics.md");
         }
+    }
+}
+
+/// Where a service of a run runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Placement {
+    /// The launcher spawns it (and restarts it under `--restart`).
+    Spawned,
+    /// Someone else starts it (`launch --external`): our binary by hand, or
+    /// any process that opens the row's ports; the launcher waits for it.
+    External,
+}
+
+/// A run's graph: every row with its placement.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Plan {
+    placements: [Placement; GRAPH.len()],
+}
+
+impl Default for Plan {
+    fn default() -> Self {
+        Self {
+            placements: [Placement::Spawned; GRAPH.len()],
+        }
+    }
+}
+
+impl Plan {
+    /// Every service spawned but `external` ones; an unknown name is an
+    /// error naming the services there are.
+    pub fn with_external(external: &[String]) -> Result<Self, String> {
+        let mut plan = Self::default();
+        for name in external {
+            let i = index_of(name).ok_or_else(|| {
+                format!(
+                    "--external {name:?} is not a service; the services are {}",
+                    SERVICES.join(", ")
+                )
+            })?;
+            plan.placements[i] = Placement::External;
+        }
+        Ok(plan)
+    }
+
+    /// Where `service` runs (an unknown one: spawned).
+    pub fn placement(&self, service: &str) -> Placement {
+        index_of(service).map_or(Placement::Spawned, |i| self.placements[i])
+    }
+
+    /// The services of one placement, in graph order.
+    pub fn services(&self, p: Placement) -> impl Iterator<Item = &'static str> + '_ {
+        SERVICES
+            .iter()
+            .zip(&self.placements)
+            .filter(move |(_, q)| **q == p)
+            .map(|(s, _)| *s)
     }
 }

@@ -7,6 +7,7 @@ pub mod clock;
 pub mod collect;
 pub mod collector;
 pub mod graph;
+pub mod headers;
 pub mod ipc;
 pub mod samples;
 pub mod stage;

@@ -2,7 +2,9 @@
 //! under `--restart`), how a failed one is noticed and said, and how all of
 //! them are stopped.
 
+use anticipate_ipc::collector::Collector;
 use anticipate_ipc::graph::SERVICES;
+use anticipate_ipc::ipc::Ipc;
 use anticipate_ipc::topics::Namespace;
 use anticipate_ipc::{ipc, stage};
 use anyhow::anyhow;
@@ -10,10 +12,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-/// A launched service.
+/// A service of the run: spawned (`child`), or external (no child: someone
+/// else runs it, `launch --external`).
 pub(super) struct Service {
     pub(super) name: &'static str,
-    pub(super) child: Child,
+    pub(super) child: Option<Child>,
     pub(super) finished: bool,
     pub(super) restarts: u32,
 }
@@ -29,6 +32,8 @@ pub(super) struct Spawner {
     pub(super) checkpoints: Option<PathBuf>,
     /// From `ANTICIPATE_FAULT`: (service, tick).
     pub(super) fault: Option<(String, u64)>,
+    /// How long a stage waits at start-up for its upstream publishers (s).
+    pub(super) startup_timeout_s: f64,
 }
 
 impl Spawner {
@@ -55,13 +60,17 @@ impl Spawner {
             .map_err(|e| anyhow!("cannot create log for {name}: {e}"))?;
         let err = log.try_clone()?;
         let mut cmd = Command::new(service_binary(&self.bin_dir, name));
-        cmd.arg("--namespace")
+        cmd.arg("--domain")
+            .arg(ipc::domain().as_str())
+            .arg("--namespace")
             .arg(self.ns.as_str())
             .arg("--scenario")
             .arg(&self.scenario_file);
         if self.lockstep {
             cmd.arg("--lockstep");
         }
+        cmd.arg("--startup-timeout-s")
+            .arg(self.startup_timeout_s.to_string());
         if let Some(c) = self.checkpoint(name) {
             cmd.arg("--checkpoint").arg(c);
             if resume {
@@ -134,10 +143,10 @@ pub(super) fn check_children(services: &mut [Service]) -> Option<String> {
 /// The first service that has failed: its index and how it ended.
 pub(super) fn failed_child(services: &mut [Service]) -> Option<(usize, String)> {
     for (i, s) in services.iter_mut().enumerate() {
-        if s.finished {
+        let Some(child) = s.child.as_mut().filter(|_| !s.finished) else {
             continue;
-        }
-        if let Ok(Some(status)) = s.child.try_wait() {
+        };
+        if let Ok(Some(status)) = child.try_wait() {
             s.finished = true;
             if !status.success() {
                 return Some((i, describe(status)));
@@ -173,7 +182,10 @@ pub(super) fn stop_all(services: &mut [Service]) {
     let grace = Instant::now() + Duration::from_millis(300);
     let alive = |services: &mut [Service]| {
         services.iter_mut().filter(|s| !s.finished).fold(0, |n, s| {
-            if let Ok(Some(_)) = s.child.try_wait() {
+            let Some(child) = s.child.as_mut() else {
+                return n; // external: not ours to stop
+            };
+            if let Ok(Some(_)) = child.try_wait() {
                 s.finished = true;
                 n
             } else {
@@ -184,8 +196,9 @@ pub(super) fn stop_all(services: &mut [Service]) {
     while alive(services) > 0 && Instant::now() < grace {
         std::thread::sleep(Duration::from_millis(2));
     }
-    for s in services.iter_mut().filter(|s| !s.finished) {
-        if let Some(pid) = rustix::process::Pid::from_raw(s.child.id() as i32) {
+    let running = services.iter().filter(|s| !s.finished);
+    for child in running.filter_map(|s| s.child.as_ref()) {
+        if let Some(pid) = rustix::process::Pid::from_raw(child.id() as i32) {
             let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
         }
     }
@@ -194,8 +207,46 @@ pub(super) fn stop_all(services: &mut [Service]) {
         std::thread::sleep(Duration::from_millis(2));
     }
     for s in services.iter_mut().filter(|s| !s.finished) {
-        let _ = s.child.kill();
-        let _ = s.child.wait();
+        if let Some(child) = s.child.as_mut() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
         s.finished = true;
     }
+}
+
+/// How often the launcher looks whether an external service is gone.
+pub(super) const EXTERNAL_CHECK: Duration = Duration::from_millis(200);
+
+/// An external service that is gone before its last tick, said: iceoryx2
+/// notices a dead node (node liveness), cleans up its ports, and its topics
+/// are left without a publisher. One whose last tick is in has finished.
+pub(super) fn external_gone(
+    node: &Ipc,
+    inputs: &Collector,
+    services: &mut [Service],
+    last_tick: u64,
+) -> Option<String> {
+    let mut running = services
+        .iter_mut()
+        .filter(|s| s.child.is_none() && !s.finished)
+        .peekable();
+    running.peek()?;
+    let mut waiting = Vec::new();
+    for s in running {
+        if inputs.output_of(s.name) == Some(last_tick) {
+            s.finished = true;
+        } else {
+            waiting.push(s.name);
+        }
+    }
+    if waiting.is_empty() {
+        return None;
+    }
+    node.cleanup_dead_nodes();
+    waiting.into_iter().find_map(|name| {
+        inputs
+            .unpublished(name)
+            .map(|topic| format!("{name} (external) is gone: no publisher on {topic} any more"))
+    })
 }

@@ -5,13 +5,13 @@
 mod children;
 mod restart;
 
-use children::{Service, Spawner, check_children, stop_all};
+use children::{EXTERNAL_CHECK, Service, Spawner, check_children, external_gone, stop_all};
 use restart::{Restarts, Supervisor};
 
 use crate::{Failure, check_out_dir, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
-use anticipate_ipc::graph::SERVICES;
+use anticipate_ipc::graph::{Placement, Plan, SERVICES};
 use anticipate_ipc::ipc::{self, Exit, Flow, Ipc, Mode, RunInfo, TransferError, wait_loop};
 use anticipate_ipc::stage;
 use anticipate_ipc::topics::Namespace;
@@ -53,9 +53,15 @@ pub struct LaunchArgs {
     /// (`record` opens `drive` after every other topic).
     #[arg(long, value_name = "N", default_value_t = 0)]
     pub wait_for_tools: usize,
-    /// Seconds the services (and tools) get to connect.
-    #[arg(long, value_name = "S", default_value_t = 5.0)]
-    pub connect_timeout_s: f64,
+    /// Seconds the services (and tools) get to connect (default 5, or 60
+    /// with --external: time to start those by hand).
+    #[arg(long, value_name = "S")]
+    pub connect_timeout_s: Option<f64>,
+    /// Do not spawn these services (comma-separated): wait for processes
+    /// that open their ports as the graph says (our binaries run by hand, or
+    /// your own, e.g. a camera tracker as world-simulator).
+    #[arg(long, value_name = "SERVICE[,SERVICE...]", value_delimiter = ',')]
+    pub external: Vec<String>,
     /// Lock-step: end the run when no row completes for this long, s
     /// (longer than any wait a stage makes by design: a publisher waits at
     /// most 30 s for a restarted reader).
@@ -63,7 +69,7 @@ pub struct LaunchArgs {
     pub stall_timeout_s: f64,
     /// Restart a service that crashes, from its last checkpoint: every
     /// service then saves its state after a batch once 32 ticks have passed
-    /// (in /dev/shm/anticipate-NS/), and in lock-step the trace stays
+    /// (in /dev/shm/anticipate-DOMAIN-NS/), and in lock-step the trace stays
     /// identical to an uninterrupted run.
     #[arg(long)]
     pub restart: bool,
@@ -103,8 +109,15 @@ enum End {
 
 /// Runs the pipeline.
 pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
+    let plan = Plan::with_external(&args.external).map_err(|e| Failure::usage(anyhow!(e)))?;
+    let connect_timeout_s = args
+        .connect_timeout_s
+        .unwrap_or(match args.external.is_empty() {
+            true => 5.0,
+            false => 60.0,
+        });
     for (flag, v) in [
-        ("--connect-timeout-s", args.connect_timeout_s),
+        ("--connect-timeout-s", connect_timeout_s),
         ("--stall-timeout-s", args.stall_timeout_s),
     ] {
         if !(v > 0.0 && v < 1e9) {
@@ -146,7 +159,13 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         threshold: scenario.detector_params().b_threshold(),
         method: scenario.detector.method.name().to_owned(),
     });
-    let peers = node.live_peers();
+    // An external service may have come up first.
+    let external: Vec<String> = plan
+        .services(Placement::External)
+        .map(|s| ns.node(s))
+        .collect();
+    let mut peers = node.live_peers();
+    peers.retain(|p| !external.contains(p));
     if !peers.is_empty() {
         return Err(Failure {
             error: anyhow!(
@@ -167,6 +186,8 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         logs: logs.clone(),
         checkpoints: args.restart.then(|| stage::checkpoint_dir(ns)),
         fault,
+        // A stage outwaits the launcher, whose message names what is missing.
+        startup_timeout_s: connect_timeout_s + 1.0,
     };
     if let Some(dir) = &spawner.checkpoints {
         // A checkpoint of an earlier run must never be resumed from.
@@ -186,7 +207,11 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     for name in SERVICES {
         // A fresh log per run.
         let _ = std::fs::remove_file(logs.join(format!("{name}.log")));
-        match spawner.spawn(name, false) {
+        let child = match plan.placement(name) {
+            Placement::External => Ok(None),
+            Placement::Spawned => spawner.spawn(name, false).map(Some),
+        };
+        match child {
             Ok(child) => services.push(Service {
                 name,
                 child,
@@ -212,7 +237,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         &supervisor,
         &scenario,
         args,
-        t_launch,
+        (t_launch, connect_timeout_s),
     );
     // Leave the topics first: stages that finished linger until their
     // lossless readers are gone.
@@ -311,13 +336,13 @@ fn run_pipeline(
     supervisor: &Supervisor<'_>,
     scenario: &anticipate_model::Scenario,
     args: &LaunchArgs,
-    t_launch: Instant,
+    (t_launch, connect_timeout_s): (Instant, f64),
 ) -> Result<Collected, Failure> {
     let mut writer =
         TraceWriter::create(&args.out).map_err(|e| fail1(anyhow!("cannot write {e}")))?;
     let mut builder = SummaryBuilder::new(RunMode::pipeline(args.lockstep), scenario);
     // Wait until every service is connected, then start the world.
-    let deadline = t_launch + Duration::from_secs_f64(args.connect_timeout_s.max(0.1));
+    let deadline = t_launch + Duration::from_secs_f64(connect_timeout_s.max(0.1));
     loop {
         if let Some(died) = check_children(services) {
             return Err(fail1(anyhow!(
@@ -327,10 +352,15 @@ fn run_pipeline(
         }
         match inputs.missing(args.wait_for_tools) {
             None => break,
-            Some(name) if Instant::now() >= deadline => {
+            Some(m) if Instant::now() >= deadline => {
+                let external = services
+                    .iter()
+                    .any(|s| s.name == m.service && s.child.is_none());
                 return Err(fail1(anyhow!(
-                    "{name} did not connect within {} s (see {}/logs/)",
-                    args.connect_timeout_s,
+                    "{}{} did not connect within {connect_timeout_s} s: {} (see {}/logs/)",
+                    m.service,
+                    if external { " (external)" } else { "" },
+                    m.what,
                     args.out.display()
                 )));
             }
@@ -383,6 +413,7 @@ fn run_pipeline(
     // Lock-step: the newest complete row and when it came (see --stall-timeout-s).
     let mut progress = (asm.next_tick(), Instant::now());
     let stall = Duration::from_secs_f64(args.stall_timeout_s);
+    let mut last_check = Instant::now();
     let wake = inputs.wakeables();
     let exit = wait_loop::<TransferError>(&wake, |_| {
         events += inputs.drain(&mut asm)?;
@@ -422,6 +453,13 @@ fn run_pipeline(
             }
             Err(e) => {
                 fatal = Some(e);
+                return Ok(Flow::Stop);
+            }
+        }
+        if last_check.elapsed() >= EXTERNAL_CHECK {
+            last_check = Instant::now();
+            if let Some(gone) = external_gone(node, inputs, services, ticks - 1) {
+                end = End::Died(gone);
                 return Ok(Flow::Stop);
             }
         }

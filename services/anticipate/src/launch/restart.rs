@@ -49,6 +49,15 @@ pub(super) struct Restarts {
     pub(super) watching: Vec<(usize, Instant)>,
 }
 
+/// A service next to `name` in the graph (it reads from it or writes to
+/// it) that the launcher did not spawn.
+fn external_neighbour(name: &str, services: &[Service]) -> Option<&'static str> {
+    let row = graph::row(name)?;
+    let writers = row.reads.iter().filter_map(|r| graph::writer_of(r.topic));
+    let mut near = writers.chain(graph::readers_of(name));
+    near.find(|n| services.iter().any(|s| s.name == *n && s.child.is_none()))
+}
+
 impl Restarts {
     /// One step of supervision: notices a failed service, restarts it (with
     /// --restart) and drives the handshake. Returns why the run must end.
@@ -68,6 +77,11 @@ impl Restarts {
                 return Ok(None);
             };
             let name = services[i].name;
+            if let Some(n) = external_neighbour(name, services) {
+                return Ok(Some(format!(
+                    "{name} {how} and was not restarted: its neighbour {n} is external (an external process keeps no history to replay to a restarted stage)"
+                )));
+            }
             if services[i].restarts >= sup.max_restarts {
                 return Ok(Some(format!(
                     "{name} {how} (restarted {} times already)",
@@ -92,7 +106,7 @@ impl Restarts {
                 died_at_tick.map_or_else(|| "-".to_owned(), |t| t.to_string())
             ));
             let _ = acks.fired_ids(); // stale answers of an earlier restart
-            services[i].child = sup.spawner.spawn(name, true).map_err(fail1)?;
+            services[i].child = Some(sup.spawner.spawn(name, true).map_err(fail1)?);
             services[i].finished = false;
             services[i].restarts += 1;
             self.records.push(output::RestartRecord {
@@ -110,7 +124,8 @@ impl Restarts {
             return Ok(None);
         };
         let name = services[r.index].name;
-        if let Ok(Some(status)) = services[r.index].child.try_wait() {
+        let child = services[r.index].child.as_mut();
+        if let Some(Ok(Some(status))) = child.map(|c| c.try_wait()) {
             services[r.index].finished = true;
             return Ok(Some(format!(
                 "{name} {} while being restarted",
@@ -134,8 +149,13 @@ impl Restarts {
                         .iter()
                         .filter_map(|n| graph::index_of(n))
                         .filter(|&j| {
+                            // An external reader does not take part (it is
+                            // not ours; iceoryx2 connects it to the new ports).
+                            let Some(child) = services[j].child.as_mut() else {
+                                return false;
+                            };
                             // (A failed one is reported when this restart is done.)
-                            let exited = services[j].child.try_wait().ok().flatten();
+                            let exited = child.try_wait().ok().flatten();
                             if exited.is_some_and(|st| st.success()) {
                                 services[j].finished = true;
                             }

@@ -143,6 +143,16 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
         self.factory.dynamic_config().number_of_subscribers()
     }
 
+    /// The port names of the topic's subscribers now.
+    pub fn subscriber_names(&self) -> Vec<String> {
+        let mut names = Vec::new();
+        self.factory.dynamic_config().list_subscribers(|d| {
+            names.push(d.subscriber_name.as_str().to_owned());
+            CallbackProgression::Continue
+        });
+        names
+    }
+
     /// The service name.
     pub fn service_name(&self) -> &str {
         &self.service_name

@@ -8,6 +8,7 @@
 //! "lossless" subscriber (the pipeline's own, the collector, `record
 //! --lossless`) to make room, and drops the sample only for the others (taps).
 
+mod domain;
 mod error;
 mod facts;
 mod inbox;
@@ -16,6 +17,7 @@ mod supervise;
 mod wait;
 
 pub use anticipate_model::output::RunInfo;
+pub use domain::{DOMAIN_ENV, Domain, config, domain, set_domain};
 pub use error::{ConnectError, TransferError};
 pub use inbox::{Inbox, ReadPosition, SignalInbox};
 pub use outbox::Outbox;
@@ -24,7 +26,6 @@ pub use supervise::{SUPERVISOR_ENV, install_signal_handlers, orphaned, pending_s
 pub use wait::{Exit, Flow, Input, Output, Wake, Wakeable, wait_loop};
 
 use crate::topics::{Namespace, Topic};
-use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeView};
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
@@ -44,6 +45,11 @@ pub const MAX_SUBSCRIBERS: usize = 16;
 pub const MAX_PUBLISHERS: usize = 2;
 /// Most processes that may open one service.
 pub const MAX_NODES: usize = 32;
+/// Most listeners of the event service beside each topic (every subscriber
+/// has one, and a few bare-event readers).
+pub const EVENT_MAX_LISTENERS: usize = MAX_SUBSCRIBERS + 2;
+/// Most notifiers of the event service beside each topic.
+pub const EVENT_MAX_NOTIFIERS: usize = 2 * MAX_PUBLISHERS + 2;
 /// Subscriber names that start with this are never dropped in lock-step mode.
 pub const LOSSLESS_PREFIX: &str = "lossless-";
 /// How a pipeline moves.
@@ -65,20 +71,26 @@ pub fn buffer_for_delay(delay_ticks: u64) -> usize {
         .max(256)
 }
 
+/// A type with an iceoryx2 payload type name (its `#[type_name]`), which a
+/// process in another language must give its payload: every sample type
+/// and the header.
+pub trait PayloadName {
+    /// The name.
+    fn payload_name() -> &'static str;
+}
+
+impl<T: ZeroCopySend> PayloadName for T {
+    fn payload_name() -> &'static str {
+        // SAFETY: this only reads the name; the layout promise that makes
+        // the trait unsafe is kept by `#[repr(C)]` and checked by `headers`.
+        unsafe { <T as ZeroCopySend>::type_name() }
+    }
+}
+
 /// A sample type that can travel on a topic: the adapter's bound, so that
 /// no code outside it names iceoryx2's `ZeroCopySend`.
 pub trait Wire: Topic + ZeroCopySend {}
 impl<T: Topic + ZeroCopySend> Wire for T {}
-
-/// The iceoryx2 configuration every process of ours uses: iceoryx2's
-/// defaults, set in code so that no config file is looked for (and no
-/// warning printed about a missing one).
-pub fn config() -> Config {
-    let mut c = Config::default();
-    c.global.node.cleanup_dead_nodes_on_creation = true;
-    c.global.node.cleanup_dead_nodes_on_destruction = true;
-    c
-}
 
 /// Sets iceoryx2's log level from `IOX2_LOG_LEVEL`, default warnings and up.
 pub fn init_logging() {
@@ -128,7 +140,7 @@ impl Ipc {
             .create::<Ipc2>()
             .map_err(|e| ConnectError::Node {
                 name: name.clone(),
-                detail: format!("{e:?}"),
+                detail: domain::explain(e),
             })?;
         Ok(Self {
             node,
@@ -170,16 +182,18 @@ impl Ipc {
         create: bool,
     ) -> Result<PubSubFactory<Ipc2, T, ()>, ConnectError> {
         let (s, name) = self.service_name(topic)?;
-        let builder = self.node.service_builder(&name).publish_subscribe::<T>();
+        let builder = || self.node.service_builder(&name).publish_subscribe::<T>();
         if create {
-            let builder = builder
-                .max_subscribers(MAX_SUBSCRIBERS)
-                .max_publishers(MAX_PUBLISHERS)
-                .max_nodes(MAX_NODES)
-                .subscriber_max_buffer_size(self.buffer)
-                .subscriber_max_borrowed_samples(2)
-                .history_size(0)
-                .enable_safe_overflow(self.mode == Mode::RealTime);
+            let ours = || {
+                builder()
+                    .max_subscribers(MAX_SUBSCRIBERS)
+                    .max_publishers(MAX_PUBLISHERS)
+                    .max_nodes(MAX_NODES)
+                    .subscriber_max_buffer_size(self.buffer)
+                    .subscriber_max_borrowed_samples(2)
+                    .history_size(0)
+                    .enable_safe_overflow(self.mode == Mode::RealTime)
+            };
             let verifier = match &self.run_info {
                 Some(info) if T::NAME == <crate::samples::DriveSample as Topic>::NAME => {
                     facts::verifier(info)
@@ -187,15 +201,32 @@ impl Ipc {
                 _ => None,
             };
             let res = match verifier {
-                Some(v) => builder.open_or_create_with_attributes(&v),
-                None => builder.open_or_create(),
+                Some(v) => ours().open_or_create_with_attributes(&v).or_else(|e| {
+                    // An external world created the topic before the
+                    // launcher: the run goes on without the facts on it.
+                    use iceoryx2::service::builder::publish_subscribe::{
+                        PublishSubscribeOpenError as Open,
+                        PublishSubscribeOpenOrCreateError as OpenOrCreate,
+                    };
+                    if !matches!(
+                        e,
+                        OpenOrCreate::PublishSubscribeOpenError(Open::IncompatibleAttributes)
+                    ) {
+                        return Err(e);
+                    }
+                    eprintln!(
+                        "anticipate: {s} was created by another process first: the run's facts are not attached to it"
+                    );
+                    ours().open_or_create()
+                }),
+                None => ours().open_or_create(),
             };
             res.map_err(|e| ConnectError::Service {
                 service: s.clone(),
-                detail: format!("{e:?}"),
+                detail: domain::explain(e),
             })
         } else {
-            builder.open().map_err(|e| match e {
+            builder().open().map_err(|e| match e {
                 iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError::DoesNotExist => {
                     ConnectError::NotRunning { service: s.clone() }
                 }
@@ -212,8 +243,8 @@ impl Ipc {
         self.node
             .service_builder(&name)
             .event()
-            .max_listeners(MAX_SUBSCRIBERS + 2)
-            .max_notifiers(2 * MAX_PUBLISHERS + 2)
+            .max_listeners(EVENT_MAX_LISTENERS)
+            .max_notifiers(EVENT_MAX_NOTIFIERS)
             .max_nodes(MAX_NODES)
             .open_or_create()
             .map_err(|e| ConnectError::Service {
@@ -438,18 +469,23 @@ impl Ipc {
 /// The names of the live iceoryx2 nodes of a namespace.
 pub fn live_nodes(ns: &Namespace) -> Vec<String> {
     let prefix = format!("{}/", ns.as_str());
+    let mut out = all_live_nodes(domain());
+    out.retain(|n| n.starts_with(&prefix));
+    out
+}
+
+/// The names of every live iceoryx2 node of a domain, sorted.
+pub fn all_live_nodes(domain: &Domain) -> Vec<String> {
     let mut out = Vec::new();
-    let _ = Node::<Ipc2>::list(&config(), |state| {
+    let _ = Node::<Ipc2>::list(&domain.config(), |state| {
         if let NodeState::Alive(view) = state
             && let Some(d) = view.details()
         {
-            let name = d.name().as_str();
-            if name.starts_with(&prefix) {
-                out.push(name.to_owned());
-            }
+            out.push(d.name().as_str().to_owned());
         }
         CallbackProgression::Continue
     });
+    out.sort();
     out
 }
 

@@ -29,6 +29,8 @@ pub trait Input {
     fn publishers(&self) -> usize;
     /// See `Inbox::subscribers`.
     fn subscribers(&self) -> usize;
+    /// See `Inbox::subscriber_names`.
+    fn subscriber_names(&self) -> Vec<String>;
     /// See `Inbox::lost`.
     fn lost(&self) -> u64;
     /// See `Inbox::service_name`.
@@ -59,6 +61,9 @@ impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
     }
     fn subscribers(&self) -> usize {
         Inbox::subscribers(self)
+    }
+    fn subscriber_names(&self) -> Vec<String> {
+        Inbox::subscriber_names(self)
     }
     fn lost(&self) -> u64 {
         Inbox::lost(self)

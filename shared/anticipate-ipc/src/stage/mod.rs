@@ -233,6 +233,9 @@ impl Opened {
         } else {
             crate::ipc::Mode::RealTime
         };
+        if let Some(d) = &args.domain {
+            crate::ipc::set_domain(d.clone());
+        }
         let buffer = crate::ipc::buffer_for_delay(scenario.perception.delay_ticks);
         let ipc = Ipc::new(&args.namespace, process, mode, buffer)?;
         let last_tick = scenario.ticks() - 1;
@@ -275,6 +278,9 @@ pub struct StageArgs {
     /// Deterministic lock-step mode instead of real time.
     #[arg(long)]
     pub lockstep: bool,
+    /// The domain: an isolated iceoryx2 world (default: this user's own, user<UID>).
+    #[arg(long, value_name = "NAME", env = crate::ipc::DOMAIN_ENV)]
+    pub domain: Option<crate::ipc::Domain>,
     /// Feed the controller y* instead of y (overrides the scenario).
     #[arg(long)]
     pub no_anticipation: bool,
@@ -286,6 +292,10 @@ pub struct StageArgs {
     /// Start from the state in the --checkpoint file (a restart).
     #[arg(long, requires = "checkpoint")]
     pub resume: bool,
+    /// Seconds to wait at start-up for the publishers of the inputs (the
+    /// launcher passes its --connect-timeout-s).
+    #[arg(long, value_name = "S", default_value_t = 10.0, hide = true)]
+    pub startup_timeout_s: f64,
     /// Fault injection for tests: SIGKILL this process when it reaches tick N.
     #[arg(long, value_name = "N", hide = true)]
     pub crash_at_tick: Option<u64>,

@@ -9,7 +9,7 @@ use crate::graph::Role;
 use crate::ipc::{self, Exit, Flow, Output, TransferError, Wakeable, wait_loop};
 use std::time::{Duration, Instant};
 
-/// How long a stage waits at start-up for the publishers of its inputs.
+/// How long a restarted stage waits for the launcher to say go on.
 pub const STARTUP: Duration = Duration::from_secs(10);
 
 /// How long a finished stage keeps its outputs alive at most, for readers
@@ -34,7 +34,9 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     };
     for (port, read) in input_ports.iter().zip(row.reads) {
         if read.role == Role::Upstream {
-            port.await_publisher(STARTUP)?;
+            port.await_publisher(Duration::from_secs_f64(
+                args.startup_timeout_s.clamp(0.1, 1e6),
+            ))?;
         }
     }
     let mut out = S::Outputs::open(&node)?;

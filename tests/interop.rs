@@ -1,0 +1,188 @@
+//! Another language in the loop: the generated C header compiles with its
+//! size and offset asserts, the generated Python module loads with its own,
+//! and `examples/python/world.py` (PyPI's iceoryx2 0.10) replaces our
+//! world-simulator in a real-time run.
+
+use anticipate_tests::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+
+fn generated(lang: &str, dir: &Path, file: &str) -> PathBuf {
+    let out = anticipate(&["headers", "--lang", lang]);
+    assert_success("anticipate headers", &out);
+    let p = dir.join(file);
+    std::fs::write(&p, &out.stdout).unwrap_or_else(|e| panic!("{e}"));
+    p
+}
+
+/// The python of `deploy/python-env.sh` (a venv with iceoryx2 0.10.0 from
+/// PyPI, made once), or `ANTICIPATE_PYTHON`.
+fn python() -> &'static Path {
+    static PY: OnceLock<PathBuf> = OnceLock::new();
+    PY.get_or_init(|| {
+        if let Some(p) = std::env::var_os("ANTICIPATE_PYTHON") {
+            return PathBuf::from(p);
+        }
+        let out = Command::new(root().join("deploy/python-env.sh"))
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run deploy/python-env.sh: {e}"));
+        assert_success("deploy/python-env.sh (needs python3 and PyPI)", &out);
+        PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
+    })
+}
+
+/// Contract: the C header compiles as C11 (and as C++ where a C++ compiler
+/// is installed) with every static assert holding, and names every topic.
+#[test]
+fn the_generated_c_header_compiles_with_its_layout_asserts() {
+    let tmp = tempdir();
+    let h = generated("c", tmp.path(), "anticipate_samples.h");
+    let src = tmp.path().join("use.c");
+    std::fs::write(
+        &src,
+        "#include \"anticipate_samples.h\"\nint main(void) { anticipate_DriveSample d = {0}; return (int)d.header.tick + (int)sizeof(anticipate_EventSample) - 72; }\n",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let cc = Command::new("cc")
+        .args(["-std=c11", "-Wall", "-Wextra", "-Werror", "-pedantic", "-o"])
+        .arg(tmp.path().join("use"))
+        .arg(&src)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run cc: {e}"));
+    assert_success("cc -std=c11 with the generated header", &cc);
+    let run = Command::new(tmp.path().join("use"))
+        .status()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(run.success(), "sizeof(anticipate_EventSample) is not 72");
+    if Command::new("c++")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success())
+    {
+        let cpp = tmp.path().join("use.cpp");
+        std::fs::copy(&src, &cpp).unwrap_or_else(|e| panic!("{e}"));
+        let out = Command::new("c++")
+            .args(["-std=c++11", "-Wall", "-Werror", "-fsyntax-only"])
+            .arg(&cpp)
+            .output()
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_success("c++ -std=c++11 with the generated header", &out);
+    }
+    let text = std::fs::read_to_string(h).unwrap_or_default();
+    assert!(text.contains("#define ANTICIPATE_TYPE_NAME_DRIVESAMPLE \"anticipate::DriveState\""));
+}
+
+/// Contract: the Python module loads (its asserts check every size and
+/// offset) and gives iceoryx2's binding our payload type names.
+#[test]
+fn the_generated_python_module_loads_with_our_type_names() {
+    let tmp = tempdir();
+    generated("python", tmp.path(), "anticipate_samples.py");
+    let out = Command::new(python())
+        .current_dir(tmp.path())
+        .args([
+            "-c",
+            "import ctypes, iceoryx2, anticipate_samples as s\nprint(iceoryx2.get_type_name(s.DriveSample), ctypes.sizeof(s.DriveSample), sorted(s.TOPICS))",
+        ])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_success("import anticipate_samples", &out);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.starts_with("anticipate::DriveState 96 "), "{text}");
+    assert!(text.contains("'truth'"), "{text}");
+}
+
+/// Contract: the README's recipe: a Python world (examples/python/world.py)
+/// as `--external world-simulator` in real time. The run completes, every
+/// row is whole, the planes it reports are the scenario's (bit for bit the
+/// same theta as our model) and the change is detected.
+#[test]
+fn a_python_world_replaces_ours_in_real_time() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    generated("python", dir, "anticipate_samples.py");
+    let cfg = anticipate(&["domain", "--iceoryx2-config"]);
+    assert_success("anticipate domain --iceoryx2-config", &cfg);
+    std::fs::write(dir.join("domain.toml"), &cfg.stdout).unwrap_or_else(|e| panic!("{e}"));
+    // Every key the Python world reads is spelled out.
+    let scen = scenario_file(
+        dir,
+        "s.toml",
+        "[time]\nrate_hz = 100.0\nduration_s = 8.0\n[world]\ng = 9.81\nsegments = [ { slope_deg = 15.0, duration_s = 4.0 }, { slope_deg = 30.0 } ]\n[perception]\ndelay_ticks = 20\n[response]\nlearning_rate = 5.0\n[detector]\nwindow_s = 1.0\n",
+    );
+    let ns = namespace("pyworld");
+    let out = dir.join("o");
+    let l = launch(
+        &ns,
+        &out,
+        &[
+            "--no-plots",
+            "--external",
+            "world-simulator",
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+        ],
+    );
+    let mut cmd = Command::new(python());
+    cmd.current_dir(dir)
+        .arg(root().join("examples/python/world.py"))
+        .args([
+            "--namespace",
+            &ns,
+            "--iceoryx2-config",
+            "domain.toml",
+            "--scenario",
+            "s.toml",
+        ])
+        .env("PYTHONPATH", dir);
+    let world = Proc::spawn("world.py", cmd);
+    let run = l.wait();
+    let w = world.wait();
+    assert_success("the launch with the Python world", &run);
+    assert_success("world.py", &w);
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["ticks"], 800, "{summary}");
+    assert_eq!(summary["rows_incomplete"], 0, "{summary}");
+    let events = summary["events"].as_array().cloned().unwrap_or_default();
+    assert!(
+        events
+            .iter()
+            .filter_map(|e| e["t_s"].as_f64())
+            .any(|t| (4.0..6.0).contains(&t)),
+        "no event after the change at 4 s: {summary}"
+    );
+    // The drive's ground truth (theta, plane) is the model's, bit for bit.
+    let sim = dir.join("sim");
+    assert_success(
+        "simulate",
+        &anticipate(&[
+            "simulate",
+            "--no-plots",
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+            "--out",
+            sim.to_str().unwrap_or_default(),
+        ]),
+    );
+    let cols = |p: &Path| -> Vec<String> {
+        let text = std::fs::read_to_string(p.join("trace.csv")).unwrap_or_default();
+        let mut lines = text.lines();
+        let head: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+        let idx: Vec<usize> = ["theta0", "theta1", "segment"]
+            .iter()
+            .filter_map(|c| head.iter().position(|h| h == c))
+            .collect();
+        assert_eq!(idx.len(), 3, "{head:?}");
+        lines
+            .map(|l| {
+                let f: Vec<&str> = l.split(',').collect();
+                idx.iter().map(|&i| f[i]).collect::<Vec<_>>().join(",")
+            })
+            .collect()
+    };
+    assert!(
+        cols(&out) == cols(&sim),
+        "the Python world's planes differ from the model's"
+    );
+}
