@@ -6,11 +6,52 @@ use anticipate_model::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
+/// Runs `$body` with `$T` bound to the sample type of topic `$name`.
+macro_rules! with_topic {
+    ($name:expr, $T:ident => $body:expr) => {
+        match $name {
+            "drive" => {
+                type $T = anticipate_ipc::samples::DriveSample;
+                $body
+            }
+            "truth" => {
+                type $T = anticipate_ipc::samples::TruthSample;
+                $body
+            }
+            "percept" => {
+                type $T = anticipate_ipc::samples::PerceptSample;
+                $body
+            }
+            "adaptive" => {
+                type $T = anticipate_ipc::samples::AdaptiveSample;
+                $body
+            }
+            "control" => {
+                type $T = anticipate_ipc::samples::ControlSample;
+                $body
+            }
+            "detection" => {
+                type $T = anticipate_ipc::samples::DetectionSample;
+                $body
+            }
+            "events" => {
+                type $T = anticipate_ipc::samples::EventSample;
+                $body
+            }
+            other => Err($crate::Failure::usage(anyhow::anyhow!(
+                "unknown topic {other:?}; the topics are {}",
+                anticipate_ipc::topics::ALL.join(", ")
+            ))),
+        }
+    };
+}
+
 pub mod domain_cmd;
 pub mod evaluate;
 pub mod latency;
 pub mod launch;
 pub mod plot;
+pub mod replay;
 pub mod ring;
 pub mod rundata;
 pub mod score_cmd;
@@ -43,6 +84,8 @@ pub enum Command {
     Tap(tools::TapArgs),
     /// Record topics to an MCAP file (JSON messages with JSON schemas) that Foxglove and mcap readers open.
     Record(tools::RecordArgs),
+    /// Publish a recording's samples into a namespace (real time on the recorded schedule, or lock-step), e.g. as the world of `launch --external world-simulator`.
+    Replay(replay::ReplayArgs),
     /// Render the report's figures as PNG from a run's output folder or an MCAP recording.
     Plot(plot::PlotArgs),
     /// Match detected events to the true changes: delays, misses, false alarms, precision, recall, F1.
@@ -130,6 +173,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Tap(args) => tools::tap(&args),
         Command::Record(args) => tools::record(&args),
         Command::Plot(args) => plot::run(&args),
+        Command::Replay(args) => replay::run(&args),
         Command::Score(args) => score_cmd::run(&args),
         Command::Latency(args) => latency::run(&args),
         Command::Sweep(args) => sweep::run(&args),

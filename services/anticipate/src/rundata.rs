@@ -66,14 +66,7 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
             path.display()
         ))
     };
-    let mut meta = std::collections::BTreeMap::new();
-    for rec in mcap::read::ChunkFlattener::new(&bytes).map_err(|e| bad(e.to_string()))? {
-        if let mcap::records::Record::Metadata(m) = rec.map_err(|e| bad(e.to_string()))?
-            && m.name == "anticipate"
-        {
-            meta = m.metadata;
-        }
-    }
+    let meta = mcap_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
     let info = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it recorded from a launched pipeline?)".into())
     })?;
@@ -130,4 +123,20 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
         .collect();
     let ball = (ball.len() == rows.len()).then_some(ball);
     Ok(RunData { rows, info, ball })
+}
+
+/// The run's facts a recording carries (its `anticipate` metadata record;
+/// empty when it has none).
+pub fn mcap_metadata(
+    bytes: &[u8],
+) -> Result<std::collections::BTreeMap<String, String>, mcap::McapError> {
+    let mut meta = std::collections::BTreeMap::new();
+    for rec in mcap::read::ChunkFlattener::new(bytes)? {
+        if let mcap::records::Record::Metadata(m) = rec?
+            && m.name == "anticipate"
+        {
+            meta = m.metadata;
+        }
+    }
+    Ok(meta)
 }

@@ -6,55 +6,12 @@ use crate::Failure;
 use anticipate_ipc::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, Wire, wait_loop,
 };
-use anticipate_ipc::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, FLAG_LAST_TICK,
-    PerceptSample, TruthSample,
-};
+use anticipate_ipc::samples::{DriveSample, EventSample, FLAG_LAST_TICK};
 use anticipate_ipc::topics::{self, Namespace, Topic};
 use anyhow::anyhow;
 use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-
-/// Runs `$body` with `$T` bound to the sample type of topic `$name`.
-macro_rules! with_topic {
-    ($name:expr, $T:ident => $body:expr) => {
-        match $name {
-            "drive" => {
-                type $T = DriveSample;
-                $body
-            }
-            "truth" => {
-                type $T = TruthSample;
-                $body
-            }
-            "percept" => {
-                type $T = PerceptSample;
-                $body
-            }
-            "adaptive" => {
-                type $T = AdaptiveSample;
-                $body
-            }
-            "control" => {
-                type $T = ControlSample;
-                $body
-            }
-            "detection" => {
-                type $T = DetectionSample;
-                $body
-            }
-            "events" => {
-                type $T = EventSample;
-                $body
-            }
-            other => Err(Failure::usage(anyhow!(
-                "unknown topic {other:?}; the topics are {}",
-                topics::ALL.join(", ")
-            ))),
-        }
-    };
-}
 
 /// The node of a tool: `<namespace>/<tool>-<pid>`.
 pub fn attach(ns: &Namespace, tool: &str) -> Result<Ipc, Failure> {

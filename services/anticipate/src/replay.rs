@@ -1,0 +1,329 @@
+//! `anticipate replay`: publishes a recording's samples (an MCAP file of
+//! `record`) into a namespace, on the recorded schedule in real time or as
+//! fast as the lossless readers allow in lock-step. With `launch --external
+//! world-simulator` the downstream stages recompute from a recorded world.
+
+use crate::Failure;
+use crate::rundata::mcap_metadata;
+use anticipate_ipc::graph;
+use anticipate_ipc::ipc::{
+    self, Exit, Flow, Input, Ipc, Mode, Outbox, PayloadName, RunInfo, TransferError, Wire,
+};
+use anticipate_ipc::samples::ControlSample;
+use anticipate_ipc::stage;
+use anticipate_ipc::topics::{DEFAULT_NAMESPACE, Namespace};
+use anticipate_model::output::RunMode;
+use anyhow::anyhow;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+/// `anticipate replay`.
+#[derive(Debug, clap::Args)]
+pub struct ReplayArgs {
+    /// The recording (an MCAP file written by `anticipate record`).
+    #[arg(value_name = "FILE.mcap")]
+    pub file: PathBuf,
+    /// Namespace to publish into.
+    #[arg(long, value_name = "NS", default_value = DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+    /// Topics to publish, comma-separated (default: the world's, drive and truth).
+    #[arg(long, value_name = "TOPIC[,TOPIC...]", value_delimiter = ',', default_values_t = ["drive".to_owned(), "truth".to_owned()])]
+    pub topics: Vec<String>,
+    /// Real time on the recorded schedule, X times as fast (default 1; the
+    /// default mode is the running pipeline's).
+    #[arg(long, value_name = "X", conflicts_with = "lockstep")]
+    pub speed: Option<f64>,
+    /// Lock-step: every sample, as fast as the lossless readers allow.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Seconds to wait for a launcher's start event.
+    #[arg(long, value_name = "S", default_value_t = 60.0)]
+    pub start_timeout_s: f64,
+}
+
+/// One topic of the recording, decoded, with its publisher.
+trait Track {
+    /// The tick of every sample, in order.
+    fn ticks(&self) -> Vec<u64>;
+    /// Publishes the samples of tick `k` (re-stamped: their origin is now).
+    fn send(&mut self, k: u64) -> Result<(), TransferError>;
+    /// Notifies the readers of what was sent.
+    fn flush(&mut self) -> Result<(), TransferError>;
+    /// Creates the publisher (its last-tick sample flagged).
+    fn open(&mut self, node: &Ipc, last: u64) -> Result<(), ipc::ConnectError>;
+    /// The publisher, for lingering once done.
+    fn output(&mut self) -> Option<&mut dyn ipc::Output>;
+}
+
+struct Recorded<T: Wire> {
+    samples: Vec<T>,
+    next: usize,
+    out: Option<Outbox<T>>,
+}
+
+impl<T: Wire> Track for Recorded<T> {
+    fn ticks(&self) -> Vec<u64> {
+        self.samples.iter().map(|s| s.header().tick).collect()
+    }
+    fn send(&mut self, k: u64) -> Result<(), TransferError> {
+        let Some(out) = self.out.as_mut() else {
+            return Ok(());
+        };
+        while let Some(s) = self.samples.get(self.next).filter(|s| s.header().tick <= k) {
+            let mut s = *s;
+            let now = anticipate_ipc::clock::now_ns();
+            let h = s.header_mut();
+            (h.origin_ns, h.received_ns) = (now, now);
+            out.send(s)?;
+            self.next += 1;
+        }
+        Ok(())
+    }
+    fn flush(&mut self) -> Result<(), TransferError> {
+        self.out.as_mut().map_or(Ok(()), Outbox::flush)
+    }
+    fn open(&mut self, node: &Ipc, last: u64) -> Result<(), ipc::ConnectError> {
+        self.out = Some(node.publish::<T>()?.with_last_tick(last));
+        Ok(())
+    }
+    fn output(&mut self) -> Option<&mut dyn ipc::Output> {
+        self.out.as_mut().map(|o| o as &mut dyn ipc::Output)
+    }
+}
+
+/// The recording's messages on `topic`, decoded into `T`; the error names
+/// the topic and the first message that does not match the schema.
+fn decode<T: Wire>(file: &Path, bytes: &[u8], topic: &str) -> Result<Recorded<T>, Failure> {
+    let bad = |e: String| Failure::usage(anyhow!("{}: {e}", file.display()));
+    let mut samples = Vec::new();
+    let mut channels = std::collections::BTreeSet::new();
+    let stream = mcap::MessageStream::new(bytes)
+        .map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
+    for (i, msg) in stream.enumerate() {
+        let msg = msg.map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
+        channels.insert(msg.channel.topic.clone());
+        if msg.channel.topic.rsplit('/').next() != Some(topic) {
+            continue;
+        }
+        if let Some(schema) = &msg.channel.schema
+            && schema.name != T::payload_name()
+        {
+            return Err(bad(format!(
+                "topic {} carries {}, not {}",
+                msg.channel.topic,
+                schema.name,
+                T::payload_name()
+            )));
+        }
+        let s: T = serde_json::from_slice(&msg.data).map_err(|e| {
+            bad(format!(
+                "topic {}, message {} of the file (from 0) does not match the {} schema: {e}",
+                msg.channel.topic,
+                i,
+                T::payload_name()
+            ))
+        })?;
+        samples.push(s);
+    }
+    if samples.is_empty() {
+        let have: Vec<String> = channels.into_iter().collect();
+        return Err(bad(format!(
+            "the recording has no {topic} samples (its topics: {})",
+            if have.is_empty() {
+                "none".to_owned()
+            } else {
+                have.join(", ")
+            }
+        )));
+    }
+    samples.sort_by_key(|s| s.header().tick);
+    Ok(Recorded {
+        samples,
+        next: 0,
+        out: None,
+    })
+}
+
+fn fail1(e: impl Into<anyhow::Error>) -> Failure {
+    Failure {
+        error: e.into(),
+        code: 1,
+    }
+}
+
+/// `anticipate replay`.
+pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
+    if let Some(x) = args.speed
+        && !(x > 0.0 && x < 1e6)
+    {
+        return Err(Failure::usage(anyhow!("--speed must be above 0, not {x}")));
+    }
+    let bad = |e: String| Failure::usage(anyhow!("{}: {e}", args.file.display()));
+    let bytes = std::fs::read(&args.file).map_err(|e| bad(format!("cannot read: {e}")))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(bad(
+            "not an MCAP file (no MCAP magic at its start)".to_owned()
+        ));
+    }
+    let meta = mcap_metadata(&bytes).map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
+    let recorded = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
+        bad("it has no anticipate run metadata (was it written by `anticipate record`?)".to_owned())
+    })?;
+    let mut tracks: Vec<Box<dyn Track>> = Vec::new();
+    for t in &args.topics {
+        let track = with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t).map(|r| Box::new(r) as Box<dyn Track>))?;
+        tracks.push(track);
+    }
+
+    let ns = &args.namespace;
+    let probe = Ipc::new(
+        ns,
+        &format!("replay-{}", std::process::id()),
+        Mode::RealTime,
+        256,
+    )
+    .map_err(fail1)?;
+    let pipeline = probe.run_info().ok().flatten();
+    drop(probe);
+    let lockstep = match (&pipeline, args.lockstep, args.speed) {
+        (Some(p), true, _) if p.mode == RunMode::RealTime => {
+            return Err(Failure::usage(anyhow!(
+                "the pipeline under {ns} runs in real time; replay it without --lockstep"
+            )));
+        }
+        (Some(p), false, Some(_)) if p.mode == RunMode::LockStep => {
+            return Err(Failure::usage(anyhow!(
+                "the pipeline under {ns} runs in lock-step; replay with --lockstep, not --speed"
+            )));
+        }
+        (Some(p), false, None) => p.mode == RunMode::LockStep,
+        _ => args.lockstep,
+    };
+    let rec_ticks = tracks.first().map(|t| t.ticks()).unwrap_or_default();
+    let last = match &pipeline {
+        Some(p) => {
+            if p.rate_hz != recorded.rate_hz {
+                return Err(bad(format!(
+                    "recorded at {} Hz, but the pipeline under {ns} runs at {} Hz (its scenario's time.rate_hz)",
+                    recorded.rate_hz, p.rate_hz
+                )));
+            }
+            let have = rec_ticks.last().map_or(0, |t| t + 1);
+            if have < p.ticks {
+                return Err(bad(format!(
+                    "it holds {have} ticks, the pipeline under {ns} needs {} (its scenario's time.duration_s)",
+                    p.ticks
+                )));
+            }
+            p.ticks - 1
+        }
+        None => rec_ticks.last().copied().unwrap_or(0),
+    };
+
+    let mode = if lockstep {
+        Mode::LockStep
+    } else {
+        Mode::RealTime
+    };
+    let buffer = ipc::buffer_for_delay(
+        pipeline
+            .as_ref()
+            .map_or(recorded.delay_ticks, |p| p.delay_ticks),
+    );
+    let node =
+        Ipc::new(ns, &format!("replay-{}", std::process::id()), mode, buffer).map_err(fail1)?;
+    let replaces_world = args
+        .topics
+        .iter()
+        .any(|t| graph::writer_of(t) == Some("world-simulator"));
+    // As the world's stand-in, read `control` as the graph says: in
+    // lock-step x(k + 1) goes out once u(k) is in, as the world does.
+    let control = match replaces_world {
+        true => Some(
+            node.subscribe::<ControlSample>("world-simulator", lockstep, true)
+                .map_err(fail1)?,
+        ),
+        false => None,
+    };
+    let pace = lockstep && control.is_some();
+    let start = node.signal_listener(stage::START_EVENT).map_err(fail1)?;
+    for t in tracks.iter_mut() {
+        t.open(&node, last).map_err(fail1)?;
+    }
+    // A launcher starts its pipeline with the start event, once everything is connected.
+    let launcher = ipc::live_nodes(ns).contains(&ns.node("launcher"));
+    if launcher {
+        eprintln!("anticipate replay: waiting for the launcher under {ns} to start");
+        let until = Instant::now() + Duration::from_secs_f64(args.start_timeout_s.max(0.1));
+        while !start.fired() {
+            if Instant::now() >= until || ipc::pending_signal().is_some() {
+                return Err(fail1(anyhow!(
+                    "the launcher under {ns} did not start within {} s",
+                    args.start_timeout_s
+                )));
+            }
+            // Start-up only.
+            std::thread::sleep(Duration::from_millis(2));
+        }
+    }
+    let t0 = Instant::now();
+    let speed = args.speed.unwrap_or(1.0);
+    let period = 1.0 / recorded.rate_hz;
+    let first = rec_ticks.first().copied().unwrap_or(0);
+    let mut ticks = rec_ticks
+        .iter()
+        .copied()
+        .take_while(|k| *k <= last)
+        .peekable();
+    let mut newest_control: Option<u64> = None;
+    let wake: Vec<&dyn ipc::Wakeable> = control.iter().map(|c| c.wakeable()).collect();
+    let exit = ipc::wait_loop::<TransferError>(&wake, |_| {
+        if let Some(c) = &control {
+            c.take_all(|u| newest_control = Some(u.header.tick))?;
+        }
+        let mut flow = Flow::Stop;
+        let mut batch = 0;
+        while let Some(&k) = ticks.peek() {
+            if pace && k > first && newest_control.is_none_or(|c| c + 1 < k) {
+                flow = Flow::Wait(None);
+                break;
+            }
+            if !lockstep {
+                let due = t0 + Duration::from_secs_f64((k - first) as f64 * period / speed);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    flow = Flow::Wait(Some(wait));
+                    break;
+                }
+            }
+            for t in tracks.iter_mut() {
+                t.send(k)?;
+            }
+            ticks.next();
+            batch += 1;
+            if batch % 64 == 0 {
+                tracks.iter_mut().try_for_each(|t| t.flush())?;
+            }
+        }
+        tracks.iter_mut().try_for_each(|t| t.flush())?;
+        Ok(flow)
+    })
+    .map_err(fail1)?;
+    if let Exit::Signal(sig) = exit {
+        return Err(fail1(anyhow!("stopped by {sig}")));
+    }
+    eprintln!(
+        "anticipate replay: published ticks {first}..={last} of {} from {} into {ns} ({}) in {:.1} s",
+        args.topics.join(", "),
+        args.file.display(),
+        if lockstep {
+            "lock-step".to_owned()
+        } else {
+            format!("real time x{speed}")
+        },
+        t0.elapsed().as_secs_f64()
+    );
+    let mut outs: Vec<&mut dyn ipc::Output> =
+        tracks.iter_mut().filter_map(|t| t.output()).collect();
+    stage::linger(&mut outs, stage::LINGER);
+    Ok(())
+}

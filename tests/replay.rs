@@ -1,0 +1,277 @@
+//! `anticipate replay`: a recording's world drives the downstream stages
+//! again (`launch --external world-simulator`); in lock-step the trace is
+//! the recorded run's, byte for byte; bad recordings are refused clearly.
+
+use anticipate_tests::*;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn read(p: &Path) -> Vec<u8> {
+    std::fs::read(p).unwrap_or_else(|e| panic!("cannot read {}: {e}", p.display()))
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap_or_default()
+}
+
+/// A lossless recording of a lock-step run of `scenario` (its launcher's
+/// output folder `out`), with the topics of `topics` (all if empty).
+fn record_run(dir: &Path, tag: &str, scenario: &Path, topics: &str) -> (PathBuf, PathBuf) {
+    let ns = namespace(tag);
+    let out = dir.join(format!("{tag}-run"));
+    let file = dir.join(format!("{tag}.mcap"));
+    let l = launch(
+        &ns,
+        &out,
+        &[
+            "--lockstep",
+            "--wait-for-tools",
+            "1",
+            "--no-plots",
+            "--scenario",
+            s(scenario),
+        ],
+    );
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args([
+        "record",
+        "--namespace",
+        &ns,
+        "--lossless",
+        "--wait-s",
+        "10",
+        "--out",
+        s(&file),
+    ]);
+    if !topics.is_empty() {
+        cmd.args(["--topics", topics]);
+    }
+    assert_success("record --lossless", &Proc::spawn("record", cmd).wait());
+    assert_success("the recorded run", &l.wait());
+    (file, out)
+}
+
+/// A lock-step launch with an external world fed by `replay FILE`.
+fn replayed(
+    dir: &Path,
+    tag: &str,
+    scenario: &Path,
+    file: &Path,
+) -> (PathBuf, std::process::Output) {
+    let ns = namespace(tag);
+    let out = dir.join(tag);
+    let l = launch(
+        &ns,
+        &out,
+        &[
+            "--lockstep",
+            "--external",
+            "world-simulator",
+            "--no-plots",
+            "--scenario",
+            s(scenario),
+        ],
+    );
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["replay", s(file), "--namespace", &ns]);
+    let rep = Proc::spawn("replay", cmd).wait();
+    let run = l.wait();
+    assert_success("replay", &rep);
+    assert_success("the replaying launch", &run);
+    (out, rep)
+}
+
+/// Contract: a lossless recording of a lock-step run, replayed as the world
+/// of a lock-step launch, gives the recorded run's trace byte for byte; with
+/// another detector method the drive and the loop are the same and only the
+/// detection differs.
+#[test]
+fn a_replayed_lockstep_recording_gives_the_recorded_trace_byte_for_byte() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let scen = scenario_file(dir, "s.toml", SHORT_SCENARIO);
+    let (file, recorded) = record_run(dir, "rec", &scen, "");
+    let (out, rep) = replayed(dir, "again", &scen, &file);
+    let (a, b) = (
+        read(&recorded.join("trace.csv")),
+        read(&out.join("trace.csv")),
+    );
+    assert!(
+        !a.is_empty() && a == b,
+        "replayed trace differs\n{}",
+        show(&rep)
+    );
+    assert!(String::from_utf8_lossy(&rep.stderr).contains("published ticks 0..=599"));
+
+    let cusum = scenario_file(
+        dir,
+        "c.toml",
+        &format!("{SHORT_SCENARIO}method = \"cusum\"\n"),
+    );
+    let (out, _) = replayed(dir, "cusum", &cusum, &file);
+    let text = |p: &Path| String::from_utf8_lossy(&read(&p.join("trace.csv"))).into_owned();
+    let (rec_t, cus_t) = (text(&recorded), text(&out));
+    let head: Vec<&str> = rec_t
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .collect();
+    let detection: Vec<usize> = ["b", "event"]
+        .iter()
+        .filter_map(|c| head.iter().position(|h| h == c))
+        .collect();
+    let strip = |t: &str| -> Vec<String> {
+        t.lines()
+            .map(|l| {
+                l.split(',')
+                    .enumerate()
+                    .filter(|(i, _)| !detection.contains(i))
+                    .map(|(_, f)| f)
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+            .collect()
+    };
+    assert!(
+        strip(&rec_t) == strip(&cus_t),
+        "the loop changed with the detector"
+    );
+    assert!(rec_t != cus_t, "the cusum detector left b unchanged");
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["detector_method"], "cusum", "{summary}");
+}
+
+/// Contract: a file that is not MCAP, a recording without the requested
+/// topic, a payload that does not match the schema (named: topic and
+/// message) and a recording at another rate than the pipeline's are each
+/// refused with exit 2 and a message naming what is wrong.
+#[test]
+fn bad_recordings_are_refused_naming_what_is_wrong() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let scen = scenario_file(dir, "s.toml", "[time]\nduration_s = 2.0\n");
+    let refused = |args: &[&str], want: &str| {
+        let out = anticipate(args);
+        assert_eq!(code(&out.status), 2, "{}", show(&out));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(want), "{want:?} missing from: {err}");
+        assert!(err.trim_end().lines().count() <= 1, "{err}");
+    };
+    let text = scenario_file(dir, "not.mcap", "hello");
+    refused(
+        &["replay", s(&text), "--namespace", &namespace("r-bad")],
+        "not an MCAP file",
+    );
+
+    let (file, _) = record_run(dir, "drive", &scen, "drive");
+    refused(
+        &[
+            "replay",
+            s(&file),
+            "--namespace",
+            &namespace("r-none"),
+            "--topics",
+            "drive,truth",
+        ],
+        "the recording has no truth samples (its topics:",
+    );
+
+    // A recording whose fifth drive message lacks a field.
+    let bad = dir.join("bad.mcap");
+    {
+        let f = std::fs::File::create(&bad).unwrap_or_else(|e| panic!("{e}"));
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(f)).unwrap_or_else(|e| panic!("{e}"));
+        let mut meta = std::collections::BTreeMap::new();
+        for (k, v) in [
+            ("anticipate.rate_hz", "100"),
+            ("anticipate.delay_ticks", "65"),
+            ("anticipate.ticks", "10"),
+            ("anticipate.mode", "lockstep"),
+            ("anticipate.anticipation", "true"),
+            ("anticipate.threshold", "3"),
+            ("anticipate.method", "paper"),
+        ] {
+            meta.insert(k.to_owned(), v.to_owned());
+        }
+        w.write_metadata(&mcap::records::Metadata {
+            name: "anticipate".into(),
+            metadata: meta,
+        })
+        .unwrap_or_else(|e| panic!("{e}"));
+        let schema = w
+            .add_schema("anticipate::DriveState", "jsonschema", b"{}")
+            .unwrap_or_else(|e| panic!("{e}"));
+        let ch = w
+            .add_channel(schema, "x/drive", "json", &Default::default())
+            .unwrap_or_else(|e| panic!("{e}"));
+        for k in 0..10u64 {
+            let good = format!(
+                "{{\"header\":{{\"tick\":{k},\"seq\":{k},\"origin_ns\":0,\"received_ns\":0,\"published_ns\":0,\"flags\":0,\"reserved\":0}},\"x\":[0,0,0,0],\"u_applied\":[0,0]}}"
+            );
+            let data = if k == 4 {
+                good.replace(",\"u_applied\":[0,0]", "")
+            } else {
+                good
+            };
+            let header = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: k as u32,
+                log_time: k,
+                publish_time: k,
+            };
+            w.write_to_known_channel(&header, data.as_bytes())
+                .unwrap_or_else(|e| panic!("{e}"));
+        }
+        w.finish().unwrap_or_else(|e| panic!("{e}"));
+    }
+    refused(
+        &[
+            "replay",
+            s(&bad),
+            "--namespace",
+            &namespace("r-schema"),
+            "--topics",
+            "drive",
+        ],
+        "topic x/drive, message 4 of the file (from 0) does not match the anticipate::DriveState schema: missing field `u_applied`",
+    );
+
+    // Recorded at 100 Hz; a pipeline at 50 Hz is waiting for its world.
+    let slow = scenario_file(
+        dir,
+        "slow.toml",
+        "[time]\nduration_s = 2.0\nrate_hz = 50.0\n",
+    );
+    let ns = namespace("r-rate");
+    let l = launch(
+        &ns,
+        &dir.join("slow"),
+        &[
+            "--lockstep",
+            "--external",
+            "world-simulator",
+            "--no-plots",
+            "--scenario",
+            s(&slow),
+            "--connect-timeout-s",
+            "20",
+        ],
+    );
+    wait_for_topic(&ns);
+    refused(
+        &["replay", s(&file), "--namespace", &ns, "--topics", "drive"],
+        &format!("recorded at 100 Hz, but the pipeline under {ns} runs at 50 Hz"),
+    );
+    drop(l);
+}
+
+/// Waits until the launcher of `ns` has created its topics.
+fn wait_for_topic(ns: &str) {
+    let t0 = std::time::Instant::now();
+    let ns = anticipate_ipc::topics::Namespace::new(ns).unwrap_or_default();
+    while !anticipate_ipc::ipc::live_nodes(&ns).contains(&ns.node("launcher")) {
+        assert!(t0.elapsed().as_secs() < 10, "the launcher never came up");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+}
