@@ -153,7 +153,11 @@ pub fn domain() -> &'static Domain {
 pub(super) fn explain(e: impl fmt::Debug) -> String {
     match domain().access_problem() {
         Some(p) => p,
-        None => format!("{e:?} (domain {})", domain()),
+        None => format!(
+            "{e:?} (domain {}, iceoryx2's folder {}/; IOX2_LOG_LEVEL=Debug shows iceoryx2's own account)",
+            domain(),
+            domain().root_path().display()
+        ),
     }
 }
 
