@@ -9,6 +9,7 @@ pub mod collector;
 pub mod graph;
 pub mod headers;
 pub mod ipc;
+pub mod realtime;
 pub mod samples;
 pub mod stage;
 pub mod topics;

@@ -2,6 +2,7 @@
 //! under `--restart`), how a failed one is noticed and said, and how all of
 //! them are stopped.
 
+use crate::Failure;
 use anticipate_ipc::collector::Collector;
 use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::ipc::Ipc;
@@ -34,6 +35,8 @@ pub(super) struct Spawner {
     pub(super) fault: Option<(String, u64)>,
     /// How long a stage waits at start-up for its upstream publishers (s).
     pub(super) startup_timeout_s: f64,
+    /// What each service asks the kernel for.
+    pub(super) rt: super::rt::RtPlan,
 }
 
 impl Spawner {
@@ -70,7 +73,8 @@ impl Spawner {
             cmd.arg("--lockstep");
         }
         cmd.arg("--startup-timeout-s")
-            .arg(self.startup_timeout_s.to_string());
+            .arg(self.startup_timeout_s.to_string())
+            .args(self.rt.args(name));
         if let Some(c) = self.checkpoint(name) {
             cmd.arg("--checkpoint").arg(c);
             if resume {
@@ -249,4 +253,26 @@ pub(super) fn external_gone(
             .unpublished(name)
             .map(|topic| format!("{name} (external) is gone: no publisher on {topic} any more"))
     })
+}
+
+/// The variable that makes one service crash (SIGKILL itself) at a tick, to
+/// try `--restart`: `ANTICIPATE_FAULT=<service>@<tick>` (first start only).
+pub const FAULT_ENV: &str = "ANTICIPATE_FAULT";
+
+/// Parses `ANTICIPATE_FAULT` (`<service>@<tick>`).
+pub(super) fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
+    let Ok(v) = std::env::var(FAULT_ENV) else {
+        return Ok(None);
+    };
+    let parsed = v.split_once('@').and_then(|(s, t)| {
+        let t = t.parse::<u64>().ok()?;
+        SERVICES.contains(&s).then(|| (s.to_owned(), t))
+    });
+    match parsed {
+        Some(f) => Ok(Some(f)),
+        None => Err(Failure::usage(anyhow!(
+            "{FAULT_ENV}={v:?} must be <service>@<tick> with a service of: {}",
+            SERVICES.join(", ")
+        ))),
+    }
 }

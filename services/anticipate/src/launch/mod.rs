@@ -4,17 +4,21 @@
 
 mod children;
 mod restart;
+mod rt;
 
-use children::{EXTERNAL_CHECK, Service, Spawner, check_children, external_gone, stop_all};
+use children::{
+    EXTERNAL_CHECK, Service, Spawner, check_children, external_gone, fault_from_env, stop_all,
+};
 use restart::{Restarts, Supervisor};
+use rt::RtPlan;
 
 use crate::{Failure, check_out_dir, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
 use anticipate_ipc::graph::{Placement, Plan, SERVICES};
 use anticipate_ipc::ipc::{self, Exit, Flow, Ipc, Mode, RunInfo, TransferError, wait_loop};
-use anticipate_ipc::stage;
 use anticipate_ipc::topics::Namespace;
+use anticipate_ipc::{realtime, stage};
 use anticipate_model::output::{
     self, MissClassifier, RunMode, SummaryBuilder, TraceRow, TraceWriter,
 };
@@ -62,6 +66,18 @@ pub struct LaunchArgs {
     /// your own, e.g. a camera tracker as world-simulator).
     #[arg(long, value_name = "SERVICE[,SERVICE...]", value_delimiter = ',')]
     pub external: Vec<String>,
+    /// SCHED_FIFO for the pipeline: the loop's stages at N, event-detector
+    /// at N - 1, the collector at N - 2 (refused without CAP_SYS_NICE or
+    /// RLIMIT_RTPRIO: said in one line, then the run goes on without it).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub rt_priority: Option<u8>,
+    /// CPU affinity: LIST (e.g. 1 or 0-1) for every process, or
+    /// SERVICE=LIST for one (repeat the flag; `launcher` is the collector).
+    #[arg(long, value_name = "LIST|SERVICE=LIST")]
+    pub cpus: Vec<String>,
+    /// Lock every process's memory in RAM after start-up (mlockall).
+    #[arg(long)]
+    pub lock_memory: bool,
     /// Lock-step: end the run when no row completes for this long, s
     /// (longer than any wait a stage makes by design: a publisher waits at
     /// most 30 s for a restarted reader).
@@ -78,28 +94,6 @@ pub struct LaunchArgs {
     pub max_restarts: u32,
 }
 
-/// The variable that makes one service crash (SIGKILL itself) at a tick, to
-/// try `--restart`: `ANTICIPATE_FAULT=<service>@<tick>` (first start only).
-pub const FAULT_ENV: &str = "ANTICIPATE_FAULT";
-
-/// Parses `ANTICIPATE_FAULT` (`<service>@<tick>`).
-fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
-    let Ok(v) = std::env::var(FAULT_ENV) else {
-        return Ok(None);
-    };
-    let parsed = v.split_once('@').and_then(|(s, t)| {
-        let t = t.parse::<u64>().ok()?;
-        SERVICES.contains(&s).then(|| (s.to_owned(), t))
-    });
-    match parsed {
-        Some(f) => Ok(Some(f)),
-        None => Err(Failure::usage(anyhow!(
-            "{FAULT_ENV}={v:?} must be <service>@<tick> with a service of: {}",
-            SERVICES.join(", ")
-        ))),
-    }
-}
-
 /// How the run ended, for the exit code.
 enum End {
     Done,
@@ -110,6 +104,7 @@ enum End {
 /// Runs the pipeline.
 pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     let plan = Plan::with_external(&args.external).map_err(|e| Failure::usage(anyhow!(e)))?;
+    let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = args
         .connect_timeout_s
         .unwrap_or(match args.external.is_empty() {
@@ -188,6 +183,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         fault,
         // A stage outwaits the launcher, whose message names what is missing.
         startup_timeout_s: connect_timeout_s + 1.0,
+        rt: rt.clone(),
     };
     if let Some(dir) = &spawner.checkpoints {
         // A checkpoint of an earlier run must never be resumed from.
@@ -225,6 +221,8 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         }
     }
 
+    // After the spawns, which would inherit it.
+    let own_refusals = realtime::apply(&rt.request("launcher"));
     let supervisor = Supervisor {
         spawner: &spawner,
         acks: acks.as_ref(),
@@ -237,7 +235,12 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         &supervisor,
         &scenario,
         args,
-        (t_launch, connect_timeout_s),
+        &Start {
+            t_launch,
+            connect_timeout_s,
+            rt: &rt,
+            own_refusals: &own_refusals,
+        },
     );
     // Leave the topics first: stages that finished linger until their
     // lossless readers are gone.
@@ -329,6 +332,15 @@ struct Collected {
     run: Duration,
 }
 
+/// How the launch began: when, the connect timeout, the real-time plan and
+/// what the kernel refused the launcher itself.
+struct Start<'a> {
+    t_launch: Instant,
+    connect_timeout_s: f64,
+    rt: &'a RtPlan,
+    own_refusals: &'a [String],
+}
+
 fn run_pipeline(
     node: &Ipc,
     inputs: &Collector,
@@ -336,8 +348,14 @@ fn run_pipeline(
     supervisor: &Supervisor<'_>,
     scenario: &anticipate_model::Scenario,
     args: &LaunchArgs,
-    (t_launch, connect_timeout_s): (Instant, f64),
+    start: &Start<'_>,
 ) -> Result<Collected, Failure> {
+    let Start {
+        t_launch,
+        connect_timeout_s,
+        rt,
+        own_refusals,
+    } = *start;
     let mut writer =
         TraceWriter::create(&args.out).map_err(|e| fail1(anyhow!("cannot write {e}")))?;
     let mut builder = SummaryBuilder::new(RunMode::pipeline(args.lockstep), scenario);
@@ -383,6 +401,9 @@ fn run_pipeline(
     }
     // Connect the collector to every publisher before the first sample.
     inputs.connect().map_err(fail1)?;
+    if rt.any() {
+        builder.realtime(rt.report(services, own_refusals));
+    }
     let connected = t_launch.elapsed();
     tracing_line(&format!(
         "all {} services connected in {:.1} ms",

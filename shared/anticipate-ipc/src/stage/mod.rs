@@ -292,6 +292,16 @@ pub struct StageArgs {
     /// Start from the state in the --checkpoint file (a restart).
     #[arg(long, requires = "checkpoint")]
     pub resume: bool,
+    /// Run under SCHED_FIFO at this priority (1 to 99); refused without
+    /// CAP_SYS_NICE or RLIMIT_RTPRIO (said in one line, then ignored).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u8).range(1..=99))]
+    pub rt_priority: Option<u8>,
+    /// Run only on these CPUs (e.g. 1 or 0-1,3).
+    #[arg(long, value_name = "LIST")]
+    pub cpus: Option<crate::realtime::CpuList>,
+    /// Lock this process's memory in RAM after start-up (mlockall).
+    #[arg(long)]
+    pub lock_memory: bool,
     /// Seconds to wait at start-up for the publishers of the inputs (the
     /// launcher passes its --connect-timeout-s).
     #[arg(long, value_name = "S", default_value_t = 10.0, hide = true)]

@@ -39,6 +39,16 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
             ))?;
         }
     }
+    // Before the outputs exist: once the launcher sees every port, every
+    // stage runs as it will for the whole run.
+    let rt = crate::realtime::RtRequest {
+        priority: args.rt_priority,
+        cpus: args.cpus.clone(),
+        lock_memory: args.lock_memory,
+    };
+    for line in crate::realtime::apply(&rt) {
+        eprintln!("{}: {line}", S::NAME);
+    }
     let mut out = S::Outputs::open(&node)?;
     let mut cx = Context {
         scenario: node.scenario.clone(),

@@ -227,6 +227,24 @@ pub struct Summary {
     /// Services restarted after a crash (`--restart`), in order.
     #[serde(default)]
     pub restarts: Vec<RestartRecord>,
+    /// With `--rt-priority`, `--cpus` or `--lock-memory`: what each process
+    /// (the five services and the launcher) really ran with.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub realtime: std::collections::BTreeMap<String, RtSettings>,
+}
+
+/// The scheduling and memory settings a process ran with, as the kernel
+/// reports them (/proc/PID/stat and status).
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RtSettings {
+    /// `SCHED_FIFO`, `SCHED_OTHER`, ...
+    pub policy: String,
+    /// The real-time priority (0 under SCHED_OTHER).
+    pub priority: u64,
+    /// The CPUs it may run on (`Cpus_allowed_list`).
+    pub cpus: String,
+    /// Memory locked in RAM, KiB (`VmLck`).
+    pub locked_kb: u64,
 }
 
 /// Builds a `Summary` row by row, in O(1) memory but for the events and
@@ -262,12 +280,18 @@ impl SummaryBuilder {
             rows_incomplete: 0,
             inputs_rejected: 0,
             restarts: Vec::new(),
+            realtime: Default::default(),
         };
         Self {
             summary,
             prev_segment: None,
             sum_sq: 0.0,
         }
+    }
+
+    /// What each process ran with (`--rt-priority`, `--cpus`, `--lock-memory`).
+    pub fn realtime(&mut self, seen: std::collections::BTreeMap<String, RtSettings>) {
+        self.summary.realtime = seen;
     }
 
     /// Takes one row (in tick order).
