@@ -57,6 +57,7 @@ pub mod rundata;
 pub mod score_cmd;
 pub mod sweep;
 pub mod tools;
+pub mod view;
 
 /// Online event segmentation by adaptive strong anticipation (Nery and Ventura, RT-701-10).
 #[derive(Debug, Parser)]
@@ -86,6 +87,8 @@ pub enum Command {
     Record(tools::RecordArgs),
     /// Publish a recording's samples into a namespace (real time on the recorded schedule, or lock-step), e.g. as the world of `launch --external world-simulator`.
     Replay(replay::ReplayArgs),
+    /// Watch a running pipeline live: a Foxglove WebSocket server (Foxglove, Lichtblick) and, on the same port, a page of our own at /.
+    View(view::ViewArgs),
     /// Render the report's figures as PNG from a run's output folder or an MCAP recording.
     Plot(plot::PlotArgs),
     /// Match detected events to the true changes: delays, misses, false alarms, precision, recall, F1.
@@ -174,6 +177,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Record(args) => tools::record(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Replay(args) => replay::run(&args),
+        Command::View(args) => view::run(&args),
         Command::Score(args) => score_cmd::run(&args),
         Command::Latency(args) => latency::run(&args),
         Command::Sweep(args) => sweep::run(&args),

@@ -13,6 +13,12 @@ use std::io::Write;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
+/// The JSON schema of a topic's samples, as `record` and `view` give it
+/// (one definition for both; the samples themselves are their serde JSON).
+pub(crate) fn schema_of<T: Wire>() -> Vec<u8> {
+    serde_json::to_vec(&schemars::schema_for!(T)).unwrap_or_default()
+}
+
 /// The node of a tool: `<namespace>/<tool>-<pid>`.
 pub fn attach(ns: &Namespace, tool: &str) -> Result<Ipc, Failure> {
     Ipc::new(
@@ -235,7 +241,7 @@ trait Channel {
 /// the sample was received. Lock-step: the tick's time from the run's start,
 /// `start + tick / rate_hz`. `publish_time` is the sample's `published_ns`
 /// on the same wall clock.
-struct Stamps {
+pub(crate) struct Stamps {
     /// Unix time minus CLOCK_MONOTONIC, ns.
     unix_minus_mono: i128,
     /// Lock-step: the period, ns.
@@ -245,7 +251,8 @@ struct Stamps {
 }
 
 impl Stamps {
-    fn new(info: Option<&RunInfo>) -> Self {
+    /// The stamps of a recording (or a live view) of the run `info` that starts now.
+    pub(crate) fn new(info: Option<&RunInfo>) -> Self {
         let wall = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_nanos() as i128);
@@ -264,7 +271,7 @@ impl Stamps {
     }
 
     /// The `log_time` of a sample with header `h`, received at `received_ns`.
-    fn log_time(&self, h: &anticipate_ipc::samples::Header, received_ns: u64) -> u64 {
+    pub(crate) fn log_time(&self, h: &anticipate_ipc::samples::Header, received_ns: u64) -> u64 {
         let Some(tick_ns) = self.tick_ns else {
             return self.unix(received_ns);
         };
@@ -360,7 +367,7 @@ fn open_channel<T: Wire>(
         .subscribe::<T>("record", lossless, false)
         .map_err(|e| not_running(e, ipc.namespace()))?;
     inbox.connect().map_err(fail1)?;
-    let schema = serde_json::to_vec(&schemars::schema_for!(T)).map_err(fail1)?;
+    let schema = schema_of::<T>();
     let type_name = inbox.type_name();
     let schema_id = w
         .add_schema(&type_name, "jsonschema", &schema)

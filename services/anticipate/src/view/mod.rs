@@ -1,0 +1,174 @@
+//! `anticipate view`: a live view of a running pipeline. One port speaks
+//! the Foxglove WebSocket protocol (`foxglove.websocket.v1`: Foxglove and
+//! Lichtblick connect to `ws://HOST:PORT`) and serves, at `/`, a page of our
+//! own that speaks it too (`page.html`, shipped inside the binary).
+//!
+//! Every topic is a channel with `encoding: json` and `schemaEncoding:
+//! jsonschema`: the JSON and the schemas `record` writes. The run's facts go
+//! in `serverInfo.metadata`. A reader thread takes the samples from iceoryx2
+//! (lossy, as every tool: it never slows the pipeline) and hands each
+//! client's subscribed ones to that client's bounded queue; a client that
+//! stops reading loses its own oldest messages only, counted.
+
+mod protocol;
+
+use crate::Failure;
+use crate::tools::{self, Stamps};
+use anticipate_ipc::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, RunInfo, Wire};
+use anticipate_ipc::samples::FLAG_LAST_TICK;
+use anticipate_ipc::topics::{self, DEFAULT_NAMESPACE, Namespace};
+use anyhow::anyhow;
+use protocol::{Channel, Hub};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+/// `anticipate view`.
+#[derive(Debug, clap::Args)]
+pub struct ViewArgs {
+    /// Namespace of the pipeline to view.
+    #[arg(long, value_name = "NS", default_value = DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+    /// Port of the WebSocket server and the page.
+    #[arg(long, value_name = "PORT", default_value_t = 8765)]
+    pub port: u16,
+    /// Address to listen on (0.0.0.0 for the LAN; the view is not encrypted).
+    #[arg(long, value_name = "ADDR", default_value = "127.0.0.1")]
+    pub host: String,
+    /// Seconds to wait for the pipeline to appear.
+    #[arg(long, value_name = "S", default_value_t = 30.0)]
+    pub wait_s: f64,
+    /// Messages queued per client before its oldest are dropped.
+    #[arg(long, value_name = "N", default_value_t = 2048)]
+    pub backlog: usize,
+}
+
+/// The page, as served at `/`.
+const PAGE: &str = include_str!("page.html");
+
+/// One topic's reader.
+trait Feed {
+    fn wakeable(&self) -> &dyn ipc::Wakeable;
+    /// Forwards every waiting sample; returns whether the run's last tick came.
+    fn forward(&self, hub: &Hub, stamps: &Stamps) -> Result<bool, ipc::TransferError>;
+}
+
+struct TopicFeed<T: Wire> {
+    inbox: Inbox<T>,
+    channel: u32,
+}
+
+impl<T: Wire> Feed for TopicFeed<T> {
+    fn wakeable(&self) -> &dyn ipc::Wakeable {
+        &self.inbox
+    }
+    fn forward(&self, hub: &Hub, stamps: &Stamps) -> Result<bool, ipc::TransferError> {
+        let mut last = false;
+        let mut buf = Vec::with_capacity(512);
+        self.inbox.take_all(|s: T| {
+            let h = *s.header();
+            last |= h.flags & FLAG_LAST_TICK != 0;
+            buf.clear();
+            if serde_json::to_writer(&mut buf, &s).is_ok() {
+                hub.publish(
+                    self.channel,
+                    stamps.log_time(&h, anticipate_ipc::clock::now_ns()),
+                    &buf,
+                );
+            }
+        })?;
+        Ok(last)
+    }
+}
+
+fn fail1(e: impl Into<anyhow::Error>) -> Failure {
+    Failure {
+        error: e.into(),
+        code: 1,
+    }
+}
+
+/// Waits (at most `wait_s`) for the pipeline of `ns` and attaches to it.
+fn attach(ns: &Namespace, wait_s: f64) -> Result<(Ipc, Option<RunInfo>), Failure> {
+    let until = Instant::now() + Duration::from_secs_f64(wait_s.max(0.0));
+    let ipc = tools::attach(ns, "view")?;
+    loop {
+        match ipc.run_info() {
+            Ok(info) => return Ok((ipc, info)),
+            Err(ConnectError::NotRunning { .. })
+                if Instant::now() < until && ipc::pending_signal().is_none() =>
+            {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(e) => return Err(tools::not_running(e, ns)),
+        }
+    }
+}
+
+fn feed<T: Wire>(ipc: &Ipc, id: u32) -> Result<(Box<dyn Feed>, Channel), Failure> {
+    let inbox = ipc
+        .subscribe::<T>("view", false, false)
+        .map_err(|e| tools::not_running(e, ipc.namespace()))?;
+    inbox.connect().map_err(fail1)?;
+    let channel = Channel {
+        id,
+        topic: ipc.namespace().service(T::NAME),
+        schema_name: inbox.type_name(),
+        schema: String::from_utf8(tools::schema_of::<T>()).unwrap_or_default(),
+    };
+    Ok((Box::new(TopicFeed { inbox, channel: id }), channel))
+}
+
+/// `anticipate view`.
+pub fn run(args: &ViewArgs) -> Result<(), Failure> {
+    let addr = format!("{}:{}", args.host, args.port);
+    let listener = std::net::TcpListener::bind(&addr)
+        .map_err(|e| fail1(anyhow!("cannot listen on {addr}: {e}")))?;
+    listener.set_nonblocking(true).map_err(fail1)?;
+    let (ipc, info) = attach(&args.namespace, args.wait_s)?;
+    let mut feeds = Vec::new();
+    let mut channels = Vec::new();
+    for (i, name) in topics::ALL.iter().enumerate() {
+        let (f, c) = with_topic!(*name, T => feed::<T>(&ipc, i as u32 + 1))?;
+        feeds.push(f);
+        channels.push(c);
+    }
+    let mut metadata = vec![("namespace".to_owned(), args.namespace.to_string())];
+    if let Some(i) = &info {
+        metadata.extend(i.pairs().into_iter().map(|(k, v)| (k.to_owned(), v)));
+    }
+    let hub = Arc::new(Hub::new(channels, metadata, args.backlog));
+    let server = protocol::serve(listener, Arc::clone(&hub), PAGE).map_err(fail1)?;
+    let shown = listener_url(&addr);
+    println!(
+        "view: serving {} ({}): open {shown} in a browser, or connect Foxglove / Lichtblick to ws://{addr}",
+        args.namespace,
+        ipc::domain()
+    );
+    let stamps = Stamps::new(info.as_ref());
+    let wake: Vec<&dyn ipc::Wakeable> = feeds.iter().map(|f| f.wakeable()).collect();
+    let mut ended = false;
+    let exit = ipc::wait_loop::<ipc::TransferError>(&wake, |_| {
+        for f in &feeds {
+            ended |= f.forward(&hub, &stamps)?;
+        }
+        Ok(if ended { Flow::Stop } else { Flow::Wait(None) })
+    })
+    .map_err(fail1)?;
+    if matches!(exit, Exit::Stopped) {
+        println!("view: the run has ended; still serving {shown} (Ctrl-C to stop)");
+        drop(feeds);
+        while ipc::pending_signal().is_none() {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+    let (clients, dropped) = hub.totals();
+    server.stop();
+    println!(
+        "view: {clients} clients served; messages dropped for clients that did not keep up: {dropped}"
+    );
+    Ok(())
+}
+
+fn listener_url(addr: &str) -> String {
+    format!("http://{addr}/")
+}

@@ -1,0 +1,314 @@
+//! `anticipate view` against a real pipeline: the Foxglove WebSocket
+//! protocol as a client sees it, several clients, one that never reads, and
+//! the page in a real browser.
+
+use anticipate_tests::*;
+use futures_util::{SinkExt, StreamExt};
+use std::process::Command;
+use std::time::{Duration, Instant};
+use tokio_tungstenite::tungstenite::{Message, client::IntoClientRequest, http::HeaderValue};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("{e}"))
+}
+
+/// `anticipate view` on `ns` at `port`, up when this returns.
+fn view(ns: &str, port: u16, extra: &[&str]) -> Proc {
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["view", "--namespace", ns, "--port", &port.to_string()])
+        .args(extra);
+    let p = Proc::spawn("anticipate view", cmd);
+    let t0 = Instant::now();
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(
+            t0.elapsed() < Duration::from_secs(15),
+            "view never listened"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    p
+}
+
+type Ws =
+    tokio_tungstenite::WebSocketStream<tokio_tungstenite::MaybeTlsStream<tokio::net::TcpStream>>;
+
+async fn connect(port: u16) -> Ws {
+    let mut req = format!("ws://127.0.0.1:{port}/")
+        .into_client_request()
+        .unwrap_or_else(|e| panic!("{e}"));
+    req.headers_mut().insert(
+        "sec-websocket-protocol",
+        HeaderValue::from_static("foxglove.websocket.v1"),
+    );
+    let (ws, resp) = tokio_tungstenite::connect_async(req)
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        resp.headers()
+            .get("sec-websocket-protocol")
+            .and_then(|v| v.to_str().ok()),
+        Some("foxglove.websocket.v1")
+    );
+    ws
+}
+
+async fn text(ws: &mut Ws) -> serde_json::Value {
+    loop {
+        match ws.next().await {
+            Some(Ok(Message::Text(t))) => return serde_json::from_str(&t).unwrap_or_default(),
+            Some(Ok(_)) => continue,
+            other => panic!("no text message: {other:?}"),
+        }
+    }
+}
+
+/// A frame: (subscription id, log time, payload JSON).
+async fn frame(ws: &mut Ws) -> (u32, u64, serde_json::Value) {
+    loop {
+        match tokio::time::timeout(Duration::from_secs(5), ws.next()).await {
+            Ok(Some(Ok(Message::Binary(b)))) => {
+                assert_eq!(b[0], 1, "opcode");
+                let sub = u32::from_le_bytes([b[1], b[2], b[3], b[4]]);
+                let mut t = [0u8; 8];
+                t.copy_from_slice(&b[5..13]);
+                let v = serde_json::from_slice(&b[13..]).unwrap_or_default();
+                return (sub, u64::from_le_bytes(t), v);
+            }
+            Ok(Some(Ok(_))) => continue,
+            other => panic!("no frame: {other:?}"),
+        }
+    }
+}
+
+/// Every property the schema requires is there, with the schema's type.
+fn conforms(schema: &serde_json::Value, v: &serde_json::Value) -> bool {
+    let defs = &schema["$defs"];
+    let check = |s: &serde_json::Value, v: &serde_json::Value| -> bool {
+        let s = match s["$ref"].as_str() {
+            Some(r) => &defs[r.rsplit('/').next().unwrap_or_default()],
+            None => s,
+        };
+        match s["type"].as_str() {
+            Some("object") => s["required"].as_array().is_some_and(|req| {
+                req.iter()
+                    .all(|k| v.get(k.as_str().unwrap_or_default()).is_some())
+            }),
+            Some("array") => v.as_array().is_some_and(|a| {
+                s["maxItems"].as_u64().is_none_or(|n| a.len() as u64 == n)
+                    && a.iter().all(|x| x.is_number())
+            }),
+            Some("integer") => v.is_u64() || v.is_i64(),
+            Some("number") => v.is_number(),
+            _ => true,
+        }
+    };
+    check(schema, v)
+        && schema["properties"]
+            .as_object()
+            .is_some_and(|p| p.iter().all(|(k, s)| check(s, &v[k])))
+}
+
+/// Contract: serverInfo with the run facts, advertise with every topic
+/// (json, jsonschema; the schema fits the samples), subscribe, binary
+/// frames in tick order, unsubscribe, two clients at once, and a third
+/// that never reads costs the pipeline nothing.
+#[test]
+fn foxglove_clients_see_the_protocol_and_cost_the_pipeline_nothing() {
+    let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 8.0");
+    let (tmp, ns, pipeline) = running_pipeline("view", &scenario);
+    let port = free_port();
+    let v = view(&ns, port, &["--backlog", "64"]);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    rt.block_on(async {
+        let mut a = connect(port).await;
+        let info = text(&mut a).await;
+        assert_eq!(info["op"], "serverInfo", "{info}");
+        assert_eq!(info["metadata"]["anticipate.rate_hz"], "100.0", "{info}");
+        assert_eq!(info["metadata"]["namespace"], ns.as_str(), "{info}");
+        let adv = text(&mut a).await;
+        assert_eq!(adv["op"], "advertise");
+        let channels = adv["channels"].as_array().cloned().unwrap_or_default();
+        let topics: Vec<String> = channels
+            .iter()
+            .map(|c| c["topic"].as_str().unwrap_or_default().to_owned())
+            .collect();
+        for t in anticipate_ipc::topics::ALL {
+            assert!(
+                topics.contains(&format!("{ns}/{t}")),
+                "{t} not advertised: {topics:?}"
+            );
+        }
+        assert!(
+            channels
+                .iter()
+                .all(|c| c["encoding"] == "json" && c["schemaEncoding"] == "jsonschema")
+        );
+        let chan = |t: &str| {
+            channels
+                .iter()
+                .find(|c| c["topic"] == format!("{ns}/{t}"))
+                .cloned()
+                .unwrap_or_default()
+        };
+        let (drive, adaptive) = (chan("drive"), chan("adaptive"));
+        let schema = |c: &serde_json::Value| -> serde_json::Value {
+            serde_json::from_str(c["schema"].as_str().unwrap_or_default()).unwrap_or_default()
+        };
+        let sub = json(&[(7, &drive), (8, &adaptive)]);
+        a.send(Message::Text(sub.into()))
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
+
+        let mut b = connect(port).await;
+        let _ = (text(&mut b).await, text(&mut b).await);
+        b.send(Message::Text(json(&[(1, &drive)]).into()))
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
+        // C subscribes to everything and never reads again.
+        let mut c = connect(port).await;
+        let _ = (text(&mut c).await, text(&mut c).await);
+        let all: Vec<(u32, &serde_json::Value)> = channels
+            .iter()
+            .enumerate()
+            .map(|(i, ch)| (i as u32, ch))
+            .collect();
+        c.send(Message::Text(json(&all).into()))
+            .await
+            .unwrap_or_else(|e| panic!("{e}"));
+
+        let mut last = std::collections::HashMap::<u32, u64>::new();
+        let mut n_drive = 0;
+        while n_drive < 50 {
+            let (sub, log_time, v) = frame(&mut a).await;
+            assert!(sub == 7 || sub == 8, "sub {sub}");
+            assert!(
+                log_time > 1_600_000_000_000_000_000,
+                "log time {log_time} is not Unix-epoch ns"
+            );
+            let tick = v["header"]["tick"]
+                .as_u64()
+                .unwrap_or_else(|| panic!("{v}"));
+            if let Some(prev) = last.insert(sub, tick) {
+                assert!(tick > prev, "sub {sub}: tick {tick} after {prev}");
+            }
+            let s = if sub == 7 {
+                schema(&drive)
+            } else {
+                schema(&adaptive)
+            };
+            assert!(conforms(&s, &v), "{v} does not fit its schema {s}");
+            n_drive += usize::from(sub == 7);
+        }
+        let (sub_b, _, _) = frame(&mut b).await;
+        assert_eq!(sub_b, 1);
+        a.send(Message::Text(
+            r#"{"op":"unsubscribe","subscriptionIds":[7]}"#.into(),
+        ))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        // Frames already queued may still come; after them, only adaptive.
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        let mut later = Vec::new();
+        while let Ok(Some(Ok(Message::Binary(f)))) =
+            tokio::time::timeout(Duration::from_millis(200), a.next()).await
+        {
+            later.push(u32::from_le_bytes([f[1], f[2], f[3], f[4]]));
+            if later.len() > 400 {
+                break;
+            }
+        }
+        let tail = &later[later.len().saturating_sub(20)..];
+        assert!(
+            !tail.is_empty() && tail.iter().all(|s| *s == 8),
+            "after unsubscribe: {tail:?}"
+        );
+        drop(c);
+    });
+    let run = pipeline.wait();
+    assert_success("the viewed pipeline", &run);
+    let summary = read_json(&tmp.path().join("o/summary.json"));
+    assert_eq!(summary["samples_lost"], 0, "{summary}");
+    assert_eq!(summary["rows_incomplete"], 0, "{summary}");
+    v.signal(rustix::process::Signal::INT);
+    let out = v.wait();
+    assert_success("view", &out);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("3 clients served"), "{said}");
+}
+
+fn json(subs: &[(u32, &serde_json::Value)]) -> String {
+    let s: Vec<serde_json::Value> = subs
+        .iter()
+        .map(|(id, c)| serde_json::json!({"id": id, "channelId": c["id"]}))
+        .collect();
+    serde_json::json!({"op": "subscribe", "subscriptions": s}).to_string()
+}
+
+/// Contract: the page served at `/` draws the live run in a real browser
+/// (headless Chromium): it reports the ticks it drew in its title, and the
+/// screenshot is written (docs/figures/view.png is one such, looked at).
+#[test]
+fn the_page_draws_the_live_run_in_a_real_browser() {
+    let Some(browser) = ["chromium", "chromium-browser"].into_iter().find(|b| {
+        Command::new(b)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    }) else {
+        panic!("no chromium (apt-get install chromium; .ci/run installs it)");
+    };
+    let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 20.0");
+    let (tmp, ns, pipeline) = running_pipeline("page", &scenario);
+    let port = free_port();
+    let v = view(&ns, port, &[]);
+    let shot = tmp.path().join("view.png");
+    // `?wait=S` holds the page's load event S seconds: S seconds of live data.
+    let out = Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--window-size=1280,900",
+        ])
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(format!("http://127.0.0.1:{port}/?wait=4"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_success("chromium --screenshot", &out);
+    let png = std::fs::read(&shot).unwrap_or_default();
+    assert!(
+        png.starts_with(b"\x89PNG") && png.len() > 20_000,
+        "screenshot of {} bytes",
+        png.len()
+    );
+    let dom = Command::new(browser)
+        .args(["--headless", "--no-sandbox", "--disable-gpu", "--dump-dom"])
+        .arg(format!("http://127.0.0.1:{port}/?wait=3"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let html = String::from_utf8_lossy(&dom.stdout);
+    let drawn = html
+        .split("<title>anticipate view: ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse::<u64>().ok())
+        .unwrap_or(0);
+    // 3 s at 100 Hz: about 300 ticks (less when the browser starts slowly).
+    assert!(
+        drawn > 50,
+        "the page drew {drawn} ticks:\n{}",
+        &html[..html.len().min(2000)]
+    );
+    if let Ok(dir) = std::env::var("ANTICIPATE_SCREENSHOT_DIR") {
+        let _ = std::fs::copy(&shot, std::path::Path::new(&dir).join("view.png"));
+    }
+    drop(v);
+    drop(pipeline);
+}
