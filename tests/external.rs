@@ -223,3 +223,47 @@ fn restart_works_beside_an_external_service_and_refuses_next_to_one() {
         "{err}"
     );
 }
+
+/// Contract: a spawned service that starts but never opens its ports is
+/// named with what is missing of it.
+#[test]
+fn a_spawned_service_that_never_connects_is_named_with_what_is_missing() {
+    use std::os::unix::fs::PermissionsExt;
+    let tmp = tempdir();
+    let bins = tmp.path().join("bin");
+    std::fs::create_dir_all(&bins).unwrap_or_else(|e| panic!("{e}"));
+    for b in [
+        "anticipate",
+        "world-simulator",
+        "adaptive-response",
+        "anticipating-response",
+        "event-detector",
+    ] {
+        std::os::unix::fs::symlink(bin(b), bins.join(b)).unwrap_or_else(|e| panic!("{e}"));
+    }
+    let stuck = bins.join("delayed-perception");
+    std::fs::write(&stuck, "#!/bin/sh\nsleep 30\n").unwrap_or_else(|e| panic!("{e}"));
+    std::fs::set_permissions(&stuck, std::fs::Permissions::from_mode(0o755))
+        .unwrap_or_else(|e| panic!("{e}"));
+    let ns = namespace("stuck");
+    let out = launch(
+        &ns,
+        &tmp.path().join("o"),
+        &[
+            "--bin-dir",
+            bins.to_str().unwrap_or_default(),
+            "--connect-timeout-s",
+            "1",
+            "--no-plots",
+        ],
+    )
+    .wait();
+    assert_eq!(code(&out.status), 1, "{}", show(&out));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains(&format!(
+            "delayed-perception did not connect within 1 s: not subscribed to {ns}/drive yet"
+        )),
+        "{err}"
+    );
+}

@@ -36,6 +36,10 @@ pub struct ReplayArgs {
     /// Lock-step: every sample, as fast as the lossless readers allow.
     #[arg(long)]
     pub lockstep: bool,
+    /// Seconds to wait for a pipeline (its run facts) in the namespace;
+    /// without one, the replay goes on alone (for tools), in the mode asked.
+    #[arg(long, value_name = "S", default_value_t = 10.0)]
+    pub wait_s: f64,
     /// Seconds to wait for a launcher's start event.
     #[arg(long, value_name = "S", default_value_t = 60.0)]
     pub start_timeout_s: f64,
@@ -183,7 +187,18 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
         256,
     )
     .map_err(fail1)?;
-    let pipeline = probe.run_info().ok().flatten();
+    // A launcher that is starting has not made its topics yet: wait for its
+    // facts (they say the mode and the rate), at most --wait-s.
+    let until = Instant::now() + Duration::from_secs_f64(args.wait_s.max(0.0));
+    let pipeline = loop {
+        match probe.run_info().ok().flatten() {
+            Some(p) => break Some(p),
+            None if Instant::now() < until && ipc::pending_signal().is_none() => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            None => break None,
+        }
+    };
     drop(probe);
     let lockstep = match (&pipeline, args.lockstep, args.speed) {
         (Some(p), true, _) if p.mode == RunMode::RealTime => {

@@ -161,8 +161,24 @@ pub(super) fn explain(e: impl fmt::Debug) -> String {
     }
 }
 
-/// The iceoryx2 configuration every port of this process uses.
+/// The iceoryx2 configuration every port of this process uses. The first
+/// call also makes it iceoryx2's global configuration, the one iceoryx2
+/// falls back to internally (e.g. to clean up a dead node whose details it
+/// cannot read): without that it would look for config files, warn that it
+/// found none, and use the default domain.
 pub fn config() -> Config {
+    static GLOBAL: OnceLock<()> = OnceLock::new();
+    GLOBAL.get_or_init(|| {
+        // iceoryx2 takes its global configuration from a file only.
+        let file =
+            std::env::temp_dir().join(format!("anticipate-iceoryx2-{}.toml", std::process::id()));
+        if std::fs::write(&file, domain().iceoryx2_toml()).is_ok() {
+            if let Ok(p) = iceoryx2::prelude::FilePath::new(file.display().to_string().as_bytes()) {
+                let _ = Config::setup_global_config_from_file(&p);
+            }
+            let _ = std::fs::remove_file(&file);
+        }
+    });
     domain().config()
 }
 
