@@ -9,33 +9,10 @@ use std::process::Command;
 /// The unprivileged user the tests run as (CI runs as root).
 const NOBODY: [&str; 3] = ["--reuid=65534", "--regid=65534", "--clear-groups"];
 
-/// The binaries where the unprivileged user can run them (the build folder
-/// may lie in a folder only root can enter): hard links or copies in `dir`.
-fn nobody_bins(dir: &Path) -> std::path::PathBuf {
-    let bins = dir.join("bin");
-    if !bins.is_dir() {
-        std::fs::create_dir_all(&bins).unwrap_or_else(|e| panic!("{e}"));
-        for name in [
-            "anticipate",
-            "world-simulator",
-            "delayed-perception",
-            "adaptive-response",
-            "anticipating-response",
-            "event-detector",
-        ] {
-            let (from, to) = (bin(name), bins.join(name));
-            if std::fs::hard_link(&from, &to).is_err() {
-                std::fs::copy(&from, &to).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
-            }
-        }
-    }
-    bins
-}
-
 fn as_nobody(dir: &Path, args: &[&str]) -> std::process::Output {
     let mut cmd = Command::new("setpriv");
     cmd.args(NOBODY)
-        .arg(nobody_bins(dir).join("anticipate"))
+        .arg(binaries_for_anyone(dir).join("anticipate"))
         .args(args);
     // The user's own default domain: no inherited ANTICIPATE_DOMAIN.
     cmd.env_remove("ANTICIPATE_DOMAIN");

@@ -168,23 +168,27 @@ fn an_external_service_that_dies_is_named_within_a_second() {
 fn restart_works_beside_an_external_service_and_refuses_next_to_one() {
     let tmp = tempdir();
     let sim = simulate_trace(tmp.path(), None);
-    let ns = namespace("extrst");
-    let out = tmp.path().join("o");
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args([
-        "launch",
-        "--namespace",
-        &ns,
-        "--lockstep",
-        "--restart",
-        "--no-plots",
-    ])
-    .args(["--external", "event-detector", "--out"])
-    .arg(&out)
-    .env("ANTICIPATE_FAULT", "world-simulator@3000");
-    let l = Proc::spawn("anticipate launch", cmd);
-    let det = by_hand("event-detector", &["--namespace", &ns, "--lockstep"]);
-    let run = l.wait();
+    // A lock-step --restart run with event-detector by hand and a crash of `fault`.
+    let run_with = |tag: &str, fault: &str| {
+        let ns = namespace(tag);
+        let out = tmp.path().join(tag);
+        let mut cmd = Command::new(bin("anticipate"));
+        cmd.args([
+            "launch",
+            "--namespace",
+            &ns,
+            "--lockstep",
+            "--restart",
+            "--no-plots",
+        ])
+        .args(["--external", "event-detector", "--out"])
+        .arg(&out)
+        .env("ANTICIPATE_FAULT", fault);
+        let l = Proc::spawn("anticipate launch", cmd);
+        let det = by_hand("event-detector", &["--namespace", &ns, "--lockstep"]);
+        (l.wait(), det, out)
+    };
+    let (run, det, out) = run_with("extrst", "world-simulator@3000");
     assert_success("restart beside an external event-detector", &run);
     assert_success("event-detector by hand", &det.wait());
     let summary = read_json(&out.join("summary.json"));
@@ -198,23 +202,7 @@ fn restart_works_beside_an_external_service_and_refuses_next_to_one() {
         "trace differs after the restart"
     );
 
-    let ns = namespace("extnext");
-    let out = tmp.path().join("n");
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args([
-        "launch",
-        "--namespace",
-        &ns,
-        "--lockstep",
-        "--restart",
-        "--no-plots",
-    ])
-    .args(["--external", "event-detector", "--out"])
-    .arg(&out)
-    .env("ANTICIPATE_FAULT", "adaptive-response@3000");
-    let l = Proc::spawn("anticipate launch", cmd);
-    let det = by_hand("event-detector", &["--namespace", &ns, "--lockstep"]);
-    let run = l.wait();
+    let (run, det, _) = run_with("extnext", "adaptive-response@3000");
     drop(det);
     assert_eq!(code(&run.status), 1, "{}", show(&run));
     let err = String::from_utf8_lossy(&run.stderr);

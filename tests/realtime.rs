@@ -128,20 +128,7 @@ fn rt_options_are_refused_gracefully_for_an_unprivileged_user() {
         std::fs::set_permissions(d, std::fs::Permissions::from_mode(0o777))
             .unwrap_or_else(|e| panic!("{e}"));
     }
-    let bins = dir.join("bin");
-    std::fs::create_dir_all(&bins).unwrap_or_else(|e| panic!("{e}"));
-    for name in [
-        "anticipate",
-        "world-simulator",
-        "delayed-perception",
-        "adaptive-response",
-        "anticipating-response",
-        "event-detector",
-    ] {
-        if std::fs::hard_link(bin(name), bins.join(name)).is_err() {
-            std::fs::copy(bin(name), bins.join(name)).unwrap_or_else(|e| panic!("{e}"));
-        }
-    }
+    let bins = binaries_for_anyone(&dir);
     let scen = scenario_file(&dir, "s.toml", "[time]\nduration_s = 1.0\n");
     let mut cmd = Command::new("setpriv");
     cmd.args(["--reuid=65534", "--regid=65534", "--clear-groups"])

@@ -274,3 +274,23 @@ pub fn signal_service(ns: &str, service: &str, sig: rustix::process::Signal) {
         let _ = rustix::process::kill_process(pid, sig);
     }
 }
+
+/// The six binaries where an unprivileged user can run them (the build
+/// folder may lie in a folder only root can enter): hard links, else copies,
+/// in `dir/bin`, made once per folder.
+pub fn binaries_for_anyone(dir: &Path) -> PathBuf {
+    let bins = dir.join("bin");
+    if !bins.is_dir() {
+        std::fs::create_dir_all(&bins).unwrap_or_else(|e| panic!("{e}"));
+        let names = ["anticipate"]
+            .into_iter()
+            .chain(anticipate_ipc::graph::SERVICES);
+        for name in names {
+            let (from, to) = (bin(name), bins.join(name));
+            if std::fs::hard_link(&from, &to).is_err() {
+                std::fs::copy(&from, &to).unwrap_or_else(|e| panic!("{}: {e}", from.display()));
+            }
+        }
+    }
+    bins
+}
