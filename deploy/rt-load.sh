@@ -3,13 +3,14 @@
 # real-time run of S seconds (default 120) at 100 Hz while two busy loops
 # (`while :; do :; done`) keep both cores of a small machine busy, once as
 # is and once with --rt-priority 80 --lock-memory (needs root or the limits).
-#   deploy/rt-load.sh [SECONDS]
+#   deploy/rt-load.sh [SECONDS] [RATE_HZ]     (RT_LOAD_MODES="plain rt" by default)
 set -euo pipefail
 secs="${1:-120}"
+rate="${2:-100}"
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 a="$bin/anticipate"
-printf '[time]\nduration_s = %s\n' "$secs" > "$work/s.toml"
-for mode in plain rt; do
+printf '[time]\nduration_s = %s\nrate_hz = %s\n' "$secs" "$rate" > "$work/s.toml"
+for mode in ${RT_LOAD_MODES:-plain rt}; do
     extra=()
     [ "$mode" = rt ] && extra=(--rt-priority 80 --lock-memory)
     timeout $((secs + 20)) sh -c 'while :; do :; done' & b1=$!
