@@ -79,19 +79,10 @@ fn a_second_user_runs_beside_roots_pipeline_and_sees_nothing_of_it() {
         ],
     );
     assert_success("the second user's lock-step run", &run);
-    let sim = dir.join("sim");
-    assert_success(
-        "simulate",
-        &anticipate(&[
-            "simulate",
-            "--no-plots",
-            "--out",
-            sim.to_str().unwrap_or_default(),
-        ]),
-    );
+    let sim = simulate_into(&dir.join("sim"), None);
     let (a, b) = (
         std::fs::read(out.join("trace.csv")).unwrap_or_default(),
-        std::fs::read(sim.join("trace.csv")).unwrap_or_default(),
+        std::fs::read(&sim).unwrap_or_default(),
     );
     assert!(
         !a.is_empty() && a == b,

@@ -12,18 +12,7 @@ fn read(p: &Path) -> Vec<u8> {
 }
 
 fn simulate_trace(dir: &Path, scenario: Option<&Path>) -> Vec<u8> {
-    let sim = dir.join("sim");
-    let mut args = vec![
-        "simulate",
-        "--no-plots",
-        "--out",
-        sim.to_str().unwrap_or_default(),
-    ];
-    if let Some(s) = scenario {
-        args.extend(["--scenario", s.to_str().unwrap_or_default()]);
-    }
-    assert_success("simulate", &anticipate(&args));
-    read(&sim.join("trace.csv"))
+    read(&simulate_into(&dir.join("sim"), scenario))
 }
 
 /// A service binary started by hand: no launcher's environment at all.

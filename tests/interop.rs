@@ -154,17 +154,7 @@ fn a_python_world_replaces_ours_in_real_time() {
     );
     // The drive's ground truth (theta, plane) is the model's, bit for bit.
     let sim = dir.join("sim");
-    assert_success(
-        "simulate",
-        &anticipate(&[
-            "simulate",
-            "--no-plots",
-            "--scenario",
-            scen.to_str().unwrap_or_default(),
-            "--out",
-            sim.to_str().unwrap_or_default(),
-        ]),
-    );
+    simulate_into(&sim, Some(&scen));
     let cols = |p: &Path| -> Vec<String> {
         let text = std::fs::read_to_string(p.join("trace.csv")).unwrap_or_default();
         let mut lines = text.lines();

@@ -160,14 +160,14 @@ fn foxglove_clients_see_the_protocol_and_cost_the_pipeline_nothing() {
         let schema = |c: &serde_json::Value| -> serde_json::Value {
             serde_json::from_str(c["schema"].as_str().unwrap_or_default()).unwrap_or_default()
         };
-        let sub = json(&[(7, &drive), (8, &adaptive)]);
+        let sub = subscribe_msg(&[(7, &drive), (8, &adaptive)]);
         a.send(Message::Text(sub.into()))
             .await
             .unwrap_or_else(|e| panic!("{e}"));
 
         let mut b = connect(port).await;
         let _ = (text(&mut b).await, text(&mut b).await);
-        b.send(Message::Text(json(&[(1, &drive)]).into()))
+        b.send(Message::Text(subscribe_msg(&[(1, &drive)]).into()))
             .await
             .unwrap_or_else(|e| panic!("{e}"));
         // C subscribes to everything and never reads again.
@@ -178,7 +178,7 @@ fn foxglove_clients_see_the_protocol_and_cost_the_pipeline_nothing() {
             .enumerate()
             .map(|(i, ch)| (i as u32, ch))
             .collect();
-        c.send(Message::Text(json(&all).into()))
+        c.send(Message::Text(subscribe_msg(&all).into()))
             .await
             .unwrap_or_else(|e| panic!("{e}"));
 
@@ -242,7 +242,7 @@ fn foxglove_clients_see_the_protocol_and_cost_the_pipeline_nothing() {
     assert!(said.contains("3 clients served"), "{said}");
 }
 
-fn json(subs: &[(u32, &serde_json::Value)]) -> String {
+fn subscribe_msg(subs: &[(u32, &serde_json::Value)]) -> String {
     let s: Vec<serde_json::Value> = subs
         .iter()
         .map(|(id, c)| serde_json::json!({"id": id, "channelId": c["id"]}))

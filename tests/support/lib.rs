@@ -294,3 +294,15 @@ pub fn binaries_for_anyone(dir: &Path) -> PathBuf {
     }
     bins
 }
+
+/// `anticipate simulate` of `scenario` (the built-in one if None) into
+/// `out` without figures; returns `out/trace.csv`.
+pub fn simulate_into(out: &Path, scenario: Option<&Path>) -> PathBuf {
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["simulate", "--no-plots", "--out"]).arg(out);
+    if let Some(s) = scenario {
+        cmd.arg("--scenario").arg(s);
+    }
+    assert_success("simulate", &Proc::spawn("anticipate simulate", cmd).wait());
+    out.join("trace.csv")
+}

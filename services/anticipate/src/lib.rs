@@ -137,10 +137,8 @@ pub struct HeadersArgs {
 
 /// `anticipate headers`: the definitions on stdout.
 pub fn headers(args: &HeadersArgs) -> Result<(), Failure> {
-    let text = anticipate_ipc::headers::generate(args.lang).map_err(|e| Failure {
-        error: anyhow::anyhow!("cannot generate the definitions: {e}"),
-        code: 1,
-    })?;
+    let text = anticipate_ipc::headers::generate(args.lang)
+        .map_err(|e| fail1(anyhow::anyhow!("cannot generate the definitions: {e}")))?;
     print!("{text}");
     Ok(())
 }
@@ -153,6 +151,14 @@ pub struct Failure {
     pub error: anyhow::Error,
     /// The process exit code.
     pub code: u8,
+}
+
+/// A failure that is not bad input (exit code 1).
+pub(crate) fn fail1(e: impl Into<anyhow::Error>) -> Failure {
+    Failure {
+        error: e.into(),
+        code: 1,
+    }
 }
 
 impl Failure {

@@ -3,8 +3,8 @@
 //! fast as the lossless readers allow in lock-step. With `launch --external
 //! world-simulator` the downstream stages recompute from a recorded world.
 
-use crate::Failure;
 use crate::rundata::mcap_metadata;
+use crate::{Failure, fail1};
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{
     self, Exit, Flow, Input, Ipc, Mode, Outbox, PayloadName, RunInfo, TransferError, Wire,
@@ -146,13 +146,6 @@ fn decode<T: Wire>(file: &Path, bytes: &[u8], topic: &str) -> Result<Recorded<T>
         next: 0,
         out: None,
     })
-}
-
-fn fail1(e: impl Into<anyhow::Error>) -> Failure {
-    Failure {
-        error: e.into(),
-        code: 1,
-    }
 }
 
 /// `anticipate replay`.

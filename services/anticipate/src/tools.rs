@@ -2,7 +2,7 @@
 //! They only read: every subscriber here is lossy (a reader that stalls loses
 //! its own samples) except `record --lossless` in lock-step mode.
 
-use crate::Failure;
+use crate::{Failure, fail1};
 use anticipate_ipc::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, Mode, RunInfo, TransferError, Wire, wait_loop,
 };
@@ -28,13 +28,6 @@ pub fn attach(ns: &Namespace, tool: &str) -> Result<Ipc, Failure> {
         1024,
     )
     .map_err(fail1)
-}
-
-fn fail1(e: impl Into<anyhow::Error>) -> Failure {
-    Failure {
-        error: e.into(),
-        code: 1,
-    }
 }
 
 /// The error of a tool that found no pipeline to attach to (other errors unchanged).

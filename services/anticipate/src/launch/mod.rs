@@ -12,7 +12,7 @@ use children::{
 use restart::{Restarts, Supervisor};
 use rt::RtPlan;
 
-use crate::{Failure, check_out_dir, load_scenario};
+use crate::{Failure, check_out_dir, fail1, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
 use anticipate_ipc::graph::{Placement, Plan, SERVICES};
@@ -553,11 +553,4 @@ fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
         "the lock-step pipeline made no progress for {:.0} s: row {next_row} never completed (newest tick received from {newest}; see the logs)",
         after.as_secs_f64()
     )
-}
-
-fn fail1(e: impl Into<anyhow::Error>) -> Failure {
-    Failure {
-        error: e.into(),
-        code: 1,
-    }
 }

@@ -12,8 +12,8 @@
 
 mod protocol;
 
-use crate::Failure;
 use crate::tools::{self, Stamps};
+use crate::{Failure, fail1};
 use anticipate_ipc::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, RunInfo, Wire};
 use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::topics::{self, DEFAULT_NAMESPACE, Namespace};
@@ -77,13 +77,6 @@ impl<T: Wire> Feed for TopicFeed<T> {
             }
         })?;
         Ok(last)
-    }
-}
-
-fn fail1(e: impl Into<anyhow::Error>) -> Failure {
-    Failure {
-        error: e.into(),
-        code: 1,
     }
 }
 
