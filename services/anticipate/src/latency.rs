@@ -31,6 +31,9 @@ pub struct LatencyArgs {
     /// Namespace of the pipeline.
     #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
+    /// A pipeline on another host.
+    #[command(flatten)]
+    pub remote: crate::bridge::ConnectArgs,
 }
 
 /// Percentiles of one latency, µs.
@@ -171,6 +174,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             args.duration
         )));
     }
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
     let ipc = tools::attach(&args.namespace, "latency")?;
     let nr = |e| tools::not_running(e, &args.namespace);
     let drive: Inbox<DriveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;

@@ -46,6 +46,7 @@ macro_rules! with_topic {
     };
 }
 
+pub mod bridge;
 pub mod domain_cmd;
 pub mod evaluate;
 pub mod latency;
@@ -55,6 +56,7 @@ pub mod replay;
 pub mod ring;
 pub mod rundata;
 pub mod score_cmd;
+pub mod serve;
 pub mod sweep;
 pub mod tools;
 pub mod view;
@@ -101,6 +103,8 @@ pub enum Command {
     Latency(latency::LatencyArgs),
     /// Run the bare iceoryx2 ring (the transport's floor) on its own and print what it measured as JSON.
     Ring(ring::RingRunArgs),
+    /// Run some of the pipeline's services on this host for a launcher on another (`launch --remote SERVICE --listen ENDPOINT` there).
+    Serve(serve::ServeArgs),
     /// Show a domain (iceoryx2's folder and prefix, what runs in it), or print its iceoryx2 config for iox2 and the language bindings.
     Domain(domain_cmd::DomainArgs),
     /// Print the sample definitions for another language, generated from the Rust types: a C header or a Python ctypes module.
@@ -172,7 +176,22 @@ impl Failure {
 
 /// Runs one subcommand.
 pub fn run(cli: Cli) -> Result<(), Failure> {
-    if let Some(d) = cli.domain {
+    let connects = match &cli.command {
+        Command::Topics(a) => a.remote.connect.is_some(),
+        Command::Tap(a) => a.remote.connect.is_some(),
+        Command::Record(a) => a.remote.connect.is_some(),
+        Command::Latency(a) => a.remote.connect.is_some(),
+        Command::View(a) => a.remote.connect.is_some(),
+        _ => false,
+    };
+    if connects {
+        if cli.domain.is_some() {
+            return Err(Failure::usage(anyhow::anyhow!(
+                "--connect reads the remote pipeline in a private domain of its own: leave out --domain"
+            )));
+        }
+        anticipate_ipc::ipc::set_domain(bridge::Mirror::domain());
+    } else if let Some(d) = cli.domain {
         anticipate_ipc::ipc::set_domain(d);
     }
     match cli.command {
@@ -188,6 +207,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Latency(args) => latency::run(&args),
         Command::Sweep(args) => sweep::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
+        Command::Serve(args) => serve::run(&args),
         Command::Domain(args) => domain_cmd::run(&args),
         Command::Headers(args) => headers(&args),
         Command::RingNode(args) => ring::node(&args),

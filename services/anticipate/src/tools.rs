@@ -54,6 +54,9 @@ pub struct TopicsArgs {
     /// Seconds to measure each topic's rate.
     #[arg(long, value_name = "S", default_value_t = 1.0)]
     pub duration_s: f64,
+    /// A pipeline on another host.
+    #[command(flatten)]
+    pub remote: crate::bridge::ConnectArgs,
 }
 
 struct TopicRow {
@@ -94,6 +97,7 @@ fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
 
 /// Lists the live topics of a namespace with type, publishers, subscribers and rate.
 pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
     let ipc = attach(&args.namespace, "topics")?;
     let mut rows = Vec::new();
     for name in topics::ALL {
@@ -134,10 +138,14 @@ pub struct TapArgs {
     /// Namespace of the pipeline.
     #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
+    /// A pipeline on another host.
+    #[command(flatten)]
+    pub remote: crate::bridge::ConnectArgs,
 }
 
 /// Prints a topic's samples as JSON Lines on stdout.
 pub fn tap(args: &TapArgs) -> Result<(), Failure> {
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
     let ipc = attach(&args.namespace, "tap")?;
     with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args))
 }
@@ -212,6 +220,9 @@ pub struct RecordArgs {
     /// Namespace of the pipeline.
     #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
+    /// A pipeline on another host.
+    #[command(flatten)]
+    pub remote: crate::bridge::ConnectArgs,
 }
 
 type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
@@ -383,6 +394,7 @@ fn open_channel<T: Wire>(
 
 /// Records topics of a running pipeline to an MCAP file.
 pub fn record(args: &RecordArgs) -> Result<(), Failure> {
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
     let names: Vec<String> = if args.topics.is_empty() {
         topics::ALL.iter().map(|s| s.to_string()).collect()
     } else {

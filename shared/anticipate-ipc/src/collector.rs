@@ -3,8 +3,11 @@
 //! graph says) and how it feeds the `collect::RowAssembler`.
 
 use crate::collect::RowAssembler;
+use crate::graph::Plan;
 use crate::graph::{self, COLLECTOR};
-use crate::ipc::{ConnectError, Inbox, Input, Ipc, TransferError, Wakeable};
+use crate::ipc::{
+    ConnectError, Inbox, Input, Ipc, LOSSLESS_PREFIX, TopicPorts, TransferError, Wakeable,
+};
 use crate::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, PerceptSample,
     TruthSample,
@@ -34,6 +37,62 @@ pub struct Collector {
     control: Inbox<ControlSample>,
     detection: Inbox<DetectionSample>,
     events: Inbox<EventSample>,
+}
+
+/// What is not connected yet on one host, if anything, as `plan` places
+/// the services: every topic that a service here writes or reads (every
+/// topic, where the collector is) needs a publisher (its writer, or the
+/// bridge for a writer on the other side) and every reader here by role
+/// (`Plan::readers_here`). `ports` gives a topic's ports (`None` inside:
+/// the topic does not exist yet), `service` its iceoryx2 service name.
+pub fn missing_here(
+    plan: &Plan,
+    collector_here: bool,
+    ports: impl Fn(&str) -> Option<Option<TopicPorts>>,
+    service: impl Fn(&str) -> String,
+) -> Option<Missing> {
+    for topic in graph::topics() {
+        let writer = graph::writer_of(topic).unwrap_or_default();
+        let touched = collector_here
+            || plan.here(writer)
+            || graph::readers_of_topic(topic).any(|r| plan.here(r));
+        if !touched {
+            continue;
+        }
+        let now = ports(topic).flatten();
+        let publishers = now.as_ref().map_or(0, |p| p.publishers);
+        if publishers == 0 {
+            return Some(Missing {
+                service: writer,
+                what: format!("no publisher on {} yet", service(topic)),
+            });
+        }
+        let names = now.map(|p| p.subscribers).unwrap_or_default();
+        for role in plan.readers_here(topic, collector_here) {
+            // The pipeline's readers are named after their role.
+            if !names
+                .iter()
+                .any(|n| n.strip_prefix(LOSSLESS_PREFIX).unwrap_or(n) == role)
+            {
+                // A missing bridge reader stands for the first reader away.
+                let who = match role {
+                    graph::BRIDGE => graph::readers_of_topic(topic)
+                        .find(|r| !plan.here(r))
+                        .unwrap_or(graph::COLLECTOR),
+                    r => graph::SERVICES
+                        .iter()
+                        .copied()
+                        .find(|s| *s == r)
+                        .unwrap_or(graph::COLLECTOR),
+                };
+                return Some(Missing {
+                    service: who,
+                    what: format!("not subscribed to {} yet", service(topic)),
+                });
+            }
+        }
+    }
+    None
 }
 
 impl Collector {
@@ -69,34 +128,22 @@ impl Collector {
     }
 
     /// What is not connected yet, if anything: every topic needs its writer
-    /// and the readers the graph names, plus this collector; `tools` more
-    /// readers are awaited on `drive` (the topic `record` opens last).
-    pub fn missing(&self, tools: usize) -> Option<Missing> {
-        for p in self.ports() {
-            let writer = graph::writer_of(p.topic()).unwrap_or_default();
-            if p.publishers() == 0 {
-                return Some(Missing {
-                    service: writer,
-                    what: format!("no publisher on {} yet", p.service_name()),
-                });
-            }
-            let readers: Vec<&str> = graph::readers_of_topic(p.topic()).collect();
-            if p.subscribers() < readers.len() + 1 {
-                // The pipeline's readers are named after their service.
-                let names = p.subscriber_names();
-                let absent = readers
-                    .iter()
-                    .copied()
-                    .find(|r| !names.iter().any(|n| n.ends_with(r)))
-                    .unwrap_or(graph::COLLECTOR);
-                return Some(Missing {
-                    service: absent,
-                    what: format!("not subscribed to {} yet", p.service_name()),
-                });
-            }
+    /// and the readers the graph names (one bridge for those `plan` places
+    /// on another host), plus this collector; `tools` more readers are
+    /// awaited on `drive` (the topic `record` opens last).
+    pub fn missing(&self, tools: usize, plan: &Plan) -> Option<Missing> {
+        let ports = |topic: &str| {
+            let p = self.ports().into_iter().find(|p| p.topic() == topic)?;
+            Some(TopicPorts {
+                publishers: p.publishers(),
+                subscribers: p.subscriber_names(),
+            })
+        };
+        if let Some(m) = missing_here(plan, true, |t| Some(ports(t)), |t| self.service_of(t)) {
+            return Some(m);
         }
         let drive: &dyn Input = &self.drive;
-        let drive_readers = graph::readers_of_topic(drive.topic()).count() + 1;
+        let drive_readers = plan.readers_here(drive.topic(), true).len();
         (self.drive.subscribers() < drive_readers + tools).then(|| Missing {
             service: "the tools (--wait-for-tools)",
             what: format!(
@@ -105,6 +152,13 @@ impl Collector {
                 drive.service_name()
             ),
         })
+    }
+
+    fn service_of(&self, topic: &str) -> String {
+        self.ports()
+            .into_iter()
+            .find(|p| p.topic() == topic)
+            .map_or_else(|| topic.to_owned(), |p| p.service_name().to_owned())
     }
 
     /// A topic of `service` that has no publisher any more, if any: the

@@ -202,6 +202,10 @@ mod tests {
     }
 }
 
+/// The subscriber role of a zenoh bridge: on its host it reads a topic for
+/// every reader placed on the other side of the link.
+pub const BRIDGE: &str = "bridge";
+
 /// Where a service of a run runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Placement {
@@ -210,6 +214,9 @@ pub enum Placement {
     /// Someone else starts it (`launch --external`): our binary by hand, or
     /// any process that opens the row's ports; the launcher waits for it.
     External,
+    /// It runs on another host (`launch --remote`, `anticipate serve` there),
+    /// its topics carried by the zenoh bridge.
+    Remote,
 }
 
 /// A run's graph: every row with its placement.
@@ -230,22 +237,56 @@ impl Plan {
     /// Every service spawned but `external` ones; an unknown name is an
     /// error naming the services there are.
     pub fn with_external(external: &[String]) -> Result<Self, String> {
+        Self::new(external, &[])
+    }
+
+    /// Every service spawned but the `external` and the `remote` ones
+    /// (`--external`, `--remote`); a service in both, or an unknown one, is
+    /// an error.
+    pub fn new(external: &[String], remote: &[String]) -> Result<Self, String> {
         let mut plan = Self::default();
-        for name in external {
-            let i = index_of(name).ok_or_else(|| {
-                format!(
-                    "--external {name:?} is not a service; the services are {}",
-                    SERVICES.join(", ")
-                )
-            })?;
-            plan.placements[i] = Placement::External;
+        for (flag, names, p) in [
+            ("--external", external, Placement::External),
+            ("--remote", remote, Placement::Remote),
+        ] {
+            for name in names {
+                let i = index_of(name).ok_or_else(|| {
+                    format!(
+                        "{flag} {name:?} is not a service; the services are {}",
+                        SERVICES.join(", ")
+                    )
+                })?;
+                if plan.placements[i] != Placement::Spawned && plan.placements[i] != p {
+                    return Err(format!("{name} cannot be both --external and --remote"));
+                }
+                plan.placements[i] = p;
+            }
         }
         Ok(plan)
+    }
+
+    /// The plan of the host that serves `served` (`anticipate serve`): those
+    /// spawned there, every other service remote from it.
+    pub fn served(served: &[&str]) -> Self {
+        let mut plan = Self {
+            placements: [Placement::Remote; GRAPH.len()],
+        };
+        for s in served {
+            if let Some(i) = index_of(s) {
+                plan.placements[i] = Placement::Spawned;
+            }
+        }
+        plan
     }
 
     /// Where `service` runs (an unknown one: spawned).
     pub fn placement(&self, service: &str) -> Placement {
         index_of(service).map_or(Placement::Spawned, |i| self.placements[i])
+    }
+
+    /// Whether `service` runs on this host (spawned or external).
+    pub fn here(&self, service: &str) -> bool {
+        self.placement(service) != Placement::Remote
     }
 
     /// The services of one placement, in graph order.
@@ -255,5 +296,59 @@ impl Plan {
             .zip(&self.placements)
             .filter(move |(_, q)| **q == p)
             .map(|(s, _)| *s)
+    }
+
+    /// Whether any service is remote (the run needs a bridge).
+    pub fn has_remote(&self) -> bool {
+        self.placements.contains(&Placement::Remote)
+    }
+
+    /// The readers of `topic` on this host, by subscriber role: each
+    /// service here, and, for a topic written here, `BRIDGE` once if a
+    /// reader is on the other side (a remote service, or the collector when
+    /// it is not here).
+    pub fn readers_here(&self, topic: &str, collector_here: bool) -> Vec<&'static str> {
+        let mut here: Vec<&'static str> =
+            readers_of_topic(topic).filter(|r| self.here(r)).collect();
+        // Readers away get the topic from the bridge of the writer's host.
+        let away = self.here(writer_of(topic).unwrap_or_default())
+            && (readers_of_topic(topic).any(|r| !self.here(r)) || !collector_here);
+        if collector_here {
+            here.push(COLLECTOR);
+        }
+        if away {
+            here.push(BRIDGE);
+        }
+        here
+    }
+}
+
+#[cfg(test)]
+mod plan_tests {
+    use super::*;
+
+    #[test]
+    fn a_remote_reader_is_one_bridge_reader_on_each_side() {
+        let plan = Plan::new(&[], &["adaptive-response".to_owned()]).unwrap_or_default();
+        assert_eq!(
+            plan.readers_here("percept", true),
+            ["anticipating-response", COLLECTOR, BRIDGE]
+        );
+        assert_eq!(
+            plan.readers_here("adaptive", true),
+            ["anticipating-response", "event-detector", COLLECTOR]
+        );
+        let there = Plan::served(&["adaptive-response"]);
+        assert_eq!(there.readers_here("percept", false), ["adaptive-response"]);
+        assert_eq!(there.readers_here("adaptive", false), [BRIDGE]);
+        assert!(!there.here("event-detector"));
+        assert!(
+            Plan::new(
+                &["event-detector".to_owned()],
+                &["event-detector".to_owned()]
+            )
+            .is_err()
+        );
+        assert!(Plan::new(&[], &["camera".to_owned()]).is_err());
     }
 }

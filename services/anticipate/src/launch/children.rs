@@ -15,39 +15,39 @@ use std::time::{Duration, Instant};
 
 /// A service of the run: spawned (`child`), or external (no child: someone
 /// else runs it, `launch --external`).
-pub(super) struct Service {
-    pub(super) name: &'static str,
-    pub(super) child: Option<Child>,
-    pub(super) finished: bool,
-    pub(super) restarts: u32,
+pub(crate) struct Service {
+    pub(crate) name: &'static str,
+    pub(crate) child: Option<Child>,
+    pub(crate) finished: bool,
+    pub(crate) restarts: u32,
 }
 
 /// How to start (and restart) the services.
-pub(super) struct Spawner {
-    pub(super) bin_dir: PathBuf,
-    pub(super) ns: Namespace,
-    pub(super) scenario_file: PathBuf,
-    pub(super) lockstep: bool,
-    pub(super) logs: PathBuf,
+pub(crate) struct Spawner {
+    pub(crate) bin_dir: PathBuf,
+    pub(crate) ns: Namespace,
+    pub(crate) scenario_file: PathBuf,
+    pub(crate) lockstep: bool,
+    pub(crate) logs: PathBuf,
     /// With --restart: where each service keeps its checkpoint.
-    pub(super) checkpoints: Option<PathBuf>,
+    pub(crate) checkpoints: Option<PathBuf>,
     /// From `ANTICIPATE_FAULT`: (service, tick).
-    pub(super) fault: Option<(String, u64)>,
+    pub(crate) fault: Option<(String, u64)>,
     /// How long a stage waits at start-up for its upstream publishers (s).
-    pub(super) startup_timeout_s: f64,
+    pub(crate) startup_timeout_s: f64,
     /// What each service asks the kernel for.
-    pub(super) rt: super::rt::RtPlan,
+    pub(crate) rt: crate::launch::rt::RtPlan,
 }
 
 impl Spawner {
-    pub(super) fn checkpoint(&self, name: &str) -> Option<PathBuf> {
+    pub(crate) fn checkpoint(&self, name: &str) -> Option<PathBuf> {
         self.checkpoints
             .as_ref()
             .map(|d| d.join(format!("{name}.ckpt")))
     }
 
     /// The restart marker (see `stage::restart_marker`).
-    pub(super) fn marker(&self) -> Option<PathBuf> {
+    pub(crate) fn marker(&self) -> Option<PathBuf> {
         self.checkpoints
             .as_ref()
             .map(|d| d.join(stage::RESTART_MARKER))
@@ -55,7 +55,7 @@ impl Spawner {
 
     /// Starts `name`; `resume` restarts it from its checkpoint. Its log is
     /// appended to, so that a restarted service's log follows the crashed one's.
-    pub(super) fn spawn(&self, name: &'static str, resume: bool) -> anyhow::Result<Child> {
+    pub(crate) fn spawn(&self, name: &'static str, resume: bool) -> anyhow::Result<Child> {
         let log = std::fs::OpenOptions::new()
             .create(true)
             .append(true)
@@ -90,14 +90,14 @@ impl Spawner {
     }
 }
 
-pub(super) fn service_binary(dir: &Path, name: &str) -> PathBuf {
+pub(crate) fn service_binary(dir: &Path, name: &str) -> PathBuf {
     dir.join(name)
 }
 
 /// The folder of the five service binaries: `bin_dir` if given, else the
 /// folder of this executable, else the first folder on PATH that holds all
 /// five. The error names what is missing and every folder looked in.
-pub(super) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow::Error> {
+pub(crate) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow::Error> {
     let has_all = |d: &Path| SERVICES.iter().all(|s| service_binary(d, s).is_file());
     let candidates: Vec<PathBuf> = match bin_dir {
         Some(d) => vec![d.to_path_buf()],
@@ -140,12 +140,12 @@ pub(super) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow:
 }
 
 /// The first service that has failed, said with how.
-pub(super) fn check_children(services: &mut [Service]) -> Option<String> {
+pub(crate) fn check_children(services: &mut [Service]) -> Option<String> {
     failed_child(services).map(|(i, how)| format!("{} {how}", services[i].name))
 }
 
 /// The first service that has failed: its index and how it ended.
-pub(super) fn failed_child(services: &mut [Service]) -> Option<(usize, String)> {
+pub(crate) fn failed_child(services: &mut [Service]) -> Option<(usize, String)> {
     for (i, s) in services.iter_mut().enumerate() {
         let Some(child) = s.child.as_mut().filter(|_| !s.finished) else {
             continue;
@@ -160,7 +160,7 @@ pub(super) fn failed_child(services: &mut [Service]) -> Option<(usize, String)> 
     None
 }
 
-pub(super) fn describe(status: std::process::ExitStatus) -> String {
+pub(crate) fn describe(status: std::process::ExitStatus) -> String {
     use std::os::unix::process::ExitStatusExt;
     match (status.code(), status.signal()) {
         (_, Some(sig)) => format!("was killed by signal {sig} ({})", signal_name(sig)),
@@ -169,7 +169,7 @@ pub(super) fn describe(status: std::process::ExitStatus) -> String {
     }
 }
 
-pub(super) fn signal_name(sig: i32) -> &'static str {
+pub(crate) fn signal_name(sig: i32) -> &'static str {
     match sig {
         1 => "SIGHUP",
         2 => "SIGINT",
@@ -182,7 +182,7 @@ pub(super) fn signal_name(sig: i32) -> &'static str {
 }
 
 /// Lets finished services leave, then SIGTERM, then SIGKILL whoever remains.
-pub(super) fn stop_all(services: &mut [Service]) {
+pub(crate) fn stop_all(services: &mut [Service]) {
     let grace = Instant::now() + Duration::from_millis(300);
     let alive = |services: &mut [Service]| {
         services.iter_mut().filter(|s| !s.finished).fold(0, |n, s| {
@@ -220,12 +220,12 @@ pub(super) fn stop_all(services: &mut [Service]) {
 }
 
 /// How often the launcher looks whether an external service is gone.
-pub(super) const EXTERNAL_CHECK: Duration = Duration::from_millis(200);
+pub(crate) const EXTERNAL_CHECK: Duration = Duration::from_millis(200);
 
 /// An external service that is gone before its last tick, said: iceoryx2
 /// notices a dead node (node liveness), cleans up its ports, and its topics
 /// are left without a publisher. One whose last tick is in has finished.
-pub(super) fn external_gone(
+pub(crate) fn external_gone(
     node: &Ipc,
     inputs: &Collector,
     services: &mut [Service],
@@ -260,7 +260,7 @@ pub(super) fn external_gone(
 pub const FAULT_ENV: &str = "ANTICIPATE_FAULT";
 
 /// Parses `ANTICIPATE_FAULT` (`<service>@<tick>`).
-pub(super) fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
+pub(crate) fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
     let Ok(v) = std::env::var(FAULT_ENV) else {
         return Ok(None);
     };

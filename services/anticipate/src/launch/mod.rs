@@ -2,9 +2,9 @@
 //! connected, fires the start event, collects every tick's row, and on any
 //! end (done, a signal, a dead service) stops the rest and cleans up.
 
-mod children;
+pub(crate) mod children;
 mod restart;
-mod rt;
+pub(crate) mod rt;
 
 use children::{
     EXTERNAL_CHECK, Service, Spawner, check_children, external_gone, fault_from_env, stop_all,
@@ -12,6 +12,7 @@ use children::{
 use restart::{Restarts, Supervisor};
 use rt::RtPlan;
 
+use crate::bridge::{self, Link, LinkSide};
 use crate::{Failure, check_out_dir, fail1, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
@@ -66,6 +67,24 @@ pub struct LaunchArgs {
     /// your own, e.g. a camera tracker as world-simulator).
     #[arg(long, value_name = "SERVICE[,SERVICE...]", value_delimiter = ',')]
     pub external: Vec<String>,
+    /// Run a zenoh bridge on ENDPOINT (e.g. tcp/127.0.0.1:7447, or
+    /// tcp/0.0.0.0:7447 for a LAN): remote stages (`anticipate serve`) and
+    /// tools on other hosts (`--connect`) attach there.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub listen: Option<crate::bridge::Endpoint>,
+    /// Do not spawn these services (comma-separated): another host runs
+    /// them with `anticipate serve SERVICE --connect ENDPOINT` (needs --listen).
+    #[arg(
+        long,
+        value_name = "SERVICE[,SERVICE...]",
+        value_delimiter = ',',
+        requires = "listen"
+    )]
+    pub remote: Vec<String>,
+    /// With --listen: let zenoh scout for peers by multicast and gossip
+    /// (off by default: endpoints are explicit).
+    #[arg(long, requires = "listen")]
+    pub scouting: bool,
     /// SCHED_FIFO for the pipeline: the loop's stages at N, event-detector
     /// at N - 1, the collector at N - 2 (refused without CAP_SYS_NICE or
     /// RLIMIT_RTPRIO: said in one line, then the run goes on without it).
@@ -103,14 +122,14 @@ enum End {
 
 /// Runs the pipeline.
 pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
-    let plan = Plan::with_external(&args.external).map_err(|e| Failure::usage(anyhow!(e)))?;
+    let plan = Plan::new(&args.external, &args.remote).map_err(|e| Failure::usage(anyhow!(e)))?;
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
-    let connect_timeout_s = args
-        .connect_timeout_s
-        .unwrap_or(match args.external.is_empty() {
+    let connect_timeout_s = args.connect_timeout_s.unwrap_or(
+        match args.external.is_empty() && args.remote.is_empty() {
             true => 5.0,
             false => 60.0,
-        });
+        },
+    );
     for (flag, v) in [
         ("--connect-timeout-s", connect_timeout_s),
         ("--stall-timeout-s", args.stall_timeout_s),
@@ -145,7 +164,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     let buffer = ipc::buffer_for_delay(scenario.perception.delay_ticks);
     // Creating our node also removes what crashed processes left behind.
     let mut node = Ipc::new(ns, "launcher", mode, buffer).map_err(fail1)?;
-    node.describe_run(RunInfo {
+    let run_info = RunInfo {
         rate_hz: scenario.time.rate_hz,
         delay_ticks: scenario.perception.delay_ticks,
         ticks: scenario.ticks(),
@@ -153,7 +172,8 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         anticipation: scenario.controller.anticipation,
         threshold: scenario.detector_params().b_threshold(),
         method: scenario.detector.method.name().to_owned(),
-    });
+    };
+    node.describe_run(run_info.clone());
     // An external service may have come up first.
     let external: Vec<String> = plan
         .services(Placement::External)
@@ -171,6 +191,33 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         });
     }
     let inputs = Collector::open(&node).map_err(fail1)?;
+    // The bridge before the spawns: local stages that read a remote
+    // service's topic find its publisher (the bridge) in place.
+    let link = match &args.listen {
+        Some(ep) => {
+            let session = bridge::open_session(
+                Some(ep),
+                None,
+                args.scouting,
+                Duration::from_secs_f64(connect_timeout_s),
+            )?;
+            let facts = bridge::Facts {
+                version: env!("CARGO_PKG_VERSION").to_owned(),
+                run: run_info,
+                scenario: scenario.to_toml_string(),
+                lockstep: args.lockstep,
+                remote: plan
+                    .services(Placement::Remote)
+                    .map(str::to_owned)
+                    .collect(),
+                types: bridge::Facts::types_here(),
+            };
+            let link = Link::start(session, ns, LinkSide::Launcher(plan.clone()), &facts)?;
+            eprintln!("anticipate: listening on {ep} (namespace {ns})");
+            Some(link)
+        }
+        None => None,
+    };
 
     let t_launch = Instant::now();
     let spawner = Spawner {
@@ -204,7 +251,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         // A fresh log per run.
         let _ = std::fs::remove_file(logs.join(format!("{name}.log")));
         let child = match plan.placement(name) {
-            Placement::External => Ok(None),
+            Placement::External | Placement::Remote => Ok(None),
             Placement::Spawned => spawner.spawn(name, false).map(Some),
         };
         match child {
@@ -216,6 +263,9 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
             }),
             Err(e) => {
                 stop_all(&mut services);
+                if let Some(l) = link {
+                    l.close();
+                }
                 return Err(fail1(e));
             }
         }
@@ -240,11 +290,18 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
             connect_timeout_s,
             rt: &rt,
             own_refusals: &own_refusals,
+            plan: &plan,
+            link: link.as_ref(),
         },
     );
     // Leave the topics first: stages that finished linger until their
     // lossless readers are gone.
     drop(inputs);
+    if let Some(l) = link {
+        let (sent, failed, received) = l.counts();
+        eprintln!("anticipate: bridge: {sent} samples sent ({failed} failed), {received} received");
+        l.close();
+    }
     stop_all(&mut services);
     node.cleanup_dead_nodes();
     if let Some(dir) = &spawner.checkpoints {
@@ -339,6 +396,8 @@ struct Start<'a> {
     connect_timeout_s: f64,
     rt: &'a RtPlan,
     own_refusals: &'a [String],
+    plan: &'a Plan,
+    link: Option<&'a Link>,
 }
 
 fn run_pipeline(
@@ -355,6 +414,8 @@ fn run_pipeline(
         connect_timeout_s,
         rt,
         own_refusals,
+        plan,
+        link,
     } = *start;
     let mut writer =
         TraceWriter::create(&args.out).map_err(|e| fail1(anyhow!("cannot write {e}")))?;
@@ -368,21 +429,35 @@ fn run_pipeline(
                 args.out.display()
             )));
         }
-        match inputs.missing(args.wait_for_tools) {
+        let remote = link.and_then(Link::missing).map(|(service, what)| {
+            anticipate_ipc::collector::Missing {
+                service: SERVICES
+                    .iter()
+                    .copied()
+                    .find(|s| *s == service)
+                    .unwrap_or("?"),
+                what,
+            }
+        });
+        match remote.or_else(|| inputs.missing(args.wait_for_tools, plan)) {
             None => break,
             Some(m) if Instant::now() >= deadline => {
-                let external = services
-                    .iter()
-                    .any(|s| s.name == m.service && s.child.is_none());
+                let how = match plan.placement(m.service) {
+                    Placement::External => " (external)",
+                    Placement::Remote => " (remote)",
+                    Placement::Spawned => "",
+                };
                 return Err(fail1(anyhow!(
-                    "{}{} did not connect within {connect_timeout_s} s: {} (see {}/logs/)",
+                    "{}{how} did not connect within {connect_timeout_s} s: {} (see {}/logs/)",
                     m.service,
-                    if external { " (external)" } else { "" },
                     m.what,
                     args.out.display()
                 )));
             }
             Some(_) => std::thread::sleep(Duration::from_millis(2)),
+        }
+        if let Some(gone) = link.and_then(Link::gone) {
+            return Err(fail1(anyhow!("before the pipeline was connected, {gone}")));
         }
         if let Some(sig) = ipc::pending_signal() {
             return Ok(Collected {
@@ -411,6 +486,9 @@ fn run_pipeline(
         connected.as_secs_f64() * 1e3
     ));
     node.signal(stage::START_EVENT).map_err(fail1)?;
+    if let Some(l) = link {
+        l.started();
+    }
     let t_start = Instant::now();
 
     let ticks = scenario.ticks();
@@ -480,6 +558,10 @@ fn run_pipeline(
         if last_check.elapsed() >= EXTERNAL_CHECK {
             last_check = Instant::now();
             if let Some(gone) = external_gone(node, inputs, services, ticks - 1) {
+                end = End::Died(gone);
+                return Ok(Flow::Stop);
+            }
+            if let Some(gone) = link.and_then(Link::gone) {
                 end = End::Died(gone);
                 return Ok(Flow::Stop);
             }

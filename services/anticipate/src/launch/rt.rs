@@ -20,7 +20,7 @@ const BELOW_LOOP: [(&str, u8); 2] = [("event-detector", 1), ("launcher", 2)];
 
 /// What the run asks for, per process.
 #[derive(Debug, Clone, Default)]
-pub(super) struct RtPlan {
+pub(crate) struct RtPlan {
     priority: Option<u8>,
     cpus_all: Option<CpuList>,
     cpus: BTreeMap<String, CpuList>,
@@ -30,7 +30,7 @@ pub(super) struct RtPlan {
 impl RtPlan {
     /// From the flags: `--cpus LIST` for every process, `--cpus
     /// SERVICE=LIST` (repeated) for one (`launcher` for the collector).
-    pub(super) fn new(
+    pub(crate) fn new(
         priority: Option<u8>,
         cpus: &[String],
         lock_memory: bool,
@@ -71,7 +71,7 @@ impl RtPlan {
     }
 
     /// Whether anything is asked for.
-    pub(super) fn any(&self) -> bool {
+    pub(crate) fn any(&self) -> bool {
         self.priority.is_some()
             || self.cpus_all.is_some()
             || !self.cpus.is_empty()
@@ -79,7 +79,7 @@ impl RtPlan {
     }
 
     /// What process `name` (a service, or `launcher`) asks for.
-    pub(super) fn request(&self, name: &str) -> RtRequest {
+    pub(crate) fn request(&self, name: &str) -> RtRequest {
         let below = BELOW_LOOP
             .iter()
             .find(|(n, _)| *n == name)
@@ -92,7 +92,7 @@ impl RtPlan {
     }
 
     /// The service flags for `name`.
-    pub(super) fn args(&self, name: &str) -> Vec<String> {
+    pub(crate) fn args(&self, name: &str) -> Vec<String> {
         let r = self.request(name);
         let mut a = Vec::new();
         if let Some(p) = r.priority {
@@ -110,7 +110,7 @@ impl RtPlan {
     /// What every process runs with (read from /proc once they are all
     /// connected), and one line per option that some were refused, naming
     /// them; `own` are the launcher's own refusals (they give the reason).
-    pub(super) fn report(
+    pub(crate) fn report(
         &self,
         services: &[Service],
         own: &[String],

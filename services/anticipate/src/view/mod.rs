@@ -28,6 +28,9 @@ pub struct ViewArgs {
     /// Namespace of the pipeline to view.
     #[arg(long, value_name = "NS", default_value = DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
+    /// A pipeline on another host.
+    #[command(flatten)]
+    pub remote: crate::bridge::ConnectArgs,
     /// Port of the WebSocket server and the page.
     #[arg(long, value_name = "PORT", default_value_t = 8765)]
     pub port: u16,
@@ -117,6 +120,7 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let listener = std::net::TcpListener::bind(&addr)
         .map_err(|e| fail1(anyhow!("cannot listen on {addr}: {e}")))?;
     listener.set_nonblocking(true).map_err(fail1)?;
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
     let (ipc, info) = attach(&args.namespace, args.wait_s)?;
     let mut feeds = Vec::new();
     let mut channels = Vec::new();

@@ -13,6 +13,7 @@ mod error;
 mod facts;
 mod inbox;
 mod outbox;
+pub mod raw;
 mod supervise;
 mod wait;
 
@@ -384,6 +385,27 @@ impl Ipc {
         })
     }
 
+    /// The ports of `T`'s topic now, without opening one (`None`: the topic
+    /// does not exist): what the bridge's side of a link waits for.
+    pub fn peek<T: Topic + ZeroCopySend>(&self) -> Result<Option<TopicPorts>, ConnectError> {
+        match self.pubsub::<T>(T::NAME, false) {
+            Ok(f) => {
+                let d = f.dynamic_config();
+                let mut subscribers = Vec::new();
+                d.list_subscribers(|s| {
+                    subscribers.push(s.subscriber_name.as_str().to_owned());
+                    CallbackProgression::Continue
+                });
+                Ok(Some(TopicPorts {
+                    publishers: d.number_of_publishers(),
+                    subscribers,
+                }))
+            }
+            Err(ConnectError::NotRunning { .. }) => Ok(None),
+            Err(e) => Err(e),
+        }
+    }
+
     /// The run's description on the `drive` topic (without subscribing, so
     /// that a launcher waiting for tools does not count this look).
     pub fn run_info(&self) -> Result<Option<RunInfo>, ConnectError> {
@@ -464,6 +486,15 @@ impl Ipc {
             .filter(|n| *n != self.node.name().as_str() && pipeline.contains(n))
             .collect()
     }
+}
+
+/// A topic's ports at one moment (`Ipc::peek`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct TopicPorts {
+    /// How many publishers it has.
+    pub publishers: usize,
+    /// The port names of its subscribers (`lossless-` first for the lossless).
+    pub subscribers: Vec<String>,
 }
 
 /// The names of the live iceoryx2 nodes of a namespace.

@@ -101,6 +101,15 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         Ok(())
     }
 
+    /// Publishes a sample that another publisher made, header and all (a
+    /// bridge's copy of a sample from another host): its `seq` goes on, so
+    /// that the readers here count what the link lost.
+    pub fn forward(&mut self, sample: T) -> Result<(), TransferError> {
+        self.send_as_is(sample)?;
+        self.pending = true;
+        Ok(())
+    }
+
     fn send_as_is(&mut self, sample: T) -> Result<(), TransferError> {
         let err = |e: String| TransferError::Send {
             service: self.service_name.clone(),
