@@ -203,8 +203,12 @@ impl Link {
     }
 
     fn liveliness(&mut self, facts: &Facts) -> Result<(), Failure> {
-        let err =
-            |what: &str, e: zenoh::Error| fail1(anyhow!("bridge: cannot declare {what}: {e}"));
+        let err = |what: &str, e: zenoh::Error| {
+            fail1(anyhow!(
+                "bridge: cannot declare {what}: {}",
+                super::said(&e)
+            ))
+        };
         let ns = self.ns.clone();
         match &self.side {
             LinkSide::Launcher(_) => {
@@ -300,7 +304,7 @@ impl Link {
             .liveliness()
             .declare_token(&k)
             .wait()
-            .map_err(|e| fail1(anyhow!("bridge: cannot declare {k}: {e}")))?;
+            .map_err(|e| fail1(anyhow!("bridge: cannot declare {k}: {}", super::said(&e))))?;
         self.tokens
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)
@@ -419,7 +423,7 @@ impl Link {
 /// A topic read here and put on the link.
 trait OutPort {
     fn wakeable(&self) -> &dyn Wakeable;
-    fn pump(&self, st: &Shared) -> Result<usize, TransferError>;
+    fn pump(&self, st: &Shared, stop: &AtomicBool) -> Result<usize, TransferError>;
     fn connect(&self);
 }
 
@@ -428,15 +432,73 @@ struct Out<T: Wire> {
     publisher: zenoh::pubsub::Publisher<'static>,
     tag: String,
     last: Cell<bool>,
+    /// Lossless topics: the receivers' acknowledgements.
+    credit: Option<Arc<Credit>>,
+    _acks: Option<zenoh::pubsub::Subscriber<()>>,
+    sent: Cell<u64>,
+}
+
+/// How many samples of a lossless topic may be on the way (sent, not yet
+/// published by the receiving bridge). Zenoh's blocking congestion control
+/// holds a publisher only when the link's buffers are full, which on a
+/// fast link is thousands of samples; this keeps the lock-step pipeline as
+/// tight across the link as at home, where a reader's buffer holds it.
+const WINDOW: u64 = 64;
+
+/// Every how many samples the receiving bridge acknowledges a topic.
+const ACK_EVERY: u64 = 16;
+
+/// The receivers' counts of one lossless topic (by zenoh id), and a
+/// condition to wait on for more.
+#[derive(Default)]
+struct Credit {
+    acked: Mutex<BTreeMap<String, u64>>,
+    more: std::sync::Condvar,
+}
+
+impl Credit {
+    /// Waits until fewer than `WINDOW` samples after `sent` are unacknowledged
+    /// by the slowest receiver (none yet: go), or `stop`.
+    fn wait(&self, sent: u64, stop: &AtomicBool) {
+        let mut acked = self
+            .acked
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        loop {
+            let slowest = acked.values().copied().min().unwrap_or(sent);
+            if sent < slowest + WINDOW || stop.load(Ordering::Relaxed) {
+                return;
+            }
+            acked = self
+                .more
+                .wait_timeout(acked, Duration::from_millis(100))
+                .map(|(g, _)| g)
+                .unwrap_or_else(|e| e.into_inner().0);
+        }
+    }
+
+    fn ack(&self, from: &str, count: u64) {
+        let mut acked = self
+            .acked
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let e = acked.entry(from.to_owned()).or_default();
+        *e = (*e).max(count);
+        self.more.notify_all();
+    }
 }
 
 impl<T: Wire> OutPort for Out<T> {
     fn wakeable(&self) -> &dyn Wakeable {
         &self.inbox
     }
-    fn pump(&self, st: &Shared) -> Result<usize, TransferError> {
+    fn pump(&self, st: &Shared, stop: &AtomicBool) -> Result<usize, TransferError> {
         let (mut sent, mut failed) = (0, 0);
         let n = self.inbox.take_all(|s| {
+            if let Some(c) = &self.credit {
+                c.wait(self.sent.get(), stop);
+            }
+            self.sent.set(self.sent.get() + 1);
             let put = self
                 .publisher
                 .put(raw::to_bytes(&s).to_vec())
@@ -501,12 +563,45 @@ impl OutThread {
             })
             .express(true)
             .wait()
-            .map_err(|e| fail1(anyhow!("bridge: cannot declare {}: {e}", T::NAME)))?;
+            .map_err(|e| {
+                fail1(anyhow!(
+                    "bridge: cannot declare {}: {}",
+                    T::NAME,
+                    super::said(&e)
+                ))
+            })?;
+        let credit = match lossless {
+            true => {
+                let c = Arc::new(Credit::default());
+                let mine = c.clone();
+                let k = key(&self.ns, &format!("meta/ack/{}/*", T::NAME));
+                let sub = self
+                    .session
+                    .declare_subscriber(&k)
+                    .callback(move |s| {
+                        let from = s.key_expr().as_str().rsplit('/').next().unwrap_or("");
+                        let b = s.payload().to_bytes();
+                        if let Ok(n) = <[u8; 8]>::try_from(&b[..]) {
+                            mine.ack(from, u64::from_le_bytes(n));
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| {
+                        fail1(anyhow!("bridge: cannot declare {k}: {}", super::said(&e)))
+                    })?;
+                Some((c, sub))
+            }
+            false => None,
+        };
+        let (credit, acks) = credit.unzip();
         Ok(Box::new(Out {
             inbox,
             publisher,
             tag: raw::type_tag::<T>(),
             last: Cell::new(false),
+            credit,
+            _acks: acks,
+            sent: Cell::new(0),
         }))
     }
 
@@ -525,7 +620,7 @@ impl OutThread {
         let t0 = Instant::now();
         let res = wait_loop::<TransferError>(&wake, |_| {
             for p in &ports {
-                p.pump(&self.status)?;
+                p.pump(&self.status, &self.stop)?;
             }
             if self.stop.load(Ordering::Relaxed) {
                 return Ok(Flow::Stop);
@@ -546,6 +641,7 @@ impl OutThread {
 
 /// A topic taken from the link and published here.
 trait InPort {
+    fn topic(&self) -> &'static str;
     fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String>;
     fn flush(&mut self) -> Result<(), TransferError>;
 }
@@ -556,6 +652,9 @@ struct In<T: Wire> {
 }
 
 impl<T: Wire> InPort for In<T> {
+    fn topic(&self) -> &'static str {
+        T::NAME
+    }
     fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String> {
         let sample = (tag == self.tag.as_bytes())
             .then(|| raw::from_bytes::<T>(bytes))
@@ -597,7 +696,8 @@ struct InThread {
     run: ipc::RunInfo,
     /// Fire the start event here when the launcher starts (serve).
     start: bool,
-    /// Close the ports here when the launcher is gone (a tool's copy).
+    /// Close the ports here when the launcher is gone (a tool's copy, which
+    /// also sends no acknowledgements: it never holds the sender up).
     follow: bool,
     session: zenoh::Session,
     status: Shared,
@@ -632,7 +732,7 @@ impl InThread {
                     let _ = tx.send(Msg::Sample(i, bytes, tag));
                 })
                 .wait()
-                .map_err(|e| format!("bridge: cannot subscribe to {topic}: {e}"))?;
+                .map_err(|e| format!("bridge: cannot subscribe to {topic}: {}", super::said(&e)))?;
             subs.push(sub);
         }
         if self.start {
@@ -644,7 +744,9 @@ impl InThread {
                     let _ = tx.send(Msg::Start);
                 })
                 .wait()
-                .map_err(|e| format!("bridge: cannot subscribe to the start: {e}"))?;
+                .map_err(|e| {
+                    format!("bridge: cannot subscribe to the start: {}", super::said(&e))
+                })?;
             subs.push(sub);
         }
         Ok((node, ports, subs))
@@ -665,6 +767,18 @@ impl InThread {
             lock(&self.status).fatal.get_or_insert(e);
         };
         let mut received = 0u64;
+        let me = self.session.zid().to_string();
+        let mut counts = vec![0u64; ports.len()];
+        let ack_keys: Vec<String> = ports
+            .iter()
+            .map(|p| key(&self.ns, &format!("meta/ack/{}/{me}", p.topic())))
+            .collect();
+        let ack = |i: usize, n: u64| {
+            let _ = self
+                .session
+                .put(&ack_keys[i], n.to_le_bytes().to_vec())
+                .wait();
+        };
         'run: while !self.stop.load(Ordering::Relaxed) {
             let first = match rx.recv_timeout(Duration::from_millis(100)) {
                 Ok(m) => m,
@@ -681,7 +795,13 @@ impl InThread {
             while let Some(m) = next {
                 match m {
                     Msg::Sample(i, bytes, tag) => match ports[i].push(&bytes, &tag) {
-                        Ok(_) => received += 1,
+                        Ok(_) => {
+                            received += 1;
+                            counts[i] += 1;
+                            if !self.follow && counts[i] % ACK_EVERY == 0 {
+                                ack(i, counts[i]);
+                            }
+                        }
                         Err(e) => {
                             let mut st = lock(&self.status);
                             st.type_error.get_or_insert(e);
@@ -701,11 +821,11 @@ impl InThread {
                 }
                 next = rx.try_recv().ok();
             }
+            lock(&self.status).received = received;
             if let Err(e) = ports.iter_mut().try_for_each(|p| p.flush()) {
                 fail(format!("bridge: {e}"));
                 break;
             }
-            lock(&self.status).received = received;
         }
         drop(subs);
         // The ports here close with the node; a tool reading them sees the

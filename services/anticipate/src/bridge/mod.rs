@@ -51,7 +51,8 @@ impl std::str::FromStr for Endpoint {
     fn from_str(s: &str) -> Result<Self, String> {
         let ep = zenoh::config::EndPoint::from_str(s).map_err(|e| {
             format!(
-                "{s:?} is not a zenoh endpoint ({e}); write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447"
+                "{s:?} is not a zenoh endpoint ({}); write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447",
+                said(&e)
             )
         })?;
         let locator = ep.to_locator();
@@ -196,16 +197,36 @@ pub(crate) fn open_session(
     set("transport/link/tx/lease", 1000.into())?;
     set("transport/link/tx/keep_alive", 4.into())?;
     set("adminspace/enabled", false.into())?;
-    zenoh::open(cfg).wait().map_err(|e| match (listen, connect) {
-        (Some(l), _) => crate::fail1(anyhow!(
+    zenoh::open(cfg).wait().map_err(|e| match (listen, connect, said(&e)) {
+        (Some(l), _, e) => crate::fail1(anyhow!(
             "cannot listen on {l}: {e} (is another launch listening there? pick another port)"
         )),
-        (_, Some(c)) => crate::fail1(anyhow!(
+        (_, Some(c), e) => crate::fail1(anyhow!(
             "cannot reach {c} within {:.1} s: {e} (is a launch with --listen {c} running there, and the port open?)",
             timeout.as_secs_f64()
         )),
-        _ => crate::fail1(anyhow!("cannot open a zenoh session: {e}")),
+        (_, _, e) => crate::fail1(anyhow!("cannot open a zenoh session: {e}")),
     })
+}
+
+/// A zenoh error without the source locations zenoh appends to it
+/// (` at /path/to/file.rs:123.`), which say nothing to a user.
+pub(crate) fn said(e: &dyn fmt::Display) -> String {
+    let mut s = e.to_string();
+    while let Some(i) = s.find(" at /") {
+        let rest = &s[i..];
+        let Some(j) = rest.find(".rs:") else { break };
+        let digits = rest[j + 4..]
+            .chars()
+            .take_while(char::is_ascii_digit)
+            .count();
+        let mut end = i + j + 4 + digits;
+        if s[end..].starts_with('.') {
+            end += 1;
+        }
+        s.replace_range(i..end, "");
+    }
+    s.trim_end_matches(['.', ' ']).to_owned()
 }
 
 fn fail_cfg(key: &str, e: &str) -> Failure {
@@ -227,7 +248,7 @@ pub(crate) fn fetch_facts(
             .get(&k)
             .timeout(Duration::from_millis(500))
             .wait()
-            .map_err(|e| crate::fail1(anyhow!("cannot ask {endpoint} for {k}: {e}")))?;
+            .map_err(|e| crate::fail1(anyhow!("cannot ask {endpoint} for {k}: {}", said(&e))))?;
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
                 let bytes = sample.payload().to_bytes();
@@ -298,6 +319,13 @@ impl Drop for Mirror {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn zenoh_errors_lose_their_source_locations() {
+        let e = "Can not bind: [Address in use (os error 98) at /root/x/src/tcp.rs:61.] at /r/unicast.rs:338.";
+        assert_eq!(said(&e), "Can not bind: [Address in use (os error 98)]");
+        assert_eq!(said(&"plain"), "plain");
+    }
 
     #[test]
     fn endpoints_are_tcp_with_a_port() {

@@ -145,6 +145,17 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         scenario.controller.anticipation = false;
     }
     let bin_dir = children::locate_services(args.bin_dir.as_deref()).map_err(Failure::usage)?;
+    // The bridge's port before any output exists: a port in use fails the
+    // launch with nothing written.
+    let session = match &args.listen {
+        Some(ep) => Some(bridge::open_session(
+            Some(ep),
+            None,
+            args.scouting,
+            Duration::from_secs_f64(connect_timeout_s),
+        )?),
+        None => None,
+    };
     let fault = fault_from_env()?;
     check_out_dir(&args.out)?;
     let logs = args.out.join("logs");
@@ -193,14 +204,8 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     let inputs = Collector::open(&node).map_err(fail1)?;
     // The bridge before the spawns: local stages that read a remote
     // service's topic find its publisher (the bridge) in place.
-    let link = match &args.listen {
-        Some(ep) => {
-            let session = bridge::open_session(
-                Some(ep),
-                None,
-                args.scouting,
-                Duration::from_secs_f64(connect_timeout_s),
-            )?;
+    let link = match (session, &args.listen) {
+        (Some(session), Some(ep)) => {
             let facts = bridge::Facts {
                 version: env!("CARGO_PKG_VERSION").to_owned(),
                 run: run_info,
@@ -216,7 +221,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
             eprintln!("anticipate: listening on {ep} (namespace {ns})");
             Some(link)
         }
-        None => None,
+        _ => None,
     };
 
     let t_launch = Instant::now();
