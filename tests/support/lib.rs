@@ -306,3 +306,17 @@ pub fn simulate_into(out: &Path, scenario: Option<&Path>) -> PathBuf {
     assert_success("simulate", &Proc::spawn("anticipate simulate", cmd).wait());
     out.join("trace.csv")
 }
+
+/// A TCP port on 127.0.0.1 that nothing listens on now (the kernel's pick),
+/// as a zenoh endpoint `tcp/127.0.0.1:PORT`.
+pub fn free_endpoint() -> String {
+    let l = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap_or_else(|e| panic!("cannot bind 127.0.0.1:0: {e}"));
+    let port = l.local_addr().map(|a| a.port()).unwrap_or_default();
+    format!("tcp/127.0.0.1:{port}")
+}
+
+/// A domain name no other test (or test run) uses: `<tag><pid>`.
+pub fn domain(tag: &str) -> String {
+    format!("{tag}{}", std::process::id())
+}
