@@ -67,29 +67,48 @@ pub fn missing_here(
                 what: format!("no publisher on {} yet", service(topic)),
             });
         }
-        let names = now.map(|p| p.subscribers).unwrap_or_default();
-        for role in plan.readers_here(topic, collector_here) {
-            // The pipeline's readers are named after their role.
-            if !names
+        let names: Vec<String> = now
+            .map(|p| p.subscribers)
+            .unwrap_or_default()
+            .into_iter()
+            .map(|n| n.strip_prefix(LOSSLESS_PREFIX).unwrap_or(&n).to_owned())
+            .collect();
+        let ours = [graph::COLLECTOR, graph::BRIDGE];
+        let roles = plan.readers_here(topic, collector_here);
+        let not_subscribed = |who: &'static str| Missing {
+            service: who,
+            what: format!("not subscribed to {} yet", service(topic)),
+        };
+        // The launcher's own readers by name; a missing bridge reader
+        // stands for the first reader away.
+        if let Some(r) = roles
+            .iter()
+            .find(|r| ours.contains(r) && !names.iter().any(|n| n == *r))
+        {
+            let who = match *r {
+                graph::BRIDGE => graph::readers_of_topic(topic)
+                    .find(|r| !plan.here(r))
+                    .unwrap_or(graph::COLLECTOR),
+                _ => graph::COLLECTOR,
+            };
+            return Some(not_subscribed(who));
+        }
+        // The services' by number: an external process may not name its
+        // ports (iceoryx2's bindings leave them unnamed); by name, to say who.
+        let services: Vec<&'static str> = roles
+            .iter()
+            .copied()
+            .filter(|r| !ours.contains(r))
+            .collect();
+        let others = names.iter().filter(|n| !ours.contains(&n.as_str())).count();
+        if others < services.len() {
+            let who = services
                 .iter()
-                .any(|n| n.strip_prefix(LOSSLESS_PREFIX).unwrap_or(n) == role)
-            {
-                // A missing bridge reader stands for the first reader away.
-                let who = match role {
-                    graph::BRIDGE => graph::readers_of_topic(topic)
-                        .find(|r| !plan.here(r))
-                        .unwrap_or(graph::COLLECTOR),
-                    r => graph::SERVICES
-                        .iter()
-                        .copied()
-                        .find(|s| *s == r)
-                        .unwrap_or(graph::COLLECTOR),
-                };
-                return Some(Missing {
-                    service: who,
-                    what: format!("not subscribed to {} yet", service(topic)),
-                });
-            }
+                .copied()
+                .find(|r| !names.iter().any(|n| n == r))
+                .or(services.first().copied())
+                .unwrap_or(graph::COLLECTOR);
+            return Some(not_subscribed(who));
         }
     }
     None
