@@ -3,25 +3,21 @@
 //! and publishes them here (`in`), and the liveliness that tells each side
 //! whether the other is still there.
 
+use super::inbound::InThread;
+use super::out::OutThread;
 use super::{Facts, key};
 use crate::{Failure, fail1};
 use anticipate_ipc::graph::{self, Plan};
-use anticipate_ipc::ipc::{
-    self, Flow, Inbox, Ipc, Mode, Outbox, TransferError, Wakeable, Wire, raw, wait_loop,
-};
-use anticipate_ipc::samples::FLAG_LAST_TICK;
-use anticipate_ipc::stage;
+use anticipate_ipc::ipc::Mode;
 use anticipate_ipc::topics::Namespace;
 use anyhow::anyhow;
-use std::cell::Cell;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::mpsc::{Receiver, RecvTimeoutError, SyncSender, sync_channel};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 use zenoh::Wait;
-use zenoh::qos::CongestionControl;
 use zenoh::sample::SampleKind;
 
 /// Which side of the link this process is.
@@ -49,34 +45,34 @@ impl LinkSide {
 
 /// What each side knows of the other.
 #[derive(Debug, Default)]
-struct Status {
+pub(super) struct Status {
     /// Services whose `serve` token is up (launcher).
-    served: BTreeSet<String>,
+    pub(super) served: BTreeSet<String>,
     /// Services connected on their host (launcher).
-    ready: BTreeSet<String>,
+    pub(super) ready: BTreeSet<String>,
     /// A served service whose token went away (launcher).
-    gone: Option<String>,
+    pub(super) gone: Option<String>,
     /// How served services ended, as their hosts said (launcher).
-    reasons: BTreeMap<String, String>,
+    pub(super) reasons: BTreeMap<String, String>,
     /// The launcher's token was seen, and then went away (serve, mirror).
-    launcher_seen: bool,
-    launcher_gone: bool,
+    pub(super) launcher_seen: bool,
+    pub(super) launcher_gone: bool,
     /// The first sample whose type tag was not this build's.
-    type_error: Option<String>,
+    pub(super) type_error: Option<String>,
     /// Topics whose last tick the out side put on the link.
-    last_ticks: BTreeSet<&'static str>,
+    pub(super) last_ticks: BTreeSet<&'static str>,
     /// Samples put on the link, and puts that failed.
-    forwarded: u64,
-    failed: u64,
+    pub(super) forwarded: u64,
+    pub(super) failed: u64,
     /// Samples taken from the link and published here.
-    received: u64,
+    pub(super) received: u64,
     /// A thread that could not go on.
-    fatal: Option<String>,
+    pub(super) fatal: Option<String>,
 }
 
-type Shared = Arc<Mutex<Status>>;
+pub(super) type Shared = Arc<Mutex<Status>>;
 
-fn lock(s: &Shared) -> MutexGuard<'_, Status> {
+pub(super) fn lock(s: &Shared) -> MutexGuard<'_, Status> {
     s.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
@@ -417,420 +413,5 @@ impl Link {
             .clear();
         self.keep.clear();
         let _ = self.session.close().wait();
-    }
-}
-
-/// A topic read here and put on the link.
-trait OutPort {
-    fn wakeable(&self) -> &dyn Wakeable;
-    fn pump(&self, st: &Shared, stop: &AtomicBool) -> Result<usize, TransferError>;
-    fn connect(&self);
-}
-
-struct Out<T: Wire> {
-    inbox: Inbox<T>,
-    publisher: zenoh::pubsub::Publisher<'static>,
-    tag: String,
-    last: Cell<bool>,
-    /// Lossless topics: the receivers' acknowledgements.
-    credit: Option<Arc<Credit>>,
-    _acks: Option<zenoh::pubsub::Subscriber<()>>,
-    sent: Cell<u64>,
-}
-
-/// How many samples of a lossless topic may be on the way (sent, not yet
-/// published by the receiving bridge). Zenoh's blocking congestion control
-/// holds a publisher only when the link's buffers are full, which on a
-/// fast link is thousands of samples; this keeps the lock-step pipeline as
-/// tight across the link as at home, where a reader's buffer holds it.
-const WINDOW: u64 = 64;
-
-/// Every how many samples the receiving bridge acknowledges a topic.
-const ACK_EVERY: u64 = 16;
-
-/// The receivers' counts of one lossless topic (by zenoh id), and a
-/// condition to wait on for more.
-#[derive(Default)]
-struct Credit {
-    acked: Mutex<BTreeMap<String, u64>>,
-    more: std::sync::Condvar,
-}
-
-impl Credit {
-    /// Waits until fewer than `WINDOW` samples after `sent` are unacknowledged
-    /// by the slowest receiver (none yet: go), or `stop`.
-    fn wait(&self, sent: u64, stop: &AtomicBool) {
-        let mut acked = self
-            .acked
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        loop {
-            let slowest = acked.values().copied().min().unwrap_or(sent);
-            if sent < slowest + WINDOW || stop.load(Ordering::Relaxed) {
-                return;
-            }
-            acked = self
-                .more
-                .wait_timeout(acked, Duration::from_millis(100))
-                .map(|(g, _)| g)
-                .unwrap_or_else(|e| e.into_inner().0);
-        }
-    }
-
-    fn ack(&self, from: &str, count: u64) {
-        let mut acked = self
-            .acked
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner);
-        let e = acked.entry(from.to_owned()).or_default();
-        *e = (*e).max(count);
-        self.more.notify_all();
-    }
-}
-
-impl<T: Wire> OutPort for Out<T> {
-    fn wakeable(&self) -> &dyn Wakeable {
-        &self.inbox
-    }
-    fn pump(&self, st: &Shared, stop: &AtomicBool) -> Result<usize, TransferError> {
-        let (mut sent, mut failed) = (0, 0);
-        let n = self.inbox.take_all(|s| {
-            if let Some(c) = &self.credit {
-                c.wait(self.sent.get(), stop);
-            }
-            self.sent.set(self.sent.get() + 1);
-            let put = self
-                .publisher
-                .put(raw::to_bytes(&s).to_vec())
-                .attachment(self.tag.clone())
-                .wait();
-            match put {
-                Ok(()) => sent += 1,
-                Err(_) => failed += 1,
-            }
-            if s.header().flags & FLAG_LAST_TICK != 0 {
-                self.last.set(true);
-            }
-        })?;
-        if n > 0 {
-            let mut st = lock(st);
-            st.forwarded += sent;
-            st.failed += failed;
-            if self.last.get() {
-                st.last_ticks.insert(T::NAME);
-            }
-        }
-        Ok(n)
-    }
-    fn connect(&self) {
-        let _ = self.inbox.connect();
-    }
-}
-
-struct OutThread {
-    ns: Namespace,
-    mode: Mode,
-    buffer: usize,
-    topics: Vec<(&'static str, bool)>,
-    session: zenoh::Session,
-    status: Shared,
-    stop: Arc<AtomicBool>,
-}
-
-impl OutThread {
-    fn open(&self) -> Result<(Ipc, Vec<Box<dyn OutPort>>), String> {
-        let node =
-            Ipc::new(&self.ns, "bridge-out", self.mode, self.buffer).map_err(|e| e.to_string())?;
-        let mut ports: Vec<Box<dyn OutPort>> = Vec::new();
-        for &(topic, lossless) in &self.topics {
-            let port: Result<Box<dyn OutPort>, Failure> =
-                with_topic!(topic, T => self.port::<T>(&node, lossless));
-            ports.push(port.map_err(|f| format!("{:#}", f.error))?);
-        }
-        Ok((node, ports))
-    }
-
-    fn port<T: Wire>(&self, node: &Ipc, lossless: bool) -> Result<Box<dyn OutPort>, Failure> {
-        let inbox = node
-            .subscribe::<T>(graph::BRIDGE, lossless, true)
-            .map_err(fail1)?;
-        let publisher = self
-            .session
-            .declare_publisher(key(&self.ns, T::NAME))
-            .congestion_control(match lossless {
-                true => CongestionControl::Block,
-                false => CongestionControl::Drop,
-            })
-            .express(true)
-            .wait()
-            .map_err(|e| {
-                fail1(anyhow!(
-                    "bridge: cannot declare {}: {}",
-                    T::NAME,
-                    super::said(&e)
-                ))
-            })?;
-        let credit = match lossless {
-            true => {
-                let c = Arc::new(Credit::default());
-                let mine = c.clone();
-                let k = key(&self.ns, &format!("meta/ack/{}/*", T::NAME));
-                let sub = self
-                    .session
-                    .declare_subscriber(&k)
-                    .callback(move |s| {
-                        let from = s.key_expr().as_str().rsplit('/').next().unwrap_or("");
-                        let b = s.payload().to_bytes();
-                        if let Ok(n) = <[u8; 8]>::try_from(&b[..]) {
-                            mine.ack(from, u64::from_le_bytes(n));
-                        }
-                    })
-                    .wait()
-                    .map_err(|e| {
-                        fail1(anyhow!("bridge: cannot declare {k}: {}", super::said(&e)))
-                    })?;
-                Some((c, sub))
-            }
-            false => None,
-        };
-        let (credit, acks) = credit.unzip();
-        Ok(Box::new(Out {
-            inbox,
-            publisher,
-            tag: raw::type_tag::<T>(),
-            last: Cell::new(false),
-            credit,
-            _acks: acks,
-            sent: Cell::new(0),
-        }))
-    }
-
-    fn run(self, ready: SyncSender<Result<(), String>>) {
-        let (_node, ports) = match self.open() {
-            Ok(p) => p,
-            Err(e) => {
-                let _ = ready.send(Err(e));
-                return;
-            }
-        };
-        let _ = ready.send(Ok(()));
-        let wake: Vec<&dyn Wakeable> = ports.iter().map(|p| p.wakeable()).collect();
-        // iceoryx2 connects a subscriber on its next receive; until the run
-        // is under way, connect every 20 ms so that no early sample waits.
-        let t0 = Instant::now();
-        let res = wait_loop::<TransferError>(&wake, |_| {
-            for p in &ports {
-                p.pump(&self.status, &self.stop)?;
-            }
-            if self.stop.load(Ordering::Relaxed) {
-                return Ok(Flow::Stop);
-            }
-            if t0.elapsed() < Duration::from_secs(120) {
-                ports.iter().for_each(|p| p.connect());
-                return Ok(Flow::Wait(Some(Duration::from_millis(20))));
-            }
-            Ok(Flow::Wait(Some(Duration::from_millis(100))))
-        });
-        if let Err(e) = res {
-            lock(&self.status)
-                .fatal
-                .get_or_insert(format!("bridge: {e}"));
-        }
-    }
-}
-
-/// A topic taken from the link and published here.
-trait InPort {
-    fn topic(&self) -> &'static str;
-    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String>;
-    fn flush(&mut self) -> Result<(), TransferError>;
-}
-
-struct In<T: Wire> {
-    out: Outbox<T>,
-    tag: String,
-}
-
-impl<T: Wire> InPort for In<T> {
-    fn topic(&self) -> &'static str {
-        T::NAME
-    }
-    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String> {
-        let sample = (tag == self.tag.as_bytes())
-            .then(|| raw::from_bytes::<T>(bytes))
-            .flatten();
-        let Some(s) = sample else {
-            return Err(format!(
-                "the link carries {} samples tagged {:?} ({} bytes), this build's are {}: run the same anticipate version on both hosts",
-                self.out.service_name(),
-                String::from_utf8_lossy(tag),
-                bytes.len(),
-                self.tag
-            ));
-        };
-        self.out.forward(s).map_err(|e| e.to_string())?;
-        Ok(true)
-    }
-    fn flush(&mut self) -> Result<(), TransferError> {
-        self.out.flush()
-    }
-}
-
-fn in_port<T: Wire>(node: &Ipc) -> Result<Box<dyn InPort>, Failure> {
-    Ok(Box::new(In::<T> {
-        out: node.publish::<T>().map_err(fail1)?,
-        tag: raw::type_tag::<T>(),
-    }))
-}
-
-enum Msg {
-    Sample(usize, Vec<u8>, Vec<u8>),
-    Start,
-}
-
-struct InThread {
-    ns: Namespace,
-    mode: Mode,
-    buffer: usize,
-    topics: Vec<&'static str>,
-    run: ipc::RunInfo,
-    /// Fire the start event here when the launcher starts (serve).
-    start: bool,
-    /// Close the ports here when the launcher is gone (a tool's copy, which
-    /// also sends no acknowledgements: it never holds the sender up).
-    follow: bool,
-    session: zenoh::Session,
-    status: Shared,
-    stop: Arc<AtomicBool>,
-}
-
-type Subs = Vec<zenoh::pubsub::Subscriber<()>>;
-
-impl InThread {
-    fn open(&self, tx: &SyncSender<Msg>) -> Result<(Ipc, Vec<Box<dyn InPort>>, Subs), String> {
-        let mut node =
-            Ipc::new(&self.ns, "bridge-in", self.mode, self.buffer).map_err(|e| e.to_string())?;
-        node.describe_run(self.run.clone());
-        let mut ports: Vec<Box<dyn InPort>> = Vec::new();
-        let mut subs = Vec::new();
-        for (i, &topic) in self.topics.iter().enumerate() {
-            let port: Result<Box<dyn InPort>, Failure> =
-                with_topic!(topic, T => in_port::<T>(&node));
-            ports.push(port.map_err(|f| format!("{:#}", f.error))?);
-            let tx = tx.clone();
-            let sub = self
-                .session
-                .declare_subscriber(key(&self.ns, topic))
-                .callback(move |s| {
-                    let bytes = s.payload().to_bytes().into_owned();
-                    let tag = s
-                        .attachment()
-                        .map(|a| a.to_bytes().into_owned())
-                        .unwrap_or_default();
-                    // Full (a lock-step reader here is behind): wait, as
-                    // the publisher over there waits for us.
-                    let _ = tx.send(Msg::Sample(i, bytes, tag));
-                })
-                .wait()
-                .map_err(|e| format!("bridge: cannot subscribe to {topic}: {}", super::said(&e)))?;
-            subs.push(sub);
-        }
-        if self.start {
-            let tx = tx.clone();
-            let sub = self
-                .session
-                .declare_subscriber(key(&self.ns, "meta/start"))
-                .callback(move |_| {
-                    let _ = tx.send(Msg::Start);
-                })
-                .wait()
-                .map_err(|e| {
-                    format!("bridge: cannot subscribe to the start: {}", super::said(&e))
-                })?;
-            subs.push(sub);
-        }
-        Ok((node, ports, subs))
-    }
-
-    fn run(self, ready: SyncSender<Result<(), String>>) {
-        let (tx, rx) = sync_channel::<Msg>(self.buffer * 4);
-        let (node, mut ports, subs) = match self.open(&tx) {
-            Ok(p) => p,
-            Err(e) => {
-                let _ = ready.send(Err(e));
-                return;
-            }
-        };
-        drop(tx);
-        let _ = ready.send(Ok(()));
-        let fail = |e: String| {
-            lock(&self.status).fatal.get_or_insert(e);
-        };
-        let mut received = 0u64;
-        let me = self.session.zid().to_string();
-        let mut counts = vec![0u64; ports.len()];
-        let ack_keys: Vec<String> = ports
-            .iter()
-            .map(|p| key(&self.ns, &format!("meta/ack/{}/{me}", p.topic())))
-            .collect();
-        let ack = |i: usize, n: u64| {
-            let _ = self
-                .session
-                .put(&ack_keys[i], n.to_le_bytes().to_vec())
-                .wait();
-        };
-        'run: while !self.stop.load(Ordering::Relaxed) {
-            let first = match rx.recv_timeout(Duration::from_millis(100)) {
-                Ok(m) => m,
-                Err(RecvTimeoutError::Timeout) => {
-                    if self.follow && lock(&self.status).launcher_gone {
-                        break;
-                    }
-                    continue;
-                }
-                Err(RecvTimeoutError::Disconnected) => break,
-            };
-            let mut next = Some(first);
-            let mut batch = 0;
-            while let Some(m) = next {
-                match m {
-                    Msg::Sample(i, bytes, tag) => match ports[i].push(&bytes, &tag) {
-                        Ok(_) => {
-                            received += 1;
-                            counts[i] += 1;
-                            if !self.follow && counts[i] % ACK_EVERY == 0 {
-                                ack(i, counts[i]);
-                            }
-                        }
-                        Err(e) => {
-                            let mut st = lock(&self.status);
-                            st.type_error.get_or_insert(e);
-                            break 'run;
-                        }
-                    },
-                    Msg::Start => {
-                        if let Err(e) = node.signal(stage::START_EVENT) {
-                            fail(format!("bridge: {e}"));
-                            break 'run;
-                        }
-                    }
-                }
-                batch += 1;
-                if batch % 64 == 0 {
-                    break;
-                }
-                next = rx.try_recv().ok();
-            }
-            lock(&self.status).received = received;
-            if let Err(e) = ports.iter_mut().try_for_each(|p| p.flush()) {
-                fail(format!("bridge: {e}"));
-                break;
-            }
-        }
-        drop(subs);
-        // The ports here close with the node; a tool reading them sees the
-        // publishers go.
-        drop(ports);
-        drop(node);
     }
 }

@@ -27,7 +27,9 @@
 //! holding up a publisher here; the readers over there count the gaps in
 //! the sequence numbers, which the bridge forwards unchanged.
 
+mod inbound;
 mod link;
+mod out;
 
 pub use link::{Link, LinkSide};
 

@@ -1,0 +1,211 @@
+//! The bridge's `in` thread: takes the topics written on the other host
+//! from the link, checks their type tags and publishes them here.
+
+use super::key;
+use super::link::{Shared, lock};
+use super::out::ACK_EVERY;
+use crate::{Failure, fail1};
+use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, TransferError, Wire, raw};
+use anticipate_ipc::stage;
+use anticipate_ipc::topics::Namespace;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
+use std::time::Duration;
+use zenoh::Wait;
+
+/// A topic taken from the link and published here.
+trait InPort {
+    fn topic(&self) -> &'static str;
+    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String>;
+    fn flush(&mut self) -> Result<(), TransferError>;
+}
+
+struct In<T: Wire> {
+    out: Outbox<T>,
+    tag: String,
+}
+
+impl<T: Wire> InPort for In<T> {
+    fn topic(&self) -> &'static str {
+        T::NAME
+    }
+    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String> {
+        let sample = (tag == self.tag.as_bytes())
+            .then(|| raw::from_bytes::<T>(bytes))
+            .flatten();
+        let Some(s) = sample else {
+            return Err(format!(
+                "the link carries {} samples tagged {:?} ({} bytes), this build's are {}: run the same anticipate version on both hosts",
+                self.out.service_name(),
+                String::from_utf8_lossy(tag),
+                bytes.len(),
+                self.tag
+            ));
+        };
+        self.out.forward(s).map_err(|e| e.to_string())?;
+        Ok(true)
+    }
+    fn flush(&mut self) -> Result<(), TransferError> {
+        self.out.flush()
+    }
+}
+
+fn in_port<T: Wire>(node: &Ipc) -> Result<Box<dyn InPort>, Failure> {
+    Ok(Box::new(In::<T> {
+        out: node.publish::<T>().map_err(fail1)?,
+        tag: raw::type_tag::<T>(),
+    }))
+}
+
+enum Msg {
+    Sample(usize, Vec<u8>, Vec<u8>),
+    Start,
+}
+
+pub(super) struct InThread {
+    pub(super) ns: Namespace,
+    pub(super) mode: Mode,
+    pub(super) buffer: usize,
+    pub(super) topics: Vec<&'static str>,
+    pub(super) run: ipc::RunInfo,
+    /// Fire the start event here when the launcher starts (serve).
+    pub(super) start: bool,
+    /// Close the ports here when the launcher is gone (a tool's copy, which
+    /// also sends no acknowledgements: it never holds the sender up).
+    pub(super) follow: bool,
+    pub(super) session: zenoh::Session,
+    pub(super) status: Shared,
+    pub(super) stop: Arc<AtomicBool>,
+}
+
+type Subs = Vec<zenoh::pubsub::Subscriber<()>>;
+
+impl InThread {
+    fn open(&self, tx: &SyncSender<Msg>) -> Result<(Ipc, Vec<Box<dyn InPort>>, Subs), String> {
+        let mut node =
+            Ipc::new(&self.ns, "bridge-in", self.mode, self.buffer).map_err(|e| e.to_string())?;
+        node.describe_run(self.run.clone());
+        let mut ports: Vec<Box<dyn InPort>> = Vec::new();
+        let mut subs = Vec::new();
+        for (i, &topic) in self.topics.iter().enumerate() {
+            let port: Result<Box<dyn InPort>, Failure> =
+                with_topic!(topic, T => in_port::<T>(&node));
+            ports.push(port.map_err(|f| format!("{:#}", f.error))?);
+            let tx = tx.clone();
+            let sub = self
+                .session
+                .declare_subscriber(key(&self.ns, topic))
+                .callback(move |s| {
+                    let bytes = s.payload().to_bytes().into_owned();
+                    let tag = s
+                        .attachment()
+                        .map(|a| a.to_bytes().into_owned())
+                        .unwrap_or_default();
+                    // Full (a lock-step reader here is behind): wait, as
+                    // the publisher over there waits for us.
+                    let _ = tx.send(Msg::Sample(i, bytes, tag));
+                })
+                .wait()
+                .map_err(|e| format!("bridge: cannot subscribe to {topic}: {}", super::said(&e)))?;
+            subs.push(sub);
+        }
+        if self.start {
+            let tx = tx.clone();
+            let sub = self
+                .session
+                .declare_subscriber(key(&self.ns, "meta/start"))
+                .callback(move |_| {
+                    let _ = tx.send(Msg::Start);
+                })
+                .wait()
+                .map_err(|e| {
+                    format!("bridge: cannot subscribe to the start: {}", super::said(&e))
+                })?;
+            subs.push(sub);
+        }
+        Ok((node, ports, subs))
+    }
+
+    pub(super) fn run(self, ready: SyncSender<Result<(), String>>) {
+        let (tx, rx) = sync_channel::<Msg>(self.buffer * 4);
+        let (node, mut ports, subs) = match self.open(&tx) {
+            Ok(p) => p,
+            Err(e) => {
+                let _ = ready.send(Err(e));
+                return;
+            }
+        };
+        drop(tx);
+        let _ = ready.send(Ok(()));
+        let fail = |e: String| {
+            lock(&self.status).fatal.get_or_insert(e);
+        };
+        let mut received = 0u64;
+        let me = self.session.zid().to_string();
+        let mut counts = vec![0u64; ports.len()];
+        let ack_keys: Vec<String> = ports
+            .iter()
+            .map(|p| key(&self.ns, &format!("meta/ack/{}/{me}", p.topic())))
+            .collect();
+        let ack = |i: usize, n: u64| {
+            let _ = self
+                .session
+                .put(&ack_keys[i], n.to_le_bytes().to_vec())
+                .wait();
+        };
+        'run: while !self.stop.load(Ordering::Relaxed) {
+            let first = match rx.recv_timeout(Duration::from_millis(100)) {
+                Ok(m) => m,
+                Err(RecvTimeoutError::Timeout) => {
+                    if self.follow && lock(&self.status).launcher_gone {
+                        break;
+                    }
+                    continue;
+                }
+                Err(RecvTimeoutError::Disconnected) => break,
+            };
+            let mut next = Some(first);
+            let mut batch = 0;
+            while let Some(m) = next {
+                match m {
+                    Msg::Sample(i, bytes, tag) => match ports[i].push(&bytes, &tag) {
+                        Ok(_) => {
+                            received += 1;
+                            counts[i] += 1;
+                            if !self.follow && counts[i] % ACK_EVERY == 0 {
+                                ack(i, counts[i]);
+                            }
+                        }
+                        Err(e) => {
+                            let mut st = lock(&self.status);
+                            st.type_error.get_or_insert(e);
+                            break 'run;
+                        }
+                    },
+                    Msg::Start => {
+                        if let Err(e) = node.signal(stage::START_EVENT) {
+                            fail(format!("bridge: {e}"));
+                            break 'run;
+                        }
+                    }
+                }
+                batch += 1;
+                if batch % 64 == 0 {
+                    break;
+                }
+                next = rx.try_recv().ok();
+            }
+            lock(&self.status).received = received;
+            if let Err(e) = ports.iter_mut().try_for_each(|p| p.flush()) {
+                fail(format!("bridge: {e}"));
+                break;
+            }
+        }
+        drop(subs);
+        // The ports here close with the node; a tool reading them sees the
+        // publishers go.
+        drop(ports);
+        drop(node);
+    }
+}
