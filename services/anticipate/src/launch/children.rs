@@ -276,3 +276,22 @@ pub(crate) fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
         ))),
     }
 }
+
+/// Why a lock-step run that stopped making progress is ended: where each
+/// topic stands, so that the stage that holds the others up can be seen.
+pub(crate) fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
+    let newest = SERVICES
+        .iter()
+        .map(|s| {
+            let t = inputs
+                .output_of(s)
+                .map_or_else(|| "none".to_owned(), |t| t.to_string());
+            format!("{s} {t}")
+        })
+        .collect::<Vec<_>>()
+        .join(", ");
+    format!(
+        "the lock-step pipeline made no progress for {:.0} s: row {next_row} never completed (newest tick received from {newest}; see the logs)",
+        after.as_secs_f64()
+    )
+}

@@ -4,17 +4,19 @@
 
 mod args;
 pub(crate) mod children;
+mod remote;
 mod restart;
 pub(crate) mod rt;
 
 pub use args::LaunchArgs;
 use children::{
-    EXTERNAL_CHECK, Service, Spawner, check_children, external_gone, fault_from_env, stop_all,
+    EXTERNAL_CHECK, Service, Spawner, check_children, external_gone, fault_from_env, stalled,
+    stop_all,
 };
 use restart::{Restarts, Supervisor};
 use rt::RtPlan;
 
-use crate::bridge::{self, Link, LinkSide};
+use crate::bridge::{self, Link};
 use crate::{Failure, check_out_dir, fail1, load_scenario};
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
@@ -119,24 +121,9 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     let inputs = Collector::open(&node).map_err(fail1)?;
     // The bridge before the spawns: local stages that read a remote
     // service's topic find its publisher (the bridge) in place.
-    let link = match (session, &args.listen) {
-        (Some(session), Some(ep)) => {
-            let facts = bridge::Facts {
-                version: env!("CARGO_PKG_VERSION").to_owned(),
-                run: run_info,
-                scenario: scenario.to_toml_string(),
-                lockstep: args.lockstep,
-                remote: plan
-                    .services(Placement::Remote)
-                    .map(str::to_owned)
-                    .collect(),
-                types: bridge::Facts::types_here(),
-            };
-            let link = Link::start(session, ns, LinkSide::Launcher(plan.clone()), &facts)?;
-            eprintln!("anticipate: listening on {ep} (namespace {ns})");
-            Some(link)
-        }
-        _ => None,
+    let link = match session {
+        Some(session) => Some(remote::listen(session, args, &plan, &scenario, run_info)?),
+        None => None,
     };
 
     let t_launch = Instant::now();
@@ -536,23 +523,4 @@ fn run_pipeline(
 
 fn tracing_line(s: &str) {
     eprintln!("anticipate: {s}");
-}
-
-/// Why a lock-step run that stopped making progress is ended: where each
-/// topic stands, so that the stage that holds the others up can be seen.
-fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
-    let newest = SERVICES
-        .iter()
-        .map(|s| {
-            let t = inputs
-                .output_of(s)
-                .map_or_else(|| "none".to_owned(), |t| t.to_string());
-            format!("{s} {t}")
-        })
-        .collect::<Vec<_>>()
-        .join(", ");
-    format!(
-        "the lock-step pipeline made no progress for {:.0} s: row {next_row} never completed (newest tick received from {newest}; see the logs)",
-        after.as_secs_f64()
-    )
 }
