@@ -40,7 +40,12 @@ struct Out<T: Wire> {
 /// published by the receiving bridge). Zenoh's blocking congestion control
 /// holds a publisher only when the link's buffers are full, which on a
 /// fast link is thousands of samples; this keeps the lock-step pipeline as
-/// tight across the link as at home, where a reader's buffer holds it.
+/// tight across the link as at home, where a reader's buffer holds it: a
+/// row's slowest topic stays within a reader's buffer here, the window and
+/// a buffer there (plus the same on the way back) of the newest.
+/// Lossless topics are also batched (not express): in lock-step a link's
+/// cost is per message, not its latency (10,000 ticks with a remote
+/// adaptive-response took 0.82 s express, 0.21 s batched, on loopback).
 const WINDOW: u64 = 64;
 
 /// Every how many samples the receiving bridge acknowledges a topic.
@@ -159,7 +164,7 @@ impl OutThread {
                 true => CongestionControl::Block,
                 false => CongestionControl::Drop,
             })
-            .express(true)
+            .express(!lossless)
             .wait()
             .map_err(|e| {
                 fail1(anyhow!(

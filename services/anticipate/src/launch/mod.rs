@@ -401,7 +401,11 @@ fn run_pipeline(
     let ticks = scenario.ticks();
     let mut asm = RowAssembler::new(
         scenario.time.rate_hz,
-        ipc::buffer_for_delay(scenario.perception.delay_ticks) * 4,
+        // Rows wait for their slowest topic: across a link (a reader's
+        // buffer, the window on the way, the buffer there) up to about 3.5
+        // buffers behind, so the rows held are doubled with remote services.
+        ipc::buffer_for_delay(scenario.perception.delay_ticks)
+            * if plan.has_remote() { 8 } else { 4 },
     );
     let mut batch: Vec<TraceRow> = Vec::with_capacity(4096);
     let mut last_row: Option<TraceRow> = None;
