@@ -16,12 +16,14 @@ ns="wake$$"
 l=$!
 sleep 4
 pids="$l $(pgrep -f -- "--namespace $ns " | grep -v "^$l$" | tr '\n' ' ')"
-snap() { # -> "pid cpu_ticks ctxt" lines
+snap() { # -> "pid cpu_ticks ctxt name" lines (name: the service, or launcher)
     for p in $pids; do
-        local c s
+        local c s n
         c="$(awk '{print $14 + $15}' "/proc/$p/stat" 2> /dev/null || echo 0)"
         s="$(awk '/ctxt_switches/ {n += $2} END {print n + 0}' "/proc/$p/status" 2> /dev/null || echo 0)"
-        echo "$p $c $s"
+        n="$(tr '\0' ' ' < "/proc/$p/cmdline" 2> /dev/null | awk '{print $1}' | xargs -r basename)"
+        [ "$p" = "$l" ] && n=launcher
+        echo "$p $c $s $n"
     done
 }
 snap > "$work/a"; t0="$(date +%s.%N)"
@@ -36,10 +38,7 @@ b = {l.split()[0]: l.split()[1:] for l in open(sys.argv[2])}
 wall = float(sys.argv[4]) - float(sys.argv[3]); ticks = wall * float(sys.argv[5]); hz = float(sys.argv[6])
 tot_cpu = tot_w = 0.0
 for pid in a:
-    try:
-        name = open(f"/proc/{pid}/comm").read().strip()
-    except OSError:
-        name = pid
+    name = a[pid][2] if len(a[pid]) > 2 else pid
     cpu = (float(b[pid][0]) - float(a[pid][0])) / hz / wall * 100
     w = (float(b[pid][1]) - float(a[pid][1])) / ticks
     tot_cpu += cpu; tot_w += w

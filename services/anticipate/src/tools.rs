@@ -19,15 +19,19 @@ pub(crate) fn schema_of<T: Wire>() -> Vec<u8> {
     serde_json::to_vec(&schemars::schema_for!(T)).unwrap_or_default()
 }
 
-/// The node of a tool: `<namespace>/<tool>-<pid>`.
+/// The node of a tool: `<namespace>/<tool>-<pid>`. Its readers are
+/// periodic (`ReaderWake::Periodic`): a tool needs no wake-up per sample,
+/// and the pipeline's publishers then notify one listener fewer.
 pub fn attach(ns: &Namespace, tool: &str) -> Result<Ipc, Failure> {
-    Ipc::new(
+    let mut ipc = Ipc::new(
         ns,
         &format!("{tool}-{}", std::process::id()),
         Mode::RealTime,
         1024,
     )
-    .map_err(fail1)
+    .map_err(fail1)?;
+    ipc.set_reader_wake(ipc::ReaderWake::Periodic);
+    Ok(ipc)
 }
 
 /// The error of a tool that found no pipeline to attach to (other errors unchanged).
@@ -444,7 +448,12 @@ pub fn record(args: &RecordArgs) -> Result<(), Failure> {
 }
 
 fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Result<Exit, Failure> {
-    let ipc = attach(&args.namespace, "record")?;
+    let mut ipc = attach(&args.namespace, "record")?;
+    if args.lossless {
+        // A lossless recorder holds a lock-step pipeline: it must not wait
+        // a poll period for every buffer it empties.
+        ipc.set_reader_wake(ipc::ReaderWake::PerBatch);
+    }
     // Find the pipeline (retrying for --wait-s).
     let until = Instant::now() + Duration::from_secs_f64(args.wait_s.max(0.0));
     let info: Option<RunInfo> = loop {

@@ -45,6 +45,42 @@ impl Row {
     pub fn is_source(&self) -> bool {
         self.reads.iter().all(|r| r.role == Role::Feedback)
     }
+
+    /// Which inputs must wake the stage, in the order of `reads`: all but
+    /// one that another input is made from (anticipating-response's
+    /// `percept`: `adaptive` of a tick is published only after its percept,
+    /// so whenever `adaptive` wakes the stage the percept is already there,
+    /// and a wake-up per percept would be wasted).
+    pub fn wakes(&self) -> Vec<bool> {
+        self.reads
+            .iter()
+            .map(|x| {
+                !self.reads.iter().any(|y| {
+                    y.topic != x.topic
+                        && writer_of(y.topic)
+                            .is_some_and(|w| reaches(x.topic, w, self.service, &mut Vec::new()))
+                })
+            })
+            .collect()
+    }
+}
+
+/// Whether samples of `topic` reach `service` through the graph without
+/// passing through `avoid` (the stage asking: its own feedback loop).
+fn reaches(topic: &str, service: &str, avoid: &str, seen: &mut Vec<&'static str>) -> bool {
+    GRAPH
+        .iter()
+        .filter(|r| r.service != avoid && r.reads.iter().any(|i| i.topic == topic))
+        .any(|r| {
+            if r.service == service {
+                return true;
+            }
+            if seen.contains(&r.service) {
+                return false;
+            }
+            seen.push(r.service);
+            r.writes.iter().any(|w| reaches(w, service, avoid, seen))
+        })
 }
 
 const fn up(topic: &'static str) -> Read {
@@ -159,6 +195,21 @@ mod tests {
                 assert!(all.contains(&i.topic), "{} reads {}", r.service, i.topic);
             }
         }
+    }
+
+    #[test]
+    fn an_input_another_input_is_made_from_does_not_wake_its_stage() {
+        let wakes: Vec<(&str, Vec<bool>)> = GRAPH.iter().map(|r| (r.service, r.wakes())).collect();
+        assert_eq!(
+            wakes,
+            [
+                ("world-simulator", vec![true]),
+                ("delayed-perception", vec![true]),
+                ("adaptive-response", vec![true]),
+                ("anticipating-response", vec![false, true]),
+                ("event-detector", vec![true]),
+            ]
+        );
     }
 
     #[test]

@@ -101,6 +101,7 @@ impl Link {
         let (mode, buffer) = facts.mode();
         let mut out = Vec::new();
         let mut inn = Vec::new();
+        let mut stages_away = Vec::new();
         for topic in graph::topics() {
             let writer = graph::writer_of(topic).unwrap_or_default();
             if side.here(writer) {
@@ -111,6 +112,9 @@ impl Link {
                     _ => true,
                 };
                 out.push((topic, mode == Mode::LockStep && needed));
+                if graph::readers_of_topic(topic).any(|r| !side.here(r)) {
+                    stages_away.push(topic);
+                }
             } else if match &side {
                 LinkSide::Serve(_) => graph::readers_of_topic(topic).any(|r| side.here(r)),
                 _ => true,
@@ -138,6 +142,7 @@ impl Link {
                 mode,
                 buffer,
                 topics: out,
+                stages_away,
                 session: link.session.clone(),
                 status: link.status.clone(),
                 stop: link.stop.clone(),

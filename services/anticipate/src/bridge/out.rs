@@ -5,7 +5,9 @@ use super::key;
 use super::link::{Shared, lock};
 use crate::{Failure, fail1};
 use anticipate_ipc::graph;
-use anticipate_ipc::ipc::{Flow, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop};
+use anticipate_ipc::ipc::{
+    self, Flow, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop,
+};
 use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::topics::Namespace;
 use anyhow::anyhow;
@@ -135,6 +137,8 @@ pub(super) struct OutThread {
     pub(super) mode: Mode,
     pub(super) buffer: usize,
     pub(super) topics: Vec<(&'static str, bool)>,
+    /// Topics that a stage on the other host reads.
+    pub(super) stages_away: Vec<&'static str>,
     pub(super) session: zenoh::Session,
     pub(super) status: Shared,
     pub(super) stop: Arc<AtomicBool>,
@@ -154,8 +158,15 @@ impl OutThread {
     }
 
     fn port<T: Wire>(&self, node: &Ipc, lossless: bool) -> Result<Box<dyn OutPort>, Failure> {
+        // Woken per batch where a stage over there waits for the samples
+        // (and in lock-step, where every reader paces the pipeline); a copy
+        // for tools and the collector is looked at every 20 ms.
+        let wake = match self.mode == Mode::LockStep || self.stages_away.contains(&T::NAME) {
+            true => ipc::ReaderWake::PerBatch,
+            false => ipc::ReaderWake::Periodic,
+        };
         let inbox = node
-            .subscribe::<T>(graph::BRIDGE, lossless, true)
+            .subscribe_with_wake::<T>(graph::BRIDGE, lossless, true, wake)
             .map_err(fail1)?;
         let publisher = self
             .session

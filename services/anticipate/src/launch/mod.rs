@@ -118,6 +118,11 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
             code: 1,
         });
     }
+    if !args.lockstep {
+        // The collector needs no wake-up per sample in real time (the
+        // stamps it classifies are in the headers): it looks every 20 ms.
+        node.set_reader_wake(ipc::ReaderWake::Periodic);
+    }
     let inputs = Collector::open(&node).map_err(fail1)?;
     // The bridge before the spawns: local stages that read a remote
     // service's topic find its publisher (the bridge) in place.

@@ -16,7 +16,8 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
     pub(super) service_name: String,
     pub(super) factory: PubSubFactory<Ipc2, T, ()>,
     pub(super) subscriber: Subscriber<Ipc2, T, ()>,
-    pub(super) listener: Listener<Ipc2>,
+    /// None: a periodic reader (`ReaderWake::Periodic`), woken by no publisher.
+    pub(super) listener: Option<Listener<Ipc2>>,
     pub(super) next_seq: Cell<Option<u64>>,
     pub(super) lost: Cell<u64>,
     pub(super) last_tick: Cell<Option<u64>>,
@@ -40,7 +41,9 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
         mut f: impl FnMut(T) -> Result<(), E>,
     ) -> Result<usize, E> {
         // Clear the wake-ups first: one arriving after this point wakes us again.
-        let _ = self.listener.try_wait(|_| {});
+        if let Some(l) = &self.listener {
+            let _ = l.try_wait(|_| {});
+        }
         let mut n = 0;
         loop {
             let s = self.subscriber.receive().map_err(|e| {

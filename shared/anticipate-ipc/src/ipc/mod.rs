@@ -24,7 +24,7 @@ pub use inbox::{Inbox, ReadPosition, SignalInbox};
 pub use outbox::Outbox;
 use supervise::supervisor;
 pub use supervise::{SUPERVISOR_ENV, install_signal_handlers, orphaned, pending_signal};
-pub use wait::{Exit, Flow, Input, Output, Wake, Wakeable, wait_loop};
+pub use wait::{Exit, Flow, Input, Output, POLL_PERIOD, Wake, Wakeable, wait_loop};
 
 use crate::topics::{Namespace, Topic};
 use iceoryx2::node::{Node, NodeView};
@@ -53,6 +53,18 @@ pub const EVENT_MAX_LISTENERS: usize = MAX_SUBSCRIBERS + 2;
 pub const EVENT_MAX_NOTIFIERS: usize = 2 * MAX_PUBLISHERS + 2;
 /// Subscriber names that start with this are never dropped in lock-step mode.
 pub const LOSSLESS_PREFIX: &str = "lossless-";
+/// How a subscriber learns of new samples.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReaderWake {
+    /// Its publishers notify it once per batch: the pipeline's stages, which
+    /// react to every tick, and every reader in lock-step.
+    PerBatch,
+    /// No publisher notifies it (it has no listener, so they have one fewer
+    /// to notify); its wait loop looks every `POLL_PERIOD`: real-time readers
+    /// that need no per-sample latency (the collector, the tools).
+    Periodic,
+}
+
 /// How a pipeline moves.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Mode {
@@ -105,6 +117,7 @@ pub struct Ipc {
     mode: Mode,
     buffer: usize,
     run_info: Option<RunInfo>,
+    reader_wake: ReaderWake,
 }
 
 impl fmt::Debug for Ipc {
@@ -149,6 +162,7 @@ impl Ipc {
             mode,
             buffer,
             run_info: None,
+            reader_wake: ReaderWake::PerBatch,
         })
     }
 
@@ -156,6 +170,12 @@ impl Ipc {
     /// (the launcher does, before the services start), for tools to read.
     pub fn describe_run(&mut self, info: RunInfo) {
         self.run_info = Some(info);
+    }
+
+    /// How the subscribers this process makes from now on are woken
+    /// (`subscribe_with_wake` chooses per subscriber).
+    pub fn set_reader_wake(&mut self, wake: ReaderWake) {
+        self.reader_wake = wake;
     }
 
     /// The namespace.
@@ -350,6 +370,28 @@ impl Ipc {
         lossless: bool,
         create: bool,
     ) -> Result<Inbox<T>, ConnectError> {
+        self.subscriber::<T>(topic, role, lossless, create, self.reader_wake)
+    }
+
+    /// `subscribe`, woken as `wake` says rather than as `set_reader_wake` did.
+    pub fn subscribe_with_wake<T: Topic + ZeroCopySend>(
+        &self,
+        role: &str,
+        lossless: bool,
+        create: bool,
+        wake: ReaderWake,
+    ) -> Result<Inbox<T>, ConnectError> {
+        self.subscriber::<T>(T::NAME, role, lossless, create, wake)
+    }
+
+    fn subscriber<T: Topic + ZeroCopySend>(
+        &self,
+        topic: &str,
+        role: &str,
+        lossless: bool,
+        create: bool,
+        wake: ReaderWake,
+    ) -> Result<Inbox<T>, ConnectError> {
         let service = self.pubsub::<T>(topic, create)?;
         let event = self.event(topic)?;
         let s = self.ns.service(topic);
@@ -370,10 +412,15 @@ impl Ipc {
             .buffer_size(self.buffer.min(max))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| port(format!("{e:?}")))?;
+        let listener = match wake {
+            ReaderWake::PerBatch => Some(
+                event
+                    .listener_builder()
+                    .create()
+                    .map_err(|e| port(format!("{e:?}")))?,
+            ),
+            ReaderWake::Periodic => None,
+        };
         Ok(Inbox {
             service_name: s,
             factory: service,

@@ -127,18 +127,19 @@ mod sealed {
     use iceoryx2::prelude::ZeroCopySend;
 
     pub trait Listens {
-        fn listener(&self) -> &Listener<Ipc2>;
+        /// None: a periodic reader, looked at every `POLL_PERIOD`.
+        fn listener(&self) -> Option<&Listener<Ipc2>>;
     }
 
     impl<T: Topic + ZeroCopySend> Listens for Inbox<T> {
-        fn listener(&self) -> &Listener<Ipc2> {
-            &self.listener
+        fn listener(&self) -> Option<&Listener<Ipc2>> {
+            self.listener.as_ref()
         }
     }
 
     impl Listens for SignalInbox {
-        fn listener(&self) -> &Listener<Ipc2> {
-            &self.listener
+        fn listener(&self) -> Option<&Listener<Ipc2>> {
+            Some(&self.listener)
         }
     }
 }
@@ -181,8 +182,13 @@ pub enum Exit {
     Orphaned,
 }
 
+/// How often a wait loop looks at periodic readers (`ReaderWake::Periodic`).
+pub const POLL_PERIOD: Duration = Duration::from_millis(20);
+
 /// Sleeps until one of `inboxes` is notified or the callback's timeout
-/// passes, and calls `f` each time (once at the start, too). The process
+/// passes, and calls `f` each time (once at the start, too). Periodic
+/// readers among `inboxes` have no notification: the loop then also wakes
+/// every `POLL_PERIOD` and calls `f` as for one. The process
 /// blocks in the kernel between wake-ups. A wait without a timeout
 /// (`Flow::Wait(None)`) still calls `f` every `WATCHDOG` (250 ms): should a
 /// notification ever be missed, a lock-step stage then loses a quarter of
@@ -198,12 +204,18 @@ pub fn wait_loop<E: From<TransferError>>(
         .create::<Ipc2>()
         .map_err(|e| wait_err(format!("{e:?}")))?;
     let mut guards = Vec::with_capacity(inboxes.len());
+    let mut periodic = false;
     for i in inboxes {
+        let Some(l) = i.listener() else {
+            periodic = true;
+            continue;
+        };
         guards.push(
-            ws.attach_notification(i.listener())
+            ws.attach_notification(l)
                 .map_err(|e| wait_err(format!("{e:?}")))?,
         );
     }
+    let mut last_poll = Instant::now();
     let mut last_check = Instant::now();
     let mut flow = f(Wake::Notified)?;
     loop {
@@ -211,14 +223,22 @@ pub fn wait_loop<E: From<TransferError>>(
             Flow::Stop => return Ok(Exit::Stopped),
             Flow::Wait(t) => t.map_or(WATCHDOG, |t| t.min(WATCHDOG)),
         };
+        let timeout = match periodic {
+            true => timeout.min(POLL_PERIOD.saturating_sub(last_poll.elapsed())),
+            false => timeout,
+        };
         let asked = match flow {
             Flow::Wait(Some(t)) => t,
             _ => Duration::MAX,
         };
         let started = Instant::now();
         let mut notified = false;
-        let res = ws
-            .wait_and_process_once_with_timeout(
+        if guards.is_empty() {
+            // Periodic readers only (iceoryx2's WaitSet needs an attachment).
+            std::thread::sleep(timeout);
+        } else {
+            // An interrupted wait (any signal) returns too: only ours end the loop.
+            ws.wait_and_process_once_with_timeout(
                 |_| {
                     notified = true;
                     CallbackProgression::Continue
@@ -226,8 +246,7 @@ pub fn wait_loop<E: From<TransferError>>(
                 timeout,
             )
             .map_err(|e| wait_err(format!("{e:?}")))?;
-        // An interrupted wait (any signal) lands here too: only ours end the loop.
-        let _ = res;
+        }
         if let Some(sig) = pending_signal() {
             return Ok(Exit::Signal(sig));
         }
@@ -237,7 +256,11 @@ pub fn wait_loop<E: From<TransferError>>(
                 return Ok(Exit::Orphaned);
             }
         }
-        if notified {
+        let polled = periodic && last_poll.elapsed() >= POLL_PERIOD;
+        if polled {
+            last_poll = Instant::now();
+        }
+        if notified || polled {
             flow = f(Wake::Notified)?;
         } else if started.elapsed() >= asked.min(timeout) && asked <= timeout {
             flow = f(Wake::Timeout)?;

@@ -94,8 +94,10 @@ pub trait Inputs {
     type Sample;
     /// The topics' names, in order.
     fn topics() -> Vec<&'static str>;
-    /// Subscribes to every topic as `role` (lossless, creating the topic if needed).
-    fn open(ipc: &Ipc, role: &str) -> Result<Self::Ports, ConnectError>;
+    /// Subscribes to every topic as `role` (lossless, creating the topic if
+    /// needed), each woken per batch where `wakes` says so (`Row::wakes`),
+    /// else read along with the others.
+    fn open(ipc: &Ipc, role: &str, wakes: &[bool]) -> Result<Self::Ports, ConnectError>;
     /// Each subscriber, in order.
     fn each(ports: &Self::Ports) -> Vec<&dyn Input>;
     /// The tick a received sample belongs to.
@@ -107,14 +109,22 @@ pub trait Inputs {
     ) -> Result<(), E>;
 }
 
+/// How input `i` is woken: per batch unless `wakes` says it need not be.
+fn wake(wakes: &[bool], i: usize) -> crate::ipc::ReaderWake {
+    match wakes.get(i) {
+        Some(false) => crate::ipc::ReaderWake::Periodic,
+        _ => crate::ipc::ReaderWake::PerBatch,
+    }
+}
+
 impl<A: Wire> Inputs for (A,) {
     type Ports = (Inbox<A>,);
     type Sample = A;
     fn topics() -> Vec<&'static str> {
         vec![A::NAME]
     }
-    fn open(ipc: &Ipc, role: &str) -> Result<Self::Ports, ConnectError> {
-        Ok((ipc.subscribe(role, true, true)?,))
+    fn open(ipc: &Ipc, role: &str, wakes: &[bool]) -> Result<Self::Ports, ConnectError> {
+        Ok((ipc.subscribe_with_wake(role, true, true, wake(wakes, 0))?,))
     }
     fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
         vec![&ports.0]
@@ -136,10 +146,10 @@ impl<A: Wire, B: Wire> Inputs for (A, B) {
     fn topics() -> Vec<&'static str> {
         vec![A::NAME, B::NAME]
     }
-    fn open(ipc: &Ipc, role: &str) -> Result<Self::Ports, ConnectError> {
+    fn open(ipc: &Ipc, role: &str, wakes: &[bool]) -> Result<Self::Ports, ConnectError> {
         Ok((
-            ipc.subscribe(role, true, true)?,
-            ipc.subscribe(role, true, true)?,
+            ipc.subscribe_with_wake(role, true, true, wake(wakes, 0))?,
+            ipc.subscribe_with_wake(role, true, true, wake(wakes, 1))?,
         ))
     }
     fn each(ports: &Self::Ports) -> Vec<&dyn Input> {

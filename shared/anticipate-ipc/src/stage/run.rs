@@ -26,7 +26,7 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     let row = check_graph::<S>()?;
     let node = Opened::open(args, S::NAME)?;
     let ckpt = Checkpoints::new(args, &node, S::NAME)?;
-    let inputs = S::Inputs::open(&node.ipc, S::NAME)?;
+    let inputs = S::Inputs::open(&node.ipc, S::NAME, &row.wakes())?;
     let input_ports = S::Inputs::each(&inputs);
     let start = match row.is_source() {
         true => Some(node.ipc.signal_listener(START_EVENT)?),
@@ -76,7 +76,13 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     let mut stage = resumed.unwrap_or_else(|| S::new(&cx));
     ckpt.await_resume(&node.ipc)?;
 
-    let mut wake: Vec<&dyn Wakeable> = input_ports.iter().map(|i| i.wakeable()).collect();
+    // An input read along with another (`Row::wakes`) is not slept on.
+    let mut wake: Vec<&dyn Wakeable> = input_ports
+        .iter()
+        .zip(row.wakes())
+        .filter(|(_, w)| *w)
+        .map(|(i, _)| i.wakeable())
+        .collect();
     wake.extend(start.as_ref().map(|s| s as &dyn Wakeable));
     wake.extend(ckpt.wakeable());
     let mut done = false;
