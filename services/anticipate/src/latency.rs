@@ -174,7 +174,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             args.duration
         )));
     }
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let ipc = tools::attach(&args.namespace, "latency")?;
     let nr = |e| tools::not_running(e, &args.namespace);
     let drive: Inbox<DriveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;

@@ -101,7 +101,7 @@ fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
 
 /// Lists the live topics of a namespace with type, publishers, subscribers and rate.
 pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let ipc = attach(&args.namespace, "topics")?;
     let mut rows = Vec::new();
     for name in topics::ALL {
@@ -149,7 +149,8 @@ pub struct TapArgs {
 
 /// Prints a topic's samples as JSON Lines on stdout.
 pub fn tap(args: &TapArgs) -> Result<(), Failure> {
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
+    let wanted = std::slice::from_ref(&args.topic);
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, wanted)?;
     let ipc = attach(&args.namespace, "tap")?;
     with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args))
 }
@@ -398,7 +399,7 @@ fn open_channel<T: Wire>(
 
 /// Records topics of a running pipeline to an MCAP file.
 pub fn record(args: &RecordArgs) -> Result<(), Failure> {
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &args.topics)?;
     let names: Vec<String> = if args.topics.is_empty() {
         topics::ALL.iter().map(|s| s.to_string()).collect()
     } else {

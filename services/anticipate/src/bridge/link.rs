@@ -28,8 +28,9 @@ pub enum LinkSide {
     Launcher(Plan),
     /// A host that runs `served` (`anticipate serve`).
     Serve(Vec<&'static str>),
-    /// A tool's copy of every topic (`--connect`).
-    Mirror,
+    /// A tool's copy of the topics it reads (`--connect`; none named: all),
+    /// and of `drive`, which carries the run's facts.
+    Mirror(Vec<&'static str>),
 }
 
 impl LinkSide {
@@ -38,7 +39,7 @@ impl LinkSide {
         match self {
             Self::Launcher(plan) => plan.here(service),
             Self::Serve(served) => served.contains(&service),
-            Self::Mirror => false,
+            Self::Mirror(_) => false,
         }
     }
 }
@@ -117,7 +118,10 @@ impl Link {
                 }
             } else if match &side {
                 LinkSide::Serve(_) => graph::readers_of_topic(topic).any(|r| side.here(r)),
-                _ => true,
+                LinkSide::Mirror(wanted) => {
+                    wanted.is_empty() || wanted.contains(&topic) || topic == "drive"
+                }
+                LinkSide::Launcher(_) => true,
             } {
                 inn.push(topic);
             }
@@ -155,14 +159,14 @@ impl Link {
                 ns: ns.clone(),
                 // A tool's copy never holds anything up.
                 mode: match link.side {
-                    LinkSide::Mirror => Mode::RealTime,
+                    LinkSide::Mirror(_) => Mode::RealTime,
                     _ => mode,
                 },
                 buffer,
                 topics: inn,
                 run: facts.run.clone(),
                 start: matches!(link.side, LinkSide::Serve(_)),
-                follow: matches!(link.side, LinkSide::Mirror),
+                follow: matches!(link.side, LinkSide::Mirror(_)),
                 session: link.session.clone(),
                 status: link.status.clone(),
                 stop: link.stop.clone(),
@@ -270,7 +274,7 @@ impl Link {
                 self.keep.push(Box::new(s));
                 self.token("meta/launcher")?;
             }
-            LinkSide::Serve(_) | LinkSide::Mirror => {
+            LinkSide::Serve(_) | LinkSide::Mirror(_) => {
                 let st = self.status.clone();
                 let k = key(&ns, "meta/launcher");
                 let s = self

@@ -286,8 +286,9 @@ impl Mirror {
             .unwrap_or_else(|_| unreachable!("a valid domain name"))
     }
 
-    /// Connects to `args.connect` (if given) and mirrors namespace `ns`.
-    pub fn open(args: &ConnectArgs, ns: &Namespace) -> Result<Self, Failure> {
+    /// Connects to `args.connect` (if given) and mirrors `topics` of
+    /// namespace `ns` (none: every topic).
+    pub fn open(args: &ConnectArgs, ns: &Namespace, topics: &[String]) -> Result<Self, Failure> {
         let Some(ep) = &args.connect else {
             return Ok(Self { link: None });
         };
@@ -303,7 +304,10 @@ impl Mirror {
         if let Some(m) = facts.mismatch() {
             return Err(crate::fail1(anyhow!(m)));
         }
-        let link = Link::start(session, ns, LinkSide::Mirror, &facts)?;
+        let wanted = graph::topics()
+            .filter(|t| topics.iter().any(|w| w == t))
+            .collect();
+        let link = Link::start(session, ns, LinkSide::Mirror(wanted), &facts)?;
         Ok(Self { link: Some(link) })
     }
 }

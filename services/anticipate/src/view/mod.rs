@@ -120,7 +120,7 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let listener = std::net::TcpListener::bind(&addr)
         .map_err(|e| fail1(anyhow!("cannot listen on {addr}: {e}")))?;
     listener.set_nonblocking(true).map_err(fail1)?;
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace)?;
+    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let (ipc, info) = attach(&args.namespace, args.wait_s)?;
     let mut feeds = Vec::new();
     let mut channels = Vec::new();
