@@ -26,7 +26,14 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     let row = check_graph::<S>()?;
     let node = Opened::open(args, S::NAME)?;
     let ckpt = Checkpoints::new(args, &node, S::NAME)?;
-    let inputs = S::Inputs::open(&node.ipc, S::NAME, &row.wakes())?;
+    // In real time an input read along with another is not slept on (one
+    // wake-up fewer per tick); lock-step keeps a wake-up per input, which
+    // measured faster (the stage starts on a batch as soon as it comes).
+    let wakes = match node.realtime() {
+        true => row.wakes(),
+        false => vec![true; row.reads.len()],
+    };
+    let inputs = S::Inputs::open(&node.ipc, S::NAME, &wakes)?;
     let input_ports = S::Inputs::each(&inputs);
     let start = match row.is_source() {
         true => Some(node.ipc.signal_listener(START_EVENT)?),
@@ -79,7 +86,7 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     // An input read along with another (`Row::wakes`) is not slept on.
     let mut wake: Vec<&dyn Wakeable> = input_ports
         .iter()
-        .zip(row.wakes())
+        .zip(wakes.iter().copied())
         .filter(|(_, w)| *w)
         .map(|(i, _)| i.wakeable())
         .collect();
