@@ -47,7 +47,7 @@ for mode in local adaptive-response event-detector; do
     python3 -c "import statistics,sys; v=[float(x) for x in sys.argv[2].split()]; print(f'{sys.argv[1]:18} median {statistics.median(v):8.1f} ms  (runs: {\" \".join(f\"{x:.1f}\" for x in v)})')" "$mode" "${runs[$mode]}"
 done
 
-printf '[time]\nduration_s = %s\n' "$((secs + 8))" > "$work/rt.toml"
+printf '[time]\nduration_s = %s\n' "$((2 * secs + 10))" > "$work/rt.toml"
 realtime() { # MODE -> latency JSON in $work/lat-MODE.json, CPU lines
     local mode="$1" ns="bbrt$$-$1" out="$work/rt-$1" ep="tcp/127.0.0.1:$((port + 100))" extra=() s=""
     case "$mode" in
@@ -62,13 +62,16 @@ realtime() { # MODE -> latency JSON in $work/lat-MODE.json, CPU lines
         s=$!
     fi
     sleep 4
-    local c0 s0 t0
-    c0="$(cpu_ticks "$l")"; s0="$( [ -n "$s" ] && cpu_ticks "$s" || echo 0)"; t0="$(date +%s.%N)"
     local base=()
     [ "$mode" = local ] && base=(--baseline)
-    "$a" --domain "bba$$" latency --namespace "$ns" --duration "$secs" --out "$work/lat-$mode.json" "${base[@]}" > /dev/null 2>&1
-    local c1 s1 t1
+    # CPU over the latency tool's pipeline window (its ring baseline runs after it).
+    "$a" --domain "bba$$" latency --namespace "$ns" --duration "$secs" --out "$work/lat-$mode.json" "${base[@]}" > /dev/null 2>&1 &
+    local m=$! c0 s0 t0 c1 s1 t1
+    sleep 1
+    c0="$(cpu_ticks "$l")"; s0="$( [ -n "$s" ] && cpu_ticks "$s" || echo 0)"; t0="$(date +%s.%N)"
+    sleep "$((secs - 2))"
     c1="$(cpu_ticks "$l")"; s1="$( [ -n "$s" ] && cpu_ticks "$s" || echo 0)"; t1="$(date +%s.%N)"
+    wait "$m"
     kill -TERM "$l" 2> /dev/null || true
     wait "$l" 2> /dev/null || true
     [ -n "$s" ] && { wait "$s" 2> /dev/null || true; }

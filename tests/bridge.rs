@@ -5,7 +5,7 @@
 //! endpoints are refused.
 
 use anticipate_tests::*;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
@@ -16,6 +16,50 @@ fn launch_in(domain: &str, ns: &str, out: &Path, extra: &[&str]) -> Proc {
         .arg(out)
         .args(extra);
     Proc::spawn("anticipate launch", cmd)
+}
+
+/// A launch in domain `hosta` with `service` remote (and `extra`), and the
+/// `serve` of it in domain `hostb`, under the fresh namespace `namespace(tag)`.
+struct RemoteRun {
+    ns: String,
+    ep: String,
+    a: PathBuf,
+    b: PathBuf,
+    launcher: Proc,
+    serve: Proc,
+}
+
+impl RemoteRun {
+    fn start(dir: &Path, tag: &str, service: &str, extra: &[&str]) -> Self {
+        let (ns, ep) = (namespace(tag), free_endpoint());
+        let (a, b) = (dir.join(format!("a-{tag}")), dir.join(format!("b-{tag}")));
+        let mut args = vec!["--no-plots", "--listen", &ep, "--remote", service];
+        args.extend_from_slice(extra);
+        let launcher = launch_in(&domain("hosta"), &ns, &a, &args);
+        let serve = serve_in(&domain("hostb"), &ns, service, &ep, &b);
+        Self {
+            ns,
+            ep,
+            a,
+            b,
+            launcher,
+            serve,
+        }
+    }
+}
+
+/// A real-time launch of `scenario` (TOML text) in domain `hosta` that
+/// listens on `ep`, writing to `dir/a`.
+fn listening(dir: &Path, ns: &str, ep: &str, scenario: &str) -> Proc {
+    let scen = scenario_file(dir, "s.toml", scenario);
+    let args = [
+        "--no-plots",
+        "--listen",
+        ep,
+        "--scenario",
+        scen.to_str().unwrap_or_default(),
+    ];
+    launch_in(&domain("hosta"), ns, &dir.join("a"), &args)
 }
 
 /// `anticipate --domain D serve SERVICES --connect EP ...` under namespace `ns`.
@@ -57,26 +101,8 @@ fn lockstep_with_a_stage_served_from_another_host_gives_simulates_trace() {
         .into_iter()
         .enumerate()
     {
-        let ns = namespace(&format!("br{i}"));
-        let ep = free_endpoint();
-        let (a, b) = (
-            tmp.path().join(format!("a{i}")),
-            tmp.path().join(format!("b{i}")),
-        );
-        let l = launch_in(
-            &domain("hosta"),
-            &ns,
-            &a,
-            &[
-                "--lockstep",
-                "--no-plots",
-                "--listen",
-                &ep,
-                "--remote",
-                service,
-            ],
-        );
-        let s = serve_in(&domain("hostb"), &ns, service, &ep, &b);
+        let r = RemoteRun::start(tmp.path(), &format!("br{i}"), service, &["--lockstep"]);
+        let (a, b, l, s) = (r.a, r.b, r.launcher, r.serve);
         let (lo, so) = (l.wait(), s.wait());
         assert_success(&format!("launch --remote {service}"), &lo);
         assert_success(&format!("serve {service}"), &so);
@@ -103,19 +129,7 @@ fn tools_on_another_host_attach_with_connect() {
     let tmp = tempdir();
     let ns = namespace("brtools");
     let ep = free_endpoint();
-    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 60.0\n");
-    let l = launch_in(
-        &domain("hosta"),
-        &ns,
-        &tmp.path().join("a"),
-        &[
-            "--no-plots",
-            "--listen",
-            &ep,
-            "--scenario",
-            scen.to_str().unwrap_or_default(),
-        ],
-    );
+    let l = listening(tmp.path(), &ns, &ep, "[time]\nduration_s = 60.0\n");
     // The tools retry for their connect timeout while the launcher starts.
     let tap = anticipate(&[
         "tap",
@@ -184,27 +198,14 @@ fn a_host_that_dies_is_named_and_the_other_side_stops() {
     let tmp = tempdir();
     let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 60.0\n");
     for victim in ["serve", "launch"] {
-        let ns = namespace(&format!("brkill{victim}"));
-        let ep = free_endpoint();
-        let (a, b) = (
-            tmp.path().join(format!("a-{victim}")),
-            tmp.path().join(format!("b-{victim}")),
+        let scen = scen.to_str().unwrap_or_default();
+        let r = RemoteRun::start(
+            tmp.path(),
+            &format!("brkill{victim}"),
+            "adaptive-response",
+            &["--scenario", scen],
         );
-        let l = launch_in(
-            &domain("hosta"),
-            &ns,
-            &a,
-            &[
-                "--no-plots",
-                "--listen",
-                &ep,
-                "--remote",
-                "adaptive-response",
-                "--scenario",
-                scen.to_str().unwrap_or_default(),
-            ],
-        );
-        let s = serve_in(&domain("hostb"), &ns, "adaptive-response", &ep, &b);
+        let (ns, ep, a, b, l, s) = (r.ns, r.ep, r.a, r.b, r.launcher, r.serve);
         wait_for_file(&b.join("logs/adaptive-response.log"));
         // Let the run get under way.
         let tap = anticipate(&[
@@ -347,19 +348,7 @@ fn bad_endpoints_ports_in_use_and_nothing_to_connect_to_are_said() {
     // one under another namespace is not found.
     let ns = namespace("brnotexp");
     let ep = free_endpoint();
-    let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
-    let l = launch_in(
-        &domain("hosta"),
-        &ns,
-        &tmp.path().join("a"),
-        &[
-            "--no-plots",
-            "--listen",
-            &ep,
-            "--scenario",
-            scen.to_str().unwrap_or_default(),
-        ],
-    );
+    let l = listening(tmp.path(), &ns, &ep, SHORT_SCENARIO);
     let o = anticipate(&[
         "--domain",
         &domain("hostb"),

@@ -81,8 +81,11 @@ pub(super) struct InThread {
 
 type Subs = Vec<zenoh::pubsub::Subscriber<()>>;
 
+/// The thread's node, its ports (one per topic) and its zenoh subscribers.
+type Opened = (Ipc, Vec<Box<dyn InPort>>, Subs);
+
 impl InThread {
-    fn open(&self, tx: &SyncSender<Msg>) -> Result<(Ipc, Vec<Box<dyn InPort>>, Subs), String> {
+    fn open(&self, tx: &SyncSender<Msg>) -> Result<Opened, String> {
         let mut node =
             Ipc::new(&self.ns, "bridge-in", self.mode, self.buffer).map_err(|e| e.to_string())?;
         node.describe_run(self.run.clone());

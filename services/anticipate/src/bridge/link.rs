@@ -230,34 +230,24 @@ impl Link {
                 self.keep.push(Box::new(q));
                 for (what, is_ready) in [("serve", false), ("ready", true)] {
                     let st = self.status.clone();
-                    let k = key(&ns, &format!("meta/{what}/*"));
-                    let s = self
-                        .session
-                        .liveliness()
-                        .declare_subscriber(&k)
-                        .history(true)
-                        .callback(move |s| {
-                            let name = s.key_expr().as_str().rsplit('/').next().unwrap_or("");
-                            let mut st = lock(&st);
-                            match (s.kind(), is_ready) {
-                                (SampleKind::Put, false) => {
-                                    st.served.insert(name.to_owned());
-                                }
-                                (SampleKind::Put, true) => {
-                                    st.ready.insert(name.to_owned());
-                                }
-                                (SampleKind::Delete, false) => {
-                                    st.served.remove(name);
-                                    st.gone.get_or_insert_with(|| name.to_owned());
-                                }
-                                (SampleKind::Delete, true) => {
-                                    st.ready.remove(name);
-                                }
+                    self.watch(&format!("meta/{what}/*"), move |name, kind| {
+                        let mut st = lock(&st);
+                        match (kind, is_ready) {
+                            (SampleKind::Put, false) => {
+                                st.served.insert(name.to_owned());
                             }
-                        })
-                        .wait()
-                        .map_err(|e| err(&k, e))?;
-                    self.keep.push(Box::new(s));
+                            (SampleKind::Put, true) => {
+                                st.ready.insert(name.to_owned());
+                            }
+                            (SampleKind::Delete, false) => {
+                                st.served.remove(name);
+                                st.gone.get_or_insert_with(|| name.to_owned());
+                            }
+                            (SampleKind::Delete, true) => {
+                                st.ready.remove(name);
+                            }
+                        }
+                    })?;
                 }
                 let st = self.status.clone();
                 let k = key(&ns, "meta/exit/*");
@@ -276,22 +266,13 @@ impl Link {
             }
             LinkSide::Serve(_) | LinkSide::Mirror(_) => {
                 let st = self.status.clone();
-                let k = key(&ns, "meta/launcher");
-                let s = self
-                    .session
-                    .liveliness()
-                    .declare_subscriber(&k)
-                    .history(true)
-                    .callback(move |s| {
-                        let mut st = lock(&st);
-                        match s.kind() {
-                            SampleKind::Put => st.launcher_seen = true,
-                            SampleKind::Delete => st.launcher_gone = true,
-                        }
-                    })
-                    .wait()
-                    .map_err(|e| err(&k, e))?;
-                self.keep.push(Box::new(s));
+                self.watch("meta/launcher", move |_, kind| {
+                    let mut st = lock(&st);
+                    match kind {
+                        SampleKind::Put => st.launcher_seen = true,
+                        SampleKind::Delete => st.launcher_gone = true,
+                    }
+                })?;
                 if let LinkSide::Serve(served) = &self.side {
                     for s in served.clone() {
                         self.token(&format!("meta/serve/{s}"))?;
@@ -299,6 +280,31 @@ impl Link {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// Follows the liveliness tokens under `name` (those already there too):
+    /// `f` gets the last segment of each token's key and whether it came or went.
+    fn watch(
+        &mut self,
+        name: &str,
+        f: impl Fn(&str, SampleKind) + Send + Sync + 'static,
+    ) -> Result<(), Failure> {
+        let k = key(&self.ns, name);
+        let s = self
+            .session
+            .liveliness()
+            .declare_subscriber(&k)
+            .history(true)
+            .callback(move |s| {
+                f(
+                    s.key_expr().as_str().rsplit('/').next().unwrap_or(""),
+                    s.kind(),
+                )
+            })
+            .wait()
+            .map_err(|e| fail1(anyhow!("bridge: cannot declare {k}: {}", super::said(&e))))?;
+        self.keep.push(Box::new(s));
         Ok(())
     }
 
