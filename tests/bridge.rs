@@ -92,7 +92,8 @@ fn wait_for_file(p: &Path) {
 /// Contract: lock-step with `adaptive-response` (in the control loop), and
 /// then with `event-detector` (beside it), served from another domain
 /// over zenoh: trace.csv is simulate's byte for byte; the launcher did not
-/// spawn the served service, the serving host did; both exit 0.
+/// spawn the served service, the serving host did; both exit 0. The same
+/// with the world, adaptive-response and event-detector on three hosts.
 #[test]
 fn lockstep_with_a_stage_served_from_another_host_gives_simulates_trace() {
     let tmp = tempdir();
@@ -118,6 +119,45 @@ fn lockstep_with_a_stage_served_from_another_host_gives_simulates_trace() {
         assert!(b.join(format!("logs/{service}.log")).exists());
         assert!(stderr(&so).contains("the run is over"), "{}", show(&so));
     }
+    // Two serving hosts at once, the world on a third: adaptive samples go
+    // from one serving host to the other through the launcher's router.
+    let ns = namespace("br2hosts");
+    let ep = free_endpoint();
+    let a = tmp.path().join("a2");
+    let l = launch_in(
+        &domain("hosta"),
+        &ns,
+        &a,
+        &[
+            "--lockstep",
+            "--no-plots",
+            "--listen",
+            &ep,
+            "--remote",
+            "world-simulator,adaptive-response,event-detector",
+        ],
+    );
+    let served = [
+        ("hostb", "adaptive-response"),
+        ("hostc", "event-detector"),
+        ("hostd", "world-simulator"),
+    ];
+    let serves: Vec<Proc> = served
+        .iter()
+        .map(|(host, svc)| serve_in(&domain(host), &ns, svc, &ep, &tmp.path().join(host)))
+        .collect();
+    let lo = l.wait();
+    assert_success("launch with three remote services", &lo);
+    for (s, (_, svc)) in serves.into_iter().zip(served) {
+        assert_success(&format!("serve {svc}"), &s.wait());
+    }
+    let trace = std::fs::read(a.join("trace.csv")).unwrap_or_default();
+    assert!(
+        trace == sim,
+        "three serving hosts: trace differs\n{}\n{}",
+        show(&lo),
+        logs(&a)
+    );
 }
 
 /// Contract: a real-time launch that listens serves tools of another
