@@ -30,7 +30,8 @@ trait OutPort {
 struct Out<T: Wire> {
     inbox: Inbox<T>,
     publisher: zenoh::pubsub::Publisher<'static>,
-    tag: String,
+    /// The type tag, built once (a clone shares its bytes).
+    tag: zenoh::bytes::ZBytes,
     last: Cell<bool>,
     /// Lossless topics: the receivers' acknowledgements.
     credit: Option<Arc<Credit>>,
@@ -211,7 +212,7 @@ impl OutThread {
         Ok(Box::new(Out {
             inbox,
             publisher,
-            tag: raw::type_tag::<T>(),
+            tag: raw::type_tag::<T>().into(),
             last: Cell::new(false),
             credit,
             _acks: acks,
