@@ -17,7 +17,7 @@ use zenoh::Wait;
 /// A topic taken from the link and published here.
 trait InPort {
     fn topic(&self) -> &'static str;
-    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String>;
+    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<(), String>;
     fn flush(&mut self) -> Result<(), TransferError>;
 }
 
@@ -30,7 +30,7 @@ impl<T: Wire> InPort for In<T> {
     fn topic(&self) -> &'static str {
         T::NAME
     }
-    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<bool, String> {
+    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<(), String> {
         let sample = (tag == self.tag.as_bytes())
             .then(|| raw::from_bytes::<T>(bytes))
             .flatten();
@@ -44,7 +44,7 @@ impl<T: Wire> InPort for In<T> {
             ));
         };
         self.out.forward(s).map_err(|e| e.to_string())?;
-        Ok(true)
+        Ok(())
     }
     fn flush(&mut self) -> Result<(), TransferError> {
         self.out.flush()
@@ -173,7 +173,7 @@ impl InThread {
             while let Some(m) = next {
                 match m {
                     Msg::Sample(i, bytes, tag) => match ports[i].push(&bytes, &tag) {
-                        Ok(_) => {
+                        Ok(()) => {
                             received += 1;
                             counts[i] += 1;
                             if !self.follow && counts[i] % ACK_EVERY == 0 {

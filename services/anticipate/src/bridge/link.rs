@@ -55,8 +55,7 @@ pub(super) struct Status {
     pub(super) gone: Option<String>,
     /// How served services ended, as their hosts said (launcher).
     pub(super) reasons: BTreeMap<String, String>,
-    /// The launcher's token was seen, and then went away (serve, mirror).
-    pub(super) launcher_seen: bool,
+    /// The launcher's token went away (serve, mirror).
     pub(super) launcher_gone: bool,
     /// The first sample whose type tag was not this build's.
     pub(super) type_error: Option<String>,
@@ -267,10 +266,8 @@ impl Link {
             LinkSide::Serve(_) | LinkSide::Mirror(_) => {
                 let st = self.status.clone();
                 self.watch("meta/launcher", move |_, kind| {
-                    let mut st = lock(&st);
-                    match kind {
-                        SampleKind::Put => st.launcher_seen = true,
-                        SampleKind::Delete => st.launcher_gone = true,
+                    if kind == SampleKind::Delete {
+                        lock(&st).launcher_gone = true;
                     }
                 })?;
                 if let LinkSide::Serve(served) = &self.side {
@@ -365,11 +362,6 @@ impl Link {
                 .launcher_gone
                 .then(|| "the launcher's end of the link is gone".to_owned()),
         }
-    }
-
-    /// Serve, mirror: whether the launcher's token has been seen.
-    pub fn launcher_seen(&self) -> bool {
-        lock(&self.status).launcher_seen
     }
 
     /// Launcher: tells the other side the pipeline has started.
