@@ -18,6 +18,9 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
     pub(super) subscriber: Subscriber<Ipc2, T, ()>,
     /// None: a periodic reader (`ReaderWake::Periodic`), woken by no publisher.
     pub(super) listener: Option<Listener<Ipc2>>,
+    /// A lossless reader in lock-step, where nothing is ever lost: a sample
+    /// ahead of the expected sequence number is not taken (see `drain`).
+    pub(super) in_order: bool,
     pub(super) next_seq: Cell<Option<u64>>,
     pub(super) lost: Cell<u64>,
     pub(super) last_tick: Cell<Option<u64>>,
@@ -61,14 +64,21 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
             if self.last_tick.get().is_some_and(|t| h.tick <= t) {
                 continue;
             }
-            self.last_tick.set(Some(h.tick));
             let seq = h.seq;
             if let Some(want) = self.next_seq.get() {
                 // A restarted publisher starts again at 0: not a loss.
                 if seq > want {
+                    if self.in_order {
+                        // Lock-step loses nothing: a restarted reader got
+                        // new samples before its publisher noticed it back
+                        // and replayed; the replay that follows brings
+                        // these again, after the ones missing.
+                        continue;
+                    }
                     self.lost.set(self.lost.get() + (seq - want));
                 }
             }
+            self.last_tick.set(Some(h.tick));
             self.next_seq.set(Some(seq + 1));
             n += 1;
             f(v)?;
@@ -195,5 +205,66 @@ impl SignalInbox {
         let mut ids = Vec::new();
         let _ = self.listener.try_wait(|id| ids.push(id.id.as_value()));
         ids
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::ipc::{Ipc, Mode, ReadPosition};
+    use crate::samples::{DriveSample, Header};
+    use crate::topics::Namespace;
+
+    /// A restarted reader, resumed at tick 2, gets ticks 5 and 6 before its
+    /// publisher notices it back, then the replay of ticks 0 to 6 (what
+    /// happens when the reader comes back in the middle of a batch). Returns
+    /// the ticks it takes and what it counts as lost.
+    fn reader_back_mid_batch(mode: Mode, tag: &str) -> (Vec<u64>, u64) {
+        let ns = Namespace::new(&format!("ut-{tag}-{}", std::process::id()));
+        let ns = ns.unwrap_or_else(|e| panic!("{e}"));
+        let ipc = Ipc::new(&ns, "test", mode, 64).unwrap_or_else(|e| panic!("{e}"));
+        let mut out = ipc
+            .publish::<DriveSample>()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let inbox = ipc
+            .subscribe::<DriveSample>("collector", true, true)
+            .unwrap_or_else(|e| panic!("{e}"));
+        inbox.connect().unwrap_or_else(|e| panic!("{e}"));
+        inbox.resume_at(ReadPosition {
+            last_tick: Some(2),
+            next_seq: Some(3),
+        });
+        for t in [5, 6].into_iter().chain(0..=6) {
+            let header = Header {
+                tick: t,
+                seq: t,
+                ..Header::default()
+            };
+            let s = DriveSample {
+                header,
+                ..DriveSample::default()
+            };
+            out.forward(s).unwrap_or_else(|e| panic!("{e}"));
+        }
+        let mut got = Vec::new();
+        inbox
+            .take_all(|s| got.push(s.header.tick))
+            .unwrap_or_else(|e| panic!("{e}"));
+        (got, inbox.lost())
+    }
+
+    #[test]
+    fn in_lock_step_a_restarted_reader_takes_every_tick_in_order_from_the_replay() {
+        assert_eq!(
+            reader_back_mid_batch(Mode::LockStep, "inorder"),
+            (vec![3, 4, 5, 6], 0)
+        );
+    }
+
+    #[test]
+    fn in_real_time_a_sequence_gap_is_a_loss() {
+        assert_eq!(
+            reader_back_mid_batch(Mode::RealTime, "gap"),
+            (vec![5, 6], 2)
+        );
     }
 }

@@ -426,6 +426,7 @@ impl Ipc {
             factory: service,
             subscriber,
             listener,
+            in_order: lossless && self.mode == Mode::LockStep,
             next_seq: Cell::new(None),
             lost: Cell::new(0),
             last_tick: Cell::new(None),
