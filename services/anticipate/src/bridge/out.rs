@@ -23,6 +23,12 @@ use zenoh::qos::CongestionControl;
 /// A topic read here and put on the link.
 trait OutPort {
     fn wakeable(&self) -> &dyn Wakeable;
+    /// A real-time copy that no stage over there reads (tools, the
+    /// collector): looked at periodically, and only while something over
+    /// there subscribes to it (`pump`).
+    fn for_tools(&self) -> bool;
+    /// For tools: whether one was attached when last asked.
+    fn attached(&self) -> bool;
     fn pump(&self, st: &Shared, stop: &AtomicBool) -> Result<usize, TransferError>;
     fn connect(&self);
 }
@@ -37,7 +43,15 @@ struct Out<T: Wire> {
     credit: Option<Arc<Credit>>,
     _acks: Option<zenoh::pubsub::Subscriber<()>>,
     sent: Cell<u64>,
+    /// See `OutPort::for_tools`.
+    for_tools: bool,
+    /// For tools: whether one is attached, and when that was last asked.
+    attached: Cell<(bool, Option<Instant>)>,
 }
+
+/// How often a copy for tools asks zenoh whether a tool is attached, and
+/// how long the out thread sleeps when none is and nothing else is read.
+const TOOLS_CHECK: Duration = Duration::from_millis(250);
 
 /// How many samples of a lossless topic may be on the way (sent, not yet
 /// published by the receiving bridge). Zenoh's blocking congestion control
@@ -98,7 +112,16 @@ impl<T: Wire> OutPort for Out<T> {
     fn wakeable(&self) -> &dyn Wakeable {
         &self.inbox
     }
+    fn for_tools(&self) -> bool {
+        self.for_tools
+    }
+    fn attached(&self) -> bool {
+        self.attached.get().0
+    }
     fn pump(&self, st: &Shared, stop: &AtomicBool) -> Result<usize, TransferError> {
+        if self.for_tools && !self.tool_attached() {
+            return Ok(0);
+        }
         let (mut sent, mut failed) = (0, 0);
         let n = self.inbox.take_all(|s| {
             if let Some(c) = &self.credit {
@@ -133,6 +156,26 @@ impl<T: Wire> OutPort for Out<T> {
     }
 }
 
+impl<T: Wire> Out<T> {
+    /// Whether anything over there (a tool, or the launcher's collector for
+    /// a served stage's output) subscribes to this copy, asked every
+    /// `TOOLS_CHECK`. Until then samples wait in the reader's buffer (in
+    /// real time the oldest are overwritten), and go when one comes.
+    fn tool_attached(&self) -> bool {
+        let (was, asked) = self.attached.get();
+        if asked.is_some_and(|t| t.elapsed() < TOOLS_CHECK) {
+            return was;
+        }
+        let now = self
+            .publisher
+            .matching_status()
+            .wait()
+            .is_ok_and(|m| m.matching());
+        self.attached.set((now, Some(Instant::now())));
+        now
+    }
+}
+
 pub(super) struct OutThread {
     pub(super) ns: Namespace,
     pub(super) mode: Mode,
@@ -161,10 +204,12 @@ impl OutThread {
     fn port<T: Wire>(&self, node: &Ipc, lossless: bool) -> Result<Box<dyn OutPort>, Failure> {
         // Woken per batch where a stage over there waits for the samples
         // (and in lock-step, where every reader paces the pipeline); a copy
-        // for tools and the collector is looked at every 20 ms.
-        let wake = match self.mode == Mode::LockStep || self.stages_away.contains(&T::NAME) {
-            true => ipc::ReaderWake::PerBatch,
-            false => ipc::ReaderWake::Periodic,
+        // for tools and the collector is looked at every 20 ms while a tool
+        // reads it, and not at all otherwise.
+        let for_tools = self.mode == Mode::RealTime && !self.stages_away.contains(&T::NAME);
+        let wake = match for_tools {
+            false => ipc::ReaderWake::PerBatch,
+            true => ipc::ReaderWake::Periodic,
         };
         let inbox = node
             .subscribe_with_wake::<T>(graph::BRIDGE, lossless, true, wake)
@@ -217,6 +262,8 @@ impl OutThread {
             credit,
             _acks: acks,
             sent: Cell::new(0),
+            for_tools,
+            attached: Cell::new((false, None)),
         }))
     }
 
@@ -229,7 +276,13 @@ impl OutThread {
             }
         };
         let _ = ready.send(Ok(()));
-        let wake: Vec<&dyn Wakeable> = ports.iter().map(|p| p.wakeable()).collect();
+        // The copies for tools have no listener: the loop looks at them
+        // itself (every POLL_PERIOD while a tool reads one).
+        let wake: Vec<&dyn Wakeable> = ports
+            .iter()
+            .filter(|p| !p.for_tools())
+            .map(|p| p.wakeable())
+            .collect();
         // iceoryx2 connects a subscriber on its next receive; until the run
         // is under way, connect every 20 ms so that no early sample waits.
         let t0 = Instant::now();
@@ -240,11 +293,15 @@ impl OutThread {
             if self.stop.load(Ordering::Relaxed) {
                 return Ok(Flow::Stop);
             }
-            if t0.elapsed() < Duration::from_secs(120) {
+            if !wake.is_empty() && t0.elapsed() < Duration::from_secs(120) {
                 ports.iter().for_each(|p| p.connect());
-                return Ok(Flow::Wait(Some(Duration::from_millis(20))));
+                return Ok(Flow::Wait(Some(ipc::POLL_PERIOD)));
             }
-            Ok(Flow::Wait(Some(Duration::from_millis(100))))
+            let tool = ports.iter().any(|p| p.for_tools() && p.attached());
+            Ok(Flow::Wait(Some(match tool {
+                true => ipc::POLL_PERIOD,
+                false => TOOLS_CHECK,
+            })))
         });
         if let Err(e) = res {
             lock(&self.status)
