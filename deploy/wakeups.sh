@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Wake-ups and CPU per process of a real-time pipeline at 100 Hz: context
-# switches (voluntary + involuntary, from /proc/PID/status) per tick and
+# switches (voluntary + involuntary, of every thread: /proc/PID/task/*/status) per tick and
 # CPU time (% of one core) of the launcher and each service over S seconds
 # (default 30) of the run, after a few seconds of start-up. A wake-up of a
 # process blocked in the kernel is one voluntary context switch.
@@ -19,7 +19,7 @@ snap() { # PIDS... -> "pid cpu_ticks ctxt name" lines
     for p in "$@"; do
         local c s n
         c="$(awk '{print $14 + $15}' "/proc/$p/stat" 2> /dev/null || echo 0)"
-        s="$(awk '/ctxt_switches/ {n += $2} END {print n + 0}' "/proc/$p/status" 2> /dev/null || echo 0)"
+        s="$(cat /proc/"$p"/task/*/status 2> /dev/null | awk '/ctxt_switches/ {n += $2} END {print n + 0}')"
         n="$(tr '\0' ' ' < "/proc/$p/cmdline" 2> /dev/null | awk '{print ($2 == "ring-node" ? "ring-node-" $6 : $1)}' | xargs -r basename)"
         [ "$p" = "${launcher:-}" ] && n=launcher
         echo "$p $c $s $n"
