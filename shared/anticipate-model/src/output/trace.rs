@@ -128,11 +128,11 @@ pub fn write_trace<W: Write>(out: W, rows: &[TraceRow]) -> io::Result<()> {
 #[derive(Default)]
 struct RowBuffers {
     float: ryu::Buffer,
-    int: itoa_like::Buffer,
+    int: itoa::Buffer,
 }
 
 fn write_row<W: Write>(out: &mut W, r: &TraceRow, b: &mut RowBuffers) -> io::Result<()> {
-    out.write_all(b.int.format(r.tick))?;
+    out.write_all(b.int.format(r.tick).as_bytes())?;
     let floats = [r.t_s]
         .into_iter()
         .chain(r.x.iter().copied())
@@ -152,7 +152,7 @@ fn write_row<W: Write>(out: &mut W, r: &TraceRow, b: &mut RowBuffers) -> io::Res
         out.write_all(b.float.format(*v).as_bytes())?;
     }
     out.write_all(b",")?;
-    out.write_all(b.int.format(r.segment as u64))?;
+    out.write_all(b.int.format(r.segment).as_bytes())?;
     out.write_all(b"\n")
 }
 
@@ -246,28 +246,6 @@ impl Drop for TraceWriter {
     fn drop(&mut self) {
         if self.out.take().is_some() {
             let _ = std::fs::remove_file(&self.partial);
-        }
-    }
-}
-
-mod itoa_like {
-    /// Formats an unsigned integer without allocating.
-    #[derive(Default)]
-    pub struct Buffer([u8; 20]);
-
-    impl Buffer {
-        pub fn format(&mut self, mut v: u64) -> &[u8] {
-            let mut i = self.0.len();
-            loop {
-                i -= 1;
-                // v % 10 < 10, so the digit fits in a u8.
-                self.0[i] = b'0' + (v % 10) as u8;
-                v /= 10;
-                if v == 0 {
-                    break;
-                }
-            }
-            &self.0[i..]
         }
     }
 }
