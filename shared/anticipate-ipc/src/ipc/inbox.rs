@@ -18,9 +18,12 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
     pub(super) subscriber: Subscriber<Ipc2, T, ()>,
     /// None: a periodic reader (`ReaderWake::Periodic`), woken by no publisher.
     pub(super) listener: Option<Listener<Ipc2>>,
-    /// A lossless reader in lock-step, where nothing is ever lost: a sample
-    /// ahead of the expected sequence number is not taken (see `drain`).
-    pub(super) in_order: bool,
+    /// A lossless reader in lock-step: nothing is lost, and if it is a
+    /// restarted stage's, its publisher replays its last samples to it.
+    pub(super) lock_step_lossless: bool,
+    /// Set by `resume_at` on such a reader: a sample ahead of the expected
+    /// sequence number is not taken (see `drain`).
+    pub(super) in_order: Cell<bool>,
     pub(super) next_seq: Cell<Option<u64>>,
     pub(super) lost: Cell<u64>,
     pub(super) last_tick: Cell<Option<u64>>,
@@ -68,7 +71,7 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
             if let Some(want) = self.next_seq.get() {
                 // A restarted publisher starts again at 0: not a loss.
                 if seq > want {
-                    if self.in_order {
+                    if self.in_order.get() {
                         // Lock-step loses nothing: a restarted reader got
                         // new samples before its publisher noticed it back
                         // and replayed; the replay that follows brings
@@ -142,6 +145,7 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
     /// Continues from a checkpoint's position: ticks up to its `last_tick`
     /// are skipped, and sequence gaps after it count as losses.
     pub fn resume_at(&self, p: ReadPosition) {
+        self.in_order.set(self.lock_step_lossless);
         self.last_tick.set(p.last_tick);
         self.next_seq.set(p.next_seq);
     }
@@ -217,8 +221,10 @@ mod tests {
     /// A restarted reader, resumed at tick 2, gets ticks 5 and 6 before its
     /// publisher notices it back, then the replay of ticks 0 to 6 (what
     /// happens when the reader comes back in the middle of a batch). Returns
-    /// the ticks it takes and what it counts as lost.
-    fn reader_back_mid_batch(mode: Mode, tag: &str) -> (Vec<u64>, u64) {
+    /// the ticks it takes and what it counts as lost. Without `resumed` the
+    /// reader is not a restarted one: it has seen tick 2 and takes the rest
+    /// as they come (a tool's copy from another host may have gaps).
+    fn reader_back_mid_batch(mode: Mode, tag: &str, resumed: bool) -> (Vec<u64>, u64) {
         let ns = Namespace::new(&format!("ut-{tag}-{}", std::process::id()));
         let ns = ns.unwrap_or_else(|e| panic!("{e}"));
         let ipc = Ipc::new(&ns, "test", mode, 64).unwrap_or_else(|e| panic!("{e}"));
@@ -229,11 +235,17 @@ mod tests {
             .subscribe::<DriveSample>("collector", true, true)
             .unwrap_or_else(|e| panic!("{e}"));
         inbox.connect().unwrap_or_else(|e| panic!("{e}"));
-        inbox.resume_at(ReadPosition {
-            last_tick: Some(2),
-            next_seq: Some(3),
-        });
-        for t in [5, 6].into_iter().chain(0..=6) {
+        let first = match resumed {
+            true => {
+                inbox.resume_at(ReadPosition {
+                    last_tick: Some(2),
+                    next_seq: Some(3),
+                });
+                vec![]
+            }
+            false => vec![2],
+        };
+        for t in first.into_iter().chain([5, 6]).chain(0..=6) {
             let header = Header {
                 tick: t,
                 seq: t,
@@ -255,15 +267,23 @@ mod tests {
     #[test]
     fn in_lock_step_a_restarted_reader_takes_every_tick_in_order_from_the_replay() {
         assert_eq!(
-            reader_back_mid_batch(Mode::LockStep, "inorder"),
+            reader_back_mid_batch(Mode::LockStep, "inorder", true),
             (vec![3, 4, 5, 6], 0)
+        );
+    }
+
+    #[test]
+    fn in_lock_step_a_reader_that_was_not_restarted_counts_a_gap_as_lost() {
+        assert_eq!(
+            reader_back_mid_batch(Mode::LockStep, "copy", false),
+            (vec![2, 5, 6], 2)
         );
     }
 
     #[test]
     fn in_real_time_a_sequence_gap_is_a_loss() {
         assert_eq!(
-            reader_back_mid_batch(Mode::RealTime, "gap"),
+            reader_back_mid_batch(Mode::RealTime, "gap", true),
             (vec![5, 6], 2)
         );
     }

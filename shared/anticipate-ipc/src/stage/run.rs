@@ -80,6 +80,15 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     // from the beginning if it crashed before its first checkpoint.
     let mut started = start.is_none() || resumed.is_some();
     let mut fresh_restart = args.resume && resumed.is_none();
+    if fresh_restart && !node.realtime() {
+        // Restarted before its first checkpoint: from the first sample of
+        // each input, which the publishers' replays bring.
+        let start = ipc::ReadPosition {
+            last_tick: None,
+            next_seq: Some(0),
+        };
+        input_ports.iter().for_each(|i| i.resume_at(start));
+    }
     let mut stage = resumed.unwrap_or_else(|| S::new(&cx));
     ckpt.await_resume(&node.ipc)?;
 
