@@ -5,10 +5,11 @@
 # beside it `anticipate tap` on drive, percept, adaptive and control (the
 # headers' stamps of every hop), and an independent sleeper on each core at
 # the same SCHED_FIFO 80 (a Python loop sleeping to absolute 1 ms deadlines,
-# pinned with taskset) that notes when it woke more than 1 ms late. For every miss classified
-# `control_late` it prints the hop that took longest and whether the
-# sleeper, which runs no code of ours, was held back at the same moment;
-# and the time the hypervisor took from this VM meanwhile (steal, /proc/stat).
+# pinned with taskset) that notes when it woke more than 1 ms late. For
+# every miss classified `control_late` it prints the hop that took longest
+# and whether a sleeper, which runs no code of ours, was held back at the
+# same moment; and the time the hypervisor took from this VM meanwhile
+# (steal, /proc/stat).
 # Needs root (or the rtprio limit) for SCHED_FIFO.
 #   deploy/rt-explain.sh [SECONDS] [RATE_HZ]
 set -euo pipefail
