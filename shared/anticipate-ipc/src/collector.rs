@@ -6,7 +6,8 @@ use crate::collect::RowAssembler;
 use crate::graph::Plan;
 use crate::graph::{self, COLLECTOR};
 use crate::ipc::{
-    ConnectError, Inbox, Input, Ipc, LOSSLESS_PREFIX, TopicPorts, TransferError, Wakeable,
+    ConnectError, Inbox, Input, Ipc, LOSSLESS_PREFIX, ReaderWake, TopicPorts, TransferError,
+    Wakeable, Wire,
 };
 use crate::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, PerceptSample,
@@ -114,17 +115,29 @@ pub fn missing_here(
     None
 }
 
+/// The collector's lossless subscriber on `T`'s topic, woken as `ipc` says
+/// (per batch in lock-step, periodic in real time), or periodic where
+/// another topic is made from it (`graph::wakes_collector`): whatever wakes
+/// the collector then finds its samples of that tick in.
+fn subscribe<T: Wire>(ipc: &Ipc) -> Result<Inbox<T>, ConnectError> {
+    let wake = match graph::wakes_collector(T::NAME) {
+        true => ipc.reader_wake(),
+        false => ReaderWake::Periodic,
+    };
+    ipc.subscribe_with_wake(COLLECTOR, true, true, wake)
+}
+
 impl Collector {
     /// Subscribes to every topic (creating them if needed).
     pub fn open(ipc: &Ipc) -> Result<Self, ConnectError> {
         Ok(Self {
-            drive: ipc.subscribe(COLLECTOR, true, true)?,
-            truth: ipc.subscribe(COLLECTOR, true, true)?,
-            percept: ipc.subscribe(COLLECTOR, true, true)?,
-            adaptive: ipc.subscribe(COLLECTOR, true, true)?,
-            control: ipc.subscribe(COLLECTOR, true, true)?,
-            detection: ipc.subscribe(COLLECTOR, true, true)?,
-            events: ipc.subscribe(COLLECTOR, true, true)?,
+            drive: subscribe(ipc)?,
+            truth: subscribe(ipc)?,
+            percept: subscribe(ipc)?,
+            adaptive: subscribe(ipc)?,
+            control: subscribe(ipc)?,
+            detection: subscribe(ipc)?,
+            events: subscribe(ipc)?,
         })
     }
 

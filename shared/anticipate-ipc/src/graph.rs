@@ -24,6 +24,11 @@ pub struct Read {
     pub topic: &'static str,
     /// How it is read.
     pub role: Role,
+    /// Whether the stage's output of a tick is made from this input's
+    /// sample of the same tick (`made_from`): not so for the delay line
+    /// (the percept of tick k is made from the drive of k - delay_ticks) nor
+    /// for the loop's feedback (u(k) moves the world to x(k + 1)).
+    pub same_tick: bool,
 }
 
 /// One service of the pipeline (where it runs in a given run is its
@@ -55,38 +60,50 @@ impl Row {
         self.reads
             .iter()
             .map(|x| {
-                !self.reads.iter().any(|y| {
-                    y.topic != x.topic
-                        && writer_of(y.topic)
-                            .is_some_and(|w| reaches(x.topic, w, self.service, &mut Vec::new()))
-                })
+                !self
+                    .reads
+                    .iter()
+                    .any(|y| y.topic != x.topic && made_from(y.topic, x.topic))
             })
             .collect()
     }
 }
 
-/// Whether samples of `topic` reach `service` through the graph without
-/// passing through `avoid` (the stage asking: its own feedback loop).
-fn reaches(topic: &str, service: &str, avoid: &str, seen: &mut Vec<&'static str>) -> bool {
-    GRAPH
-        .iter()
-        .filter(|r| r.service != avoid && r.reads.iter().any(|i| i.topic == topic))
-        .any(|r| {
-            if r.service == service {
-                return true;
-            }
-            if seen.contains(&r.service) {
-                return false;
-            }
-            seen.push(r.service);
-            r.writes.iter().any(|w| reaches(w, service, avoid, seen))
-        })
+/// Whether the sample of `topic` of a tick is made, through one stage or
+/// more, from the sample of `from` of the same tick (reads with
+/// `same_tick`), so that it is always published after it.
+pub fn made_from(topic: &str, from: &str) -> bool {
+    made_from_within(topic, from, GRAPH.len())
+}
+
+/// `made_from` through at most `hops` stages (same-tick reads form no
+/// cycle: a sample is not made from itself; the bound keeps a wrong row
+/// from recursing for ever, and the tests check it).
+fn made_from_within(topic: &str, from: &str, hops: usize) -> bool {
+    hops > 0
+        && GRAPH
+            .iter()
+            .filter(|r| r.reads.iter().any(|i| i.topic == from && i.same_tick))
+            .any(|r| {
+                r.writes
+                    .iter()
+                    .any(|w| *w == topic || made_from_within(topic, w, hops - 1))
+            })
+}
+
+/// Whether `topic` must wake the launcher's collector in lock-step: unless
+/// another topic is made from it in the same tick (`percept`, `adaptive`:
+/// their samples of a tick are in by the time `control` and `detection` of
+/// that tick wake the collector, which then drains every topic).
+pub fn wakes_collector(topic: &str) -> bool {
+    !topics().any(|y| y != topic && made_from(y, topic))
 }
 
 const fn up(topic: &'static str) -> Read {
     Read {
         topic,
         role: Role::Upstream,
+        same_tick: true,
     }
 }
 
@@ -97,12 +114,17 @@ pub const GRAPH: [Row; 5] = [
         reads: &[Read {
             topic: "control",
             role: Role::Feedback,
+            same_tick: false,
         }],
         writes: &["drive", "truth"],
     },
     Row {
         service: "delayed-perception",
-        reads: &[up("drive")],
+        reads: &[Read {
+            topic: "drive",
+            role: Role::Upstream,
+            same_tick: false,
+        }],
         writes: &["percept"],
     },
     Row {
@@ -208,6 +230,30 @@ mod tests {
                 ("adaptive-response", vec![true]),
                 ("anticipating-response", vec![false, true]),
                 ("event-detector", vec![true]),
+            ]
+        );
+    }
+
+    #[test]
+    fn only_topics_no_other_is_made_from_in_the_same_tick_wake_the_collector() {
+        for t in topics() {
+            assert!(!made_from(t, t), "{t} is made from itself");
+        }
+        assert!(made_from("control", "percept"));
+        assert!(made_from("events", "percept"));
+        assert!(!made_from("percept", "drive"), "the delay line");
+        assert!(!made_from("drive", "control"), "the loop's feedback");
+        let wake: Vec<(&str, bool)> = topics().map(|t| (t, wakes_collector(t))).collect();
+        assert_eq!(
+            wake,
+            [
+                ("drive", true),
+                ("truth", true),
+                ("percept", false),
+                ("adaptive", false),
+                ("control", true),
+                ("detection", true),
+                ("events", true),
             ]
         );
     }

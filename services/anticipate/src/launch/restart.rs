@@ -24,6 +24,11 @@ pub(super) struct Supervisor<'a> {
 /// Longest a restart may take, from the crash to the restarted service going on.
 pub(super) const RESTART_TIMEOUT: Duration = Duration::from_secs(10);
 
+/// How often the launcher asks whether a service has ended (a `waitpid` per
+/// service) while no restart is under way: a lock-step run wakes the
+/// launcher thousands of times a second, a crash need not be noticed faster.
+pub(super) const CHILD_CHECK: Duration = Duration::from_millis(20);
+
 /// Where a restart stands.
 pub(super) enum Phase {
     /// Started again; waiting for it to say its ports are up.
@@ -47,6 +52,8 @@ pub(super) struct Restarts {
     pub(super) records: Vec<output::RestartRecord>,
     /// Records whose service's output has not come back yet: (record, since).
     pub(super) watching: Vec<(usize, Instant)>,
+    /// When the services were last asked whether they ended (`CHILD_CHECK`).
+    pub(super) checked: Option<Instant>,
 }
 
 /// A service next to `name` in the graph (it reads from it or writes to
@@ -69,6 +76,10 @@ impl Restarts {
         services: &mut [Service],
     ) -> Result<Option<String>, Failure> {
         self.watch(inputs);
+        if self.current.is_none() && self.checked.is_some_and(|t| t.elapsed() < CHILD_CHECK) {
+            return Ok(None);
+        }
+        self.checked = Some(Instant::now());
         let Some(acks) = sup.acks else {
             return Ok(check_children(services));
         };

@@ -61,7 +61,9 @@ pub enum ReaderWake {
     PerBatch,
     /// No publisher notifies it (it has no listener, so they have one fewer
     /// to notify); its wait loop looks every `POLL_PERIOD`: real-time readers
-    /// that need no per-sample latency (the collector, the tools).
+    /// that need no per-sample latency (the collector, the tools), and a
+    /// reader whose samples are in whenever another input wakes it
+    /// (`graph::Row::wakes`, `graph::wakes_collector`).
     Periodic,
 }
 
@@ -176,6 +178,11 @@ impl Ipc {
     /// (`subscribe_with_wake` chooses per subscriber).
     pub fn set_reader_wake(&mut self, wake: ReaderWake) {
         self.reader_wake = wake;
+    }
+
+    /// How the subscribers this process makes are woken by default.
+    pub fn reader_wake(&self) -> ReaderWake {
+        self.reader_wake
     }
 
     /// The namespace.
