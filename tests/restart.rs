@@ -119,6 +119,34 @@ fn lockstep_trace_is_byte_identical_after_a_crash_with_the_peak_ratio_detector()
     assert_eq!(j["events"].as_array().map(Vec::len), Some(2), "{j}");
 }
 
+/// Two neighbours crash at the same tick (adaptive-response and one of its
+/// readers): one is restarted while the other is still dead, then the
+/// other; the lock-step trace still equals `simulate`'s.
+#[test]
+fn lockstep_trace_is_byte_identical_after_two_services_crash_at_once() {
+    let tmp = tempdir();
+    let reference = simulate(&tmp.path().join("ref"), &[]);
+    let out = tmp.path().join("two");
+    let fault = "adaptive-response@6000,anticipating-response@6000";
+    let o = launch_restartable(&namespace("rs-two"), &out, Some(fault), &["--lockstep"]).wait();
+    assert_success(fault, &o);
+    let s = read_json(&out.join("summary.json"));
+    let mut who: Vec<String> = s["restarts"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default()
+        .iter()
+        .map(|r| r["service"].as_str().unwrap_or_default().to_owned())
+        .collect();
+    who.sort();
+    assert_eq!(who, ["adaptive-response", "anticipating-response"], "{s}");
+    let trace = std::fs::read(out.join("trace.csv")).unwrap_or_default();
+    assert!(
+        trace == reference,
+        "{fault}: trace.csv differs from simulate's"
+    );
+}
+
 /// A kill -9 from outside, at a moment nobody chose, during a long
 /// lock-step run: the trace still equals `simulate`'s.
 #[test]

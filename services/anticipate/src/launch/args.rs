@@ -80,7 +80,8 @@ pub struct LaunchArgs {
     /// Restart a service that crashes, from its last checkpoint: every
     /// service then saves its state after a batch once 32 ticks have passed
     /// (in /dev/shm/anticipate-DOMAIN-NS/), and in lock-step the trace stays
-    /// identical to an uninterrupted run.
+    /// identical to an uninterrupted run. A service that dies before the
+    /// pipeline is connected is not restarted.
     #[arg(long)]
     pub restart: bool,
     /// With --restart: most restarts of one service before the run is given up.

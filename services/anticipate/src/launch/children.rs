@@ -31,8 +31,8 @@ pub(crate) struct Spawner {
     pub(crate) logs: PathBuf,
     /// With --restart: where each service keeps its checkpoint.
     pub(crate) checkpoints: Option<PathBuf>,
-    /// From `ANTICIPATE_FAULT`: (service, tick).
-    pub(crate) fault: Option<(String, u64)>,
+    /// From `ANTICIPATE_FAULT`: (service, tick) for each service that crashes.
+    pub(crate) fault: Vec<(String, u64)>,
     /// How long a stage waits at start-up for its upstream publishers (s).
     pub(crate) startup_timeout_s: f64,
     /// What each service asks the kernel for.
@@ -81,7 +81,7 @@ impl Spawner {
                 cmd.arg("--resume");
             }
         }
-        if let Some((_, tick)) = self.fault.as_ref().filter(|(s, _)| s == name && !resume) {
+        if let Some((_, tick)) = self.fault.iter().find(|(s, _)| s == name && !resume) {
             cmd.arg("--crash-at-tick").arg(tick.to_string());
         }
         cmd.env(ipc::SUPERVISOR_ENV, std::process::id().to_string());
@@ -255,23 +255,32 @@ pub(crate) fn external_gone(
     })
 }
 
-/// The variable that makes one service crash (SIGKILL itself) at a tick, to
-/// try `--restart`: `ANTICIPATE_FAULT=<service>@<tick>` (first start only).
+/// The variable that makes services crash (SIGKILL themselves) at a tick,
+/// to try `--restart`: `ANTICIPATE_FAULT=<service>@<tick>[,<service>@<tick>...]`
+/// (first start only; one tick per service).
 pub const FAULT_ENV: &str = "ANTICIPATE_FAULT";
 
-/// Parses `ANTICIPATE_FAULT` (`<service>@<tick>`).
-pub(crate) fn fault_from_env() -> Result<Option<(String, u64)>, Failure> {
+/// Parses `ANTICIPATE_FAULT` (`<service>@<tick>`, comma-separated).
+pub(crate) fn fault_from_env() -> Result<Vec<(String, u64)>, Failure> {
     let Ok(v) = std::env::var(FAULT_ENV) else {
-        return Ok(None);
+        return Ok(Vec::new());
     };
-    let parsed = v.split_once('@').and_then(|(s, t)| {
+    let one = |f: &str| {
+        let (s, t) = f.trim().split_once('@')?;
         let t = t.parse::<u64>().ok()?;
         SERVICES.contains(&s).then(|| (s.to_owned(), t))
-    });
-    match parsed {
-        Some(f) => Ok(Some(f)),
+    };
+    let each_once = |f: &Vec<(String, u64)>| {
+        let mut names: Vec<&str> = f.iter().map(|(s, _)| s.as_str()).collect();
+        names.sort_unstable();
+        names.dedup();
+        names.len() == f.len()
+    };
+    let parsed: Option<Vec<(String, u64)>> = v.split(',').map(one).collect();
+    match parsed.filter(each_once) {
+        Some(f) => Ok(f),
         None => Err(Failure::usage(anyhow!(
-            "{FAULT_ENV}={v:?} must be <service>@<tick> with a service of: {}",
+            "{FAULT_ENV}={v:?} must be <service>@<tick>[,<service>@<tick>...], each service once, of: {}",
             SERVICES.join(", ")
         ))),
     }
