@@ -9,12 +9,16 @@
 # every miss classified `control_late` it prints the hop that took longest
 # and whether a sleeper, which runs no code of ours, was held back at the
 # same moment; and the time the hypervisor took from this VM meanwhile
-# (steal, /proc/stat).
+# (steal, /proc/stat). Then the floor under the same load: the bare ring of
+# four processes (the loop's four hops, `anticipate ring`) at SCHED_FIFO 80
+# for RING_S seconds (default SECONDS), and how many of its rounds took
+# longer than the period (what a late control is to the pipeline).
 # Needs root (or the rtprio limit) for SCHED_FIFO.
 #   deploy/rt-explain.sh [SECONDS] [RATE_HZ]
 set -euo pipefail
 secs="${1:-120}"
 rate="${2:-100}"
+ring_s="${RING_S:-$secs}"
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 a="$bin/anticipate"
 ns="rtx$$"
@@ -115,4 +119,22 @@ for j, loop, worst, ms, held in rows:
     print(f"  u({j}): loop {loop:.1f} ms, longest part {worst} {ms:.1f} ms; {verdict}")
 both = sum(1 for r in rows if r[4])
 print(f"{both} of {len(rows)} late controls coincide with a stall of the independent sleeper")
+PY
+
+# The floor under the same load: the ring inherits SCHED_FIFO 80 from chrt.
+timeout $((ring_s + 30)) sh -c 'while :; do :; done' & b1=$!
+timeout $((ring_s + 30)) sh -c 'while :; do :; done' & b2=$!
+rounds="$(python3 -c "print(round($ring_s * $rate))")"
+chrt -f 80 "$a" ring --processes 4 --rate-hz "$rate" --ticks "$rounds" > "$work/ring.json" || true
+kill "$b1" "$b2" 2> /dev/null || true
+python3 - "$work/ring.json" "$rate" <<'PY'
+import json, sys
+try:
+    r = json.load(open(sys.argv[1]))
+except ValueError:
+    sys.exit("the bare ring did not run")
+print(f"bare ring of 4 at SCHED_FIFO 80 under the same two busy loops: {r['rounds_over_period']} "
+      f"of {r['rounds']} rounds longer than the period ({1e3 / float(sys.argv[2]):.1f} ms); "
+      f"p50 {r['round_trip_p50_us']:.0f} us, p99 {r['round_trip_p99_us']:.0f} us, "
+      f"max {r['round_trip_max_us'] / 1e3:.1f} ms")
 PY

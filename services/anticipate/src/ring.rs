@@ -275,6 +275,11 @@ pub fn run_standalone(args: &RingRunArgs) -> Result<(), Failure> {
             .unwrap_or(0) as f64
             / 1e3
     };
+    // A round slower than the period is what a late control is to the
+    // pipeline (the driver's own lateness is not in it: each round is timed
+    // from when it was sent).
+    let period_ns = 1e9 / args.rate_hz;
+    let over = (!args.lockstep).then(|| sorted.iter().filter(|&&t| t as f64 > period_ns).count());
     let out = serde_json::json!({
         "processes": r.processes,
         "lockstep": args.lockstep,
@@ -283,6 +288,8 @@ pub fn run_standalone(args: &RingRunArgs) -> Result<(), Failure> {
         "us_per_round": r.elapsed_ns as f64 / 1e3 / r.rounds.max(1) as f64,
         "round_trip_p50_us": q(0.5),
         "round_trip_p99_us": q(0.99),
+        "round_trip_max_us": q(1.0),
+        "rounds_over_period": over,
     });
     println!("{out}");
     Ok(())
