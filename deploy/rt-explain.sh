@@ -5,7 +5,7 @@
 # beside it `anticipate tap` on drive, percept, adaptive and control (the
 # headers' stamps of every hop), and an independent sleeper on each core at
 # the same SCHED_FIFO 80 (a Python loop sleeping to absolute 1 ms deadlines,
-# pinned with taskset) that notes when it woke more than 1 ms late. For
+# pinned with taskset) that notes when it woke more than 0.5 ms late. For
 # every miss classified `control_late` it prints the hop that took longest
 # and whether a sleeper, which runs no code of ours, was held back at the
 # same moment; and the time the hypervisor took from this VM meanwhile
@@ -25,7 +25,7 @@ ns="rtx$$"
 printf '[time]\nduration_s = %s\nrate_hz = %s\n' "$secs" "$rate" > "$work/s.toml"
 cat > "$work/sleeper.py" <<'PY'
 import json, sys, time
-secs, late_ns = float(sys.argv[1]), 1_000_000
+secs, late_ns = float(sys.argv[1]), 500_000
 t0 = time.monotonic_ns(); period = 1_000_000; k = 0; stalls = []
 while True:
     k += 1
@@ -110,7 +110,7 @@ for k, h in sorted(drive.items()):
     held = sleeper_held(drive[j]["origin_ns"], drive[j]["origin_ns"] + loop)
     rows.append((j, loop / 1e6, worst, parts[worst] / 1e6, held))
 print(f"{summary['ticks']} ticks, {summary['deadline_misses']} misses "
-      f"({summary['deadline_miss_causes']}), sleeper stalls over 1 ms: {len(stalls)} "
+      f"({summary['deadline_miss_causes']}), sleeper stalls over 0.5 ms: {len(stalls)} "
       f"(longest {max((l for _, l in stalls), default=0) / 1e6:.1f} ms); "
       f"steal (CPU time the hypervisor took from this VM) {steal_ms:.0f} ms")
 print(f"control_late misses seen by the taps: {len(rows)} (+{missing} with a hop the taps lost)")
