@@ -13,12 +13,21 @@
 # four processes (the loop's four hops, `anticipate ring`) at SCHED_FIFO 80
 # for RING_S seconds (default SECONDS), and how many of its rounds took
 # longer than the period (what a late control is to the pipeline).
+# CPUS=LIST runs the pipeline with `--cpus LIST` and the ring under
+# `taskset -c LIST` (CPUS=1: every process on one core, so that no wake-up
+# crosses cores).
 # Needs root (or the rtprio limit) for SCHED_FIFO.
-#   deploy/rt-explain.sh [SECONDS] [RATE_HZ]
+#   [CPUS=LIST] [RING_S=S] deploy/rt-explain.sh [SECONDS] [RATE_HZ]
 set -euo pipefail
 secs="${1:-120}"
 rate="${2:-100}"
 ring_s="${RING_S:-$secs}"
+cpus=()
+pin=()
+if [ -n "${CPUS:-}" ]; then
+    cpus=(--cpus "$CPUS")
+    pin=(taskset -c "$CPUS")
+fi
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 a="$bin/anticipate"
 ns="rtx$$"
@@ -50,7 +59,7 @@ for cpu in $(seq 0 $(($(nproc) - 1))); do
     taskset -c "$cpu" chrt -f 80 python3 "$work/sleeper.py" "$((secs + 10))" > "$work/stalls$cpu.json" & sleepers+=($!)
 done
 "$a" launch --namespace "$ns" --scenario "$work/s.toml" --out "$work/o" --no-plots \
-    --rt-priority 80 --lock-memory --wait-for-tools 1 > "$work/launch.log" 2>&1 & l=$!
+    --rt-priority 80 --lock-memory "${cpus[@]}" --wait-for-tools 1 > "$work/launch.log" 2>&1 & l=$!
 sleep 1 # the topics exist; the launcher starts when the tap on drive reads
 taps=()
 for t in percept adaptive control drive; do # drive last: the launcher waits for it
@@ -125,7 +134,7 @@ PY
 timeout $((ring_s + 30)) sh -c 'while :; do :; done' & b1=$!
 timeout $((ring_s + 30)) sh -c 'while :; do :; done' & b2=$!
 rounds="$(python3 -c "print(round($ring_s * $rate))")"
-chrt -f 80 "$a" ring --processes 4 --rate-hz "$rate" --ticks "$rounds" > "$work/ring.json" || true
+"${pin[@]}" chrt -f 80 "$a" ring --processes 4 --rate-hz "$rate" --ticks "$rounds" > "$work/ring.json" || true
 kill "$b1" "$b2" 2> /dev/null || true
 python3 - "$work/ring.json" "$rate" <<'PY'
 import json, sys
