@@ -179,52 +179,10 @@ fn bad_recordings_are_refused_naming_what_is_wrong() {
 
     // A recording whose fifth drive message lacks a field.
     let bad = dir.join("bad.mcap");
-    {
-        let f = std::fs::File::create(&bad).unwrap_or_else(|e| panic!("{e}"));
-        let mut w = mcap::Writer::new(std::io::BufWriter::new(f)).unwrap_or_else(|e| panic!("{e}"));
-        let mut meta = std::collections::BTreeMap::new();
-        for (k, v) in [
-            ("anticipate.rate_hz", "100"),
-            ("anticipate.delay_ticks", "65"),
-            ("anticipate.ticks", "10"),
-            ("anticipate.mode", "lockstep"),
-            ("anticipate.anticipation", "true"),
-            ("anticipate.threshold", "3"),
-            ("anticipate.method", "paper"),
-        ] {
-            meta.insert(k.to_owned(), v.to_owned());
-        }
-        w.write_metadata(&mcap::records::Metadata {
-            name: "anticipate".into(),
-            metadata: meta,
-        })
-        .unwrap_or_else(|e| panic!("{e}"));
-        let schema = w
-            .add_schema("anticipate::DriveState", "jsonschema", b"{}")
-            .unwrap_or_else(|e| panic!("{e}"));
-        let ch = w
-            .add_channel(schema, "x/drive", "json", &Default::default())
-            .unwrap_or_else(|e| panic!("{e}"));
-        for k in 0..10u64 {
-            let good = format!(
-                "{{\"header\":{{\"tick\":{k},\"seq\":{k},\"origin_ns\":0,\"received_ns\":0,\"published_ns\":0,\"flags\":0,\"reserved\":0}},\"x\":[0,0,0,0],\"u_applied\":[0,0]}}"
-            );
-            let data = if k == 4 {
-                good.replace(",\"u_applied\":[0,0]", "")
-            } else {
-                good
-            };
-            let header = mcap::records::MessageHeader {
-                channel_id: ch,
-                sequence: k as u32,
-                log_time: k,
-                publish_time: k,
-            };
-            w.write_to_known_channel(&header, data.as_bytes())
-                .unwrap_or_else(|e| panic!("{e}"));
-        }
-        w.finish().unwrap_or_else(|e| panic!("{e}"));
-    }
+    drive_recording(&bad, |k, good| match k {
+        4 => good.replace(",\"u_applied\":[0,0]", ""),
+        _ => good,
+    });
     refused(
         &[
             "replay",
@@ -236,6 +194,35 @@ fn bad_recordings_are_refused_naming_what_is_wrong() {
         ],
         "topic x/drive, message 4 of the file (from 0) does not match the anticipate::DriveState schema: missing field `u_applied`",
     );
+
+    // Nothing of a file is believed before it is checked: a tick beyond the
+    // run, or one that does not follow the tick before it.
+    for (tick, why) in [
+        (
+            1_000_000_000u64,
+            "has tick 1000000000, beyond the recorded run's last tick 9",
+        ),
+        (2, "has tick 2, after tick 3: ticks only grow on a topic"),
+    ] {
+        let forged = dir.join(format!("tick-{tick}.mcap"));
+        drive_recording(&forged, |k, good| match k {
+            4 => good.replacen("\"tick\":4", &format!("\"tick\":{tick}"), 1),
+            _ => good,
+        });
+        refused(
+            &[
+                "replay",
+                s(&forged),
+                "--namespace",
+                &namespace("r-tick"),
+                "--topics",
+                "drive",
+            ],
+            &format!(
+                "topic x/drive, message 4 of the file (from 0) {why}; the recording is refused"
+            ),
+        );
+    }
 
     // Recorded at 100 Hz; a pipeline at 50 Hz is waiting for its world.
     let slow = scenario_file(
@@ -264,6 +251,50 @@ fn bad_recordings_are_refused_naming_what_is_wrong() {
         &format!("recorded at 100 Hz, but the pipeline under {ns} runs at 50 Hz"),
     );
     drop(l);
+}
+
+/// Writes a recording of 10 drive messages (ticks 0 to 9) on `x/drive`,
+/// message k being `data(k, the valid JSON of tick k)`.
+fn drive_recording(path: &Path, data: impl Fn(u64, String) -> String) {
+    let f = std::fs::File::create(path).unwrap_or_else(|e| panic!("{e}"));
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(f)).unwrap_or_else(|e| panic!("{e}"));
+    let mut meta = std::collections::BTreeMap::new();
+    for (k, v) in [
+        ("anticipate.rate_hz", "100"),
+        ("anticipate.delay_ticks", "65"),
+        ("anticipate.ticks", "10"),
+        ("anticipate.mode", "lockstep"),
+        ("anticipate.anticipation", "true"),
+        ("anticipate.threshold", "3"),
+        ("anticipate.method", "paper"),
+    ] {
+        meta.insert(k.to_owned(), v.to_owned());
+    }
+    w.write_metadata(&mcap::records::Metadata {
+        name: "anticipate".into(),
+        metadata: meta,
+    })
+    .unwrap_or_else(|e| panic!("{e}"));
+    let schema = w
+        .add_schema("anticipate::DriveState", "jsonschema", b"{}")
+        .unwrap_or_else(|e| panic!("{e}"));
+    let ch = w
+        .add_channel(schema, "x/drive", "json", &Default::default())
+        .unwrap_or_else(|e| panic!("{e}"));
+    for k in 0..10u64 {
+        let good = format!(
+            "{{\"header\":{{\"tick\":{k},\"seq\":{k},\"origin_ns\":0,\"received_ns\":0,\"published_ns\":0,\"flags\":0,\"reserved\":0}},\"x\":[0,0,0,0],\"u_applied\":[0,0]}}"
+        );
+        let header = mcap::records::MessageHeader {
+            channel_id: ch,
+            sequence: k as u32,
+            log_time: k,
+            publish_time: k,
+        };
+        w.write_to_known_channel(&header, data(k, good).as_bytes())
+            .unwrap_or_else(|e| panic!("{e}"));
+    }
+    w.finish().unwrap_or_else(|e| panic!("{e}"));
 }
 
 /// Waits until the launcher of `ns` has created its topics.

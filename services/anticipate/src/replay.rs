@@ -96,8 +96,16 @@ impl<T: Wire> Track for Recorded<T> {
 }
 
 /// The recording's messages on `topic`, decoded into `T`; the error names
-/// the topic and the first message that does not match the schema.
-fn decode<T: Wire>(file: &Path, bytes: &[u8], topic: &str) -> Result<Recorded<T>, Failure> {
+/// the topic and the first message that does not match the schema, or
+/// whose tick does not follow the one before it on its topic (ticks only
+/// grow, up to `last_tick`, the recorded run's last): nothing of a file is
+/// believed before it is checked.
+fn decode<T: Wire>(
+    file: &Path,
+    bytes: &[u8],
+    topic: &str,
+    last_tick: u64,
+) -> Result<Recorded<T>, Failure> {
     let bad = |e: String| Failure::usage(anyhow!("{}: {e}", file.display()));
     let mut samples = Vec::new();
     let mut channels = std::collections::BTreeSet::new();
@@ -127,6 +135,19 @@ fn decode<T: Wire>(file: &Path, bytes: &[u8], topic: &str) -> Result<Recorded<T>
                 T::payload_name()
             ))
         })?;
+        let tick = s.header().tick;
+        let prev = samples.last().map(|p: &T| p.header().tick);
+        if tick > last_tick || prev.is_some_and(|p| tick <= p) {
+            let why = match prev {
+                _ if tick > last_tick => format!("beyond the recorded run's last tick {last_tick}"),
+                Some(p) => format!("after tick {p}: ticks only grow on a topic"),
+                None => String::new(),
+            };
+            return Err(bad(format!(
+                "topic {}, message {} of the file (from 0) has tick {tick}, {why}; the recording is refused",
+                msg.channel.topic, i
+            )));
+        }
         samples.push(s);
     }
     if samples.is_empty() {
@@ -140,7 +161,6 @@ fn decode<T: Wire>(file: &Path, bytes: &[u8], topic: &str) -> Result<Recorded<T>
             }
         )));
     }
-    samples.sort_by_key(|s| s.header().tick);
     Ok(Recorded {
         samples,
         next: 0,
@@ -168,7 +188,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     })?;
     let mut tracks: Vec<Box<dyn Track>> = Vec::new();
     for t in &args.topics {
-        let track = with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t).map(|r| Box::new(r) as Box<dyn Track>))?;
+        let last_tick = recorded.ticks.saturating_sub(1);
+        let track = with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track>))?;
         tracks.push(track);
     }
 
@@ -208,6 +229,19 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
         _ => args.lockstep,
     };
     let rec_ticks = tracks.first().map(|t| t.ticks()).unwrap_or_default();
+    if lockstep {
+        // Lock-step loses nothing: a tick missing from the file would hold
+        // the pipeline up for good.
+        for (t, name) in tracks.iter().zip(&args.topics) {
+            let ticks = t.ticks();
+            if let Some(w) = ticks.windows(2).find(|w| w[1] != w[0] + 1) {
+                return Err(bad(format!(
+                    "topic {name} jumps from tick {} to {}: lock-step needs every tick (record with --lossless)",
+                    w[0], w[1]
+                )));
+            }
+        }
+    }
     let last = match &pipeline {
         Some(p) => {
             if p.rate_hz != recorded.rate_hz {
@@ -238,8 +272,9 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
             .as_ref()
             .map_or(recorded.delay_ticks, |p| p.delay_ticks),
     );
-    let node =
+    let mut node =
         Ipc::new(ns, &format!("replay-{}", std::process::id()), mode, buffer).map_err(fail1)?;
+    node.limit_ticks(last, true);
     let replaces_world = args
         .topics
         .iter()

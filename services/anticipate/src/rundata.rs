@@ -70,7 +70,12 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
     let info = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it recorded from a launched pipeline?)".into())
     })?;
-    let mut asm = RowAssembler::new(info.rate_hz, usize::MAX / 2);
+    // The rows held at once are bounded whatever the file says: a
+    // recording's samples of one tick lie close together.
+    let capacity = anticipate_ipc::ipc::buffer_for_delay(info.delay_ticks).min(1 << 14) * 4;
+    let mut asm = RowAssembler::new(info.rate_hz, capacity)
+        .with_last_tick(info.ticks.saturating_sub(1))
+        .from_first_sample();
     let mut balls: Vec<(u64, [f64; 4])> = Vec::new();
     for msg in mcap::MessageStream::new(&bytes).map_err(|e| bad(e.to_string()))? {
         let msg = msg.map_err(|e| bad(e.to_string()))?;

@@ -180,10 +180,7 @@ fn serve_loop(
                     .and_then(|r| r.writes.first())
                     .is_some_and(|t| link.sent_last_tick(t))
             });
-            let (sent, failed, received) = link.counts();
-            eprintln!(
-                "anticipate serve: link: {sent} samples sent ({failed} failed), {received} received"
-            );
+            eprintln!("anticipate serve: link: {}", link.end_line());
             if finished {
                 eprintln!("anticipate serve: the run is over ({why})");
                 return Ok(());

@@ -20,12 +20,25 @@ struct Partial {
 }
 
 /// Rows in tick order, each released once all six of its samples are in.
+/// It holds at most `capacity` pending rows whatever ticks it is shown: a
+/// sample beyond the run's last tick, or further ahead of everything seen
+/// than `capacity`, is refused (counted in `refused`); one that is only
+/// ahead of the oldest pending row by more makes that row give up.
 #[derive(Debug)]
 pub struct RowAssembler {
     rate_hz: f64,
     capacity: usize,
     base: u64,
     pending: VecDeque<Partial>,
+    /// Complete rows moved out of `pending` to make room, for `pop`.
+    released: Vec<TraceRow>,
+    /// The run's last tick, if known.
+    last_tick: Option<u64>,
+    /// Samples refused for their tick.
+    pub refused: u64,
+    /// Whether the first sample seen sets the oldest row awaited (a
+    /// recording that began in the middle of a run).
+    from_first: bool,
     /// Rows given up on because a sample of theirs never came (real time only).
     pub incomplete: u64,
     /// Drive samples flagged with a deadline miss, by cause.
@@ -48,6 +61,10 @@ impl RowAssembler {
             capacity: capacity.max(1),
             base: 0,
             pending: VecDeque::with_capacity(capacity.clamp(1, 4096)),
+            released: Vec::new(),
+            last_tick: None,
+            refused: 0,
+            from_first: false,
             incomplete: 0,
             misses: MissClassifier::new(rate_hz),
             inputs_rejected: 0,
@@ -55,9 +72,36 @@ impl RowAssembler {
         }
     }
 
-    fn seen(&mut self, topic: usize, tick: u64) {
+    /// Refuses every tick beyond `last_tick`, the run's last.
+    pub fn with_last_tick(mut self, last_tick: u64) -> Self {
+        self.last_tick = Some(last_tick);
+        self
+    }
+
+    /// Awaits rows from the first sample's tick on, not from tick 0.
+    pub fn from_first_sample(mut self) -> Self {
+        self.from_first = true;
+        self
+    }
+
+    /// Whether a sample of `tick` on `topic` is believed: not beyond the
+    /// run, and at most `capacity` ticks ahead of everything seen so far
+    /// (the oldest row awaited, every topic's newest). If so, it counts as
+    /// that topic's newest.
+    fn believe(&mut self, topic: usize, tick: u64) -> bool {
+        let newest = self.newest.iter().flatten().copied().max();
+        if newest.is_none() && self.from_first && self.last_tick.is_none_or(|l| tick <= l) {
+            self.base = self.base.max(tick);
+        }
+        let reach = newest.unwrap_or(0).max(self.base);
+        let cap = self.capacity as u64;
+        if self.last_tick.is_some_and(|l| tick > l) || tick > reach.saturating_add(cap) {
+            self.refused += 1;
+            return false;
+        }
         let n = &mut self.newest[topic];
         *n = Some(n.map_or(tick, |t| t.max(tick)));
+        true
     }
 
     /// Whether a sample still missing from `p` (of tick `tick`) can still come.
@@ -76,9 +120,14 @@ impl RowAssembler {
             .any(|(m, n)| *m && n.is_none_or(|n| n <= tick))
     }
 
+    /// The pending row of `tick` (a believed one): None if it is already
+    /// out. Rows older than `capacity` ticks behind it give up first.
     fn slot(&mut self, tick: u64) -> Option<&mut Partial> {
         if tick < self.base {
             return None;
+        }
+        while tick - self.base > self.capacity as u64 {
+            self.give_up_front();
         }
         let i = usize::try_from(tick - self.base).ok()?;
         while self.pending.len() <= i {
@@ -87,51 +136,70 @@ impl RowAssembler {
         self.pending.get_mut(i)
     }
 
+    /// Moves the oldest pending row out: released if complete, else given up.
+    fn give_up_front(&mut self) {
+        if let Some(front) = self.pending.pop_front() {
+            match self.row(self.base, &front) {
+                Some(row) => self.released.push(row),
+                None => self.incomplete += 1,
+            }
+        }
+        self.base += 1;
+    }
+
     /// Adds a drive sample.
     pub fn drive(&mut self, s: DriveSample) {
         let h = s.header;
+        if !self.believe(0, h.tick) {
+            return;
+        }
         let missed = h.flags & FLAG_DEADLINE_MISSED != 0;
         self.misses.drive(h.tick, h.origin_ns, missed);
-        self.seen(0, s.header.tick);
-        if let Some(p) = self.slot(s.header.tick) {
+        if let Some(p) = self.slot(h.tick) {
             p.drive = Some(s);
         }
     }
     /// Adds a ground-truth sample.
     pub fn truth(&mut self, s: TruthSample) {
-        self.seen(1, s.header.tick);
-        if let Some(p) = self.slot(s.header.tick) {
+        if self.believe(1, s.header.tick)
+            && let Some(p) = self.slot(s.header.tick)
+        {
             p.truth = Some(s);
         }
     }
     /// Adds a percept sample.
     pub fn percept(&mut self, s: PerceptSample) {
-        self.seen(2, s.header.tick);
-        if let Some(p) = self.slot(s.header.tick) {
+        if self.believe(2, s.header.tick)
+            && let Some(p) = self.slot(s.header.tick)
+        {
             p.percept = Some(s);
         }
     }
     /// Adds an adaptive sample.
     pub fn adaptive(&mut self, s: AdaptiveSample) {
+        if !self.believe(3, s.header.tick) {
+            return;
+        }
         if s.header.flags & crate::samples::FLAG_INPUT_REJECTED != 0 {
             self.inputs_rejected += 1;
         }
-        self.seen(3, s.header.tick);
         if let Some(p) = self.slot(s.header.tick) {
             p.adaptive = Some(s);
         }
     }
     /// Adds a control sample.
     pub fn control(&mut self, s: ControlSample) {
-        self.seen(4, s.header.tick);
-        if let Some(p) = self.slot(s.header.tick) {
+        if self.believe(4, s.header.tick)
+            && let Some(p) = self.slot(s.header.tick)
+        {
             p.control = Some(s);
         }
     }
     /// Adds a detection sample.
     pub fn detection(&mut self, s: DetectionSample) {
-        self.seen(5, s.header.tick);
-        if let Some(p) = self.slot(s.header.tick) {
+        if self.believe(5, s.header.tick)
+            && let Some(p) = self.slot(s.header.tick)
+        {
             p.detection = Some(s);
         }
     }
@@ -146,6 +214,7 @@ impl RowAssembler {
     /// (their topics have moved past it), or once more than `capacity`
     /// ticks are pending.
     pub fn pop(&mut self, out: &mut Vec<TraceRow>) {
+        out.append(&mut self.released);
         while let Some(front) = self.pending.front().copied() {
             match self.row(self.base, &front) {
                 Some(row) => out.push(row),
@@ -261,6 +330,35 @@ mod tests {
         feed(&mut a, 2, false);
         a.pop(&mut out);
         assert_eq!(out.iter().map(|r| r.tick).collect::<Vec<_>>(), [0, 2]);
+        assert_eq!(a.incomplete, 1);
+    }
+
+    /// A sample of a tick beyond the run, or far ahead of everything seen,
+    /// is refused and holds no row; one ahead of the oldest row by more
+    /// than the capacity makes that row give up: the rows held stay
+    /// within the capacity whatever arrives.
+    #[test]
+    fn forged_ticks_hold_no_rows_and_the_rows_held_stay_bounded() {
+        let mut a = RowAssembler::new(100.0, 8).with_last_tick(99);
+        let mut out = Vec::new();
+        feed(&mut a, 0, false);
+        for t in [1_000_000_000, 100, 20] {
+            a.drive(DriveSample {
+                header: h(t),
+                ..DriveSample::default()
+            });
+        }
+        assert_eq!(a.refused, 3);
+        assert_eq!(a.pending.len(), 1);
+        a.pop(&mut out);
+        feed(&mut a, 1, true);
+        for t in 2..=12 {
+            feed(&mut a, t, false);
+            assert!(a.pending.len() <= 9, "{} rows held", a.pending.len());
+        }
+        a.pop(&mut out);
+        let ticks: Vec<u64> = out.iter().map(|r| r.tick).collect();
+        assert_eq!(ticks, [0].into_iter().chain(2..=12).collect::<Vec<_>>());
         assert_eq!(a.incomplete, 1);
     }
 

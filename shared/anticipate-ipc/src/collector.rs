@@ -224,6 +224,16 @@ impl Collector {
             .collect()
     }
 
+    /// Samples refused for their tick, per reason (`trust::Refusal::ALL`'s
+    /// order), over all topics.
+    pub fn refused(&self) -> [u64; 3] {
+        let mut all = [0; 3];
+        for p in self.ports() {
+            all.iter_mut().zip(p.refused()).for_each(|(a, n)| *a += n);
+        }
+        all
+    }
+
     /// Hands every waiting sample to `asm`; returns how many events came.
     pub fn drain(&self, asm: &mut RowAssembler) -> Result<u64, TransferError> {
         self.drive.take_all(|s| asm.drive(s))?;

@@ -13,3 +13,4 @@ pub mod realtime;
 pub mod samples;
 pub mod stage;
 pub mod topics;
+pub mod trust;

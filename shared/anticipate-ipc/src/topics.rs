@@ -22,11 +22,28 @@ pub trait Topic:
 {
     /// The topic's name inside a namespace.
     const NAME: &'static str;
+    /// Whether the topic has a sample at every tick (all but `events`):
+    /// its readers then hold its ticks to their buffer's worth of jump
+    /// (`trust::TickGate`).
+    const EVERY_TICK: bool = true;
+    /// Whether the numbers a stage reading this topic checks are finite
+    /// (a stage holds its output on a non-finite input): what the bridge
+    /// checks before a sample enters a domain in real time.
+    fn values_finite(&self) -> bool {
+        true
+    }
+}
+
+fn finite(v: &[f64]) -> bool {
+    v.iter().all(|x| x.is_finite())
 }
 
 /// `drive`: x(k) from `world-simulator`.
 impl Topic for DriveSample {
     const NAME: &'static str = "drive";
+    fn values_finite(&self) -> bool {
+        finite(&self.x) && finite(&self.u_applied)
+    }
 }
 /// `truth`: ground truth from `world-simulator`.
 impl Topic for TruthSample {
@@ -35,14 +52,23 @@ impl Topic for TruthSample {
 /// `percept`: x_tau(k), u_tau(k) from `delayed-perception`.
 impl Topic for PerceptSample {
     const NAME: &'static str = "percept";
+    fn values_finite(&self) -> bool {
+        finite(&self.x_tau) && finite(&self.u_tau)
+    }
 }
 /// `adaptive`: y*(k), alpha(k), V(k) from `adaptive-response`.
 impl Topic for AdaptiveSample {
     const NAME: &'static str = "adaptive";
+    fn values_finite(&self) -> bool {
+        finite(&self.ystar) && finite(&self.alpha) && self.v.is_finite()
+    }
 }
 /// `control`: y(k), u(k) from `anticipating-response`.
 impl Topic for ControlSample {
     const NAME: &'static str = "control";
+    fn values_finite(&self) -> bool {
+        finite(&self.y) && finite(&self.u)
+    }
 }
 /// `detection`: b(k) from `event-detector`.
 impl Topic for DetectionSample {
@@ -51,6 +77,7 @@ impl Topic for DetectionSample {
 /// `events`: event boundaries from `event-detector`.
 impl Topic for EventSample {
     const NAME: &'static str = "events";
+    const EVERY_TICK: bool = false;
 }
 
 /// `ring/<i>`: the baseline ring's hops (not part of the pipeline).

@@ -21,7 +21,11 @@ impl World {
 impl ScheduledWorld {
     /// `World::for_scenario` with its control schedule.
     pub fn for_scenario(s: &Scenario, realtime: bool) -> Self {
-        ScheduledWorld::new(World::for_scenario(s), realtime)
+        let mut w = ScheduledWorld::new(World::for_scenario(s), realtime);
+        if !realtime {
+            w.lead = s.perception.delay_ticks.saturating_add(1);
+        }
+        w
     }
 }
 

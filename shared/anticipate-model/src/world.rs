@@ -238,6 +238,15 @@ pub struct ScheduledWorld {
     pub misses: u64,
     /// When tick 0 was published (ns; the real-time schedule's origin).
     pub t0_ns: u64,
+    /// How far ahead of the world's tick a control's tick can lie: in real
+    /// time none (u(k) is made once x(k) is out), in lock-step the
+    /// perception delay and one (the delay line lets the loop run that far
+    /// ahead of the world).
+    #[serde(default)]
+    pub lead: u64,
+    /// Controls refused because their tick lay further ahead than `lead`.
+    #[serde(default)]
+    pub controls_refused: u64,
 }
 
 impl ScheduledWorld {
@@ -250,6 +259,8 @@ impl ScheduledWorld {
             received_ns: 0,
             misses: 0,
             t0_ns: 0,
+            lead: if realtime { 0 } else { u64::MAX },
+            controls_refused: 0,
         }
     }
 
@@ -259,8 +270,15 @@ impl ScheduledWorld {
         self.received_ns = now_ns;
     }
 
-    /// u(`tick`) arrived at `at_ns` (see `ControlSchedule::offer`).
+    /// u(`tick`) arrived at `at_ns` (see `ControlSchedule::offer`); a
+    /// control further ahead of the world's tick than `lead` is refused
+    /// (counted in `controls_refused`): believed, it would stand for "the
+    /// freshest" and hold every true control after it off.
     pub fn offer(&mut self, tick: u64, u: Control, at_ns: u64) {
+        if tick.saturating_sub(self.world.tick()) > self.lead {
+            self.controls_refused += 1;
+            return;
+        }
         self.schedule.offer(tick, u, at_ns);
     }
 

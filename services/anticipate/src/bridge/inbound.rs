@@ -8,53 +8,101 @@ use crate::{Failure, fail1};
 use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, TransferError, Wire, raw};
 use anticipate_ipc::stage;
 use anticipate_ipc::topics::Namespace;
+use anticipate_ipc::trust::{TickGate, Verdict};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
 use std::time::Duration;
 use zenoh::Wait;
 
+/// Why a sample from the link did not enter the domain.
+#[derive(Debug)]
+pub(super) enum Refused {
+    /// Its type tag or size is not this build's sample's.
+    Type(String),
+    /// Its tick (`trust::TickGate`), or it is at or behind the newest taken.
+    Tick(&'static str),
+    /// A number the stage reading it checks is not finite (real time).
+    Value,
+}
+
+impl Refused {
+    /// The reason as summary.json names it.
+    pub(super) fn name(&self) -> &'static str {
+        match self {
+            Self::Type(_) => "type",
+            Self::Tick(why) => why,
+            Self::Value => "value",
+        }
+    }
+}
+
 /// A topic taken from the link and published here.
 trait InPort {
     fn topic(&self) -> &'static str;
-    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<(), String>;
+    /// Checks a sample from the link and publishes it here. `Ok(false)`:
+    /// refused (and why), nothing published.
+    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<Result<(), Refused>, String>;
     fn flush(&mut self) -> Result<(), TransferError>;
 }
 
 struct In<T: Wire> {
     out: Outbox<T>,
     tag: String,
+    gate: TickGate,
+    last: Option<u64>,
+    /// Real time: non-finite numbers are refused here (in lock-step the
+    /// stage holds its output on them, so that the run goes on).
+    check_values: bool,
 }
 
 impl<T: Wire> InPort for In<T> {
     fn topic(&self) -> &'static str {
         T::NAME
     }
-    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<(), String> {
+    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<Result<(), Refused>, String> {
         let sample = (tag == self.tag.as_bytes())
             .then(|| raw::from_bytes::<T>(bytes))
             .flatten();
         let Some(s) = sample else {
-            return Err(format!(
-                "the link carries {} samples tagged {:?} ({} bytes), this build's are {}: run the same anticipate version on both hosts",
+            return Ok(Err(Refused::Type(format!(
+                "a sample on {} tagged {:?} ({} bytes), where this build's are {}",
                 self.out.service_name(),
                 String::from_utf8_lossy(tag),
                 bytes.len(),
                 self.tag
-            ));
+            ))));
         };
+        let h = *s.header();
+        match self.gate.check(self.last, h.tick, h.seq) {
+            Verdict::Take => {}
+            Verdict::Behind => return Ok(Err(Refused::Tick("behind"))),
+            Verdict::Refused(r) => return Ok(Err(Refused::Tick(r.name()))),
+        }
+        if self.check_values && !s.values_finite() {
+            return Ok(Err(Refused::Value));
+        }
+        self.last = Some(h.tick);
         self.out.forward(s).map_err(|e| e.to_string())?;
-        Ok(())
+        Ok(Ok(()))
     }
     fn flush(&mut self) -> Result<(), TransferError> {
         self.out.flush()
     }
 }
 
-fn in_port<T: Wire>(node: &Ipc) -> Result<Box<dyn InPort>, Failure> {
+fn in_port<T: Wire>(
+    node: &Ipc,
+    gate: TickGate,
+    check_values: bool,
+) -> Result<Box<dyn InPort>, Failure> {
+    let gate = gate.for_topic(T::EVERY_TICK);
     Ok(Box::new(In::<T> {
         out: node.publish::<T>().map_err(fail1)?,
         tag: raw::type_tag::<T>(),
+        gate,
+        last: None,
+        check_values,
     }))
 }
 
@@ -89,11 +137,21 @@ impl InThread {
         let mut node =
             Ipc::new(&self.ns, "bridge-in", self.mode, self.buffer).map_err(|e| e.to_string())?;
         node.describe_run(self.run.clone());
+        // The link brings the other host's topics from the run's start:
+        // in lock-step exactly one tick after another, in real time with
+        // the gaps a congested link drops (a tool's copy: from anywhere).
+        let lockstep = self.mode == Mode::LockStep;
+        let gate = TickGate::new(
+            Some(self.run.ticks.saturating_sub(1)),
+            Some(self.buffer as u64),
+            (!self.follow).then_some(0),
+        )
+        .exact(lockstep);
         let mut ports: Vec<Box<dyn InPort>> = Vec::new();
         let mut subs = Vec::new();
         for (i, &topic) in self.topics.iter().enumerate() {
             let port: Result<Box<dyn InPort>, Failure> =
-                with_topic!(topic, T => in_port::<T>(&node));
+                with_topic!(topic, T => in_port::<T>(&node, gate, !lockstep));
             ports.push(port.map_err(|f| format!("{:#}", f.error))?);
             let tx = tx.clone();
             let sub = self
@@ -128,6 +186,28 @@ impl InThread {
             subs.push(sub);
         }
         Ok((node, ports, subs))
+    }
+
+    /// Counts a refused sample; the first of each reason is said once.
+    fn refused(&self, topic: &str, why: &Refused) {
+        let mut st = lock(&self.status);
+        let n = st.refused.entry(why.name()).or_default();
+        *n += 1;
+        if *n == 1 {
+            let what = match why {
+                Refused::Type(what) => what.clone(),
+                Refused::Tick(_) => {
+                    format!("a sample on {} ({})", key(&self.ns, topic), why.name())
+                }
+                Refused::Value => format!(
+                    "a sample on {} with a non-finite number",
+                    key(&self.ns, topic)
+                ),
+            };
+            eprintln!(
+                "anticipate: bridge: refused {what}; such samples are counted and the run goes on"
+            );
+        }
     }
 
     pub(super) fn run(self, ready: SyncSender<Result<(), String>>) {
@@ -173,16 +253,16 @@ impl InThread {
             while let Some(m) = next {
                 match m {
                     Msg::Sample(i, bytes, tag) => match ports[i].push(&bytes, &tag) {
-                        Ok(()) => {
+                        Ok(Ok(())) => {
                             received += 1;
                             counts[i] += 1;
                             if !self.follow && counts[i] % ACK_EVERY == 0 {
                                 ack(i, counts[i]);
                             }
                         }
+                        Ok(Err(why)) => self.refused(ports[i].topic(), &why),
                         Err(e) => {
-                            let mut st = lock(&self.status);
-                            st.type_error.get_or_insert(e);
+                            fail(format!("bridge: {e}"));
                             break 'run;
                         }
                     },

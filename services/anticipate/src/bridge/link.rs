@@ -57,8 +57,9 @@ pub(super) struct Status {
     pub(super) reasons: BTreeMap<String, String>,
     /// The launcher's token went away (serve, mirror).
     pub(super) launcher_gone: bool,
-    /// The first sample whose type tag was not this build's.
-    pub(super) type_error: Option<String>,
+    /// Samples from the link that did not enter the domain, per reason
+    /// (`inbound::Refused::name`).
+    pub(super) refused: BTreeMap<&'static str, u64>,
     /// Topics whose last tick the out side put on the link.
     pub(super) last_ticks: BTreeSet<&'static str>,
     /// Samples put on the link, and puts that failed.
@@ -347,7 +348,7 @@ impl Link {
     /// another build; elsewhere, the launcher gone.
     pub fn gone(&self) -> Option<String> {
         let st = lock(&self.status);
-        if let Some(e) = st.type_error.as_ref().or(st.fatal.as_ref()) {
+        if let Some(e) = st.fatal.as_ref() {
             return Some(e.clone());
         }
         match &self.side {
@@ -403,6 +404,27 @@ impl Link {
     pub fn counts(&self) -> (u64, u64, u64) {
         let st = lock(&self.status);
         (st.forwarded, st.failed, st.received)
+    }
+
+    /// Samples from the link that did not enter the domain, per reason.
+    pub fn refused(&self) -> BTreeMap<String, u64> {
+        lock(&self.status)
+            .refused
+            .iter()
+            .map(|(k, n)| ((*k).to_owned(), *n))
+            .collect()
+    }
+
+    /// The bridge's end line: what went each way, and what was refused.
+    pub fn end_line(&self) -> String {
+        let (sent, failed, received) = self.counts();
+        let refused = self.refused();
+        let mut line = format!("{sent} samples sent ({failed} failed), {received} received");
+        if !refused.is_empty() {
+            let per: Vec<String> = refused.iter().map(|(k, n)| format!("{n} {k}")).collect();
+            line.push_str(&format!(", refused: {}", per.join(", ")));
+        }
+        line
     }
 
     /// Stops the threads (waiting a second at most for each: one may be

@@ -28,6 +28,7 @@ use anticipate_model::output::{
 };
 use anyhow::anyhow;
 use indicatif::{ProgressBar, ProgressStyle};
+use std::collections::BTreeMap;
 use std::time::{Duration, Instant};
 
 /// How the run ended, for the exit code.
@@ -102,6 +103,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         method: scenario.detector.method.name().to_owned(),
     };
     node.describe_run(run_info.clone());
+    node.limit_ticks(scenario.ticks().saturating_sub(1), true);
     // An external service may have come up first.
     let external: Vec<String> = plan
         .services(Placement::External)
@@ -209,9 +211,10 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     // Leave the topics first: stages that finished linger until their
     // lossless readers are gone.
     drop(inputs);
+    let mut bridge_refused = BTreeMap::new();
     if let Some(l) = link {
-        let (sent, failed, received) = l.counts();
-        eprintln!("anticipate: bridge: {sent} samples sent ({failed} failed), {received} received");
+        eprintln!("anticipate: bridge: {}", l.end_line());
+        bridge_refused = l.refused();
         l.close();
     }
     stop_all(&mut services);
@@ -226,6 +229,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
         misses,
         rejected,
         lost,
+        refused,
         incomplete,
         restarts,
         connect,
@@ -240,6 +244,11 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     summary.rows_incomplete = incomplete;
     summary.inputs_rejected = rejected;
     summary.restarts = restarts;
+    for (reader, counts) in [("collector", refused), ("bridge", bridge_refused)] {
+        if !counts.is_empty() {
+            summary.samples_refused.insert(reader.to_owned(), counts);
+        }
+    }
     let t_write = Instant::now();
     writer
         .finish_with_summary(&summary)
@@ -293,6 +302,8 @@ struct Collected {
     misses: MissClassifier,
     rejected: u64,
     lost: Vec<(String, u64)>,
+    /// Samples the collector refused, per reason.
+    refused: BTreeMap<String, u64>,
     incomplete: u64,
     restarts: Vec<output::RestartRecord>,
     /// From the launcher's start until every service was connected.
@@ -379,6 +390,7 @@ fn run_pipeline(
                 misses: MissClassifier::new(scenario.time.rate_hz),
                 rejected: 0,
                 lost: Vec::new(),
+                refused: BTreeMap::new(),
                 incomplete: 0,
                 restarts: Vec::new(),
                 connect: t_launch.elapsed(),
@@ -411,7 +423,8 @@ fn run_pipeline(
         // buffers behind, so the rows held are doubled with remote services.
         ipc::buffer_for_delay(scenario.perception.delay_ticks)
             * if plan.has_remote() { 8 } else { 4 },
-    );
+    )
+    .with_last_tick(ticks.saturating_sub(1));
     let mut batch: Vec<TraceRow> = Vec::with_capacity(4096);
     let mut last_row: Option<TraceRow> = None;
     let mut write_error: Option<std::io::Error> = None;
@@ -523,11 +536,28 @@ fn run_pipeline(
         misses: asm.misses,
         rejected: asm.inputs_rejected,
         lost: inputs.lost(),
+        refused: refused_counts(inputs.refused(), asm.refused),
         incomplete,
         restarts: restarts.records,
         connect: connected,
         run,
     })
+}
+
+/// The collector's refusals by reason: its readers' (for their tick, in
+/// `trust::Refusal::ALL`'s order) and the row assembler's (`row_window`:
+/// further ahead than the rows it holds).
+fn refused_counts(readers: [u64; 3], rows: u64) -> BTreeMap<String, u64> {
+    let mut out: BTreeMap<String, u64> = anticipate_ipc::trust::Refusal::ALL
+        .iter()
+        .zip(readers)
+        .filter(|(_, n)| *n > 0)
+        .map(|(r, n)| (r.name().to_owned(), n))
+        .collect();
+    if rows > 0 {
+        out.insert("row_window".to_owned(), rows);
+    }
+    out
 }
 
 fn tracing_line(s: &str) {

@@ -3,6 +3,7 @@
 
 use super::{ConnectError, Ipc2, RunInfo, TransferError, pending_signal};
 use crate::topics::Topic;
+use crate::trust::{TickGate, Verdict};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
@@ -27,6 +28,8 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
     pub(super) next_seq: Cell<Option<u64>>,
     pub(super) lost: Cell<u64>,
     pub(super) last_tick: Cell<Option<u64>>,
+    /// What this reader believes of a tick (`Ipc::limit_ticks`).
+    pub(super) gate: Cell<TickGate>,
 }
 
 /// Where a reader stands in a topic's stream: what a checkpoint keeps of an
@@ -62,24 +65,32 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
             let v: T = *sample;
             drop(sample);
             let h = *v.header();
+            let (last, seq) = (self.last_tick.get(), h.seq);
             // Ticks only grow on a topic: an old one is a replay after a
             // restart (or a restarted publisher sending again), already seen.
-            if self.last_tick.get().is_some_and(|t| h.tick <= t) {
+            if last.is_some_and(|t| h.tick <= t) {
                 continue;
             }
-            let seq = h.seq;
-            if let Some(want) = self.next_seq.get() {
-                // A restarted publisher starts again at 0: not a loss.
-                if seq > want {
-                    if self.in_order.get() {
-                        // Lock-step loses nothing: a restarted reader got
-                        // new samples before its publisher noticed it back
-                        // and replayed; the replay that follows brings
-                        // these again, after the ones missing.
-                        continue;
-                    }
-                    self.lost.set(self.lost.get() + (seq - want));
-                }
+            // A restarted publisher starts again at 0: not a loss.
+            let gap = self.next_seq.get().filter(|want| seq > *want);
+            if gap.is_some() && self.in_order.get() {
+                // Lock-step loses nothing: a restarted reader got new
+                // samples before its publisher noticed it back and
+                // replayed; the replay that follows brings these again,
+                // after the ones missing.
+                continue;
+            }
+            // A tick beyond the run, or further ahead than the stream can
+            // be, is not believed (counted in `refused`): taken, it would
+            // make every true sample after it look old.
+            let mut gate = self.gate.get();
+            let verdict = gate.check(last, h.tick, seq);
+            self.gate.set(gate);
+            if verdict != Verdict::Take {
+                continue;
+            }
+            if let Some(want) = gap {
+                self.lost.set(self.lost.get() + (seq - want));
             }
             self.last_tick.set(Some(h.tick));
             self.next_seq.set(Some(seq + 1));
@@ -132,6 +143,12 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
     /// Samples lost so far (gaps in the sequence numbers).
     pub fn lost(&self) -> u64 {
         self.lost.get()
+    }
+
+    /// Samples refused so far for their tick (`trust::TickGate`), per
+    /// reason (`trust::Refusal::ALL`'s order).
+    pub fn refused(&self) -> [u64; 3] {
+        self.gate.get().refused()
     }
 
     /// Where this reader stands (for a checkpoint).
@@ -272,11 +289,14 @@ mod tests {
         );
     }
 
+    /// Lock-step loses nothing, so a lossless reader takes only the tick
+    /// after its newest: 5 and 6 are refused, not taken as after a loss,
+    /// and the ticks after 2 are taken when they come, in order.
     #[test]
-    fn in_lock_step_a_reader_that_was_not_restarted_counts_a_gap_as_lost() {
+    fn in_lock_step_a_reader_that_was_not_restarted_takes_only_the_next_tick() {
         assert_eq!(
             reader_back_mid_batch(Mode::LockStep, "copy", false),
-            (vec![2, 5, 6], 2)
+            (vec![2, 3, 4, 5, 6], 0)
         );
     }
 

@@ -120,6 +120,16 @@ pub struct Ipc {
     buffer: usize,
     run_info: Option<RunInfo>,
     reader_wake: ReaderWake,
+    limits: TickLimits,
+}
+
+/// The ticks the subscribers of a process believe (`Ipc::limit_ticks`).
+#[derive(Debug, Clone, Copy, Default)]
+struct TickLimits {
+    /// The run's last tick.
+    last_tick: Option<u64>,
+    /// Whether the readers start with the run (at tick 0).
+    from_start: bool,
 }
 
 impl fmt::Debug for Ipc {
@@ -165,6 +175,7 @@ impl Ipc {
             buffer,
             run_info: None,
             reader_wake: ReaderWake::PerBatch,
+            limits: TickLimits::default(),
         })
     }
 
@@ -172,6 +183,19 @@ impl Ipc {
     /// (the launcher does, before the services start), for tools to read.
     pub fn describe_run(&mut self, info: RunInfo) {
         self.run_info = Some(info);
+    }
+
+    /// The subscribers this process makes from now on refuse a tick beyond
+    /// `last_tick`, the run's last; `from_start`: they start with the run,
+    /// so that their first tick is near 0 too (the pipeline's stages and
+    /// the collector, not a tool that attaches to a running pipeline). A
+    /// tool that does not call this takes the run's last tick from the
+    /// facts on the `drive` topic, if the launcher attached them.
+    pub fn limit_ticks(&mut self, last_tick: u64, from_start: bool) {
+        self.limits = TickLimits {
+            last_tick: Some(last_tick),
+            from_start,
+        };
     }
 
     /// How the subscribers this process makes from now on are woken
@@ -428,16 +452,34 @@ impl Ipc {
             ),
             ReaderWake::Periodic => None,
         };
+        let last_tick = self.limits.last_tick.or_else(|| {
+            let info = self
+                .run_info
+                .clone()
+                .or_else(|| self.run_info().ok().flatten());
+            info.map(|i| i.ticks.saturating_sub(1))
+        });
+        // The largest jump a stream can make between two samples this
+        // reader takes: its buffer, which a real-time publisher overflows.
+        let window = Some(self.buffer as u64);
+        let origin = self.limits.from_start.then_some(0);
+        let lock_step_lossless = lossless && self.mode == Mode::LockStep;
+        // Lock-step loses nothing on a lossless reader: every tick of such
+        // a topic is the one after the newest.
+        let gate = crate::trust::TickGate::new(last_tick, window, origin)
+            .exact(lock_step_lossless)
+            .for_topic(T::EVERY_TICK);
         Ok(Inbox {
             service_name: s,
             factory: service,
             subscriber,
             listener,
-            lock_step_lossless: lossless && self.mode == Mode::LockStep,
+            lock_step_lossless,
             in_order: Cell::new(false),
             next_seq: Cell::new(None),
             lost: Cell::new(0),
             last_tick: Cell::new(None),
+            gate: Cell::new(gate),
         })
     }
 

@@ -33,6 +33,8 @@ pub trait Input {
     fn subscriber_names(&self) -> Vec<String>;
     /// See `Inbox::lost`.
     fn lost(&self) -> u64;
+    /// See `Inbox::refused`.
+    fn refused(&self) -> [u64; 3];
     /// See `Inbox::service_name`.
     fn service_name(&self) -> &str;
 }
@@ -67,6 +69,9 @@ impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
     }
     fn lost(&self) -> u64 {
         Inbox::lost(self)
+    }
+    fn refused(&self) -> [u64; 3] {
+        Inbox::refused(self)
     }
     fn service_name(&self) -> &str {
         Inbox::service_name(self)

@@ -247,8 +247,9 @@ impl Opened {
             crate::ipc::set_domain(d.clone());
         }
         let buffer = crate::ipc::buffer_for_delay(scenario.perception.delay_ticks);
-        let ipc = Ipc::new(&args.namespace, process, mode, buffer)?;
+        let mut ipc = Ipc::new(&args.namespace, process, mode, buffer)?;
         let last_tick = scenario.ticks() - 1;
+        ipc.limit_ticks(last_tick, true);
         let restart_marker = args.checkpoint.as_deref().map(restart_marker);
         Ok(Self {
             scenario,

@@ -152,6 +152,9 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     if let Some(line) = stage.report(&cx) {
         eprintln!("{}: {line}", S::NAME);
     }
+    if let Some(line) = refusals(&input_ports) {
+        eprintln!("{}: {line}", S::NAME);
+    }
     if !done {
         return Ok(exit);
     }
@@ -163,6 +166,24 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
         || ckpt.restart_announced(),
         || ckpt.answer(&node.ipc),
     )
+}
+
+/// The samples `inputs` refused for their tick, as one line (None: none).
+pub fn refusals(inputs: &[&dyn ipc::Input]) -> Option<String> {
+    let per: Vec<String> = inputs
+        .iter()
+        .filter_map(|i| {
+            let n = i.refused();
+            let reasons: Vec<String> = crate::trust::Refusal::ALL
+                .iter()
+                .zip(n)
+                .filter(|(_, n)| *n > 0)
+                .map(|(r, n)| format!("{n} {}", r.name()))
+                .collect();
+            (!reasons.is_empty()).then(|| format!("{}: {}", i.service_name(), reasons.join(", ")))
+        })
+        .collect();
+    (!per.is_empty()).then(|| format!("samples refused for their tick: {}", per.join("; ")))
 }
 
 /// On a restart of another stage (`RECONNECT`): connects the inputs to

@@ -227,6 +227,13 @@ pub struct Summary {
     /// Services restarted after a crash (`--restart`), in order.
     #[serde(default)]
     pub restarts: Vec<RestartRecord>,
+    /// Samples not believed, by the reader that refused them (`collector`:
+    /// the launcher's, `bridge`: what the link brought) and the reason
+    /// (`beyond_run`, `too_far_ahead`, `not_next` for a tick; the bridge
+    /// also `type`, `origin`, `value`); absent when nothing was refused.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub samples_refused:
+        std::collections::BTreeMap<String, std::collections::BTreeMap<String, u64>>,
     /// With `--rt-priority`, `--cpus` or `--lock-memory`: what each process
     /// (the five services and the launcher) really ran with.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
@@ -280,6 +287,7 @@ impl SummaryBuilder {
             rows_incomplete: 0,
             inputs_rejected: 0,
             restarts: Vec::new(),
+            samples_refused: Default::default(),
             realtime: Default::default(),
         };
         Self {
