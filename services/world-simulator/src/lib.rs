@@ -75,14 +75,7 @@ impl Stage for Drive {
     }
 
     fn report(&self, cx: &Context) -> Option<String> {
-        let (misses, refused) = (self.0.misses, self.0.controls_refused);
-        let refused = (refused > 0)
-            .then(|| format!("{refused} controls refused (their tick lay ahead of the world's)"));
-        match (cx.realtime, refused) {
-            (true, Some(r)) => Some(format!("{misses} deadline misses, {r}")),
-            (true, None) => Some(format!("{misses} deadline misses")),
-            (false, r) => r,
-        }
+        self.0.report(cx.realtime)
     }
 }
 

@@ -224,14 +224,25 @@ impl Collector {
             .collect()
     }
 
-    /// Samples refused for their tick, per reason (`trust::Refusal::ALL`'s
-    /// order), over all topics.
-    pub fn refused(&self) -> [u64; 3] {
+    /// The collector's refusals by reason (summary.json's
+    /// `samples_refused.collector`): its readers' for their tick, over all
+    /// topics (`trust::Refusal::name`), and `row_window`: the row
+    /// assembler's `rows` (samples further ahead than the rows it holds).
+    pub fn refused_by_reason(&self, rows: u64) -> std::collections::BTreeMap<String, u64> {
         let mut all = [0; 3];
         for p in self.ports() {
             all.iter_mut().zip(p.refused()).for_each(|(a, n)| *a += n);
         }
-        all
+        let mut out: std::collections::BTreeMap<String, u64> = crate::trust::Refusal::ALL
+            .iter()
+            .zip(all)
+            .filter(|(_, n)| *n > 0)
+            .map(|(r, n)| (r.name().to_owned(), n))
+            .collect();
+        if rows > 0 {
+            out.insert("row_window".to_owned(), rows);
+        }
+        out
     }
 
     /// Hands every waiting sample to `asm`; returns how many events came.

@@ -288,6 +288,20 @@ impl ScheduledWorld {
         self.t0_ns + (self.world.tick() + 1) * period_ns
     }
 
+    /// The world's end line: its deadline misses (real time) and the
+    /// controls it refused, if any.
+    pub fn report(&self, realtime: bool) -> Option<String> {
+        let misses = realtime.then(|| format!("{} deadline misses", self.misses));
+        let refused = (self.controls_refused > 0).then(|| {
+            format!(
+                "{} controls refused (their tick lay ahead of the world's)",
+                self.controls_refused
+            )
+        });
+        let parts: Vec<String> = misses.into_iter().chain(refused).collect();
+        (!parts.is_empty()).then(|| parts.join(", "))
+    }
+
     /// Lock-step: u(k) for the current tick k, if it has arrived.
     pub fn next_control(&mut self, last_tick: u64) -> Option<Applied> {
         self.schedule.next_for(self.world.tick(), last_tick)

@@ -536,28 +536,12 @@ fn run_pipeline(
         misses: asm.misses,
         rejected: asm.inputs_rejected,
         lost: inputs.lost(),
-        refused: refused_counts(inputs.refused(), asm.refused),
+        refused: inputs.refused_by_reason(asm.refused),
         incomplete,
         restarts: restarts.records,
         connect: connected,
         run,
     })
-}
-
-/// The collector's refusals by reason: its readers' (for their tick, in
-/// `trust::Refusal::ALL`'s order) and the row assembler's (`row_window`:
-/// further ahead than the rows it holds).
-fn refused_counts(readers: [u64; 3], rows: u64) -> BTreeMap<String, u64> {
-    let mut out: BTreeMap<String, u64> = anticipate_ipc::trust::Refusal::ALL
-        .iter()
-        .zip(readers)
-        .filter(|(_, n)| *n > 0)
-        .map(|(r, n)| (r.name().to_owned(), n))
-        .collect();
-    if rows > 0 {
-        out.insert("row_window".to_owned(), rows);
-    }
-    out
 }
 
 fn tracing_line(s: &str) {
