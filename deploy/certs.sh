@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# The certificates of one lab, for the bridge's TLS with mutual
-# authentication (`launch --listen tls/...`, `serve` and tools' `--connect
-# tls/...`, each with --tls-ca, --tls-cert and --tls-key): a CA that signs
+# The certificates of one lab, for the bridge's QUIC (TLS 1.3) with mutual
+# authentication (`launch --listen quic/...`, `serve` and tools' `--connect
+# quic/...`, each with --tls-ca, --tls-cert and --tls-key): a CA that signs
 # the hosts of one deployment, and a key and a certificate per host whose
 # common name is the host's name (what `launch --remote SERVICE@HOST` names).
 #

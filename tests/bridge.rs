@@ -309,7 +309,8 @@ fn bad_endpoints_ports_in_use_and_nothing_to_connect_to_are_said() {
     let tmp = tempdir();
     for (ep, says) in [
         ("127.0.0.1:7447", "not a zenoh endpoint"),
-        ("udp/127.0.0.1:7447", "tcp only"),
+        ("udp/127.0.0.1:7447", "tcp or quic, not udp"),
+        ("tls/127.0.0.1:7447", "write quic/127.0.0.1:7447"),
         ("tcp/127.0.0.1", "no port"),
     ] {
         let o = anticipate(&["launch", "--listen", ep, "--out", "unused"]);

@@ -137,10 +137,13 @@ fn an_external_service_that_dies_is_named_within_a_second() {
     let took = killed.elapsed();
     assert_eq!(code(&run.status), 1, "{}", show(&run));
     let err = String::from_utf8_lossy(&run.stderr);
+    // Either of its topics (iceoryx2 removes the dead node's ports one by one).
     assert!(
-        err.contains(&format!(
-            "event-detector (external) is gone: no publisher on {ns}/detection any more"
-        )),
+        ["detection", "events"]
+            .iter()
+            .any(|t| err.contains(&format!(
+                "event-detector (external) is gone: no publisher on {ns}/{t} any more"
+            ))),
         "{err}"
     );
     // Noticed within a second, then the others stopped (at most ~2 s more).

@@ -192,7 +192,7 @@ fn sigint_and_sighup_stop_everything_and_leave_valid_outputs() {
             &["--scenario", scen.to_str().unwrap_or_default()],
         );
         wait_until_up(&name);
-        std::thread::sleep(Duration::from_millis(500));
+        wait_for_rows(&dir);
         let t = Instant::now();
         p.signal(sig);
         let out = p.wait();

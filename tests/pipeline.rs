@@ -106,7 +106,7 @@ fn sigterm_to_the_launcher_leaves_no_process_and_no_iceoryx2_resource_behind() {
         );
         std::thread::sleep(Duration::from_millis(20));
     }
-    std::thread::sleep(Duration::from_millis(500));
+    wait_for_rows(&out_dir);
     let t = Instant::now();
     p.signal(rustix::process::Signal::TERM);
     let out = p.wait();

@@ -320,3 +320,45 @@ pub fn free_endpoint() -> String {
 pub fn domain(tag: &str) -> String {
     format!("{tag}{}", std::process::id())
 }
+
+/// Set (by `.ci/run`) when every test must run: a test whose requirement
+/// is missing then fails instead of skipping.
+pub const REQUIRE_ALL_ENV: &str = "ANTICIPATE_TESTS_REQUIRE_ALL";
+
+/// Whether a test that needs `what` (missing here, because `why`) should
+/// go on: it says in one line that it skipped and returns false; under
+/// `ANTICIPATE_TESTS_REQUIRE_ALL=1` it fails instead.
+pub fn skip(what: &str, why: &str) -> bool {
+    if std::env::var_os(REQUIRE_ALL_ENV).is_some_and(|v| v == "1") {
+        panic!("{what} is needed and missing: {why} ({REQUIRE_ALL_ENV}=1)");
+    }
+    eprintln!("skipped: needs {what}: {why}");
+    false
+}
+
+/// Whether the command `name` runs here (`name --version` or `name version`).
+pub fn have_command(name: &str) -> bool {
+    ["--version", "version"].iter().any(|a| {
+        Command::new(name)
+            .arg(a)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    })
+}
+
+/// Waits (at most 20 s) until the launcher writing to `out` has collected a
+/// row (its `trace.csv.partial` holds more than the header): the run is
+/// under way, whatever the machine's load made of its start.
+pub fn wait_for_rows(out: &Path) {
+    let t0 = Instant::now();
+    let partial = out.join("trace.csv.partial");
+    while std::fs::read_to_string(&partial).map_or(0, |t| t.lines().count()) < 2 {
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "no row was collected in 20 s"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}

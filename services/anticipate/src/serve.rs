@@ -27,9 +27,12 @@ pub struct ServeArgs {
         required = true
     )]
     pub services: Vec<String>,
-    /// The launcher's endpoint (its --listen), e.g. tcp/192.168.1.20:7447.
+    /// The launcher's endpoint (its --listen), e.g. quic/192.168.1.20:7447.
     #[arg(long, value_name = "ENDPOINT")]
     pub connect: Endpoint,
+    /// This host's certificates, for a quic/ endpoint.
+    #[command(flatten)]
+    pub tls: bridge::TlsArgs,
     /// Namespace of the pipeline (the launcher's).
     #[arg(long, value_name = "NS", default_value = anticipate_ipc::topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
@@ -73,7 +76,11 @@ pub fn run(args: &ServeArgs) -> Result<(), Failure> {
     let ns = &args.namespace;
     let ep = &args.connect;
     let t0 = Instant::now();
-    let session = bridge::open_session(None, Some(ep), false, timeout)?;
+    let opts = bridge::SessionOpts {
+        tls: args.tls.for_endpoint(ep)?,
+        ..bridge::SessionOpts::default()
+    };
+    let session = bridge::open_session(None, Some(ep), &opts, timeout)?;
     let facts = bridge::fetch_facts(&session, ns, ep, timeout.saturating_sub(t0.elapsed()))?;
     if let Some(m) = facts.mismatch() {
         return Err(fail1(anyhow!(m)));

@@ -30,8 +30,10 @@
 mod inbound;
 mod link;
 mod out;
+mod secure;
 
 pub use link::{Link, LinkSide};
+pub use secure::{Tls, TlsArgs, split_remote};
 
 use crate::Failure;
 use anticipate_ipc::graph;
@@ -43,42 +45,85 @@ use std::collections::BTreeMap;
 use std::fmt;
 use std::time::Duration;
 
-/// A zenoh endpoint, checked: `tcp/HOST:PORT` (the only transport this
-/// build has; zenoh's others, TLS among them, are build features).
+/// A zenoh endpoint, checked: `tcp/HOST:PORT` (plain) or `quic/HOST:PORT`
+/// (TLS 1.3 with mutual authentication): the transports this build has.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub struct Endpoint(String);
+pub struct Endpoint {
+    text: String,
+    tls: bool,
+    /// `HOST:PORT`.
+    address: String,
+}
 
 impl std::str::FromStr for Endpoint {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
         let ep = zenoh::config::EndPoint::from_str(s).map_err(|e| {
             format!(
-                "{s:?} is not a zenoh endpoint ({}); write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447",
+                "{s:?} is not a zenoh endpoint ({}); write tcp/HOST:PORT or quic/HOST:PORT, e.g. tcp/127.0.0.1:7447",
                 said(&e)
             )
         })?;
         let locator = ep.to_locator();
         let protocol = locator.protocol();
-        if protocol.as_str() != "tcp" {
+        let tls = match protocol.as_str() {
+            "tcp" => false,
+            "quic" => true,
+            "tls" => {
+                return Err(format!(
+                    "{s:?}: write quic/{}: QUIC is TLS 1.3 with the same certificates, while zenoh's tls/ over TCP (1.10.2) loses its link under load (a read and a write race on one TLS connection; see BENCHMARKS.md)",
+                    locator.address().as_str()
+                ));
+            }
+            other => {
+                return Err(format!(
+                    "{s:?}: this build carries the bridge over tcp or quic, not {other}: write tcp/HOST:PORT or quic/HOST:PORT"
+                ));
+            }
+        };
+        let address = locator.address().as_str().to_owned();
+        let port = address.rsplit_once(':').map(|(_, p)| p);
+        if port.is_none_or(|p| p.parse::<u16>().is_err()) {
             return Err(format!(
-                "{s:?}: this build carries the bridge over tcp only, not {}: write tcp/HOST:PORT (zenoh's other transports, TLS among them, are build features; see the README)",
+                "{s:?} has no port: write {}/HOST:PORT, e.g. {}/127.0.0.1:7447",
+                protocol.as_str(),
                 protocol.as_str()
             ));
         }
-        let address = locator.address();
-        let port = address.as_str().rsplit_once(':').map(|(_, p)| p);
-        if port.is_none_or(|p| p.parse::<u16>().is_err()) {
-            return Err(format!(
-                "{s:?} has no port: write tcp/HOST:PORT, e.g. tcp/127.0.0.1:7447"
-            ));
-        }
-        Ok(Self(s.to_owned()))
+        Ok(Self {
+            text: s.to_owned(),
+            tls,
+            address,
+        })
+    }
+}
+
+impl Endpoint {
+    /// Whether the link is authenticated and encrypted (QUIC: TLS 1.3).
+    pub fn is_tls(&self) -> bool {
+        self.tls
+    }
+
+    /// `HOST:PORT`.
+    pub fn address(&self) -> &str {
+        &self.address
+    }
+
+    /// Whether only this machine can reach the endpoint: 127.0.0.0/8,
+    /// ::1 or localhost.
+    pub fn is_loopback(&self) -> bool {
+        let host = self.address.rsplit_once(':').map_or("", |(h, _)| h);
+        let host = host.trim_start_matches('[').trim_end_matches(']');
+        host == "localhost"
+            || host
+                .parse::<std::net::IpAddr>()
+                .is_ok_and(|ip| ip.is_loopback())
     }
 }
 
 impl fmt::Display for Endpoint {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
+        f.write_str(&self.text)
     }
 }
 
@@ -93,6 +138,9 @@ pub struct ConnectArgs {
     /// With --connect: seconds to reach the endpoint and get the run's facts.
     #[arg(long, value_name = "S", default_value_t = 5.0)]
     pub connect_timeout_s: f64,
+    /// This host's certificates, for a quic/ endpoint.
+    #[command(flatten)]
+    pub tls: TlsArgs,
 }
 
 /// The run's facts as the launcher answers them on `meta/run`: what a
@@ -162,14 +210,28 @@ pub(crate) fn key(ns: &Namespace, name: &str) -> String {
     format!("anticipate/{ns}/{name}")
 }
 
+/// How a side of the link opens its session besides its endpoint.
+#[derive(Debug, Default)]
+pub(crate) struct SessionOpts {
+    /// Scouting for peers by multicast and gossip.
+    pub scouting: bool,
+    /// This host's certificates (a quic/ endpoint).
+    pub tls: Option<Tls>,
+    /// The launcher's access control: namespace and remote services with
+    /// the hosts allowed to serve them (with TLS only: hosts are told apart
+    /// by their certificates).
+    pub acl: Option<(Namespace, BTreeMap<String, Option<String>>)>,
+}
+
 /// A zenoh session for one side of the link: a router listening on
 /// `listen`, or a client of `connect` that keeps trying for `timeout`.
 pub(crate) fn open_session(
     listen: Option<&Endpoint>,
     connect: Option<&Endpoint>,
-    scouting: bool,
+    opts: &SessionOpts,
     timeout: Duration,
 ) -> Result<zenoh::Session, Failure> {
+    let scouting = opts.scouting;
     use zenoh::Wait;
     let json = |v: &serde_json::Value| v.to_string();
     let mut cfg = zenoh::Config::default();
@@ -181,12 +243,12 @@ pub(crate) fn open_session(
     match (listen, connect) {
         (Some(l), _) => {
             set("mode", "router".into())?;
-            set("listen/endpoints", serde_json::json!([l.0]))?;
+            set("listen/endpoints", serde_json::json!([l.text]))?;
             set("connect/endpoints", serde_json::json!([]))?;
         }
         (None, Some(c)) => {
             set("mode", "client".into())?;
-            set("connect/endpoints", serde_json::json!([c.0]))?;
+            set("connect/endpoints", serde_json::json!([c.text]))?;
             set("connect/timeout_ms", ms.into())?;
             set("connect/exit_on_failure", true.into())?;
             set("listen/endpoints", serde_json::json!([]))?;
@@ -199,16 +261,49 @@ pub(crate) fn open_session(
     set("transport/link/tx/lease", 1000.into())?;
     set("transport/link/tx/keep_alive", 4.into())?;
     set("adminspace/enabled", false.into())?;
+    if let Some(tls) = &opts.tls {
+        secure::watch_refusals(listen.is_some());
+        for (k, v) in tls.settings(listen.is_some()) {
+            set(&k, v)?;
+        }
+        if let Some((ns, remote)) = &opts.acl {
+            set("access_control", secure::access_control(ns, remote))?;
+        }
+    }
     zenoh::open(cfg).wait().map_err(|e| match (listen, connect, said(&e)) {
         (Some(l), _, e) => crate::fail1(anyhow!(
             "cannot listen on {l}: {e} (is another launch listening there? pick another port)"
         )),
-        (_, Some(c), e) => crate::fail1(anyhow!(
-            "cannot reach {c} within {:.1} s: {e} (is a launch with --listen {c} running there, and the port open?)",
-            timeout.as_secs_f64()
-        )),
+        (_, Some(c), e) => match secure::last_refusal() {
+            Some(why) if closed_by_peer(&why) => crate::fail1(anyhow!(
+                "cannot reach {c} within {:.1} s: {why} (the other side refused this host's certificate: is it signed by the CA that side trusts, and still valid?)",
+                timeout.as_secs_f64()
+            )),
+            Some(why) => crate::fail1(anyhow!(
+                "cannot reach {c} within {:.1} s: {why}",
+                timeout.as_secs_f64()
+            )),
+            None => crate::fail1(anyhow!(
+                "cannot reach {c} within {:.1} s: {e} (is a launch with --listen {c} running there, and the port open?)",
+                timeout.as_secs_f64()
+            )),
+        },
         (_, _, e) => crate::fail1(anyhow!("cannot open a zenoh session: {e}")),
     })
+}
+
+/// Whether zenoh's last word on a failed connection says the other side
+/// ended the handshake or the link at once (it refused our certificate).
+fn closed_by_peer(why: &str) -> bool {
+    let why = why.to_lowercase();
+    [
+        "fatal alert",
+        "connection lost",
+        "connection closed",
+        "aborted by peer",
+    ]
+    .iter()
+    .any(|w| why.contains(w))
 }
 
 /// A zenoh error without the source locations zenoh appends to it
@@ -299,7 +394,11 @@ impl Mirror {
             )));
         }
         let timeout = Duration::from_secs_f64(t);
-        let session = open_session(None, Some(ep), false, timeout)?;
+        let opts = SessionOpts {
+            tls: args.tls.for_endpoint(ep)?,
+            ..SessionOpts::default()
+        };
+        let session = open_session(None, Some(ep), &opts, timeout)?;
         let facts = fetch_facts(&session, ns, ep, timeout)?;
         if let Some(m) = facts.mismatch() {
             return Err(crate::fail1(anyhow!(m)));
@@ -334,17 +433,30 @@ mod tests {
     }
 
     #[test]
-    fn endpoints_are_tcp_with_a_port() {
+    fn endpoints_are_tcp_or_tls_with_a_port() {
         assert!("tcp/127.0.0.1:7447".parse::<Endpoint>().is_ok());
         assert!("tcp/[::1]:7447".parse::<Endpoint>().is_ok());
+        let ep = |s: &str| s.parse::<Endpoint>().unwrap_or_else(|e| panic!("{e}"));
+        assert!(ep("quic/127.0.0.1:7447").is_tls() && !ep("tcp/127.0.0.1:7447").is_tls());
+        for (s, loopback) in [
+            ("tcp/127.0.0.1:7447", true),
+            ("tcp/127.3.2.1:7447", true),
+            ("tcp/[::1]:7447", true),
+            ("quic/localhost:7447", true),
+            ("tcp/0.0.0.0:7447", false),
+            ("quic/192.168.1.20:7447", false),
+            ("tcp/[::]:7447", false),
+        ] {
+            assert_eq!(ep(s).is_loopback(), loopback, "{s}");
+        }
         let no = |s: &str| s.parse::<Endpoint>().err().unwrap_or_default();
         assert!(
             no("127.0.0.1:7447").contains("not a zenoh endpoint"),
             "{}",
             no("127.0.0.1:7447")
         );
-        assert!(no("udp/127.0.0.1:7447").contains("tcp only"));
-        assert!(no("tls/127.0.0.1:7447").contains("TLS"));
+        assert!(no("udp/127.0.0.1:7447").contains("tcp or quic, not udp"));
+        assert!(no("tls/127.0.0.1:7447").contains("write quic/127.0.0.1:7447"));
         assert!(
             no("tcp/127.0.0.1").contains("no port"),
             "{}",

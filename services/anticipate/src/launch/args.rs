@@ -42,16 +42,27 @@ pub struct LaunchArgs {
     /// your own, e.g. a camera tracker as world-simulator).
     #[arg(long, value_name = "SERVICE[,SERVICE...]", value_delimiter = ',')]
     pub external: Vec<String>,
-    /// Run a zenoh bridge on ENDPOINT (e.g. tcp/127.0.0.1:7447, or
-    /// tcp/0.0.0.0:7447 for a LAN): remote stages (`anticipate serve`) and
-    /// tools on other hosts (`--connect`) attach there.
+    /// Run a zenoh bridge on ENDPOINT (e.g. tcp/127.0.0.1:7447 on this
+    /// machine, or quic/0.0.0.0:7447 with --tls-ca, --tls-cert and --tls-key
+    /// for a LAN): remote stages (`anticipate serve`) and tools on other
+    /// hosts (`--connect`) attach there.
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Option<crate::bridge::Endpoint>,
+    /// With --listen on an address other hosts can reach: allow plain TCP
+    /// (neither encrypted nor authenticated: anyone who reaches the port
+    /// reads every topic and may put samples on the remote services' topics).
+    #[arg(long, requires = "listen")]
+    pub insecure: bool,
+    /// This host's certificates, for a quic/ endpoint.
+    #[command(flatten)]
+    pub tls: crate::bridge::TlsArgs,
     /// Do not spawn these services (comma-separated): another host runs
-    /// them with `anticipate serve SERVICE --connect ENDPOINT` (needs --listen).
+    /// them with `anticipate serve SERVICE --connect ENDPOINT` (needs
+    /// --listen). With TLS, SERVICE@HOST lets only the host whose
+    /// certificate's common name is HOST serve it.
     #[arg(
         long,
-        value_name = "SERVICE[,SERVICE...]",
+        value_name = "SERVICE[@HOST][,SERVICE...]",
         value_delimiter = ',',
         requires = "listen"
     )]

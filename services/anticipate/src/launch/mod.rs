@@ -40,7 +40,8 @@ enum End {
 
 /// Runs the pipeline.
 pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
-    let plan = Plan::new(&args.external, &args.remote).map_err(|e| Failure::usage(anyhow!(e)))?;
+    let (remote, hosts) = bridge::split_remote(&args.remote);
+    let plan = Plan::new(&args.external, &remote).map_err(|e| Failure::usage(anyhow!(e)))?;
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = args.connect_timeout_s.unwrap_or(
         match args.external.is_empty() && args.remote.is_empty() {
@@ -66,12 +67,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     // The bridge's port before any output exists: a port in use fails the
     // launch with nothing written.
     let session = match &args.listen {
-        Some(ep) => Some(bridge::open_session(
-            Some(ep),
-            None,
-            args.scouting,
-            Duration::from_secs_f64(connect_timeout_s),
-        )?),
+        Some(ep) => Some(remote::open(ep, args, hosts, connect_timeout_s)?),
         None => None,
     };
     let fault = fault_from_env()?;

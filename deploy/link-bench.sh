@@ -1,0 +1,57 @@
+#!/usr/bin/env bash
+# The bridge's link authenticated and encrypted (QUIC, TLS 1.3 with mutual
+# authentication and the launcher's access control) beside plain TCP, on
+# this machine: two iceoryx2 domains stand for two hosts, linked over
+# 127.0.0.1. Lock-step, the report's 10,000 ticks with adaptive-response
+# served from the other domain, N alternated runs per link (every trace
+# checked against simulate's); prints each run's run_ms and the medians,
+# and the CPU (user + system) of the launcher and of `serve` per run.
+#   deploy/link-bench.sh [N]      (default 5; needs openssl for the lab's certificates)
+set -euo pipefail
+n="${1:-5}"
+[ -x /usr/bin/time ] || { echo "link-bench.sh: needs /usr/bin/time (apt-get install time)" >&2; exit 2; }
+source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
+a="$bin/anticipate"
+port=$((20000 + $$ % 20000))
+"$a" simulate --out "$work/sim" --no-plots > /dev/null
+want="$(sha256sum < "$work/sim/trace.csv")"
+bash "$(dirname "${BASH_SOURCE[0]}")/certs.sh" "$work/lab" launcher=127.0.0.1 serving > /dev/null
+tls() { echo "--tls-ca $work/lab/ca.pem --tls-cert $work/lab/$1.pem --tls-key $work/lab/$1.key"; }
+
+run() { # LINK I -> prints "run_ms launcher_cpu_ms serve_cpu_ms"
+    local link="$1" i="$2" ns="lb$$-$1-$2" out="$work/$1-$2" lt="" st="" remote="adaptive-response"
+    local off=0
+    if [ "$link" = quic ]; then lt="$(tls launcher)"; st="$(tls serving)"; remote="adaptive-response@serving"; off=1; fi
+    local ep="$link/127.0.0.1:$((port + i * 2 + off))"
+    # shellcheck disable=SC2086
+    /usr/bin/time -f "%U %S" -o "$out.lt" "$a" --domain "lba$$" launch --lockstep --namespace "$ns" --out "$out" \
+        --no-plots --listen "$ep" --remote "$remote" $lt > /dev/null 2>&1 &
+    local l=$!
+    # shellcheck disable=SC2086
+    /usr/bin/time -f "%U %S" -o "$out.st" "$a" --domain "lbb$$" serve adaptive-response --namespace "$ns" \
+        --connect "$ep" --out "$out-serve" $st > /dev/null 2>&1
+    wait "$l"
+    [ "$(sha256sum < "$out/trace.csv")" = "$want" ] || { echo "trace of the $link run $i differs from simulate's" >&2; exit 1; }
+    local ms cpu_l cpu_s
+    ms="$(python3 -c "import json,sys; print(json.load(open(sys.argv[1]))['run_ms'])" "$out/timing.json")"
+    cpu_l="$(awk '{printf "%.0f", ($1 + $2) * 1000}' "$out.lt")"
+    cpu_s="$(awk '{printf "%.0f", ($1 + $2) * 1000}' "$out.st")"
+    echo "$ms $cpu_l $cpu_s"
+}
+
+declare -A rows
+for i in $(seq 1 "$n"); do
+    for link in tcp quic; do
+        rows[$link]+="$(run "$link" "$i")"$'\n'
+    done
+done
+echo "== lock-step, 10,000 ticks, adaptive-response served from the other domain, $n alternated runs"
+echo "link | median run_ms | median launcher CPU ms | median serve CPU ms | runs (run_ms)"
+for link in tcp quic; do
+    printf '%s' "${rows[$link]}" | python3 -c '
+import sys, statistics as st
+rows = [list(map(float, l.split())) for l in sys.stdin if l.strip()]
+med = lambda k: st.median(r[k] for r in rows)
+print(f"{sys.argv[1]} | {med(0):.1f} | {med(1):.0f} | {med(2):.0f} | " + " ".join(f"{r[0]:.1f}" for r in rows))
+' "$link"
+done
