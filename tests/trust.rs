@@ -40,8 +40,8 @@ fn forged<T: Default + anticipate_ipc::samples::HasHeader>(tick: u64) -> T {
 /// drive samples on the pipeline's topics until `stop` (or once): a tick
 /// beyond the run and, with `ahead`, tick 0 (behind every reader by then:
 /// the collector is at most a few buffers behind the world) and one 5,000
-/// ticks ahead of the world's newest (short of the run's end). Lock-step
-/// readers take only the tick after their newest, so none of these can be
+/// ticks ahead of the world's newest (short of the run's end), beyond
+/// any reader's buffer, so that none of these can be
 /// taken. Returns how many it sent.
 fn forge(ns: &str, mode: Mode, from: u64, ahead: bool, once: bool, stop: &AtomicBool) -> u64 {
     let ns = Namespace::new(ns).unwrap_or_default();
@@ -150,7 +150,7 @@ fn forged_ticks_from_a_local_publisher_leave_the_lockstep_trace_unchanged() {
     let refused = &summary["samples_refused"]["collector"];
     assert!(
         refused["beyond_run"].as_u64().unwrap_or(0) > 0
-            && refused["not_next"].as_u64().unwrap_or(0) > 0,
+            && refused["too_far_ahead"].as_u64().unwrap_or(0) > 0,
         "{summary}"
     );
     assert!(max_rss < 256 * 1024, "launcher RSS reached {max_rss} KiB");
