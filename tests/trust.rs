@@ -36,14 +36,10 @@ fn forged<T: Default + anticipate_ipc::samples::HasHeader>(tick: u64) -> T {
 }
 
 /// The forger: reads `drive` like a tool (which `--wait-for-tools` waits
-/// for), then, once the world is past tick `from`, puts forged control and
-/// drive samples on the pipeline's topics until `stop` (or once): a tick
-/// beyond the run and, with `ahead`, tick 0 (behind every reader by then:
-/// the collector is at most a few buffers behind the world) and one 5,000
-/// ticks ahead of the world's newest (short of the run's end), beyond
-/// any reader's buffer, so that none of these can be
-/// taken. Returns how many it sent.
-fn forge(ns: &str, mode: Mode, from: u64, ahead: bool, once: bool, stop: &AtomicBool) -> u64 {
+/// for), then, once the world is past tick `from`, puts one forged control
+/// and one forged drive sample of a tick beyond the run on the pipeline's
+/// topics. Returns how many it sent.
+fn forge(ns: &str, mode: Mode, from: u64, stop: &AtomicBool) -> u64 {
     let ns = Namespace::new(ns).unwrap_or_default();
     let me =
         Ipc::new(&ns, "forger", mode, ipc::buffer_for_delay(65)).unwrap_or_else(|e| panic!("{e}"));
@@ -57,23 +53,14 @@ fn forge(ns: &str, mode: Mode, from: u64, ahead: bool, once: bool, stop: &Atomic
     while !stop.load(Ordering::Relaxed) {
         let _ = drive_in.take_all(|s| newest = s.header.tick);
         if newest > from {
-            let mut ticks = vec![FAR];
-            if ahead {
-                ticks.push(0);
-                if newest + 5000 < 19_999 {
-                    ticks.push(newest + 5000);
-                }
-            }
-            for t in ticks {
+            for t in [FAR] {
                 let _ = control.forward(forged(t));
                 let _ = drive.forward(forged(t));
                 let _ = control.flush();
                 let _ = drive.flush();
                 sent += 2;
             }
-            if once {
-                break;
-            }
+            break;
         }
         std::thread::sleep(Duration::from_micros(500));
     }
@@ -88,7 +75,6 @@ fn launch_forged(
     args: &[&str],
     mode: Mode,
     from: u64,
-    ahead: bool,
 ) -> (std::process::Output, u64, u64) {
     let l = launch(ns, out, args);
     let pid = l.pid();
@@ -96,7 +82,7 @@ fn launch_forged(
     let stop = Arc::new(AtomicBool::new(false));
     let forger = {
         let (ns, stop) = (ns.to_owned(), Arc::clone(&stop));
-        std::thread::spawn(move || forge(&ns, mode, from, ahead, !ahead, &stop))
+        std::thread::spawn(move || forge(&ns, mode, from, &stop))
     };
     let mut max_rss = 0;
     while std::path::Path::new(&format!("/proc/{pid}")).exists()
@@ -112,7 +98,7 @@ fn launch_forged(
 }
 
 /// Contract: in lock-step, forged control and drive samples (a tick beyond
-/// the run, one behind, one a few ticks ahead) from a foreign publisher are
+/// the run) from a foreign publisher are
 /// refused before use: trace.csv equals `simulate`'s byte for byte, the
 /// collector counts what it refused, and the launcher's RSS stays under
 /// 256 MiB throughout.
@@ -132,9 +118,7 @@ fn forged_ticks_from_a_local_publisher_leave_the_lockstep_trace_unchanged() {
         "--scenario",
         sc,
     ];
-    // The run has 20,000 ticks: forged ahead ticks stay short of its end
-    // while the world is before tick 14,999.
-    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::LockStep, 3000, false);
+    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::LockStep, 3000);
     assert_success("the forged lock-step run", &done);
     assert!(sent > 0, "the forger sent nothing");
     let (a, b) = (
@@ -148,11 +132,7 @@ fn forged_ticks_from_a_local_publisher_leave_the_lockstep_trace_unchanged() {
     );
     let summary = read_json(&out.join("summary.json"));
     let refused = &summary["samples_refused"]["collector"];
-    assert!(
-        refused["beyond_run"].as_u64().unwrap_or(0) > 0
-            && refused["beyond_run"].as_u64().unwrap_or(0) > 0,
-        "{summary}"
-    );
+    assert!(refused["beyond_run"].as_u64().unwrap_or(0) > 0, "{summary}");
     assert!(max_rss < 256 * 1024, "launcher RSS reached {max_rss} KiB");
     let world = std::fs::read_to_string(out.join("logs/world-simulator.log")).unwrap_or_default();
     assert!(world.contains("samples refused for their tick"), "{world}");
@@ -170,7 +150,7 @@ fn one_forged_tick_in_real_time_neither_stops_the_loop_nor_grows_the_launcher() 
     let out = tmp.path().join("o");
     let sc = scen.to_str().unwrap_or_default();
     let args = ["--no-plots", "--scenario", sc];
-    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::RealTime, 100, false);
+    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::RealTime, 100);
     assert_success("the forged real-time run", &done);
     assert!(sent > 0, "the forger sent nothing");
     let summary = read_json(&out.join("summary.json"));
