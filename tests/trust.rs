@@ -53,13 +53,11 @@ fn forge(ns: &str, mode: Mode, from: u64, stop: &AtomicBool) -> u64 {
     while !stop.load(Ordering::Relaxed) {
         let _ = drive_in.take_all(|s| newest = s.header.tick);
         if newest > from {
-            for t in [FAR] {
-                let _ = control.forward(forged(t));
-                let _ = drive.forward(forged(t));
-                let _ = control.flush();
-                let _ = drive.flush();
-                sent += 2;
-            }
+            let _ = control.forward(forged(FAR));
+            let _ = drive.forward(forged(FAR));
+            let _ = control.flush();
+            let _ = drive.flush();
+            sent += 2;
             break;
         }
         std::thread::sleep(Duration::from_micros(500));
