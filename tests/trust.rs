@@ -37,9 +37,9 @@ fn forged<T: Default + anticipate_ipc::samples::HasHeader>(tick: u64) -> T {
 
 /// The forger: reads `drive` like a tool (which `--wait-for-tools` waits
 /// for), then, once the world is past tick `from`, puts one forged control
-/// and one forged drive sample of a tick beyond the run on the pipeline's
-/// topics. Returns how many it sent.
-fn forge(ns: &str, mode: Mode, from: u64, stop: &AtomicBool) -> u64 {
+/// and one forged drive sample of each tick in `ticks` plus one beyond the
+/// run on the pipeline's topics. Returns how many it sent.
+fn forge(ns: &str, mode: Mode, from: u64, ahead: &[u64], stop: &AtomicBool) -> u64 {
     let ns = Namespace::new(ns).unwrap_or_default();
     let me =
         Ipc::new(&ns, "forger", mode, ipc::buffer_for_delay(65)).unwrap_or_else(|e| panic!("{e}"));
@@ -53,11 +53,13 @@ fn forge(ns: &str, mode: Mode, from: u64, stop: &AtomicBool) -> u64 {
     while !stop.load(Ordering::Relaxed) {
         let _ = drive_in.take_all(|s| newest = s.header.tick);
         if newest > from {
-            let _ = control.forward(forged(FAR));
-            let _ = drive.forward(forged(FAR));
+            for tick in ahead.iter().map(|a| newest + a).chain([FAR]) {
+                let _ = control.forward(forged(tick));
+                let _ = drive.forward(forged(tick));
+                sent += 2;
+            }
             let _ = control.flush();
             let _ = drive.flush();
-            sent += 2;
             break;
         }
         std::thread::sleep(Duration::from_micros(500));
@@ -73,6 +75,7 @@ fn launch_forged(
     args: &[&str],
     mode: Mode,
     from: u64,
+    ahead: &'static [u64],
 ) -> (std::process::Output, u64, u64) {
     let l = launch(ns, out, args);
     let pid = l.pid();
@@ -80,7 +83,7 @@ fn launch_forged(
     let stop = Arc::new(AtomicBool::new(false));
     let forger = {
         let (ns, stop) = (ns.to_owned(), Arc::clone(&stop));
-        std::thread::spawn(move || forge(&ns, mode, from, &stop))
+        std::thread::spawn(move || forge(&ns, mode, from, ahead, &stop))
     };
     let mut max_rss = 0;
     while std::path::Path::new(&format!("/proc/{pid}")).exists()
@@ -95,11 +98,11 @@ fn launch_forged(
     (done, sent, max_rss)
 }
 
-/// Contract: in lock-step, forged control and drive samples (a tick beyond
-/// the run) from a foreign publisher are
-/// refused before use: trace.csv equals `simulate`'s byte for byte, the
-/// collector counts what it refused, and the launcher's RSS stays under
-/// 256 MiB throughout.
+/// Contract: in lock-step, forged control and drive samples from a foreign
+/// publisher (500 ticks ahead of the world, within the run, and a tick
+/// beyond the run) are refused before use: trace.csv equals `simulate`'s
+/// byte for byte, the collector counts both reasons, and the launcher's RSS
+/// stays under 256 MiB throughout.
 #[test]
 fn forged_ticks_from_a_local_publisher_leave_the_lockstep_trace_unchanged() {
     let tmp = tempdir();
@@ -116,7 +119,7 @@ fn forged_ticks_from_a_local_publisher_leave_the_lockstep_trace_unchanged() {
         "--scenario",
         sc,
     ];
-    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::LockStep, 3000);
+    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::LockStep, 3000, &[500]);
     assert_success("the forged lock-step run", &done);
     assert!(sent > 0, "the forger sent nothing");
     let (a, b) = (
@@ -130,7 +133,12 @@ fn forged_ticks_from_a_local_publisher_leave_the_lockstep_trace_unchanged() {
     );
     let summary = read_json(&out.join("summary.json"));
     let refused = &summary["samples_refused"]["collector"];
-    assert!(refused["beyond_run"].as_u64().unwrap_or(0) > 0, "{summary}");
+    for reason in ["beyond_run", "not_next"] {
+        assert!(
+            refused[reason].as_u64().unwrap_or(0) > 0,
+            "{reason}: {summary}"
+        );
+    }
     assert!(max_rss < 256 * 1024, "launcher RSS reached {max_rss} KiB");
     let world = std::fs::read_to_string(out.join("logs/world-simulator.log")).unwrap_or_default();
     assert!(world.contains("samples refused for their tick"), "{world}");
@@ -148,7 +156,7 @@ fn one_forged_tick_in_real_time_neither_stops_the_loop_nor_grows_the_launcher() 
     let out = tmp.path().join("o");
     let sc = scen.to_str().unwrap_or_default();
     let args = ["--no-plots", "--scenario", sc];
-    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::RealTime, 100);
+    let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::RealTime, 100, &[]);
     assert_success("the forged real-time run", &done);
     assert!(sent > 0, "the forger sent nothing");
     let summary = read_json(&out.join("summary.json"));

@@ -18,6 +18,7 @@ pub trait Topic:
     + serde::de::DeserializeOwned
     + schemars::JsonSchema
     + crate::samples::HasHeader
+    + bytemuck::Pod
     + 'static
 {
     /// The topic's name inside a namespace.

@@ -289,11 +289,14 @@ mod tests {
         );
     }
 
+    /// Lock-step loses nothing, so a lossless reader takes only the tick
+    /// after its newest: 5 and 6 are refused, not taken as after a loss,
+    /// and the ticks after 2 are taken when they come, in order.
     #[test]
-    fn in_lock_step_a_reader_that_was_not_restarted_counts_a_gap_as_lost() {
+    fn in_lock_step_a_reader_that_was_not_restarted_takes_only_the_next_tick() {
         assert_eq!(
             reader_back_mid_batch(Mode::LockStep, "copy", false),
-            (vec![2, 5, 6], 2)
+            (vec![2, 3, 4, 5, 6], 0)
         );
     }
 

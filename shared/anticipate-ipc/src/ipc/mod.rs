@@ -464,9 +464,11 @@ impl Ipc {
         let window = Some(self.buffer as u64);
         let origin = self.limits.from_start.then_some(0);
         let lock_step_lossless = lossless && self.mode == Mode::LockStep;
-        // Not exact even in lock-step: a publisher restarted from its
-        // checkpoint goes on after ticks its readers may never have got.
-        let gate = crate::trust::TickGate::new(last_tick, window, origin).for_topic(T::EVERY_TICK);
+        // Lock-step loses nothing on a lossless reader: every tick of such
+        // a topic is the one after the newest.
+        let gate = crate::trust::TickGate::new(last_tick, window, origin)
+            .exact(lock_step_lossless)
+            .for_topic(T::EVERY_TICK);
         Ok(Inbox {
             service_name: s,
             factory: service,

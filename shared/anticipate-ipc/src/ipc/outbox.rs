@@ -43,6 +43,10 @@ pub(super) struct Replay<T> {
     pub(super) readers: Option<Vec<String>>,
     /// Their port ids last seen.
     pub(super) ids: Vec<u128>,
+    /// Restored from a checkpoint (`restore_kept`): the first flush sends
+    /// the ring to every reader, since what the dead publisher had sent
+    /// and a reader had not taken yet died with it.
+    pub(super) restored: bool,
     /// The ids seen now (kept, so that a flush allocates nothing).
     pub(super) scratch: Vec<u128>,
 }
@@ -73,6 +77,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
                 marker,
                 readers: None,
                 ids: Vec::new(),
+                restored: false,
                 scratch: Vec::new(),
             });
         }
@@ -147,6 +152,40 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         self.seq = seq;
     }
 
+    /// The samples kept for a restarted reader, oldest first, as their
+    /// bytes (for a checkpoint: a publisher restarted from it must still
+    /// replay what its previous life sent, to a reader restarted from an
+    /// older one). Empty without `with_replay`.
+    pub fn kept(&self) -> Vec<u8> {
+        let Some(r) = &self.replay else {
+            return Vec::new();
+        };
+        let (a, b) = r.ring.as_slices();
+        [bytemuck::cast_slice(a), bytemuck::cast_slice(b)].concat()
+    }
+
+    /// Takes back the samples `kept` returned in a previous life (at most
+    /// the ring's capacity, the newest), to replay them at the first flush.
+    pub fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String> {
+        let size = std::mem::size_of::<T>();
+        if !bytes.len().is_multiple_of(size) {
+            return Err(format!(
+                "the samples kept for {} are {} bytes, not a multiple of {size}",
+                self.service_name,
+                bytes.len()
+            ));
+        }
+        let Some(r) = &mut self.replay else {
+            return Ok(());
+        };
+        let skip = (bytes.len() / size).saturating_sub(r.capacity);
+        r.ring.clear();
+        let kept = bytes.chunks_exact(size).skip(skip);
+        r.ring.extend(kept.map(bytemuck::pod_read_unaligned::<T>));
+        r.restored = !r.ring.is_empty();
+        Ok(())
+    }
+
     /// Calls `f` with the port name and id of each of the pipeline's own
     /// lossless readers now.
     fn each_pipeline_reader(&self, mut f: impl FnMut(&str, u128)) {
@@ -197,6 +236,9 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
             // The first flush: these are the pipeline's readers.
             r.readers = Some(now.iter().map(|(n, _)| n.clone()).collect());
             r.ids = now.iter().map(|(_, i)| *i).collect();
+            if std::mem::take(&mut r.restored) {
+                self.replay_ring(r)?;
+            }
             return Ok(());
         };
         let until = Instant::now() + READER_RETURN;
@@ -231,14 +273,20 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         let returned = now.iter().any(|(_, id)| !r.ids.contains(id));
         r.ids = now.iter().map(|(_, i)| *i).collect();
         if returned {
-            for s in &r.ring {
-                self.send_as_is(*s)?;
-            }
-            self.notifier.notify().map_err(|e| TransferError::Send {
-                service: self.service_name.clone(),
-                detail: format!("{e:?}"),
-            })?;
+            self.replay_ring(r)?;
         }
+        Ok(())
+    }
+
+    /// Sends the kept samples again and wakes the readers.
+    fn replay_ring(&mut self, r: &Replay<T>) -> Result<(), TransferError> {
+        for s in &r.ring {
+            self.send_as_is(*s)?;
+        }
+        self.notifier.notify().map_err(|e| TransferError::Send {
+            service: self.service_name.clone(),
+            detail: format!("{e:?}"),
+        })?;
         Ok(())
     }
 
@@ -289,5 +337,80 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// The service name.
     pub fn service_name(&self) -> &str {
         &self.service_name
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::ipc::{Ipc, Mode, ReadPosition};
+    use crate::samples::{DriveSample, Header};
+    use crate::topics::Namespace;
+
+    fn sample(tick: u64) -> DriveSample {
+        DriveSample {
+            header: Header {
+                tick,
+                ..Header::default()
+            },
+            ..DriveSample::default()
+        }
+    }
+
+    /// A publisher restarted from a checkpoint of tick 9 (what it kept then
+    /// restored) replays it to a reader restarted from an older checkpoint
+    /// (tick 3): the reader gets every tick from 4 on, none lost, although
+    /// the publisher's previous life, which sent them, is gone.
+    #[test]
+    fn a_restarted_publisher_replays_what_its_previous_life_sent() {
+        let ns = Namespace::new(&format!("ut-kept-{}", std::process::id()));
+        let ns = ns.unwrap_or_else(|e| panic!("{e}"));
+        let ipc = Ipc::new(&ns, "test", Mode::LockStep, 64).unwrap_or_else(|e| panic!("{e}"));
+        let marker = std::env::temp_dir().join(format!("ut-kept-{}", std::process::id()));
+        let open = || {
+            ipc.publish::<DriveSample>()
+                .unwrap_or_else(|e| panic!("{e}"))
+                .with_replay(16, marker.clone())
+        };
+        let mut first = open();
+        for t in 0..=9 {
+            first.send(sample(t)).unwrap_or_else(|e| panic!("{e}"));
+        }
+        first.flush().unwrap_or_else(|e| panic!("{e}"));
+        let (kept, seq) = (first.kept(), first.seq());
+        drop(first);
+
+        let mut again = open();
+        again.resume_seq(seq);
+        again.restore_kept(&kept).unwrap_or_else(|e| panic!("{e}"));
+        let reader = ipc
+            .subscribe::<DriveSample>("collector", true, true)
+            .unwrap_or_else(|e| panic!("{e}"));
+        reader.connect().unwrap_or_else(|e| panic!("{e}"));
+        reader.resume_at(ReadPosition {
+            last_tick: Some(3),
+            next_seq: Some(4),
+        });
+        again.send(sample(10)).unwrap_or_else(|e| panic!("{e}"));
+        again.flush().unwrap_or_else(|e| panic!("{e}"));
+        let mut got = Vec::new();
+        reader
+            .take_all(|s| got.push(s.header.tick))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(got, (4..=10).collect::<Vec<_>>());
+        assert_eq!(reader.lost(), 0);
+    }
+
+    #[test]
+    fn kept_bytes_of_the_wrong_size_are_refused() {
+        let ns = Namespace::new(&format!("ut-kept-bad-{}", std::process::id()));
+        let ns = ns.unwrap_or_else(|e| panic!("{e}"));
+        let ipc = Ipc::new(&ns, "test", Mode::LockStep, 64).unwrap_or_else(|e| panic!("{e}"));
+        let mut out = ipc
+            .publish::<DriveSample>()
+            .unwrap_or_else(|e| panic!("{e}"))
+            .with_replay(16, std::env::temp_dir().join("ut-kept-bad"));
+        let err = out.restore_kept(&[0; 7]).err().unwrap_or_default();
+        assert!(err.contains("not a multiple"), "{err}");
+        assert!(out.kept().is_empty());
     }
 }

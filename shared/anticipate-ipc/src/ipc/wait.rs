@@ -94,6 +94,10 @@ pub trait Output {
     fn sent_last(&self) -> bool;
     /// See `Outbox::lossless_subscribers`.
     fn lossless_readers(&self) -> usize;
+    /// `Outbox::kept`, as bytes (for a checkpoint).
+    fn kept(&self) -> Vec<u8>;
+    /// `Outbox::restore_kept` from what `kept` encoded.
+    fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String>;
 }
 
 impl<T: Topic + ZeroCopySend> Output for Outbox<T> {
@@ -117,6 +121,12 @@ impl<T: Topic + ZeroCopySend> Output for Outbox<T> {
     }
     fn lossless_readers(&self) -> usize {
         self.lossless_subscribers()
+    }
+    fn kept(&self) -> Vec<u8> {
+        Outbox::kept(self)
+    }
+    fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String> {
+        Outbox::restore_kept(self, bytes)
     }
 }
 

@@ -3,7 +3,9 @@
 //! launcher's restart protocol (`RECONNECT`, `RECONNECTED`, `RESUME`).
 
 use super::{Opened, StageArgs, StageError};
-use crate::ipc::{self, ConnectError, Input, Ipc, ReadPosition, SignalInbox, Wakeable};
+use crate::ipc::{
+    self, ConnectError, Input, Ipc, Output, ReadPosition, SignalInbox, TransferError, Wakeable,
+};
 use crate::topics::Namespace;
 use std::cell::Cell;
 use std::fmt;
@@ -86,9 +88,16 @@ struct Snapshot<P> {
     sent: Vec<u64>,
     /// Each input's position, in the order of the graph row.
     read: Vec<ReadPosition>,
+    /// What each output keeps for a restarted reader (lock-step), encoded
+    /// (`Output::kept`), in the order of the graph row.
+    kept: Vec<serde_bytes::ByteBuf>,
     /// The stage's own state.
     progress: P,
 }
+
+/// The most a checkpoint's decoding may allocate (a damaged file is an
+/// error, not a huge allocation).
+const CHECKPOINT_LIMIT: usize = 64 << 20;
 
 /// Reads the tick of a checkpoint file without knowing its stage.
 pub fn checkpoint_tick(path: &Path) -> Option<u64> {
@@ -97,6 +106,11 @@ pub fn checkpoint_tick(path: &Path) -> Option<u64> {
         .ok()
         .map(|(t, _)| t)
 }
+
+/// A stage's outputs, one after the other (`Outputs::each` on its ports).
+pub(super) type EachOutput<'a> = &'a mut dyn FnMut(
+    &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
+) -> Result<(), TransferError>;
 
 /// A stage's checkpoints and its part in a restart.
 pub(super) struct Checkpoints {
@@ -139,13 +153,15 @@ impl Checkpoints {
         })
     }
 
-    /// On `--resume`: the saved state and each output's next sequence
-    /// number, with the positions of the inputs restored. None if the stage
-    /// crashed before its first checkpoint: it then starts from the beginning.
+    /// On `--resume`: the saved state, with the positions of the inputs
+    /// and, for each output, its next sequence number and what it kept
+    /// (`Output::kept`) restored. None if the stage crashed before
+    /// its first checkpoint: it then starts from the beginning.
     pub(super) fn resume<P: serde::de::DeserializeOwned>(
         &self,
         inputs: &[&dyn Input],
-    ) -> Result<Option<(P, Vec<u64>)>, StageError> {
+        outputs: EachOutput<'_>,
+    ) -> Result<Option<P>, StageError> {
         let Some(snap) = self.load::<P>()? else {
             return Ok(None);
         };
@@ -156,7 +172,21 @@ impl Checkpoints {
         for (i, pos) in inputs.iter().zip(&snap.read) {
             i.resume_at(*pos);
         }
-        Ok(Some((snap.progress, snap.sent)))
+        let mut saved = snap.sent.into_iter().zip(snap.kept);
+        let mut bad = None;
+        outputs(&mut |o| {
+            if let Some((seq, kept)) = saved.next() {
+                o.resume_seq(seq);
+                if let Err(e) = o.restore_kept(&kept) {
+                    bad.get_or_insert(e);
+                }
+            }
+            Ok(())
+        })?;
+        match bad {
+            Some(detail) => Err(self.error(detail).into()),
+            None => Ok(Some(snap.progress)),
+        }
     }
 
     /// Whether a checkpoint is due at `tick` (and the crash test point).
@@ -178,12 +208,13 @@ impl Checkpoints {
         }
     }
 
-    /// Saves `progress` at `tick` with where the ports stand (atomically: a
-    /// crash while saving leaves the previous checkpoint).
+    /// Saves `progress` at `tick` with where the ports stand: each
+    /// output's next sequence number and what it kept (atomically: a crash
+    /// while saving leaves the previous checkpoint).
     pub(super) fn save<P: serde::Serialize>(
         &self,
         tick: u64,
-        sent: Vec<u64>,
+        outputs: EachOutput<'_>,
         inputs: &[&dyn Input],
         progress: &P,
     ) -> Result<(), StageError> {
@@ -194,9 +225,16 @@ impl Checkpoints {
             path: path.clone(),
             detail,
         };
+        let (mut sent, mut kept) = (Vec::new(), Vec::new());
+        outputs(&mut |o| {
+            sent.push(o.seq());
+            kept.push(serde_bytes::ByteBuf::from(o.kept()));
+            Ok(())
+        })?;
         let snap = Snapshot {
             tick,
             sent,
+            kept,
             read: inputs.iter().map(|i| i.position()).collect(),
             progress,
         };
@@ -205,6 +243,13 @@ impl Checkpoints {
         anticipate_model::output::write_atomic(path, &bytes).map_err(|e| err(e.to_string()))?;
         self.next_due.set(tick + CHECKPOINT_EVERY);
         Ok(())
+    }
+
+    fn error(&self, detail: String) -> CheckpointError {
+        CheckpointError {
+            path: self.path.clone().unwrap_or_default(),
+            detail,
+        }
     }
 
     fn load<P: serde::de::DeserializeOwned>(&self) -> Result<Option<Snapshot<P>>, StageError> {
@@ -220,9 +265,11 @@ impl Checkpoints {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(err(e.to_string()).into()),
         };
-        let (snap, _): (Snapshot<P>, usize) =
-            bincode::serde::decode_from_slice(&bytes, bincode::config::standard())
-                .map_err(|e| err(format!("cannot decode: {e}")))?;
+        let (snap, _): (Snapshot<P>, usize) = bincode::serde::decode_from_slice(
+            &bytes,
+            bincode::config::standard().with_limit::<CHECKPOINT_LIMIT>(),
+        )
+        .map_err(|e| err(format!("cannot decode: {e}")))?;
         self.next_due.set(snap.tick + CHECKPOINT_EVERY);
         Ok(Some(snap))
     }

@@ -63,19 +63,7 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
         last_tick: node.last_tick,
         now_ns: 0,
     };
-    let resumed = match ckpt.resume::<S>(&input_ports)? {
-        Some((saved, sent)) => {
-            let mut seqs = sent.into_iter();
-            S::Outputs::each(&mut out, &mut |o| {
-                if let Some(seq) = seqs.next() {
-                    o.resume_seq(seq);
-                }
-                Ok(())
-            })?;
-            Some(saved)
-        }
-        None => None,
-    };
+    let resumed = ckpt.resume::<S>(&input_ports, &mut |f| S::Outputs::each(&mut out, f))?;
     // A restarted source goes on at once (the start event fired long ago),
     // from the beginning if it crashed before its first checkpoint.
     let mut started = start.is_none() || resumed.is_some();
@@ -139,12 +127,10 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
         if ckpt.due(tick) {
             // A consistent cut: every sample read is in the state, every
             // sample that state implies is published.
-            let mut sent = Vec::new();
-            S::Outputs::each(&mut out, &mut |o| {
-                sent.push(o.seq());
-                Ok(())
-            })?;
-            ckpt.save(tick, sent, &input_ports, &stage)?;
+            let outputs = &mut |f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>| {
+                S::Outputs::each(&mut out, f)
+            };
+            ckpt.save(tick, outputs, &input_ports, &stage)?;
         }
         done = last;
         Ok(if last { Flow::Stop } else { flow })
