@@ -43,9 +43,10 @@ pub(super) struct Replay<T> {
     pub(super) readers: Option<Vec<String>>,
     /// Their port ids last seen.
     pub(super) ids: Vec<u128>,
-    /// Restored from a checkpoint (`restore_kept`): the first flush sends
-    /// the ring to every reader, since what the dead publisher had sent
-    /// and a reader had not taken yet died with it.
+    /// Restored from a checkpoint (`restore_kept`) and not sent yet: the
+    /// first send or flush sends the ring to every reader, before anything
+    /// new (a lock-step reader takes only the next tick), since a reader
+    /// restarted from an older checkpoint than this publisher's needs it.
     pub(super) restored: bool,
     /// The ids seen now (kept, so that a flush allocates nothing).
     pub(super) scratch: Vec<u128>,
@@ -87,6 +88,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// Publishes one sample; the header's `seq` and `published_ns` are set
     /// here. Readers are woken by `flush`, once per batch.
     pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
+        self.replay_restored()?;
         let h = sample.header_mut();
         h.seq = self.seq;
         if self.last_tick == Some(h.tick) {
@@ -211,6 +213,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// flush; a stage also calls it when the launcher announces a restart
     /// (an idle publisher has nothing to flush).
     pub fn check_readers(&mut self) -> Result<(), TransferError> {
+        self.replay_restored()?;
         let Some(mut r) = self.replay.take() else {
             return Ok(());
         };
@@ -236,9 +239,6 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
             // The first flush: these are the pipeline's readers.
             r.readers = Some(now.iter().map(|(n, _)| n.clone()).collect());
             r.ids = now.iter().map(|(_, i)| *i).collect();
-            if std::mem::take(&mut r.restored) {
-                self.replay_ring(r)?;
-            }
             return Ok(());
         };
         let until = Instant::now() + READER_RETURN;
@@ -276,6 +276,17 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
             self.replay_ring(r)?;
         }
         Ok(())
+    }
+
+    /// Sends what `restore_kept` took back, once, before anything new.
+    fn replay_restored(&mut self) -> Result<(), TransferError> {
+        let Some(mut r) = self.replay.take_if(|r| r.restored) else {
+            return Ok(());
+        };
+        r.restored = false;
+        let sent = self.replay_ring(&r);
+        self.replay = Some(r);
+        sent
     }
 
     /// Sends the kept samples again and wakes the readers.
@@ -356,10 +367,11 @@ mod tests {
         }
     }
 
-    /// A publisher restarted from a checkpoint of tick 9 (what it kept then
-    /// restored) replays it to a reader restarted from an older checkpoint
-    /// (tick 3): the reader gets every tick from 4 on, none lost, although
-    /// the publisher's previous life, which sent them, is gone.
+    /// A publisher sends ticks 0 to 9 and dies; restarted from its
+    /// checkpoint of tick 9 (what it kept then, restored) it sends tick 10.
+    /// A reader restarted from an older checkpoint (tick 3) gets every tick
+    /// from 4 on, none lost or refused, although the publisher's previous
+    /// life, which sent them, is gone.
     #[test]
     fn a_restarted_publisher_replays_what_its_previous_life_sent() {
         let ns = Namespace::new(&format!("ut-kept-{}", std::process::id()));
@@ -390,14 +402,18 @@ mod tests {
             last_tick: Some(3),
             next_seq: Some(4),
         });
-        again.send(sample(10)).unwrap_or_else(|e| panic!("{e}"));
-        again.flush().unwrap_or_else(|e| panic!("{e}"));
         let mut got = Vec::new();
+        again.send(sample(10)).unwrap_or_else(|e| panic!("{e}"));
+        // A reader in another process may take before the flush wakes it.
+        reader
+            .take_all(|s| got.push(s.header.tick))
+            .unwrap_or_else(|e| panic!("{e}"));
+        again.flush().unwrap_or_else(|e| panic!("{e}"));
         reader
             .take_all(|s| got.push(s.header.tick))
             .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(got, (4..=10).collect::<Vec<_>>());
-        assert_eq!(reader.lost(), 0);
+        assert_eq!((reader.lost(), reader.refused()), (0, [0; 3]));
     }
 
     #[test]
