@@ -43,6 +43,9 @@ trait InPort {
     /// Checks a sample from the link and publishes it here. `Ok(false)`:
     /// refused (and why), nothing published.
     fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<Result<(), Refused>, String>;
+    /// Samples the link lost so far (gaps in the sequence numbers of
+    /// those taken: in real time zenoh drops under congestion).
+    fn lost(&self) -> u64;
     fn flush(&mut self) -> Result<(), TransferError>;
 }
 
@@ -51,6 +54,9 @@ struct In<T: Wire> {
     tag: String,
     gate: TickGate,
     last: Option<u64>,
+    /// The sequence number the next sample should have, and the gaps so far.
+    next_seq: Option<u64>,
+    lost: u64,
     /// Real time: non-finite numbers are refused here (in lock-step the
     /// stage holds its output on them, so that the run goes on).
     check_values: bool,
@@ -83,8 +89,16 @@ impl<T: Wire> InPort for In<T> {
             return Ok(Err(Refused::Value));
         }
         self.last = Some(h.tick);
+        // A restarted publisher starts again (lower): not a loss.
+        if let Some(want) = self.next_seq.filter(|w| h.seq > *w) {
+            self.lost += h.seq - want;
+        }
+        self.next_seq = Some(h.seq + 1);
         self.out.forward(s).map_err(|e| e.to_string())?;
         Ok(Ok(()))
+    }
+    fn lost(&self) -> u64 {
+        self.lost
     }
     fn flush(&mut self) -> Result<(), TransferError> {
         self.out.flush()
@@ -102,6 +116,8 @@ fn in_port<T: Wire>(
         tag: raw::type_tag::<T>(),
         gate,
         last: None,
+        next_seq: None,
+        lost: 0,
         check_values,
     }))
 }
@@ -279,7 +295,11 @@ impl InThread {
                 }
                 next = rx.try_recv().ok();
             }
-            lock(&self.status).received = received;
+            {
+                let mut st = lock(&self.status);
+                st.received = received;
+                st.lost = ports.iter().map(|p| p.lost()).sum();
+            }
             if let Err(e) = ports.iter_mut().try_for_each(|p| p.flush()) {
                 fail(format!("bridge: {e}"));
                 break;

@@ -18,6 +18,7 @@ use std::sync::{Arc, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use zenoh::Wait;
+use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
 
 /// Which side of the link this process is.
@@ -65,8 +66,10 @@ pub(super) struct Status {
     /// Samples put on the link, and puts that failed.
     pub(super) forwarded: u64,
     pub(super) failed: u64,
-    /// Samples taken from the link and published here.
+    /// Samples taken from the link and published here, and those it lost
+    /// on the way (gaps in their sequence numbers).
     pub(super) received: u64,
+    pub(super) lost: u64,
     /// A thread that could not go on.
     pub(super) fatal: Option<String>,
 }
@@ -370,6 +373,8 @@ impl Link {
         let _ = self
             .session
             .put(key(&self.ns, "meta/start"), Vec::new())
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
             .wait();
     }
 
@@ -386,6 +391,8 @@ impl Link {
                 key(&self.ns, &format!("meta/exit/{service}")),
                 how.to_owned(),
             )
+            .congestion_control(CongestionControl::Block)
+            .priority(Priority::InteractiveHigh)
             .wait();
         let mut tokens = self
             .tokens
@@ -415,11 +422,15 @@ impl Link {
             .collect()
     }
 
-    /// The bridge's end line: what went each way, and what was refused.
+    /// The bridge's end line: what went each way, what was lost on the
+    /// way here and what was refused.
     pub fn end_line(&self) -> String {
         let (sent, failed, received) = self.counts();
         let refused = self.refused();
-        let mut line = format!("{sent} samples sent ({failed} failed), {received} received");
+        let lost = lock(&self.status).lost;
+        let mut line = format!(
+            "{sent} samples sent ({failed} failed), {received} received ({lost} lost on the way)"
+        );
         if !refused.is_empty() {
             let per: Vec<String> = refused.iter().map(|(k, n)| format!("{n} {k}")).collect();
             line.push_str(&format!(", refused: {}", per.join(", ")));

@@ -24,8 +24,8 @@
 //! reads go reliable and in order with blocking congestion control, so the
 //! pipeline's backpressure reaches across. Everything else (the tools'
 //! copies; every topic in real time) is dropped under congestion, never
-//! holding up a publisher here; the readers over there count the gaps in
-//! the sequence numbers, which the bridge forwards unchanged.
+//! holding up a publisher here; the receiving bridge counts the gaps in
+//! the sequence numbers (which it forwards unchanged) as lost on the way.
 
 mod inbound;
 mod link;

@@ -1,0 +1,245 @@
+//! Links that fail the way networks fail. Two network namespaces joined by
+//! a veth pair stand for two hosts (the launcher in one, `serve` in the
+//! other, zenoh between them over 10.231.0.0/24, which exists only inside
+//! them); a link that goes silent without closing is the veth's far end
+//! set down. Needs root and `ip netns`; skips (in one line) without them.
+
+use anticipate_tests::*;
+use std::path::Path;
+use std::process::{Command, Output};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+/// The launcher's address inside its namespace, and its port there.
+const HOST_A: &str = "10.231.0.1";
+const PORT: u16 = 7447;
+
+/// Two fresh network namespaces `a` and `b` joined by a veth pair, removed
+/// (with the pair) when dropped.
+struct Hosts {
+    a: String,
+    b: String,
+    /// The veth end inside `b`.
+    vb: String,
+}
+
+fn ip(args: &[&str]) -> Result<(), String> {
+    let out = Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("cannot run ip: {e}"))?;
+    match out.status.success() {
+        true => Ok(()),
+        false => Err(format!(
+            "ip {}: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        )),
+    }
+}
+
+impl Hosts {
+    /// None (the test skips) where this process cannot make namespaces.
+    fn new() -> Option<Self> {
+        static N: AtomicU32 = AtomicU32::new(0);
+        if !rustix::process::geteuid().is_root() {
+            skip("root", "network namespaces need CAP_SYS_ADMIN");
+            return None;
+        }
+        let n = N.fetch_add(1, Ordering::Relaxed);
+        let tag = format!("{}x{n}", std::process::id());
+        let h = Self {
+            a: format!("anta{tag}"),
+            b: format!("antb{tag}"),
+            vb: format!("vb{tag}"),
+        };
+        let va = format!("va{tag}");
+        let set_up = || -> Result<(), String> {
+            ip(&["netns", "add", &h.a])?;
+            ip(&["netns", "add", &h.b])?;
+            ip(&[
+                "-n", &h.a, "link", "add", &va, "type", "veth", "peer", "name", &h.vb, "netns",
+                &h.b,
+            ])?;
+            ip(&[
+                "-n",
+                &h.a,
+                "addr",
+                "add",
+                &format!("{HOST_A}/24"),
+                "dev",
+                &va,
+            ])?;
+            ip(&["-n", &h.b, "addr", "add", "10.231.0.2/24", "dev", &h.vb])?;
+            for (ns, dev) in [(&h.a, "lo"), (&h.a, &va), (&h.b, "lo"), (&h.b, &h.vb)] {
+                ip(&["-n", ns, "link", "set", dev, "up"])?;
+            }
+            Ok(())
+        };
+        if let Err(e) = set_up() {
+            skip("`ip netns`", &e);
+            return None;
+        }
+        Some(h)
+    }
+
+    /// `anticipate --domain <tag><pid> COMMAND ARGS` run inside namespace `ns`.
+    fn anticipate(&self, ns: &str, tag: &str, command: &str, args: &[&str]) -> Proc {
+        let mut cmd = Command::new("ip");
+        cmd.args(["netns", "exec", ns])
+            .arg(bin("anticipate"))
+            .args(["--domain", &domain(tag), command])
+            .args(args);
+        Proc::spawn(&format!("anticipate {command} (in {ns})"), cmd)
+    }
+
+    /// The launcher in `a` (domain `hosta`), listening on the veth.
+    fn launcher(&self, run_ns: &str, out: &Path, extra: &[&str]) -> Proc {
+        let listen = format!("tcp/{HOST_A}:{PORT}");
+        let out = out.to_str().unwrap_or_default();
+        let mut args = vec!["--namespace", run_ns, "--out", out, "--no-plots"];
+        args.extend_from_slice(&["--listen", &listen, "--insecure"]);
+        args.extend_from_slice(extra);
+        self.anticipate(&self.a, "hosta", "launch", &args)
+    }
+
+    /// `serve SERVICE` in `b` (domain `hostb`), connecting across the veth.
+    fn serve(&self, run_ns: &str, service: &str, out: &Path) -> Proc {
+        let connect = format!("tcp/{HOST_A}:{PORT}");
+        let out = out.to_str().unwrap_or_default();
+        let args = [
+            service,
+            "--namespace",
+            run_ns,
+            "--connect",
+            &connect,
+            "--out",
+            out,
+        ];
+        self.anticipate(&self.b, "hostb", "serve", &args)
+    }
+
+    /// Sets the veth's end in `b` up or down: a link down, for both sides,
+    /// that closes nothing (no FIN, no RST: packets just stop).
+    fn link(&self, up: bool) {
+        let state = if up { "up" } else { "down" };
+        ip(&["-n", &self.b, "link", "set", &self.vb, state]).unwrap_or_else(|e| panic!("{e}"));
+    }
+}
+
+impl Drop for Hosts {
+    fn drop(&mut self) {
+        let _ = ip(&["netns", "del", &self.a]);
+        let _ = ip(&["netns", "del", &self.b]);
+    }
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Waits for `p` in a thread of its own: its output and when it ended.
+fn ended(p: Proc) -> std::thread::JoinHandle<(Output, Instant)> {
+    std::thread::spawn(move || {
+        let out = p.wait();
+        (out, Instant::now())
+    })
+}
+
+/// Contract: a real-time run with `adaptive-response` served from the
+/// other namespace; its link goes silent (the veth's far end down, nothing
+/// closed). Both sides notice within zenoh's lease (1 s), name it, and end
+/// as with a crash: the launcher names the remote service, writes its
+/// outputs and exits 1; `serve` says the launcher is gone before the run's
+/// end and exits 1. (The bound asserted is far above the lease, so that a
+/// stalled VM does not fail it; the run would otherwise go on for 60 s.)
+#[test]
+fn a_link_that_goes_silent_is_noticed_on_both_sides_and_ends_the_run() {
+    let Some(hosts) = Hosts::new() else { return };
+    let tmp = tempdir();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 60.0\n");
+    let scen = scen.to_str().unwrap_or_default();
+    let run_ns = namespace("nssilent");
+    let l = hosts.launcher(
+        &run_ns,
+        &a,
+        &["--remote", "adaptive-response", "--scenario", scen],
+    );
+    let s = hosts.serve(&run_ns, "adaptive-response", &b);
+    wait_for_rows(&a);
+    std::thread::sleep(Duration::from_millis(500));
+    hosts.link(false);
+    let cut = Instant::now();
+    let (l, s) = (ended(l), ended(s));
+    let (lo, l_at) = l
+        .join()
+        .unwrap_or_else(|_| panic!("launcher wait panicked"));
+    let (so, s_at) = s.join().unwrap_or_else(|_| panic!("serve wait panicked"));
+    let (l_took, s_took) = (l_at - cut, s_at - cut);
+    eprintln!("link down: the launcher ended after {l_took:?}, serve after {s_took:?}");
+    assert_eq!(code(&lo.status), 1, "{}", show(&lo));
+    assert!(
+        stderr(&lo).contains("adaptive-response (remote) is gone"),
+        "{}",
+        show(&lo)
+    );
+    assert!(a.join("summary.json").exists(), "{}", show(&lo));
+    assert_eq!(code(&so.status), 1, "{}", show(&so));
+    assert!(
+        stderr(&so).contains("the launcher's end of the link is gone before the run's end"),
+        "{}",
+        show(&so)
+    );
+    for took in [l_took, s_took] {
+        assert!(took < Duration::from_secs(20), "noticed after {took:?}");
+    }
+}
+
+/// Contract: lock-step with `adaptive-response` served from the other
+/// namespace; the link goes silent for 300 ms in mid-run and comes back
+/// (within the 1 s lease; TCP retransmits what was in flight). Nothing is
+/// lost: the run completes and trace.csv is simulate's byte for byte.
+#[test]
+fn a_link_back_within_the_lease_loses_nothing_in_lockstep() {
+    let Some(hosts) = Hosts::new() else { return };
+    let tmp = tempdir();
+    let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
+    // Long enough that the outage falls inside the run.
+    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 1200.0\n");
+    let sim = std::fs::read(simulate_into(&tmp.path().join("sim"), Some(&scen)));
+    let scen = scen.to_str().unwrap_or_default();
+    let run_ns = namespace("nsblip");
+    let l = hosts.launcher(
+        &run_ns,
+        &a,
+        &[
+            "--lockstep",
+            "--remote",
+            "adaptive-response",
+            "--scenario",
+            scen,
+        ],
+    );
+    let s = hosts.serve(&run_ns, "adaptive-response", &b);
+    wait_for_rows(&a);
+    hosts.link(false);
+    std::thread::sleep(Duration::from_millis(300));
+    hosts.link(true);
+    assert!(
+        !a.join("trace.csv").exists(),
+        "the run ended before the link came back: make the scenario longer"
+    );
+    let (lo, so) = (l.wait(), s.wait());
+    assert_success("launch --lockstep across a link that blinked", &lo);
+    assert_success("serve across a link that blinked", &so);
+    let trace = std::fs::read(a.join("trace.csv"));
+    assert!(
+        trace.as_ref().ok() == sim.as_ref().ok() && trace.is_ok(),
+        "trace differs from simulate's after the link blinked\n{}\n{}\n{}",
+        show(&lo),
+        show(&so),
+        logs(&a)
+    );
+    assert!(stderr(&so).contains("(0 lost on the way)"), "{}", show(&so));
+}
