@@ -224,12 +224,11 @@ fn a_link_back_within_the_lease_loses_nothing_in_lockstep() {
     let s = hosts.serve(&run_ns, "adaptive-response", &b);
     wait_for_rows(&a);
     hosts.link(false);
+    // Rows collected when the link went down (the header aside).
+    let rows = std::fs::read_to_string(a.join("trace.csv.partial"))
+        .map_or(0, |t| t.lines().count().saturating_sub(1));
     std::thread::sleep(Duration::from_millis(300));
     hosts.link(true);
-    assert!(
-        !a.join("trace.csv").exists(),
-        "the run ended before the link came back: make the scenario longer"
-    );
     let (lo, so) = (l.wait(), s.wait());
     assert_success("launch --lockstep across a link that blinked", &lo);
     assert_success("serve across a link that blinked", &so);
@@ -242,4 +241,8 @@ fn a_link_back_within_the_lease_loses_nothing_in_lockstep() {
         logs(&a)
     );
     assert!(stderr(&so).contains("(0 lost on the way)"), "{}", show(&so));
+    assert!(
+        rows > 0 && rows < 120_000,
+        "the link went down at row {rows}, not inside the run: make the scenario longer"
+    );
 }
