@@ -2,12 +2,18 @@
 //! a veth pair stand for two hosts (the launcher in one, `serve` in the
 //! other, zenoh between them over 10.231.0.0/24, which exists only inside
 //! them); a link that goes silent without closing is the veth's far end
-//! set down. Needs root and `ip netns`; skips (in one line) without them.
+//! set down; a slow link is a relay of this test's own on 127.0.0.1 that
+//! passes one direction at a trickle (this machine has no `netem`). The
+//! namespaces need root and `ip netns`; those tests skip (in one line)
+//! without them.
 
 use anticipate_tests::*;
+use std::io::{Read, Write};
+use std::net::{SocketAddr, TcpListener, TcpStream};
 use std::path::Path;
 use std::process::{Command, Output};
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 use std::time::{Duration, Instant};
 
 /// The launcher's address inside its namespace, and its port there.
@@ -245,4 +251,134 @@ fn a_link_back_within_the_lease_loses_nothing_in_lockstep() {
         rows > 0 && rows < 120_000,
         "the link went down at row {rows}, not inside the run: make the scenario longer"
     );
+}
+
+/// A TCP relay on 127.0.0.1 to `to`: what the connecting side sends goes
+/// through as it comes, what comes back at most `rate` bytes a second (a
+/// slow link, one way). Stops when dropped.
+struct Relay {
+    port: u16,
+    stop: Arc<AtomicBool>,
+}
+
+impl Relay {
+    fn start(to: SocketAddr, rate: usize) -> Self {
+        let l = TcpListener::bind("127.0.0.1:0").unwrap_or_else(|e| panic!("relay: {e}"));
+        let port = l.local_addr().map(|a| a.port()).unwrap_or_default();
+        let stop = Arc::new(AtomicBool::new(false));
+        let halt = stop.clone();
+        std::thread::spawn(move || {
+            for client in l.incoming() {
+                let (Ok(client), false) = (client, halt.load(Ordering::Relaxed)) else {
+                    break;
+                };
+                let Ok(up) = TcpStream::connect(to) else {
+                    break;
+                };
+                let (Ok(c2), Ok(u2)) = (client.try_clone(), up.try_clone()) else {
+                    break;
+                };
+                let (h1, h2) = (halt.clone(), halt.clone());
+                std::thread::spawn(move || pump(client, up, None, &h1));
+                std::thread::spawn(move || pump(u2, c2, Some(rate), &h2));
+            }
+        });
+        Self { port, stop }
+    }
+}
+
+impl Drop for Relay {
+    fn drop(&mut self) {
+        self.stop.store(true, Ordering::Relaxed);
+        let _ = TcpStream::connect(("127.0.0.1", self.port));
+    }
+}
+
+/// Copies `from` to `to` (at most `rate` bytes a second if given, in bites
+/// every 50 ms) until either closes or `stop`.
+fn pump(mut from: TcpStream, mut to: TcpStream, rate: Option<usize>, stop: &AtomicBool) {
+    let mut buf = vec![0u8; 64 * 1024];
+    let bite = rate.map_or(buf.len(), |r| (r / 20).clamp(1, buf.len()));
+    while !stop.load(Ordering::Relaxed) {
+        let n = match from.read(&mut buf[..bite]) {
+            Ok(0) | Err(_) => break,
+            Ok(n) => n,
+        };
+        if to.write_all(&buf[..n]).is_err() {
+            break;
+        }
+        if rate.is_some() {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+    let _ = to.shutdown(std::net::Shutdown::Both);
+}
+
+/// The count before `marker` in the line of `text` that has it
+/// ("... 12 dropped: ..." -> 12).
+fn count_before(text: &str, marker: &str) -> Option<u64> {
+    let line = text.lines().find(|l| l.contains(marker))?;
+    let head = &line[..line.find(marker)?];
+    head.rsplit(|c: char| !c.is_ascii_digit())
+        .find(|w| !w.is_empty())?
+        .parse()
+        .ok()
+}
+
+/// Contract: a real-time run with `event-detector` (beside the loop)
+/// served over a link that passes what the launcher sends at 4 KB/s (the
+/// `adaptive` samples it needs take about 16 KB/s). The launcher's bridge
+/// keeps at most 32 samples on the way and drops the rest, counted; the
+/// serving host counts them lost on the way; the run at home ends when
+/// its 20 s are over (not when the link's buffers have drained, three
+/// minutes later as before the bound: the bound asserted, 90 s from the
+/// spawn, is far above 20 s so that a loaded VM does not fail it) and both
+/// sides exit 0, the last tick having gone through.
+#[test]
+fn a_slow_link_in_real_time_drops_and_counts_and_the_loop_at_home_keeps_its_pace() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 20.0\n");
+    let scen = scen.to_str().unwrap_or_default();
+    let ep = free_endpoint();
+    let addr: SocketAddr = ep
+        .trim_start_matches("tcp/")
+        .parse()
+        .unwrap_or_else(|e| panic!("{ep}: {e}"));
+    let relay = Relay::start(addr, 4000);
+    let run_ns = namespace("nsslow");
+    let a = tmp.path().join("a");
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args([
+        "--domain",
+        &domain("hosta"),
+        "launch",
+        "--namespace",
+        &run_ns,
+    ])
+    .arg("--out")
+    .arg(&a)
+    .args(["--no-plots", "--listen", &ep, "--remote", "event-detector"])
+    .args(["--scenario", scen]);
+    let started = Instant::now();
+    let l = Proc::spawn("anticipate launch", cmd);
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["--domain", &domain("hostb"), "serve", "event-detector"])
+        .args(["--namespace", &run_ns, "--connect"])
+        .arg(format!("tcp/127.0.0.1:{}", relay.port))
+        .arg("--out")
+        .arg(tmp.path().join("b"));
+    let s = Proc::spawn("anticipate serve", cmd);
+    let (lo, so) = (l.wait(), s.wait());
+    let took = started.elapsed();
+    drop(relay);
+    assert_success("launch over a slow link", &lo);
+    assert_success("serve over a slow link", &so);
+    let dropped = count_before(&stderr(&lo), " dropped: the link was behind");
+    let lost = count_before(&stderr(&so), " lost on the way");
+    eprintln!(
+        "slow link: the launcher dropped {dropped:?}, serve counted {lost:?} lost, run {took:?}"
+    );
+    assert!(dropped.is_some_and(|n| n > 500), "{}", show(&lo));
+    assert!(lost.is_some_and(|n| n > 500), "{}", show(&so));
+    assert!(took < Duration::from_secs(90), "the run took {took:?}");
 }

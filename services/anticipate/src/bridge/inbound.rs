@@ -3,7 +3,7 @@
 
 use super::key;
 use super::link::{Shared, lock};
-use super::out::ACK_EVERY;
+use super::out::{ACK_EVERY, Ack};
 use crate::{Failure, fail1};
 use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, TransferError, Wire, raw};
 use anticipate_ipc::stage;
@@ -14,6 +14,7 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
 use std::time::Duration;
 use zenoh::Wait;
+use zenoh::qos::Priority;
 
 /// Why a sample from the link did not enter the domain.
 #[derive(Debug)]
@@ -46,6 +47,8 @@ trait InPort {
     /// Samples the link lost so far (gaps in the sequence numbers of
     /// those taken: in real time zenoh drops under congestion).
     fn lost(&self) -> u64;
+    /// The sequence number after the newest sample taken (0: none yet).
+    fn next_seq(&self) -> u64;
     fn flush(&mut self) -> Result<(), TransferError>;
 }
 
@@ -99,6 +102,9 @@ impl<T: Wire> InPort for In<T> {
     }
     fn lost(&self) -> u64 {
         self.lost
+    }
+    fn next_seq(&self) -> u64 {
+        self.next_seq.unwrap_or(0)
     }
     fn flush(&mut self) -> Result<(), TransferError> {
         self.out.flush()
@@ -247,10 +253,13 @@ impl InThread {
             .iter()
             .map(|p| key(&self.ns, &format!("meta/ack/{}/{me}", p.topic())))
             .collect();
-        let ack = |i: usize, n: u64| {
+        let ack = |i: usize, a: Ack| {
+            // Ahead of the samples in zenoh's queues; one lost under
+            // congestion is made good by the next.
             let _ = self
                 .session
-                .put(&ack_keys[i], n.to_le_bytes().to_vec())
+                .put(&ack_keys[i], a.to_bytes())
+                .priority(Priority::InteractiveHigh)
                 .wait();
         };
         'run: while !self.stop.load(Ordering::Relaxed) {
@@ -273,7 +282,14 @@ impl InThread {
                             received += 1;
                             counts[i] += 1;
                             if !self.follow && counts[i] % ACK_EVERY == 0 {
-                                ack(i, counts[i]);
+                                let next_seq = ports[i].next_seq();
+                                ack(
+                                    i,
+                                    Ack {
+                                        count: counts[i],
+                                        next_seq,
+                                    },
+                                );
                             }
                         }
                         Ok(Err(why)) => self.refused(ports[i].topic(), &why),

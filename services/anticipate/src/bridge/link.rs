@@ -63,9 +63,11 @@ pub(super) struct Status {
     pub(super) refused: BTreeMap<&'static str, u64>,
     /// Topics whose last tick the out side put on the link.
     pub(super) last_ticks: BTreeSet<&'static str>,
-    /// Samples put on the link, and puts that failed.
+    /// Samples put on the link, puts that failed, and samples dropped
+    /// here because `RT_WINDOW` were on the way (real time).
     pub(super) forwarded: u64,
     pub(super) failed: u64,
+    pub(super) dropped: u64,
     /// Samples taken from the link and published here, and those it lost
     /// on the way (gaps in their sequence numbers).
     pub(super) received: u64,
@@ -427,9 +429,12 @@ impl Link {
     pub fn end_line(&self) -> String {
         let (sent, failed, received) = self.counts();
         let refused = self.refused();
-        let lost = lock(&self.status).lost;
+        let (dropped, lost) = {
+            let st = lock(&self.status);
+            (st.dropped, st.lost)
+        };
         let mut line = format!(
-            "{sent} samples sent ({failed} failed), {received} received ({lost} lost on the way)"
+            "{sent} samples sent ({failed} failed, {dropped} dropped: the link was behind), {received} received ({lost} lost on the way)"
         );
         if !refused.is_empty() {
             let per: Vec<String> = refused.iter().map(|(k, n)| format!("{n} {k}")).collect();

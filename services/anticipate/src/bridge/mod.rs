@@ -24,8 +24,12 @@
 //! reads go reliable and in order with blocking congestion control, so the
 //! pipeline's backpressure reaches across. Everything else (the tools'
 //! copies; every topic in real time) is dropped under congestion, never
-//! holding up a publisher here; the receiving bridge counts the gaps in
-//! the sequence numbers (which it forwards unchanged) as lost on the way.
+//! holding up a publisher here: a real-time topic that a stage or the
+//! collector over there reads keeps at most 32 samples on the way to it
+//! (by the receiver's acknowledgements) and drops the rest here, counted,
+//! so that a slow link delivers fresh samples, not old ones seconds late
+//! out of its buffers. The receiving bridge counts the gaps in the
+//! sequence numbers (which it forwards unchanged) as lost on the way.
 
 mod inbound;
 mod link;

@@ -11,8 +11,8 @@ use anticipate_ipc::ipc::{
 use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::topics::Namespace;
 use anyhow::anyhow;
-use std::cell::Cell;
-use std::collections::BTreeMap;
+use std::cell::{Cell, RefCell};
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::SyncSender;
 use std::sync::{Arc, Mutex};
@@ -39,8 +39,16 @@ struct Out<T: Wire> {
     /// The type tag, built once (a clone shares its bytes).
     tag: zenoh::bytes::ZBytes,
     last: Cell<bool>,
-    /// Lossless topics: the receivers' acknowledgements.
+    /// The receivers' acknowledgements (topics that a stage or the
+    /// collector over there reads: all but the copies for tools).
     credit: Option<Arc<Credit>>,
+    /// Lock-step: wait for the receivers; real time: drop what the link
+    /// cannot take (counted), never wait.
+    lossless: bool,
+    /// Real time: the `seq` of the samples put and not yet taken by the
+    /// slowest receiver, as far as its acknowledgements say (at most
+    /// `RT_WINDOW`; a sample the link lost goes when a later one is taken).
+    on_way: RefCell<VecDeque<u64>>,
     _acks: Option<zenoh::pubsub::Subscriber<()>>,
     sent: Cell<u64>,
     /// See `OutPort::for_tools`.
@@ -53,8 +61,12 @@ struct Out<T: Wire> {
 /// how long the out thread sleeps when none is and nothing else is read.
 const TOOLS_CHECK: Duration = Duration::from_millis(250);
 
-/// How many samples of a lossless topic may be on the way (sent, not yet
-/// published by the receiving bridge). Zenoh's blocking congestion control
+/// How many samples of a lock-step topic may be on the way (sent, not yet
+/// published by the receiving bridge; real time: `RT_WINDOW`, beyond which
+/// a sample is dropped here and counted, since a slow link's buffers, the
+/// kernel's, zenoh's or QUIC's, would otherwise hold minutes of old
+/// samples and deliver them late rather than drop any: tests/netns.rs,
+/// BENCHMARKS.md). Zenoh's blocking congestion control
 /// holds a publisher only when the link's buffers are full, which on a
 /// fast link is thousands of samples; this keeps the lock-step pipeline as
 /// tight across the link as at home, where a reader's buffer holds it: a
@@ -65,28 +77,60 @@ const TOOLS_CHECK: Duration = Duration::from_millis(250);
 /// adaptive-response took 0.82 s express, 0.21 s batched, on loopback).
 const WINDOW: u64 = 64;
 
+/// The same in real time, smaller: a sample that waited behind 32 others
+/// is stale, and on a slow link what is on the way delays zenoh's own
+/// messages too (its keep-alives, which hold the 1 s lease).
+const RT_WINDOW: u64 = 2 * ACK_EVERY;
+
 /// Every how many samples the receiving bridge acknowledges a topic.
 pub(super) const ACK_EVERY: u64 = 16;
 
-/// The receivers' counts of one lossless topic (by zenoh id), and a
+/// One receiver's acknowledgement: how many samples of the topic it took,
+/// and the sequence number after the newest of them.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub(super) struct Ack {
+    pub(super) count: u64,
+    pub(super) next_seq: u64,
+}
+
+impl Ack {
+    pub(super) fn to_bytes(self) -> Vec<u8> {
+        [self.count.to_le_bytes(), self.next_seq.to_le_bytes()].concat()
+    }
+
+    fn from_bytes(b: &[u8]) -> Option<Self> {
+        let (c, n) = b.split_at_checked(8)?;
+        Some(Self {
+            count: u64::from_le_bytes(c.try_into().ok()?),
+            next_seq: u64::from_le_bytes(n.try_into().ok()?),
+        })
+    }
+}
+
+/// The receivers' acknowledgements of one topic (by zenoh id), and a
 /// condition to wait on for more.
 #[derive(Default)]
 struct Credit {
-    acked: Mutex<BTreeMap<String, u64>>,
+    acked: Mutex<BTreeMap<String, Ack>>,
     more: std::sync::Condvar,
 }
 
 impl Credit {
-    /// Waits until fewer than `WINDOW` samples after `sent` are unacknowledged
-    /// by the slowest receiver (none yet: go), or `stop`.
+    /// Lock-step: whether fewer than `WINDOW` samples after `sent` (a
+    /// count) are unacknowledged by the slowest receiver (none heard from
+    /// yet: go).
+    fn room(acked: &BTreeMap<String, Ack>, sent: u64) -> bool {
+        acked.values().all(|a| sent < a.count + WINDOW)
+    }
+
+    /// Waits until `room`, or `stop`.
     fn wait(&self, sent: u64, stop: &AtomicBool) {
         let mut acked = self
             .acked
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         loop {
-            let slowest = acked.values().copied().min().unwrap_or(sent);
-            if sent < slowest + WINDOW || stop.load(Ordering::Relaxed) {
+            if Self::room(&acked, sent) || stop.load(Ordering::Relaxed) {
                 return;
             }
             acked = self
@@ -97,13 +141,26 @@ impl Credit {
         }
     }
 
-    fn ack(&self, from: &str, count: u64) {
+    /// Real time: the `seq` after the newest sample the slowest receiver
+    /// has taken (None: none heard from yet).
+    fn slowest_next_seq(&self) -> Option<u64> {
+        let acked = self
+            .acked
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        acked.values().map(|a| a.next_seq).min()
+    }
+
+    fn ack(&self, from: &str, a: Ack) {
         let mut acked = self
             .acked
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
         let e = acked.entry(from.to_owned()).or_default();
-        *e = (*e).max(count);
+        // A publisher restarted from a checkpoint sends lower numbers
+        // again: its samples then count as on the way (none), not ahead.
+        e.count = e.count.max(a.count);
+        e.next_seq = e.next_seq.max(a.next_seq);
         self.more.notify_all();
     }
 }
@@ -122,10 +179,17 @@ impl<T: Wire> OutPort for Out<T> {
         if self.for_tools && !self.tool_attached() {
             return Ok(0);
         }
-        let (mut sent, mut failed) = (0, 0);
+        let (mut sent, mut failed, mut dropped) = (0, 0, 0);
         let n = self.inbox.take_all(|s| {
+            let (seq, last) = (s.header().seq, s.header().flags & FLAG_LAST_TICK != 0);
             if let Some(c) = &self.credit {
-                c.wait(self.sent.get(), stop);
+                if self.lossless {
+                    c.wait(self.sent.get(), stop);
+                } else if !last && !self.room(c) {
+                    // (The last tick always goes: it ends the run over there.)
+                    dropped += 1;
+                    return;
+                }
             }
             self.sent.set(self.sent.get() + 1);
             let put = self
@@ -137,7 +201,10 @@ impl<T: Wire> OutPort for Out<T> {
                 Ok(()) => sent += 1,
                 Err(_) => failed += 1,
             }
-            if s.header().flags & FLAG_LAST_TICK != 0 {
+            if self.credit.is_some() && !self.lossless {
+                self.on_way.borrow_mut().push_back(seq);
+            }
+            if last {
                 self.last.set(true);
             }
         })?;
@@ -145,6 +212,7 @@ impl<T: Wire> OutPort for Out<T> {
             let mut st = lock(st);
             st.forwarded += sent;
             st.failed += failed;
+            st.dropped += dropped;
             if self.last.get() {
                 st.last_ticks.insert(T::NAME);
             }
@@ -157,6 +225,17 @@ impl<T: Wire> OutPort for Out<T> {
 }
 
 impl<T: Wire> Out<T> {
+    /// Real time: whether fewer than `RT_WINDOW` samples are on the way
+    /// to the slowest receiver (those before the `seq` it takes next have
+    /// arrived or are lost).
+    fn room(&self, c: &Credit) -> bool {
+        let mut on_way = self.on_way.borrow_mut();
+        if let Some(next) = c.slowest_next_seq() {
+            on_way.retain(|s| *s >= next);
+        }
+        on_way.len() < RT_WINDOW as usize
+    }
+
     /// Whether anything over there (a tool, or the launcher's collector for
     /// a served stage's output) subscribes to this copy, asked every
     /// `TOOLS_CHECK`. Until then samples wait in the reader's buffer (in
@@ -230,7 +309,7 @@ impl OutThread {
                     super::said(&e)
                 ))
             })?;
-        let credit = match lossless {
+        let credit = match lossless || !for_tools {
             true => {
                 let c = Arc::new(Credit::default());
                 let mine = c.clone();
@@ -240,9 +319,8 @@ impl OutThread {
                     .declare_subscriber(&k)
                     .callback(move |s| {
                         let from = s.key_expr().as_str().rsplit('/').next().unwrap_or("");
-                        let b = s.payload().to_bytes();
-                        if let Ok(n) = <[u8; 8]>::try_from(&b[..]) {
-                            mine.ack(from, u64::from_le_bytes(n));
+                        if let Some(a) = Ack::from_bytes(&s.payload().to_bytes()) {
+                            mine.ack(from, a);
                         }
                     })
                     .wait()
@@ -260,6 +338,8 @@ impl OutThread {
             tag: raw::type_tag::<T>().into(),
             last: Cell::new(false),
             credit,
+            lossless,
+            on_way: RefCell::new(VecDeque::new()),
             _acks: acks,
             sent: Cell::new(0),
             for_tools,
