@@ -120,7 +120,10 @@ impl Credit {
     /// count) are unacknowledged by the slowest receiver (none heard from
     /// yet: go).
     fn room(acked: &BTreeMap<String, Ack>, sent: u64) -> bool {
-        acked.values().all(|a| sent < a.count + WINDOW)
+        // (Saturating: a count is a peer's word.)
+        acked
+            .values()
+            .all(|a| sent < a.count.saturating_add(WINDOW))
     }
 
     /// Waits until `room`, or `stop`.
@@ -229,11 +232,7 @@ impl<T: Wire> Out<T> {
     /// to the slowest receiver (those before the `seq` it takes next have
     /// arrived or are lost).
     fn room(&self, c: &Credit) -> bool {
-        let mut on_way = self.on_way.borrow_mut();
-        if let Some(next) = c.slowest_next_seq() {
-            on_way.retain(|s| *s >= next);
-        }
-        on_way.len() < RT_WINDOW as usize
+        rt_room(&mut self.on_way.borrow_mut(), c.slowest_next_seq())
     }
 
     /// Whether anything over there (a tool, or the launcher's collector for
@@ -253,6 +252,16 @@ impl<T: Wire> Out<T> {
         self.attached.set((now, Some(Instant::now())));
         now
     }
+}
+
+/// Real time: forgets the samples of `on_way` before `next` (the `seq`
+/// the slowest receiver takes next: they arrived or the link lost them)
+/// and says whether fewer than `RT_WINDOW` are left.
+fn rt_room(on_way: &mut VecDeque<u64>, next: Option<u64>) -> bool {
+    if let Some(next) = next {
+        on_way.retain(|s| *s >= next);
+    }
+    on_way.len() < RT_WINDOW as usize
 }
 
 pub(super) struct OutThread {
@@ -388,5 +397,45 @@ impl OutThread {
                 .fatal
                 .get_or_insert(format!("bridge: {e}"));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Real time: 32 on the way and no word from the receiver: no room;
+    /// it has taken up to 9 (one of those, 5, the link lost): room for 10
+    /// more; a restarted publisher's lower numbers count as arrived.
+    #[test]
+    fn real_time_keeps_at_most_rt_window_on_the_way() {
+        let mut on_way: VecDeque<u64> = (0..RT_WINDOW).collect();
+        assert!(!rt_room(&mut on_way, None));
+        assert!(rt_room(&mut on_way, Some(10)));
+        assert_eq!(on_way.len() as u64, RT_WINDOW - 10);
+        on_way.extend([RT_WINDOW, 3]);
+        assert!(rt_room(&mut on_way, Some(12)));
+        assert_eq!(on_way.front(), Some(&12));
+        assert!(!on_way.contains(&3));
+    }
+
+    #[test]
+    fn an_acknowledgement_is_two_numbers_and_nothing_else() {
+        let a = Ack {
+            count: 7,
+            next_seq: 9,
+        };
+        assert_eq!(Ack::from_bytes(&a.to_bytes()), Some(a));
+        assert_eq!(Ack::from_bytes(&[0; 8]), None);
+        assert_eq!(Ack::from_bytes(&[0; 17]), None);
+    }
+
+    /// A peer's count near u64::MAX does not wrap the lock-step window.
+    #[test]
+    fn a_huge_count_leaves_room() {
+        let mut acked = BTreeMap::new();
+        let count = u64::MAX - 1;
+        acked.insert("peer".to_owned(), Ack { count, next_seq: 0 });
+        assert!(Credit::room(&acked, 5));
     }
 }
