@@ -264,12 +264,6 @@ pub(crate) fn open_session(
     // A link that goes silent is given up within a second (four keep-alives).
     set("transport/link/tx/lease", 1000.into())?;
     set("transport/link/tx/keep_alive", 4.into())?;
-    // Room for 16 batches of samples (zenoh's default: 2, and an express
-    // sample takes a batch): a real-time sample is dropped only when the
-    // link's sender has not run for some 160 ms at 100 Hz, not after any
-    // 20 ms stall of a shared VM (tests/bridge.rs saw such gaps in a copy
-    // for tools). What waits on the way is bounded apart from this.
-    set("transport/link/tx/queue/size/data", 16.into())?;
     set("adminspace/enabled", false.into())?;
     if let Some(tls) = &opts.tls {
         secure::watch_refusals(listen.is_some());
