@@ -192,9 +192,19 @@ fn tools_on_another_host_attach_with_connect() {
         })
         .collect();
     assert_eq!(ticks.len(), 30, "{}", show(&tap));
+    // A tool's copy is real-time and lossy (a stall of a shared VM can drop
+    // one in zenoh's queue), but in order, and every gap is counted by the
+    // tool's end of the link.
     assert!(
-        ticks.windows(2).all(|w| w[1] == w[0] + 1),
-        "ticks not consecutive: {ticks:?}"
+        ticks.windows(2).all(|w| w[1] > w[0]),
+        "ticks out of order: {ticks:?}"
+    );
+    let gaps = ticks.last().unwrap_or(&0) - ticks.first().unwrap_or(&0) + 1 - 30;
+    let lost = lost_on_the_way(&stderr(&tap));
+    assert!(
+        gaps <= lost,
+        "{gaps} ticks missing but {lost} counted lost: {ticks:?}\n{}",
+        show(&tap)
     );
     let topics = anticipate(&[
         "topics",
@@ -227,6 +237,24 @@ fn tools_on_another_host_attach_with_connect() {
     // SIGTERM ends a run cleanly (outputs written, exit 0).
     l.signal(rustix::process::Signal::TERM);
     assert_success("launch --listen", &l.wait());
+}
+
+/// The count in a tool's link line "... received (N lost on the way)"; 0
+/// when the tool printed none (it prints one only when something was lost
+/// or refused).
+fn lost_on_the_way(stderr: &str) -> u64 {
+    stderr
+        .lines()
+        .filter(|l| l.contains("anticipate: the link to"))
+        .filter_map(|l| {
+            l.split(" lost on the way")
+                .next()?
+                .rsplit('(')
+                .next()?
+                .parse::<u64>()
+                .ok()
+        })
+        .sum()
 }
 
 /// Contract: kill -9 of the serving host's `serve` during a real-time run:

@@ -156,8 +156,34 @@ fn one_forged_tick_in_real_time_neither_stops_the_loop_nor_grows_the_launcher() 
     let out = tmp.path().join("o");
     let sc = scen.to_str().unwrap_or_default();
     let args = ["--no-plots", "--scenario", sc];
+    // A tool reads beside: it refuses the forgery too, and says so. (The
+    // binaries are built first, so that its 10 s count from now.)
+    let _ = bin("anticipate");
+    let tap = {
+        let ns = ns.clone();
+        std::thread::spawn(move || {
+            let start = std::time::Instant::now();
+            loop {
+                let tap = anticipate(&["tap", "drive", "--every", "1000", "--namespace", &ns]);
+                let early = String::from_utf8_lossy(&tap.stderr).contains("no pipeline is running");
+                if !early || start.elapsed() > Duration::from_secs(10) {
+                    return tap;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        })
+    };
     let (done, sent, max_rss) = launch_forged(&ns, &out, &args, Mode::RealTime, 100, &[]);
     assert_success("the forged real-time run", &done);
+    let tap = tap
+        .join()
+        .unwrap_or_else(|_| panic!("the tap thread panicked"));
+    assert_success("tap beside the forgery", &tap);
+    let said = String::from_utf8_lossy(&tap.stderr);
+    assert!(
+        said.contains("refused for their tick: 1 beyond_run"),
+        "the tap did not count the forgery: {said}"
+    );
     assert!(sent > 0, "the forger sent nothing");
     let summary = read_json(&out.join("summary.json"));
     let ticks = summary["ticks"].as_u64().unwrap_or(0);

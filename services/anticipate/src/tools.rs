@@ -193,8 +193,14 @@ fn tap_topic<T: Wire>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
     .map_err(fail1)?;
     if inbox.lost() > 0 {
         eprintln!(
-            "anticipate tap: {} samples of {} were lost (this reader fell behind)",
+            "anticipate tap: {} samples of {} never reached this reader (it fell behind, or a link lost them on the way)",
             inbox.lost(),
+            inbox.service_name()
+        );
+    }
+    if let Some(line) = refusals(&inbox.refused()) {
+        eprintln!(
+            "anticipate tap: samples of {} refused for their tick: {line}",
             inbox.service_name()
         );
     }
@@ -205,6 +211,17 @@ fn tap_topic<T: Wire>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
         }),
         _ => Ok(()),
     }
+}
+
+/// A reader's refusals (`Inbox::refused`) as "N reason, ...", or None.
+fn refusals(counts: &[u64; 3]) -> Option<String> {
+    let per: Vec<String> = anticipate_ipc::trust::Refusal::ALL
+        .iter()
+        .zip(counts)
+        .filter(|(_, n)| **n > 0)
+        .map(|(r, n)| format!("{n} {}", r.name()))
+        .collect();
+    (!per.is_empty()).then(|| per.join(", "))
 }
 
 /// `anticipate record`.
@@ -241,6 +258,7 @@ trait Channel {
     fn ended(&self) -> bool;
     fn count(&self) -> u64;
     fn lost(&self) -> u64;
+    fn refused(&self) -> u64;
 }
 
 /// How `record` stamps its MCAP messages: Unix-epoch nanoseconds, so that
@@ -364,6 +382,9 @@ impl<T: Wire> Channel for TopicChannel<T> {
     }
     fn lost(&self) -> u64 {
         self.inbox.lost()
+    }
+    fn refused(&self) -> u64 {
+        self.inbox.refused().iter().sum()
     }
 }
 
@@ -505,13 +526,17 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     let stamps = Stamps::new(info.as_ref());
     let exit = run_recorder(&channels, &mut w, &stamps)?;
     w.finish().map_err(fail1)?;
-    eprintln!("{:<24} {:>10} {:>8}", "topic", "received", "missed");
+    eprintln!(
+        "{:<24} {:>10} {:>8} {:>8}",
+        "topic", "received", "missed", "refused"
+    );
     for c in &channels {
         eprintln!(
-            "{:<24} {:>10} {:>8}",
+            "{:<24} {:>10} {:>8} {:>8}",
             args.namespace.service(c.name()),
             c.count(),
-            c.lost()
+            c.lost(),
+            c.refused()
         );
     }
     Ok(exit)

@@ -415,6 +415,11 @@ impl Link {
         (st.forwarded, st.failed, st.received)
     }
 
+    /// Samples lost on the way here (gaps in the senders' sequence numbers).
+    pub fn lost(&self) -> u64 {
+        lock(&self.status).lost
+    }
+
     /// Samples from the link that did not enter the domain, per reason.
     pub fn refused(&self) -> BTreeMap<String, u64> {
         lock(&self.status)

@@ -374,7 +374,7 @@ pub(crate) fn fetch_facts(
 /// publishes every topic into this process's private domain, where the
 /// tool attaches as it would at home. Dropping it ends the copy.
 pub struct Mirror {
-    link: Option<Link>,
+    link: Option<(Link, String)>,
 }
 
 impl Mirror {
@@ -411,13 +411,20 @@ impl Mirror {
             .filter(|t| topics.iter().any(|w| w == t))
             .collect();
         let link = Link::start(session, ns, LinkSide::Mirror(wanted), &facts)?;
-        Ok(Self { link: Some(link) })
+        Ok(Self {
+            link: Some((link, ep.to_string())),
+        })
     }
 }
 
 impl Drop for Mirror {
     fn drop(&mut self) {
-        if let Some(link) = self.link.take() {
+        if let Some((link, ep)) = self.link.take() {
+            // A tool's copy is real-time and lossy by contract: what the
+            // link lost or refused is said, never hidden.
+            if link.lost() > 0 || !link.refused().is_empty() {
+                eprintln!("anticipate: the link to {ep}: {}", link.end_line());
+            }
             link.close();
             // The private domain goes with the tool.
             let _ = std::fs::remove_dir_all(ipc::domain().root_path());
