@@ -380,5 +380,11 @@ fn a_slow_link_in_real_time_drops_and_counts_and_the_loop_at_home_keeps_its_pace
     );
     assert!(dropped.is_some_and(|n| n > 500), "{}", show(&lo));
     assert!(lost.is_some_and(|n| n > 500), "{}", show(&so));
+    let summary = read_json(&a.join("summary.json"));
+    assert_eq!(
+        summary["link"]["dropped"].as_u64(),
+        dropped,
+        "summary.json's link: {summary}"
+    );
     assert!(took < Duration::from_secs(90), "the run took {took:?}");
 }

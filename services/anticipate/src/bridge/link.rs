@@ -10,6 +10,7 @@ use crate::{Failure, fail1};
 use anticipate_ipc::graph::{self, Plan};
 use anticipate_ipc::ipc::Mode;
 use anticipate_ipc::topics::Namespace;
+use anticipate_model::output::LinkCounts;
 use anyhow::anyhow;
 use std::collections::{BTreeMap, BTreeSet};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -409,17 +410,6 @@ impl Link {
         lock(&self.status).last_ticks.contains(topic)
     }
 
-    /// Samples put on the link, puts that failed, samples taken from it.
-    pub fn counts(&self) -> (u64, u64, u64) {
-        let st = lock(&self.status);
-        (st.forwarded, st.failed, st.received)
-    }
-
-    /// Samples lost on the way here (gaps in the senders' sequence numbers).
-    pub fn lost(&self) -> u64 {
-        lock(&self.status).lost
-    }
-
     /// Samples from the link that did not enter the domain, per reason.
     pub fn refused(&self) -> BTreeMap<String, u64> {
         lock(&self.status)
@@ -429,15 +419,29 @@ impl Link {
             .collect()
     }
 
+    /// What went each way and what was lost on the way here.
+    pub fn carried(&self) -> LinkCounts {
+        let st = lock(&self.status);
+        LinkCounts {
+            sent: st.forwarded,
+            failed: st.failed,
+            dropped: st.dropped,
+            received: st.received,
+            lost: st.lost,
+        }
+    }
+
     /// The bridge's end line: what went each way, what was lost on the
     /// way here and what was refused.
     pub fn end_line(&self) -> String {
-        let (sent, failed, received) = self.counts();
+        let LinkCounts {
+            sent,
+            failed,
+            dropped,
+            received,
+            lost,
+        } = self.carried();
         let refused = self.refused();
-        let (dropped, lost) = {
-            let st = lock(&self.status);
-            (st.dropped, st.lost)
-        };
         let mut line = format!(
             "{sent} samples sent ({failed} failed, {dropped} dropped: the link was behind), {received} received ({lost} lost on the way)"
         );

@@ -422,7 +422,7 @@ impl Drop for Mirror {
         if let Some((link, ep)) = self.link.take() {
             // A tool's copy is real-time and lossy by contract: what the
             // link lost or refused is said, never hidden.
-            if link.lost() > 0 || !link.refused().is_empty() {
+            if link.carried().lost > 0 || !link.refused().is_empty() {
                 eprintln!("anticipate: the link to {ep}: {}", link.end_line());
             }
             link.close();

@@ -208,9 +208,11 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     // lossless readers are gone.
     drop(inputs);
     let mut bridge_refused = BTreeMap::new();
+    let mut carried = None;
     if let Some(l) = link {
         eprintln!("anticipate: bridge: {}", l.end_line());
         bridge_refused = l.refused();
+        carried = Some(l.carried());
         l.close();
     }
     stop_all(&mut services);
@@ -240,6 +242,7 @@ pub fn launch(args: &LaunchArgs) -> Result<(), Failure> {
     summary.rows_incomplete = incomplete;
     summary.inputs_rejected = rejected;
     summary.restarts = restarts;
+    summary.link = carried;
     for (reader, counts) in [("collector", refused), ("bridge", bridge_refused)] {
         if !counts.is_empty() {
             summary.samples_refused.insert(reader.to_owned(), counts);

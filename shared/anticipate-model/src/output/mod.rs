@@ -234,10 +234,30 @@ pub struct Summary {
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub samples_refused:
         std::collections::BTreeMap<String, std::collections::BTreeMap<String, u64>>,
+    /// With a remote stage (`--remote`): what the launcher's bridge carried
+    /// (its end line); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub link: Option<LinkCounts>,
     /// With `--rt-priority`, `--cpus` or `--lock-memory`: what each process
     /// (the five services and the launcher) really ran with.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub realtime: std::collections::BTreeMap<String, RtSettings>,
+}
+
+/// What the launcher's bridge carried to and from the other host.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct LinkCounts {
+    /// Samples put on the link.
+    pub sent: u64,
+    /// Puts that failed.
+    pub failed: u64,
+    /// Samples not put because the link was behind (real time: more than
+    /// the window on the way to the slowest receiver).
+    pub dropped: u64,
+    /// Samples taken from the link.
+    pub received: u64,
+    /// Gaps in the other side's sequence numbers: lost on the way here.
+    pub lost: u64,
 }
 
 /// The scheduling and memory settings a process ran with, as the kernel
@@ -288,6 +308,7 @@ impl SummaryBuilder {
             inputs_rejected: 0,
             restarts: Vec::new(),
             samples_refused: Default::default(),
+            link: None,
             realtime: Default::default(),
         };
         Self {
