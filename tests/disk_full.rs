@@ -17,7 +17,7 @@ impl SmallDisk {
     /// None when not root (then the test says so and checks nothing).
     fn mount() -> Option<Self> {
         if !rustix::process::geteuid().is_root() {
-            eprintln!("skipped: mounting a tmpfs needs root");
+            skip("root", "mounting a tmpfs needs it");
             return None;
         }
         let dir = tempdir();

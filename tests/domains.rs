@@ -58,7 +58,7 @@ fn open_dir(tmp: &Path) -> std::path::PathBuf {
 #[test]
 fn a_second_user_runs_beside_roots_pipeline_and_sees_nothing_of_it() {
     if !is_root() {
-        eprintln!("skipped: needs root to switch users");
+        skip("root", "switching users needs it");
         return;
     }
     // Long enough to outlast the other user's whole lock-step run.

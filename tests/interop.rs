@@ -17,19 +17,39 @@ fn generated(lang: &str, dir: &Path, file: &str) -> PathBuf {
 }
 
 /// The python of `deploy/python-env.sh` (a venv with iceoryx2 0.10.0 from
-/// PyPI, made once), or `ANTICIPATE_PYTHON`.
-fn python() -> &'static Path {
-    static PY: OnceLock<PathBuf> = OnceLock::new();
-    PY.get_or_init(|| {
+/// PyPI, made once), or `ANTICIPATE_PYTHON`; `Err` with the reason where it
+/// cannot be made (no venv module, no PyPI).
+fn python() -> Result<&'static Path, &'static str> {
+    static PY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    let py = PY.get_or_init(|| {
         if let Some(p) = std::env::var_os("ANTICIPATE_PYTHON") {
-            return PathBuf::from(p);
+            return Ok(PathBuf::from(p));
         }
         let out = Command::new(root().join("deploy/python-env.sh"))
             .output()
-            .unwrap_or_else(|e| panic!("cannot run deploy/python-env.sh: {e}"));
-        assert_success("deploy/python-env.sh (needs python3 and PyPI)", &out);
-        PathBuf::from(String::from_utf8_lossy(&out.stdout).trim())
-    })
+            .map_err(|e| format!("cannot run deploy/python-env.sh: {e}"))?;
+        if !out.status.success() {
+            let said = String::from_utf8_lossy(&out.stderr);
+            let last = said.lines().rev().find(|l| !l.trim().is_empty());
+            return Err(format!(
+                "deploy/python-env.sh failed ({})",
+                last.unwrap_or("no output").trim()
+            ));
+        }
+        Ok(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
+    });
+    py.as_deref().map_err(String::as_str)
+}
+
+/// The python with PyPI's iceoryx2, or None after saying why the test skips.
+fn python_or_skip() -> Option<&'static Path> {
+    match python() {
+        Ok(p) => Some(p),
+        Err(why) => {
+            skip("python3 with PyPI's iceoryx2 0.10.0", why);
+            None
+        }
+    }
 }
 
 /// Contract: the C header compiles as C11 (and as C++ where a C++ compiler
@@ -77,9 +97,12 @@ fn the_generated_c_header_compiles_with_its_layout_asserts() {
 /// offset) and gives iceoryx2's binding our payload type names.
 #[test]
 fn the_generated_python_module_loads_with_our_type_names() {
+    let Some(python) = python_or_skip() else {
+        return;
+    };
     let tmp = tempdir();
     generated("python", tmp.path(), "anticipate_samples.py");
-    let out = Command::new(python())
+    let out = Command::new(python)
         .current_dir(tmp.path())
         .args([
             "-c",
@@ -93,12 +116,15 @@ fn the_generated_python_module_loads_with_our_type_names() {
     assert!(text.contains("'truth'"), "{text}");
 }
 
-/// Contract: the README's recipe: a Python world (examples/python/world.py)
+/// Contract: the recipe of docs/extending.md: a Python world (examples/python/world.py)
 /// as `--external world-simulator` in real time. The run completes, every
 /// row is whole, the planes it reports are the scenario's (bit for bit the
 /// same theta as our model) and the change is detected.
 #[test]
 fn a_python_world_replaces_ours_in_real_time() {
+    let Some(python) = python_or_skip() else {
+        return;
+    };
     let tmp = tempdir();
     let dir = tmp.path();
     generated("python", dir, "anticipate_samples.py");
@@ -124,7 +150,7 @@ fn a_python_world_replaces_ours_in_real_time() {
             scen.to_str().unwrap_or_default(),
         ],
     );
-    let mut cmd = Command::new(python());
+    let mut cmd = Command::new(python);
     cmd.current_dir(dir)
         .arg(root().join("examples/python/world.py"))
         .args([

@@ -45,7 +45,10 @@ fn proc_settings(pid: u32) -> (u64, u64, String, u64) {
 #[test]
 fn rt_options_are_applied_as_root_and_recorded() {
     if !rustix::process::getuid().is_root() {
-        eprintln!("skipped: needs root");
+        skip(
+            "root",
+            "SCHED_FIFO, affinity and mlockall beyond the limits need it",
+        );
         return;
     }
     let tmp = tempdir();
@@ -117,7 +120,7 @@ fn rt_options_are_applied_as_root_and_recorded() {
 #[test]
 fn rt_options_are_refused_gracefully_for_an_unprivileged_user() {
     if !rustix::process::getuid().is_root() {
-        eprintln!("skipped: needs root to switch users");
+        skip("root", "switching users needs it");
         return;
     }
     use std::os::unix::fs::PermissionsExt;

@@ -5,7 +5,7 @@ use std::process::Command;
 
 /// Contract: `systemd-analyze verify` accepts the unit (an instance of the
 /// template, with ExecStart pointing at the binary built here) without an
-/// error or a warning, and the unit asks for what the README says.
+/// error or a warning, and the unit asks for what docs/operations.md says.
 #[test]
 fn the_systemd_unit_verifies() {
     let unit = std::fs::read_to_string(root().join("deploy/systemd/anticipate@.service"))
@@ -27,7 +27,8 @@ fn the_systemd_unit_verifies() {
         .output()
         .is_err()
     {
-        panic!("systemd-analyze is not installed (apt-get install systemd)");
+        skip("systemd-analyze", "not installed (apt-get install systemd)");
+        return;
     }
     let tmp = tempdir();
     let local = unit.replace(

@@ -261,7 +261,8 @@ fn the_page_draws_the_live_run_in_a_real_browser() {
             .output()
             .is_ok_and(|o| o.status.success())
     }) else {
-        panic!("no chromium (apt-get install chromium; .ci/run installs it)");
+        skip("chromium", "not installed (apt-get install chromium)");
+        return;
     };
     let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 20.0");
     let (tmp, ns, pipeline) = running_pipeline("page", &scenario);
