@@ -6,43 +6,15 @@ use anticipate_model::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
-/// Runs `$body` with `$T` bound to the sample type of topic `$name`.
+/// Runs `$body` with `$T` bound to the sample type of topic `$name` (the
+/// topic registry's `anticipate_ipc::with_topic!`), or fails with a usage
+/// error naming the topics.
 macro_rules! with_topic {
     ($name:expr, $T:ident => $body:expr) => {
-        match $name {
-            "drive" => {
-                type $T = anticipate_ipc::samples::DriveSample;
-                $body
-            }
-            "truth" => {
-                type $T = anticipate_ipc::samples::TruthSample;
-                $body
-            }
-            "percept" => {
-                type $T = anticipate_ipc::samples::PerceptSample;
-                $body
-            }
-            "adaptive" => {
-                type $T = anticipate_ipc::samples::AdaptiveSample;
-                $body
-            }
-            "control" => {
-                type $T = anticipate_ipc::samples::ControlSample;
-                $body
-            }
-            "detection" => {
-                type $T = anticipate_ipc::samples::DetectionSample;
-                $body
-            }
-            "events" => {
-                type $T = anticipate_ipc::samples::EventSample;
-                $body
-            }
-            other => Err($crate::Failure::usage(anyhow::anyhow!(
-                "unknown topic {other:?}; the topics are {}",
-                anticipate_ipc::topics::ALL.join(", ")
-            ))),
-        }
+        anticipate_ipc::with_topic!($name, $T => $body, other => Err($crate::Failure::usage(anyhow::anyhow!(
+            "unknown topic {other:?}; the topics are {}",
+            anticipate_ipc::topics::ALL.join(", ")
+        ))))
     };
 }
 

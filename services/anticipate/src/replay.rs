@@ -11,7 +11,7 @@ use anticipate_ipc::ipc::{
 };
 use anticipate_ipc::samples::ControlSample;
 use anticipate_ipc::stage;
-use anticipate_ipc::topics::{DEFAULT_NAMESPACE, Namespace};
+use anticipate_ipc::topics::{self, DEFAULT_NAMESPACE, Namespace};
 use anticipate_model::output::RunMode;
 use anyhow::anyhow;
 use std::path::{Path, PathBuf};
@@ -27,7 +27,7 @@ pub struct ReplayArgs {
     #[arg(long, value_name = "NS", default_value = DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
     /// Topics to publish, comma-separated (default: the world's, drive and truth).
-    #[arg(long, value_name = "TOPIC[,TOPIC...]", value_delimiter = ',', default_values_t = ["drive".to_owned(), "truth".to_owned()])]
+    #[arg(long, value_name = "TOPIC[,TOPIC...]", value_delimiter = ',', default_values_t = [topics::DRIVE.to_owned(), topics::TRUTH.to_owned()])]
     pub topics: Vec<String>,
     /// Real time on the recorded schedule, X times as fast (default 1; the
     /// default mode is the running pipeline's).

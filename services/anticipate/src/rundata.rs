@@ -7,6 +7,7 @@ use anticipate_ipc::ipc::RunInfo;
 use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, PerceptSample, TruthSample,
 };
+use anticipate_ipc::topics;
 use anticipate_model::output::{self, Summary};
 use anyhow::anyhow;
 use std::path::Path;
@@ -88,22 +89,24 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
             .to_owned();
         let json = |e: serde_json::Error| bad(format!("message on {}: {e}", msg.channel.topic));
         match topic.as_str() {
-            "drive" => asm.drive(serde_json::from_slice::<DriveSample>(&msg.data).map_err(json)?),
-            "truth" => {
+            topics::DRIVE => {
+                asm.drive(serde_json::from_slice::<DriveSample>(&msg.data).map_err(json)?)
+            }
+            topics::TRUTH => {
                 let t: TruthSample = serde_json::from_slice(&msg.data).map_err(json)?;
                 balls.push((t.header.tick, t.ball));
                 asm.truth(t);
             }
-            "percept" => {
+            topics::PERCEPT => {
                 asm.percept(serde_json::from_slice::<PerceptSample>(&msg.data).map_err(json)?)
             }
-            "adaptive" => {
+            topics::ADAPTIVE => {
                 asm.adaptive(serde_json::from_slice::<AdaptiveSample>(&msg.data).map_err(json)?)
             }
-            "control" => {
+            topics::CONTROL => {
                 asm.control(serde_json::from_slice::<ControlSample>(&msg.data).map_err(json)?)
             }
-            "detection" => {
+            topics::DETECTION => {
                 asm.detection(serde_json::from_slice::<DetectionSample>(&msg.data).map_err(json)?)
             }
             _ => {}

@@ -4,6 +4,8 @@
 //! of each stage's ports and the test against docs/topics.md all derive from
 //! `GRAPH`; adding a stage is one row here and one `Stage` impl.
 
+use crate::topics::{ADAPTIVE, CONTROL, DETECTION, DRIVE, EVENTS, PERCEPT, TRUTH};
+
 /// How a stage reads a topic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Role {
@@ -112,35 +114,35 @@ pub const GRAPH: [Row; 5] = [
     Row {
         service: "world-simulator",
         reads: &[Read {
-            topic: "control",
+            topic: CONTROL,
             role: Role::Feedback,
             same_tick: false,
         }],
-        writes: &["drive", "truth"],
+        writes: &[DRIVE, TRUTH],
     },
     Row {
         service: "delayed-perception",
         reads: &[Read {
-            topic: "drive",
+            topic: DRIVE,
             role: Role::Upstream,
             same_tick: false,
         }],
-        writes: &["percept"],
+        writes: &[PERCEPT],
     },
     Row {
         service: "adaptive-response",
-        reads: &[up("percept")],
-        writes: &["adaptive"],
+        reads: &[up(PERCEPT)],
+        writes: &[ADAPTIVE],
     },
     Row {
         service: "anticipating-response",
-        reads: &[up("percept"), up("adaptive")],
-        writes: &["control"],
+        reads: &[up(PERCEPT), up(ADAPTIVE)],
+        writes: &[CONTROL],
     },
     Row {
         service: "event-detector",
-        reads: &[up("adaptive")],
-        writes: &["detection", "events"],
+        reads: &[up(ADAPTIVE)],
+        writes: &[DETECTION, EVENTS],
     },
 ];
 

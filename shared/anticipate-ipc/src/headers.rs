@@ -8,10 +8,8 @@
 
 use crate::graph;
 use crate::ipc::{self, PayloadName};
-use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, FLAG_DEADLINE_MISSED,
-    FLAG_INPUT_REJECTED, FLAG_LAST_TICK, Header, PerceptSample, TruthSample,
-};
+use crate::samples::{FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED, FLAG_LAST_TICK, Header};
+use crate::topics;
 use serde_reflection::{ContainerFormat, Format, Named, Tracer, TracerConfig};
 use std::fmt::Write;
 
@@ -169,17 +167,16 @@ fn def<T: PayloadName + serde::de::DeserializeOwned + schemars::JsonSchema>(
 
 /// Every sample type, the header first, then the topics in graph order.
 fn defs() -> Result<Vec<Def>, String> {
-    let t = |n: &'static str| graph::topics().find(|x| *x == n);
-    Ok(vec![
-        def::<Header>("Header", None)?,
-        def::<DriveSample>("DriveSample", t("drive"))?,
-        def::<TruthSample>("TruthSample", t("truth"))?,
-        def::<PerceptSample>("PerceptSample", t("percept"))?,
-        def::<AdaptiveSample>("AdaptiveSample", t("adaptive"))?,
-        def::<ControlSample>("ControlSample", t("control"))?,
-        def::<DetectionSample>("DetectionSample", t("detection"))?,
-        def::<EventSample>("EventSample", t("events"))?,
-    ])
+    struct Defs(Vec<Result<Def, String>>);
+    impl topics::Visit for Defs {
+        fn topic<T: crate::ipc::Wire>(&mut self, rust_name: &'static str) {
+            let topic = graph::topics().find(|x| *x == T::NAME);
+            self.0.push(def::<T>(rust_name, topic));
+        }
+    }
+    let mut defs = Defs(vec![def::<Header>("Header", None)]);
+    topics::visit(&mut defs);
+    defs.0.into_iter().collect()
 }
 
 /// The constants every foreign process needs besides the layouts.

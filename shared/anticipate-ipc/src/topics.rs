@@ -9,20 +9,9 @@ use crate::samples::{
 };
 use std::fmt;
 
-/// A sample type bound to the topic it travels on.
-pub trait Topic:
-    Copy
-    + Default
-    + fmt::Debug
-    + serde::Serialize
-    + serde::de::DeserializeOwned
-    + schemars::JsonSchema
-    + crate::samples::HasHeader
-    + bytemuck::Pod
-    + 'static
-{
-    /// The topic's name inside a namespace.
-    const NAME: &'static str;
+/// What a reader checks of a sample type beyond its tick (`Topic`'s
+/// supertrait: every topic's sample type implements it, usually empty).
+pub trait Checks {
     /// Whether the topic has a sample at every tick (all but `events`):
     /// its readers then hold its ticks to their buffer's worth of jump
     /// (`trust::TickGate`).
@@ -35,76 +24,159 @@ pub trait Topic:
     }
 }
 
+/// A sample type bound to the topic it travels on (the pipeline's topics:
+/// implemented by `registry!` below, nowhere else).
+pub trait Topic:
+    Copy
+    + Default
+    + fmt::Debug
+    + serde::Serialize
+    + serde::de::DeserializeOwned
+    + schemars::JsonSchema
+    + crate::samples::HasHeader
+    + bytemuck::Pod
+    + Checks
+    + 'static
+{
+    /// The topic's name inside a namespace.
+    const NAME: &'static str;
+}
+
+/// Called by `visit` once per topic, in the registry's order.
+pub trait Visit {
+    /// One topic: its sample type `T` and the name of that type in Rust
+    /// (`"DriveSample"`).
+    fn topic<T: crate::ipc::Wire>(&mut self, rust_name: &'static str);
+}
+
+/// The one list of the pipeline's topics, each `CONST = "name" => Type`,
+/// in the order the graph writes them. From it come the `Topic` impls, the
+/// name constants the graph is written with, `ALL`, `visit` and the
+/// `with_topic!` dispatch from a name to its type. Adding a topic is one
+/// line here and its sample type in `samples.rs` (with `impl Checks`).
+macro_rules! registry {
+    ($d:tt $( $(#[$doc:meta])* $konst:ident = $name:literal => $T:ident ),* $(,)?) => {
+        $(
+            $(#[$doc])*
+            pub const $konst: &str = $name;
+            impl Topic for $T {
+                const NAME: &'static str = $name;
+            }
+        )*
+
+        /// Every topic's name, in the registry's order (which is the
+        /// order the graph's rows write them: checked at compile time).
+        pub const ALL: [&str; [$($name),*].len()] = [$($name),*];
+
+        /// Calls `v.topic::<T>(..)` for every topic, in `ALL`'s order.
+        pub fn visit(v: &mut impl Visit) {
+            $( v.topic::<$T>(stringify!($T)); )*
+        }
+
+        /// `with_topic!(name, T => body, other => fallback)`: `body` with
+        /// the type alias `T` bound to the sample type of the topic
+        /// `name` (a `&str`), or `fallback` with `other` bound to a name
+        /// that is no topic.
+        #[macro_export]
+        macro_rules! with_topic {
+            ($d n:expr, $d U:ident => $d body:expr, $d other:ident => $d fallback:expr) => {
+                match $d n {
+                    $( $name => {
+                        type $d U = $crate::samples::$T;
+                        $d body
+                    } )*
+                    $d other => $d fallback,
+                }
+            };
+        }
+    };
+}
+
+registry! {$
+    /// `drive`: x(k) from `world-simulator`.
+    DRIVE = "drive" => DriveSample,
+    /// `truth`: ground truth from `world-simulator`.
+    TRUTH = "truth" => TruthSample,
+    /// `percept`: x_tau(k), u_tau(k) from `delayed-perception`.
+    PERCEPT = "percept" => PerceptSample,
+    /// `adaptive`: y*(k), alpha(k), V(k) from `adaptive-response`.
+    ADAPTIVE = "adaptive" => AdaptiveSample,
+    /// `control`: y(k), u(k) from `anticipating-response`.
+    CONTROL = "control" => ControlSample,
+    /// `detection`: b(k) from `event-detector`.
+    DETECTION = "detection" => DetectionSample,
+    /// `events`: event boundaries from `event-detector`.
+    EVENTS = "events" => EventSample,
+}
+
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
-/// `drive`: x(k) from `world-simulator`.
-impl Topic for DriveSample {
-    const NAME: &'static str = "drive";
+impl Checks for DriveSample {
     fn values_finite(&self) -> bool {
         finite(&self.x) && finite(&self.u_applied)
     }
 }
-/// `truth`: ground truth from `world-simulator`.
-impl Topic for TruthSample {
-    const NAME: &'static str = "truth";
-}
-/// `percept`: x_tau(k), u_tau(k) from `delayed-perception`.
-impl Topic for PerceptSample {
-    const NAME: &'static str = "percept";
+impl Checks for TruthSample {}
+impl Checks for PerceptSample {
     fn values_finite(&self) -> bool {
         finite(&self.x_tau) && finite(&self.u_tau)
     }
 }
-/// `adaptive`: y*(k), alpha(k), V(k) from `adaptive-response`.
-impl Topic for AdaptiveSample {
-    const NAME: &'static str = "adaptive";
+impl Checks for AdaptiveSample {
     fn values_finite(&self) -> bool {
         finite(&self.ystar) && finite(&self.alpha) && self.v.is_finite()
     }
 }
-/// `control`: y(k), u(k) from `anticipating-response`.
-impl Topic for ControlSample {
-    const NAME: &'static str = "control";
+impl Checks for ControlSample {
     fn values_finite(&self) -> bool {
         finite(&self.y) && finite(&self.u)
     }
 }
-/// `detection`: b(k) from `event-detector`.
-impl Topic for DetectionSample {
-    const NAME: &'static str = "detection";
-}
-/// `events`: event boundaries from `event-detector`.
-impl Topic for EventSample {
-    const NAME: &'static str = "events";
+impl Checks for DetectionSample {}
+impl Checks for EventSample {
     const EVERY_TICK: bool = false;
 }
 
-/// `ring/<i>`: the baseline ring's hops (not part of the pipeline).
+/// `ring/<i>`: the baseline ring's hops (not a topic of the pipeline).
 impl Topic for crate::samples::RingToken {
     const NAME: &'static str = "ring/0";
 }
+impl Checks for crate::samples::RingToken {}
 
-/// Every topic's name, in the order the graph's rows write them
-/// (`graph::topics`); each is the `NAME` of one sample type above.
-pub const ALL: [&str; 7] = {
-    let mut names = [""; 7];
-    let (mut i, mut n) = (0, 0);
+const fn same(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
+}
+
+// The graph writes exactly the registry's topics, in its order.
+const _: () = {
+    let mut n = 0;
+    let mut i = 0;
     while i < GRAPH.len() {
         let mut j = 0;
         while j < GRAPH[i].writes.len() {
-            names[n] = GRAPH[i].writes[j];
+            assert!(
+                n < ALL.len() && same(GRAPH[i].writes[j], ALL[n]),
+                "the graph must write the registry's topics, in its order"
+            );
             n += 1;
             j += 1;
         }
         i += 1;
     }
-    assert!(
-        n == names.len(),
-        "topics::ALL must hold every topic of the graph"
-    );
-    names
+    assert!(n == ALL.len(), "a topic of the registry that nobody writes");
 };
 
 /// The default namespace.
@@ -185,17 +257,26 @@ mod tests {
     use super::*;
 
     #[test]
-    fn every_topic_of_the_graph_is_the_name_of_a_sample_type() {
-        let typed = [
-            DriveSample::NAME,
-            TruthSample::NAME,
-            PerceptSample::NAME,
-            AdaptiveSample::NAME,
-            ControlSample::NAME,
-            DetectionSample::NAME,
-            EventSample::NAME,
-        ];
-        assert_eq!(ALL, typed);
+    fn every_topic_is_the_name_of_its_sample_type_and_dispatches_to_it() {
+        struct Names(Vec<(&'static str, &'static str)>);
+        impl Visit for Names {
+            fn topic<T: crate::ipc::Wire>(&mut self, rust_name: &'static str) {
+                self.0.push((T::NAME, rust_name));
+            }
+        }
+        let mut names = Names(Vec::new());
+        visit(&mut names);
+        assert_eq!(names.0.iter().map(|n| n.0).collect::<Vec<_>>(), ALL);
+        assert_eq!(names.0[0], ("drive", "DriveSample"));
+        for (name, rust) in names.0 {
+            let got: Option<&str> =
+                with_topic!(name, T => Some(std::any::type_name::<T>()), _x => None);
+            assert!(got.is_some_and(|g| g.ends_with(rust)), "{name}: {got:?}");
+        }
+        let none = with_topic!("nope", T => Some(std::mem::size_of::<T>()), _x => None);
+        assert_eq!(none, None);
+        assert_eq!(EventSample::NAME, EVENTS);
+        const { assert!(!EventSample::EVERY_TICK && DriveSample::EVERY_TICK) };
     }
 
     #[test]

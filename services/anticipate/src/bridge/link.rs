@@ -9,7 +9,7 @@ use super::{Facts, key};
 use crate::{Failure, fail1};
 use anticipate_ipc::graph::{self, Plan};
 use anticipate_ipc::ipc::Mode;
-use anticipate_ipc::topics::Namespace;
+use anticipate_ipc::topics::{self, Namespace};
 use anticipate_model::output::LinkCounts;
 use anyhow::anyhow;
 use std::collections::{BTreeMap, BTreeSet};
@@ -125,7 +125,7 @@ impl Link {
             } else if match &side {
                 LinkSide::Serve(_) => graph::readers_of_topic(topic).any(|r| side.here(r)),
                 LinkSide::Mirror(wanted) => {
-                    wanted.is_empty() || wanted.contains(&topic) || topic == "drive"
+                    wanted.is_empty() || wanted.contains(&topic) || topic == topics::DRIVE
                 }
                 LinkSide::Launcher(_) => true,
             } {
