@@ -1,4 +1,4 @@
-//! The anticipating response (eq. 14, with the sign fixed by NOTES.md):
+//! The anticipating response (eq. 14, with the sign fixed in docs/report.md):
 //! ydot = f(y) + F alpha + u + k (x_tau - y_tau), y_tau = y(k - d). Once
 //! synchronised, y(k) = x(k): it runs the perception delay ahead of x_tau.
 

@@ -7,25 +7,11 @@
 //!
 //! # The report's equations in the code
 //!
-//! Numbered as the report prints them (arXiv 1006.5829); `NOTES.md` of the
-//! reference material maps them to the LaTeX labels of the .tex.
-//!
-//! | eq. | what | where |
-//! |---|---|---|
-//! | (3), (10) | a drive linear in its parameters, with control input u | [`DriveModel`], [`Control`] |
-//! | (7) | Chen and Lu's adaptation rule, alpha dot = -gamma F^T e | [`AdaptiveResponse::step`] |
-//! | (8) | Chen's controller U, f(y*) + U = f(x_tau) - e | [`AdaptiveResponse::step`] |
-//! | (9) | V = 1/2 e^T e | [`AdaptiveResponse::step`] |
-//! | (11) | the delayed drive x_tau(k) = x(k - d) | [`DelayedPerception::percept`] |
-//! | (13) | the adaptive response y* | [`AdaptiveResponse::step`] |
-//! | (14) | the anticipating response y (sign as NOTES.md fixes it) | [`AnticipatingResponse::step`] |
-//! | (15) | delayed drive and anticipating response together | [`CameraControl::step`], [`reference::ReferenceLoop::step`] |
-//! | (16) | the detector's statistic b_V | [`detect::EventDetector::step`] |
-//! | (17) | the ball on a plane | [`World::step`] |
-//! | (18) | the image-plane drive x = v - c | [`World::step`], [`World::x`] |
-//! | (19) | f, F, theta and u of the experiment | [`Ramp`], [`Ramp::theta`] |
-//! | (21) | the camera's PD law | [`PdController::control`] |
-//! | (22) | the closed-loop image dynamics it gives | the `controller` module and its tests |
+//! Every module cites the report's equations by their printed numbers
+//! (arXiv 1006.5829). The index of all of them, with the LaTeX labels of the
+//! report's source and the module of each, and the choices the report
+//! leaves open (the sign of eq. 14 among them), are in the repository's
+//! `docs/report.md`.
 
 pub mod adaptive;
 pub mod anticipating;

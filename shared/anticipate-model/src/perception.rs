@@ -1,5 +1,5 @@
 //! The perception delay: x_tau(k) = x(k - d), u_tau(k) = u(k - d), with the
-//! initial state and u = 0 before the first delayed sample exists (NOTES.md),
+//! initial state and u = 0 before the first delayed sample exists (docs/report.md),
 //! plus optional seeded Gaussian sensor noise on every perceived component.
 
 use crate::ring::TickRing;

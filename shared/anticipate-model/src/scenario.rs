@@ -1,4 +1,4 @@
-//! The scenario schema (TOML): a public contract, documented in the README.
+//! The scenario schema (TOML): a public contract, documented in docs/guide.md.
 //! Loading validates every value and names the file, the key and the value of
 //! the first one that is wrong. Depends on nothing but serde and toml.
 
@@ -7,7 +7,7 @@ use serde::{Deserialize, Serialize};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-/// The report's experiment as NOTES.md defines it (`deploy/scenarios/paper.toml`).
+/// The report's experiment as docs/report.md fixes it (`deploy/scenarios/paper.toml`).
 pub const PAPER_TOML: &str = include_str!("../../../deploy/scenarios/paper.toml");
 
 /// A whole scenario. Every key is optional; an absent key takes the default

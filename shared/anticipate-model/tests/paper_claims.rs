@@ -1,4 +1,4 @@
-//! The report's claims (NOTES.md, "What a faithful run shows") checked on the
+//! The report's claims (docs/report.md, "What a faithful run shows") checked on the
 //! default scenario with the in-process reference run.
 
 use anticipate_model::Scenario;

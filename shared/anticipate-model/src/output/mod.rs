@@ -1,5 +1,5 @@
 //! The output files every run mode writes, `summary.json` and `trace.csv`: a
-//! public contract, documented in the README. Floats are written in their
+//! public contract, documented in docs/guide.md. Floats are written in their
 //! shortest round-trip form, so traces of two runs compare byte for byte.
 
 mod files;
