@@ -206,16 +206,13 @@ fn tools_on_another_host_attach_with_connect() {
         "{gaps} ticks missing but {lost} counted lost: {ticks:?}\n{}",
         show(&tap)
     );
-    let topics = anticipate(&[
-        "topics",
-        "--namespace",
-        &ns,
-        "--connect",
-        &ep,
-        "--duration-s",
-        "0.3",
-    ]);
-    assert_success("topics --connect", &topics);
+    // ANTICIPATE_DOMAIN, exported for local pipelines, does not stop it.
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["topics", "--namespace", &ns, "--connect", &ep])
+        .args(["--duration-s", "0.3"])
+        .env("ANTICIPATE_DOMAIN", domain("exported"));
+    let topics = Proc::spawn("anticipate topics --connect", cmd).wait();
+    assert_success("topics --connect with ANTICIPATE_DOMAIN set", &topics);
     let text = String::from_utf8_lossy(&topics.stdout);
     for t in anticipate_ipc::topics::ALL {
         assert!(text.contains(&format!("{ns}/{t} ")), "{t} missing:\n{text}");

@@ -157,7 +157,14 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         _ => false,
     };
     if connects {
-        if cli.domain.is_some() {
+        // ANTICIPATE_DOMAIN exported for the local pipelines does not stop
+        // a tool that reads a remote one; only an explicit --domain does.
+        let from_env = std::env::var("ANTICIPATE_DOMAIN").ok();
+        let explicit = cli
+            .domain
+            .as_ref()
+            .is_some_and(|d| from_env.as_deref() != Some(d.to_string().as_str()));
+        if explicit {
             return Err(Failure::usage(anyhow::anyhow!(
                 "--connect reads the remote pipeline in a private domain of its own: leave out --domain"
             )));
