@@ -52,7 +52,9 @@ rows = [l.split() for l in open(os.path.join(work, "rss.txt"))]
 head = rows[0][1:]
 data = [list(map(int, r)) for r in rows[1:] if len(r) == len(rows[0])]
 data = [r for r in data if all(v > 0 for v in r[1:])]  # every process still alive
-print(f"\n## Soak run of {datetime.date.today()}: {rate} Hz for {secs} s, with record and two taps\n")
+commit = os.popen("git rev-parse --short HEAD 2>/dev/null").read().strip() or "unknown"
+cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "unknown CPU")
+print(f"\n## Soak run of {datetime.date.today()}, commit {commit} ({os.cpu_count()} cores, {cpu}): {rate} Hz for {secs} s, with record and two taps\n")
 print(f"ticks {s['ticks']}, deadline misses {s['deadline_misses']} ({100*s['deadline_misses']/max(s['ticks'],1):.3f} %), "
       f"samples lost in the pipeline {s['samples_lost']}, rows incomplete {s['rows_incomplete']}\n")
 print("| process | RSS after warm-up (KiB) | RSS at the end (KiB) | growth (KiB) |\n|---|---|---|---|")
