@@ -44,7 +44,7 @@ done
 wait "$lp" || true
 wait "$rp" || true
 kill "$t1" "$t2" 2> /dev/null || true
-python3 - "$work" "$secs" "$rate" >> SOAK.md <<'PY'
+python3 - "$work" "$secs" "$rate" > "$work/run.md" <<'PY'
 import json, sys, datetime, os
 work, secs, rate = sys.argv[1], sys.argv[2], sys.argv[3]
 s = json.load(open(os.path.join(work, "out", "summary.json")))
@@ -65,4 +65,14 @@ for i, name in enumerate(head):
         print(f"| {name} | {warm[i+1]} | {last[i+1]} | {last[i+1]-warm[i+1]} |")
 print("\nrecord: " + open(os.path.join(work, "record.txt")).read().replace("\n", "; "))
 PY
-echo "appended to SOAK.md" >&2
+# The newest run first, under the file's header.
+python3 - "$work/run.md" <<'PY'
+import sys
+new = open(sys.argv[1]).read().strip("\n")
+old = open("SOAK.md").read() if __import__("os").path.exists("SOAK.md") else "# Soak runs\n"
+i = old.find("\n## ")
+head, runs = (old, "") if i < 0 else (old[: i + 1], old[i + 1 :])
+open("SOAK.md.partial", "w").write(head.rstrip("\n") + "\n\n" + new + "\n\n" + runs.strip("\n") + "\n")
+__import__("os").replace("SOAK.md.partial", "SOAK.md")
+PY
+echo "SOAK.md: the new run is its first" >&2
