@@ -82,23 +82,23 @@ for i in $(seq 1 "$n"); do
         rt[$link]+="$(rt_run "$link" "$i")"$'\n'
     done
 done
+# summarise LINK SPEC... < rows: one table row; each SPEC is mK.D (the median
+# of column K with D decimals) or aK.D (every run's value of column K).
+summarise() {
+    python3 -c '
+import sys, statistics as st
+rows = [list(map(float, l.split())) for l in sys.stdin if l.strip()]
+cells = [sys.argv[1]]
+for spec in sys.argv[2:]:
+    k, d = map(int, spec[1:].split("."))
+    vals = [r[k] for r in rows]
+    cells.append(f"{st.median(vals):.{d}f}" if spec[0] == "m" else " ".join(f"{v:.{d}f}" for v in vals))
+print(" | ".join(cells))
+' "$@"
+}
 echo "== lock-step, 10,000 ticks, adaptive-response served from the other domain, $n alternated runs"
 echo "link | median run_ms | median launcher CPU ms | median serve CPU ms | runs (run_ms)"
-for link in tcp quic; do
-    printf '%s' "${rows[$link]}" | python3 -c '
-import sys, statistics as st
-rows = [list(map(float, l.split())) for l in sys.stdin if l.strip()]
-med = lambda k: st.median(r[k] for r in rows)
-print(f"{sys.argv[1]} | {med(0):.1f} | {med(1):.0f} | {med(2):.0f} | " + " ".join(f"{r[0]:.1f}" for r in rows))
-' "$link"
-done
+for link in tcp quic; do printf '%s' "${rows[$link]}" | summarise "$link" m0.1 m1.0 m2.0 a0.1; done
 echo "== real time, 30 s at 100 Hz, anticipating-response served from the other domain, latency over 20 s of it, $n alternated runs"
 echo "link | median loop p50 us | median loop p99 us | deadline misses per run | median launcher CPU ms | median serve CPU ms"
-for link in tcp quic; do
-    printf '%s' "${rt[$link]}" | python3 -c '
-import sys, statistics as st
-rows = [list(map(float, l.split())) for l in sys.stdin if l.strip()]
-med = lambda k: st.median(r[k] for r in rows)
-print(f"{sys.argv[1]} | {med(0):.0f} | {med(1):.0f} | " + " ".join(f"{r[2]:.0f}" for r in rows) + f" | {med(3):.0f} | {med(4):.0f}")
-' "$link"
-done
+for link in tcp quic; do printf '%s' "${rt[$link]}" | summarise "$link" m0.0 m1.0 a2.0 m3.0 m4.0; done
