@@ -33,7 +33,7 @@ pub struct LatencyArgs {
     pub namespace: Namespace,
     /// A pipeline on another host.
     #[command(flatten)]
-    pub remote: crate::bridge::ConnectArgs,
+    pub remote: anticipate_bridge::ConnectArgs,
 }
 
 /// Percentiles of one latency, µs.
@@ -174,7 +174,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             args.duration
         )));
     }
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
+    let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let ipc = tools::attach(&args.namespace, "latency")?;
     let nr = |e| tools::not_running(e, &args.namespace);
     let drive: Inbox<DriveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;

@@ -6,19 +6,6 @@ use anticipate_model::{Scenario, reference};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
-/// Runs `$body` with `$T` bound to the sample type of topic `$name` (the
-/// topic registry's `anticipate_ipc::with_topic!`), or fails with a usage
-/// error naming the topics.
-macro_rules! with_topic {
-    ($name:expr, $T:ident => $body:expr) => {
-        anticipate_ipc::with_topic!($name, $T => $body, other => Err($crate::Failure::usage(anyhow::anyhow!(
-            "unknown topic {other:?}; the topics are {}",
-            anticipate_ipc::topics::ALL.join(", ")
-        ))))
-    };
-}
-
-pub mod bridge;
 pub mod domain_cmd;
 pub mod evaluate;
 pub mod latency;
@@ -119,32 +106,8 @@ pub fn headers(args: &HeadersArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// An error and the exit code it deserves: 2 for bad input (scenario,
-/// arguments, output folder), 1 for anything else.
-#[derive(Debug)]
-pub struct Failure {
-    /// What went wrong.
-    pub error: anyhow::Error,
-    /// The process exit code.
-    pub code: u8,
-}
-
-/// A failure that is not bad input (exit code 1).
-pub(crate) fn fail1(e: impl Into<anyhow::Error>) -> Failure {
-    Failure {
-        error: e.into(),
-        code: 1,
-    }
-}
-
-impl Failure {
-    fn usage(error: impl Into<anyhow::Error>) -> Self {
-        Self {
-            error: error.into(),
-            code: 2,
-        }
-    }
-}
+pub use anticipate_ipc::failure::Failure;
+pub(crate) use anticipate_ipc::failure::fail1;
 
 /// Runs one subcommand.
 pub fn run(cli: Cli) -> Result<(), Failure> {
@@ -169,7 +132,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 "--connect reads the remote pipeline in a private domain of its own: leave out --domain"
             )));
         }
-        anticipate_ipc::ipc::set_domain(bridge::Mirror::domain());
+        anticipate_ipc::ipc::set_domain(anticipate_bridge::Mirror::domain());
     } else if let Some(d) = cli.domain {
         anticipate_ipc::ipc::set_domain(d);
     }

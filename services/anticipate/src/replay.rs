@@ -189,7 +189,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     let mut tracks: Vec<Box<dyn Track>> = Vec::new();
     for t in &args.topics {
         let last_tick = recorded.ticks.saturating_sub(1);
-        let track = with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track>))?;
+        let track = anticipate_ipc::with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track>))?;
         tracks.push(track);
     }
 

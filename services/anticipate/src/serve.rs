@@ -3,10 +3,10 @@
 //! service binaries in this host's own domain, joined to the rest by the
 //! zenoh bridge.
 
-use crate::bridge::{self, Endpoint, Facts, Link, LinkSide};
 use crate::launch::children::{self, Service, Spawner};
 use crate::launch::rt::RtPlan;
 use crate::{Failure, check_out_dir, fail1};
+use anticipate_bridge::{self as bridge, Endpoint, Facts, Link, LinkSide};
 use anticipate_ipc::collector::missing_here;
 use anticipate_ipc::graph::{self, Plan, SERVICES};
 use anticipate_ipc::ipc::{self, Ipc};
@@ -212,7 +212,7 @@ fn serve_loop(
                 false,
                 |t| {
                     let p: Result<_, Failure> =
-                        with_topic!(t, T => node.peek::<T>().map_err(fail1));
+                        anticipate_ipc::with_topic!(t, T => node.peek::<T>().map_err(fail1));
                     Some(p.ok().flatten())
                 },
                 |t| ns.service(t),

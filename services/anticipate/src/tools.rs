@@ -60,7 +60,7 @@ pub struct TopicsArgs {
     pub duration_s: f64,
     /// A pipeline on another host.
     #[command(flatten)]
-    pub remote: crate::bridge::ConnectArgs,
+    pub remote: anticipate_bridge::ConnectArgs,
 }
 
 struct TopicRow {
@@ -101,11 +101,11 @@ fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
 
 /// Lists the live topics of a namespace with type, publishers, subscribers and rate.
 pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
+    let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let ipc = attach(&args.namespace, "topics")?;
     let mut rows = Vec::new();
     for name in topics::ALL {
-        let row = with_topic!(name, T => probe::<T>(&ipc, args.duration_s))?;
+        let row = anticipate_ipc::with_topic!(name, T => probe::<T>(&ipc, args.duration_s))?;
         rows.extend(row);
     }
     if rows.is_empty() {
@@ -144,15 +144,15 @@ pub struct TapArgs {
     pub namespace: Namespace,
     /// A pipeline on another host.
     #[command(flatten)]
-    pub remote: crate::bridge::ConnectArgs,
+    pub remote: anticipate_bridge::ConnectArgs,
 }
 
 /// Prints a topic's samples as JSON Lines on stdout.
 pub fn tap(args: &TapArgs) -> Result<(), Failure> {
     let wanted = std::slice::from_ref(&args.topic);
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, wanted)?;
+    let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, wanted)?;
     let ipc = attach(&args.namespace, "tap")?;
-    with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args))
+    anticipate_ipc::with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args))
 }
 
 fn tap_topic<T: Wire>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
@@ -244,7 +244,7 @@ pub struct RecordArgs {
     pub namespace: Namespace,
     /// A pipeline on another host.
     #[command(flatten)]
-    pub remote: crate::bridge::ConnectArgs,
+    pub remote: anticipate_bridge::ConnectArgs,
 }
 
 type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
@@ -420,7 +420,7 @@ fn open_channel<T: Wire>(
 
 /// Records topics of a running pipeline to an MCAP file.
 pub fn record(args: &RecordArgs) -> Result<(), Failure> {
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &args.topics)?;
+    let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &args.topics)?;
     let names: Vec<String> = if args.topics.is_empty() {
         topics::ALL.iter().map(|s| s.to_string()).collect()
     } else {
@@ -521,7 +521,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     names.sort_by_key(|n| n == DriveSample::NAME);
     for n in &names {
         channels
-            .push(with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?);
+            .push(anticipate_ipc::with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?);
     }
     let stamps = Stamps::new(info.as_ref());
     let exit = run_recorder(&channels, &mut w, &stamps)?;

@@ -6,6 +6,7 @@
 pub mod clock;
 pub mod collect;
 pub mod collector;
+pub mod failure;
 pub mod graph;
 pub mod headers;
 pub mod ipc;

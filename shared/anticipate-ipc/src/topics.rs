@@ -76,7 +76,8 @@ macro_rules! registry {
         /// `with_topic!(name, T => body, other => fallback)`: `body` with
         /// the type alias `T` bound to the sample type of the topic
         /// `name` (a `&str`), or `fallback` with `other` bound to a name
-        /// that is no topic.
+        /// that is no topic. Without the fallback, an unknown name gives
+        /// `Err(failure::unknown_topic(name))`.
         #[macro_export]
         macro_rules! with_topic {
             ($d n:expr, $d U:ident => $d body:expr, $d other:ident => $d fallback:expr) => {
@@ -86,6 +87,15 @@ macro_rules! registry {
                         $d body
                     } )*
                     $d other => $d fallback,
+                }
+            };
+            ($d n:expr, $d U:ident => $d body:expr) => {
+                match $d n {
+                    $( $name => {
+                        type $d U = $crate::samples::$T;
+                        $d body
+                    } )*
+                    other => Err($crate::failure::unknown_topic(other).into()),
                 }
             };
         }

@@ -47,7 +47,7 @@ pub struct LaunchArgs {
     /// for a LAN): remote stages (`anticipate serve`) and tools on other
     /// hosts (`--connect`) attach there.
     #[arg(long, value_name = "ENDPOINT")]
-    pub listen: Option<crate::bridge::Endpoint>,
+    pub listen: Option<anticipate_bridge::Endpoint>,
     /// With --listen on an address other hosts can reach: allow plain TCP
     /// (neither encrypted nor authenticated: anyone who reaches the port
     /// reads every topic and may put samples on the remote services' topics).
@@ -55,7 +55,7 @@ pub struct LaunchArgs {
     pub insecure: bool,
     /// This host's certificates, for a quic/ endpoint.
     #[command(flatten)]
-    pub tls: crate::bridge::TlsArgs,
+    pub tls: anticipate_bridge::TlsArgs,
     /// Do not spawn these services (comma-separated): another host runs
     /// them with `anticipate serve SERVICE --connect ENDPOINT` (needs
     /// --listen). With TLS, SERVICE@HOST lets only the host whose

@@ -16,8 +16,8 @@ use children::{
 use restart::{Restarts, Supervisor};
 use rt::RtPlan;
 
-use crate::bridge::{self, Link};
 use crate::{Failure, check_out_dir, fail1, load_scenario};
+use anticipate_bridge::{self as bridge, Link};
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
 use anticipate_ipc::graph::{Placement, Plan, SERVICES};

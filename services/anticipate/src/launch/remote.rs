@@ -2,7 +2,7 @@
 
 use super::LaunchArgs;
 use crate::Failure;
-use crate::bridge::{self, Link, LinkSide};
+use anticipate_bridge::{self as bridge, Link, LinkSide};
 use anticipate_ipc::graph::{Placement, Plan};
 use anticipate_ipc::ipc::RunInfo;
 use anyhow::anyhow;
@@ -17,7 +17,7 @@ pub(super) fn open(
     args: &LaunchArgs,
     hosts: BTreeMap<String, Option<String>>,
     timeout_s: f64,
-) -> Result<zenoh::Session, Failure> {
+) -> Result<bridge::Session, Failure> {
     if !ep.is_tls() && !ep.is_loopback() && !args.insecure {
         return Err(Failure::usage(anyhow!(
             "--listen {ep} is reachable from other hosts and plain TCP is neither encrypted nor authenticated: listen on quic/{} with --tls-ca, --tls-cert and --tls-key (deploy/certs.sh makes them), or add --insecure",
@@ -42,7 +42,7 @@ pub(super) fn open(
 
 /// The launcher's side of the bridge (`--listen`), answering the run's facts.
 pub(super) fn listen(
-    session: zenoh::Session,
+    session: bridge::Session,
     args: &LaunchArgs,
     plan: &Plan,
     scenario: &anticipate_model::Scenario,

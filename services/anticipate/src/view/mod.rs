@@ -30,7 +30,7 @@ pub struct ViewArgs {
     pub namespace: Namespace,
     /// A pipeline on another host.
     #[command(flatten)]
-    pub remote: crate::bridge::ConnectArgs,
+    pub remote: anticipate_bridge::ConnectArgs,
     /// Port of the WebSocket server and the page.
     #[arg(long, value_name = "PORT", default_value_t = 8765)]
     pub port: u16,
@@ -120,12 +120,12 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let listener = std::net::TcpListener::bind(&addr)
         .map_err(|e| fail1(anyhow!("cannot listen on {addr}: {e}")))?;
     listener.set_nonblocking(true).map_err(fail1)?;
-    let _mirror = crate::bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
+    let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let (ipc, info) = attach(&args.namespace, args.wait_s)?;
     let mut feeds = Vec::new();
     let mut channels = Vec::new();
     for (i, name) in topics::ALL.iter().enumerate() {
-        let (f, c) = with_topic!(*name, T => feed::<T>(&ipc, i as u32 + 1))?;
+        let (f, c) = anticipate_ipc::with_topic!(*name, T => feed::<T>(&ipc, i as u32 + 1))?;
         feeds.push(f);
         channels.push(c);
     }

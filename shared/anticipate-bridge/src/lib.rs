@@ -1,4 +1,4 @@
-//! The one module that talks to zenoh: the bridge that carries a
+//! The one crate that talks to zenoh: the bridge that carries a
 //! namespace's topics between this host's iceoryx2 domain and another host.
 //!
 //! One link, three sides. The launcher (`launch --listen`) is a zenoh router
@@ -38,8 +38,10 @@ mod secure;
 
 pub use link::{Link, LinkSide};
 pub use secure::{Tls, TlsArgs, split_remote};
+/// A zenoh session (the launcher opens one before it knows the run).
+pub use zenoh::Session;
 
-use crate::Failure;
+use anticipate_ipc::failure::{Failure, fail1};
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{self, RunInfo, raw};
 use anticipate_ipc::topics::Namespace;
@@ -170,7 +172,8 @@ impl Facts {
     pub fn types_here() -> BTreeMap<String, String> {
         graph::topics()
             .map(|t| {
-                let tag: Result<String, Failure> = with_topic!(t, T => Ok(raw::type_tag::<T>()));
+                let tag: Result<String, Failure> =
+                    anticipate_ipc::with_topic!(t, T => Ok(raw::type_tag::<T>()));
                 (t.to_owned(), tag.unwrap_or_default())
             })
             .collect()
@@ -216,7 +219,7 @@ pub(crate) fn key(ns: &Namespace, name: &str) -> String {
 
 /// How a side of the link opens its session besides its endpoint.
 #[derive(Debug, Default)]
-pub(crate) struct SessionOpts {
+pub struct SessionOpts {
     /// Scouting for peers by multicast and gossip.
     pub scouting: bool,
     /// This host's certificates (a quic/ endpoint).
@@ -229,7 +232,7 @@ pub(crate) struct SessionOpts {
 
 /// A zenoh session for one side of the link: a router listening on
 /// `listen`, or a client of `connect` that keeps trying for `timeout`.
-pub(crate) fn open_session(
+pub fn open_session(
     listen: Option<&Endpoint>,
     connect: Option<&Endpoint>,
     opts: &SessionOpts,
@@ -275,24 +278,24 @@ pub(crate) fn open_session(
         }
     }
     zenoh::open(cfg).wait().map_err(|e| match (listen, connect, said(&e)) {
-        (Some(l), _, e) => crate::fail1(anyhow!(
+        (Some(l), _, e) => fail1(anyhow!(
             "cannot listen on {l}: {e} (is another launch listening there? pick another port)"
         )),
         (_, Some(c), e) => match secure::last_refusal() {
-            Some(why) if closed_by_peer(&why) => crate::fail1(anyhow!(
+            Some(why) if closed_by_peer(&why) => fail1(anyhow!(
                 "cannot reach {c} within {:.1} s: {why} (the other side refused this host's certificate: is it signed by the CA that side trusts, and still valid?)",
                 timeout.as_secs_f64()
             )),
-            Some(why) => crate::fail1(anyhow!(
+            Some(why) => fail1(anyhow!(
                 "cannot reach {c} within {:.1} s: {why}",
                 timeout.as_secs_f64()
             )),
-            None => crate::fail1(anyhow!(
+            None => fail1(anyhow!(
                 "cannot reach {c} within {:.1} s: {e} (is a launch with --listen {c} running there, and the port open?)",
                 timeout.as_secs_f64()
             )),
         },
-        (_, _, e) => crate::fail1(anyhow!("cannot open a zenoh session: {e}")),
+        (_, _, e) => fail1(anyhow!("cannot open a zenoh session: {e}")),
     })
 }
 
@@ -331,11 +334,11 @@ pub(crate) fn said(e: &dyn fmt::Display) -> String {
 }
 
 fn fail_cfg(key: &str, e: &str) -> Failure {
-    crate::fail1(anyhow!("zenoh configuration {key}: {e}"))
+    fail1(anyhow!("zenoh configuration {key}: {e}"))
 }
 
 /// Asks the launcher at the other end for the run's facts, for at most `timeout`.
-pub(crate) fn fetch_facts(
+pub fn fetch_facts(
     session: &zenoh::Session,
     ns: &Namespace,
     endpoint: &Endpoint,
@@ -349,19 +352,19 @@ pub(crate) fn fetch_facts(
             .get(&k)
             .timeout(Duration::from_millis(500))
             .wait()
-            .map_err(|e| crate::fail1(anyhow!("cannot ask {endpoint} for {k}: {}", said(&e))))?;
+            .map_err(|e| fail1(anyhow!("cannot ask {endpoint} for {k}: {}", said(&e))))?;
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
                 let bytes = sample.payload().to_bytes();
                 return serde_json::from_slice(&bytes).map_err(|e| {
-                    crate::fail1(anyhow!(
+                    fail1(anyhow!(
                         "the launcher at {endpoint} answered {k} with something else than its facts ({e}): run the same anticipate version on both hosts"
                     ))
                 });
             }
         }
         if std::time::Instant::now() >= until || ipc::pending_signal().is_some() {
-            return Err(crate::fail1(anyhow!(
+            return Err(fail1(anyhow!(
                 "{endpoint} is reachable, but no launcher there runs namespace {ns} (no answer on {k} within {:.1} s)",
                 timeout.as_secs_f64()
             )));
@@ -405,7 +408,7 @@ impl Mirror {
         let session = open_session(None, Some(ep), &opts, timeout)?;
         let facts = fetch_facts(&session, ns, ep, timeout)?;
         if let Some(m) = facts.mismatch() {
-            return Err(crate::fail1(anyhow!(m)));
+            return Err(fail1(anyhow!(m)));
         }
         let wanted = graph::topics()
             .filter(|t| topics.iter().any(|w| w == t))

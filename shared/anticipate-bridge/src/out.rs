@@ -283,7 +283,7 @@ impl OutThread {
         let mut ports: Vec<Box<dyn OutPort>> = Vec::new();
         for &(topic, lossless) in &self.topics {
             let port: Result<Box<dyn OutPort>, Failure> =
-                with_topic!(topic, T => self.port::<T>(&node, lossless));
+                anticipate_ipc::with_topic!(topic, T => self.port::<T>(&node, lossless));
             ports.push(port.map_err(|f| format!("{:#}", f.error))?);
         }
         Ok((node, ports))

@@ -173,7 +173,7 @@ impl InThread {
         let mut subs = Vec::new();
         for (i, &topic) in self.topics.iter().enumerate() {
             let port: Result<Box<dyn InPort>, Failure> =
-                with_topic!(topic, T => in_port::<T>(&node, gate, !lockstep));
+                anticipate_ipc::with_topic!(topic, T => in_port::<T>(&node, gate, !lockstep));
             ports.push(port.map_err(|f| format!("{:#}", f.error))?);
             let tx = tx.clone();
             let sub = self

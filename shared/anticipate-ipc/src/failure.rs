@@ -1,0 +1,40 @@
+//! What a command of ours fails with: an error and the exit code it
+//! deserves (the exit-code contract of every binary: 2 for bad input, 1 for
+//! anything else; 0 and 130 are a run's own). The command line and the
+//! bridge return it; the stage runner's errors map to the same codes.
+
+/// An error and the exit code it deserves: 2 for bad input (scenario,
+/// arguments, output folder), 1 for anything else.
+#[derive(Debug)]
+pub struct Failure {
+    /// What went wrong.
+    pub error: anyhow::Error,
+    /// The process exit code.
+    pub code: u8,
+}
+
+/// A failure that is not bad input (exit code 1).
+pub fn fail1(e: impl Into<anyhow::Error>) -> Failure {
+    Failure {
+        error: e.into(),
+        code: 1,
+    }
+}
+
+impl Failure {
+    /// Bad input: exit code 2.
+    pub fn usage(error: impl Into<anyhow::Error>) -> Self {
+        Self {
+            error: error.into(),
+            code: 2,
+        }
+    }
+}
+
+/// A name that is no topic (bad input), naming the topics.
+pub fn unknown_topic(name: &str) -> Failure {
+    Failure::usage(anyhow::anyhow!(
+        "unknown topic {name:?}; the topics are {}",
+        crate::topics::ALL.join(", ")
+    ))
+}
