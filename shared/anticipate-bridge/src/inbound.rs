@@ -313,8 +313,8 @@ impl InThread {
             }
             {
                 let mut st = lock(&self.status);
-                st.received = received;
-                st.lost = ports.iter().map(|p| p.lost()).sum();
+                st.counts.received = received;
+                st.counts.lost = ports.iter().map(|p| p.lost()).sum();
             }
             if let Err(e) = ports.iter_mut().try_for_each(|p| p.flush()) {
                 fail(format!("bridge: {e}"));

@@ -64,15 +64,10 @@ pub(super) struct Status {
     pub(super) refused: BTreeMap<&'static str, u64>,
     /// Topics whose last tick the out side put on the link.
     pub(super) last_ticks: BTreeSet<&'static str>,
-    /// Samples put on the link, puts that failed, and samples dropped
-    /// here because `RT_WINDOW` were on the way (real time).
-    pub(super) forwarded: u64,
-    pub(super) failed: u64,
-    pub(super) dropped: u64,
-    /// Samples taken from the link and published here, and those it lost
-    /// on the way (gaps in their sequence numbers).
-    pub(super) received: u64,
-    pub(super) lost: u64,
+    /// What went each way: put on the link, puts that failed, dropped here
+    /// because `RT_WINDOW` were on the way (real time), taken from the link
+    /// and published here, lost on the way (gaps in the sequence numbers).
+    pub(super) counts: LinkCounts,
     /// A thread that could not go on.
     pub(super) fatal: Option<String>,
 }
@@ -421,14 +416,7 @@ impl Link {
 
     /// What went each way and what was lost on the way here.
     pub fn carried(&self) -> LinkCounts {
-        let st = lock(&self.status);
-        LinkCounts {
-            sent: st.forwarded,
-            failed: st.failed,
-            dropped: st.dropped,
-            received: st.received,
-            lost: st.lost,
-        }
+        lock(&self.status).counts
     }
 
     /// The bridge's end line: what went each way, what was lost on the

@@ -213,9 +213,9 @@ impl<T: Wire> OutPort for Out<T> {
         })?;
         if n > 0 {
             let mut st = lock(st);
-            st.forwarded += sent;
-            st.failed += failed;
-            st.dropped += dropped;
+            st.counts.sent += sent;
+            st.counts.failed += failed;
+            st.counts.dropped += dropped;
             if self.last.get() {
                 st.last_ticks.insert(T::NAME);
             }
