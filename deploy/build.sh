@@ -1,26 +1,49 @@
-# Sourced by the deploy scripts: `build_binaries PROFILE` builds the six
-# binaries (release or debug) of the checkout at $root into $target. When
-# something has to be built it says so first and lets cargo's progress show
-# (its bar on a terminal, one line per crate in a log); when everything is
-# up to date it prints nothing.
+# Sourced by the deploy scripts: `build_binaries PROFILE [FEATURE...]` builds
+# the six binaries (release or debug) of the checkout at $root into $target.
+#
+# With no FEATURE it builds everything: the anticipate command line with
+# all its features (`link`: zenoh, for --listen, --remote, serve and
+# --connect; `view`: axum, for anticipate view). With FEATURE words (`core`
+# for none, or `link` and/or `view`) it builds the command line with those
+# only, plus whatever an earlier build in this target folder had (recorded in
+# $target/$PROFILE/.anticipate-features): what was built once stays built.
+#
+# When something has to be built it says so first and lets cargo's progress
+# show (its bar on a terminal, one line per crate in a log); when everything
+# is up to date it prints nothing.
 build_binaries() {
-  local profile="${1:-release}" flags=(--workspace --bins --manifest-path "$root/Cargo.toml")
+  local profile="${1:-release}"
+  [ $# -gt 0 ] && shift
+  local flags=(--bins --manifest-path "$root/Cargo.toml") want d
   [ "$profile" = release ] && flags+=(--release)
-  # Up to date if no source, manifest or compiled-in file is newer than the
-  # newest of the binaries (cargo relinks only what a change touches);
-  # cargo decides in the end, quietly.
-  local bins=() d stale=1
+  local record="$target/$profile/.anticipate-features" had=""
+  [ -f "$record" ] && had="$(cat "$record")"
+  if [ $# -eq 0 ]; then
+    flags+=(--workspace)
+    want="link view"
+  else
+    want="$(printf '%s\n' "$@" $had | grep -vx core | sort -u | tr '\n' ' ' | sed 's/ $//')"
+    for d in "$root"/services/*/; do flags+=(-p "$(basename "$d")"); done
+    flags+=(--no-default-features)
+    [ -n "$want" ] && flags+=(--features "$(printf 'anticipate/%s,' $want | sed 's/,$//')")
+  fi
+  # Up to date if the features are those of the last build and no source,
+  # manifest or compiled-in file is newer than the newest of the binaries
+  # (cargo relinks only what a change touches); cargo decides in the end,
+  # quietly.
+  local bins=() stale=1
   for d in "$root"/services/*/; do bins+=("$target/$profile/$(basename "$d")"); done
   local bin
   bin="$(ls -t "${bins[@]}" 2>/dev/null | head -n 1 || true)"
-  if [ -n "$bin" ] && [ "$(ls "${bins[@]}" 2>/dev/null | wc -l)" -eq "${#bins[@]}" ]; then
+  if [ -n "$bin" ] && [ "$(ls "${bins[@]}" 2>/dev/null | wc -l)" -eq "${#bins[@]}" ] && [ -f "$record" ] && [ "$had" = "$want" ]; then
     stale=$(find "$root/Cargo.toml" "$root/Cargo.lock" "$root/services" "$root/shared" "$root/deploy/scenarios" \
-      \( -name '*.rs' -o -name '*.toml' -o -name Cargo.lock \) -newer "$bin" -print -quit 2>/dev/null | wc -l)
+      \( -name '*.rs' -o -name '*.toml' -o -name Cargo.lock -o -name '*.html' \) -newer "$bin" -print -quit 2>/dev/null | wc -l)
   fi
   if [ "$stale" -eq 0 ]; then
     cargo build --quiet "${flags[@]}"
   else
-    echo "building the $profile binaries (a few minutes the first time)..." >&2
+    echo "building the $profile binaries${want:+ with ${want// / and }}${want:-, the report's run and the tools on this host} (a few minutes the first time)..." >&2
     cargo build "${flags[@]}"
   fi
+  mkdir -p "$target/$profile" && printf '%s' "$want" > "$record"
 }

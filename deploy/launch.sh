@@ -3,6 +3,9 @@
 # adaptive-response, anticipating-response, event-detector) over iceoryx2.
 # Builds the release binaries if they are missing or stale, then hands over to
 # `anticipate launch`, which starts, watches, collects and stops the services.
+# The first build is what the report's run on this host needs; with --listen
+# or --remote it adds the link to other hosts (zenoh); deploy/install.sh
+# builds everything.
 #
 #   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation] [--restart]
 #   (every option: deploy/launch.sh --help)
@@ -13,5 +16,9 @@ set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 target="${CARGO_TARGET_DIR:-$root/target}"
 source "$root/deploy/build.sh"
-build_binaries release
+features=(core)
+for a in "$@"; do
+  case "$a" in --listen|--listen=*|--remote|--remote=*) features+=(link) ;; esac
+done
+build_binaries release "${features[@]}"
 exec "$target/release/anticipate" launch --bin-dir "$target/release" "$@"

@@ -2,23 +2,23 @@
 //! that can be called in-process. Model arithmetic lives in `anticipate-model`, transport in `anticipate-ipc`.
 
 use anticipate_model::output::{self, Summary};
-use anticipate_model::{Scenario, reference};
+use anticipate_model::reference;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
 pub mod domain_cmd;
 pub mod evaluate;
-pub mod latency;
-pub mod launch;
 pub mod plot;
 pub mod replay;
-pub mod ring;
 pub mod rundata;
 pub mod score_cmd;
-pub mod serve;
 pub mod sweep;
 pub mod tools;
-pub mod view;
+
+use anticipate_bench::{latency, ring};
+use anticipate_supervisor::{launch, serve};
+#[cfg(feature = "view")]
+use anticipate_view as view;
 
 /// Online event segmentation by adaptive strong anticipation (Nery and Ventura, RT-701-10).
 #[derive(Debug, Parser)]
@@ -49,7 +49,12 @@ pub enum Command {
     /// Publish a recording's samples into a namespace (real time on the recorded schedule, or lock-step), e.g. as the world of `launch --external world-simulator`.
     Replay(replay::ReplayArgs),
     /// Watch a running pipeline live: a Foxglove WebSocket server (Foxglove, Lichtblick) and, on the same port, a page of our own at /.
+    #[cfg(feature = "view")]
     View(view::ViewArgs),
+    /// Watch a running pipeline live: a Foxglove WebSocket server (Foxglove, Lichtblick) and, on the same port, a page of our own at /.
+    #[cfg(not(feature = "view"))]
+    #[command(disable_help_flag = true)]
+    View(NotBuilt),
     /// Render the report's figures as PNG from a run's output folder or an MCAP recording.
     Plot(plot::PlotArgs),
     /// Match detected events to the true changes: delays, misses, false alarms, precision, recall, F1.
@@ -107,7 +112,7 @@ pub fn headers(args: &HeadersArgs) -> Result<(), Failure> {
 }
 
 pub use anticipate_ipc::failure::Failure;
-pub(crate) use anticipate_ipc::failure::fail1;
+pub(crate) use anticipate_ipc::failure::{check_out_dir, fail1, load_scenario};
 
 /// Runs one subcommand.
 pub fn run(cli: Cli) -> Result<(), Failure> {
@@ -116,6 +121,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Tap(a) => a.remote.connect.is_some(),
         Command::Record(a) => a.remote.connect.is_some(),
         Command::Latency(a) => a.remote.connect.is_some(),
+        #[cfg(feature = "view")]
         Command::View(a) => a.remote.connect.is_some(),
         _ => false,
     };
@@ -138,13 +144,16 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     }
     match cli.command {
         Command::Simulate(args) => simulate(&args),
-        Command::Launch(args) => launch::launch(&args),
+        Command::Launch(args) => launch::launch(&args, &plot_run),
         Command::Topics(args) => tools::topics(&args),
         Command::Tap(args) => tools::tap(&args),
         Command::Record(args) => tools::record(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Replay(args) => replay::run(&args),
+        #[cfg(feature = "view")]
         Command::View(args) => view::run(&args),
+        #[cfg(not(feature = "view"))]
+        Command::View(_) => Err(NotBuilt::error("view", "live view")),
         Command::Score(args) => score_cmd::run(&args),
         Command::Latency(args) => latency::run(&args),
         Command::Sweep(args) => sweep::run(&args),
@@ -157,37 +166,22 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
     }
 }
 
-/// Loads the scenario of `--scenario`, or the built-in one.
-pub fn load_scenario(path: Option<&Path>) -> Result<Scenario, Failure> {
-    match path {
-        Some(p) => Scenario::load(p).map_err(Failure::usage),
-        None => Ok(Scenario::paper()),
-    }
+/// A command this build leaves out (`deploy/launch.sh` builds the report's
+/// run only); whatever follows it on the command line is not read.
+#[derive(Debug, clap::Args)]
+pub struct NotBuilt {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    rest: Vec<String>,
 }
 
-/// Checks that `dir` can be created and written before any work is done, so
-/// that a bad `--out` fails at once and leaves nothing behind.
-pub fn check_out_dir(dir: &Path) -> Result<(), Failure> {
-    let existed = dir.exists();
-    std::fs::create_dir_all(dir).map_err(|e| {
+impl NotBuilt {
+    /// The error of running `command`, which needs `what`.
+    #[allow(dead_code)]
+    fn error(command: &str, what: &str) -> Failure {
         Failure::usage(anyhow::anyhow!(
-            "cannot create output folder {}: {e}",
-            dir.display()
+            "this build of anticipate has no {what} (`anticipate {command}`): deploy/install.sh builds everything, or cargo build --release -p anticipate"
         ))
-    })?;
-    let probe = dir.join(".anticipate-write-probe");
-    let res = std::fs::write(&probe, b"");
-    let _ = std::fs::remove_file(&probe);
-    if let Err(e) = res {
-        if !existed {
-            let _ = std::fs::remove_dir(dir);
-        }
-        return Err(Failure::usage(anyhow::anyhow!(
-            "cannot write in output folder {}: {e}",
-            dir.display()
-        )));
     }
-    Ok(())
 }
 
 /// `anticipate simulate`.
@@ -232,5 +226,44 @@ pub fn plot_run(dir: &Path) {
     match res {
         Ok(files) => println!("figures: {} PNG files in {}", files.len(), dir.display()),
         Err(e) => eprintln!("anticipate: no figures: {:#}", e.error),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The command stays in the help of a build without the view, and
+    /// running it says how to build it instead of "unrecognized subcommand".
+    #[cfg(not(feature = "view"))]
+    #[test]
+    fn view_in_a_build_without_it_is_refused_naming_how_to_build_it() {
+        let cli = Cli::try_parse_from(["anticipate", "view", "--port", "9"])
+            .unwrap_or_else(|e| panic!("{e}"));
+        let Err(e) = run(cli) else {
+            panic!("view ran in a build without it");
+        };
+        assert_eq!(e.code, 2);
+        let said = format!("{:#}", e.error);
+        assert!(
+            said.starts_with("this build of anticipate has no live view (`anticipate view`)"),
+            "{said}"
+        );
+    }
+
+    #[test]
+    fn every_command_is_in_the_help_whatever_the_build() {
+        use clap::CommandFactory;
+        let names: Vec<String> = Cli::command()
+            .get_subcommands()
+            .filter(|c| !c.is_hide_set())
+            .map(|c| c.get_name().to_owned())
+            .collect();
+        for want in ["launch", "serve", "view", "tap", "latency", "replay"] {
+            assert!(
+                names.iter().any(|n| n == want),
+                "{want} missing from {names:?}"
+            );
+        }
     }
 }

@@ -7,7 +7,7 @@ use crate::rundata::mcap_metadata;
 use crate::{Failure, fail1};
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{
-    self, Exit, Flow, Input, Ipc, Mode, Outbox, PayloadName, RunInfo, TransferError, Wire,
+    self, Exit, Flow, Inbox, Input, Ipc, Mode, Outbox, PayloadName, RunInfo, TransferError, Wire,
 };
 use anticipate_ipc::samples::ControlSample;
 use anticipate_ipc::stage;
@@ -175,93 +175,10 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     {
         return Err(Failure::usage(anyhow!("--speed must be above 0, not {x}")));
     }
-    let bad = |e: String| Failure::usage(anyhow!("{}: {e}", args.file.display()));
-    let bytes = std::fs::read(&args.file).map_err(|e| bad(format!("cannot read: {e}")))?;
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(bad(
-            "not an MCAP file (no MCAP magic at its start)".to_owned()
-        ));
-    }
-    let meta = mcap_metadata(&bytes).map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
-    let recorded = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
-        bad("it has no anticipate run metadata (was it written by `anticipate record`?)".to_owned())
-    })?;
-    let mut tracks: Vec<Box<dyn Track>> = Vec::new();
-    for t in &args.topics {
-        let last_tick = recorded.ticks.saturating_sub(1);
-        let track = anticipate_ipc::with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track>))?;
-        tracks.push(track);
-    }
-
+    let (recorded, mut tracks) = load(args)?;
     let ns = &args.namespace;
-    let probe = Ipc::new(
-        ns,
-        &format!("replay-{}", std::process::id()),
-        Mode::RealTime,
-        256,
-    )
-    .map_err(fail1)?;
-    // A launcher that is starting has not made its topics yet: wait for its
-    // facts (they say the mode and the rate), at most --wait-s.
-    let until = Instant::now() + Duration::from_secs_f64(args.wait_s.max(0.0));
-    let pipeline = loop {
-        match probe.run_info().ok().flatten() {
-            Some(p) => break Some(p),
-            None if Instant::now() < until && ipc::pending_signal().is_none() => {
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            None => break None,
-        }
-    };
-    drop(probe);
-    let lockstep = match (&pipeline, args.lockstep, args.speed) {
-        (Some(p), true, _) if p.mode == RunMode::RealTime => {
-            return Err(Failure::usage(anyhow!(
-                "the pipeline under {ns} runs in real time; replay it without --lockstep"
-            )));
-        }
-        (Some(p), false, Some(_)) if p.mode == RunMode::LockStep => {
-            return Err(Failure::usage(anyhow!(
-                "the pipeline under {ns} runs in lock-step; replay with --lockstep, not --speed"
-            )));
-        }
-        (Some(p), false, None) => p.mode == RunMode::LockStep,
-        _ => args.lockstep,
-    };
-    let rec_ticks = tracks.first().map(|t| t.ticks()).unwrap_or_default();
-    if lockstep {
-        // Lock-step loses nothing: a tick missing from the file would hold
-        // the pipeline up for good.
-        for (t, name) in tracks.iter().zip(&args.topics) {
-            let ticks = t.ticks();
-            if let Some(w) = ticks.windows(2).find(|w| w[1] != w[0] + 1) {
-                return Err(bad(format!(
-                    "topic {name} jumps from tick {} to {}: lock-step needs every tick (record with --lossless)",
-                    w[0], w[1]
-                )));
-            }
-        }
-    }
-    let last = match &pipeline {
-        Some(p) => {
-            if p.rate_hz != recorded.rate_hz {
-                return Err(bad(format!(
-                    "recorded at {} Hz, but the pipeline under {ns} runs at {} Hz (its scenario's time.rate_hz)",
-                    recorded.rate_hz, p.rate_hz
-                )));
-            }
-            let have = rec_ticks.last().map_or(0, |t| t + 1);
-            if have < p.ticks {
-                return Err(bad(format!(
-                    "it holds {have} ticks, the pipeline under {ns} needs {} (its scenario's time.duration_s)",
-                    p.ticks
-                )));
-            }
-            p.ticks - 1
-        }
-        None => rec_ticks.last().copied().unwrap_or(0),
-    };
-
+    let pipeline = pipeline_facts(ns, args.wait_s)?;
+    let (lockstep, last) = schedule(args, &recorded, &tracks, pipeline.as_ref())?;
     let mode = if lockstep {
         Mode::LockStep
     } else {
@@ -288,14 +205,12 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
         ),
         false => None,
     };
-    let pace = lockstep && control.is_some();
     let start = node.signal_listener(stage::START_EVENT).map_err(fail1)?;
     for t in tracks.iter_mut() {
         t.open(&node, last).map_err(fail1)?;
     }
     // A launcher starts its pipeline with the start event, once everything is connected.
-    let launcher = ipc::live_nodes(ns).contains(&ns.node("launcher"));
-    if launcher {
+    if ipc::live_nodes(ns).contains(&ns.node("launcher")) {
         eprintln!("anticipate replay: waiting for the launcher under {ns} to start");
         let until = Instant::now() + Duration::from_secs_f64(args.start_timeout_s.max(0.1));
         while !start.fired() {
@@ -311,47 +226,16 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     }
     let t0 = Instant::now();
     let speed = args.speed.unwrap_or(1.0);
-    let period = 1.0 / recorded.rate_hz;
+    let rec_ticks = tracks.first().map(|t| t.ticks()).unwrap_or_default();
     let first = rec_ticks.first().copied().unwrap_or(0);
-    let mut ticks = rec_ticks
-        .iter()
-        .copied()
-        .take_while(|k| *k <= last)
-        .peekable();
-    let mut newest_control: Option<u64> = None;
-    let wake: Vec<&dyn ipc::Wakeable> = control.iter().map(|c| c.wakeable()).collect();
-    let exit = ipc::wait_loop::<TransferError>(&wake, |_| {
-        if let Some(c) = &control {
-            c.take_all(|u| newest_control = Some(u.header.tick))?;
-        }
-        let mut flow = Flow::Stop;
-        let mut batch = 0;
-        while let Some(&k) = ticks.peek() {
-            if pace && k > first && newest_control.is_none_or(|c| c + 1 < k) {
-                flow = Flow::Wait(None);
-                break;
-            }
-            if !lockstep {
-                let due = t0 + Duration::from_secs_f64((k - first) as f64 * period / speed);
-                if let Some(wait) = due.checked_duration_since(Instant::now()) {
-                    flow = Flow::Wait(Some(wait));
-                    break;
-                }
-            }
-            for t in tracks.iter_mut() {
-                t.send(k)?;
-            }
-            ticks.next();
-            batch += 1;
-            if batch % 64 == 0 {
-                tracks.iter_mut().try_for_each(|t| t.flush())?;
-            }
-        }
-        tracks.iter_mut().try_for_each(|t| t.flush())?;
-        Ok(flow)
-    })
-    .map_err(fail1)?;
-    if let Exit::Signal(sig) = exit {
+    let pace = Pace {
+        lockstep,
+        control: control.as_ref(),
+        period: 1.0 / recorded.rate_hz / speed,
+        t0,
+    };
+    let due = rec_ticks.iter().copied().take_while(|k| *k <= last);
+    if let Exit::Signal(sig) = publish(&mut tracks, due, &pace).map_err(fail1)? {
         return Err(fail1(anyhow!("stopped by {sig}")));
     }
     eprintln!(
@@ -369,4 +253,164 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
         tracks.iter_mut().filter_map(|t| t.output()).collect();
     stage::linger(&mut outs, stage::LINGER);
     Ok(())
+}
+
+/// The recording's run facts and one checked track per topic asked for.
+fn load(args: &ReplayArgs) -> Result<(RunInfo, Vec<Box<dyn Track>>), Failure> {
+    let bad = |e: String| Failure::usage(anyhow!("{}: {e}", args.file.display()));
+    let bytes = std::fs::read(&args.file).map_err(|e| bad(format!("cannot read: {e}")))?;
+    if !bytes.starts_with(mcap::MAGIC) {
+        return Err(bad(
+            "not an MCAP file (no MCAP magic at its start)".to_owned()
+        ));
+    }
+    let meta = mcap_metadata(&bytes).map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
+    let recorded = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
+        bad("it has no anticipate run metadata (was it written by `anticipate record`?)".to_owned())
+    })?;
+    let mut tracks: Vec<Box<dyn Track>> = Vec::new();
+    for t in &args.topics {
+        let last_tick = recorded.ticks.saturating_sub(1);
+        let track = anticipate_ipc::with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track>))?;
+        tracks.push(track);
+    }
+    Ok((recorded, tracks))
+}
+
+/// The facts of the pipeline under `ns`: a launcher that is starting has
+/// not made its topics yet, so they are waited for, at most `wait_s`.
+fn pipeline_facts(ns: &Namespace, wait_s: f64) -> Result<Option<RunInfo>, Failure> {
+    let probe = Ipc::new(
+        ns,
+        &format!("replay-{}", std::process::id()),
+        Mode::RealTime,
+        256,
+    )
+    .map_err(fail1)?;
+    let until = Instant::now() + Duration::from_secs_f64(wait_s.max(0.0));
+    loop {
+        match probe.run_info().ok().flatten() {
+            Some(p) => return Ok(Some(p)),
+            None if Instant::now() < until && ipc::pending_signal().is_none() => {
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            None => return Ok(None),
+        }
+    }
+}
+
+/// Whether to replay in lock-step (the pipeline's mode, if one runs) and
+/// the last tick to publish; refused when the recording cannot feed the
+/// pipeline (another rate, too few ticks, gaps in lock-step).
+fn schedule(
+    args: &ReplayArgs,
+    recorded: &RunInfo,
+    tracks: &[Box<dyn Track>],
+    pipeline: Option<&RunInfo>,
+) -> Result<(bool, u64), Failure> {
+    let ns = &args.namespace;
+    let bad = |e: String| Failure::usage(anyhow!("{}: {e}", args.file.display()));
+    let lockstep = match (pipeline, args.lockstep, args.speed) {
+        (Some(p), true, _) if p.mode == RunMode::RealTime => {
+            return Err(Failure::usage(anyhow!(
+                "the pipeline under {ns} runs in real time; replay it without --lockstep"
+            )));
+        }
+        (Some(p), false, Some(_)) if p.mode == RunMode::LockStep => {
+            return Err(Failure::usage(anyhow!(
+                "the pipeline under {ns} runs in lock-step; replay with --lockstep, not --speed"
+            )));
+        }
+        (Some(p), false, None) => p.mode == RunMode::LockStep,
+        _ => args.lockstep,
+    };
+    if lockstep {
+        // Lock-step loses nothing: a tick missing from the file would hold
+        // the pipeline up for good.
+        for (t, name) in tracks.iter().zip(&args.topics) {
+            let ticks = t.ticks();
+            if let Some(w) = ticks.windows(2).find(|w| w[1] != w[0] + 1) {
+                return Err(bad(format!(
+                    "topic {name} jumps from tick {} to {}: lock-step needs every tick (record with --lossless)",
+                    w[0], w[1]
+                )));
+            }
+        }
+    }
+    let rec_ticks = tracks.first().map(|t| t.ticks()).unwrap_or_default();
+    let last = match pipeline {
+        Some(p) => {
+            if p.rate_hz != recorded.rate_hz {
+                return Err(bad(format!(
+                    "recorded at {} Hz, but the pipeline under {ns} runs at {} Hz (its scenario's time.rate_hz)",
+                    recorded.rate_hz, p.rate_hz
+                )));
+            }
+            let have = rec_ticks.last().map_or(0, |t| t + 1);
+            if have < p.ticks {
+                return Err(bad(format!(
+                    "it holds {have} ticks, the pipeline under {ns} needs {} (its scenario's time.duration_s)",
+                    p.ticks
+                )));
+            }
+            p.ticks - 1
+        }
+        None => rec_ticks.last().copied().unwrap_or(0),
+    };
+    Ok((lockstep, last))
+}
+
+/// When a tick may go out: in real time on the recorded schedule from `t0`
+/// (`period`: seconds per tick at the chosen speed); in lock-step as the
+/// world, once the control of the tick before is in (`control`, when the
+/// replay stands in for the world).
+struct Pace<'a> {
+    lockstep: bool,
+    control: Option<&'a Inbox<ControlSample>>,
+    period: f64,
+    t0: Instant,
+}
+
+/// Publishes every track's samples of the ticks `due`, each when `pace`
+/// lets it go.
+fn publish(
+    tracks: &mut [Box<dyn Track>],
+    due: impl Iterator<Item = u64>,
+    pace: &Pace<'_>,
+) -> Result<Exit, TransferError> {
+    let mut ticks = due.peekable();
+    let first = ticks.peek().copied().unwrap_or(0);
+    let gated = pace.lockstep && pace.control.is_some();
+    let mut newest_control: Option<u64> = None;
+    let wake: Vec<&dyn ipc::Wakeable> = pace.control.iter().map(|c| c.wakeable()).collect();
+    ipc::wait_loop::<TransferError>(&wake, |_| {
+        if let Some(c) = pace.control {
+            c.take_all(|u| newest_control = Some(u.header.tick))?;
+        }
+        let mut flow = Flow::Stop;
+        let mut batch = 0;
+        while let Some(&k) = ticks.peek() {
+            if gated && k > first && newest_control.is_none_or(|c| c + 1 < k) {
+                flow = Flow::Wait(None);
+                break;
+            }
+            if !pace.lockstep {
+                let due = pace.t0 + Duration::from_secs_f64((k - first) as f64 * pace.period);
+                if let Some(wait) = due.checked_duration_since(Instant::now()) {
+                    flow = Flow::Wait(Some(wait));
+                    break;
+                }
+            }
+            for t in tracks.iter_mut() {
+                t.send(k)?;
+            }
+            ticks.next();
+            batch += 1;
+            if batch % 64 == 0 {
+                tracks.iter_mut().try_for_each(|t| t.flush())?;
+            }
+        }
+        tracks.iter_mut().try_for_each(|t| t.flush())?;
+        Ok(flow)
+    })
 }

@@ -2,8 +2,8 @@
 //! from the link, checks their type tags and publishes them here.
 
 use super::key;
-use super::link::{Shared, lock};
 use super::out::{ACK_EVERY, Ack};
+use super::status::{Shared, lock};
 use crate::{Failure, fail1};
 use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, TransferError, Wire, raw};
 use anticipate_ipc::stage;
@@ -190,7 +190,12 @@ impl InThread {
                     let _ = tx.send(Msg::Sample(i, bytes, tag));
                 })
                 .wait()
-                .map_err(|e| format!("bridge: cannot subscribe to {topic}: {}", super::said(&e)))?;
+                .map_err(|e| {
+                    format!(
+                        "bridge: cannot subscribe to {topic}: {}",
+                        super::session::said(&e)
+                    )
+                })?;
             subs.push(sub);
         }
         if self.start {
@@ -203,7 +208,10 @@ impl InThread {
                 })
                 .wait()
                 .map_err(|e| {
-                    format!("bridge: cannot subscribe to the start: {}", super::said(&e))
+                    format!(
+                        "bridge: cannot subscribe to the start: {}",
+                        super::session::said(&e)
+                    )
                 })?;
             subs.push(sub);
         }

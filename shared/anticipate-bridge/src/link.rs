@@ -5,35 +5,23 @@
 
 use super::inbound::InThread;
 use super::out::OutThread;
-use super::{Facts, key};
+use super::status::{Shared, lock};
+use super::{Facts, LinkSide, key};
 use crate::{Failure, fail1};
-use anticipate_ipc::graph::{self, Plan};
+use anticipate_ipc::graph;
 use anticipate_ipc::ipc::Mode;
 use anticipate_ipc::topics::{self, Namespace};
 use anticipate_model::output::LinkCounts;
 use anyhow::anyhow;
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Duration;
 use zenoh::Wait;
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::sample::SampleKind;
-
-/// Which side of the link this process is.
-#[derive(Debug, Clone)]
-pub enum LinkSide {
-    /// The launcher (`launch --listen`): it answers the facts, and its
-    /// plan says which services are remote.
-    Launcher(Plan),
-    /// A host that runs `served` (`anticipate serve`).
-    Serve(Vec<&'static str>),
-    /// A tool's copy of the topics it reads (`--connect`; none named: all),
-    /// and of `drive`, which carries the run's facts.
-    Mirror(Vec<&'static str>),
-}
 
 impl LinkSide {
     /// Whether `service` runs on this side's host.
@@ -44,38 +32,6 @@ impl LinkSide {
             Self::Mirror(_) => false,
         }
     }
-}
-
-/// What each side knows of the other.
-#[derive(Debug, Default)]
-pub(super) struct Status {
-    /// Services whose `serve` token is up (launcher).
-    pub(super) served: BTreeSet<String>,
-    /// Services connected on their host (launcher).
-    pub(super) ready: BTreeSet<String>,
-    /// A served service whose token went away (launcher).
-    pub(super) gone: Option<String>,
-    /// How served services ended, as their hosts said (launcher).
-    pub(super) reasons: BTreeMap<String, String>,
-    /// The launcher's token went away (serve, mirror).
-    pub(super) launcher_gone: bool,
-    /// Samples from the link that did not enter the domain, per reason
-    /// (`inbound::Refused::name`).
-    pub(super) refused: BTreeMap<&'static str, u64>,
-    /// Topics whose last tick the out side put on the link.
-    pub(super) last_ticks: BTreeSet<&'static str>,
-    /// What went each way: put on the link, puts that failed, dropped here
-    /// because `RT_WINDOW` were on the way (real time), taken from the link
-    /// and published here, lost on the way (gaps in the sequence numbers).
-    pub(super) counts: LinkCounts,
-    /// A thread that could not go on.
-    pub(super) fatal: Option<String>,
-}
-
-pub(super) type Shared = Arc<Mutex<Status>>;
-
-pub(super) fn lock(s: &Shared) -> MutexGuard<'_, Status> {
-    s.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// One side of the link, running.
@@ -212,7 +168,7 @@ impl Link {
         let err = |what: &str, e: zenoh::Error| {
             fail1(anyhow!(
                 "bridge: cannot declare {what}: {}",
-                super::said(&e)
+                super::session::said(&e)
             ))
         };
         let ns = self.ns.clone();
@@ -302,7 +258,12 @@ impl Link {
                 )
             })
             .wait()
-            .map_err(|e| fail1(anyhow!("bridge: cannot declare {k}: {}", super::said(&e))))?;
+            .map_err(|e| {
+                fail1(anyhow!(
+                    "bridge: cannot declare {k}: {}",
+                    super::session::said(&e)
+                ))
+            })?;
         self.keep.push(Box::new(s));
         Ok(())
     }
@@ -314,7 +275,12 @@ impl Link {
             .liveliness()
             .declare_token(&k)
             .wait()
-            .map_err(|e| fail1(anyhow!("bridge: cannot declare {k}: {}", super::said(&e))))?;
+            .map_err(|e| {
+                fail1(anyhow!(
+                    "bridge: cannot declare {k}: {}",
+                    super::session::said(&e)
+                ))
+            })?;
         self.tokens
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)

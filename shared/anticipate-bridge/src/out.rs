@@ -2,7 +2,7 @@
 //! puts them on the link, holding a lock-step topic to the receivers' pace.
 
 use super::key;
-use super::link::{Shared, lock};
+use super::status::{Shared, lock};
 use crate::{Failure, fail1};
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{
@@ -315,7 +315,7 @@ impl OutThread {
                 fail1(anyhow!(
                     "bridge: cannot declare {}: {}",
                     T::NAME,
-                    super::said(&e)
+                    super::session::said(&e)
                 ))
             })?;
         let credit = match lossless || !for_tools {
@@ -334,7 +334,10 @@ impl OutThread {
                     })
                     .wait()
                     .map_err(|e| {
-                        fail1(anyhow!("bridge: cannot declare {k}: {}", super::said(&e)))
+                        fail1(anyhow!(
+                            "bridge: cannot declare {k}: {}",
+                            super::session::said(&e)
+                        ))
                     })?;
                 Some((c, sub))
             }

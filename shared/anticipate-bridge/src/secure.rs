@@ -4,7 +4,7 @@
 //! only on the keys of the services it serves. Loopback stays plain TCP if
 //! you like.
 
-use super::Endpoint;
+use super::{Endpoint, Tls, TlsArgs};
 use crate::Failure;
 use anticipate_ipc::graph;
 use anticipate_ipc::topics::Namespace;
@@ -12,29 +12,6 @@ use anyhow::anyhow;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-
-/// The certificate files of this host, for a `quic/` endpoint.
-#[derive(Debug, Clone, Default, clap::Args)]
-pub struct TlsArgs {
-    /// With a quic/ endpoint: the CA certificate (PEM) that signed the hosts
-    /// of this deployment (deploy/certs.sh makes one).
-    #[arg(long, value_name = "FILE")]
-    pub tls_ca: Option<PathBuf>,
-    /// With a quic/ endpoint: this host's certificate (PEM), signed by the CA.
-    #[arg(long, value_name = "FILE")]
-    pub tls_cert: Option<PathBuf>,
-    /// With a quic/ endpoint: this host's private key (PEM).
-    #[arg(long, value_name = "FILE")]
-    pub tls_key: Option<PathBuf>,
-}
-
-/// The checked certificate files of this host.
-#[derive(Debug, Clone)]
-pub struct Tls {
-    ca: PathBuf,
-    cert: PathBuf,
-    key: PathBuf,
-}
 
 impl TlsArgs {
     /// The files for a link over `ep`: all three for `quic/` (each a PEM
@@ -187,22 +164,6 @@ pub(super) fn access_control(ns: &Namespace, remote: &BTreeMap<String, Option<St
     })
 }
 
-/// `--remote SERVICE[@HOST]`: the service names, and for each the common
-/// name of the host allowed to serve it, if one is named.
-pub fn split_remote(remote: &[String]) -> (Vec<String>, BTreeMap<String, Option<String>>) {
-    let mut names = Vec::new();
-    let mut hosts = BTreeMap::new();
-    for r in remote {
-        let (service, host) = match r.split_once('@') {
-            Some((s, h)) => (s.to_owned(), Some(h.to_owned())),
-            None => (r.clone(), None),
-        };
-        names.push(service.clone());
-        hosts.insert(service, host);
-    }
-    (names, hosts)
-}
-
 /// What zenoh said last of a link it could not open or accept (a refused
 /// certificate, a handshake that failed): zenoh logs it and retries, so a
 /// tracing layer catches it for our own one-line messages.
@@ -258,7 +219,7 @@ impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for LinkRefusals {
         }
         let mut m = Message(String::new());
         e.record(&mut m);
-        let text = super::said(&m.0);
+        let text = super::session::said(&m.0);
         // A handshake that failed reaches zenoh's listener as an accept
         // error (which it takes for a lack of file descriptors).
         let listener_side =

@@ -38,3 +38,17 @@ pub fn unknown_topic(name: &str) -> Failure {
         crate::topics::ALL.join(", ")
     ))
 }
+
+/// The scenario of a `--scenario FILE` option (the built-in one without it);
+/// a bad file is bad input.
+pub fn load_scenario(
+    path: Option<&std::path::Path>,
+) -> Result<anticipate_model::Scenario, Failure> {
+    anticipate_model::Scenario::load_or_paper(path).map_err(Failure::usage)
+}
+
+/// An `--out` folder that cannot be created or written is bad input, found
+/// before any work is done (see `anticipate_model::output::check_out_dir`).
+pub fn check_out_dir(dir: &std::path::Path) -> Result<(), Failure> {
+    anticipate_model::output::check_out_dir(dir).map_err(|e| Failure::usage(anyhow::anyhow!(e)))
+}

@@ -13,5 +13,6 @@ pub mod ipc;
 pub mod realtime;
 pub mod samples;
 pub mod stage;
+pub mod tool;
 pub mod topics;
 pub mod trust;

@@ -286,11 +286,51 @@ impl std::error::Error for ScenarioError {
     }
 }
 
+/// The checks of `Scenario::validate`, each naming the key and the value
+/// of the scenario called `origin`.
+struct Check<'a> {
+    origin: &'a str,
+}
+
+impl Check<'_> {
+    fn bad(&self, key: &str, value: String, message: &str) -> ScenarioError {
+        ScenarioError::Invalid {
+            origin: self.origin.to_owned(),
+            key: key.to_owned(),
+            value,
+            message: message.to_owned(),
+        }
+    }
+
+    fn positive(&self, key: &str, v: f64) -> Result<(), ScenarioError> {
+        if !v.is_finite() {
+            Err(self.bad(key, fmt_f64(v), "must be a finite number"))
+        } else if v <= 0.0 {
+            Err(self.bad(key, fmt_f64(v), "must be greater than 0"))
+        } else {
+            Ok(())
+        }
+    }
+
+    fn finite(&self, key: &str, v: f64) -> Result<(), ScenarioError> {
+        if v.is_finite() {
+            Ok(())
+        } else {
+            Err(self.bad(key, fmt_f64(v), "must be a finite number"))
+        }
+    }
+}
+
 impl Scenario {
     /// The built-in default: the report's experiment.
     pub fn paper() -> Self {
         // The embedded file is tested to parse (`the_built_in_paper_scenario_is_the_default`).
         Self::from_toml_str(PAPER_TOML, "built-in paper.toml").unwrap_or_default()
+    }
+
+    /// The scenario of a `--scenario FILE` option: the file's, or the built-in one.
+    pub fn load_or_paper(path: Option<&Path>) -> Result<Self, ScenarioError> {
+        path.map_or_else(|| Ok(Self::paper()), Self::load)
     }
 
     /// Reads and validates a scenario file.
@@ -331,89 +371,21 @@ impl Scenario {
 
     /// Checks every value; the first wrong one is returned.
     pub fn validate(&self, origin: &str) -> Result<(), ScenarioError> {
-        let bad = |key: &str, value: String, message: &str| ScenarioError::Invalid {
-            origin: origin.to_owned(),
-            key: key.to_owned(),
-            value,
-            message: message.to_owned(),
-        };
-        let positive = |key: &str, v: f64| {
-            if !v.is_finite() {
-                Err(bad(key, fmt_f64(v), "must be a finite number"))
-            } else if v <= 0.0 {
-                Err(bad(key, fmt_f64(v), "must be greater than 0"))
-            } else {
-                Ok(())
-            }
-        };
-        let finite = |key: &str, v: f64| {
-            if v.is_finite() {
-                Ok(())
-            } else {
-                Err(bad(key, fmt_f64(v), "must be a finite number"))
-            }
-        };
-        positive("time.rate_hz", self.time.rate_hz)?;
-        positive("time.duration_s", self.time.duration_s)?;
+        let c = Check { origin };
+        c.positive("time.rate_hz", self.time.rate_hz)?;
+        c.positive("time.duration_s", self.time.duration_s)?;
         let ticks = self.time.duration_s * self.time.rate_hz;
         if ticks.round() < 1.0 || ticks > 1e12 {
-            return Err(bad(
+            return Err(c.bad(
                 "time.duration_s",
                 fmt_f64(self.time.duration_s),
                 "must make between 1 and 1e12 ticks",
             ));
         }
-        positive("world.g", self.world.g)?;
-        if self.world.segments.is_empty() {
-            return Err(bad(
-                "world.segments",
-                "[]".into(),
-                "needs at least one plane",
-            ));
-        }
-        let last = self.world.segments.len() - 1;
-        for (i, s) in self.world.segments.iter().enumerate() {
-            let key = |k: &str| format!("world.segments[{i}].{k}");
-            finite(&key("slope_deg"), s.slope_deg)?;
-            if s.slope_deg.abs() >= 90.0 {
-                return Err(bad(
-                    &key("slope_deg"),
-                    fmt_f64(s.slope_deg),
-                    "must be strictly between -90 and 90",
-                ));
-            }
-            match (s.duration_s, s.length_m) {
-                (Some(_), Some(_)) => {
-                    return Err(bad(
-                        &key("length_m"),
-                        "both duration_s and length_m".into(),
-                        "give only one of them",
-                    ));
-                }
-                (None, None) if i < last => {
-                    return Err(bad(
-                        &key("duration_s"),
-                        "missing".into(),
-                        "every plane but the last needs duration_s or length_m",
-                    ));
-                }
-                (Some(d), None) => {
-                    positive(&key("duration_s"), d)?;
-                    if (d * self.time.rate_hz).round() < 1.0 {
-                        return Err(bad(
-                            &key("duration_s"),
-                            fmt_f64(d),
-                            "must last at least one tick",
-                        ));
-                    }
-                }
-                (None, Some(l)) => positive(&key("length_m"), l)?,
-                (None, None) => {}
-            }
-        }
+        self.validate_world(&c)?;
         let d = self.perception.delay_ticks;
         if d < 1 || d >= self.ticks() {
-            return Err(bad(
+            return Err(c.bad(
                 "perception.delay_ticks",
                 d.to_string(),
                 &format!(
@@ -422,48 +394,97 @@ impl Scenario {
                 ),
             ));
         }
-        finite("perception.noise_std", self.perception.noise_std)?;
+        c.finite("perception.noise_std", self.perception.noise_std)?;
         if self.perception.noise_std < 0.0 {
-            return Err(bad(
+            return Err(c.bad(
                 "perception.noise_std",
                 fmt_f64(self.perception.noise_std),
                 "must be 0 or more",
             ));
         }
-        finite("response.coupling_k", self.response.coupling_k)?;
-        positive("response.learning_rate", self.response.learning_rate)?;
-        finite("controller.kp", self.controller.kp)?;
-        finite("controller.kd", self.controller.kd)?;
-        positive("detector.window_s", self.detector.window_s)?;
+        c.finite("response.coupling_k", self.response.coupling_k)?;
+        c.positive("response.learning_rate", self.response.learning_rate)?;
+        c.finite("controller.kp", self.controller.kp)?;
+        c.finite("controller.kd", self.controller.kd)?;
+        c.positive("detector.window_s", self.detector.window_s)?;
         if (self.detector.window_s * self.time.rate_hz).round() < 2.0 {
-            return Err(bad(
+            return Err(c.bad(
                 "detector.window_s",
                 fmt_f64(self.detector.window_s),
                 "must span at least 2 samples",
             ));
         }
-        positive("detector.threshold", self.detector.threshold)?;
-        positive(
+        c.positive("detector.threshold", self.detector.threshold)?;
+        c.positive(
             "detector.false_alarms_per_hour",
             self.detector.false_alarms_per_hour,
         )?;
-        finite("detector.refractory_s", self.detector.refractory_s)?;
+        c.finite("detector.refractory_s", self.detector.refractory_s)?;
         if self.detector.refractory_s < 0.0 {
-            return Err(bad(
+            return Err(c.bad(
                 "detector.refractory_s",
                 fmt_f64(self.detector.refractory_s),
                 "must be 0 or more",
             ));
         }
-        positive("detector.hold_s", self.detector.hold_s)?;
+        c.positive("detector.hold_s", self.detector.hold_s)?;
         if (self.detector.hold_s * self.time.rate_hz).round()
             < crate::detect::peak_ratio::MIN_HOLD as f64
         {
-            return Err(bad(
+            return Err(c.bad(
                 "detector.hold_s",
                 fmt_f64(self.detector.hold_s),
                 "must span at least 4 samples",
             ));
+        }
+        Ok(())
+    }
+
+    /// The world's values: gravity and every plane.
+    fn validate_world(&self, c: &Check<'_>) -> Result<(), ScenarioError> {
+        c.positive("world.g", self.world.g)?;
+        if self.world.segments.is_empty() {
+            return Err(c.bad("world.segments", "[]".into(), "needs at least one plane"));
+        }
+        let last = self.world.segments.len() - 1;
+        for (i, s) in self.world.segments.iter().enumerate() {
+            let key = |k: &str| format!("world.segments[{i}].{k}");
+            c.finite(&key("slope_deg"), s.slope_deg)?;
+            if s.slope_deg.abs() >= 90.0 {
+                return Err(c.bad(
+                    &key("slope_deg"),
+                    fmt_f64(s.slope_deg),
+                    "must be strictly between -90 and 90",
+                ));
+            }
+            match (s.duration_s, s.length_m) {
+                (Some(_), Some(_)) => {
+                    return Err(c.bad(
+                        &key("length_m"),
+                        "both duration_s and length_m".into(),
+                        "give only one of them",
+                    ));
+                }
+                (None, None) if i < last => {
+                    return Err(c.bad(
+                        &key("duration_s"),
+                        "missing".into(),
+                        "every plane but the last needs duration_s or length_m",
+                    ));
+                }
+                (Some(d), None) => {
+                    c.positive(&key("duration_s"), d)?;
+                    if (d * self.time.rate_hz).round() < 1.0 {
+                        return Err(c.bad(
+                            &key("duration_s"),
+                            fmt_f64(d),
+                            "must last at least one tick",
+                        ));
+                    }
+                }
+                (None, Some(l)) => c.positive(&key("length_m"), l)?,
+                (None, None) => {}
+            }
         }
         Ok(())
     }

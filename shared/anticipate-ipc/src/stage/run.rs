@@ -48,14 +48,7 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     }
     // Before the outputs exist: once the launcher sees every port, every
     // stage runs as it will for the whole run.
-    let rt = crate::realtime::RtRequest {
-        priority: args.rt_priority,
-        cpus: args.cpus.clone(),
-        lock_memory: args.lock_memory,
-    };
-    for line in crate::realtime::apply(&rt) {
-        eprintln!("{}: {line}", S::NAME);
-    }
+    apply_realtime(args, S::NAME);
     let mut out = S::Outputs::open(&node)?;
     let mut cx = Context {
         scenario: node.scenario.clone(),
@@ -107,31 +100,8 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
             Ok(stage.input(&cx, s, &mut out)?)
         })?;
         let flow = stage.poll(&cx, &mut out)?;
-        let mut last = false;
-        S::Outputs::each(&mut out, &mut |o| {
-            last |= o.sent_last();
-            Ok(())
-        })?;
-        // Outputs without a sample at every tick (`events`) are done too.
-        S::Outputs::each(&mut out, &mut |o| {
-            if last {
-                o.finish();
-            }
-            o.flush()
-        })?;
-        let newest = input_ports
-            .iter()
-            .filter_map(|i| i.position().last_tick)
-            .max();
-        let tick = stage.tick().or(newest).unwrap_or(0);
-        if ckpt.due(tick) {
-            // A consistent cut: every sample read is in the state, every
-            // sample that state implies is published.
-            let outputs = &mut |f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>| {
-                S::Outputs::each(&mut out, f)
-            };
-            ckpt.save(tick, outputs, &input_ports, &stage)?;
-        }
+        let last = flush_outputs::<S>(&mut out)?;
+        checkpoint(&ckpt, &input_ports, &mut out, &stage)?;
         done = last;
         Ok(if last { Flow::Stop } else { flow })
     })?;
@@ -152,6 +122,60 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
         || ckpt.restart_announced(),
         || ckpt.answer(&node.ipc),
     )
+}
+
+/// Asks the kernel for what the stage's options say (priority, CPUs,
+/// locked memory); says each refusal on stderr.
+fn apply_realtime(args: &StageArgs, name: &str) {
+    let rt = crate::realtime::RtRequest {
+        priority: args.rt_priority,
+        cpus: args.cpus.clone(),
+        lock_memory: args.lock_memory,
+    };
+    for line in crate::realtime::apply(&rt) {
+        eprintln!("{name}: {line}");
+    }
+}
+
+/// Flushes every output (finished too once one sent the last tick:
+/// outputs without a sample at every tick, `events`, are done as well);
+/// returns whether the last tick is out.
+fn flush_outputs<S: Stage>(out: &mut <S::Outputs as Outputs>::Ports) -> Result<bool, StageError> {
+    let mut last = false;
+    S::Outputs::each(out, &mut |o| {
+        last |= o.sent_last();
+        Ok(())
+    })?;
+    S::Outputs::each(out, &mut |o| {
+        if last {
+            o.finish();
+        }
+        o.flush()
+    })?;
+    Ok(last)
+}
+
+/// Saves a checkpoint when one is due at the stage's tick (or its newest
+/// input's): a consistent cut, every sample read is in the state and every
+/// sample that state implies is published.
+fn checkpoint<S: Stage>(
+    ckpt: &Checkpoints,
+    input_ports: &[&dyn ipc::Input],
+    out: &mut <S::Outputs as Outputs>::Ports,
+    stage: &S,
+) -> Result<(), StageError> {
+    let newest = input_ports
+        .iter()
+        .filter_map(|i| i.position().last_tick)
+        .max();
+    let tick = stage.tick().or(newest).unwrap_or(0);
+    if ckpt.due(tick) {
+        let outputs = &mut |f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>| {
+            S::Outputs::each(out, f)
+        };
+        ckpt.save(tick, outputs, input_ports, stage)?;
+    }
+    Ok(())
 }
 
 /// The samples `inputs` refused for their tick, as one line (None: none).

@@ -3,7 +3,7 @@
 //! behind, an earlier file stays as it was, and the error names the file.
 
 use super::trace::write_trace;
-use super::{Summary, TraceRow};
+use super::{Summary, TraceRow, naming, partial_of};
 use std::io;
 use std::path::Path;
 
@@ -67,12 +67,24 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
         })
 }
 
-/// The temporary name `write_atomic` writes `path` under.
-pub(super) fn partial_of(path: &Path) -> std::path::PathBuf {
-    path.with_extension("partial")
-}
-
-/// `e`, with the file it is about in front of its message (the kind kept).
-pub(super) fn naming(path: &Path, e: io::Error) -> io::Error {
-    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
+/// Checks that `dir` can be created and written before any work is done, so
+/// that a bad `--out` fails at once and leaves nothing behind (a folder it
+/// created is removed again).
+pub fn check_out_dir(dir: &Path) -> Result<(), String> {
+    let existed = dir.exists();
+    std::fs::create_dir_all(dir)
+        .map_err(|e| format!("cannot create output folder {}: {e}", dir.display()))?;
+    let probe = dir.join(".anticipate-write-probe");
+    let res = std::fs::write(&probe, b"");
+    let _ = std::fs::remove_file(&probe);
+    if let Err(e) = res {
+        if !existed {
+            let _ = std::fs::remove_dir(dir);
+        }
+        return Err(format!(
+            "cannot write in output folder {}: {e}",
+            dir.display()
+        ));
+    }
+    Ok(())
 }

@@ -5,10 +5,12 @@
 mod files;
 mod trace;
 
-pub use files::{write_atomic, write_run, write_timing};
+pub use files::{check_out_dir, write_atomic, write_run, write_timing};
 pub use trace::{TRACE_HEADER, TraceError, TraceRow, TraceWriter, read_trace, write_trace};
 
 use serde::{Deserialize, Serialize};
+use std::io;
+use std::path::Path;
 
 /// One detected event boundary.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -506,6 +508,16 @@ impl RunInfo {
             method: get("anticipate.method").unwrap_or_else(|| "paper".to_owned()),
         })
     }
+}
+
+/// The temporary name `write_atomic` writes `path` under.
+fn partial_of(path: &Path) -> std::path::PathBuf {
+    path.with_extension("partial")
+}
+
+/// `e`, with the file it is about in front of its message (the kind kept).
+fn naming(path: &Path, e: io::Error) -> io::Error {
+    io::Error::new(e.kind(), format!("{}: {e}", path.display()))
 }
 
 #[cfg(test)]

@@ -2,8 +2,7 @@
 //! round-trip form (two runs' traces compare byte for byte), read back
 //! bit-exactly, and streamed row by row by a long run.
 
-use super::Summary;
-use super::files::{self, naming};
+use super::{Summary, naming, partial_of};
 use crate::{Params, State};
 use std::io::{self, Write};
 use std::path::Path;
@@ -227,7 +226,7 @@ impl TraceWriter {
             .unwrap_or_default();
         let path = dir.join("summary.json");
         let json = serde_json::to_vec_pretty(summary).map_err(io::Error::other)?;
-        let tmp = files::partial_of(&path);
+        let tmp = partial_of(&path);
         // On an error `self` is dropped, which removes the partial trace.
         std::fs::write(&tmp, &json).map_err(|e| {
             let _ = std::fs::remove_file(&tmp);

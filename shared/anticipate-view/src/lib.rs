@@ -12,10 +12,10 @@
 
 mod protocol;
 
-use crate::tools::{self, Stamps};
-use crate::{Failure, fail1};
+use anticipate_ipc::failure::{Failure, fail1};
 use anticipate_ipc::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, RunInfo, Wire};
 use anticipate_ipc::samples::FLAG_LAST_TICK;
+use anticipate_ipc::tool::{self as tools, Stamps};
 use anticipate_ipc::topics::{self, DEFAULT_NAMESPACE, Namespace};
 use anyhow::anyhow;
 use protocol::{Channel, Hub};

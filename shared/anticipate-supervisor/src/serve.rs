@@ -5,9 +5,9 @@
 
 use crate::launch::children::{self, Service, Spawner};
 use crate::launch::rt::RtPlan;
-use crate::{Failure, check_out_dir, fail1};
 use anticipate_bridge::{self as bridge, Endpoint, Facts, Link, LinkSide};
 use anticipate_ipc::collector::missing_here;
+use anticipate_ipc::failure::{Failure, check_out_dir, fail1};
 use anticipate_ipc::graph::{self, Plan, SERVICES};
 use anticipate_ipc::ipc::{self, Ipc};
 use anticipate_ipc::topics::Namespace;

@@ -4,8 +4,8 @@
 
 use super::children::{Service, Spawner, check_children, describe, failed_child};
 use super::{fail1, tracing_line};
-use crate::Failure;
 use anticipate_ipc::collector::Collector;
+use anticipate_ipc::failure::Failure;
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{self, Ipc};
 use anticipate_ipc::stage;
@@ -83,55 +83,85 @@ impl Restarts {
         let Some(acks) = sup.acks else {
             return Ok(check_children(services));
         };
+        if self.current.is_none() {
+            return self.begin(sup, acks, node, inputs, services);
+        }
+        self.advance(sup, acks, node, inputs, services)
+    }
+
+    /// A service that failed: restarted from its checkpoint (the marker
+    /// first, then its dead ports freed), unless its neighbour is external
+    /// or it has been restarted too often (then: why the run ends).
+    fn begin(
+        &mut self,
+        sup: &Supervisor<'_>,
+        acks: &ipc::SignalInbox,
+        node: &Ipc,
+        inputs: &Collector,
+        services: &mut [Service],
+    ) -> Result<Option<String>, Failure> {
+        let Some((i, how)) = failed_child(services) else {
+            return Ok(None);
+        };
+        let name = services[i].name;
+        if let Some(n) = external_neighbour(name, services) {
+            return Ok(Some(format!(
+                "{name} {how} and was not restarted: its neighbour {n} is external (an external process keeps no history to replay to a restarted stage)"
+            )));
+        }
+        if services[i].restarts >= sup.max_restarts {
+            return Ok(Some(format!(
+                "{name} {how} (restarted {} times already)",
+                services[i].restarts
+            )));
+        }
+        let died_at_tick = inputs.output_of(name);
+        // First the marker (publishers wait for a missing reader only
+        // while it exists), then free the dead ports: a lock-step publisher may be blocked on
+        // the dead reader's full buffer.
+        if let Some(m) = sup.spawner.marker() {
+            output::write_atomic(&m, name.as_bytes())
+                .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
+        }
+        node.cleanup_dead_nodes();
+        let resumed_from_tick = sup
+            .spawner
+            .checkpoint(name)
+            .and_then(|p| stage::checkpoint_tick(&p));
+        tracing_line(&format!(
+            "RESTART: {name} {how} at tick {}; restarting it from its checkpoint",
+            died_at_tick.map_or_else(|| "-".to_owned(), |t| t.to_string())
+        ));
+        let _ = acks.fired_ids(); // stale answers of an earlier restart
+        services[i].child = Some(sup.spawner.spawn(name, true).map_err(fail1)?);
+        services[i].finished = false;
+        services[i].restarts += 1;
+        self.records.push(output::RestartRecord {
+            service: name.to_owned(),
+            cause: how,
+            died_at_tick,
+            resumed_from_tick,
+            recovery_ms: None,
+        });
+        self.current = Some(Restarting {
+            index: i,
+            phase: Phase::Spawned,
+            noticed: Instant::now(),
+        });
+        Ok(None)
+    }
+
+    /// The restart in progress: its ports up, then every live reader's
+    /// acknowledgement, then resume (or why the run ends).
+    fn advance(
+        &mut self,
+        sup: &Supervisor<'_>,
+        acks: &ipc::SignalInbox,
+        node: &Ipc,
+        inputs: &Collector,
+        services: &mut [Service],
+    ) -> Result<Option<String>, Failure> {
         let Some(r) = &mut self.current else {
-            let Some((i, how)) = failed_child(services) else {
-                return Ok(None);
-            };
-            let name = services[i].name;
-            if let Some(n) = external_neighbour(name, services) {
-                return Ok(Some(format!(
-                    "{name} {how} and was not restarted: its neighbour {n} is external (an external process keeps no history to replay to a restarted stage)"
-                )));
-            }
-            if services[i].restarts >= sup.max_restarts {
-                return Ok(Some(format!(
-                    "{name} {how} (restarted {} times already)",
-                    services[i].restarts
-                )));
-            }
-            let died_at_tick = inputs.output_of(name);
-            // First the marker (publishers wait for a missing reader only
-            // while it exists), then free the dead ports: a lock-step publisher may be blocked on
-            // the dead reader's full buffer.
-            if let Some(m) = sup.spawner.marker() {
-                output::write_atomic(&m, name.as_bytes())
-                    .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
-            }
-            node.cleanup_dead_nodes();
-            let resumed_from_tick = sup
-                .spawner
-                .checkpoint(name)
-                .and_then(|p| stage::checkpoint_tick(&p));
-            tracing_line(&format!(
-                "RESTART: {name} {how} at tick {}; restarting it from its checkpoint",
-                died_at_tick.map_or_else(|| "-".to_owned(), |t| t.to_string())
-            ));
-            let _ = acks.fired_ids(); // stale answers of an earlier restart
-            services[i].child = Some(sup.spawner.spawn(name, true).map_err(fail1)?);
-            services[i].finished = false;
-            services[i].restarts += 1;
-            self.records.push(output::RestartRecord {
-                service: name.to_owned(),
-                cause: how,
-                died_at_tick,
-                resumed_from_tick,
-                recovery_ms: None,
-            });
-            self.current = Some(Restarting {
-                index: i,
-                phase: Phase::Spawned,
-                noticed: Instant::now(),
-            });
             return Ok(None);
         };
         let name = services[r.index].name;

@@ -1,8 +1,8 @@
 //! The launcher's side of the zenoh bridge (`--listen`).
 
 use super::LaunchArgs;
-use crate::Failure;
 use anticipate_bridge::{self as bridge, Link, LinkSide};
+use anticipate_ipc::failure::Failure;
 use anticipate_ipc::graph::{Placement, Plan};
 use anticipate_ipc::ipc::RunInfo;
 use anyhow::anyhow;

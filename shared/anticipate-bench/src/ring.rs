@@ -3,8 +3,8 @@
 //! IPC adapter: publish, notify once, sleep in a WaitSet), and nothing else.
 //! What it costs is the floor our pipeline is compared with.
 
-use crate::Failure;
 use anticipate_ipc::clock;
+use anticipate_ipc::failure::Failure;
 use anticipate_ipc::ipc::{Exit, Flow, Ipc, Mode, TransferError, wait_loop};
 use anticipate_ipc::samples::{FLAG_LAST_TICK, Header, RingToken};
 use anticipate_ipc::topics::Namespace;

@@ -2,8 +2,8 @@
 //! under `--restart`), how a failed one is noticed and said, and how all of
 //! them are stopped.
 
-use crate::Failure;
 use anticipate_ipc::collector::Collector;
+use anticipate_ipc::failure::Failure;
 use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::ipc::Ipc;
 use anticipate_ipc::topics::Namespace;

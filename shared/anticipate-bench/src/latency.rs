@@ -2,12 +2,13 @@
 //! from the samples' header timestamps, optionally against the bare ring.
 
 use crate::ring::{self, RingResult};
-use crate::{Failure, tools};
+use anticipate_ipc::failure::{Failure, fail1};
 use anticipate_ipc::ipc::{Flow, Inbox, TransferError, wait_loop};
 use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_DEADLINE_MISSED,
     FLAG_LAST_TICK, PerceptSample,
 };
+use anticipate_ipc::tool as tools;
 use anticipate_ipc::topics::{self, Namespace};
 use anyhow::anyhow;
 use hdrhistogram::Histogram;
@@ -176,24 +177,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     }
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let ipc = tools::attach(&args.namespace, "latency")?;
-    let nr = |e| tools::not_running(e, &args.namespace);
-    let drive: Inbox<DriveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
-    let percept: Inbox<PerceptSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
-    let adaptive: Inbox<AdaptiveSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
-    let control: Inbox<ControlSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
-    let detection: Inbox<DetectionSample> = ipc.subscribe("latency", false, false).map_err(nr)?;
-    for c in [
-        drive.connect(),
-        percept.connect(),
-        adaptive.connect(),
-        control.connect(),
-        detection.connect(),
-    ] {
-        c.map_err(|e| Failure {
-            error: e.into(),
-            code: 1,
-        })?;
-    }
+    let inputs = Inputs::open(&ipc, &args.namespace)?;
     let info = ipc.run_info().ok().flatten();
     if info
         .as_ref()
@@ -205,56 +189,141 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         )));
     }
     let rate = info.as_ref().map_or(100.0, |i| i.rate_hz);
-    let period_ns = (1e9 / rate).round() as i64;
     let pids = service_pids(&args.namespace);
     let cpu0: BTreeMap<String, u64> = pids
         .iter()
         .filter_map(|(n, p)| Some((n.clone(), cpu_ticks(*p)?)))
         .collect();
     let started = Instant::now();
-    let until = started + Duration::from_secs_f64(args.duration);
-    let mut ticks: BTreeMap<u64, Tick> = BTreeMap::new();
-    let mut ended = false;
-    let bar = indicatif::ProgressBar::new((args.duration * 10.0) as u64);
-    wait_loop::<TransferError>(&[&drive, &percept, &adaptive, &control, &detection], |_| {
-        drive.drain(|s| {
-            ended |= s.header.flags & FLAG_LAST_TICK != 0;
-            ticks.entry(s.header.tick).or_default().drive = Some(s);
-            Ok(())
+    let ticks = inputs.gather(args.duration).map_err(fail1)?;
+    let processes = process_stats(&pids, &cpu0, started.elapsed().as_secs_f64());
+    let lost = inputs.lost();
+    drop(inputs);
+    let (mut report, lp) = analyse(&ticks, rate);
+    report.samples_lost_by_tool = lost;
+    report.processes = processes;
+    let mut ring_hist = None;
+    if args.baseline {
+        let h = baseline(&args.namespace, args.duration, rate)?;
+        let b = stats(&h);
+        report.ratio_to_baseline = Some((
+            report.loop_latency.p50_us / b.p50_us,
+            report.loop_latency.p99_us / b.p99_us,
+        ));
+        report.baseline = Some(b);
+        ring_hist = Some(h);
+    }
+    print_report(&report);
+    let json = serde_json::to_vec_pretty(&report).map_err(fail1)?;
+    anticipate_model::output::write_atomic(&args.out, &json)
+        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
+    let png = args.out.with_extension("png");
+    anticipate_research::charts::latency_histogram(&png, &lp, ring_hist.as_ref())
+        .map_err(|e| fail1(anyhow!("{e}")))?;
+    println!("wrote {} and {}", args.out.display(), png.display());
+    Ok(())
+}
+
+/// The tool's readers of the five topics whose stamps it measures.
+struct Inputs {
+    drive: Inbox<DriveSample>,
+    percept: Inbox<PerceptSample>,
+    adaptive: Inbox<AdaptiveSample>,
+    control: Inbox<ControlSample>,
+    detection: Inbox<DetectionSample>,
+}
+
+impl Inputs {
+    /// Subscribes (lossy, as every tool) and connects to the publishers.
+    fn open(ipc: &anticipate_ipc::ipc::Ipc, ns: &Namespace) -> Result<Self, Failure> {
+        let nr = |e| tools::not_running(e, ns);
+        let me = Self {
+            drive: ipc.subscribe("latency", false, false).map_err(nr)?,
+            percept: ipc.subscribe("latency", false, false).map_err(nr)?,
+            adaptive: ipc.subscribe("latency", false, false).map_err(nr)?,
+            control: ipc.subscribe("latency", false, false).map_err(nr)?,
+            detection: ipc.subscribe("latency", false, false).map_err(nr)?,
+        };
+        for c in [
+            me.drive.connect(),
+            me.percept.connect(),
+            me.adaptive.connect(),
+            me.control.connect(),
+            me.detection.connect(),
+        ] {
+            c.map_err(fail1)?;
+        }
+        Ok(me)
+    }
+
+    /// Every sample of the next `duration` seconds (or until the run's
+    /// last tick), by tick.
+    fn gather(&self, duration: f64) -> Result<BTreeMap<u64, Tick>, TransferError> {
+        let started = Instant::now();
+        let until = started + Duration::from_secs_f64(duration);
+        let mut ticks: BTreeMap<u64, Tick> = BTreeMap::new();
+        let mut ended = false;
+        let bar = indicatif::ProgressBar::new((duration * 10.0) as u64);
+        let Self {
+            drive,
+            percept,
+            adaptive,
+            control,
+            detection,
+        } = self;
+        wait_loop::<TransferError>(&[drive, percept, adaptive, control, detection], |_| {
+            drive.drain(|s| {
+                ended |= s.header.flags & FLAG_LAST_TICK != 0;
+                ticks.entry(s.header.tick).or_default().drive = Some(s);
+                Ok(())
+            })?;
+            percept.drain(|s| {
+                let _: () = ticks.entry(s.header.tick).or_default().percept = Some(s);
+                Ok::<_, TransferError>(())
+            })?;
+            adaptive.drain(|s| {
+                let _: () = ticks.entry(s.header.tick).or_default().adaptive = Some(s);
+                Ok::<_, TransferError>(())
+            })?;
+            control.drain(|s| {
+                let _: () = ticks.entry(s.header.tick).or_default().control = Some(s);
+                Ok::<_, TransferError>(())
+            })?;
+            detection.drain(|s| {
+                let _: () = ticks.entry(s.header.tick).or_default().detection = Some(s);
+                Ok::<_, TransferError>(())
+            })?;
+            bar.set_position((started.elapsed().as_secs_f64() * 10.0) as u64);
+            let left = until.saturating_duration_since(Instant::now());
+            Ok(if left.is_zero() || ended {
+                Flow::Stop
+            } else {
+                Flow::Wait(Some(left))
+            })
         })?;
-        percept.drain(|s| {
-            let _: () = ticks.entry(s.header.tick).or_default().percept = Some(s);
-            Ok::<_, TransferError>(())
-        })?;
-        adaptive.drain(|s| {
-            let _: () = ticks.entry(s.header.tick).or_default().adaptive = Some(s);
-            Ok::<_, TransferError>(())
-        })?;
-        control.drain(|s| {
-            let _: () = ticks.entry(s.header.tick).or_default().control = Some(s);
-            Ok::<_, TransferError>(())
-        })?;
-        detection.drain(|s| {
-            let _: () = ticks.entry(s.header.tick).or_default().detection = Some(s);
-            Ok::<_, TransferError>(())
-        })?;
-        bar.set_position((started.elapsed().as_secs_f64() * 10.0) as u64);
-        let left = until.saturating_duration_since(Instant::now());
-        Ok(if left.is_zero() || ended {
-            Flow::Stop
-        } else {
-            Flow::Wait(Some(left))
-        })
-    })
-    .map_err(|e| Failure {
-        error: e.into(),
-        code: 1,
-    })?;
-    bar.finish_and_clear();
-    let wall = started.elapsed().as_secs_f64();
+        bar.finish_and_clear();
+        Ok(ticks)
+    }
+
+    /// Samples the tool's own readers lost.
+    fn lost(&self) -> u64 {
+        self.drive.lost()
+            + self.percept.lost()
+            + self.adaptive.lost()
+            + self.control.lost()
+            + self.detection.lost()
+    }
+}
+
+/// CPU share (of one core) over the `wall` seconds since `cpu0` and peak
+/// RSS of each service.
+fn process_stats(
+    pids: &BTreeMap<String, u32>,
+    cpu0: &BTreeMap<String, u64>,
+    wall: f64,
+) -> BTreeMap<String, ProcessStats> {
     let clk = rustix::param::clock_ticks_per_second() as f64;
-    let processes = pids
-        .iter()
+    pids.iter()
         .map(|(n, p)| {
             let cpu = cpu_ticks(*p).zip(cpu0.get(n)).map_or(0.0, |(b, a)| {
                 (b.saturating_sub(*a)) as f64 / clk / wall * 100.0
@@ -268,10 +337,14 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
                 },
             )
         })
-        .collect();
-    let lost = drive.lost() + percept.lost() + adaptive.lost() + control.lost() + detection.lost();
-    drop((drive, percept, adaptive, control, detection));
+        .collect()
+}
 
+/// Per hop, the loop and the tick jitter from the gathered stamps (the
+/// report without the processes, the tool's losses and the baseline), and
+/// the loop's histogram.
+fn analyse(ticks: &BTreeMap<u64, Tick>, rate: f64) -> (Report, Histogram<u64>) {
+    let period_ns = (1e9 / rate).round() as i64;
     let mut hops: BTreeMap<&str, Histogram<u64>> = BTreeMap::new();
     let (mut lp, mut jitter) = (hist(), hist());
     let mut misses = anticipate_model::output::MissClassifier::new(rate);
@@ -281,49 +354,54 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             let _ = hops.entry(name).or_insert_with(hist).record(to - from);
         }
     };
-    let keys: Vec<u64> = ticks.keys().copied().collect();
-    let (first, last) = (
-        keys.first().copied().unwrap_or(0),
-        keys.last().copied().unwrap_or(0),
-    );
-    for (&k, t) in &ticks {
-        // The edges of ticks at the window's border may be cut off.
-        let inner = k > first && k < last;
+    let first = ticks.keys().next().copied().unwrap_or(0);
+    let last = ticks.keys().next_back().copied().unwrap_or(0);
+    for (&k, t) in ticks {
         let next = ticks.get(&(k + 1)).and_then(|n| n.drive);
-        if let (Some(d), Some(p)) = (t.drive, t.percept) {
-            rec(
+        let hop = |from: Option<&anticipate_ipc::samples::Header>,
+                   to: Option<&anticipate_ipc::samples::Header>| {
+            from.zip(to).map(|(f, t)| (f.published_ns, t.received_ns))
+        };
+        for (name, stamps) in [
+            (
                 "world-simulator -> delayed-perception",
-                d.header.published_ns,
-                p.header.received_ns,
-            );
-        }
-        if let (Some(p), Some(a)) = (t.percept, t.adaptive) {
-            rec(
+                hop(
+                    t.drive.as_ref().map(|s| &s.header),
+                    t.percept.as_ref().map(|s| &s.header),
+                ),
+            ),
+            (
                 "delayed-perception -> adaptive-response",
-                p.header.published_ns,
-                a.header.received_ns,
-            );
-        }
-        if let (Some(a), Some(c)) = (t.adaptive, t.control) {
-            rec(
+                hop(
+                    t.percept.as_ref().map(|s| &s.header),
+                    t.adaptive.as_ref().map(|s| &s.header),
+                ),
+            ),
+            (
                 "adaptive-response -> anticipating-response",
-                a.header.published_ns,
-                c.header.received_ns,
-            );
-        }
-        if let (Some(a), Some(d)) = (t.adaptive, t.detection) {
-            rec(
+                hop(
+                    t.adaptive.as_ref().map(|s| &s.header),
+                    t.control.as_ref().map(|s| &s.header),
+                ),
+            ),
+            (
                 "adaptive-response -> event-detector",
-                a.header.published_ns,
-                d.header.received_ns,
-            );
-        }
-        if let (Some(c), Some(n)) = (t.control, next) {
-            rec(
+                hop(
+                    t.adaptive.as_ref().map(|s| &s.header),
+                    t.detection.as_ref().map(|s| &s.header),
+                ),
+            ),
+            (
                 "anticipating-response -> world-simulator",
-                c.header.published_ns,
-                n.header.received_ns,
-            );
+                hop(
+                    t.control.as_ref().map(|s| &s.header),
+                    next.as_ref().map(|s| &s.header),
+                ),
+            ),
+        ] {
+            if let Some((from, to)) = stamps {
+                rec(name, from, to);
+            }
         }
         if let (Some(d), Some(n)) = (t.drive, next) {
             let missed = n.header.flags & FLAG_DEADLINE_MISSED != 0;
@@ -334,6 +412,8 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             let dt = n.header.origin_ns as i64 - d.header.origin_ns as i64 - period_ns;
             let _ = jitter.record(dt.unsigned_abs().max(1));
         }
+        // The edges of ticks at the window's border may be cut off.
+        let inner = k > first && k < last;
         if inner
             && (t.drive.is_none()
                 || t.percept.is_none()
@@ -343,7 +423,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
             missing += 1;
         }
     }
-    let mut report = Report {
+    let report = Report {
         ticks: ticks.len() as u64,
         hops: hops
             .iter()
@@ -354,61 +434,38 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         deadline_misses: misses.misses(),
         deadline_miss_causes: misses.causes,
         longest_world_stall_ms: misses.longest_stall_ns as f64 / 1e6,
-        samples_lost_by_tool: lost,
+        samples_lost_by_tool: 0,
         ticks_missing_in_pipeline: missing,
-        processes,
+        processes: BTreeMap::new(),
         baseline: None,
         ratio_to_baseline: None,
     };
-    let mut ring_hist = None;
-    if args.baseline {
-        // Let the pipeline finish its run first, if it is about to, so that
-        // the two do not share the machine.
-        let ns = args.namespace.clone();
-        let wait_end = Instant::now() + Duration::from_secs(5);
-        while !anticipate_ipc::ipc::live_nodes(&ns)
-            .iter()
-            .all(|n| !n.ends_with("/world-simulator"))
-            && Instant::now() < wait_end
-        {
-            std::thread::sleep(Duration::from_millis(50));
-        }
-        let ring_ns =
-            Namespace::new(&format!("ring-{}", std::process::id())).map_err(Failure::usage)?;
-        let exe = std::env::current_exe().map_err(|e| Failure {
-            error: e.into(),
-            code: 1,
-        })?;
-        let rounds = (args.duration * rate).round().max(10.0) as u64;
-        let res: RingResult = ring::run_ring(&exe, &ring_ns, 4, false, rounds, rate)?;
-        let mut h = hist();
-        for v in &res.round_trip_ns {
-            let _ = h.record((*v).max(1));
-        }
-        let b = stats(&h);
-        report.ratio_to_baseline = Some((
-            report.loop_latency.p50_us / b.p50_us,
-            report.loop_latency.p99_us / b.p99_us,
-        ));
-        report.baseline = Some(b);
-        ring_hist = Some(h);
+    (report, lp)
+}
+
+/// The bare iceoryx2 ring at the same rate for as many rounds (after the
+/// pipeline under `ns` ends, if it is about to): its round trips.
+fn baseline(ns: &Namespace, duration: f64, rate: f64) -> Result<Histogram<u64>, Failure> {
+    // Let the pipeline finish its run first, if it is about to, so that
+    // the two do not share the machine.
+    let wait_end = Instant::now() + Duration::from_secs(5);
+    while !anticipate_ipc::ipc::live_nodes(ns)
+        .iter()
+        .all(|n| !n.ends_with("/world-simulator"))
+        && Instant::now() < wait_end
+    {
+        std::thread::sleep(Duration::from_millis(50));
     }
-    print_report(&report);
-    let json = serde_json::to_vec_pretty(&report).map_err(|e| Failure {
-        error: e.into(),
-        code: 1,
-    })?;
-    anticipate_model::output::write_atomic(&args.out, &json)
-        .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;
-    let png = args.out.with_extension("png");
-    anticipate_research::charts::latency_histogram(&png, &lp, ring_hist.as_ref()).map_err(|e| {
-        Failure {
-            error: anyhow!("{e}"),
-            code: 1,
-        }
-    })?;
-    println!("wrote {} and {}", args.out.display(), png.display());
-    Ok(())
+    let ring_ns =
+        Namespace::new(&format!("ring-{}", std::process::id())).map_err(Failure::usage)?;
+    let exe = std::env::current_exe().map_err(fail1)?;
+    let rounds = (duration * rate).round().max(10.0) as u64;
+    let res: RingResult = ring::run_ring(&exe, &ring_ns, 4, false, rounds, rate)?;
+    let mut h = hist();
+    for v in &res.round_trip_ns {
+        let _ = h.record((*v).max(1));
+    }
+    Ok(h)
 }
 
 fn print_report(r: &Report) {

@@ -7,8 +7,7 @@
 //! below 1): a late event or a late row costs nothing, a late control is a
 //! deadline miss.
 
-use super::children::Service;
-use crate::Failure;
+use anticipate_ipc::failure::Failure;
 use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::realtime::{self, CpuList, RtRequest};
 use anticipate_model::output::RtSettings;
@@ -108,18 +107,16 @@ impl RtPlan {
     }
 
     /// What every process runs with (read from /proc once they are all
-    /// connected), and one line per option that some were refused, naming
-    /// them; `own` are the launcher's own refusals (they give the reason).
+    /// connected: the spawned services' `pids` and the launcher), and one
+    /// line per option that some were refused, naming them; `own` are the
+    /// launcher's own refusals (they give the reason).
     pub(crate) fn report(
         &self,
-        services: &[Service],
+        pids: impl Iterator<Item = (&'static str, u32)>,
         own: &[String],
     ) -> BTreeMap<String, RtSettings> {
         let mut seen = BTreeMap::new();
-        let pids = services
-            .iter()
-            .filter_map(|s| s.child.as_ref().map(|c| (s.name, c.id())))
-            .chain([("launcher", std::process::id())]);
+        let pids = pids.chain([("launcher", std::process::id())]);
         let mut refused: BTreeMap<&str, Vec<&str>> = BTreeMap::new();
         for (name, pid) in pids {
             let Some(got) = realtime::observe(pid) else {

@@ -1,0 +1,6 @@
+//! The measurement runs: `latency` (per hop, end to end, jitter, CPU and
+//! memory of a real-time pipeline) and `ring`, the bare iceoryx2 ring that is
+//! the transport's floor (its nodes are `anticipate ring-node`, hidden).
+
+pub mod latency;
+pub mod ring;

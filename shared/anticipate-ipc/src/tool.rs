@@ -1,0 +1,143 @@
+//! What every tool that attaches to a running pipeline shares (`topics`,
+//! `tap`, `record`, `view`, `latency`): its node, the error when no pipeline
+//! runs, the JSON schema of a topic and the wall-clock stamps of what it
+//! shows or records.
+
+use crate::failure::{Failure, fail1};
+use crate::ipc::{self, ConnectError, Ipc, Mode, RunInfo, Wire};
+use crate::topics::Namespace;
+use anyhow::anyhow;
+
+/// The JSON schema of a topic's samples, as `record` and `view` give it
+/// (one definition for both; the samples themselves are their serde JSON).
+pub fn schema_of<T: Wire>() -> Vec<u8> {
+    serde_json::to_vec(&schemars::schema_for!(T)).unwrap_or_default()
+}
+
+/// The node of a tool: `<namespace>/<tool>-<pid>`. Its readers are
+/// periodic (`ReaderWake::Periodic`): a tool needs no wake-up per sample,
+/// and the pipeline's publishers then notify one listener fewer.
+pub fn attach(ns: &Namespace, tool: &str) -> Result<Ipc, Failure> {
+    let mut ipc = Ipc::new(
+        ns,
+        &format!("{tool}-{}", std::process::id()),
+        Mode::RealTime,
+        1024,
+    )
+    .map_err(fail1)?;
+    ipc.set_reader_wake(ipc::ReaderWake::Periodic);
+    Ok(ipc)
+}
+
+/// The error of a tool that found no pipeline to attach to (other errors unchanged).
+pub fn not_running(e: ConnectError, ns: &Namespace) -> Failure {
+    match e {
+        ConnectError::NotRunning { .. } => no_pipeline(ns),
+        e => fail1(e),
+    }
+}
+
+/// The error of a tool that found no pipeline under `ns`.
+pub fn no_pipeline(ns: &Namespace) -> Failure {
+    fail1(anyhow!(
+        "no pipeline is running under namespace {ns} in domain {} (see `anticipate domain`)",
+        ipc::domain()
+    ))
+}
+
+/// How `record` stamps its MCAP messages: Unix-epoch nanoseconds, so that
+/// viewers' timelines show when the run happened (the samples' own headers
+/// keep their CLOCK_MONOTONIC stamps). Real time: `log_time` is the wall
+/// clock at the recorder's start plus the monotonic time since then at which
+/// the sample was received. Lock-step: the tick's time from the run's start,
+/// `start + tick / rate_hz`. `publish_time` is the sample's `published_ns`
+/// on the same wall clock.
+pub struct Stamps {
+    /// Unix time minus CLOCK_MONOTONIC, ns.
+    unix_minus_mono: i128,
+    /// Lock-step: the period, ns.
+    tick_ns: Option<u64>,
+    /// Lock-step: the Unix time of tick 0, from the first sample.
+    start: std::cell::Cell<Option<u64>>,
+}
+
+impl Stamps {
+    /// The stamps of a recording (or a live view) of the run `info` that starts now.
+    pub fn new(info: Option<&RunInfo>) -> Self {
+        let wall = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as i128);
+        let mono = i128::from(crate::clock::now_ns());
+        let lockstep = info.filter(|i| i.mode == anticipate_model::output::RunMode::LockStep);
+        Self {
+            unix_minus_mono: wall - mono,
+            tick_ns: lockstep.map(|i| (1e9 / i.rate_hz).round() as u64),
+            start: std::cell::Cell::new(None),
+        }
+    }
+
+    /// A CLOCK_MONOTONIC time as Unix-epoch ns.
+    pub fn unix(&self, mono_ns: u64) -> u64 {
+        u64::try_from(i128::from(mono_ns) + self.unix_minus_mono).unwrap_or(0)
+    }
+
+    /// The `log_time` of a sample with header `h`, received at `received_ns`.
+    pub fn log_time(&self, h: &crate::samples::Header, received_ns: u64) -> u64 {
+        let Some(tick_ns) = self.tick_ns else {
+            return self.unix(received_ns);
+        };
+        let start = match self.start.get() {
+            Some(s) => s,
+            None => {
+                // x(k) was published at `origin_ns`: tick 0 k periods before.
+                let s = self.unix(h.origin_ns).saturating_sub(h.tick * tick_ns);
+                self.start.set(Some(s));
+                s
+            }
+        };
+        start + h.tick * tick_ns
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn unix_now() -> u64 {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos() as u64)
+    }
+
+    #[test]
+    fn realtime_recordings_are_stamped_with_the_wall_clock_of_reception() {
+        let stamps = Stamps::new(None);
+        let h = crate::samples::Header::new(7, 0, 0, 0);
+        let t = stamps.log_time(&h, crate::clock::now_ns());
+        let now = unix_now();
+        assert!(
+            now.abs_diff(t) < 1_000_000_000,
+            "{t} vs the wall clock {now}"
+        );
+    }
+
+    #[test]
+    fn lockstep_recordings_are_stamped_with_the_ticks_time_from_the_start() {
+        let info = RunInfo {
+            rate_hz: 100.0,
+            delay_ticks: 65,
+            ticks: 10_000,
+            mode: anticipate_model::output::RunMode::LockStep,
+            anticipation: true,
+            threshold: 3.0,
+            method: "paper".to_owned(),
+        };
+        let stamps = Stamps::new(Some(&info));
+        let origin = crate::clock::now_ns();
+        // The first sample seen is of tick 5: tick 0 was 50 ms before it.
+        let first = stamps.log_time(&crate::samples::Header::new(5, origin, 0, 0), 0);
+        let later = stamps.log_time(&crate::samples::Header::new(9, 0, 0, 0), 0);
+        assert_eq!(later - first, 40_000_000);
+        assert_eq!(first, stamps.unix(origin));
+    }
+}
