@@ -181,7 +181,7 @@ fn restart_works_beside_an_external_service_and_refuses_next_to_one() {
         (l.wait(), det, out)
     };
     let (run, det, out) = run_with("extrst", "world-simulator@3000");
-    assert_success("restart beside an external event-detector", &run);
+    assert_ran("restart beside an external event-detector", &run, &out);
     assert_success("event-detector by hand", &det.wait());
     let summary = read_json(&out.join("summary.json"));
     assert_eq!(

@@ -68,7 +68,7 @@ fn lockstep_trace_is_byte_identical_after_a_crash_of_any_service() {
         let ns = namespace(&format!("rs-{}", &service[..5]));
         let fault = format!("{service}@{tick}");
         let o = launch_restartable(&ns, &out, Some(&fault), &["--lockstep"]).wait();
-        assert_success(&fault, &o);
+        assert_ran(&fault, &o, &out);
         let stdout = String::from_utf8_lossy(&o.stdout);
         assert!(
             stdout.contains(&format!("RESTART: {service}")),
@@ -109,7 +109,7 @@ fn lockstep_trace_is_byte_identical_after_a_crash_with_the_peak_ratio_detector()
         &["--lockstep", "--scenario", s],
     )
     .wait();
-    assert_success(fault, &o);
+    assert_ran(fault, &o, &out);
     let (who, _, resumed, _) = the_restart(&out);
     assert_eq!(who, "event-detector");
     assert!(resumed.is_some(), "no checkpoint to resume from");
@@ -129,7 +129,7 @@ fn lockstep_trace_is_byte_identical_after_two_services_crash_at_once() {
     let out = tmp.path().join("two");
     let fault = "adaptive-response@6000,anticipating-response@6000";
     let o = launch_restartable(&namespace("rs-two"), &out, Some(fault), &["--lockstep"]).wait();
-    assert_success(fault, &o);
+    assert_ran(fault, &o, &out);
     let s = read_json(&out.join("summary.json"));
     let mut who: Vec<String> = s["restarts"]
         .as_array()
@@ -173,7 +173,7 @@ fn lockstep_survives_an_external_kill_9() {
     }
     kill_9(&ns, "adaptive-response");
     let o = p.wait();
-    assert_success("launch --restart after kill -9", &o);
+    assert_ran("launch --restart after kill -9", &o, &out);
     assert!(!dir.exists(), "the checkpoints are removed at the end");
     let (who, died, resumed, _) = the_restart(&out);
     println!("killed {who} at tick {died:?}; resumed from {resumed:?}");
@@ -202,7 +202,7 @@ fn realtime_recovers_from_a_kill_9_and_counts_what_it_missed() {
     std::thread::sleep(Duration::from_millis(2000));
     kill_9(&ns, "anticipating-response");
     let o = p.wait();
-    assert_success("real-time launch --restart after kill -9", &o);
+    assert_ran("real-time launch --restart after kill -9", &o, &out);
     let (who, died, _, recovery) = the_restart(&out);
     let s = read_json(&out.join("summary.json"));
     let (ticks, incomplete, misses) = (

@@ -140,6 +140,18 @@ pub fn assert_success(what: &str, out: &Output) {
     );
 }
 
+/// Panics with everything the launcher printed and its services' logs in
+/// `out_dir` unless it succeeded.
+pub fn assert_ran(what: &str, out: &Output, out_dir: &Path) {
+    assert!(
+        out.status.success(),
+        "{what} failed with {}:\n{}\n{}",
+        out.status,
+        show(out),
+        logs(out_dir)
+    );
+}
+
 /// stdout and stderr of an output, for failure messages.
 pub fn show(out: &Output) -> String {
     format!(
