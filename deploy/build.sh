@@ -42,7 +42,10 @@ build_binaries() {
   if [ "$stale" -eq 0 ]; then
     cargo build --quiet "${flags[@]}"
   else
-    echo "building the $profile binaries${want:+ with ${want// / and }}${want:-, the report's run and the tools on this host} (a few minutes the first time)..." >&2
+    local what="the report's run and the tools on this host"
+    case " $want " in *" link "*) what="$what, the link to other hosts (zenoh)" ;; esac
+    case " $want " in *" view "*) what="$what, the live view" ;; esac
+    echo "building the $profile binaries, $what (a few minutes the first time)..." >&2
     cargo build "${flags[@]}"
   fi
   mkdir -p "$target/$profile" && printf '%s' "$want" > "$record"
