@@ -22,7 +22,7 @@ build_binaries() {
     flags+=(--workspace)
     want="link view"
   else
-    want="$(printf '%s\n' "$@" $had | grep -vx core | sort -u | tr '\n' ' ' | sed 's/ $//')"
+    want="$(printf '%s\n' "$@" $had | { grep -vx core || true; } | sort -u | tr '\n' ' ' | sed 's/ $//')"
     for d in "$root"/services/*/; do flags+=(-p "$(basename "$d")"); done
     flags+=(--no-default-features)
     [ -n "$want" ] && flags+=(--features "$(printf 'anticipate/%s,' $want | sed 's/,$//')")

@@ -1,0 +1,79 @@
+//! `deploy/build.sh`, which every deploy script sources: which packages
+//! and features it asks cargo for, and that what was built once in a target
+//! folder stays built. cargo is a stub here that prints its arguments.
+
+use anticipate_tests::{root, tempdir};
+use std::path::Path;
+use std::process::Command;
+
+/// Runs `build_binaries ARGS` for each line of `calls` in one shell, with
+/// target folder `target`; returns what the stub cargo was asked, per call.
+fn build_calls(target: &Path, calls: &[&str]) -> Vec<String> {
+    let mut script = String::from(
+        "set -euo pipefail\ncargo() { echo \"cargo $*\" >> \"$target/calls\"; }\nsource deploy/build.sh\n",
+    );
+    for c in calls {
+        script.push_str(&format!(
+            "build_binaries {c}\necho --- >> \"$target/calls\"\n"
+        ));
+    }
+    let out = Command::new("bash")
+        .current_dir(root())
+        .args(["-c", &script])
+        .env("root", root())
+        .env("target", target)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run bash: {e}"));
+    assert!(
+        out.status.success(),
+        "deploy/build.sh: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    std::fs::read_to_string(target.join("calls"))
+        .unwrap_or_default()
+        .split("---\n")
+        .filter(|s| !s.is_empty())
+        .map(str::to_owned)
+        .collect()
+}
+
+#[test]
+fn launch_builds_the_first_build_and_keeps_what_was_built_once() {
+    let tmp = tempdir();
+    let calls = build_calls(
+        tmp.path(),
+        &[
+            "release core",
+            "release core link",
+            "release core",
+            "release",
+        ],
+    );
+    assert_eq!(calls.len(), 4, "{calls:?}");
+    let services = "-p adaptive-response -p anticipate -p anticipating-response -p delayed-perception -p event-detector -p world-simulator";
+    assert!(calls[0].contains(services), "{}", calls[0]);
+    assert!(
+        calls[0].trim_end().ends_with("--no-default-features"),
+        "{}",
+        calls[0]
+    );
+    assert!(
+        calls[1].contains("--no-default-features --features anticipate/link"),
+        "{}",
+        calls[1]
+    );
+    // The link built once stays in: a later plain launch does not take it away.
+    assert!(
+        calls[2].contains("--features anticipate/link"),
+        "{}",
+        calls[2]
+    );
+    assert!(
+        calls[3].contains("--workspace") && !calls[3].contains("--no-default-features"),
+        "{}",
+        calls[3]
+    );
+    let record = std::fs::read_to_string(tmp.path().join("release/.anticipate-features"))
+        .unwrap_or_default();
+    assert_eq!(record, "link view");
+}
