@@ -119,16 +119,31 @@ fn lockstep_trace_is_byte_identical_after_a_crash_with_the_peak_ratio_detector()
     assert_eq!(j["events"].as_array().map(Vec::len), Some(2), "{j}");
 }
 
-/// Two neighbours crash at the same tick (adaptive-response and one of its
-/// readers): one is restarted while the other is still dead, then the
-/// other; the lock-step trace still equals `simulate`'s.
+/// Two neighbours crash at once (adaptive-response and one of its readers,
+/// on the same percept sample): one is restarted while the other is still
+/// dead, then the other; the lock-step trace still equals `simulate`'s.
+/// Which death the launcher notices first is up to the machine: when the
+/// reader's comes first and its upstream dies while the reader is being
+/// restarted (it finds the upstream's topic gone and exits), the reader's restart
+/// is taken back and both are restarted, upstream first. Also the reader
+/// crashing first and its upstream a hundred ticks later, after the
+/// reader's restart is done.
 #[test]
 fn lockstep_trace_is_byte_identical_after_two_services_crash_at_once() {
     let tmp = tempdir();
     let reference = simulate(&tmp.path().join("ref"), &[]);
-    let out = tmp.path().join("two");
-    let fault = "adaptive-response@6000,anticipating-response@6000";
-    let o = launch_restartable(&namespace("rs-two"), &out, Some(fault), &["--lockstep"]).wait();
+    for (tag, fault) in [
+        ("two", "adaptive-response@6000,anticipating-response@6000"),
+        ("down", "anticipating-response@5000,adaptive-response@5100"),
+    ] {
+        two_crash(tmp.path(), tag, fault, &reference);
+    }
+}
+
+fn two_crash(tmp: &Path, tag: &str, fault: &str, reference: &[u8]) {
+    let out = tmp.join(tag);
+    let ns = namespace(&format!("rs-{tag}"));
+    let o = launch_restartable(&ns, &out, Some(fault), &["--lockstep"]).wait();
     assert_ran(fault, &o, &out);
     let s = read_json(&out.join("summary.json"));
     let mut who: Vec<String> = s["restarts"]

@@ -146,7 +146,18 @@ pub(crate) fn check_children(services: &mut [Service]) -> Option<String> {
 
 /// The first service that has failed: its index and how it ended.
 pub(crate) fn failed_child(services: &mut [Service]) -> Option<(usize, String)> {
+    failed_child_but(services, None)
+}
+
+/// As `failed_child`, leaving the child of service `skip` alone.
+pub(crate) fn failed_child_but(
+    services: &mut [Service],
+    skip: Option<usize>,
+) -> Option<(usize, String)> {
     for (i, s) in services.iter_mut().enumerate() {
+        if skip == Some(i) {
+            continue;
+        }
         let Some(child) = s.child.as_mut().filter(|_| !s.finished) else {
             continue;
         };

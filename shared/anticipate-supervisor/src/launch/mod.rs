@@ -656,7 +656,7 @@ impl<'a> Collecting<'a> {
         }
         // Every service finished but some rows never completed (real
         // time, a sample lost): nothing more will come.
-        if at.services.iter().all(|s| s.finished) {
+        if at.services.iter().all(|s| s.finished) && !self.restarts.busy() {
             return Ok(Flow::Stop);
         }
         let poll = if self.restarts.busy() { 1 } else { 100 };

@@ -2,7 +2,7 @@
 //! checkpoint, the reconnect handshake with the other stages, and the
 //! records the summary keeps.
 
-use super::children::{Service, Spawner, check_children, describe, failed_child};
+use super::children::{Service, Spawner, check_children, describe, failed_child_but};
 use super::{fail1, tracing_line};
 use anticipate_ipc::collector::Collector;
 use anticipate_ipc::failure::Failure;
@@ -43,12 +43,16 @@ pub(super) struct Restarting {
     pub(super) index: usize,
     pub(super) phase: Phase,
     pub(super) noticed: Instant,
+    /// How it ended, as the record says (kept to redo the restart).
+    pub(super) how: String,
 }
 
 /// The restarts of one run: the one in progress and the records.
 #[derive(Default)]
 pub(super) struct Restarts {
     pub(super) current: Option<Restarting>,
+    /// Services that failed and wait for their restart: (index, how it ended).
+    pub(super) pending: Vec<(usize, String)>,
     pub(super) records: Vec<output::RestartRecord>,
     /// Records whose service's output has not come back yet: (record, since).
     pub(super) watching: Vec<(usize, Instant)>,
@@ -100,9 +104,13 @@ impl Restarts {
         inputs: &Collector,
         services: &mut [Service],
     ) -> Result<Option<String>, Failure> {
-        let Some((i, how)) = failed_child(services) else {
+        self.notice_failures(services, None);
+        // Upstream first (the services are in the graph's order): a stage
+        // restarted while a service it reads is dead would wait for it.
+        let Some(first) = (0..self.pending.len()).min_by_key(|&k| self.pending[k].0) else {
             return Ok(None);
         };
+        let (i, how) = self.pending.remove(first);
         let name = services[i].name;
         if let Some(n) = external_neighbour(name, services) {
             return Ok(Some(format!(
@@ -138,7 +146,7 @@ impl Restarts {
         services[i].restarts += 1;
         self.records.push(output::RestartRecord {
             service: name.to_owned(),
-            cause: how,
+            cause: how.clone(),
             died_at_tick,
             resumed_from_tick,
             recovery_ms: None,
@@ -147,6 +155,7 @@ impl Restarts {
             index: i,
             phase: Phase::Spawned,
             noticed: Instant::now(),
+            how,
         });
         Ok(None)
     }
@@ -161,6 +170,16 @@ impl Restarts {
         inputs: &Collector,
         services: &mut [Service],
     ) -> Result<Option<String>, Failure> {
+        let Some(index) = self.current.as_ref().map(|r| r.index) else {
+            return Ok(None);
+        };
+        // Before the restarted one's own end: a restarted reader whose
+        // upstream died meanwhile finds its topic gone and exits.
+        self.notice_failures(services, Some(index));
+        if self.pending.iter().any(|(j, _)| *j < index) {
+            self.redo_later(services);
+            return Ok(None);
+        }
         let Some(r) = &mut self.current else {
             return Ok(None);
         };
@@ -221,9 +240,49 @@ impl Restarts {
         Ok(None)
     }
 
-    /// Whether a restart is in progress (the collector then polls faster).
+    /// Every service (but `skip`) that failed since the last look joins the
+    /// pending ones.
+    fn notice_failures(&mut self, services: &mut [Service], skip: Option<usize>) {
+        while let Some(failed) = failed_child_but(services, skip) {
+            self.pending.push(failed);
+        }
+    }
+
+    /// A service upstream of the one being restarted failed before the
+    /// restart was done (two neighbours crashing at once, the downstream one
+    /// noticed first): the restarted one has not resumed (it waits for the
+    /// launcher's RESUME, or has exited on finding the dead one's topic
+    /// gone), so it is stopped, its restart taken back, and both are
+    /// restarted upstream first.
+    fn redo_later(&mut self, services: &mut [Service]) {
+        let Some(r) = self.current.take() else {
+            return;
+        };
+        let upstream: Vec<&str> = self
+            .pending
+            .iter()
+            .map(|(j, _)| services[*j].name)
+            .collect();
+        let upstream = upstream.join(", ");
+        let s = &mut services[r.index];
+        if let Some(mut child) = s.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        s.finished = true;
+        s.restarts = s.restarts.saturating_sub(1);
+        self.records.pop();
+        tracing_line(&format!(
+            "RESTART: {} failed before {} was back; restarting {upstream} first",
+            upstream, s.name
+        ));
+        self.pending.push((r.index, r.how));
+    }
+
+    /// Whether a restart is in progress or waits (the collector then polls
+    /// faster, and the run does not end while one does).
     pub(super) fn busy(&self) -> bool {
-        self.current.is_some()
+        self.current.is_some() || !self.pending.is_empty()
     }
 
     /// Notes the recovery of restarted services whose output is back.
