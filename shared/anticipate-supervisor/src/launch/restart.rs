@@ -265,7 +265,8 @@ impl Restarts {
             .collect();
         let upstream = upstream.join(", ");
         let s = &mut services[r.index];
-        if let Some(mut child) = s.child.take() {
+        // Stopped but kept: a service without a child is an external one.
+        if let Some(child) = s.child.as_mut() {
             let _ = child.kill();
             let _ = child.wait();
         }
