@@ -19,13 +19,11 @@ impl World {
 }
 
 impl ScheduledWorld {
-    /// `World::for_scenario` with its control schedule.
+    /// `World::for_scenario` with its control schedule (in lock-step no
+    /// bound on how far ahead a control may lie: the transport's, see
+    /// world-simulator).
     pub fn for_scenario(s: &Scenario, realtime: bool) -> Self {
-        let mut w = ScheduledWorld::new(World::for_scenario(s), realtime);
-        if !realtime {
-            w.lead = s.perception.delay_ticks.saturating_add(1);
-        }
-        w
+        ScheduledWorld::new(World::for_scenario(s), realtime)
     }
 }
 

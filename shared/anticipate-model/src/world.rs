@@ -239,9 +239,11 @@ pub struct ScheduledWorld {
     /// When tick 0 was published (ns; the real-time schedule's origin).
     pub t0_ns: u64,
     /// How far ahead of the world's tick a control's tick can lie: in real
-    /// time none (u(k) is made once x(k) is out), in lock-step the
-    /// perception delay and one (the delay line lets the loop run that far
-    /// ahead of the world).
+    /// time none (u(k) is made once x(k) is out); in lock-step what its
+    /// runner says (the delay line lets the loop run the perception delay
+    /// and one ahead of what the world published, and a world restarted
+    /// from its checkpoint is behind that by up to a checkpoint interval and
+    /// a batch).
     #[serde(default)]
     pub lead: u64,
     /// Controls refused because their tick lay further ahead than `lead`.
@@ -332,6 +334,25 @@ mod tests {
             end: SegmentEnd::Never,
         };
         World::new(0.01, vec![a, b])
+    }
+
+    #[test]
+    fn a_control_further_ahead_than_the_lead_is_refused_and_counted() {
+        let mut w = ScheduledWorld::new(two_planes(SegmentEnd::Never), false);
+        w.lead = 3;
+        let u = Control::zeros();
+        for tick in [0, 3, 4, 1_000_000_000] {
+            w.offer(tick, u, 0);
+        }
+        assert_eq!(w.controls_refused, 2);
+        assert!(
+            w.next_control(u64::MAX)
+                .is_some_and(|a| a.received_ns == Some(0))
+        );
+        // Real time takes none ahead of the world's tick.
+        let mut rt = ScheduledWorld::new(two_planes(SegmentEnd::Never), true);
+        rt.offer(1, u, 0);
+        assert_eq!((rt.lead, rt.controls_refused), (0, 1));
     }
 
     #[test]
