@@ -4,7 +4,7 @@
 //! deadline; in lock-step x(k + 1) follows as soon as u(k) arrives.
 
 use anticipate_ipc::clock;
-use anticipate_ipc::ipc::{self, Flow, TransferError};
+use anticipate_ipc::ipc::{Flow, TransferError};
 use anticipate_ipc::samples::{ControlSample, DriveSample, FLAG_DEADLINE_MISSED, TruthSample};
 use anticipate_ipc::samples::{Header, control};
 use anticipate_ipc::stage::{Context, Out, Sent, Stage};
@@ -36,16 +36,7 @@ impl Stage for Drive {
     type Outputs = (DriveSample, TruthSample);
 
     fn new(cx: &Context) -> Self {
-        let mut w = ScheduledWorld::for_scenario(&cx.scenario, cx.realtime);
-        if !cx.realtime {
-            // The controls a restarted world is replayed lie up to the delay
-            // line plus the distance from its checkpoint to what it had
-            // published ahead of it; the subscriber buffer bounds both (and
-            // so what the world holds), and lock-step's reader takes only
-            // the next tick anyway.
-            w.lead = ipc::buffer_for_delay(cx.scenario.perception.delay_ticks) as u64;
-        }
-        Self(w)
+        Self(ScheduledWorld::for_scenario(&cx.scenario, cx.realtime))
     }
 
     fn tick(&self) -> Option<u64> {

@@ -19,11 +19,14 @@ impl World {
 }
 
 impl ScheduledWorld {
-    /// `World::for_scenario` with its control schedule (in lock-step no
-    /// bound on how far ahead a control may lie: the transport's, see
-    /// world-simulator).
+    /// `World::for_scenario` with its control schedule; in lock-step a
+    /// control may lie up to `lockstep_window` ticks ahead.
     pub fn for_scenario(s: &Scenario, realtime: bool) -> Self {
-        ScheduledWorld::new(World::for_scenario(s), realtime)
+        let mut w = ScheduledWorld::new(World::for_scenario(s), realtime);
+        if !realtime {
+            w.lead = lockstep_window(s.perception.delay_ticks);
+        }
+        w
     }
 }
 
@@ -144,4 +147,14 @@ impl ReferenceLoop {
 pub fn simulate(s: &Scenario) -> Vec<TraceRow> {
     let mut lp = ReferenceLoop::new(s);
     (0..s.ticks()).map(|_| lp.step()).collect()
+}
+
+/// How far ahead of a stage (in ticks) the rest of a lock-step pipeline can
+/// be: the delay line lets the loop run the perception delay and one ahead
+/// of what the world published, a world restarted from its checkpoint is
+/// behind that by up to a checkpoint interval and a batch, and every stage
+/// drains a whole batch per wake-up. It is the subscribers' buffer in
+/// lock-step (`anticipate_ipc::ipc::buffer_for_delay`) and the world's lead.
+pub fn lockstep_window(delay_ticks: u64) -> u64 {
+    delay_ticks.saturating_mul(2).saturating_add(64).max(256)
 }

@@ -239,11 +239,8 @@ pub struct ScheduledWorld {
     /// When tick 0 was published (ns; the real-time schedule's origin).
     pub t0_ns: u64,
     /// How far ahead of the world's tick a control's tick can lie: in real
-    /// time none (u(k) is made once x(k) is out); in lock-step what its
-    /// runner says (the delay line lets the loop run the perception delay
-    /// and one ahead of what the world published, and a world restarted
-    /// from its checkpoint is behind that by up to a checkpoint interval and
-    /// a batch).
+    /// time none (u(k) is made once x(k) is out); in lock-step
+    /// `reference::lockstep_window` of the perception delay.
     #[serde(default)]
     pub lead: u64,
     /// Controls refused because their tick lay further ahead than `lead`.

@@ -78,12 +78,11 @@ pub enum Mode {
 }
 
 /// The subscriber buffer (samples) that lock-step needs for a perception
-/// delay of `delay_ticks`: the world may run `delay_ticks + 1` ticks ahead of
-/// the controller, and every stage drains a whole batch per wake-up.
+/// delay of `delay_ticks`: `anticipate_model::reference::lockstep_window`
+/// (the world may run `delay_ticks + 1` ticks ahead of the controller, and
+/// every stage drains a whole batch per wake-up).
 pub fn buffer_for_delay(delay_ticks: u64) -> usize {
-    usize::try_from(2 * delay_ticks + 64)
-        .unwrap_or(usize::MAX)
-        .max(256)
+    usize::try_from(anticipate_model::reference::lockstep_window(delay_ticks)).unwrap_or(usize::MAX)
 }
 
 /// A type with an iceoryx2 payload type name (its `#[type_name]`), which a

@@ -4,40 +4,28 @@
 
 mod args;
 pub(crate) mod children;
+mod collecting;
 mod remote;
 mod restart;
 pub(crate) mod rt;
 
 pub use args::LaunchArgs;
-use children::{
-    EXTERNAL_CHECK, Service, Spawner, check_children, external_gone, fault_from_env, stalled,
-    stop_all,
-};
-use restart::{Restarts, Supervisor};
+use children::{Service, Spawner, check_children, fault_from_env, stop_all};
+use collecting::{Around, Collected, Collecting, End};
+use restart::Supervisor;
 use rt::RtPlan;
 
 use anticipate_bridge::{self as bridge, Link};
-use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
 use anticipate_ipc::failure::{Failure, check_out_dir, fail1, load_scenario};
 use anticipate_ipc::graph::{Placement, Plan, SERVICES};
-use anticipate_ipc::ipc::{self, Exit, Flow, Ipc, Mode, RunInfo, TransferError, wait_loop};
+use anticipate_ipc::ipc::{self, Exit, Ipc, Mode, RunInfo, TransferError, wait_loop};
 use anticipate_ipc::{realtime, stage};
-use anticipate_model::output::{
-    self, MissClassifier, RunMode, SummaryBuilder, TraceRow, TraceWriter,
-};
+use anticipate_model::output::{self, MissClassifier, RunMode, SummaryBuilder, TraceWriter};
 use anyhow::anyhow;
-use indicatif::{ProgressBar, ProgressStyle};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-
-/// How the run ended, for the exit code.
-enum End {
-    Done,
-    Signal(&'static str),
-    Died(String),
-}
 
 /// Runs the pipeline; `figures` renders the report's figures of the
 /// finished run into its folder (unless --no-plots).
@@ -275,26 +263,6 @@ struct Ended {
     ticks: u64,
 }
 
-impl End {
-    /// The launcher's exit for this end.
-    fn exit(self) -> Result<(), Failure> {
-        match self {
-            End::Done => Ok(()),
-            End::Signal("SIGINT") => Err(Failure {
-                error: anyhow!("interrupted; outputs hold the ticks collected so far"),
-                code: 130,
-            }),
-            End::Signal(s) => {
-                eprintln!("anticipate: stopped by {s}; outputs hold the ticks collected so far");
-                Ok(())
-            }
-            End::Died(what) => Err(fail1(anyhow!(
-                "{what}; the other services were stopped and the namespace cleaned"
-            ))),
-        }
-    }
-}
-
 /// Completes the summary with what the collector and the bridge (what it
 /// refused, what it carried) counted, writes summary.json and timing.json
 /// after trace.csv, and prints the run's result.
@@ -360,26 +328,6 @@ fn write_outputs(
         how: end,
         ticks: summary.ticks,
     })
-}
-
-/// What the collector gathered, and how long the phases took.
-struct Collected {
-    /// trace.csv so far (rows are written as they complete).
-    writer: TraceWriter,
-    /// The summary so far.
-    builder: SummaryBuilder,
-    end: End,
-    misses: MissClassifier,
-    rejected: u64,
-    lost: Vec<(String, u64)>,
-    /// Samples the collector refused, per reason.
-    refused: BTreeMap<String, u64>,
-    incomplete: u64,
-    restarts: Vec<output::RestartRecord>,
-    /// From the launcher's start until every service was connected.
-    connect: Duration,
-    /// From the start event until the last row was collected.
-    run: Duration,
 }
 
 /// How the launch began: when, the connect timeout, the real-time plan and
@@ -525,195 +473,6 @@ fn await_connected(
         if let Some(sig) = ipc::pending_signal() {
             return Ok(Some(sig));
         }
-    }
-}
-
-/// What the collecting loop looks at besides its own state.
-struct Around<'a, 'b> {
-    node: &'a Ipc,
-    inputs: &'a Collector,
-    services: &'a mut [Service],
-    supervisor: &'a Supervisor<'b>,
-    link: Option<&'a Link>,
-}
-
-/// The collecting loop's state: rows assembled and written as they
-/// complete, the progress bar, and how the run is ending.
-struct Collecting<'a> {
-    writer: TraceWriter,
-    builder: SummaryBuilder,
-    args: &'a LaunchArgs,
-    ticks: u64,
-    asm: RowAssembler,
-    batch: Vec<TraceRow>,
-    last_row: Option<TraceRow>,
-    write_error: Option<std::io::Error>,
-    bar: ProgressBar,
-    events: u64,
-    end: End,
-    restarts: Restarts,
-    fatal: Option<Failure>,
-    last_draw: Instant,
-    /// Lock-step: the newest complete row and when it came (see --stall-timeout-s).
-    progress: (u64, Instant),
-    stall: Duration,
-    last_check: Instant,
-}
-
-impl<'a> Collecting<'a> {
-    fn new(
-        writer: TraceWriter,
-        builder: SummaryBuilder,
-        scenario: &anticipate_model::Scenario,
-        plan: &Plan,
-        args: &'a LaunchArgs,
-    ) -> Self {
-        let ticks = scenario.ticks();
-        let asm = RowAssembler::new(
-            scenario.time.rate_hz,
-            // Rows wait for their slowest topic: across a link (a reader's
-            // buffer, the window on the way, the buffer there) up to about 3.5
-            // buffers behind, so the rows held are doubled with remote services.
-            ipc::buffer_for_delay(scenario.perception.delay_ticks)
-                * if plan.has_remote() { 8 } else { 4 },
-        )
-        .with_last_tick(ticks.saturating_sub(1));
-        let bar = ProgressBar::new(ticks);
-        bar.set_style(
-            ProgressStyle::with_template("{elapsed_precise} [{bar:30}] tick {pos}/{len} {msg}")
-                .unwrap_or_else(|_| ProgressStyle::default_bar()),
-        );
-        Self {
-            writer,
-            builder,
-            args,
-            ticks,
-            progress: (asm.next_tick(), Instant::now()),
-            asm,
-            batch: Vec::with_capacity(4096),
-            last_row: None,
-            write_error: None,
-            bar,
-            events: 0,
-            end: End::Done,
-            restarts: Restarts::default(),
-            fatal: None,
-            last_draw: Instant::now(),
-            stall: Duration::from_secs_f64(args.stall_timeout_s),
-            last_check: Instant::now(),
-        }
-    }
-
-    /// One wake-up: takes what came, writes the rows that completed, and
-    /// decides whether the run goes on.
-    fn step(&mut self, at: &mut Around<'_, '_>) -> Result<Flow, TransferError> {
-        let ticks = self.ticks;
-        self.events += at.inputs.drain(&mut self.asm)?;
-        self.asm.pop(&mut self.batch);
-        for r in self.batch.drain(..) {
-            if let Err(e) = self.writer.push(&r) {
-                self.write_error = Some(e);
-                return Ok(Flow::Stop);
-            }
-            self.builder.push(&r);
-            self.last_row = Some(r);
-        }
-        self.draw();
-        if self.asm.next_tick() >= ticks {
-            return Ok(Flow::Stop);
-        }
-        if self.asm.next_tick() > self.progress.0 {
-            self.progress = (self.asm.next_tick(), Instant::now());
-        } else if self.args.lockstep
-            && !self.restarts.busy()
-            && self.progress.1.elapsed() > self.stall
-        {
-            self.end = End::Died(stalled(self.progress.0, at.inputs, self.stall));
-            return Ok(Flow::Stop);
-        }
-        match self
-            .restarts
-            .poll(at.supervisor, at.node, at.inputs, at.services)
-        {
-            Ok(None) => {}
-            Ok(Some(died)) => {
-                self.end = End::Died(died);
-                return Ok(Flow::Stop);
-            }
-            Err(e) => {
-                self.fatal = Some(e);
-                return Ok(Flow::Stop);
-            }
-        }
-        if self.last_check.elapsed() >= EXTERNAL_CHECK {
-            self.last_check = Instant::now();
-            let gone = external_gone(at.node, at.inputs, at.services, ticks - 1)
-                .or_else(|| at.link.and_then(Link::gone));
-            if let Some(gone) = gone {
-                self.end = End::Died(gone);
-                return Ok(Flow::Stop);
-            }
-        }
-        // Every service finished but some rows never completed (real
-        // time, a sample lost): nothing more will come.
-        if at.services.iter().all(|s| s.finished) && !self.restarts.busy() {
-            return Ok(Flow::Stop);
-        }
-        let poll = if self.restarts.busy() { 1 } else { 100 };
-        Ok(Flow::Wait(Some(Duration::from_millis(poll))))
-    }
-
-    /// The progress bar, at most five times a second (and at the end).
-    fn draw(&mut self) {
-        let next = self.asm.next_tick();
-        if self.last_draw.elapsed() < Duration::from_millis(200) && next < self.ticks {
-            return;
-        }
-        self.last_draw = Instant::now();
-        self.bar.set_position(next.min(self.ticks));
-        if let Some(r) = &self.last_row {
-            self.bar.set_message(format!(
-                "events {}  alpha [{:.4}, {:.4}]  theta [{:.4}, {:.4}]",
-                self.events, r.alpha[0], r.alpha[1], r.theta[0], r.theta[1]
-            ));
-        }
-    }
-
-    /// After the loop: the rows still held (all of them if the run is
-    /// done; otherwise they stay incomplete), and what was counted.
-    fn finish(
-        mut self,
-        inputs: &Collector,
-        connect: Duration,
-        run: Duration,
-    ) -> Result<Collected, Failure> {
-        if let Some(e) = self.write_error {
-            return Err(fail1(anyhow!("cannot write {e}")));
-        }
-        let incomplete = if matches!(self.end, End::Done) {
-            self.asm.finish(&mut self.batch)
-        } else {
-            self.asm.incomplete
-        };
-        for r in self.batch.drain(..) {
-            self.writer
-                .push(&r)
-                .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
-            self.builder.push(&r);
-        }
-        Ok(Collected {
-            writer: self.writer,
-            builder: self.builder,
-            end: self.end,
-            misses: self.asm.misses,
-            rejected: self.asm.inputs_rejected,
-            lost: inputs.lost(),
-            refused: inputs.refused_by_reason(self.asm.refused),
-            incomplete,
-            restarts: self.restarts.records,
-            connect,
-            run,
-        })
     }
 }
 
