@@ -269,14 +269,18 @@ impl Relay {
         let halt = stop.clone();
         std::thread::spawn(move || {
             for client in l.incoming() {
-                let (Ok(client), false) = (client, halt.load(Ordering::Relaxed)) else {
+                if halt.load(Ordering::Relaxed) {
                     break;
-                };
+                }
+                // A client that comes before the far side listens (the
+                // launcher is still starting) is turned away, and the relay
+                // waits for its next try: zenoh's client keeps trying.
+                let Ok(client) = client else { continue };
                 let Ok(up) = TcpStream::connect(to) else {
-                    break;
+                    continue;
                 };
                 let (Ok(c2), Ok(u2)) = (client.try_clone(), up.try_clone()) else {
-                    break;
+                    continue;
                 };
                 let (h1, h2) = (halt.clone(), halt.clone());
                 std::thread::spawn(move || pump(client, up, None, &h1));
