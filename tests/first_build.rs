@@ -43,8 +43,10 @@ fn crates_of_anticipate(features: Option<&str>) -> Vec<String> {
 }
 
 #[test]
-fn the_first_build_has_no_zenoh_and_no_web_server_and_each_feature_brings_its_own() {
-    let heavy = ["zenoh", "quinn", "rustls", "axum", "hyper", "tokio"];
+fn the_first_build_has_no_zenoh_no_web_server_no_zstd_and_each_feature_brings_its_own() {
+    let heavy = [
+        "zenoh", "quinn", "rustls", "axum", "hyper", "tokio", "zstd-sys",
+    ];
     let core = crates_of_anticipate(Some(""));
     for h in heavy {
         assert!(!core.contains(&h.to_owned()), "the first build holds {h}");
@@ -56,6 +58,7 @@ fn the_first_build_has_no_zenoh_and_no_web_server_and_each_feature_brings_its_ow
         (&link, ["zenoh", "quinn"], ["axum", "hyper"]),
         (&view, ["axum", "hyper"], ["zenoh", "quinn"]),
     ] {
+        assert!(!set.contains(&"zstd-sys".to_owned()), "zstd-sys");
         for h in has {
             assert!(
                 set.contains(&h.to_owned()) && all.contains(&h.to_owned()),
@@ -66,6 +69,7 @@ fn the_first_build_has_no_zenoh_and_no_web_server_and_each_feature_brings_its_ow
             assert!(!set.contains(&l.to_owned()), "{l}");
         }
     }
+    assert!(all.contains(&"zstd-sys".to_owned()), "everything has zstd");
     eprintln!(
         "crates of anticipate: {} in the first build, {} with everything",
         core.len(),

@@ -3,7 +3,7 @@
 //! fast as the lossless readers allow in lock-step. With `launch --external
 //! world-simulator` the downstream stages recompute from a recorded world.
 
-use crate::rundata::mcap_metadata;
+use crate::rundata::{mcap_metadata, unreadable};
 use crate::{Failure, fail1};
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{
@@ -110,9 +110,9 @@ fn decode<T: Wire>(
     let mut samples = Vec::new();
     let mut channels = std::collections::BTreeSet::new();
     let stream = mcap::MessageStream::new(bytes)
-        .map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
+        .map_err(|e| bad(format!("not a readable MCAP file ({})", unreadable(&e))))?;
     for (i, msg) in stream.enumerate() {
-        let msg = msg.map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
+        let msg = msg.map_err(|e| bad(format!("not a readable MCAP file ({})", unreadable(&e))))?;
         channels.insert(msg.channel.topic.clone());
         if msg.channel.topic.rsplit('/').next() != Some(topic) {
             continue;
@@ -264,7 +264,8 @@ fn load(args: &ReplayArgs) -> Result<(RunInfo, Vec<Box<dyn Track>>), Failure> {
             "not an MCAP file (no MCAP magic at its start)".to_owned()
         ));
     }
-    let meta = mcap_metadata(&bytes).map_err(|e| bad(format!("not a readable MCAP file ({e})")))?;
+    let meta = mcap_metadata(&bytes)
+        .map_err(|e| bad(format!("not a readable MCAP file ({})", unreadable(&e))))?;
     let recorded = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it written by `anticipate record`?)".to_owned())
     })?;

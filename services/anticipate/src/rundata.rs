@@ -67,7 +67,7 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
             path.display()
         ))
     };
-    let meta = mcap_metadata(&bytes).map_err(|e| bad(e.to_string()))?;
+    let meta = mcap_metadata(&bytes).map_err(|e| bad(unreadable(&e)))?;
     let info = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it recorded from a launched pipeline?)".into())
     })?;
@@ -78,8 +78,8 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
         .with_last_tick(info.ticks.saturating_sub(1))
         .from_first_sample();
     let mut balls: Vec<(u64, [f64; 4])> = Vec::new();
-    for msg in mcap::MessageStream::new(&bytes).map_err(|e| bad(e.to_string()))? {
-        let msg = msg.map_err(|e| bad(e.to_string()))?;
+    for msg in mcap::MessageStream::new(&bytes).map_err(|e| bad(unreadable(&e)))? {
+        let msg = msg.map_err(|e| bad(unreadable(&e)))?;
         let topic = msg
             .channel
             .topic
@@ -133,6 +133,20 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
     Ok(RunData { rows, info, ball })
 }
 
+/// Why a recording cannot be read, for a user: a compression this build
+/// does not read (the first build has no zstd) is named with the way out.
+pub fn unreadable(e: &mcap::McapError) -> String {
+    match e {
+        mcap::McapError::UnsupportedCompression(c) if c == "zstd" => format!(
+            "its chunks are {c}-compressed, which this build of anticipate does not read (built without the `zstd` feature, as deploy/launch.sh's first build is; deploy/install.sh builds everything)"
+        ),
+        mcap::McapError::UnsupportedCompression(c) => {
+            format!("its chunks are {c}-compressed, which anticipate does not read")
+        }
+        e => e.to_string(),
+    }
+}
+
 /// The run's facts a recording carries (its `anticipate` metadata record;
 /// empty when it has none).
 pub fn mcap_metadata(
@@ -147,4 +161,71 @@ pub fn mcap_metadata(
         }
     }
     Ok(meta)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A recording of one chunk said to be compressed with `compression`
+    /// (its content is not: a reader that knows the compression fails
+    /// later, one that does not refuses it by name).
+    fn recording_with_chunk(compression: &str) -> Vec<u8> {
+        fn record(out: &mut Vec<u8>, op: u8, body: &[u8]) {
+            out.push(op);
+            out.extend((body.len() as u64).to_le_bytes());
+            out.extend(body);
+        }
+        fn string(out: &mut Vec<u8>, s: &str) {
+            out.extend((s.len() as u32).to_le_bytes());
+            out.extend(s.as_bytes());
+        }
+        let mut out = mcap::MAGIC.to_vec();
+        let mut header = Vec::new();
+        string(&mut header, "");
+        string(&mut header, "test");
+        record(&mut out, 0x01, &header);
+        let mut chunk = Vec::new();
+        for v in [0u64, 0, 8] {
+            chunk.extend(v.to_le_bytes());
+        }
+        chunk.extend(0u32.to_le_bytes());
+        string(&mut chunk, compression);
+        chunk.extend(8u64.to_le_bytes());
+        chunk.extend([0u8; 8]);
+        record(&mut out, 0x06, &chunk);
+        record(&mut out, 0x0F, &0u32.to_le_bytes());
+        record(&mut out, 0x02, &[0u8; 20]);
+        out.extend(mcap::MAGIC);
+        out
+    }
+
+    /// Contract: a build without the `zstd` feature (deploy/launch.sh's
+    /// first build) refuses a zstd-compressed recording by name, with the
+    /// build that reads it.
+    #[cfg(not(feature = "zstd"))]
+    #[test]
+    fn a_build_without_zstd_names_the_compression_it_cannot_read() {
+        let e = mcap_metadata(&recording_with_chunk("zstd"))
+            .err()
+            .map(|e| unreadable(&e))
+            .unwrap_or_default();
+        assert!(
+            e.contains("zstd-compressed") && e.contains("deploy/install.sh"),
+            "{e}"
+        );
+    }
+
+    /// Contract: any other unreadable chunk is named as mcap says it.
+    #[test]
+    fn an_unknown_compression_is_named() {
+        let e = mcap_metadata(&recording_with_chunk("brotli"))
+            .err()
+            .map(|e| unreadable(&e))
+            .unwrap_or_default();
+        assert!(
+            e.contains("brotli-compressed") && !e.contains("zstd"),
+            "{e}"
+        );
+    }
 }
