@@ -15,6 +15,7 @@
 
 pub mod adaptive;
 pub mod anticipating;
+pub mod camera;
 pub mod controller;
 pub mod detect;
 pub mod drive;

@@ -3,6 +3,7 @@
 //! run mode is compared with. The constructors here are the only place where
 //! a scenario's numbers become a stage's parameters.
 
+use crate::camera::Camera;
 use crate::detect::Detector;
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
@@ -89,6 +90,7 @@ pub struct ReferenceLoop {
     adaptive: AdaptiveResponse<Ramp>,
     control: CameraControl,
     detector: Detector,
+    camera: Option<Camera>,
 }
 
 impl ReferenceLoop {
@@ -102,6 +104,7 @@ impl ReferenceLoop {
             adaptive: AdaptiveResponse::for_scenario(s),
             control: CameraControl::for_scenario(s),
             detector: Detector::for_scenario(s),
+            camera: s.camera.as_ref().map(|c| Camera::new(c, s.dt())),
         }
     }
 
@@ -109,7 +112,13 @@ impl ReferenceLoop {
     pub fn step(&mut self) -> TraceRow {
         let world = &self.world.world;
         let (k, x) = (world.tick(), world.x());
-        self.perception.record(k, x, self.world.applied);
+        // With a camera the loop perceives what the tracker makes of the
+        // frame, not x itself.
+        let seen = match &mut self.camera {
+            Some(cam) => cam.see(k, &x, &world.camera()).x,
+            None => x,
+        };
+        self.perception.record(k, seen, self.world.applied);
         // x(k - d) and u(k - d) were recorded in earlier ticks (d >= 1).
         let (p, _) = self
             .perception
@@ -140,6 +149,13 @@ impl ReferenceLoop {
             self.world.apply(a);
         }
         row
+    }
+}
+
+impl ReferenceLoop {
+    /// With a camera: what its tracker made of the frames so far.
+    pub fn camera_counts(&self) -> Option<crate::output::CameraCounts> {
+        self.camera.as_ref().map(Camera::counts)
     }
 }
 

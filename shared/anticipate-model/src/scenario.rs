@@ -28,6 +28,10 @@ pub struct Scenario {
     pub controller: ControllerConfig,
     /// `[detector]`.
     pub detector: DetectorConfig,
+    /// `[camera]`: absent (default), the loop perceives the drive's state;
+    /// present, it sees the ball through a camera's frames and a tracker.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub camera: Option<crate::camera::CameraConfig>,
 }
 
 /// `[time]`: the sampling clock.
@@ -288,12 +292,12 @@ impl std::error::Error for ScenarioError {
 
 /// The checks of `Scenario::validate`, each naming the key and the value
 /// of the scenario called `origin`.
-struct Check<'a> {
+pub(crate) struct Check<'a> {
     origin: &'a str,
 }
 
 impl Check<'_> {
-    fn bad(&self, key: &str, value: String, message: &str) -> ScenarioError {
+    pub(crate) fn bad(&self, key: &str, value: String, message: &str) -> ScenarioError {
         ScenarioError::Invalid {
             origin: self.origin.to_owned(),
             key: key.to_owned(),
@@ -302,7 +306,7 @@ impl Check<'_> {
         }
     }
 
-    fn positive(&self, key: &str, v: f64) -> Result<(), ScenarioError> {
+    pub(crate) fn positive(&self, key: &str, v: f64) -> Result<(), ScenarioError> {
         if !v.is_finite() {
             Err(self.bad(key, fmt_f64(v), "must be a finite number"))
         } else if v <= 0.0 {
@@ -312,7 +316,7 @@ impl Check<'_> {
         }
     }
 
-    fn finite(&self, key: &str, v: f64) -> Result<(), ScenarioError> {
+    pub(crate) fn finite(&self, key: &str, v: f64) -> Result<(), ScenarioError> {
         if v.is_finite() {
             Ok(())
         } else {
@@ -437,7 +441,10 @@ impl Scenario {
                 "must span at least 4 samples",
             ));
         }
-        Ok(())
+        match &self.camera {
+            Some(cam) => cam.validate(&c),
+            None => Ok(()),
+        }
     }
 
     /// The world's values: gravity and every plane.
@@ -487,6 +494,20 @@ impl Scenario {
             }
         }
         Ok(())
+    }
+
+    /// Whether the pipeline of separate processes runs this scenario (the
+    /// scenario called `origin`): not one with `[camera]` yet, which runs
+    /// in process only (docs/camera.md).
+    pub fn check_pipeline(&self, origin: &str) -> Result<(), ScenarioError> {
+        match self.camera {
+            Some(_) => Err(Check { origin }.bad(
+                "camera",
+                "[camera]".into(),
+                "runs in process only so far (`anticipate simulate`): the pipeline's frame topic and ball-tracker stage are not built yet (docs/camera.md)",
+            )),
+            None => Ok(()),
+        }
     }
 
     /// The sampling period T, s.

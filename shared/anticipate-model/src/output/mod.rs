@@ -240,10 +240,27 @@ pub struct Summary {
     /// (its end line); absent otherwise.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub link: Option<LinkCounts>,
+    /// With `[camera]`: what the tracker made of the frames; absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub camera: Option<CameraCounts>,
     /// With `--rt-priority`, `--cpus` or `--lock-memory`: what each process
     /// (the five services and the launcher) really ran with.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub realtime: std::collections::BTreeMap<String, RtSettings>,
+}
+
+/// What the tracker made of the camera's frames.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraCounts {
+    /// Frames tracked.
+    pub frames: u64,
+    /// Frames in which the ball was not found (the state extrapolated).
+    pub ball_not_found: u64,
+    /// RMS over the frames of the tracked image position's distance from
+    /// the true one, m.
+    pub position_error_rms_m: f64,
+    /// Its maximum, m.
+    pub position_error_max_m: f64,
 }
 
 /// What the launcher's bridge carried to and from the other host.
@@ -311,6 +328,7 @@ impl SummaryBuilder {
             restarts: Vec::new(),
             samples_refused: Default::default(),
             link: None,
+            camera: None,
             realtime: Default::default(),
         };
         Self {
@@ -420,6 +438,12 @@ impl Summary {
             "ball in the image: RMS {:.4} m, max {:.4} m from the centre\n",
             self.tracking_rms_m, self.tracking_max_m
         ));
+        if let Some(c) = &self.camera {
+            s.push_str(&format!(
+                "camera: {} frames, ball not found in {}; tracked position off by RMS {:.4} m, max {:.4} m\n",
+                c.frames, c.ball_not_found, c.position_error_rms_m, c.position_error_max_m
+            ));
+        }
         if self.mode == RunMode::RealTime {
             let c = self.deadline_miss_causes;
             s.push_str(&match self.deadline_misses {

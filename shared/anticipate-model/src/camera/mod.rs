@@ -1,0 +1,70 @@
+//! The camera of the report's title, when the scenario has `[camera]`: what
+//! it sees of the ball (a frame of pixels rendered from the image position
+//! x = v - c of eq. 18) and the tracker that finds the ball in it again, so
+//! that the loop perceives the drive through pixels. Pure: a frame is a
+//! byte slice its caller owns (the world's loaned sample, or `simulate`'s
+//! one buffer), rendered and read in place.
+
+mod config;
+mod render;
+mod tracker;
+
+pub use config::{Background, CameraConfig, Encoding, MAX_FRAME_BYTES, MAX_SIDE, TrackerConfig};
+pub use render::{BALL_GREY, BALL_RGB, PLAIN_GREY, TEXTURE_GREYS, render, to_metres, to_pixels};
+pub use tracker::{Track, Tracker};
+
+/// The camera in the in-process loop: one frame buffer, rendered and
+/// tracked each tick.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Camera {
+    cfg: CameraConfig,
+    frame: Vec<u8>,
+    tracker: Tracker,
+    frames: u64,
+    sum_sq: f64,
+    max_err: f64,
+}
+
+impl Camera {
+    /// The camera of a validated `[camera]`, tracking every `dt` s.
+    pub fn new(cfg: &CameraConfig, dt: f64) -> Self {
+        Self {
+            cfg: cfg.clone(),
+            frame: vec![0; cfg.frame_bytes()],
+            tracker: Tracker::new(cfg, dt),
+            frames: 0,
+            sum_sq: 0.0,
+            max_err: 0.0,
+        }
+    }
+
+    /// Renders tick `tick` (the drive state `x`, the camera state `c`) and
+    /// tracks it.
+    pub fn see(&mut self, tick: u64, x: &crate::State, c: &crate::State) -> Track {
+        render(&self.cfg, [x[2], x[3]], [c[2], c[3]], tick, &mut self.frame);
+        let track = self.tracker.step(&self.frame);
+        let err = (track.x[2] - x[2]).hypot(track.x[3] - x[3]);
+        self.frames += 1;
+        self.sum_sq += err * err;
+        self.max_err = self.max_err.max(err);
+        track
+    }
+
+    /// What the tracker made of the frames so far.
+    pub fn counts(&self) -> crate::output::CameraCounts {
+        crate::output::CameraCounts {
+            frames: self.frames,
+            ball_not_found: self.tracker.lost(),
+            position_error_rms_m: (self.sum_sq / self.frames.max(1) as f64).sqrt(),
+            position_error_max_m: self.max_err,
+        }
+    }
+
+    /// The last frame rendered.
+    pub fn frame(&self) -> &[u8] {
+        &self.frame
+    }
+}
+
+#[cfg(test)]
+mod tests;
