@@ -192,13 +192,15 @@ pub fn simulate(args: &SimulateArgs) -> Result<(), Failure> {
     }
     check_out_dir(&args.out)?;
     let t_run = std::time::Instant::now();
-    let rows = reference::simulate(&scenario);
+    let mut lp = reference::ReferenceLoop::new(&scenario);
+    let rows: Vec<_> = (0..scenario.ticks()).map(|_| lp.step()).collect();
     let run = t_run.elapsed();
-    let summary = Summary::from_rows(
+    let mut summary = Summary::from_rows(
         anticipate_model::output::RunMode::InProcess,
         &scenario,
         &rows,
     );
+    summary.camera = lp.camera_counts();
     let t_write = std::time::Instant::now();
     let written = output::write_run(&args.out, &summary, &rows).and_then(|()| {
         output::write_timing(&args.out, &[("run", run), ("write", t_write.elapsed())])

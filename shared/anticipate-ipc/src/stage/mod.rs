@@ -235,6 +235,9 @@ impl Opened {
             Some(p) => Scenario::load(p)?,
             None => Scenario::paper(),
         };
+        if let Some(p) = &args.scenario {
+            scenario.check_pipeline(&p.display().to_string())?;
+        }
         if args.no_anticipation {
             scenario.controller.anticipation = false;
         }

@@ -35,6 +35,10 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = timeouts(args)?;
     let mut scenario = load_scenario(args.scenario.as_deref())?;
+    let origin = args.scenario.as_deref().map(Path::display);
+    scenario
+        .check_pipeline(&origin.map_or_else(|| "built-in paper.toml".into(), |p| p.to_string()))
+        .map_err(Failure::usage)?;
     if args.no_anticipation {
         scenario.controller.anticipation = false;
     }
