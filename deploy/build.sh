@@ -17,7 +17,9 @@ build_binaries() {
   local flags=(--bins --manifest-path "$root/Cargo.toml") want d
   [ "$profile" = release ] && flags+=(--release)
   local record="$target/$profile/.anticipate-features" had=""
-  [ -f "$record" ] && had="$(cat "$record")"
+  # Only the words this script writes are taken from the record: a file
+  # edited or cut short by hand cannot inject a feature or a flag.
+  [ -f "$record" ] && had="$(tr -s ' \n' '\n\n' < "$record" | grep -xE 'link|view' | sort -u | tr '\n' ' ' | sed 's/ $//' || true)"
   if [ $# -eq 0 ]; then
     flags+=(--workspace)
     want="link view"

@@ -77,3 +77,28 @@ fn launch_builds_the_first_build_and_keeps_what_was_built_once() {
         .unwrap_or_default();
     assert_eq!(record, "link view");
 }
+
+/// Contract: the record of what was built is read for the features this
+/// script writes and nothing else: words edited into it by hand reach
+/// cargo neither as features nor as flags.
+#[test]
+fn a_tampered_feature_record_brings_in_nothing_but_known_features() {
+    let tmp = tempdir();
+    let release = tmp.path().join("release");
+    std::fs::create_dir_all(&release).unwrap_or_else(|e| panic!("{e}"));
+    std::fs::write(
+        release.join(".anticipate-features"),
+        "view --frobnicate\nlink;rm zstd x\n",
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    let calls = build_calls(tmp.path(), &["release core"]);
+    assert_eq!(calls.len(), 1, "{calls:?}");
+    assert!(
+        calls[0].contains("--no-default-features --features anticipate/view"),
+        "{}",
+        calls[0]
+    );
+    for junk in ["frobnicate", "rm", "zstd", "anticipate/x", "link;"] {
+        assert!(!calls[0].contains(junk), "{junk}: {}", calls[0]);
+    }
+}

@@ -165,12 +165,7 @@ impl Link {
     }
 
     fn liveliness(&mut self, facts: &Facts) -> Result<(), Failure> {
-        let err = |what: &str, e: zenoh::Error| {
-            fail1(anyhow!(
-                "bridge: cannot declare {what}: {}",
-                super::session::said(&e)
-            ))
-        };
+        let err = |what: &str, e: zenoh::Error| super::session::cannot_declare(&what, &e);
         let ns = self.ns.clone();
         match &self.side {
             LinkSide::Launcher(_) => {
@@ -258,12 +253,7 @@ impl Link {
                 )
             })
             .wait()
-            .map_err(|e| {
-                fail1(anyhow!(
-                    "bridge: cannot declare {k}: {}",
-                    super::session::said(&e)
-                ))
-            })?;
+            .map_err(|e| super::session::cannot_declare(&k, &e))?;
         self.keep.push(Box::new(s));
         Ok(())
     }
@@ -275,12 +265,7 @@ impl Link {
             .liveliness()
             .declare_token(&k)
             .wait()
-            .map_err(|e| {
-                fail1(anyhow!(
-                    "bridge: cannot declare {k}: {}",
-                    super::session::said(&e)
-                ))
-            })?;
+            .map_err(|e| super::session::cannot_declare(&k, &e))?;
         self.tokens
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner)

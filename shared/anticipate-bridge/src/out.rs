@@ -10,7 +10,6 @@ use anticipate_ipc::ipc::{
 };
 use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::topics::Namespace;
-use anyhow::anyhow;
 use std::cell::{Cell, RefCell};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -311,13 +310,7 @@ impl OutThread {
             })
             .express(!lossless)
             .wait()
-            .map_err(|e| {
-                fail1(anyhow!(
-                    "bridge: cannot declare {}: {}",
-                    T::NAME,
-                    super::session::said(&e)
-                ))
-            })?;
+            .map_err(|e| super::session::cannot_declare(&T::NAME, &e))?;
         let credit = match lossless || !for_tools {
             true => {
                 let c = Arc::new(Credit::default());
@@ -333,12 +326,7 @@ impl OutThread {
                         }
                     })
                     .wait()
-                    .map_err(|e| {
-                        fail1(anyhow!(
-                            "bridge: cannot declare {k}: {}",
-                            super::session::said(&e)
-                        ))
-                    })?;
+                    .map_err(|e| super::session::cannot_declare(&k, &e))?;
                 Some((c, sub))
             }
             false => None,

@@ -94,6 +94,11 @@ fn closed_by_peer(why: &str) -> bool {
 
 /// A zenoh error without the source locations zenoh appends to it
 /// (` at /path/to/file.rs:123.`), which say nothing to a user.
+/// The failure of declaring `what` (a key, a topic) on the session.
+pub(crate) fn cannot_declare(what: &dyn fmt::Display, e: &dyn fmt::Display) -> Failure {
+    fail1(anyhow!("bridge: cannot declare {what}: {}", said(e)))
+}
+
 pub(crate) fn said(e: &dyn fmt::Display) -> String {
     let mut s = e.to_string();
     while let Some(i) = s.find(" at /") {

@@ -47,12 +47,20 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
         path: out.to_path_buf(),
         detail: e.to_string(),
     })?;
-    let rows = &data.rows;
-    let dt = 1.0 / data.info.rate_hz;
-    let err = |e: Box<dyn std::error::Error>| ChartError::Draw(e.to_string());
-    let t: Vec<f64> = rows.iter().map(|r| r.t_s).collect();
-    let mut files = Vec::new();
+    let t: Vec<f64> = data.rows.iter().map(|r| r.t_s).collect();
+    [fig2_alpha, fig_response, fig5_v, fig6_events, fig_b]
+        .iter()
+        .map(|fig| fig(data, &t, out))
+        .collect()
+}
 
+fn err(e: Box<dyn std::error::Error>) -> ChartError {
+    ChartError::Draw(e.to_string())
+}
+
+/// The report's fig. 2: alpha learning theta.
+fn fig2_alpha(data: &RunData, t: &[f64], out: &Path) -> Result<PathBuf, ChartError> {
+    let rows = &data.rows;
     let f = out.join("fig2_alpha.png");
     let series = [
         (
@@ -85,12 +93,17 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
         "Parameters alpha against the true theta (report fig. 2)",
         "t (s)",
         "m/s^2",
-        &t,
+        t,
         &series,
         None,
     )
     .map_err(err)?;
-    files.push(f);
+    Ok(f)
+}
+
+/// The report's fig. 4 (with anticipation) or fig. 3 (without): the ball and the response fed to the controller.
+fn fig_response(data: &RunData, t: &[f64], out: &Path) -> Result<PathBuf, ChartError> {
+    let rows = &data.rows;
 
     let (name, title, fed, label) = if data.info.anticipation {
         (
@@ -147,12 +160,17 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
         title,
         "t (s)",
         "position in the image (m)",
-        &t,
+        t,
         &series,
         None,
     )
     .map_err(err)?;
-    files.push(f);
+    Ok(f)
+}
+
+/// The report's fig. 5: the prediction error V over the first 10 s.
+fn fig5_v(data: &RunData, _: &[f64], out: &Path) -> Result<PathBuf, ChartError> {
+    let rows = &data.rows;
 
     let f = out.join("fig5_V.png");
     let first: Vec<&TraceRow> = rows.iter().filter(|r| r.t_s <= 10.0).collect();
@@ -173,7 +191,13 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
         None,
     )
     .map_err(err)?;
-    files.push(f);
+    Ok(f)
+}
+
+/// The report's fig. 6: the ball's vertical velocity, the events and the changes of plane.
+fn fig6_events(data: &RunData, t: &[f64], out: &Path) -> Result<PathBuf, ChartError> {
+    let rows = &data.rows;
+    let dt = 1.0 / data.info.rate_hz;
 
     let f = out.join("fig6_events.png");
     let v2 = ball_v2(data, dt);
@@ -185,14 +209,19 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
         .collect();
     events_chart(
         &f,
-        &t,
+        t,
         &v2,
         &events,
         &changes,
         data.info.delay_ticks as f64 * dt,
     )
     .map_err(err)?;
-    files.push(f);
+    Ok(f)
+}
+
+/// The detector's statistic b with its threshold.
+fn fig_b(data: &RunData, t: &[f64], out: &Path) -> Result<PathBuf, ChartError> {
+    let rows = &data.rows;
 
     let f = out.join("b.png");
     let thr = data.info.threshold;
@@ -218,13 +247,12 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
         &title,
         "t (s)",
         "b",
-        &t,
+        t,
         &series,
         Some((-2.0 * thr, 4.0 * thr, &levels)),
     )
     .map_err(err)?;
-    files.push(f);
-    Ok(files)
+    Ok(f)
 }
 
 /// Draws a PNG through a temporary file beside `path` (`NAME.partial.png`:

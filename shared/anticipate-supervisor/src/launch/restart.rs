@@ -60,6 +60,14 @@ pub(super) struct Restarts {
     pub(super) checked: Option<Instant>,
 }
 
+/// What a step of a restart works with.
+struct Scene<'s, 'a> {
+    sup: &'s Supervisor<'a>,
+    acks: &'s ipc::SignalInbox,
+    node: &'s Ipc,
+    inputs: &'s Collector,
+}
+
 /// A service next to `name` in the graph (it reads from it or writes to
 /// it) that the launcher did not spawn.
 fn external_neighbour(name: &str, services: &[Service]) -> Option<&'static str> {
@@ -87,10 +95,16 @@ impl Restarts {
         let Some(acks) = sup.acks else {
             return Ok(check_children(services));
         };
+        let at = Scene {
+            sup,
+            acks,
+            node,
+            inputs,
+        };
         if self.current.is_none() {
-            return self.begin(sup, acks, node, inputs, services);
+            return self.begin(&at, services);
         }
-        self.advance(sup, acks, node, inputs, services)
+        self.advance(&at, services)
     }
 
     /// A service that failed: restarted from its checkpoint (the marker
@@ -98,10 +112,7 @@ impl Restarts {
     /// or it has been restarted too often (then: why the run ends).
     fn begin(
         &mut self,
-        sup: &Supervisor<'_>,
-        acks: &ipc::SignalInbox,
-        node: &Ipc,
-        inputs: &Collector,
+        at: &Scene<'_, '_>,
         services: &mut [Service],
     ) -> Result<Option<String>, Failure> {
         self.notice_failures(services, None);
@@ -117,22 +128,23 @@ impl Restarts {
                 "{name} {how} and was not restarted: its neighbour {n} is external (an external process keeps no history to replay to a restarted stage)"
             )));
         }
-        if services[i].restarts >= sup.max_restarts {
+        if services[i].restarts >= at.sup.max_restarts {
             return Ok(Some(format!(
                 "{name} {how} (restarted {} times already)",
                 services[i].restarts
             )));
         }
-        let died_at_tick = inputs.output_of(name);
+        let died_at_tick = at.inputs.output_of(name);
         // First the marker (publishers wait for a missing reader only
         // while it exists), then free the dead ports: a lock-step publisher may be blocked on
         // the dead reader's full buffer.
-        if let Some(m) = sup.spawner.marker() {
+        if let Some(m) = at.sup.spawner.marker() {
             output::write_atomic(&m, name.as_bytes())
                 .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
         }
-        node.cleanup_dead_nodes();
-        let resumed_from_tick = sup
+        at.node.cleanup_dead_nodes();
+        let resumed_from_tick = at
+            .sup
             .spawner
             .checkpoint(name)
             .and_then(|p| stage::checkpoint_tick(&p));
@@ -140,8 +152,8 @@ impl Restarts {
             "RESTART: {name} {how} at tick {}; restarting it from its checkpoint",
             died_at_tick.map_or_else(|| "-".to_owned(), |t| t.to_string())
         ));
-        let _ = acks.fired_ids(); // stale answers of an earlier restart
-        services[i].child = Some(sup.spawner.spawn(name, true).map_err(fail1)?);
+        let _ = at.acks.fired_ids(); // stale answers of an earlier restart
+        services[i].child = Some(at.sup.spawner.spawn(name, true).map_err(fail1)?);
         services[i].finished = false;
         services[i].restarts += 1;
         self.records.push(output::RestartRecord {
@@ -164,10 +176,7 @@ impl Restarts {
     /// acknowledgement, then resume (or why the run ends).
     fn advance(
         &mut self,
-        sup: &Supervisor<'_>,
-        acks: &ipc::SignalInbox,
-        node: &Ipc,
-        inputs: &Collector,
+        at: &Scene<'_, '_>,
         services: &mut [Service],
     ) -> Result<Option<String>, Failure> {
         let Some(index) = self.current.as_ref().map(|r| r.index) else {
@@ -198,7 +207,7 @@ impl Restarts {
                 RESTART_TIMEOUT.as_secs()
             )));
         }
-        let ids = acks.fired_ids();
+        let ids = at.acks.fired_ids();
         match &mut r.phase {
             Phase::Spawned => {
                 let me = graph::index_of(name).unwrap_or(0);
@@ -222,16 +231,16 @@ impl Restarts {
                             exited.is_none()
                         })
                         .collect();
-                    node.signal(stage::RECONNECT).map_err(fail1)?;
+                    at.node.signal(stage::RECONNECT).map_err(fail1)?;
                     r.phase = Phase::Acks(readers);
                 }
             }
             Phase::Acks(waiting) => waiting.retain(|w| !ids.contains(w)),
         }
         if matches!(&r.phase, Phase::Acks(w) if w.is_empty()) {
-            inputs.connect().map_err(fail1)?;
-            node.signal(stage::RESUME).map_err(fail1)?;
-            if let Some(m) = sup.spawner.marker() {
+            at.inputs.connect().map_err(fail1)?;
+            at.node.signal(stage::RESUME).map_err(fail1)?;
+            if let Some(m) = at.sup.spawner.marker() {
                 let _ = std::fs::remove_file(m);
             }
             self.watching.push((self.records.len() - 1, r.noticed));
