@@ -104,6 +104,11 @@ fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
     let rec = r.wait();
     assert_success("record", &rec);
     assert_success("pipeline", &p.wait());
+    assert!(
+        !String::from_utf8_lossy(&rec.stderr).contains("recorded from tick"),
+        "{}",
+        show(&rec)
+    );
     // An independent reader: the mcap crate.
     let bytes = std::fs::read(&file).unwrap_or_default();
     let after = unix_ns();
@@ -163,6 +168,51 @@ fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
         String::from_utf8_lossy(&out.stdout).contains("F1 1.000"),
         "{}",
         show(&out)
+    );
+}
+
+/// Contract: a recording that starts after the run did says from which
+/// tick it holds the run (its `missed` counts only the gaps after its first
+/// sample), and its first message is of that tick or later.
+#[test]
+fn a_record_attached_late_says_from_which_tick_it_holds_the_run() {
+    let (tmp, ns, p) = running_pipeline("late", SHORT_SCENARIO);
+    let first = tool(&["tap", "drive", "--namespace", &ns, "--count", "1"]).wait();
+    assert_success("tap", &first);
+    std::thread::sleep(Duration::from_secs(3));
+    let file = tmp.path().join("late.mcap");
+    let rec = tool(&[
+        "record",
+        "--namespace",
+        &ns,
+        "--out",
+        file.to_str().unwrap_or_default(),
+    ])
+    .wait();
+    assert_success("record", &rec);
+    assert_success("pipeline", &p.wait());
+    let err = String::from_utf8_lossy(&rec.stderr).into_owned();
+    let from: u64 = err
+        .lines()
+        .find_map(|l| l.split("recorded from tick ").nth(1))
+        .and_then(|rest| rest.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no 'recorded from tick': {}", show(&rec)));
+    assert!(from > 0, "{}", show(&rec));
+    assert!(
+        err.contains("from tick") && err.contains("--lossless"),
+        "{err}"
+    );
+    let bytes = std::fs::read(&file).unwrap_or_default();
+    let first_drive = mcap::MessageStream::new(&bytes)
+        .unwrap_or_else(|e| panic!("not MCAP: {e}"))
+        .filter_map(Result::ok)
+        .find(|m| m.channel.topic == format!("{ns}/drive"))
+        .map(|m| serde_json::from_slice::<serde_json::Value>(&m.data).unwrap_or_default());
+    let tick = first_drive.and_then(|v| v["header"]["tick"].as_u64());
+    assert!(
+        tick.is_some_and(|t| t > 0 && t <= from),
+        "first drive tick {tick:?}, said {from}"
     );
 }
 

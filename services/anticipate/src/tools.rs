@@ -222,6 +222,8 @@ trait Channel {
     fn drain_into(&self, w: &mut McapWriter, stamps: &Stamps) -> Result<usize, RecordError>;
     fn ended(&self) -> bool;
     fn count(&self) -> u64;
+    /// The tick of the first sample written, if any.
+    fn first_tick(&self) -> Option<u64>;
     fn lost(&self) -> u64;
     fn refused(&self) -> u64;
 }
@@ -254,6 +256,7 @@ struct TopicChannel<T: Wire> {
     inbox: Inbox<T>,
     channel: u16,
     count: std::cell::Cell<u64>,
+    first_tick: std::cell::Cell<Option<u64>>,
     ended: std::cell::Cell<bool>,
 }
 
@@ -282,6 +285,9 @@ impl<T: Wire> Channel for TopicChannel<T> {
             w.write_to_known_channel(&header, &buf)
                 .map_err(|e| RecordError::Write(format!("{:#}", anyhow::Error::new(e))))?;
             self.count.set(self.count.get() + 1);
+            if self.first_tick.get().is_none() {
+                self.first_tick.set(Some(h.tick));
+            }
             Ok(())
         })
     }
@@ -290,6 +296,9 @@ impl<T: Wire> Channel for TopicChannel<T> {
     }
     fn count(&self) -> u64 {
         self.count.get()
+    }
+    fn first_tick(&self) -> Option<u64> {
+        self.first_tick.get()
     }
     fn lost(&self) -> u64 {
         self.inbox.lost()
@@ -325,6 +334,7 @@ fn open_channel<T: Wire>(
         inbox,
         channel,
         count: Default::default(),
+        first_tick: Default::default(),
         ended: Default::default(),
     }))
 }
@@ -438,16 +448,35 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     let exit = run_recorder(&channels, &mut w, &stamps)?;
     w.finish().map_err(fail1)?;
     eprintln!(
-        "{:<24} {:>10} {:>8} {:>8}",
-        "topic", "received", "missed", "refused"
+        "{:<24} {:>10} {:>8} {:>8} {:>10}",
+        "topic", "received", "missed", "refused", "from tick"
     );
     for c in &channels {
         eprintln!(
-            "{:<24} {:>10} {:>8} {:>8}",
+            "{:<24} {:>10} {:>8} {:>8} {:>10}",
             args.namespace.service(c.name()),
             c.count(),
             c.lost(),
-            c.refused()
+            c.refused(),
+            c.first_tick()
+                .map_or_else(|| "-".to_owned(), |t| t.to_string())
+        );
+    }
+    // `missed` counts the gaps after the first sample read: what the
+    // pipeline had published before it is said here.
+    if let Some(late) = channels
+        .iter()
+        .filter_map(|c| c.first_tick())
+        .max()
+        .filter(|&t| t > 0)
+    {
+        eprintln!(
+            "anticipate: recorded from tick {late} on (at the latest): what was published before was gone when record read it{}",
+            if args.lossless {
+                " (it attached after the run had started)"
+            } else {
+                " (to record a run from its first tick: launch --wait-for-tools 1 and record --lossless)"
+            }
         );
     }
     Ok(exit)
