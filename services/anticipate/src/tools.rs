@@ -222,7 +222,8 @@ trait Channel {
     fn drain_into(&self, w: &mut McapWriter, stamps: &Stamps) -> Result<usize, RecordError>;
     fn ended(&self) -> bool;
     fn count(&self) -> u64;
-    /// The tick of the first sample written, if any.
+    /// The tick of the first sample written, if any, of a topic with a
+    /// sample at every tick (`events` has one at each event only).
     fn first_tick(&self) -> Option<u64>;
     fn lost(&self) -> u64;
     fn refused(&self) -> u64;
@@ -298,7 +299,7 @@ impl<T: Wire> Channel for TopicChannel<T> {
         self.count.get()
     }
     fn first_tick(&self) -> Option<u64> {
-        self.first_tick.get()
+        self.first_tick.get().filter(|_| T::EVERY_TICK)
     }
     fn lost(&self) -> u64 {
         self.inbox.lost()

@@ -169,8 +169,9 @@ fn floor(q: f64) -> i64 {
 /// two bytes.
 struct Noise {
     key: u64,
-    /// The rounded draw for each sum of four bytes (0 ..= 1020).
-    table: Option<Vec<i16>>,
+    /// The rounded draw for each sum of four bytes (0 ..= 1020), on the
+    /// stack (no allocation per frame); `None` without noise.
+    table: Option<[i16; 1021]>,
 }
 
 impl Noise {
@@ -178,12 +179,10 @@ impl Noise {
         // Four uniforms on 0..=255: variance 4 (256^2 - 1) / 12.
         let unit = (4.0 * (256.0f64 * 256.0 - 1.0) / 12.0).sqrt();
         let table = (std > 0.0).then(|| {
-            (0..=1020)
-                .map(|sum| {
-                    let z = (f64::from(sum) - 510.0) * std / unit;
-                    (z + 0.5).floor() as i16
-                })
-                .collect()
+            std::array::from_fn(|sum| {
+                let z = (sum as f64 - 510.0) * std / unit;
+                floor(z + 0.5) as i16
+            })
         });
         Self {
             key: mix(seed ^ mix(tick)),
