@@ -3,10 +3,13 @@
 #
 # With no FEATURE it builds everything: the anticipate command line with
 # all its features (`link`: zenoh, for --listen, --remote, serve and
-# --connect; `view`: axum, for anticipate view). With FEATURE words (`core`
-# for none, or `link` and/or `view`) it builds the command line with those
-# only, plus whatever an earlier build in this target folder had (recorded in
-# $target/$PROFILE/.anticipate-features): what was built once stays built.
+# --connect; `view`: axum, for anticipate view) and every service. With
+# FEATURE words (`core` for none, or `link`, `view` and/or `camera`) it
+# builds the command line with those only and the five services of the
+# report's run (`camera`: and ball-tracker, for a scenario with a
+# [camera]), plus whatever an earlier build in this target folder had
+# (recorded in $target/$PROFILE/.anticipate-features): what was built once
+# stays built.
 #
 # When something has to be built it says so first and lets cargo's progress
 # show (its bar on a terminal, one line per crate in a log); when everything
@@ -19,22 +22,31 @@ build_binaries() {
   local record="$target/$profile/.anticipate-features" had=""
   # Only the words this script writes are taken from the record: a file
   # edited or cut short by hand cannot inject a feature or a flag.
-  [ -f "$record" ] && had="$(tr -s ' \n' '\n\n' < "$record" | grep -xE 'link|view' | sort -u | tr '\n' ' ' | sed 's/ $//' || true)"
+  [ -f "$record" ] && had="$(tr -s ' \n' '\n\n' < "$record" | grep -xE 'link|view|camera' | sort -u | tr '\n' ' ' | sed 's/ $//' || true)"
+  local services=()
   if [ $# -eq 0 ]; then
     flags+=(--workspace)
-    want="link view"
+    want="camera link view"
+    for d in "$root"/services/*/; do services+=("$(basename "$d")"); done
   else
     want="$(printf '%s\n' "$@" $had | { grep -vx core || true; } | sort -u | tr '\n' ' ' | sed 's/ $//')"
-    for d in "$root"/services/*/; do flags+=(-p "$(basename "$d")"); done
+    for d in "$root"/services/*/; do
+      d="$(basename "$d")"
+      # The tracker only for the camera (its own binary costs a minute).
+      if [ "$d" != ball-tracker ] || [[ " $want " == *" camera "* ]]; then services+=("$d"); fi
+    done
+    for d in "${services[@]}"; do flags+=(-p "$d"); done
     flags+=(--no-default-features)
-    [ -n "$want" ] && flags+=(--features "$(printf 'anticipate/%s,' $want | sed 's/,$//')")
+    local cli
+    cli="$(printf '%s\n' $want | { grep -vx camera || true; } | tr '\n' ' ' | sed 's/ $//')"
+    [ -n "$cli" ] && flags+=(--features "$(printf 'anticipate/%s,' $cli | sed 's/,$//')")
   fi
   # Up to date if the features are those of the last build and no source,
   # manifest or compiled-in file is newer than the newest of the binaries
   # (cargo relinks only what a change touches); cargo decides in the end,
   # quietly.
   local bins=() stale=1
-  for d in "$root"/services/*/; do bins+=("$target/$profile/$(basename "$d")"); done
+  for d in "${services[@]}"; do bins+=("$target/$profile/$d"); done
   local bin
   bin="$(ls -t "${bins[@]}" 2>/dev/null | head -n 1 || true)"
   if [ -n "$bin" ] && [ "$(ls "${bins[@]}" 2>/dev/null | wc -l)" -eq "${#bins[@]}" ] && [ -f "$record" ] && [ "$had" = "$want" ]; then
@@ -47,6 +59,7 @@ build_binaries() {
     local what="the report's run and the tools on this host"
     case " $want " in *" link "*) what="$what, the link to other hosts (zenoh)" ;; esac
     case " $want " in *" view "*) what="$what, the live view" ;; esac
+    case " $want " in *" camera "*) what="$what, the camera's tracker" ;; esac
     echo "building the $profile binaries, $what (a few minutes the first time)..." >&2
     cargo build "${flags[@]}"
   fi

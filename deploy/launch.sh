@@ -4,8 +4,9 @@
 # Builds the release binaries if they are missing or stale, then hands over to
 # `anticipate launch`, which starts, watches, collects and stops the services.
 # The first build is what the report's run on this host needs; with --listen
-# or --remote it adds the link to other hosts (zenoh); deploy/install.sh
-# builds everything.
+# or --remote it adds the link to other hosts (zenoh), with a scenario that
+# has a [camera] the sixth process, ball-tracker; deploy/install.sh builds
+# everything.
 #
 #   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation] [--restart]
 #   (every option: deploy/launch.sh --help)
@@ -17,8 +18,15 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 target="${CARGO_TARGET_DIR:-$root/target}"
 source "$root/deploy/build.sh"
 features=(core)
+prev=""
 for a in "$@"; do
   case "$a" in --listen|--listen=*|--remote|--remote=*) features+=(link) ;; esac
+  # A scenario with a [camera] (or [camera.tracker]) runs ball-tracker.
+  scen=""
+  case "$a" in --scenario=*) scen="${a#--scenario=}" ;; esac
+  [ "$prev" = --scenario ] && scen="$a"
+  if [ -n "$scen" ] && [ -f "$scen" ] && grep -qE '^[[:space:]]*\[camera[].]' "$scen"; then features+=(camera); fi
+  prev="$a"
 done
 build_binaries release "${features[@]}"
 exec "$target/release/anticipate" launch --bin-dir "$target/release" "$@"

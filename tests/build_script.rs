@@ -52,6 +52,7 @@ fn launch_builds_the_first_build_and_keeps_what_was_built_once() {
     assert_eq!(calls.len(), 4, "{calls:?}");
     let services = "-p adaptive-response -p anticipate -p anticipating-response -p delayed-perception -p event-detector -p world-simulator";
     assert!(calls[0].contains(services), "{}", calls[0]);
+    assert!(!calls[0].contains("ball-tracker"), "{}", calls[0]);
     assert!(
         calls[0].trim_end().ends_with("--no-default-features"),
         "{}",
@@ -75,7 +76,24 @@ fn launch_builds_the_first_build_and_keeps_what_was_built_once() {
     );
     let record = std::fs::read_to_string(tmp.path().join("release/.anticipate-features"))
         .unwrap_or_default();
-    assert_eq!(record, "link view");
+    assert_eq!(record, "camera link view");
+}
+
+/// Contract: the camera's tracker is built for the camera (`camera`, which
+/// deploy/launch.sh asks for a scenario with a `[camera]`) and stays built,
+/// and no feature of the command line is made of the word.
+#[test]
+fn the_tracker_is_built_for_the_camera_and_stays_built() {
+    let tmp = tempdir();
+    let calls = build_calls(tmp.path(), &["release core camera", "release core"]);
+    assert_eq!(calls.len(), 2, "{calls:?}");
+    for c in &calls {
+        assert!(
+            c.contains("-p ball-tracker") && c.contains("-p world-simulator"),
+            "{c}"
+        );
+        assert!(c.trim_end().ends_with("--no-default-features"), "{c}");
+    }
 }
 
 /// Contract: the record of what was built is read for the features this

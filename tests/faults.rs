@@ -62,7 +62,7 @@ fn assert_namespace_clean(name: &str) {
 fn kill_9_of_any_service_is_reported_cleaned_up_and_the_next_launch_starts() {
     let tmp = tempdir();
     let scen = scenario_file(tmp.path(), "long.toml", LONG);
-    for service in anticipate_ipc::graph::SERVICES {
+    for service in anticipate_ipc::graph::services() {
         let name = namespace(&format!("k9-{}", &service[..5]));
         let p = launch(
             &name,

@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 
 pub mod domain_cmd;
 pub mod evaluate;
+pub mod frame_tools;
 pub mod plot;
 pub mod replay;
 pub mod rundata;
@@ -15,7 +16,7 @@ pub mod score_cmd;
 pub mod sweep;
 pub mod tools;
 
-use anticipate_bench::{latency, ring};
+use anticipate_bench::{frames, latency, ring};
 use anticipate_supervisor::{launch, serve};
 #[cfg(feature = "view")]
 use anticipate_view as view;
@@ -67,6 +68,8 @@ pub enum Command {
     Latency(latency::LatencyArgs),
     /// Run the bare iceoryx2 ring (the transport's floor) on its own and print what it measured as JSON.
     Ring(ring::RingRunArgs),
+    /// The latency of one hop against the payload's size (96 B to 6 MiB): iceoryx2 loaned in place, iceoryx2 with a copy, a Unix socket.
+    FramesBench(frames::FramesBenchArgs),
     /// Run some of the pipeline's services on this host for a launcher on another (`launch --remote SERVICE --listen ENDPOINT` there).
     Serve(serve::ServeArgs),
     /// Show a domain (iceoryx2's folder and prefix, what runs in it), or print its iceoryx2 config for iox2 and the language bindings.
@@ -76,6 +79,9 @@ pub enum Command {
     /// One node of the bare iceoryx2 ring used as the baseline (spawned by `latency --baseline`).
     #[command(hide = true)]
     RingNode(ring::RingArgs),
+    /// The receiving end of `frames-bench` (spawned by it).
+    #[command(hide = true)]
+    FramesNode(frames::FramesNodeArgs),
 }
 
 /// `anticipate simulate`.
@@ -163,6 +169,8 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Headers(args) => headers(&args),
         Command::RingNode(args) => ring::node(&args),
         Command::Ring(args) => ring::run_standalone(&args),
+        Command::FramesBench(args) => frames::run(&args).map(|_| ()),
+        Command::FramesNode(args) => frames::node(&args),
     }
 }
 

@@ -51,6 +51,7 @@ fn load_dir(dir: &Path) -> Result<RunData, Failure> {
             3.0
         },
         method: summary.detector_method.clone(),
+        camera: summary.camera.is_some(),
     };
     Ok(RunData {
         rows,

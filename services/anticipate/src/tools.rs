@@ -34,6 +34,8 @@ struct TopicRow {
     publishers: usize,
     subscribers: usize,
     count: u64,
+    /// Bytes a sample (a frame: the last one's pixels).
+    bytes: usize,
 }
 
 fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
@@ -61,6 +63,7 @@ fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
         publishers: inbox.publishers(),
         subscribers: inbox.subscribers().saturating_sub(1),
         count,
+        bytes: std::mem::size_of::<T>(),
     }))
 }
 
@@ -68,26 +71,43 @@ fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
 pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let ipc = attach(&args.namespace, "topics")?;
+    // The frames first: the camera's topic, when the run has one.
+    let frames = crate::frame_tools::probe(&ipc, args.duration_s)?;
     let mut rows = Vec::new();
     for name in topics::ALL {
         let row = anticipate_ipc::with_topic!(name, T => probe::<T>(&ipc, args.duration_s))?;
         rows.extend(row);
     }
+    if let Some((count, publishers, subscribers, bytes)) = frames {
+        let at = rows.len().min(2);
+        rows.insert(
+            at,
+            TopicRow {
+                name: topics::FRAME,
+                type_name: "[u8] + anticipate::FrameHeader".to_owned(),
+                publishers,
+                subscribers,
+                count,
+                bytes,
+            },
+        );
+    }
     if rows.is_empty() {
         return Err(no_pipeline(&args.namespace));
     }
     println!(
-        "{:<28} {:<26} {:>10} {:>11} {:>10}",
-        "topic", "type", "publishers", "subscribers", "rate (Hz)"
+        "{:<28} {:<26} {:>10} {:>11} {:>10} {:>10}",
+        "topic", "type", "publishers", "subscribers", "rate (Hz)", "bytes"
     );
     for r in rows {
         println!(
-            "{:<28} {:<26} {:>10} {:>11} {:>10.1}",
+            "{:<28} {:<26} {:>10} {:>11} {:>10.1} {:>10}",
             args.namespace.service(r.name),
             r.type_name,
             r.publishers,
             r.subscribers,
-            r.count as f64 / args.duration_s.max(1e-9)
+            r.count as f64 / args.duration_s.max(1e-9),
+            r.bytes
         );
     }
     Ok(())
@@ -96,7 +116,7 @@ pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
 /// `anticipate tap`.
 #[derive(Debug, clap::Args)]
 pub struct TapArgs {
-    /// The topic: drive, truth, percept, adaptive, control, detection or events.
+    /// The topic: drive, truth, percept, adaptive, control, detection, events, or with a `[camera]` measured and frame (its header and pixel statistics).
     pub topic: String,
     /// Stop after printing this many samples.
     #[arg(long, value_name = "N")]
@@ -117,7 +137,13 @@ pub fn tap(args: &TapArgs) -> Result<(), Failure> {
     let wanted = std::slice::from_ref(&args.topic);
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, wanted)?;
     let ipc = attach(&args.namespace, "tap")?;
-    anticipate_ipc::with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args))
+    anticipate_ipc::with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args), other => {
+        if other == topics::FRAME {
+            crate::frame_tools::tap(&ipc, args.every, args.count)
+        } else {
+            Err(anticipate_ipc::failure::unknown_topic(other))
+        }
+    })
 }
 
 fn tap_topic<T: Wire>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
@@ -343,11 +369,9 @@ fn open_channel<T: Wire>(
 /// Records topics of a running pipeline to an MCAP file.
 pub fn record(args: &RecordArgs) -> Result<(), Failure> {
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &args.topics)?;
-    let names: Vec<String> = if args.topics.is_empty() {
-        topics::ALL.iter().map(|s| s.to_string()).collect()
-    } else {
-        args.topics.clone()
-    };
+    // Without --topics: every topic of the pipeline that runs, once its
+    // facts say which (`record_into`).
+    let names = args.topics.clone();
     for n in &names {
         if !topics::ALL.contains(&n.as_str()) {
             return Err(Failure::usage(anyhow!(
@@ -400,8 +424,17 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     }
     // Find the pipeline (retrying for --wait-s).
     let until = Instant::now() + Duration::from_secs_f64(args.wait_s.max(0.0));
+    let mut names = names.to_vec();
     let info: Option<RunInfo> = loop {
         let live = ipc::live_services(&args.namespace);
+        if args.topics.is_empty() {
+            // The run's pipeline, from the facts on `drive` (none: the
+            // report's, whose topics all exist once the launcher is up).
+            let camera = live.contains(&args.namespace.service(DriveSample::NAME))
+                && ipc.run_info().ok().flatten().is_some_and(|i| i.camera);
+            let p = anticipate_ipc::graph::Pipeline { camera };
+            names = p.topics().map(str::to_owned).collect();
+        }
         let all_there = names
             .iter()
             .all(|n| live.contains(&args.namespace.service(n)));
@@ -439,7 +472,6 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     let mut channels: Vec<Box<dyn Channel>> = Vec::new();
     // `drive` last: a launcher waiting for tools (--wait-for-tools) counts
     // them there, so every other topic is already attached when it starts.
-    let mut names = names.to_vec();
     names.sort_by_key(|n| n == DriveSample::NAME);
     for n in &names {
         channels

@@ -1,10 +1,12 @@
 //! `delayed-perception`: the `Stage` over `model::CheckedPerception`:
 //! publishes x_tau(k) = x(k - d) and u_tau(k) = u(k - d). The u_tau it
 //! publishes is the control the world reports having applied (carried in
-//! each drive sample), the efference copy of a real robot.
+//! each drive sample), the efference copy of a real robot. With a
+//! `[camera]` it delays what `ball-tracker` measured instead of x itself.
 
 use anticipate_ipc::ipc::{Flow, TransferError};
-use anticipate_ipc::samples::{DriveSample, FLAG_INPUT_REJECTED, Header, PerceptSample};
+use anticipate_ipc::samples::PerceptSample;
+use anticipate_ipc::samples::{DriveSample, FLAG_INPUT_REJECTED, Header, MeasuredSample};
 use anticipate_ipc::samples::{control, state};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
 use anticipate_model::{CheckedPerception, Percept};
@@ -25,7 +27,8 @@ impl Stage for Perception {
     const NAME: &'static str = "delayed-perception";
     const ABOUT: &'static str =
         "The perception delay: publishes x_tau(k) = x(k - d) and u_tau(k) = u(k - d).";
-    type Inputs = (DriveSample,);
+    /// `drive`, or with the camera `measured` (`graph::GRAPH`).
+    type Inputs = (DriveSample, MeasuredSample);
     type Outputs = (PerceptSample,);
 
     fn new(cx: &Context) -> Self {
@@ -38,12 +41,13 @@ impl Stage for Perception {
         }
     }
 
-    fn input(&mut self, _: &Context, x: DriveSample, _: &mut Out<Self>) -> Sent {
-        let k = x.header.tick;
-        if !self.line.record(k, state(x.x), control(x.u_applied)) {
-            eprintln!("delayed-perception: rejected drive sample of tick {k} (non-finite number)");
+    fn input(&mut self, _: &Context, s: stage::In<Self>, _: &mut Out<Self>) -> Sent {
+        let (h, x, u) = either::for_both!(s, s => (s.header, s.x, s.u_applied));
+        let k = h.tick;
+        if !self.line.record(k, state(x), control(u)) {
+            eprintln!("delayed-perception: rejected input sample of tick {k} (non-finite number)");
         }
-        self.newest = Some(stage::received(x.header));
+        self.newest = Some(stage::received(h));
         Ok(())
     }
 
@@ -72,7 +76,7 @@ impl Stage for Perception {
 
     fn report(&self, _: &Context) -> Option<String> {
         let n = self.line.rejections();
-        (n > 0).then(|| format!("{n} drive samples rejected in all"))
+        (n > 0).then(|| format!("{n} input samples rejected in all"))
     }
 }
 

@@ -1,13 +1,15 @@
 //! `world-simulator`: the `Stage` over `model::ScheduledWorld`. It owns the
 //! scenario clock: in real time tick k is published at t0 + k / rate_hz
 //! (absolute, no drift) and the freshest u it has is applied at each
-//! deadline; in lock-step x(k + 1) follows as soon as u(k) arrives.
+//! deadline; in lock-step x(k + 1) follows as soon as u(k) arrives. With a
+//! `[camera]` it also renders what the camera sees of tick k, in place into
+//! the loaned `frame` sample (`FrameOutbox::send_view`).
 
 use anticipate_ipc::clock;
 use anticipate_ipc::ipc::{Flow, TransferError};
 use anticipate_ipc::samples::{ControlSample, DriveSample, FLAG_DEADLINE_MISSED, TruthSample};
 use anticipate_ipc::samples::{Header, control};
-use anticipate_ipc::stage::{Context, Out, Sent, Stage};
+use anticipate_ipc::stage::{Context, Frames, Out, Sent, Stage, View};
 use anticipate_model::{Applied, ScheduledWorld};
 
 /// Everything the world carries from tick to tick.
@@ -15,11 +17,13 @@ use anticipate_model::{Applied, ScheduledWorld};
 pub struct Drive(ScheduledWorld);
 
 impl Drive {
-    /// Publishes x(k) and the ground truth of the world's current tick.
+    /// Publishes x(k), the ground truth and what the camera sees of the
+    /// world's current tick.
     fn publish(&mut self, out: &mut Out<Self>, flags: u32) -> Sent {
         let header = Header::originating(self.0.world.tick(), self.0.received_ns, flags);
         out.0.send(DriveSample::new(header, &self.0))?;
-        out.1.send(TruthSample::new(header, &self.0.world))
+        out.1.send(TruthSample::new(header, &self.0.world))?;
+        out.2.send_view(header, &self.0)
     }
 
     /// Applies a control over one tick and publishes the next.
@@ -33,7 +37,7 @@ impl Stage for Drive {
     const NAME: &'static str = "world-simulator";
     const ABOUT: &'static str = "The drive: integrates ball and camera on the scenario clock, publishes x(k) and the ground truth, applies u(k).";
     type Inputs = (ControlSample,);
-    type Outputs = (DriveSample, TruthSample);
+    type Outputs = (DriveSample, TruthSample, Frames);
 
     fn new(cx: &Context) -> Self {
         Self(ScheduledWorld::for_scenario(&cx.scenario, cx.realtime))

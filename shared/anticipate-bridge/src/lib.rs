@@ -214,6 +214,7 @@ mod tests {
                 anticipation: true,
                 threshold: 1.0,
                 method: "paper".into(),
+                camera: false,
             },
             scenario: String::new(),
             lockstep: true,

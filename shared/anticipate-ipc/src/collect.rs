@@ -2,10 +2,11 @@
 //! output contract. Pure (no IPC): the launcher feeds it what it receives.
 
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_DEADLINE_MISSED,
-    PerceptSample, TruthSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_BALL_NOT_FOUND,
+    FLAG_DEADLINE_MISSED, MeasuredSample, PerceptSample, TruthSample,
 };
-use anticipate_model::output::{MissClassifier, TraceRow};
+use anticipate_model::camera::CameraTally;
+use anticipate_model::output::{CameraCounts, MissClassifier, TraceRow};
 use anticipate_model::{Params, State};
 use std::collections::VecDeque;
 
@@ -17,9 +18,12 @@ struct Partial {
     adaptive: Option<AdaptiveSample>,
     control: Option<ControlSample>,
     detection: Option<DetectionSample>,
+    measured: Option<MeasuredSample>,
 }
 
-/// Rows in tick order, each released once all six of its samples are in.
+/// Rows in tick order, each released once all six of its samples are in
+/// (seven with the camera: `measured` too, which the row does not show but
+/// the camera's counts are made of).
 /// It holds at most `capacity` pending rows whatever ticks it is shown: a
 /// sample beyond the run's last tick, or further ahead of everything seen
 /// than `capacity`, is refused (counted in `refused`); one that is only
@@ -47,9 +51,13 @@ pub struct RowAssembler {
     /// non-finite input for that tick).
     pub inputs_rejected: u64,
     /// The newest tick seen per topic (drive, truth, percept, adaptive,
-    /// control, detection): ticks only grow on a topic, so a sample older
-    /// than its topic's newest that is still missing will never come.
-    newest: [Option<u64>; 6],
+    /// control, detection, measured): ticks only grow on a topic, so a
+    /// sample older than its topic's newest that is still missing will
+    /// never come.
+    newest: [Option<u64>; 7],
+    /// With the camera: what the tracker made of the frames of the rows
+    /// released.
+    camera: Option<CameraTally>,
 }
 
 impl RowAssembler {
@@ -68,8 +76,22 @@ impl RowAssembler {
             incomplete: 0,
             misses: MissClassifier::new(rate_hz),
             inputs_rejected: 0,
-            newest: [None; 6],
+            newest: [None; 7],
+            camera: None,
         }
+    }
+
+    /// Awaits each row's `measured` sample too, and counts what the
+    /// tracker made of the frames (a run with the camera).
+    pub fn with_camera(mut self) -> Self {
+        self.camera = Some(CameraTally::default());
+        self
+    }
+
+    /// With the camera: what the tracker made of the frames of the rows
+    /// released so far.
+    pub fn camera_counts(&self) -> Option<CameraCounts> {
+        self.camera.as_ref().map(CameraTally::counts)
     }
 
     /// Refuses every tick beyond `last_tick`, the run's last.
@@ -113,6 +135,7 @@ impl RowAssembler {
             p.adaptive.is_none(),
             p.control.is_none(),
             p.detection.is_none(),
+            self.camera.is_some() && p.measured.is_none(),
         ];
         missing
             .iter()
@@ -139,7 +162,7 @@ impl RowAssembler {
     /// Moves the oldest pending row out: released if complete, else given up.
     fn give_up_front(&mut self) {
         if let Some(front) = self.pending.pop_front() {
-            match self.row(self.base, &front) {
+            match self.release(self.base, &front) {
                 Some(row) => self.released.push(row),
                 None => self.incomplete += 1,
             }
@@ -195,6 +218,14 @@ impl RowAssembler {
             p.control = Some(s);
         }
     }
+    /// Adds a measured sample (with the camera).
+    pub fn measured(&mut self, s: MeasuredSample) {
+        if self.believe(6, s.header.tick)
+            && let Some(p) = self.slot(s.header.tick)
+        {
+            p.measured = Some(s);
+        }
+    }
     /// Adds a detection sample.
     pub fn detection(&mut self, s: DetectionSample) {
         if self.believe(5, s.header.tick)
@@ -216,7 +247,7 @@ impl RowAssembler {
     pub fn pop(&mut self, out: &mut Vec<TraceRow>) {
         out.append(&mut self.released);
         while let Some(front) = self.pending.front().copied() {
-            match self.row(self.base, &front) {
+            match self.release(self.base, &front) {
                 Some(row) => out.push(row),
                 None if self.pending.len() > self.capacity
                     || !self.may_complete(self.base, &front) =>
@@ -235,7 +266,7 @@ impl RowAssembler {
     pub fn finish(&mut self, out: &mut Vec<TraceRow>) -> u64 {
         self.pop(out);
         while let Some(front) = self.pending.pop_front() {
-            match self.row(self.base, &front) {
+            match self.release(self.base, &front) {
                 Some(row) => out.push(row),
                 None if front.drive.is_some() || front.control.is_some() => self.incomplete += 1,
                 None => {}
@@ -245,7 +276,21 @@ impl RowAssembler {
         self.incomplete
     }
 
+    /// The row of `tick` if it is complete, counted as released (the
+    /// camera's counts take its frame).
+    fn release(&mut self, tick: u64, p: &Partial) -> Option<TraceRow> {
+        let row = self.row(tick, p)?;
+        if let (Some(tally), Some(m)) = (&mut self.camera, p.measured) {
+            let found = m.header.flags & FLAG_BALL_NOT_FOUND == 0;
+            tally.add(&State::from(m.x), &row.x, found);
+        }
+        Some(row)
+    }
+
     fn row(&self, tick: u64, p: &Partial) -> Option<TraceRow> {
+        if self.camera.is_some() && p.measured.is_none() {
+            return None;
+        }
         let (d, t, pe, a, c, de) = (
             p.drive?,
             p.truth?,

@@ -10,8 +10,8 @@ use crate::ipc::{
     Wakeable, Wire,
 };
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, PerceptSample,
-    TruthSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, MeasuredSample,
+    PerceptSample, TruthSample,
 };
 
 /// What the launcher still waits for before the start.
@@ -38,6 +38,8 @@ pub struct Collector {
     control: Inbox<ControlSample>,
     detection: Inbox<DetectionSample>,
     events: Inbox<EventSample>,
+    /// With the camera (`graph::Pipeline::current`).
+    measured: Option<Inbox<MeasuredSample>>,
 }
 
 /// What is not connected yet on one host, if anything, as `plan` places
@@ -128,9 +130,12 @@ fn subscribe<T: Wire>(ipc: &Ipc) -> Result<Inbox<T>, ConnectError> {
 }
 
 impl Collector {
-    /// Subscribes to every topic (creating them if needed).
+    /// Subscribes to every topic of this process's pipeline (creating them
+    /// if needed).
     pub fn open(ipc: &Ipc) -> Result<Self, ConnectError> {
+        let camera = graph::Pipeline::current().camera;
         Ok(Self {
+            measured: camera.then(|| subscribe(ipc)).transpose()?,
             drive: subscribe(ipc)?,
             truth: subscribe(ipc)?,
             percept: subscribe(ipc)?,
@@ -141,17 +146,18 @@ impl Collector {
         })
     }
 
-    /// Every subscriber, in the order of `topics::ALL`.
-    pub fn ports(&self) -> [&dyn Input; 7] {
-        [
-            &self.drive,
-            &self.truth,
-            &self.percept,
+    /// Every subscriber, in the order of `graph::topics`.
+    pub fn ports(&self) -> Vec<&dyn Input> {
+        let mut ports: Vec<&dyn Input> = vec![&self.drive, &self.truth];
+        ports.extend(self.measured.as_ref().map(|m| m as &dyn Input));
+        ports.extend([
+            &self.percept as &dyn Input,
             &self.adaptive,
             &self.control,
             &self.detection,
             &self.events,
-        ]
+        ]);
+        ports
     }
 
     /// What the launcher's wait loop sleeps on.
@@ -205,7 +211,7 @@ impl Collector {
 
     /// Connects to every publisher now (before the first sample).
     pub fn connect(&self) -> Result<(), ConnectError> {
-        self.ports().iter().try_for_each(|p| p.reconnect())
+        self.ports().into_iter().try_for_each(|p| p.reconnect())
     }
 
     /// The newest tick the collector has of `service`'s first output.
@@ -218,7 +224,7 @@ impl Collector {
     /// Samples lost per topic (sequence gaps), topics without losses left out.
     pub fn lost(&self) -> Vec<(String, u64)> {
         self.ports()
-            .iter()
+            .into_iter()
             .filter(|p| p.lost() > 0)
             .map(|p| (p.service_name().to_owned(), p.lost()))
             .collect()
@@ -253,6 +259,9 @@ impl Collector {
         self.adaptive.take_all(|s| asm.adaptive(s))?;
         self.control.take_all(|s| asm.control(s))?;
         self.detection.take_all(|s| asm.detection(s))?;
+        if let Some(m) = &self.measured {
+            m.take_all(|s| asm.measured(s))?;
+        }
         let events = self.events.take_all(|_| ())?;
         Ok(events as u64)
     }

@@ -34,8 +34,9 @@ impl Failure {
 /// A name that is no topic (bad input), naming the topics.
 pub fn unknown_topic(name: &str) -> Failure {
     Failure::usage(anyhow::anyhow!(
-        "unknown topic {name:?}; the topics are {}",
-        crate::topics::ALL.join(", ")
+        "unknown topic {name:?}; the topics are {} and {}",
+        crate::topics::ALL.join(", "),
+        crate::topics::FRAME
     ))
 }
 

@@ -3,8 +3,149 @@
 //! checks, the collector, the restart bookkeeping, the stage runner's check
 //! of each stage's ports and the test against docs/topics.md all derive from
 //! `GRAPH`; adding a stage is one row here and one `Stage` impl.
+//!
+//! A row or a read may hold only with the camera (`When`): a scenario with
+//! a `[camera]` adds `ball-tracker` between the world's frames and the
+//! delay line, which then reads `measured` instead of `drive`. Which
+//! pipeline a process is part of is said once, by whoever reads the
+//! scenario (`set_camera`: the launcher, a stage's runner); the functions
+//! below answer for that pipeline. `SERVICES` lists every service either
+//! pipeline has (the binaries).
 
-use crate::topics::{ADAPTIVE, CONTROL, DETECTION, DRIVE, EVENTS, PERCEPT, TRUTH};
+use crate::topics::{ADAPTIVE, CONTROL, DETECTION, DRIVE, EVENTS, FRAME, MEASURED, PERCEPT, TRUTH};
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// When a row or a read is part of a run's pipeline.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum When {
+    /// In every run.
+    Always,
+    /// Only when the scenario has a `[camera]`.
+    Camera,
+    /// Only when it has none (the report's experiment as printed).
+    NoCamera,
+}
+
+impl When {
+    /// Whether it holds in a run with the camera `camera` on or off.
+    pub const fn holds(self, camera: bool) -> bool {
+        match self {
+            Self::Always => true,
+            Self::Camera => camera,
+            Self::NoCamera => !camera,
+        }
+    }
+}
+
+static CAMERA: AtomicBool = AtomicBool::new(false);
+
+/// Says which pipeline this process is part of: with the camera (its
+/// scenario has a `[camera]`) or the report's (the default).
+pub fn set_camera(on: bool) {
+    CAMERA.store(on, Ordering::Relaxed);
+}
+
+/// One of the two pipelines `GRAPH` describes. The free functions of this
+/// module answer for `Pipeline::current()`, this process's.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Pipeline {
+    /// With the camera and its tracker.
+    pub camera: bool,
+}
+
+impl Pipeline {
+    /// This process's pipeline (`set_camera`).
+    pub fn current() -> Self {
+        Self {
+            camera: CAMERA.load(Ordering::Relaxed),
+        }
+    }
+
+    /// Its rows, in start order.
+    pub fn rows(self) -> impl Iterator<Item = &'static Row> {
+        GRAPH.iter().filter(move |r| r.when.holds(self.camera))
+    }
+
+    /// Its services, in start order.
+    pub fn services(self) -> impl Iterator<Item = &'static str> {
+        self.rows().map(|r| r.service)
+    }
+
+    /// The topics `row` reads in it, in row order.
+    pub fn reads(self, row: &'static Row) -> impl Iterator<Item = &'static Read> {
+        row.reads.iter().filter(move |r| r.when.holds(self.camera))
+    }
+
+    /// The topics `row` writes in it (`frame` only with the camera).
+    pub fn writes(self, row: &'static Row) -> impl Iterator<Item = &'static str> {
+        row.writes
+            .iter()
+            .copied()
+            .filter(move |w| *w != FRAME || self.camera)
+    }
+
+    /// Its topics of fixed-size samples, in the order the rows write them
+    /// (`frame`, whose samples are not, aside).
+    pub fn topics(self) -> impl Iterator<Item = &'static str> {
+        self.rows()
+            .flat_map(move |r| self.writes(r).filter(|w| *w != FRAME))
+    }
+
+    /// The service that writes `topic`.
+    pub fn writer_of(self, topic: &str) -> Option<&'static str> {
+        self.rows()
+            .find(|r| self.writes(r).any(|w| w == topic))
+            .map(|r| r.service)
+    }
+
+    /// The services that read `topic` (the collector aside).
+    pub fn readers_of_topic(self, topic: &str) -> impl Iterator<Item = &'static str> + '_ {
+        self.rows()
+            .filter(move |r| self.reads(r).any(|i| i.topic == topic))
+            .map(|r| r.service)
+    }
+
+    /// Whether the sample of `topic` of a tick is made, through one stage
+    /// or more, from the sample of `from` of the same tick (see `made_from`).
+    pub fn made_from(self, topic: &str, from: &str) -> bool {
+        self.made_from_within(topic, from, GRAPH.len())
+    }
+
+    /// `made_from` through at most `hops` stages (same-tick reads form no
+    /// cycle: a sample is not made from itself; the bound keeps a wrong row
+    /// from recursing for ever, and the tests check it).
+    fn made_from_within(self, topic: &str, from: &str, hops: usize) -> bool {
+        hops > 0
+            && self
+                .rows()
+                .filter(|r| self.reads(r).any(|i| i.topic == from && i.same_tick))
+                .any(|r| {
+                    self.writes(r)
+                        .any(|w| w == topic || self.made_from_within(topic, w, hops - 1))
+                })
+    }
+
+    /// Which of `row`'s inputs must wake it (see `Row::wakes`).
+    pub fn wakes(self, row: &'static Row) -> Vec<bool> {
+        self.reads(row)
+            .map(|x| {
+                !self
+                    .reads(row)
+                    .any(|y| y.topic != x.topic && self.made_from(y.topic, x.topic))
+            })
+            .collect()
+    }
+}
+
+/// The rows of this process's pipeline, in start order.
+pub fn rows() -> impl Iterator<Item = &'static Row> {
+    Pipeline::current().rows()
+}
+
+/// The services of this process's pipeline, in start order.
+pub fn services() -> impl Iterator<Item = &'static str> {
+    Pipeline::current().services()
+}
 
 /// How a stage reads a topic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -31,6 +172,8 @@ pub struct Read {
     /// (the percept of tick k is made from the drive of k - delay_ticks) nor
     /// for the loop's feedback (u(k) moves the world to x(k + 1)).
     pub same_tick: bool,
+    /// In which runs the stage reads it.
+    pub when: When,
 }
 
 /// One service of the pipeline (where it runs in a given run is its
@@ -42,32 +185,37 @@ pub struct Row {
     pub service: &'static str,
     /// The topics it reads, in the order its `Stage::Inputs` lists them.
     pub reads: &'static [Read],
-    /// The topics it writes, in the order its `Stage::Outputs` lists them.
+    /// The topics it writes, in the order its `Stage::Outputs` lists them
+    /// (`frame` only with the camera).
     pub writes: &'static [&'static str],
+    /// In which runs it is there.
+    pub when: When,
 }
 
 impl Row {
-    /// Whether this is the pipeline's source (no upstream input): it waits
-    /// for the launcher's `start` event before its first output.
-    pub fn is_source(&self) -> bool {
-        self.reads.iter().all(|r| r.role == Role::Feedback)
+    /// The topics it reads in this process's pipeline, in row order.
+    pub fn reads_now(&'static self) -> impl Iterator<Item = &'static Read> {
+        Pipeline::current().reads(self)
     }
 
-    /// Which inputs must wake the stage, in the order of `reads`: all but
-    /// one that another input is made from (anticipating-response's
+    /// The topics it writes in this process's pipeline.
+    pub fn writes_now(&'static self) -> impl Iterator<Item = &'static str> {
+        Pipeline::current().writes(self)
+    }
+
+    /// Whether this is the pipeline's source (no upstream input): it waits
+    /// for the launcher's `start` event before its first output.
+    pub fn is_source(&'static self) -> bool {
+        self.reads_now().all(|r| r.role == Role::Feedback)
+    }
+
+    /// Which inputs must wake the stage, in the order of `reads_now`: all
+    /// but one that another input is made from (anticipating-response's
     /// `percept`: `adaptive` of a tick is published only after its percept,
     /// so whenever `adaptive` wakes the stage the percept is already there,
     /// and a wake-up per percept would be wasted).
-    pub fn wakes(&self) -> Vec<bool> {
-        self.reads
-            .iter()
-            .map(|x| {
-                !self
-                    .reads
-                    .iter()
-                    .any(|y| y.topic != x.topic && made_from(y.topic, x.topic))
-            })
-            .collect()
+    pub fn wakes(&'static self) -> Vec<bool> {
+        Pipeline::current().wakes(self)
     }
 }
 
@@ -75,22 +223,7 @@ impl Row {
 /// more, from the sample of `from` of the same tick (reads with
 /// `same_tick`), so that it is always published after it.
 pub fn made_from(topic: &str, from: &str) -> bool {
-    made_from_within(topic, from, GRAPH.len())
-}
-
-/// `made_from` through at most `hops` stages (same-tick reads form no
-/// cycle: a sample is not made from itself; the bound keeps a wrong row
-/// from recursing for ever, and the tests check it).
-fn made_from_within(topic: &str, from: &str, hops: usize) -> bool {
-    hops > 0
-        && GRAPH
-            .iter()
-            .filter(|r| r.reads.iter().any(|i| i.topic == from && i.same_tick))
-            .any(|r| {
-                r.writes
-                    .iter()
-                    .any(|w| *w == topic || made_from_within(topic, w, hops - 1))
-            })
+    Pipeline::current().made_from(topic, from)
 }
 
 /// Whether `topic` must wake the launcher's collector in lock-step: unless
@@ -106,43 +239,66 @@ const fn up(topic: &'static str) -> Read {
         topic,
         role: Role::Upstream,
         same_tick: true,
+        when: When::Always,
     }
 }
 
-/// The pipeline of the report's figure 1, in start order.
-pub const GRAPH: [Row; 5] = [
+/// The delay line's input: read in the tick it is, delayed by the stage.
+const fn delayed(topic: &'static str, when: When) -> Read {
+    Read {
+        topic,
+        role: Role::Upstream,
+        same_tick: false,
+        when,
+    }
+}
+
+/// The pipeline of the report's figure 1, in start order, with the camera's
+/// tracker where the camera puts it.
+pub const GRAPH: [Row; 6] = [
     Row {
         service: "world-simulator",
         reads: &[Read {
             topic: CONTROL,
             role: Role::Feedback,
             same_tick: false,
+            when: When::Always,
         }],
-        writes: &[DRIVE, TRUTH],
+        writes: &[DRIVE, TRUTH, FRAME],
+        when: When::Always,
+    },
+    Row {
+        service: "ball-tracker",
+        reads: &[up(FRAME)],
+        writes: &[MEASURED],
+        when: When::Camera,
     },
     Row {
         service: "delayed-perception",
-        reads: &[Read {
-            topic: DRIVE,
-            role: Role::Upstream,
-            same_tick: false,
-        }],
+        reads: &[
+            delayed(DRIVE, When::NoCamera),
+            delayed(MEASURED, When::Camera),
+        ],
         writes: &[PERCEPT],
+        when: When::Always,
     },
     Row {
         service: "adaptive-response",
         reads: &[up(PERCEPT)],
         writes: &[ADAPTIVE],
+        when: When::Always,
     },
     Row {
         service: "anticipating-response",
         reads: &[up(PERCEPT), up(ADAPTIVE)],
         writes: &[CONTROL],
+        when: When::Always,
     },
     Row {
         service: "event-detector",
         reads: &[up(ADAPTIVE)],
         writes: &[DETECTION, EVENTS],
+        when: When::Always,
     },
 ];
 
@@ -161,39 +317,33 @@ pub const SERVICES: [&str; GRAPH.len()] = {
 /// reads every topic of the graph.
 pub const COLLECTOR: &str = "collector";
 
-/// The row of a service.
+/// The row of a service (of either pipeline).
 pub fn row(service: &str) -> Option<&'static Row> {
     GRAPH.iter().find(|r| r.service == service)
 }
 
-/// Every topic, in the order the rows write them.
+/// Every topic of fixed-size samples of this process's pipeline, in the
+/// order the rows write them (`frame`, whose samples are not, aside).
 pub fn topics() -> impl Iterator<Item = &'static str> {
-    GRAPH.iter().flat_map(|r| r.writes.iter().copied())
+    Pipeline::current().topics()
 }
 
 /// The service that writes `topic`.
 pub fn writer_of(topic: &str) -> Option<&'static str> {
-    GRAPH
-        .iter()
-        .find(|r| r.writes.contains(&topic))
-        .map(|r| r.service)
+    Pipeline::current().writer_of(topic)
 }
 
 /// The services that read `topic` (the collector aside).
 pub fn readers_of_topic(topic: &str) -> impl Iterator<Item = &'static str> + '_ {
-    GRAPH
-        .iter()
-        .filter(move |r| r.reads.iter().any(|i| i.topic == topic))
-        .map(|r| r.service)
+    Pipeline::current().readers_of_topic(topic)
 }
 
 /// The services that read any of `service`'s topics (the collector aside):
 /// whom a restarted service must wait for.
 pub fn readers_of(service: &str) -> Vec<&'static str> {
-    let writes = row(service).map_or(&[][..], |r| r.writes);
-    GRAPH
-        .iter()
-        .filter(|r| r.reads.iter().any(|i| writes.contains(&i.topic)))
+    let writes: Vec<&str> = row(service).map_or(Vec::new(), |r| r.writes_now().collect());
+    rows()
+        .filter(|r| r.reads_now().any(|i| writes.contains(&i.topic)))
         .map(|r| r.service)
         .collect()
 }
@@ -207,33 +357,40 @@ pub fn index_of(service: &str) -> Option<usize> {
 mod tests {
     use super::*;
 
+    const BOTH: [Pipeline; 2] = [Pipeline { camera: false }, Pipeline { camera: true }];
+
     #[test]
     fn every_topic_has_one_writer_and_every_read_topic_is_written() {
-        let all: Vec<_> = topics().collect();
-        let mut dedup = all.clone();
-        dedup.sort_unstable();
-        dedup.dedup();
-        assert_eq!(dedup.len(), all.len(), "a topic with two writers: {all:?}");
-        for r in &GRAPH {
-            for i in r.reads {
-                assert!(all.contains(&i.topic), "{} reads {}", r.service, i.topic);
+        for p in BOTH {
+            let mut all: Vec<_> = p.rows().flat_map(|r| p.writes(r)).collect();
+            let n = all.len();
+            all.sort_unstable();
+            all.dedup();
+            assert_eq!(all.len(), n, "a topic with two writers: {all:?}");
+            for r in p.rows() {
+                for i in p.reads(r) {
+                    assert!(all.contains(&i.topic), "{} reads {}", r.service, i.topic);
+                }
             }
         }
     }
 
     #[test]
     fn an_input_another_input_is_made_from_does_not_wake_its_stage() {
-        let wakes: Vec<(&str, Vec<bool>)> = GRAPH.iter().map(|r| (r.service, r.wakes())).collect();
-        assert_eq!(
-            wakes,
-            [
-                ("world-simulator", vec![true]),
-                ("delayed-perception", vec![true]),
-                ("adaptive-response", vec![true]),
-                ("anticipating-response", vec![false, true]),
-                ("event-detector", vec![true]),
-            ]
-        );
+        let wakes = |p: Pipeline| -> Vec<(&str, Vec<bool>)> {
+            p.rows().map(|r| (r.service, p.wakes(r))).collect()
+        };
+        let paper = [
+            ("world-simulator", vec![true]),
+            ("delayed-perception", vec![true]),
+            ("adaptive-response", vec![true]),
+            ("anticipating-response", vec![false, true]),
+            ("event-detector", vec![true]),
+        ];
+        assert_eq!(wakes(BOTH[0]), paper);
+        let mut camera = paper.to_vec();
+        camera.insert(1, ("ball-tracker", vec![true]));
+        assert_eq!(wakes(BOTH[1]), camera);
     }
 
     #[test]
@@ -258,11 +415,27 @@ mod tests {
                 ("events", true),
             ]
         );
+        let cam = BOTH[1];
+        assert!(cam.made_from(MEASURED, FRAME), "the tracker's output");
+        assert!(!cam.made_from(PERCEPT, MEASURED), "the delay line");
+        assert_eq!(
+            cam.topics().collect::<Vec<_>>(),
+            [
+                "drive",
+                "truth",
+                "measured",
+                "percept",
+                "adaptive",
+                "control",
+                "detection",
+                "events"
+            ]
+        );
     }
 
     #[test]
     fn the_world_is_the_only_source_and_readers_follow_from_the_rows() {
-        let sources: Vec<_> = GRAPH.iter().filter(|r| r.is_source()).collect();
+        let sources: Vec<_> = rows().filter(|r| r.is_source()).collect();
         assert_eq!(sources.len(), 1);
         assert_eq!(sources[0].service, "world-simulator");
         assert_eq!(
@@ -272,6 +445,26 @@ mod tests {
         assert_eq!(readers_of("anticipating-response"), ["world-simulator"]);
         assert!(readers_of("event-detector").is_empty());
         assert_eq!(readers_of_topic("truth").count(), 0);
+        assert_eq!(
+            readers_of_topic("drive").collect::<Vec<_>>(),
+            ["delayed-perception"]
+        );
+        // With the camera nothing in the loop reads the drive's true state:
+        // the delay line reads what the tracker made of the frames.
+        let cam = BOTH[1];
+        assert_eq!(cam.readers_of_topic(DRIVE).count(), 0);
+        assert_eq!(
+            cam.readers_of_topic(FRAME).collect::<Vec<_>>(),
+            ["ball-tracker"]
+        );
+        assert_eq!(
+            cam.readers_of_topic(MEASURED).collect::<Vec<_>>(),
+            ["delayed-perception"]
+        );
+        assert_eq!(cam.writer_of(FRAME), Some("world-simulator"));
+        assert_eq!(writer_of(FRAME), None, "no frames without the camera");
+        assert!(!services().any(|s| s == "ball-tracker"));
+        assert_eq!(cam.services().count(), SERVICES.len());
     }
 
     /// docs/topics.md's table says who publishes and who reads each topic:
@@ -296,6 +489,21 @@ mod tests {
                 .map(|s| s.trim_end_matches(" only"))
                 .filter(|s| want.contains(s) || SERVICES.contains(s))
                 .collect();
+            assert_eq!(listed, want, "readers of {topic} in docs/topics.md");
+        }
+        // The camera's topics: their writer first in its cell, their readers.
+        let cam = Pipeline { camera: true };
+        for topic in [FRAME, MEASURED] {
+            let cell = format!("| `{topic}` |");
+            let line = doc.lines().find(|l| l.starts_with(&cell));
+            let cols: Vec<&str> = line.unwrap_or_default().split('|').map(str::trim).collect();
+            let writer = cols.get(3).and_then(|c| c.split(' ').next());
+            assert_eq!(writer, cam.writer_of(topic), "publisher of {topic}");
+            let mut want: Vec<&str> = cam.readers_of_topic(topic).collect();
+            if topic == MEASURED {
+                want.push(COLLECTOR);
+            }
+            let listed: Vec<&str> = cols.get(4).map_or(vec![], |c| c.split(", ").collect());
             assert_eq!(listed, want, "readers of {topic} in docs/topics.md");
         }
     }
@@ -389,12 +597,14 @@ impl Plan {
     }
 
     /// The services of one placement, in graph order.
+    /// (of this process's pipeline: `Pipeline::current`).
     pub fn services(&self, p: Placement) -> impl Iterator<Item = &'static str> + '_ {
-        SERVICES
+        let camera = Pipeline::current().camera;
+        GRAPH
             .iter()
             .zip(&self.placements)
-            .filter(move |(_, q)| **q == p)
-            .map(|(s, _)| *s)
+            .filter(move |(r, q)| **q == p && r.when.holds(camera))
+            .map(|(r, _)| r.service)
     }
 
     /// Whether any service is remote (the run needs a bridge).

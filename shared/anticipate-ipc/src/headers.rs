@@ -6,9 +6,11 @@
 //! from the types themselves, and every size and offset is asserted where
 //! the other language compiles or loads it.
 
-use crate::graph;
 use crate::ipc::{self, PayloadName};
-use crate::samples::{FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED, FLAG_LAST_TICK, Header};
+use crate::samples::{
+    ENCODING_MONO8, ENCODING_RGB8, FLAG_BALL_NOT_FOUND, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
+    FLAG_LAST_TICK, FrameHeader, Header,
+};
 use crate::topics;
 use serde_reflection::{ContainerFormat, Format, Named, Tracer, TracerConfig};
 use std::fmt::Write;
@@ -76,6 +78,9 @@ struct Def {
     rust: &'static str,
     type_name: &'static str,
     topic: Option<&'static str>,
+    /// The topic whose iceoryx2 user header this type is (`frame`: its
+    /// payload is a slice of bytes), rather than a payload of its own.
+    user_header_of: Option<&'static str>,
     doc: String,
     fields: Vec<Field>,
     size: usize,
@@ -159,24 +164,38 @@ fn def<T: PayloadName + serde::de::DeserializeOwned + schemars::JsonSchema>(
         rust,
         type_name: T::payload_name(),
         topic,
+        user_header_of: None,
         doc,
         fields,
         size,
     })
 }
 
-/// Every sample type, the header first, then the topics in graph order.
+/// Every sample type, the header first, then the topics in the registry's
+/// order, then the frame's header.
 fn defs() -> Result<Vec<Def>, String> {
     struct Defs(Vec<Result<Def, String>>);
     impl topics::Visit for Defs {
         fn topic<T: crate::ipc::Wire>(&mut self, rust_name: &'static str) {
-            let topic = graph::topics().find(|x| *x == T::NAME);
+            let topic = topics::ALL.iter().copied().find(|x| *x == T::NAME);
             self.0.push(def::<T>(rust_name, topic));
         }
     }
     let mut defs = Defs(vec![def::<Header>("Header", None)]);
     topics::visit(&mut defs);
+    defs.0
+        .push(def::<FrameHeader>("FrameHeader", None).map(|d| Def {
+            user_header_of: Some(topics::FRAME),
+            ..d
+        }));
     defs.0.into_iter().collect()
+}
+
+/// What a foreign reader or writer of `frame` is told beside the layout.
+fn frame_note(t: &str) -> String {
+    format!(
+        "iceoryx2 user header of topic \"{t}\" (service \"<namespace>/{t}\"), whose payload is a slice of bytes (u8): the pixels, stride * height of them, rows top to bottom"
+    )
 }
 
 /// The constants every foreign process needs besides the layouts.
@@ -198,6 +217,11 @@ fn constants() -> Vec<(&'static str, u64, &'static str)> {
             "header flag: the last tick of the run",
         ),
         (
+            "FLAG_BALL_NOT_FOUND",
+            u64::from(FLAG_BALL_NOT_FOUND),
+            "header flag (measured): the tracker did not find the ball; x is extrapolated",
+        ),
+        (
             "MAX_SUBSCRIBERS",
             ipc::MAX_SUBSCRIBERS as u64,
             "publish-subscribe: most subscribers per topic",
@@ -217,6 +241,36 @@ fn constants() -> Vec<(&'static str, u64, &'static str)> {
             "EVENT_MAX_NOTIFIERS",
             ipc::EVENT_MAX_NOTIFIERS as u64,
             "event service beside each topic: most notifiers",
+        ),
+        (
+            "ENCODING_MONO8",
+            u64::from(ENCODING_MONO8),
+            "frame encoding: one byte of grey a pixel",
+        ),
+        (
+            "ENCODING_RGB8",
+            u64::from(ENCODING_RGB8),
+            "frame encoding: three bytes a pixel, red, green, blue",
+        ),
+        (
+            "FRAME_BUFFER",
+            ipc::FRAME_BUFFER as u64,
+            "frame topic: subscriber buffer (frames)",
+        ),
+        (
+            "FRAME_SUBSCRIBERS",
+            ipc::FRAME_SUBSCRIBERS as u64,
+            "frame topic: most subscribers",
+        ),
+        (
+            "FRAME_BORROWED",
+            ipc::FRAME_BORROWED as u64,
+            "frame topic: most frames a subscriber holds at once",
+        ),
+        (
+            "FRAME_MAX_BYTES",
+            anticipate_model::camera::MAX_FRAME_BYTES,
+            "frame topic: the largest frame, bytes",
         ),
     ]
 }
@@ -252,7 +306,15 @@ fn c(defs: &[Def]) -> String {
         for l in comment_lines(&d.doc) {
             let _ = writeln!(s, " * {l}");
         }
-        let _ = writeln!(s, " * iceoryx2 payload type name: \"{}\"", d.type_name);
+        match d.user_header_of {
+            Some(t) => {
+                let _ = writeln!(s, " * {}", frame_note(t));
+                let _ = writeln!(s, " * iceoryx2 user header type name: \"{}\"", d.type_name);
+            }
+            None => {
+                let _ = writeln!(s, " * iceoryx2 payload type name: \"{}\"", d.type_name);
+            }
+        }
         if let Some(t) = d.topic {
             let _ = writeln!(
                 s,
@@ -290,7 +352,7 @@ fn c(defs: &[Def]) -> String {
             d.rust.to_uppercase(),
             d.type_name
         );
-        if let Some(t) = d.topic {
+        if let Some(t) = d.topic.or(d.user_header_of) {
             let _ = writeln!(
                 s,
                 "#define ANTICIPATE_TOPIC_{} \"{t}\"",
@@ -318,11 +380,21 @@ fn python(defs: &[Def]) -> String {
         let doc: Vec<&str> = comment_lines(&d.doc).collect();
         let _ = writeln!(
             s,
-            "    \"\"\"{}\n\n    iceoryx2 payload type name: {}{}\n    \"\"\"\n",
+            "    \"\"\"{}\n\n    {}\n    \"\"\"\n",
             doc.join("\n    "),
-            d.type_name,
-            d.topic
-                .map_or_else(String::new, |t| format!("; topic \"{t}\""))
+            match d.user_header_of {
+                Some(t) => format!(
+                    "{};\n    iceoryx2 user header type name: {}",
+                    frame_note(t),
+                    d.type_name
+                ),
+                None => format!(
+                    "iceoryx2 payload type name: {}{}",
+                    d.type_name,
+                    d.topic
+                        .map_or_else(String::new, |t| format!("; topic \"{t}\""))
+                ),
+            }
         );
         s.push_str("    _fields_ = [\n");
         for f in &d.fields {
@@ -347,8 +419,9 @@ fn python(defs: &[Def]) -> String {
         .collect();
     let _ = writeln!(
         s,
-        "TOPICS = {{\n{}\n}}\n\"\"\"Every topic's sample type, by topic name.\"\"\"\n",
-        topics.join("\n")
+        "TOPICS = {{\n{}\n}}\n\"\"\"Every topic's sample type, by topic name (`frame` aside: FRAME_TOPIC).\"\"\"\n\nFRAME_TOPIC = \"{}\"\n\"\"\"The topic of camera frames: a slice of bytes with a FrameHeader as its user header.\"\"\"\n",
+        topics.join("\n"),
+        topics::FRAME
     );
     for d in defs {
         let _ = writeln!(
@@ -374,7 +447,12 @@ mod tests {
     #[test]
     fn every_layout_matches_the_rust_types() {
         let defs = defs().unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(defs.len(), 1 + graph::topics().count());
+        assert_eq!(defs.len(), 2 + topics::ALL.len());
+        let frame = defs.last().unwrap_or_else(|| panic!("no defs"));
+        assert_eq!(
+            (frame.type_name, frame.user_header_of, frame.size),
+            ("anticipate::FrameHeader", Some("frame"), 80)
+        );
         let drive = &defs[1];
         assert_eq!(drive.type_name, "anticipate::DriveState");
         let names: Vec<&str> = drive.fields.iter().map(|f| f.name.as_str()).collect();
@@ -387,10 +465,19 @@ mod tests {
     fn both_languages_name_every_topic_and_type() {
         for lang in [Lang::C, Lang::Python] {
             let text = generate(lang).unwrap_or_else(|e| panic!("{e}"));
-            for t in graph::topics() {
+            for t in topics::ALL.iter().chain([&topics::FRAME]) {
                 assert!(text.contains(&format!("\"{t}\"")), "{lang:?} lacks {t}");
             }
             assert!(text.contains("anticipate::GroundTruth"));
+            assert!(
+                text.contains("user header type name: \"anticipate::FrameHeader\"")
+                    || text.contains("user header type name: anticipate::FrameHeader"),
+                "{lang:?}"
+            );
+            assert!(
+                text.contains("FRAME_MAX_BYTES") && text.contains("\"frame\""),
+                "{lang:?}"
+            );
         }
     }
 }

@@ -14,6 +14,11 @@ use anticipate_model::{
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
+mod camera;
+pub use camera::{
+    ENCODING_MONO8, ENCODING_RGB8, FLAG_BALL_NOT_FOUND, FrameError, FrameHeader, MeasuredSample,
+};
+
 /// Header flag: this stage rejected its input for tick k (a non-finite
 /// number) and repeats its last good output.
 pub const FLAG_INPUT_REJECTED: u32 = 1;
@@ -474,5 +479,6 @@ mod tests {
         assert_eq!(size_of::<ControlSample>(), 96);
         assert_eq!(size_of::<DetectionSample>(), 64);
         assert_eq!(size_of::<EventSample>(), 72);
+        assert_eq!(size_of::<FrameHeader>(), 80);
     }
 }

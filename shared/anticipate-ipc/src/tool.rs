@@ -131,6 +131,7 @@ mod tests {
             anticipation: true,
             threshold: 3.0,
             method: "paper".to_owned(),
+            camera: false,
         };
         let stamps = Stamps::new(Some(&info));
         let origin = crate::clock::now_ns();

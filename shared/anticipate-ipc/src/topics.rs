@@ -4,8 +4,8 @@
 
 use crate::graph::GRAPH;
 use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, PerceptSample,
-    TruthSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, MeasuredSample,
+    PerceptSample, TruthSample,
 };
 use std::fmt;
 
@@ -107,6 +107,8 @@ registry! {$
     DRIVE = "drive" => DriveSample,
     /// `truth`: ground truth from `world-simulator`.
     TRUTH = "truth" => TruthSample,
+    /// `measured`: x(k) as `ball-tracker` found it in the frame (camera only).
+    MEASURED = "measured" => MeasuredSample,
     /// `percept`: x_tau(k), u_tau(k) from `delayed-perception`.
     PERCEPT = "percept" => PerceptSample,
     /// `adaptive`: y*(k), alpha(k), V(k) from `adaptive-response`.
@@ -119,6 +121,13 @@ registry! {$
     EVENTS = "events" => EventSample,
 }
 
+/// `frame`: what the camera saw, from `world-simulator` when the scenario
+/// has a `[camera]`. The one topic whose sample has no fixed size: a slice
+/// of bytes (the pixels) with `samples::FrameHeader` as its iceoryx2 user
+/// header, read and written through `ipc::FrameInbox` / `ipc::FrameOutbox`,
+/// never as a `Topic`.
+pub const FRAME: &str = "frame";
+
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
@@ -129,6 +138,11 @@ impl Checks for DriveSample {
     }
 }
 impl Checks for TruthSample {}
+impl Checks for MeasuredSample {
+    fn values_finite(&self) -> bool {
+        finite(&self.x) && finite(&self.u_applied)
+    }
+}
 impl Checks for PerceptSample {
     fn values_finite(&self) -> bool {
         finite(&self.x_tau) && finite(&self.u_tau)
@@ -170,18 +184,21 @@ const fn same(a: &str, b: &str) -> bool {
     true
 }
 
-// The graph writes exactly the registry's topics, in its order.
+// The graph writes exactly the registry's topics, in its order (and `frame`).
 const _: () = {
     let mut n = 0;
     let mut i = 0;
     while i < GRAPH.len() {
         let mut j = 0;
         while j < GRAPH[i].writes.len() {
-            assert!(
-                n < ALL.len() && same(GRAPH[i].writes[j], ALL[n]),
-                "the graph must write the registry's topics, in its order"
-            );
-            n += 1;
+            // `frame` is no `Topic` (its samples have no fixed size).
+            if !same(GRAPH[i].writes[j], FRAME) {
+                assert!(
+                    n < ALL.len() && same(GRAPH[i].writes[j], ALL[n]),
+                    "the graph must write the registry's topics, in its order"
+                );
+                n += 1;
+            }
             j += 1;
         }
         i += 1;

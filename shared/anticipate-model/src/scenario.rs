@@ -496,20 +496,6 @@ impl Scenario {
         Ok(())
     }
 
-    /// Whether the pipeline of separate processes runs this scenario (the
-    /// scenario called `origin`): not one with `[camera]` yet, which runs
-    /// in process only (docs/camera.md).
-    pub fn check_pipeline(&self, origin: &str) -> Result<(), ScenarioError> {
-        match self.camera {
-            Some(_) => Err(Check { origin }.bad(
-                "camera",
-                "[camera]".into(),
-                "runs in process only so far (`anticipate simulate`): the pipeline's frame topic and ball-tracker stage are not built yet (docs/camera.md)",
-            )),
-            None => Ok(()),
-        }
-    }
-
     /// The sampling period T, s.
     pub fn dt(&self) -> f64 {
         1.0 / self.time.rate_hz

@@ -124,7 +124,16 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let (ipc, info) = attach(&args.namespace, args.wait_s)?;
     let mut feeds = Vec::new();
     let mut channels = Vec::new();
+    // The run's topics (its facts say whether it has the camera's), each
+    // with the channel id of its place in the registry.
+    let pipeline = anticipate_ipc::graph::Pipeline {
+        camera: info.as_ref().is_some_and(|i| i.camera),
+    };
+    let in_run: Vec<&str> = pipeline.topics().collect();
     for (i, name) in topics::ALL.iter().enumerate() {
+        if !in_run.contains(name) {
+            continue;
+        }
         let (f, c) = anticipate_ipc::with_topic!(*name, T => feed::<T>(&ipc, i as u32 + 1))?;
         feeds.push(f);
         channels.push(c);

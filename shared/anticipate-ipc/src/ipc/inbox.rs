@@ -19,17 +19,89 @@ pub struct Inbox<T: Topic + ZeroCopySend> {
     pub(super) subscriber: Subscriber<Ipc2, T, ()>,
     /// None: a periodic reader (`ReaderWake::Periodic`), woken by no publisher.
     pub(super) listener: Option<Listener<Ipc2>>,
+    /// Where the reader stands in the topic's stream.
+    pub(super) stream: Stream,
+}
+
+/// What a reader keeps of a topic's stream to judge each sample's header:
+/// the ticks and sequence numbers it has taken, what it lost, and what it
+/// believes of a tick (shared by `Inbox` and `FrameInbox`).
+pub(super) struct Stream {
     /// A lossless reader in lock-step: nothing is lost, and if it is a
     /// restarted stage's, its publisher replays its last samples to it.
     pub(super) lock_step_lossless: bool,
     /// Set by `resume_at` on such a reader: a sample ahead of the expected
-    /// sequence number is not taken (see `drain`).
+    /// sequence number is not taken (see `admit`).
     pub(super) in_order: Cell<bool>,
     pub(super) next_seq: Cell<Option<u64>>,
     pub(super) lost: Cell<u64>,
     pub(super) last_tick: Cell<Option<u64>>,
     /// What this reader believes of a tick (`Ipc::limit_ticks`).
     pub(super) gate: Cell<TickGate>,
+}
+
+impl Stream {
+    /// A stream read from its start, judged by `gate`.
+    pub(super) fn new(lock_step_lossless: bool, gate: TickGate) -> Self {
+        Self {
+            lock_step_lossless,
+            in_order: Cell::new(false),
+            next_seq: Cell::new(None),
+            lost: Cell::new(0),
+            last_tick: Cell::new(None),
+            gate: Cell::new(gate),
+        }
+    }
+
+    /// Whether the sample with header `h` is taken, counting a gap before
+    /// it as lost; the stream then stands at it.
+    pub(super) fn admit(&self, h: &crate::samples::Header) -> bool {
+        let (last, seq) = (self.last_tick.get(), h.seq);
+        // Ticks only grow on a topic: an old one is a replay after a
+        // restart (or a restarted publisher sending again), already seen.
+        if last.is_some_and(|t| h.tick <= t) {
+            return false;
+        }
+        // A restarted publisher starts again at 0: not a loss.
+        let gap = self.next_seq.get().filter(|want| seq > *want);
+        if gap.is_some() && self.in_order.get() {
+            // Lock-step loses nothing: a restarted reader got new samples
+            // before its publisher noticed it back and replayed; the
+            // replay that follows brings these again, after the ones
+            // missing.
+            return false;
+        }
+        // A tick beyond the run, or further ahead than the stream can be,
+        // is not believed (counted in `refused`): taken, it would make
+        // every true sample after it look old.
+        let mut gate = self.gate.get();
+        let verdict = gate.check(last, h.tick, seq);
+        self.gate.set(gate);
+        if verdict != Verdict::Take {
+            return false;
+        }
+        if let Some(want) = gap {
+            self.lost.set(self.lost.get() + (seq - want));
+        }
+        self.last_tick.set(Some(h.tick));
+        self.next_seq.set(Some(seq + 1));
+        true
+    }
+
+    /// Where the reader stands (for a checkpoint).
+    pub(super) fn position(&self) -> ReadPosition {
+        ReadPosition {
+            last_tick: self.last_tick.get(),
+            next_seq: self.next_seq.get(),
+        }
+    }
+
+    /// Continues from a checkpoint's position (`Inbox::resume_at`).
+    pub(super) fn resume_at(&self, p: ReadPosition) {
+        self.in_order.set(self.lock_step_lossless);
+        self.last_tick.set(p.last_tick);
+        self.next_seq.set(p.next_seq);
+    }
 }
 
 /// Where a reader stands in a topic's stream: what a checkpoint keeps of an
@@ -64,36 +136,9 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
             let Some(sample) = s else { break };
             let v: T = *sample;
             drop(sample);
-            let h = *v.header();
-            let (last, seq) = (self.last_tick.get(), h.seq);
-            // Ticks only grow on a topic: an old one is a replay after a
-            // restart (or a restarted publisher sending again), already seen.
-            if last.is_some_and(|t| h.tick <= t) {
+            if !self.stream.admit(v.header()) {
                 continue;
             }
-            // A restarted publisher starts again at 0: not a loss.
-            let gap = self.next_seq.get().filter(|want| seq > *want);
-            if gap.is_some() && self.in_order.get() {
-                // Lock-step loses nothing: a restarted reader got new
-                // samples before its publisher noticed it back and
-                // replayed; the replay that follows brings these again,
-                // after the ones missing.
-                continue;
-            }
-            // A tick beyond the run, or further ahead than the stream can
-            // be, is not believed (counted in `refused`): taken, it would
-            // make every true sample after it look old.
-            let mut gate = self.gate.get();
-            let verdict = gate.check(last, h.tick, seq);
-            self.gate.set(gate);
-            if verdict != Verdict::Take {
-                continue;
-            }
-            if let Some(want) = gap {
-                self.lost.set(self.lost.get() + (seq - want));
-            }
-            self.last_tick.set(Some(h.tick));
-            self.next_seq.set(Some(seq + 1));
             n += 1;
             f(v)?;
         }
@@ -142,29 +187,24 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
 
     /// Samples lost so far (gaps in the sequence numbers).
     pub fn lost(&self) -> u64 {
-        self.lost.get()
+        self.stream.lost.get()
     }
 
     /// Samples refused so far for their tick (`trust::TickGate`), per
     /// reason (`trust::Refusal::ALL`'s order).
     pub fn refused(&self) -> [u64; 3] {
-        self.gate.get().refused()
+        self.stream.gate.get().refused()
     }
 
     /// Where this reader stands (for a checkpoint).
     pub fn position(&self) -> ReadPosition {
-        ReadPosition {
-            last_tick: self.last_tick.get(),
-            next_seq: self.next_seq.get(),
-        }
+        self.stream.position()
     }
 
     /// Continues from a checkpoint's position: ticks up to its `last_tick`
     /// are skipped, and sequence gaps after it count as losses.
     pub fn resume_at(&self, p: ReadPosition) {
-        self.in_order.set(self.lock_step_lossless);
-        self.last_tick.set(p.last_tick);
-        self.next_seq.set(p.next_seq);
+        self.stream.resume_at(p);
     }
 
     /// Publishers connected to the topic now.

@@ -11,6 +11,7 @@
 mod domain;
 mod error;
 mod facts;
+mod frames;
 mod inbox;
 mod outbox;
 pub mod raw;
@@ -20,6 +21,10 @@ mod wait;
 pub use anticipate_model::output::RunInfo;
 pub use domain::{DOMAIN_ENV, Domain, config, domain, set_domain};
 pub use error::{ConnectError, TransferError};
+pub use frames::{
+    FRAME_BORROWED, FRAME_BUFFER, FRAME_SUBSCRIBERS, Frame, FrameInbox, FrameOutbox,
+    frame_segment_bytes,
+};
 pub use inbox::{Inbox, ReadPosition, SignalInbox};
 pub use outbox::Outbox;
 use supervise::supervisor;
@@ -31,7 +36,6 @@ use iceoryx2::node::{Node, NodeView};
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use std::cell::Cell;
 use std::fmt;
 use std::sync::{Arc, Mutex};
 
@@ -109,6 +113,28 @@ impl<T: Topic + ZeroCopySend> Wire for T {}
 /// Sets iceoryx2's log level from `IOX2_LOG_LEVEL`, default warnings and up.
 pub fn init_logging() {
     set_log_level_from_env_or(LogLevel::Warn);
+}
+
+/// The backpressure handler of a lock-step publisher (real-time ones
+/// overflow and never get here): it waits for a lossless reader to make
+/// room, drops the sample for the others (`lossy`: their port ids), and
+/// for a reader that `listed` no longer finds among the topic's
+/// subscribers (its process died and was cleaned up, which the launcher
+/// does at once: it would never make room).
+fn backpressure(
+    lossy: Arc<Mutex<Vec<u128>>>,
+    listed: impl Fn(u128) -> bool + Send + 'static,
+) -> impl Fn(&iceoryx2::port::BackpressureInfo) -> BackpressureAction + Send + 'static {
+    move |info| {
+        let drop = lossy
+            .lock()
+            .map(|l| l.contains(&info.receiver_port_id))
+            .unwrap_or(false);
+        if drop || (info.retries % 16 == 15 && !listed(info.receiver_port_id)) {
+            return BackpressureAction::DiscardData;
+        }
+        BackpressureAction::Retry
+    }
 }
 
 /// This process's connection to a namespace.
@@ -331,29 +357,14 @@ impl Ipc {
         let publisher = service
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(move |info: &iceoryx2::port::BackpressureInfo| {
-                // Only lock-step services ever get here (real-time ones overflow).
-                let drop = handler_set
-                    .lock()
-                    .map(|l| l.contains(&info.receiver_port_id))
-                    .unwrap_or(false);
-                if drop {
-                    return BackpressureAction::DiscardData;
-                }
-                if info.retries % 16 == 15 {
-                    // A reader whose process died and was cleaned up (the
-                    // launcher does at once) will never make room.
-                    let mut listed = false;
-                    watch.dynamic_config().list_subscribers(|d| {
-                        listed |= d.subscriber_id.value() == info.receiver_port_id;
-                        CallbackProgression::Continue
-                    });
-                    if !listed {
-                        return BackpressureAction::DiscardData;
-                    }
-                }
-                BackpressureAction::Retry
-            })
+            .set_backpressure_handler(backpressure(handler_set, move |id| {
+                let mut listed = false;
+                watch.dynamic_config().list_subscribers(|d| {
+                    listed |= d.subscriber_id.value() == id;
+                    CallbackProgression::Continue
+                });
+                listed
+            }))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
         let notifier = event
@@ -451,6 +462,21 @@ impl Ipc {
             ),
             ReaderWake::Periodic => None,
         };
+        let stream = self.stream(lossless, self.buffer, T::EVERY_TICK);
+        Ok(Inbox {
+            service_name: s,
+            factory: service,
+            subscriber,
+            listener,
+            stream,
+        })
+    }
+
+    /// The stream bookkeeping of a new reader: a `lossless` one, of a topic
+    /// with a sample at `every_tick` or not, whose buffer holds `buffer`
+    /// samples (the largest jump a stream can make between two samples it
+    /// takes: a real-time publisher overflows it).
+    fn stream(&self, lossless: bool, buffer: usize, every_tick: bool) -> inbox::Stream {
         let last_tick = self.limits.last_tick.or_else(|| {
             let info = self
                 .run_info
@@ -458,28 +484,14 @@ impl Ipc {
                 .or_else(|| self.run_info().ok().flatten());
             info.map(|i| i.ticks.saturating_sub(1))
         });
-        // The largest jump a stream can make between two samples this
-        // reader takes: its buffer, which a real-time publisher overflows.
-        let window = Some(self.buffer as u64);
         let origin = self.limits.from_start.then_some(0);
         let lock_step_lossless = lossless && self.mode == Mode::LockStep;
         // Lock-step loses nothing on a lossless reader: every tick of such
         // a topic is the one after the newest.
-        let gate = crate::trust::TickGate::new(last_tick, window, origin)
+        let gate = crate::trust::TickGate::new(last_tick, Some(buffer as u64), origin)
             .exact(lock_step_lossless)
-            .for_topic(T::EVERY_TICK);
-        Ok(Inbox {
-            service_name: s,
-            factory: service,
-            subscriber,
-            listener,
-            lock_step_lossless,
-            in_order: Cell::new(false),
-            next_seq: Cell::new(None),
-            lost: Cell::new(0),
-            last_tick: Cell::new(None),
-            gate: Cell::new(gate),
-        })
+            .for_topic(every_tick);
+        inbox::Stream::new(lock_step_lossless, gate)
     }
 
     /// The ports of `T`'s topic now, without opening one (`None`: the topic

@@ -152,6 +152,12 @@ mod sealed {
         }
     }
 
+    impl Listens for super::super::FrameInbox {
+        fn listener(&self) -> Option<&Listener<Ipc2>> {
+            self.listener.as_ref()
+        }
+    }
+
     impl Listens for SignalInbox {
         fn listener(&self) -> Option<&Listener<Ipc2>> {
             Some(&self.listener)

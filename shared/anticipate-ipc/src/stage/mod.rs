@@ -14,7 +14,8 @@ pub use checkpoint::{
 pub use run::{LINGER, START_EVENT, STARTUP, linger, run};
 
 use crate::ipc::{
-    ConnectError, Exit, Flow, Inbox, Input, Ipc, Outbox, Output, TransferError, Wire,
+    ConnectError, Exit, Flow, Frame, FrameInbox, FrameOutbox, Inbox, Input, Ipc, Outbox, Output,
+    TransferError, Wire,
 };
 use crate::samples::{FLAG_INPUT_REJECTED, HasHeader, Header};
 use crate::topics::Namespace;
@@ -94,11 +95,17 @@ pub trait Inputs {
     type Sample;
     /// The topics' names, in order.
     fn topics() -> Vec<&'static str>;
-    /// Subscribes to every topic as `role` (lossless, creating the topic if
-    /// needed), each woken per batch where `wakes` says so (`Row::wakes`),
-    /// else read along with the others.
-    fn open(ipc: &Ipc, role: &str, wakes: &[bool]) -> Result<Self::Ports, ConnectError>;
-    /// Each subscriber, in order.
+    /// Subscribes as `role` (lossless, creating the topic if needed) to
+    /// every topic this run's pipeline has the stage read (`active`, in
+    /// the order of `topics`), each woken per batch where `wakes` says so
+    /// (`Row::wakes`, in the same order), else read along with the others.
+    fn open(
+        ipc: &Ipc,
+        role: &str,
+        active: &[bool],
+        wakes: &[bool],
+    ) -> Result<Self::Ports, ConnectError>;
+    /// Each subscriber opened, in order.
     fn each(ports: &Self::Ports) -> Vec<&dyn Input>;
     /// The tick a received sample belongs to.
     fn tick_of(s: &Self::Sample) -> u64;
@@ -123,7 +130,12 @@ impl<A: Wire> Inputs for (A,) {
     fn topics() -> Vec<&'static str> {
         vec![A::NAME]
     }
-    fn open(ipc: &Ipc, role: &str, wakes: &[bool]) -> Result<Self::Ports, ConnectError> {
+    fn open(
+        ipc: &Ipc,
+        role: &str,
+        _: &[bool],
+        wakes: &[bool],
+    ) -> Result<Self::Ports, ConnectError> {
         Ok((ipc.subscribe_with_wake(role, true, true, wake(wakes, 0))?,))
     }
     fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
@@ -141,19 +153,35 @@ impl<A: Wire> Inputs for (A,) {
 }
 
 impl<A: Wire, B: Wire> Inputs for (A, B) {
-    type Ports = (Inbox<A>, Inbox<B>);
+    /// An input the run's pipeline does not have the stage read is not
+    /// opened (delayed-perception reads `drive` or `measured`).
+    type Ports = (Option<Inbox<A>>, Option<Inbox<B>>);
     type Sample = Either<A, B>;
     fn topics() -> Vec<&'static str> {
         vec![A::NAME, B::NAME]
     }
-    fn open(ipc: &Ipc, role: &str, wakes: &[bool]) -> Result<Self::Ports, ConnectError> {
+    fn open(
+        ipc: &Ipc,
+        role: &str,
+        active: &[bool],
+        wakes: &[bool],
+    ) -> Result<Self::Ports, ConnectError> {
+        let on = |i: usize| active.get(i).copied().unwrap_or(true);
+        // `wakes` counts the opened inputs only.
+        let (wa, wb) = (wake(wakes, 0), wake(wakes, usize::from(on(0))));
         Ok((
-            ipc.subscribe_with_wake(role, true, true, wake(wakes, 0))?,
-            ipc.subscribe_with_wake(role, true, true, wake(wakes, 1))?,
+            on(0)
+                .then(|| ipc.subscribe_with_wake(role, true, true, wa))
+                .transpose()?,
+            on(1)
+                .then(|| ipc.subscribe_with_wake(role, true, true, wb))
+                .transpose()?,
         ))
     }
     fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
-        vec![&ports.0, &ports.1]
+        let a = ports.0.as_ref().map(|p| p as &dyn Input);
+        let b = ports.1.as_ref().map(|p| p as &dyn Input);
+        a.into_iter().chain(b).collect()
     }
     fn tick_of(s: &Either<A, B>) -> u64 {
         either::for_both!(s, x => x.header().tick)
@@ -162,8 +190,43 @@ impl<A: Wire, B: Wire> Inputs for (A, B) {
         ports: &Self::Ports,
         mut f: impl FnMut(Either<A, B>) -> Result<(), E>,
     ) -> Result<(), E> {
-        ports.0.drain(|a| f(Either::Left(a)))?;
-        ports.1.drain(|b| f(Either::Right(b))).map(|_| ())
+        if let Some(p) = &ports.0 {
+            p.drain(|a| f(Either::Left(a)))?;
+        }
+        if let Some(p) = &ports.1 {
+            p.drain(|b| f(Either::Right(b)))?;
+        }
+        Ok(())
+    }
+}
+
+/// The `frame` topic in a stage's `Inputs` or `Outputs` (`(Frames,)`,
+/// `(A, B, Frames)`): its samples have no fixed size, so they travel as
+/// the shared-memory sample itself (`Frame`), through `FrameInbox` and
+/// `FrameOutbox`.
+#[derive(Debug, Clone, Copy)]
+pub struct Frames;
+
+impl Inputs for (Frames,) {
+    type Ports = (FrameInbox,);
+    type Sample = Frame;
+    fn topics() -> Vec<&'static str> {
+        vec![crate::topics::FRAME]
+    }
+    fn open(ipc: &Ipc, role: &str, _: &[bool], _: &[bool]) -> Result<Self::Ports, ConnectError> {
+        Ok((ipc.subscribe_frames(crate::topics::FRAME, role, true, true)?,))
+    }
+    fn each(ports: &Self::Ports) -> Vec<&dyn Input> {
+        vec![&ports.0]
+    }
+    fn tick_of(s: &Frame) -> u64 {
+        s.header().header.tick
+    }
+    fn drain<E: From<TransferError>>(
+        ports: &Self::Ports,
+        f: impl FnMut(Frame) -> Result<(), E>,
+    ) -> Result<(), E> {
+        ports.0.drain(f).map(|_| ())
     }
 }
 
@@ -215,6 +278,51 @@ impl<A: Wire, B: Wire> Outputs for (A, B) {
     }
 }
 
+impl<A: Wire, B: Wire> Outputs for (A, B, Frames) {
+    /// The frames' publisher only when the scenario has a `[camera]`.
+    type Ports = (Outbox<A>, Outbox<B>, Option<FrameOutbox>);
+    fn topics() -> Vec<&'static str> {
+        vec![A::NAME, B::NAME, crate::topics::FRAME]
+    }
+    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
+        let frames = match &node.scenario.camera {
+            Some(cam) => Some(
+                node.ipc
+                    .publish_frames(crate::topics::FRAME, cam.frame_bytes())?
+                    .with_last_tick(node.last_tick)
+                    .for_camera(cam),
+            ),
+            None => None,
+        };
+        Ok((node.publish()?, node.publish()?, frames))
+    }
+    fn each(
+        ports: &mut Self::Ports,
+        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
+    ) -> Result<(), TransferError> {
+        f(&mut ports.0)?;
+        f(&mut ports.1)?;
+        match &mut ports.2 {
+            Some(frames) => f(frames),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The world's frame port, which renders only when the scenario has a
+/// camera (`FrameOutbox::send_view`).
+pub trait View {
+    /// What the camera sees of `world` now, under `header`; nothing
+    /// without a camera.
+    fn send_view(&mut self, header: Header, world: &anticipate_model::ScheduledWorld) -> Sent;
+}
+
+impl View for Option<FrameOutbox> {
+    fn send_view(&mut self, header: Header, world: &anticipate_model::ScheduledWorld) -> Sent {
+        self.as_mut().map_or(Ok(()), |f| f.send_view(header, world))
+    }
+}
+
 /// A service's scenario and its connection to the namespace, as `run` opens them.
 pub struct Opened {
     /// The validated scenario.
@@ -235,9 +343,7 @@ impl Opened {
             Some(p) => Scenario::load(p)?,
             None => Scenario::paper(),
         };
-        if let Some(p) = &args.scenario {
-            scenario.check_pipeline(&p.display().to_string())?;
-        }
+        crate::graph::set_camera(scenario.camera.is_some());
         if args.no_anticipation {
             scenario.controller.anticipation = false;
         }

@@ -31,15 +31,21 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     // measured faster (the stage starts on a batch as soon as it comes).
     let wakes = match node.realtime() {
         true => row.wakes(),
-        false => vec![true; row.reads.len()],
+        false => vec![true; row.reads_now().count()],
     };
-    let inputs = S::Inputs::open(&node.ipc, S::NAME, &wakes)?;
+    let pipeline = crate::graph::Pipeline::current();
+    let active: Vec<bool> = row
+        .reads
+        .iter()
+        .map(|r| r.when.holds(pipeline.camera))
+        .collect();
+    let inputs = S::Inputs::open(&node.ipc, S::NAME, &active, &wakes)?;
     let input_ports = S::Inputs::each(&inputs);
     let start = match row.is_source() {
         true => Some(node.ipc.signal_listener(START_EVENT)?),
         false => None,
     };
-    for (port, read) in input_ports.iter().zip(row.reads) {
+    for (port, read) in input_ports.iter().zip(row.reads_now()) {
         if read.role == Role::Upstream {
             port.await_publisher(Duration::from_secs_f64(
                 args.startup_timeout_s.clamp(0.1, 1e6),

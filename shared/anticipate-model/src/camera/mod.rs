@@ -13,6 +13,39 @@ pub use config::{Background, CameraConfig, Encoding, MAX_FRAME_BYTES, MAX_SIDE, 
 pub use render::{BALL_GREY, BALL_RGB, PLAIN_GREY, TEXTURE_GREYS, render, to_metres, to_pixels};
 pub use tracker::{Track, Tracker};
 
+/// What the tracker made of the frames, tick by tick: the counts of
+/// summary.json's `camera`, summed in tick order by `simulate` and by the
+/// launcher alike (so that the two agree to the bit).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct CameraTally {
+    frames: u64,
+    not_found: u64,
+    sum_sq: f64,
+    max_err: f64,
+}
+
+impl CameraTally {
+    /// One frame's measured position `measured` (pos1, pos2 of its state)
+    /// against the true image position `x`, and whether the ball was found.
+    pub fn add(&mut self, measured: &crate::State, x: &crate::State, found: bool) {
+        let err = (measured[2] - x[2]).hypot(measured[3] - x[3]);
+        self.frames += 1;
+        self.not_found += u64::from(!found);
+        self.sum_sq += err * err;
+        self.max_err = self.max_err.max(err);
+    }
+
+    /// The counts so far.
+    pub fn counts(&self) -> crate::output::CameraCounts {
+        crate::output::CameraCounts {
+            frames: self.frames,
+            ball_not_found: self.not_found,
+            position_error_rms_m: (self.sum_sq / self.frames.max(1) as f64).sqrt(),
+            position_error_max_m: self.max_err,
+        }
+    }
+}
+
 /// The camera in the in-process loop: one frame buffer, rendered and
 /// tracked each tick.
 #[derive(Debug, Clone, PartialEq)]
@@ -20,9 +53,7 @@ pub struct Camera {
     cfg: CameraConfig,
     frame: Vec<u8>,
     tracker: Tracker,
-    frames: u64,
-    sum_sq: f64,
-    max_err: f64,
+    tally: CameraTally,
 }
 
 impl Camera {
@@ -32,9 +63,7 @@ impl Camera {
             cfg: cfg.clone(),
             frame: vec![0; cfg.frame_bytes()],
             tracker: Tracker::new(cfg, dt),
-            frames: 0,
-            sum_sq: 0.0,
-            max_err: 0.0,
+            tally: CameraTally::default(),
         }
     }
 
@@ -43,21 +72,13 @@ impl Camera {
     pub fn see(&mut self, tick: u64, x: &crate::State, c: &crate::State) -> Track {
         render(&self.cfg, [x[2], x[3]], [c[2], c[3]], tick, &mut self.frame);
         let track = self.tracker.step(&self.frame);
-        let err = (track.x[2] - x[2]).hypot(track.x[3] - x[3]);
-        self.frames += 1;
-        self.sum_sq += err * err;
-        self.max_err = self.max_err.max(err);
+        self.tally.add(&track.x, x, track.found);
         track
     }
 
     /// What the tracker made of the frames so far.
     pub fn counts(&self) -> crate::output::CameraCounts {
-        crate::output::CameraCounts {
-            frames: self.frames,
-            ball_not_found: self.tracker.lost(),
-            position_error_rms_m: (self.sum_sq / self.frames.max(1) as f64).sqrt(),
-            position_error_max_m: self.max_err,
-        }
+        self.tally.counts()
     }
 
     /// The last frame rendered.

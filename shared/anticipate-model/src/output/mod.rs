@@ -338,6 +338,11 @@ impl SummaryBuilder {
         }
     }
 
+    /// With `[camera]`: what the tracker made of the frames.
+    pub fn camera(&mut self, counts: Option<CameraCounts>) {
+        self.summary.camera = counts;
+    }
+
     /// What each process ran with (`--rt-priority`, `--cpus`, `--lock-memory`).
     pub fn realtime(&mut self, seen: std::collections::BTreeMap<String, RtSettings>) {
         self.summary.realtime = seen;
@@ -502,12 +507,15 @@ pub struct RunInfo {
     pub threshold: f64,
     /// The detector's method (`[detector] method`, e.g. `paper`).
     pub method: String,
+    /// Whether the scenario has a `[camera]`: the pipeline then has the
+    /// `frame` and `measured` topics and `ball-tracker` (`graph::Pipeline`).
+    pub camera: bool,
 }
 
 impl RunInfo {
     /// The run's facts as key-value pairs (`anticipate.rate_hz`, ...), as
     /// iceoryx2 attributes and MCAP metadata carry them.
-    pub fn pairs(&self) -> [(&'static str, String); 7] {
+    pub fn pairs(&self) -> [(&'static str, String); 8] {
         [
             ("anticipate.rate_hz", format!("{:?}", self.rate_hz)),
             ("anticipate.delay_ticks", self.delay_ticks.to_string()),
@@ -516,6 +524,7 @@ impl RunInfo {
             ("anticipate.anticipation", self.anticipation.to_string()),
             ("anticipate.threshold", format!("{:?}", self.threshold)),
             ("anticipate.method", self.method.clone()),
+            ("anticipate.camera", self.camera.to_string()),
         ]
     }
 
@@ -530,6 +539,8 @@ impl RunInfo {
             threshold: get("anticipate.threshold")?.parse().ok()?,
             // Recordings made before the method was recorded used the report's rule.
             method: get("anticipate.method").unwrap_or_else(|| "paper".to_owned()),
+            // Recordings made before the camera had none.
+            camera: get("anticipate.camera").is_some_and(|c| c == "true"),
         })
     }
 }

@@ -94,11 +94,14 @@ pub(crate) fn service_binary(dir: &Path, name: &str) -> PathBuf {
     dir.join(name)
 }
 
-/// The folder of the five service binaries: `bin_dir` if given, else the
-/// folder of this executable, else the first folder on PATH that holds all
-/// five. The error names what is missing and every folder looked in.
+/// The folder of the run's service binaries (`graph::services`: the five of
+/// the report's run, and `ball-tracker` with the camera): `bin_dir` if
+/// given, else the folder of this executable, else the first folder on PATH
+/// that holds them all. The error names what is missing and every folder
+/// looked in.
 pub(crate) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow::Error> {
-    let has_all = |d: &Path| SERVICES.iter().all(|s| service_binary(d, s).is_file());
+    let needed: Vec<&str> = anticipate_ipc::graph::services().collect();
+    let has_all = |d: &Path| needed.iter().all(|s| service_binary(d, s).is_file());
     let candidates: Vec<PathBuf> = match bin_dir {
         Some(d) => vec![d.to_path_buf()],
         None => std::env::current_exe()
@@ -117,20 +120,20 @@ pub(crate) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow:
     }
     let looked: Vec<String> = candidates.iter().map(|d| d.display().to_string()).collect();
     let missing: Vec<&str> = match candidates.first() {
-        Some(d) => SERVICES
+        Some(d) => needed
             .iter()
             .copied()
             .filter(|s| !service_binary(d, s).is_file())
             .collect(),
-        None => SERVICES.to_vec(),
+        None => needed.clone(),
     };
     Err(anyhow!(
-        "service binaries not found: {} missing in {}{} (build them with `cargo build --release`, or install the set with deploy/install.sh)",
+        "service binaries not found: {} missing in {}{} (build them with `cargo build --release`, or install the set with deploy/install.sh; deploy/launch.sh builds ball-tracker for a scenario with a [camera])",
         missing.join(", "),
         looked.first().map_or("", String::as_str),
         if looked.len() > 1 {
             format!(
-                ", and no folder on PATH holds all five (looked in {})",
+                ", and no folder on PATH holds them all (looked in {})",
                 looked[1..].join(", ")
             )
         } else {
@@ -300,8 +303,7 @@ pub(crate) fn fault_from_env() -> Result<Vec<(String, u64)>, Failure> {
 /// Why a lock-step run that stopped making progress is ended: where each
 /// topic stands, so that the stage that holds the others up can be seen.
 pub(crate) fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
-    let newest = SERVICES
-        .iter()
+    let newest = anticipate_ipc::graph::services()
         .map(|s| {
             let t = inputs
                 .output_of(s)

@@ -114,6 +114,10 @@ impl<'a> Collecting<'a> {
                 * if plan.has_remote() { 8 } else { 4 },
         )
         .with_last_tick(ticks.saturating_sub(1));
+        let asm = match scenario.camera {
+            Some(_) => asm.with_camera(),
+            None => asm,
+        };
         let bar = ProgressBar::new(ticks);
         bar.set_style(
             ProgressStyle::with_template("{elapsed_precise} [{bar:30}] tick {pos}/{len} {msg}")
@@ -237,6 +241,7 @@ impl<'a> Collecting<'a> {
                 .map_err(|e| fail1(anyhow!("cannot write {e}")))?;
             self.builder.push(&r);
         }
+        self.builder.camera(self.asm.camera_counts());
         Ok(Collected {
             writer: self.writer,
             builder: self.builder,

@@ -35,10 +35,8 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = timeouts(args)?;
     let mut scenario = load_scenario(args.scenario.as_deref())?;
-    let origin = args.scenario.as_deref().map(Path::display);
-    scenario
-        .check_pipeline(&origin.map_or_else(|| "built-in paper.toml".into(), |p| p.to_string()))
-        .map_err(Failure::usage)?;
+    camera_launch(args, &scenario)?;
+    anticipate_ipc::graph::set_camera(scenario.camera.is_some());
     if args.no_anticipation {
         scenario.controller.anticipation = false;
     }
@@ -196,6 +194,7 @@ fn open_node(
         anticipation: scenario.controller.anticipation,
         threshold: scenario.detector_params().b_threshold(),
         method: scenario.detector.method.name().to_owned(),
+        camera: scenario.camera.is_some(),
     };
     node.describe_run(run_info.clone());
     node.limit_ticks(scenario.ticks().saturating_sub(1), true);
@@ -235,11 +234,40 @@ fn fresh_checkpoints(dir: Option<&Path>) -> Result<(), Failure> {
         .map_err(|e| fail1(anyhow!("cannot create {}: {e}", dir.display())))
 }
 
+/// What a launch with the camera cannot do yet, refused naming it (exit 2,
+/// nothing written): restart a stage (frames are not kept for a restarted
+/// tracker), place a stage on another host (the bridge carries no frames
+/// yet) or take the world from outside (`replay` feeds no frames).
+fn camera_launch(args: &LaunchArgs, scenario: &anticipate_model::Scenario) -> Result<(), Failure> {
+    if scenario.camera.is_none() {
+        return Ok(());
+    }
+    let origin = args.scenario.as_deref().map_or_else(
+        || "the built-in scenario".to_owned(),
+        |p| p.display().to_string(),
+    );
+    let refuse = |what: &str| {
+        Err(Failure::usage(anyhow!(
+            "`camera` in {origin}: a pipeline with the camera does not take {what} yet (docs/camera.md)"
+        )))
+    };
+    if args.restart {
+        return refuse("--restart (frames are not kept for a restarted stage)");
+    }
+    if !args.remote.is_empty() || args.listen.is_some() {
+        return refuse("--remote or --listen (the bridge carries no frames)");
+    }
+    if args.external.iter().any(|e| e == "world-simulator") {
+        return refuse("--external world-simulator (a replay feeds no frames)");
+    }
+    Ok(())
+}
+
 /// Every service of the run: the spawned ones started (each with a fresh
 /// log), the others waited for; a spawn that fails stops those started.
 fn spawn_all(spawner: &Spawner, plan: &Plan, logs: &Path) -> Result<Vec<Service>, Failure> {
     let mut services = Vec::with_capacity(SERVICES.len());
-    for name in SERVICES {
+    for name in anticipate_ipc::graph::services() {
         let _ = std::fs::remove_file(logs.join(format!("{name}.log")));
         let child = match plan.placement(name) {
             Placement::External | Placement::Remote => Ok(None),

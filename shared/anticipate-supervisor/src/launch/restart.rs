@@ -214,21 +214,22 @@ impl Restarts {
                 if ids.contains(&me) {
                     // Its ports exist: every stage connects to them.
                     // Readers that have finished and left answer no more.
+                    // Their answers carry their index in `SERVICES`; the
+                    // run's own list holds only the run's services.
                     let readers = graph::readers_of(name)
                         .iter()
-                        .filter_map(|n| graph::index_of(n))
-                        .filter(|&j| {
+                        .filter_map(|n| {
+                            let id = graph::index_of(n)?;
+                            let s = services.iter_mut().find(|s| s.name == *n)?;
                             // An external reader does not take part (it is
                             // not ours; iceoryx2 connects it to the new ports).
-                            let Some(child) = services[j].child.as_mut() else {
-                                return false;
-                            };
+                            let child = s.child.as_mut()?;
                             // (A failed one is reported when this restart is done.)
                             let exited = child.try_wait().ok().flatten();
                             if exited.is_some_and(|st| st.success()) {
-                                services[j].finished = true;
+                                s.finished = true;
                             }
-                            exited.is_none()
+                            exited.is_none().then_some(id)
                         })
                         .collect();
                     at.node.signal(stage::RECONNECT).map_err(fail1)?;

@@ -1,0 +1,78 @@
+//! `ball-tracker`: the `Stage` over `model::camera::Tracker`. Finds the
+//! ball in each frame of `frame` (the centroid of the bright pixels) and
+//! publishes the image-plane state its alpha-beta filter estimates on
+//! `measured`, which the delay line reads (docs/camera.md). A frame not of
+//! the scenario's camera is not tracked: the last measurement is repeated,
+//! flagged `FLAG_INPUT_REJECTED`.
+
+use anticipate_ipc::ipc::Frame;
+use anticipate_ipc::samples::{FLAG_BALL_NOT_FOUND, FrameHeader, MeasuredSample, array4};
+use anticipate_ipc::stage::{self, Context, Frames, Out, Sent, Stage};
+use anticipate_model::camera::Tracker;
+
+/// Everything the tracker carries from frame to frame.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct Tracking {
+    tracker: Tracker,
+    /// The header every frame must have (tick and times aside).
+    expected: FrameHeader,
+    /// The last measurement published.
+    last: Option<MeasuredSample>,
+    rejected: u64,
+}
+
+impl Stage for Tracking {
+    const NAME: &'static str = "ball-tracker";
+    const ABOUT: &'static str = "The tracker: finds the ball in each camera frame and publishes the image-plane state it measured (with a [camera] only).";
+    type Inputs = (Frames,);
+    type Outputs = (MeasuredSample,);
+
+    fn new(cx: &Context) -> Self {
+        let cam = cx.scenario.camera.clone().unwrap_or_default();
+        Self {
+            tracker: Tracker::new(&cam, cx.scenario.dt()),
+            expected: FrameHeader::for_camera(&cam, Default::default(), [0.0; 2]),
+            last: None,
+            rejected: 0,
+        }
+    }
+
+    fn input(&mut self, _: &Context, f: Frame, out: &mut Out<Self>) -> Sent {
+        let h = *f.header();
+        let e = &self.expected;
+        let header = stage::received(h.header);
+        let sample = if (h.width, h.height, h.stride, h.encoding)
+            == (e.width, e.height, e.stride, e.encoding)
+        {
+            let track = self.tracker.step(f.pixels());
+            let flags = if track.found { 0 } else { FLAG_BALL_NOT_FOUND };
+            let header = anticipate_ipc::samples::Header { flags, ..header };
+            let x = array4(&track.x);
+            *self.last.insert(MeasuredSample {
+                header,
+                x,
+                u_applied: h.u_applied,
+            })
+        } else {
+            self.rejected += 1;
+            stage::held(self.last, header)
+        };
+        drop(f);
+        out.0.send(sample)
+    }
+
+    fn report(&self, _: &Context) -> Option<String> {
+        let (lost, bad) = (self.tracker.lost(), self.rejected);
+        Some(format!(
+            "ball not found in {lost} frames; {bad} frames not of the scenario's camera"
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn its_ports_are_its_row_of_the_graph() {
+        assert!(anticipate_ipc::stage::check_graph::<super::Tracking>().is_ok());
+    }
+}

@@ -1,0 +1,702 @@
+//! The `frame` topic's ports: an iceoryx2 slice service of bytes with a
+//! `FrameHeader` as its user header. A publisher writes a frame in place
+//! into a loaned sample (no buffer of its own, no copy); a reader gets the
+//! shared-memory sample itself (`Frame`), checked before it is handed on.
+//!
+//! Its buffers are its own: a frame is 0.3 to 64 MiB, so the topic keeps a
+//! few (`FRAME_BUFFER` a reader, `FRAME_SUBSCRIBERS` readers), not a delay
+//! line's worth; `frame_segment_bytes` is what one publisher's shared
+//! memory then holds. The policy is the other topics' (`ipc`'s module
+//! docs): real time overflows, lock-step waits for a lossless reader.
+
+use super::inbox::Stream;
+use super::{ConnectError, Ipc, Ipc2, LOSSLESS_PREFIX, MAX_NODES, Mode, TransferError};
+use crate::samples::{FrameError, FrameHeader, HasHeader};
+use anticipate_model::ScheduledWorld;
+use anticipate_model::camera::{self, CameraConfig, Encoding};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use std::cell::Cell;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Frames a reader's buffer holds.
+pub const FRAME_BUFFER: usize = 2;
+/// Most readers of a frame topic: its tracker, and tools (`tap`, `record`,
+/// `view`, the bridge, ...).
+pub const FRAME_SUBSCRIBERS: usize = 6;
+/// Frames a reader may hold at once (the one it reads and the one before).
+pub const FRAME_BORROWED: usize = 2;
+/// Frames a publisher may have on loan at once (the one it writes).
+const FRAME_LOANED: usize = 1;
+
+/// The bytes of shared memory one publisher of `frame_bytes` frames holds:
+/// iceoryx2 allocates `subscribers x (buffer + borrowed) + history +
+/// loaned` chunks of a frame each (`required_amount_of_samples_per_data_segment`,
+/// history 0 here). The headers' chunks and the event service add a few
+/// KiB beside it.
+pub fn frame_segment_bytes(frame_bytes: usize) -> usize {
+    (FRAME_SUBSCRIBERS * (FRAME_BUFFER + FRAME_BORROWED) + FRAME_LOANED) * frame_bytes
+}
+
+type Factory = PubSubFactory<Ipc2, [u8], FrameHeader>;
+
+/// The sending side of a frame topic.
+pub struct FrameOutbox {
+    service_name: String,
+    factory: Factory,
+    publisher: Publisher<Ipc2, [u8], FrameHeader>,
+    notifier: Notifier<Ipc2>,
+    seq: u64,
+    lock_step: bool,
+    lossy: Arc<Mutex<Vec<u128>>>,
+    max_bytes: usize,
+    last_tick: Option<u64>,
+    last_sent: bool,
+    camera: Option<CameraConfig>,
+}
+
+/// One frame as it lies in shared memory, its header checked against its
+/// payload.
+pub struct Frame {
+    sample: Sample<Ipc2, [u8], FrameHeader>,
+    encoding: Encoding,
+}
+
+impl Frame {
+    /// The fixed-size part.
+    pub fn header(&self) -> &FrameHeader {
+        self.sample.user_header()
+    }
+
+    /// The pixels: `stride * height` bytes, rows top to bottom.
+    pub fn pixels(&self) -> &[u8] {
+        self.sample.payload()
+    }
+
+    /// Its encoding (checked).
+    pub fn encoding(&self) -> Encoding {
+        self.encoding
+    }
+}
+
+/// The receiving side of a frame topic.
+pub struct FrameInbox {
+    service_name: String,
+    factory: Factory,
+    subscriber: Subscriber<Ipc2, [u8], FrameHeader>,
+    pub(super) listener: Option<Listener<Ipc2>>,
+    stream: Stream,
+    /// Frames whose header did not describe their payload, and the last reason.
+    malformed: Cell<u64>,
+    last_malformed: Cell<Option<FrameError>>,
+}
+
+impl Ipc {
+    fn frame_service(&self, topic: &str, create: bool) -> Result<Factory, ConnectError> {
+        let (s, name) = self.service_name(topic)?;
+        let builder = || {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[u8]>()
+                .user_header::<FrameHeader>()
+        };
+        let err = |detail: String| ConnectError::Service {
+            service: s.clone(),
+            detail,
+        };
+        if create {
+            builder()
+                .max_subscribers(FRAME_SUBSCRIBERS)
+                .max_publishers(super::MAX_PUBLISHERS)
+                .max_nodes(MAX_NODES)
+                .subscriber_max_buffer_size(FRAME_BUFFER)
+                .subscriber_max_borrowed_samples(FRAME_BORROWED)
+                .history_size(0)
+                .enable_safe_overflow(self.mode == Mode::RealTime)
+                .open_or_create()
+                .map_err(|e| err(super::domain::explain(e)))
+        } else {
+            builder().open().map_err(|e| {
+                use iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenError;
+                match e {
+                    PublishSubscribeOpenError::DoesNotExist => {
+                        ConnectError::NotRunning { service: s.clone() }
+                    }
+                    e => err(format!("{e:?}")),
+                }
+            })
+        }
+    }
+
+    /// The publisher of frames of at most `max_bytes` on `<namespace>/<topic>`,
+    /// creating the topic if needed.
+    pub fn publish_frames(
+        &self,
+        topic: &str,
+        max_bytes: usize,
+    ) -> Result<FrameOutbox, ConnectError> {
+        let service = self.frame_service(topic, true)?;
+        let event = self.event(topic)?;
+        let s = self.ns.service(topic);
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
+        let lossy: Arc<Mutex<Vec<u128>>> = Arc::default();
+        let watch = self.frame_service(topic, false)?;
+        let publisher = service
+            .publisher_builder()
+            .initial_max_slice_len(max_bytes.max(1))
+            .max_loaned_samples(FRAME_LOANED)
+            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
+            .set_backpressure_handler(super::backpressure(Arc::clone(&lossy), move |id| {
+                let mut listed = false;
+                watch.dynamic_config().list_subscribers(|d| {
+                    listed |= d.subscriber_id.value() == id;
+                    CallbackProgression::Continue
+                });
+                listed
+            }))
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        let mut out = FrameOutbox {
+            service_name: s,
+            factory: service,
+            publisher,
+            notifier,
+            seq: 0,
+            lock_step: self.mode == Mode::LockStep,
+            lossy,
+            max_bytes,
+            last_tick: None,
+            last_sent: false,
+            camera: None,
+        };
+        out.refresh_lossy();
+        Ok(out)
+    }
+
+    /// A reader of `<namespace>/<topic>`'s frames as `role` (`lossless`:
+    /// never dropped from in lock-step; `create`: a stage's, which makes
+    /// the topic if needed, where a tool fails with `NotRunning`), woken
+    /// at every frame whatever `Ipc::set_reader_wake` says.
+    pub fn subscribe_frames(
+        &self,
+        topic: &str,
+        role: &str,
+        lossless: bool,
+        create: bool,
+    ) -> Result<FrameInbox, ConnectError> {
+        let service = self.frame_service(topic, create)?;
+        let event = self.event(topic)?;
+        let s = self.ns.service(topic);
+        let port = |e: String| ConnectError::Port {
+            service: s.clone(),
+            detail: e,
+        };
+        let name = if lossless {
+            format!("{LOSSLESS_PREFIX}{role}")
+        } else {
+            role.to_owned()
+        };
+        let port_name = PortName::new(&name).map_err(|e| port(format!("{e:?}")))?;
+        let subscriber = service
+            .subscriber_builder()
+            .name(&port_name)
+            .buffer_size(FRAME_BUFFER)
+            .create()
+            .map_err(|e| port(format!("{e:?}")))?;
+        // Every reader of frames is woken at every frame (a tool's too: a
+        // buffer of two frames would overflow between periodic looks).
+        let listener = Some(
+            event
+                .listener_builder()
+                .create()
+                .map_err(|e| port(format!("{e:?}")))?,
+        );
+        Ok(FrameInbox {
+            service_name: s,
+            factory: service,
+            subscriber,
+            listener,
+            stream: self.stream(lossless, FRAME_BUFFER, true),
+            malformed: Cell::new(0),
+            last_malformed: Cell::new(None),
+        })
+    }
+}
+
+impl FrameOutbox {
+    /// Publishes one frame written in place: `fill` gets the loaned
+    /// shared-memory bytes (`header.bytes()` of them, zeroed by iceoryx2)
+    /// and writes the pixels there. `seq` and `published_ns` (when the
+    /// pixels were written) are set here;
+    /// the readers are woken at once (a frame is worth a wake-up).
+    pub fn send_in_place(
+        &mut self,
+        header: FrameHeader,
+        fill: impl FnOnce(&mut [u8]),
+    ) -> Result<(), TransferError> {
+        let len = self.length(&header)?;
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        fill(sample.payload_mut());
+        *sample.user_header_mut() = self.stamp(header);
+        sample.send().map_err(|e| self.error(format!("{e:?}")))?;
+        self.sent()
+    }
+
+    /// The camera whose view `send_view` renders.
+    pub fn for_camera(mut self, cfg: &CameraConfig) -> Self {
+        self.camera = Some(cfg.clone());
+        self
+    }
+
+    /// Publishes what the camera (`for_camera`) sees of the world at its
+    /// tick (the ball at x's image position, the texture placed by the
+    /// camera's c), rendered in place (`camera::render`), under the common
+    /// `header` and with the control the world applied to reach it. Without
+    /// a camera it publishes nothing.
+    pub fn send_view(
+        &mut self,
+        header: crate::samples::Header,
+        world: &ScheduledWorld,
+    ) -> Result<(), TransferError> {
+        let Some(cfg) = self.camera.take() else {
+            return Ok(());
+        };
+        let w = &world.world;
+        let (x, c, k) = (w.x(), w.camera(), w.tick());
+        let u = [world.applied[0], world.applied[1]];
+        let h = FrameHeader::for_camera(&cfg, header, u);
+        let sent = self.send_in_place(h, |p| {
+            camera::render(&cfg, [x[2], x[3]], [c[2], c[3]], k, p)
+        });
+        self.camera = Some(cfg);
+        sent
+    }
+
+    /// Publishes one frame from the caller's own bytes, copied into the
+    /// loaned sample (what a transport without loans costs: one copy);
+    /// `published_ns` is when the copy began.
+    pub fn send_copy(&mut self, header: FrameHeader, pixels: &[u8]) -> Result<(), TransferError> {
+        let len = self.length(&header)?;
+        if pixels.len() != len {
+            return Err(self.error(format!(
+                "{} bytes of pixels for a frame of {len}",
+                pixels.len()
+            )));
+        }
+        // Stamped before the copy: the copy is this transport's cost.
+        let header = self.stamp(header);
+        let sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        let mut sample = sample.write_from_slice(pixels);
+        *sample.user_header_mut() = header;
+        sample.send().map_err(|e| self.error(format!("{e:?}")))?;
+        self.sent()
+    }
+
+    /// The payload length of a frame with `header`, if it is within this
+    /// publisher's bound.
+    fn length(&self, header: &FrameHeader) -> Result<usize, TransferError> {
+        let len = usize::try_from(header.bytes()).unwrap_or(usize::MAX);
+        if len > self.max_bytes {
+            return Err(self.error(format!(
+                "a frame of {len} bytes on a topic of at most {}",
+                self.max_bytes
+            )));
+        }
+        Ok(len)
+    }
+
+    fn stamp(&mut self, mut header: FrameHeader) -> FrameHeader {
+        let h = header.header_mut();
+        h.seq = self.seq;
+        if self.last_tick == Some(h.tick) {
+            h.flags |= crate::samples::FLAG_LAST_TICK;
+            self.last_sent = true;
+        }
+        h.published_ns = crate::clock::now_ns();
+        header
+    }
+
+    /// Marks the frame of `tick` with `FLAG_LAST_TICK` when it is sent.
+    pub fn with_last_tick(mut self, tick: u64) -> Self {
+        self.last_tick = Some(tick);
+        self
+    }
+
+    /// How many lossless readers (the pipeline's own) read frames now.
+    pub fn lossless_subscribers(&self) -> usize {
+        let mut n = 0;
+        self.factory.dynamic_config().list_subscribers(|d| {
+            n += usize::from(d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX));
+            CallbackProgression::Continue
+        });
+        n
+    }
+
+    fn sent(&mut self) -> Result<(), TransferError> {
+        self.seq += 1;
+        self.notifier
+            .notify()
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        if self.lock_step {
+            self.refresh_lossy();
+        }
+        Ok(())
+    }
+
+    fn error(&self, detail: String) -> TransferError {
+        TransferError::Send {
+            service: self.service_name.clone(),
+            detail,
+        }
+    }
+
+    /// Re-reads which readers may be dropped from under backpressure (all
+    /// but the lossless ones).
+    fn refresh_lossy(&mut self) {
+        if let Ok(mut l) = self.lossy.lock() {
+            l.clear();
+            self.factory.dynamic_config().list_subscribers(|d| {
+                if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
+                    l.push(d.subscriber_id.value());
+                }
+                CallbackProgression::Continue
+            });
+        }
+    }
+
+    /// The sequence number the next frame gets.
+    pub fn seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// Readers of the topic now.
+    pub fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    /// The service name.
+    pub fn service_name(&self) -> &str {
+        &self.service_name
+    }
+}
+
+impl FrameInbox {
+    /// Hands every frame waiting to `f`, in order; returns how many. A frame
+    /// whose tick is not believed (`trust::TickGate`) or whose header does
+    /// not describe its payload (`FrameHeader::check`: counted in
+    /// `malformed`) is not handed on. Stops at the first error of `f`.
+    pub fn drain<E: From<TransferError>>(
+        &self,
+        mut f: impl FnMut(Frame) -> Result<(), E>,
+    ) -> Result<usize, E> {
+        if let Some(l) = &self.listener {
+            let _ = l.try_wait(|_| {});
+        }
+        let mut n = 0;
+        loop {
+            let s = self.subscriber.receive().map_err(|e| {
+                E::from(TransferError::Receive {
+                    service: self.service_name.clone(),
+                    detail: format!("{e:?}"),
+                })
+            })?;
+            let Some(sample) = s else { break };
+            let header = *sample.user_header();
+            let encoding = match header.check(sample.payload().len()) {
+                Ok(e) => e,
+                Err(e) => {
+                    self.malformed.set(self.malformed.get() + 1);
+                    self.last_malformed.set(Some(e));
+                    continue;
+                }
+            };
+            if !self.stream.admit(header.header()) {
+                continue;
+            }
+            n += 1;
+            f(Frame { sample, encoding })?;
+        }
+        Ok(n)
+    }
+
+    /// Connects to every publisher of the topic now (`Inbox::connect`).
+    pub fn connect(&self) -> Result<(), ConnectError> {
+        self.subscriber
+            .update_connections()
+            .map_err(|e| ConnectError::Port {
+                service: self.service_name.clone(),
+                detail: format!("{e:?}"),
+            })
+    }
+
+    /// Waits until the topic has a publisher (at most `timeout`), then connects.
+    pub fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
+        let until = Instant::now() + timeout;
+        while self.factory.dynamic_config().number_of_publishers() == 0 {
+            if Instant::now() >= until || super::pending_signal().is_some() {
+                return Err(ConnectError::NotRunning {
+                    service: self.service_name.clone(),
+                });
+            }
+            // Start-up only: iceoryx2 has no event for "a publisher appeared".
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        self.connect()
+    }
+
+    /// Frames lost so far (gaps in the sequence numbers).
+    pub fn lost(&self) -> u64 {
+        self.stream.lost.get()
+    }
+
+    /// Frames refused so far for their tick, per `trust::Refusal::ALL`.
+    pub fn refused(&self) -> [u64; 3] {
+        self.stream.gate.get().refused()
+    }
+
+    /// Frames refused so far because their header did not describe their
+    /// payload, and the last reason.
+    pub fn malformed(&self) -> (u64, Option<FrameError>) {
+        let last = self.last_malformed.take();
+        self.last_malformed.set(last.clone());
+        (self.malformed.get(), last)
+    }
+
+    /// Sleeps until a publisher wakes this reader, at most `timeout` (a
+    /// periodic reader, woken by nobody, sleeps `timeout`).
+    pub fn wait(&self, timeout: Duration) -> Result<(), TransferError> {
+        match &self.listener {
+            Some(l) => l
+                .timed_wait(|_| {}, timeout)
+                .map(|_| ())
+                .map_err(|e| TransferError::Wait {
+                    detail: format!("{e:?}"),
+                }),
+            None => {
+                std::thread::sleep(timeout);
+                Ok(())
+            }
+        }
+    }
+
+    /// The service name.
+    pub fn service_name(&self) -> &str {
+        &self.service_name
+    }
+}
+
+/// The frame topic as a stage's runner sees its input. A frame reader
+/// restarted from a checkpoint takes up at the next frame the world
+/// publishes: frames are not replayed (a launch with the camera refuses
+/// `--restart`).
+impl super::Input for FrameInbox {
+    fn reconnect(&self) -> Result<(), ConnectError> {
+        self.connect()
+    }
+    fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
+        FrameInbox::await_publisher(self, timeout)
+    }
+    fn position(&self) -> super::ReadPosition {
+        self.stream.position()
+    }
+    fn resume_at(&self, p: super::ReadPosition) {
+        self.stream.resume_at(p);
+    }
+    fn wakeable(&self) -> &dyn super::Wakeable {
+        self
+    }
+    fn topic(&self) -> &'static str {
+        crate::topics::FRAME
+    }
+    fn publishers(&self) -> usize {
+        self.factory.dynamic_config().number_of_publishers()
+    }
+    fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+    fn subscriber_names(&self) -> Vec<String> {
+        let mut names = Vec::new();
+        self.factory.dynamic_config().list_subscribers(|d| {
+            names.push(d.subscriber_name.as_str().to_owned());
+            CallbackProgression::Continue
+        });
+        names
+    }
+    fn lost(&self) -> u64 {
+        FrameInbox::lost(self)
+    }
+    fn refused(&self) -> [u64; 3] {
+        FrameInbox::refused(self)
+    }
+    fn service_name(&self) -> &str {
+        &self.service_name
+    }
+}
+
+/// The frame topic as a stage's runner sees its output: every frame wakes
+/// its readers when it is sent, so a flush has nothing to do; frames are
+/// not kept for a restarted reader.
+impl super::Output for FrameOutbox {
+    fn guard(&mut self) -> Result<(), TransferError> {
+        Ok(())
+    }
+    fn flush(&mut self) -> Result<(), TransferError> {
+        Ok(())
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn resume_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn finish(&mut self) {
+        self.last_sent = true;
+    }
+    fn sent_last(&self) -> bool {
+        self.last_sent
+    }
+    fn lossless_readers(&self) -> usize {
+        self.lossless_subscribers()
+    }
+    fn kept(&self) -> Vec<u8> {
+        Vec::new()
+    }
+    fn restore_kept(&mut self, _bytes: &[u8]) -> Result<(), String> {
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::samples::Header;
+    use crate::topics::Namespace;
+
+    fn ipc(tag: &str, mode: Mode) -> Ipc {
+        let ns = Namespace::new(&format!("ut-frames-{tag}-{}", std::process::id()));
+        let ns = ns.unwrap_or_else(|e| panic!("{e}"));
+        Ipc::new(&ns, "test", mode, 64).unwrap_or_else(|e| panic!("{e}"))
+    }
+
+    fn header(cfg: &CameraConfig, tick: u64) -> FrameHeader {
+        let h = Header {
+            tick,
+            ..Header::default()
+        };
+        FrameHeader::for_camera(cfg, h, [0.5, -0.5])
+    }
+
+    /// Frames written in place and copied arrive whole, in order, as the
+    /// shared-memory sample itself; a frame over the publisher's bound is
+    /// refused at the sender, naming both sizes.
+    #[test]
+    fn frames_arrive_whole_and_in_order_and_an_oversized_one_is_refused() {
+        let ipc = ipc("whole", Mode::LockStep);
+        let cfg = CameraConfig::default();
+        let bytes = cfg.frame_bytes();
+        let mut out = ipc
+            .publish_frames("frame", bytes)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let inbox = ipc
+            .subscribe_frames("frame", "tracker", true, true)
+            .unwrap_or_else(|e| panic!("{e}"));
+        inbox.connect().unwrap_or_else(|e| panic!("{e}"));
+        let mut got = Vec::new();
+        let mut take = |inbox: &FrameInbox| {
+            inbox
+                .drain(|f| {
+                    let p = f.pixels();
+                    got.push((f.header().header.tick, p.len(), p[0], p[bytes - 1]));
+                    Ok::<_, TransferError>(())
+                })
+                .unwrap_or_else(|e| panic!("{e}"))
+        };
+        out.send_in_place(header(&cfg, 0), |p| p.fill(7))
+            .unwrap_or_else(|e| panic!("{e}"));
+        take(&inbox);
+        let own = vec![9u8; bytes];
+        out.send_copy(header(&cfg, 1), &own)
+            .unwrap_or_else(|e| panic!("{e}"));
+        take(&inbox);
+        assert_eq!(got, [(0, bytes, 7, 7), (1, bytes, 9, 9)]);
+        assert_eq!((inbox.lost(), inbox.refused()), (0, [0; 3]));
+
+        let mut big = header(&cfg, 2);
+        big.height += 1;
+        let err = out.send_in_place(big, |_| {}).err().map(|e| e.to_string());
+        let err = err.unwrap_or_default();
+        assert!(err.contains(&format!("at most {bytes}")), "{err}");
+        assert_eq!(frame_segment_bytes(bytes), 25 * bytes);
+    }
+
+    /// A frame whose header lies about its size (a buggy or hostile
+    /// publisher: this one writes raw headers) is counted and not handed
+    /// on, nor is one whose tick lies beyond what the stream can be; the
+    /// frames after them are.
+    #[test]
+    fn a_frame_that_lies_about_its_size_or_tick_is_refused_and_counted() {
+        let mut ipc = ipc("lies", Mode::RealTime);
+        // A run of 10^10 ticks read from its start: 10^9 is within the run,
+        // but not within a frame buffer's jump of tick 0.
+        ipc.limit_ticks(10_000_000_000, true);
+        let cfg = CameraConfig {
+            width: 64,
+            height: 48,
+            ..CameraConfig::default()
+        };
+        let bytes = cfg.frame_bytes();
+        let mut out = ipc
+            .publish_frames("frame", 2 * bytes)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let inbox = ipc
+            .subscribe_frames("frame", "tracker", true, true)
+            .unwrap_or_else(|e| panic!("{e}"));
+        inbox.connect().unwrap_or_else(|e| panic!("{e}"));
+        let mut ticks = Vec::new();
+        let mut send = |h: FrameHeader, len: usize| {
+            // Raw: a header may say one size on a payload of another.
+            let mut sample = out
+                .publisher
+                .loan_slice(len)
+                .unwrap_or_else(|e| panic!("{e:?}"));
+            *sample.user_header_mut() = out.stamp(h);
+            sample.send().unwrap_or_else(|e| panic!("{e:?}"));
+            out.sent().unwrap_or_else(|e| panic!("{e}"));
+            inbox
+                .drain(|f| {
+                    ticks.push(f.header().header.tick);
+                    Ok::<_, TransferError>(())
+                })
+                .unwrap_or_else(|e| panic!("{e}"));
+        };
+        send(header(&cfg, 0), bytes);
+        send(header(&cfg, 1), bytes / 2);
+        send(header(&cfg, 1_000_000_000), bytes);
+        send(header(&cfg, 1), bytes);
+        assert_eq!(ticks, [0, 1]);
+        let (n, last) = inbox.malformed();
+        assert_eq!(n, 1);
+        assert!(matches!(last, Some(FrameError::Length { .. })), "{last:?}");
+        assert_eq!(inbox.refused()[1], 1, "{:?}", inbox.refused());
+    }
+}
