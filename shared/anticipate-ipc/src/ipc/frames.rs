@@ -24,7 +24,7 @@ use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::cell::Cell;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// Frames a reader's buffer holds.
 pub const FRAME_BUFFER: usize = 2;
@@ -157,12 +157,7 @@ impl Ipc {
             .max_loaned_samples(FRAME_LOANED)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(super::backpressure(Arc::clone(&lossy), move |id| {
-                let mut listed = false;
-                watch.dynamic_config().list_subscribers(|d| {
-                    listed |= d.subscriber_id.value() == id;
-                    CallbackProgression::Continue
-                });
-                listed
+                super::listed(|f| watch.dynamic_config().list_subscribers(f), id)
             }))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
@@ -205,12 +200,7 @@ impl Ipc {
             service: s.clone(),
             detail: e,
         };
-        let name = if lossless {
-            format!("{LOSSLESS_PREFIX}{role}")
-        } else {
-            role.to_owned()
-        };
-        let port_name = PortName::new(&name).map_err(|e| port(format!("{e:?}")))?;
+        let port_name = super::reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
         let subscriber = service
             .subscriber_builder()
             .name(&port_name)
@@ -373,15 +363,9 @@ impl FrameOutbox {
     /// Re-reads which readers may be dropped from under backpressure (all
     /// but the lossless ones).
     fn refresh_lossy(&mut self) {
-        if let Ok(mut l) = self.lossy.lock() {
-            l.clear();
-            self.factory.dynamic_config().list_subscribers(|d| {
-                if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
-                    l.push(d.subscriber_id.value());
-                }
-                CallbackProgression::Continue
-            });
-        }
+        super::refresh_lossy(&self.lossy, |f| {
+            self.factory.dynamic_config().list_subscribers(f)
+        });
     }
 
     /// The sequence number the next frame gets.
@@ -451,16 +435,8 @@ impl FrameInbox {
 
     /// Waits until the topic has a publisher (at most `timeout`), then connects.
     pub fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
-        let until = Instant::now() + timeout;
-        while self.factory.dynamic_config().number_of_publishers() == 0 {
-            if Instant::now() >= until || super::pending_signal().is_some() {
-                return Err(ConnectError::NotRunning {
-                    service: self.service_name.clone(),
-                });
-            }
-            // Start-up only: iceoryx2 has no event for "a publisher appeared".
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        let publishers = || self.factory.dynamic_config().number_of_publishers();
+        super::inbox::await_publisher(&self.service_name, publishers, timeout)?;
         self.connect()
     }
 

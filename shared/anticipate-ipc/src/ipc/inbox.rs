@@ -40,6 +40,26 @@ pub(super) struct Stream {
     pub(super) gate: Cell<TickGate>,
 }
 
+/// Waits until `publishers` says the topic `service` has one, at most
+/// `timeout` (or until a signal).
+pub(super) fn await_publisher(
+    service: &str,
+    publishers: impl Fn() -> usize,
+    timeout: Duration,
+) -> Result<(), ConnectError> {
+    let until = Instant::now() + timeout;
+    while publishers() == 0 {
+        if Instant::now() >= until || pending_signal().is_some() {
+            return Err(ConnectError::NotRunning {
+                service: service.to_owned(),
+            });
+        }
+        // Start-up only: iceoryx2 has no event for "a publisher appeared".
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    Ok(())
+}
+
 impl Stream {
     /// A stream read from its start, judged by `gate`.
     pub(super) fn new(lock_step_lossless: bool, gate: TickGate) -> Self {
@@ -172,16 +192,7 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
     /// control loop call this before they create their own publishers, so
     /// that "all publishers exist" implies "all such readers are connected".
     pub fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
-        let until = Instant::now() + timeout;
-        while self.publishers() == 0 {
-            if Instant::now() >= until || pending_signal().is_some() {
-                return Err(ConnectError::NotRunning {
-                    service: self.service_name.clone(),
-                });
-            }
-            // Start-up only: iceoryx2 has no event for "a publisher appeared".
-            std::thread::sleep(Duration::from_millis(1));
-        }
+        await_publisher(&self.service_name, || self.publishers(), timeout)?;
         self.connect()
     }
 

@@ -35,6 +35,7 @@ use crate::topics::{Namespace, Topic};
 use iceoryx2::node::{Node, NodeView};
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::prelude::*;
+use iceoryx2::service::dynamic_config::publish_subscribe::SubscriberDetails;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::fmt;
 use std::sync::{Arc, Mutex};
@@ -134,6 +135,43 @@ fn backpressure(
             return BackpressureAction::DiscardData;
         }
         BackpressureAction::Retry
+    }
+}
+
+/// What a topic's `list_subscribers` calls on each subscriber.
+type EachSubscriber<'a> = &'a mut dyn FnMut(&SubscriberDetails) -> CallbackProgression;
+
+/// Whether the subscriber with port id `id` is among those `list` lists
+/// (a topic's `list_subscribers`).
+fn listed(list: impl FnOnce(EachSubscriber<'_>), id: u128) -> bool {
+    let mut found = false;
+    list(&mut |d| {
+        found |= d.subscriber_id.value() == id;
+        CallbackProgression::Continue
+    });
+    found
+}
+
+/// Sets `lossy` to the port ids of the subscribers `list` lists that may
+/// be dropped from under lock-step backpressure (all but the lossless).
+fn refresh_lossy(lossy: &Mutex<Vec<u128>>, list: impl FnOnce(EachSubscriber<'_>)) {
+    if let Ok(mut l) = lossy.lock() {
+        l.clear();
+        list(&mut |d| {
+            if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
+                l.push(d.subscriber_id.value());
+            }
+            CallbackProgression::Continue
+        });
+    }
+}
+
+/// The port name of a reader as `role`: prefixed `LOSSLESS_PREFIX` for
+/// one that lock-step never drops from.
+fn reader_port(role: &str, lossless: bool) -> Result<PortName, SemanticStringError> {
+    match lossless {
+        true => PortName::new(&format!("{LOSSLESS_PREFIX}{role}")),
+        false => PortName::new(role),
     }
 }
 
@@ -358,12 +396,7 @@ impl Ipc {
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(backpressure(handler_set, move |id| {
-                let mut listed = false;
-                watch.dynamic_config().list_subscribers(|d| {
-                    listed |= d.subscriber_id.value() == id;
-                    CallbackProgression::Continue
-                });
-                listed
+                listed(|f| watch.dynamic_config().list_subscribers(f), id)
             }))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
@@ -440,12 +473,7 @@ impl Ipc {
             service: s.clone(),
             detail: e,
         };
-        let name = if lossless {
-            format!("{LOSSLESS_PREFIX}{role}")
-        } else {
-            role.to_owned()
-        };
-        let port_name = PortName::new(&name).map_err(|e| port(format!("{e:?}")))?;
+        let port_name = reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
         let max = service.static_config().subscriber_max_buffer_size();
         let subscriber = service
             .subscriber_builder()

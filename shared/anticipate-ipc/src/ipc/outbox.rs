@@ -322,15 +322,9 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// Called once per batch: a new subscriber cannot fill its buffer within
     /// one batch, which is shorter than any buffer (`buffer_for_delay`).
     pub(super) fn refresh_lossy(&mut self) {
-        if let Ok(mut l) = self.lossy.lock() {
-            l.clear();
-            self.factory.dynamic_config().list_subscribers(|d| {
-                if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
-                    l.push(d.subscriber_id.value());
-                }
-                CallbackProgression::Continue
-            });
-        }
+        super::refresh_lossy(&self.lossy, |f| {
+            self.factory.dynamic_config().list_subscribers(f)
+        });
     }
 
     /// How many lossless subscribers (the pipeline's own, the collector) read this topic now.
