@@ -202,3 +202,71 @@ fn a_python_world_replaces_ours_in_real_time() {
         "the Python world's planes differ from the model's"
     );
 }
+
+/// Contract (issue #26, item 7): a tracker in Python (examples/python/tracker.py)
+/// reads the camera's frames in place from shared memory through PyPI's
+/// iceoryx2 (a slice of bytes with the generated FrameHeader as its user
+/// header) and, as `--external ball-tracker`, closes the loop in real time
+/// on the report's run seen through the camera: both changes of plane are
+/// found, every row is whole, and the ball is found in every frame.
+#[test]
+fn a_python_tracker_replaces_ours_in_real_time_and_finds_both_events() {
+    let Some(python) = python_or_skip() else {
+        return;
+    };
+    let tmp = tempdir();
+    let dir = tmp.path();
+    generated("python", dir, "anticipate_samples.py");
+    let cfg = anticipate(&["domain", "--iceoryx2-config"]);
+    assert_success("anticipate domain --iceoryx2-config", &cfg);
+    std::fs::write(dir.join("domain.toml"), &cfg.stdout).unwrap_or_else(|e| panic!("{e}"));
+    let camera = root().join("deploy/scenarios/camera.toml");
+    // The paper's run (every key the tracker reads: [time] and [perception]
+    // spelled out) seen through the camera.
+    let text = std::fs::read_to_string(&camera).unwrap_or_default();
+    let scen = scenario_file(
+        dir,
+        "cam.toml",
+        &format!(
+            "{text}\n[time]\nrate_hz = 100.0\nduration_s = 75.0\n[perception]\ndelay_ticks = 65\n"
+        ),
+    );
+    let ns = namespace("pytrack");
+    let out = dir.join("o");
+    let l = launch(
+        &ns,
+        &out,
+        &[
+            "--no-plots",
+            "--external",
+            "ball-tracker",
+            "--scenario",
+            scen.to_str().unwrap_or_default(),
+        ],
+    );
+    let mut cmd = Command::new(python);
+    cmd.current_dir(dir)
+        .arg(root().join("examples/python/tracker.py"))
+        .args(["--namespace", &ns, "--iceoryx2-config", "domain.toml"])
+        .args(["--scenario", "cam.toml"])
+        .env("PYTHONPATH", dir);
+    let tracker = Proc::spawn("tracker.py", cmd);
+    let run = l.wait();
+    let t = tracker.wait();
+    assert_success("the launch with the Python tracker", &run);
+    assert_success("tracker.py", &t);
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["ticks"], 7_500, "{summary}");
+    assert_eq!(summary["rows_incomplete"], 0, "{summary}");
+    assert_eq!(summary["camera"]["ball_not_found"], 0, "{summary}");
+    let events: Vec<f64> = summary["events"]
+        .as_array()
+        .map(|e| e.iter().filter_map(|e| e["t_s"].as_f64()).collect())
+        .unwrap_or_default();
+    for change in [33.0, 66.0] {
+        assert!(
+            events.iter().any(|e| (change..change + 2.0).contains(e)),
+            "no event within 2 s after the change at {change} s: {events:?}"
+        );
+    }
+}

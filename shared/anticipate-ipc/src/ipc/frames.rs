@@ -156,8 +156,8 @@ impl Ipc {
             .initial_max_slice_len(max_bytes.max(1))
             .max_loaned_samples(FRAME_LOANED)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(super::backpressure(Arc::clone(&lossy), move |id| {
-                super::listed(|f| watch.dynamic_config().list_subscribers(f), id)
+            .set_backpressure_handler(super::outbox::backpressure(Arc::clone(&lossy), move |id| {
+                super::outbox::listed(|f| watch.dynamic_config().list_subscribers(f), id)
             }))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
@@ -200,7 +200,8 @@ impl Ipc {
             service: s.clone(),
             detail: e,
         };
-        let port_name = super::reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
+        let port_name =
+            super::inbox::reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
         let subscriber = service
             .subscriber_builder()
             .name(&port_name)
@@ -363,7 +364,7 @@ impl FrameOutbox {
     /// Re-reads which readers may be dropped from under backpressure (all
     /// but the lossless ones).
     fn refresh_lossy(&mut self) {
-        super::refresh_lossy(&self.lossy, |f| {
+        super::outbox::refresh_lossy(&self.lossy, |f| {
             self.factory.dynamic_config().list_subscribers(f)
         });
     }

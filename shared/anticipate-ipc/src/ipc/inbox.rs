@@ -1,7 +1,7 @@
 //! The receiving side of a topic (sequence gaps counted, replays skipped)
 //! and the listener on a bare event.
 
-use super::{ConnectError, Ipc2, RunInfo, TransferError, pending_signal};
+use super::{ConnectError, Ipc2, LOSSLESS_PREFIX, RunInfo, TransferError, pending_signal};
 use crate::topics::Topic;
 use crate::trust::{TickGate, Verdict};
 use iceoryx2::port::listener::Listener;
@@ -11,6 +11,15 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::cell::Cell;
 use std::time::{Duration, Instant};
+
+/// The port name of a reader as `role`: prefixed `LOSSLESS_PREFIX` for
+/// one that lock-step never drops from.
+pub(super) fn reader_port(role: &str, lossless: bool) -> Result<PortName, SemanticStringError> {
+    match lossless {
+        true => PortName::new(&format!("{LOSSLESS_PREFIX}{role}")),
+        false => PortName::new(role),
+    }
+}
 
 /// The receiving side of a topic.
 pub struct Inbox<T: Topic + ZeroCopySend> {

@@ -33,9 +33,9 @@ pub use wait::{Exit, Flow, Input, Output, POLL_PERIOD, Wake, Wakeable, wait_loop
 
 use crate::topics::{Namespace, Topic};
 use iceoryx2::node::{Node, NodeView};
-use iceoryx2::port::BackpressureAction;
+
 use iceoryx2::prelude::*;
-use iceoryx2::service::dynamic_config::publish_subscribe::SubscriberDetails;
+
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::fmt;
 use std::sync::{Arc, Mutex};
@@ -114,65 +114,6 @@ impl<T: Topic + ZeroCopySend> Wire for T {}
 /// Sets iceoryx2's log level from `IOX2_LOG_LEVEL`, default warnings and up.
 pub fn init_logging() {
     set_log_level_from_env_or(LogLevel::Warn);
-}
-
-/// The backpressure handler of a lock-step publisher (real-time ones
-/// overflow and never get here): it waits for a lossless reader to make
-/// room, drops the sample for the others (`lossy`: their port ids), and
-/// for a reader that `listed` no longer finds among the topic's
-/// subscribers (its process died and was cleaned up, which the launcher
-/// does at once: it would never make room).
-fn backpressure(
-    lossy: Arc<Mutex<Vec<u128>>>,
-    listed: impl Fn(u128) -> bool + Send + 'static,
-) -> impl Fn(&iceoryx2::port::BackpressureInfo) -> BackpressureAction + Send + 'static {
-    move |info| {
-        let drop = lossy
-            .lock()
-            .map(|l| l.contains(&info.receiver_port_id))
-            .unwrap_or(false);
-        if drop || (info.retries % 16 == 15 && !listed(info.receiver_port_id)) {
-            return BackpressureAction::DiscardData;
-        }
-        BackpressureAction::Retry
-    }
-}
-
-/// What a topic's `list_subscribers` calls on each subscriber.
-type EachSubscriber<'a> = &'a mut dyn FnMut(&SubscriberDetails) -> CallbackProgression;
-
-/// Whether the subscriber with port id `id` is among those `list` lists
-/// (a topic's `list_subscribers`).
-fn listed(list: impl FnOnce(EachSubscriber<'_>), id: u128) -> bool {
-    let mut found = false;
-    list(&mut |d| {
-        found |= d.subscriber_id.value() == id;
-        CallbackProgression::Continue
-    });
-    found
-}
-
-/// Sets `lossy` to the port ids of the subscribers `list` lists that may
-/// be dropped from under lock-step backpressure (all but the lossless).
-fn refresh_lossy(lossy: &Mutex<Vec<u128>>, list: impl FnOnce(EachSubscriber<'_>)) {
-    if let Ok(mut l) = lossy.lock() {
-        l.clear();
-        list(&mut |d| {
-            if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
-                l.push(d.subscriber_id.value());
-            }
-            CallbackProgression::Continue
-        });
-    }
-}
-
-/// The port name of a reader as `role`: prefixed `LOSSLESS_PREFIX` for
-/// one that lock-step never drops from.
-fn reader_port(role: &str, lossless: bool) -> Result<PortName, SemanticStringError> {
-    match lossless {
-        true => PortName::new(&format!("{LOSSLESS_PREFIX}{role}")),
-        false => PortName::new(role),
-    }
 }
 
 /// This process's connection to a namespace.
@@ -395,8 +336,8 @@ impl Ipc {
         let publisher = service
             .publisher_builder()
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(backpressure(handler_set, move |id| {
-                listed(|f| watch.dynamic_config().list_subscribers(f), id)
+            .set_backpressure_handler(outbox::backpressure(handler_set, move |id| {
+                outbox::listed(|f| watch.dynamic_config().list_subscribers(f), id)
             }))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
@@ -473,7 +414,7 @@ impl Ipc {
             service: s.clone(),
             detail: e,
         };
-        let port_name = reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
+        let port_name = inbox::reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
         let max = service.static_config().subscriber_max_buffer_size();
         let subscriber = service
             .subscriber_builder()

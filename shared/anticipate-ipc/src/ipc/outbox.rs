@@ -3,12 +3,64 @@
 
 use super::{Ipc2, LOSSLESS_PREFIX, TransferError, orphaned, pending_signal};
 use crate::topics::Topic;
+use iceoryx2::port::BackpressureAction;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
+use iceoryx2::service::dynamic_config::publish_subscribe::SubscriberDetails;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
+
+/// The backpressure handler of a lock-step publisher (real-time ones
+/// overflow and never get here): it waits for a lossless reader to make
+/// room, drops the sample for the others (`lossy`: their port ids), and
+/// for a reader that `listed` no longer finds among the topic's
+/// subscribers (its process died and was cleaned up, which the launcher
+/// does at once: it would never make room).
+pub(super) fn backpressure(
+    lossy: Arc<Mutex<Vec<u128>>>,
+    listed: impl Fn(u128) -> bool + Send + 'static,
+) -> impl Fn(&iceoryx2::port::BackpressureInfo) -> BackpressureAction + Send + 'static {
+    move |info| {
+        let drop = lossy
+            .lock()
+            .map(|l| l.contains(&info.receiver_port_id))
+            .unwrap_or(false);
+        if drop || (info.retries % 16 == 15 && !listed(info.receiver_port_id)) {
+            return BackpressureAction::DiscardData;
+        }
+        BackpressureAction::Retry
+    }
+}
+
+/// What a topic's `list_subscribers` calls on each subscriber.
+pub(super) type EachSubscriber<'a> = &'a mut dyn FnMut(&SubscriberDetails) -> CallbackProgression;
+
+/// Whether the subscriber with port id `id` is among those `list` lists
+/// (a topic's `list_subscribers`).
+pub(super) fn listed(list: impl FnOnce(EachSubscriber<'_>), id: u128) -> bool {
+    let mut found = false;
+    list(&mut |d| {
+        found |= d.subscriber_id.value() == id;
+        CallbackProgression::Continue
+    });
+    found
+}
+
+/// Sets `lossy` to the port ids of the subscribers `list` lists that may
+/// be dropped from under lock-step backpressure (all but the lossless).
+pub(super) fn refresh_lossy(lossy: &Mutex<Vec<u128>>, list: impl FnOnce(EachSubscriber<'_>)) {
+    if let Ok(mut l) = lossy.lock() {
+        l.clear();
+        list(&mut |d| {
+            if !d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
+                l.push(d.subscriber_id.value());
+            }
+            CallbackProgression::Continue
+        });
+    }
+}
 
 /// The sending side of a topic.
 pub struct Outbox<T: Topic + ZeroCopySend> {
@@ -322,7 +374,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// Called once per batch: a new subscriber cannot fill its buffer within
     /// one batch, which is shorter than any buffer (`buffer_for_delay`).
     pub(super) fn refresh_lossy(&mut self) {
-        super::refresh_lossy(&self.lossy, |f| {
+        refresh_lossy(&self.lossy, |f| {
             self.factory.dynamic_config().list_subscribers(f)
         });
     }
