@@ -181,7 +181,11 @@ def main() -> int:
         while (f := frame_in.receive()) is not None:
             got = True
             h = f.user_header().contents
-            if h.header.tick <= last or h.width != tracker.w or h.height != tracker.h:
+            # Believe no header that is not the scenario's camera's, nor a
+            # payload shorter than it says (the tick only grows).
+            if (h.header.tick <= last or (h.width, h.height) != (tracker.w, tracker.h)
+                    or h.stride != tracker.w * tracker.ch
+                    or f.payload().len() != h.stride * h.height):
                 continue
             received = now_ns()
             px = f.payload().as_memory_view().cast("B")

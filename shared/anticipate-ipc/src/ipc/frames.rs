@@ -525,6 +525,9 @@ impl super::Input for FrameInbox {
     fn refused(&self) -> [u64; 3] {
         FrameInbox::refused(self)
     }
+    fn malformed(&self) -> u64 {
+        self.malformed.get()
+    }
     fn service_name(&self) -> &str {
         &self.service_name
     }
@@ -674,6 +677,8 @@ mod tests {
         let (n, last) = inbox.malformed();
         assert_eq!(n, 1);
         assert!(matches!(last, Some(FrameError::Length { .. })), "{last:?}");
+        // What a stage's runner says of it at the end.
+        assert_eq!(crate::ipc::Input::malformed(&inbox), 1);
         assert_eq!(inbox.refused()[1], 1, "{:?}", inbox.refused());
     }
 }

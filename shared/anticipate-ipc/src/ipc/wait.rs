@@ -35,6 +35,11 @@ pub trait Input {
     fn lost(&self) -> u64;
     /// See `Inbox::refused`.
     fn refused(&self) -> [u64; 3];
+    /// Samples refused because their header did not describe their
+    /// payload (`FrameInbox::malformed`; a fixed-size topic has none).
+    fn malformed(&self) -> u64 {
+        0
+    }
     /// See `Inbox::service_name`.
     fn service_name(&self) -> &str;
 }

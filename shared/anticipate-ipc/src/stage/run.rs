@@ -117,6 +117,13 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     if let Some(line) = refusals(&input_ports) {
         eprintln!("{}: {line}", S::NAME);
     }
+    for i in input_ports.iter().filter(|i| i.malformed() > 0) {
+        let (n, topic) = (i.malformed(), i.service_name());
+        eprintln!(
+            "{}: {n} samples of {topic} refused: their header did not describe their payload",
+            S::NAME
+        );
+    }
     if !done {
         return Ok(exit);
     }
