@@ -10,6 +10,7 @@ pub mod domain_cmd;
 pub mod evaluate;
 pub mod frame_tools;
 pub mod plot;
+pub mod record;
 pub mod replay;
 pub mod rundata;
 pub mod score_cmd;
@@ -46,7 +47,7 @@ pub enum Command {
     /// Print a topic's samples as JSON Lines (header fields included), e.g. `anticipate tap adaptive | jq .v`.
     Tap(tools::TapArgs),
     /// Record topics to an MCAP file (JSON messages with JSON schemas) that Foxglove and mcap readers open.
-    Record(tools::RecordArgs),
+    Record(record::RecordArgs),
     /// Publish a recording's samples into a namespace (real time on the recorded schedule, or lock-step), e.g. as the world of `launch --external world-simulator`.
     Replay(replay::ReplayArgs),
     /// Watch a running pipeline live: a Foxglove WebSocket server (Foxglove, Lichtblick) and, on the same port, a page of our own at /.
@@ -153,7 +154,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Launch(args) => launch::launch(&args, &plot_run),
         Command::Topics(args) => tools::topics(&args),
         Command::Tap(args) => tools::tap(&args),
-        Command::Record(args) => tools::record(&args),
+        Command::Record(args) => record::record(&args),
         Command::Plot(args) => plot::run(&args),
         Command::Replay(args) => replay::run(&args),
         #[cfg(feature = "view")]
