@@ -7,9 +7,9 @@
 # FEATURE words (`core` for none, or `link`, `view` and/or `camera`) it
 # builds the command line with those only and the five services of the
 # report's run (`camera`: and ball-tracker, for a scenario with a
-# [camera]), plus whatever an earlier build in this target folder had
-# (recorded in $target/$PROFILE/.anticipate-features): what was built once
-# stays built.
+# [camera], and the command line's recording of frames), plus whatever an
+# earlier build in this target folder had (recorded in
+# $target/$PROFILE/.anticipate-features): what was built once stays built.
 #
 # When something has to be built it says so first and lets cargo's progress
 # show (its bar on a terminal, one line per crate in a log); when everything
@@ -38,7 +38,7 @@ build_binaries() {
     for d in "${services[@]}"; do flags+=(-p "$d"); done
     flags+=(--no-default-features)
     local cli
-    cli="$(printf '%s\n' $want | { grep -vx camera || true; } | tr '\n' ' ' | sed 's/ $//')"
+    cli="$(printf '%s\n' $want | tr '\n' ' ' | sed 's/ $//')"
     [ -n "$cli" ] && flags+=(--features "$(printf 'anticipate/%s,' $cli | sed 's/,$//')")
   fi
   # Up to date if the features are those of the last build and no source,

@@ -79,9 +79,10 @@ fn launch_builds_the_first_build_and_keeps_what_was_built_once() {
     assert_eq!(record, "camera link view");
 }
 
-/// Contract: the camera's tracker is built for the camera (`camera`, which
-/// deploy/launch.sh asks for a scenario with a `[camera]`) and stays built,
-/// and no feature of the command line is made of the word.
+/// Contract: the camera's tracker and the command line's recording of
+/// frames (its `camera` feature) are built for the camera (`camera`, which
+/// deploy/launch.sh asks for a scenario with a `[camera]`) and stay built;
+/// without the word neither is.
 #[test]
 fn the_tracker_is_built_for_the_camera_and_stays_built() {
     let tmp = tempdir();
@@ -92,8 +93,20 @@ fn the_tracker_is_built_for_the_camera_and_stays_built() {
             c.contains("-p ball-tracker") && c.contains("-p world-simulator"),
             "{c}"
         );
-        assert!(c.trim_end().ends_with("--no-default-features"), "{c}");
+        assert!(
+            c.trim_end()
+                .ends_with("--no-default-features --features anticipate/camera"),
+            "{c}"
+        );
     }
+    let other = tempdir();
+    let calls = build_calls(other.path(), &["release core"]);
+    assert!(
+        !calls[0].contains("ball-tracker")
+            && calls[0].trim_end().ends_with("--no-default-features"),
+        "{}",
+        calls[0]
+    );
 }
 
 /// Contract: the record of what was built is read for the features this

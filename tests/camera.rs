@@ -229,32 +229,23 @@ fn the_camera_runs_in_real_time_and_the_tools_see_its_frames() {
 fn a_camera_launch_refuses_what_it_cannot_do_yet_by_name() {
     let tmp = tempdir();
     let toml = camera_toml();
-    for (flag, extra) in [
-        ("--restart", vec!["--restart"]),
-        (
-            "--external world-simulator",
-            vec!["--external", "world-simulator"],
-        ),
-    ] {
-        let out = tmp.path().join("never");
-        let mut args = vec![
-            "launch",
-            "--lockstep",
-            "--scenario",
-            toml.to_str().unwrap_or_default(),
-            "--out",
-            out.to_str().unwrap_or_default(),
-        ];
-        args.extend(extra);
-        let o = anticipate(&args);
-        assert_eq!(code(&o.status), 2, "{flag}: {}", show(&o));
-        let err = String::from_utf8_lossy(&o.stderr);
-        assert!(
-            err.contains("`camera`") && err.contains(flag),
-            "{flag}: {err}"
-        );
-        assert!(!out.exists());
-    }
+    let out = tmp.path().join("never");
+    let o = anticipate(&[
+        "launch",
+        "--lockstep",
+        "--scenario",
+        toml.to_str().unwrap_or_default(),
+        "--out",
+        out.to_str().unwrap_or_default(),
+        "--restart",
+    ]);
+    assert_eq!(code(&o.status), 2, "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("`camera`") && err.contains("--restart"),
+        "{err}"
+    );
+    assert!(!out.exists());
 }
 
 /// Contract: `frames-bench` moves frames of every size it is given over

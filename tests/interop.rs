@@ -6,7 +6,6 @@
 use anticipate_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::Command;
-use std::sync::OnceLock;
 
 fn generated(lang: &str, dir: &Path, file: &str) -> PathBuf {
     let out = anticipate(&["headers", "--lang", lang]);
@@ -14,42 +13,6 @@ fn generated(lang: &str, dir: &Path, file: &str) -> PathBuf {
     let p = dir.join(file);
     std::fs::write(&p, &out.stdout).unwrap_or_else(|e| panic!("{e}"));
     p
-}
-
-/// The python of `deploy/python-env.sh` (a venv with iceoryx2 0.10.0 from
-/// PyPI, made once), or `ANTICIPATE_PYTHON`; `Err` with the reason where it
-/// cannot be made (no venv module, no PyPI).
-fn python() -> Result<&'static Path, &'static str> {
-    static PY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
-    let py = PY.get_or_init(|| {
-        if let Some(p) = std::env::var_os("ANTICIPATE_PYTHON") {
-            return Ok(PathBuf::from(p));
-        }
-        let out = Command::new(root().join("deploy/python-env.sh"))
-            .output()
-            .map_err(|e| format!("cannot run deploy/python-env.sh: {e}"))?;
-        if !out.status.success() {
-            let said = String::from_utf8_lossy(&out.stderr);
-            let last = said.lines().rev().find(|l| !l.trim().is_empty());
-            return Err(format!(
-                "deploy/python-env.sh failed ({})",
-                last.unwrap_or("no output").trim()
-            ));
-        }
-        Ok(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
-    });
-    py.as_deref().map_err(String::as_str)
-}
-
-/// The python with PyPI's iceoryx2, or None after saying why the test skips.
-fn python_or_skip() -> Option<&'static Path> {
-    match python() {
-        Ok(p) => Some(p),
-        Err(why) => {
-            skip("python3 with PyPI's iceoryx2 0.10.0", why);
-            None
-        }
-    }
 }
 
 /// Contract: the C header compiles as C11 (and as C++ where a C++ compiler

@@ -306,3 +306,209 @@ fn wait_for_topic(ns: &str) {
         std::thread::sleep(std::time::Duration::from_millis(20));
     }
 }
+
+/// The camera scenario cut to `seconds`.
+fn camera_scenario(dir: &Path, seconds: f64) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    scenario_file(
+        dir,
+        "camera.toml",
+        &format!("{text}\n[time]\nduration_s = {seconds}\n"),
+    )
+}
+
+/// Checks `file`'s frames with tests/support/foxglove_frames.py (Foxglove's
+/// schema package and PyPI's mcap reader); returns what it printed.
+fn foxglove_check(python: &Path, file: &Path, every: u64) -> serde_json::Value {
+    let o = Command::new(python)
+        .arg(root().join("tests/support/foxglove_frames.py"))
+        .arg(file)
+        .args([&every.to_string(), "640", "480", "mono8"])
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_success("foxglove_frames.py", &o);
+    serde_json::from_slice(&o.stdout).unwrap_or_else(|e| panic!("{e}: {}", show(&o)))
+}
+
+/// Copies the recording `src` to `dst` (its metadata and every message),
+/// changing the JSON of message `at` (its index in the file) with `edit`.
+fn rewritten(src: &Path, dst: &Path, at: usize, edit: impl Fn(String) -> String) {
+    let bytes = read(src);
+    let f = std::fs::File::create(dst).unwrap_or_else(|e| panic!("{e}"));
+    let mut w = mcap::WriteOptions::new()
+        .compression(None)
+        .create(std::io::BufWriter::new(f))
+        .unwrap_or_else(|e| panic!("{e}"));
+    for r in mcap::read::LinearReader::new(&bytes).unwrap_or_else(|e| panic!("{e}")) {
+        if let Ok(mcap::records::Record::Metadata(m)) = r {
+            w.write_metadata(&m).unwrap_or_else(|e| panic!("{e}"));
+        }
+    }
+    for (i, m) in mcap::MessageStream::new(&bytes)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .enumerate()
+    {
+        let mut m = m.unwrap_or_else(|e| panic!("{e}"));
+        if i == at {
+            let text = edit(String::from_utf8_lossy(&m.data).into_owned());
+            m.data = std::borrow::Cow::Owned(text.into_bytes());
+        }
+        w.write(&m).unwrap_or_else(|e| panic!("{e}"));
+    }
+    w.finish().unwrap_or_else(|e| panic!("{e}"));
+}
+
+/// The index in `file` of the `n`-th message (from 0) on a topic ending in `suffix`.
+fn nth_message(file: &Path, suffix: &str, n: usize) -> usize {
+    let bytes = read(file);
+    mcap::MessageStream::new(&bytes)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .enumerate()
+        .filter(|(_, m)| m.as_ref().is_ok_and(|m| m.channel.topic.ends_with(suffix)))
+        .nth(n)
+        .map(|(i, _)| i)
+        .unwrap_or_else(|| panic!("no message {n} on *{suffix}"))
+}
+
+/// Contract (issue #26, item 5): with the camera `record` stores the frames
+/// as Foxglove's `foxglove.RawImage`, which Foxglove's own schema package
+/// reads (the descriptor is theirs, every picture decodes with the camera's
+/// size and has its header beside it), every frame or with `--frame-every
+/// N` those of the ticks that are multiples of N; a lossless recording,
+/// replayed with its frames as the world of a lock-step launch, gives the
+/// recorded trace byte for byte; a thinned recording in lock-step, a forged
+/// frame tick, a header that does not describe its picture and a replay
+/// without frames into a pipeline that sees through the camera are refused,
+/// exit 2, naming what is wrong.
+#[test]
+fn frames_are_recorded_as_foxglove_images_and_replay_to_the_byte() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let scen = camera_scenario(dir, 2.0);
+    let ns = namespace("rec-cam");
+    let recorded = dir.join("cam-run");
+    let l = launch(
+        &ns,
+        &recorded,
+        &[
+            "--lockstep",
+            "--wait-for-tools",
+            "2",
+            "--no-plots",
+            "--scenario",
+            s(&scen),
+        ],
+    );
+    let record = |file: &Path, extra: &[&str]| {
+        let mut cmd = Command::new(bin("anticipate"));
+        cmd.args(["record", "--namespace", &ns, "--lossless", "--wait-s", "10"])
+            .args(["--out", s(file)])
+            .args(extra);
+        Proc::spawn("record", cmd)
+    };
+    let (all, thin) = (dir.join("all.mcap"), dir.join("thin.mcap"));
+    let a = record(&all, &[]);
+    let b = record(&thin, &["--topics", "drive,frame", "--frame-every", "10"]);
+    let (a, b) = (a.wait(), b.wait());
+    assert_success("record", &a);
+    assert_success("record --frame-every 10", &b);
+    assert_success("the recorded run", &l.wait());
+    let row = |o: &std::process::Output| {
+        String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .find(|l| l.starts_with(&format!("{ns}/frame ")))
+            .map(|l| l.split_whitespace().nth(1).unwrap_or_default().to_owned())
+    };
+    assert_eq!(row(&a).as_deref(), Some("200"), "{}", show(&a));
+    assert_eq!(row(&b).as_deref(), Some("20"), "{}", show(&b));
+    if let Some(py) = python_or_skip() {
+        let got = foxglove_check(py, &all, 1);
+        assert_eq!(
+            (&got["frames"], &got["first_tick"], &got["last_tick"]),
+            (&200.into(), &0.into(), &199.into()),
+            "{got}"
+        );
+        let got = foxglove_check(py, &thin, 10);
+        assert_eq!(
+            (&got["frames"], &got["last_tick"]),
+            (&20.into(), &190.into()),
+            "{got}"
+        );
+    }
+
+    let (out, rep) = replayed(dir, "cam-again", &scen, &all);
+    let trace = read(&recorded.join("trace.csv"));
+    assert!(
+        !trace.is_empty() && trace == read(&out.join("trace.csv")),
+        "the trace replayed from frames differs\n{}",
+        show(&rep)
+    );
+    assert!(
+        String::from_utf8_lossy(&rep.stderr).contains("of drive, truth, frame from"),
+        "{}",
+        show(&rep)
+    );
+    let camera = |d: &Path| read_json(&d.join("summary.json"))["camera"].clone();
+    assert_eq!(camera(&recorded), camera(&out));
+    assert_eq!(camera(&out)["frames"], 200);
+
+    let refused = |file: &Path, extra: &[&str], want: &str| {
+        let mut args = vec!["replay", s(file), "--wait-s", "0"];
+        args.extend(extra);
+        let o = anticipate(&args);
+        assert_eq!(code(&o.status), 2, "{}", show(&o));
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(want), "{want:?} missing from: {err}");
+    };
+    let lone = namespace("cam-lone");
+    let alone = ["--lockstep", "--namespace", lone.as_str()];
+    refused(
+        &thin,
+        &[&alone[..], &["--topics", "frame"]].concat(),
+        "topic frame jumps from tick 0 to 10: lock-step needs every tick",
+    );
+    let header = nth_message(&all, "/frame/header", 50);
+    let forged = dir.join("forged.mcap");
+    rewritten(&all, &forged, header, |h| {
+        h.replacen("\"tick\":50", "\"tick\":1000000000", 1)
+    });
+    refused(
+        &forged,
+        &alone,
+        &format!(
+            "frame header at message {header} of the file (from 0): tick 1000000000 is beyond the recorded run's last tick 199; the recording is refused"
+        ),
+    );
+    rewritten(&all, &forged, header, |h| {
+        h.replacen("\"height\":480", "\"height\":479", 1)
+    });
+    refused(
+        &forged,
+        &alone,
+        &format!("frame header at message {header} of the file (from 0): "),
+    );
+
+    let ns = namespace("cam-noframes");
+    let l = launch(
+        &ns,
+        &dir.join("noframes"),
+        &[
+            "--lockstep",
+            "--external",
+            "world-simulator",
+            "--no-plots",
+            "--scenario",
+            s(&scen),
+            "--connect-timeout-s",
+            "20",
+        ],
+    );
+    wait_for_topic(&ns);
+    refused(
+        &all,
+        &["--namespace", &ns, "--topics", "drive,truth"],
+        "sees the world through its camera",
+    );
+    drop(l);
+}

@@ -374,3 +374,42 @@ pub fn wait_for_rows(out: &Path) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// The python of `deploy/python-env.sh` (a venv with PyPI's iceoryx2 0.10.0,
+/// mcap and foxglove-schemas-protobuf, made once), or `ANTICIPATE_PYTHON`;
+/// `Err` with the reason where it cannot be made (no venv module, no PyPI).
+pub fn python() -> Result<&'static Path, &'static str> {
+    static PY: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    let py = PY.get_or_init(|| {
+        if let Some(p) = std::env::var_os("ANTICIPATE_PYTHON") {
+            return Ok(PathBuf::from(p));
+        }
+        let out = Command::new(root().join("deploy/python-env.sh"))
+            .output()
+            .map_err(|e| format!("cannot run deploy/python-env.sh: {e}"))?;
+        if !out.status.success() {
+            let said = String::from_utf8_lossy(&out.stderr);
+            let last = said.lines().rev().find(|l| !l.trim().is_empty());
+            return Err(format!(
+                "deploy/python-env.sh failed ({})",
+                last.unwrap_or("no output").trim()
+            ));
+        }
+        Ok(PathBuf::from(String::from_utf8_lossy(&out.stdout).trim()))
+    });
+    py.as_deref().map_err(String::as_str)
+}
+
+/// The python of `python()`, or None after saying why the test skips.
+pub fn python_or_skip() -> Option<&'static Path> {
+    match python() {
+        Ok(p) => Some(p),
+        Err(why) => {
+            skip(
+                "python3 with PyPI's iceoryx2 0.10.0, mcap and foxglove-schemas-protobuf",
+                why,
+            );
+            None
+        }
+    }
+}

@@ -9,6 +9,8 @@ pub mod collector;
 pub mod failure;
 pub mod graph;
 pub mod headers;
+#[cfg(feature = "foxglove")]
+pub mod images;
 pub mod ipc;
 pub mod realtime;
 pub mod samples;

@@ -4,13 +4,14 @@
 //! shows or records.
 
 use crate::failure::{Failure, fail1};
-use crate::ipc::{self, ConnectError, Ipc, Mode, RunInfo, Wire};
+use crate::ipc::{self, ConnectError, Ipc, Mode, RunInfo};
 use crate::topics::Namespace;
 use anyhow::anyhow;
 
-/// The JSON schema of a topic's samples, as `record` and `view` give it
-/// (one definition for both; the samples themselves are their serde JSON).
-pub fn schema_of<T: Wire>() -> Vec<u8> {
+/// The JSON schema of a topic's samples (or of a frame's header), as
+/// `record` and `view` give it (one definition for both; the samples
+/// themselves are their serde JSON).
+pub fn schema_of<T: schemars::JsonSchema>() -> Vec<u8> {
     serde_json::to_vec(&schemars::schema_for!(T)).unwrap_or_default()
 }
 

@@ -257,9 +257,6 @@ fn camera_launch(args: &LaunchArgs, scenario: &anticipate_model::Scenario) -> Re
     if !args.remote.is_empty() || args.listen.is_some() {
         return refuse("--remote or --listen (the bridge carries no frames)");
     }
-    if args.external.iter().any(|e| e == "world-simulator") {
-        return refuse("--external world-simulator (a replay feeds no frames)");
-    }
     Ok(())
 }
 

@@ -1,7 +1,11 @@
 //! `anticipate replay`: publishes a recording's samples (an MCAP file of
 //! `record`) into a namespace, on the recorded schedule in real time or as
 //! fast as the lossless readers allow in lock-step. With `launch --external
-//! world-simulator` the downstream stages recompute from a recorded world.
+//! world-simulator` the downstream stages recompute from a recorded world
+//! (with the camera: from its recorded frames, frames.rs).
+
+#[cfg(feature = "camera")]
+mod frames;
 
 use crate::rundata::{mcap_metadata, unreadable};
 use crate::{Failure, fail1};
@@ -26,8 +30,9 @@ pub struct ReplayArgs {
     /// Namespace to publish into.
     #[arg(long, value_name = "NS", default_value = DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
-    /// Topics to publish, comma-separated (default: the world's, drive and truth).
-    #[arg(long, value_name = "TOPIC[,TOPIC...]", value_delimiter = ',', default_values_t = [topics::DRIVE.to_owned(), topics::TRUTH.to_owned()])]
+    /// Topics to publish, comma-separated (default: the world's, drive and
+    /// truth, and frame for a recording of a run with the camera).
+    #[arg(long, value_name = "TOPIC[,TOPIC...]", value_delimiter = ',')]
     pub topics: Vec<String>,
     /// Real time on the recorded schedule, X times as fast (default 1; the
     /// default mode is the running pipeline's).
@@ -175,10 +180,11 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     {
         return Err(Failure::usage(anyhow!("--speed must be above 0, not {x}")));
     }
-    let (recorded, mut tracks) = load(args)?;
+    let bytes = read(&args.file)?;
+    let (recorded, names, mut tracks) = load(args, &bytes)?;
     let ns = &args.namespace;
     let pipeline = pipeline_facts(ns, args.wait_s)?;
-    let (lockstep, last) = schedule(args, &recorded, &tracks, pipeline.as_ref())?;
+    let (lockstep, last) = schedule(args, &names, &recorded, &tracks, pipeline.as_ref())?;
     let mode = if lockstep {
         Mode::LockStep
     } else {
@@ -192,8 +198,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     let mut node =
         Ipc::new(ns, &format!("replay-{}", std::process::id()), mode, buffer).map_err(fail1)?;
     node.limit_ticks(last, true);
-    let replaces_world = args
-        .topics
+    let replaces_world = names
         .iter()
         .any(|t| graph::writer_of(t) == Some("world-simulator"));
     // As the world's stand-in, read `control` as the graph says: in
@@ -240,7 +245,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     }
     eprintln!(
         "anticipate replay: published ticks {first}..={last} of {} from {} into {ns} ({}) in {:.1} s",
-        args.topics.join(", "),
+        names.join(", "),
         args.file.display(),
         if lockstep {
             "lock-step".to_owned()
@@ -255,27 +260,71 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The recording's run facts and one checked track per topic asked for.
-fn load(args: &ReplayArgs) -> Result<(RunInfo, Vec<Box<dyn Track>>), Failure> {
+/// The tracks of a replay, over the bytes of its recording.
+type Tracks<'a> = Vec<Box<dyn Track + 'a>>;
+
+/// The recording's bytes (a replay holds them all: the largest recording
+/// is its frames, which are decoded one at a time).
+fn read(file: &Path) -> Result<Vec<u8>, Failure> {
+    std::fs::read(file).map_err(|e| Failure::usage(anyhow!("{}: cannot read: {e}", file.display())))
+}
+
+/// The recording's run facts, the topics to publish and one checked track
+/// for each.
+fn load<'a>(
+    args: &ReplayArgs,
+    bytes: &'a [u8],
+) -> Result<(RunInfo, Vec<String>, Tracks<'a>), Failure> {
     let bad = |e: String| Failure::usage(anyhow!("{}: {e}", args.file.display()));
-    let bytes = std::fs::read(&args.file).map_err(|e| bad(format!("cannot read: {e}")))?;
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(bad(
             "not an MCAP file (no MCAP magic at its start)".to_owned()
         ));
     }
-    let meta = mcap_metadata(&bytes)
+    let meta = mcap_metadata(bytes)
         .map_err(|e| bad(format!("not a readable MCAP file ({})", unreadable(&e))))?;
     let recorded = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it written by `anticipate record`?)".to_owned())
     })?;
-    let mut tracks: Vec<Box<dyn Track>> = Vec::new();
-    for t in &args.topics {
-        let last_tick = recorded.ticks.saturating_sub(1);
-        let track = anticipate_ipc::with_topic!(t.as_str(), T => decode::<T>(&args.file, &bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track>))?;
+    // The recorded pipeline's graph: with the camera the world writes frames.
+    graph::set_camera(recorded.camera);
+    let names = match args.topics.is_empty() {
+        true => graph::Pipeline::current()
+            .rows()
+            .filter(|r| r.service == "world-simulator")
+            .flat_map(|r| graph::Pipeline::current().writes(r))
+            .map(str::to_owned)
+            .collect(),
+        false => args.topics.clone(),
+    };
+    let last_tick = recorded.ticks.saturating_sub(1);
+    let mut tracks: Tracks<'a> = Vec::new();
+    for t in &names {
+        let track = match t.as_str() {
+            topics::FRAME => frame_track(&args.file, bytes, last_tick)?,
+            t => {
+                anticipate_ipc::with_topic!(t, T => decode::<T>(&args.file, bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track + 'a>))?
+            }
+        };
         tracks.push(track);
     }
-    Ok((recorded, tracks))
+    Ok((recorded, names, tracks))
+}
+
+#[cfg(feature = "camera")]
+fn frame_track<'a>(
+    file: &Path,
+    bytes: &'a [u8],
+    last: u64,
+) -> Result<Box<dyn Track + 'a>, Failure> {
+    Ok(Box::new(frames::decode(file, bytes, last)?))
+}
+
+#[cfg(not(feature = "camera"))]
+fn frame_track<'a>(_: &Path, _: &'a [u8], _: u64) -> Result<Box<dyn Track + 'a>, Failure> {
+    Err(Failure::usage(anyhow!(
+        "this anticipate was built without its camera feature, which replays frames: build it with `cargo build` or deploy/build.sh camera"
+    )))
 }
 
 /// The facts of the pipeline under `ns`: a launcher that is starting has
@@ -305,8 +354,9 @@ fn pipeline_facts(ns: &Namespace, wait_s: f64) -> Result<Option<RunInfo>, Failur
 /// pipeline (another rate, too few ticks, gaps in lock-step).
 fn schedule(
     args: &ReplayArgs,
+    names: &[String],
     recorded: &RunInfo,
-    tracks: &[Box<dyn Track>],
+    tracks: &[Box<dyn Track + '_>],
     pipeline: Option<&RunInfo>,
 ) -> Result<(bool, u64), Failure> {
     let ns = &args.namespace;
@@ -328,11 +378,11 @@ fn schedule(
     if lockstep {
         // Lock-step loses nothing: a tick missing from the file would hold
         // the pipeline up for good.
-        for (t, name) in tracks.iter().zip(&args.topics) {
+        for (t, name) in tracks.iter().zip(names) {
             let ticks = t.ticks();
             if let Some(w) = ticks.windows(2).find(|w| w[1] != w[0] + 1) {
                 return Err(bad(format!(
-                    "topic {name} jumps from tick {} to {}: lock-step needs every tick (record with --lossless)",
+                    "topic {name} jumps from tick {} to {}: lock-step needs every tick (record with --lossless, and the frames without --frame-every)",
                     w[0], w[1]
                 )));
             }
@@ -345,6 +395,14 @@ fn schedule(
                 return Err(bad(format!(
                     "recorded at {} Hz, but the pipeline under {ns} runs at {} Hz (its scenario's time.rate_hz)",
                     recorded.rate_hz, p.rate_hz
+                )));
+            }
+            let world = names
+                .iter()
+                .any(|t| graph::writer_of(t) == Some("world-simulator"));
+            if world && p.camera && !names.iter().any(|n| n == topics::FRAME) {
+                return Err(bad(format!(
+                    "the pipeline under {ns} sees the world through its camera: replay the frames of a run with the camera (--topics ...,frame)"
                 )));
             }
             let have = rec_ticks.last().map_or(0, |t| t + 1);
@@ -375,7 +433,7 @@ struct Pace<'a> {
 /// Publishes every track's samples of the ticks `due`, each when `pace`
 /// lets it go.
 fn publish(
-    tracks: &mut [Box<dyn Track>],
+    tracks: &mut [Box<dyn Track + '_>],
     due: impl Iterator<Item = u64>,
     pace: &Pace<'_>,
 ) -> Result<Exit, TransferError> {

@@ -1,6 +1,10 @@
 //! `anticipate record`: topics of a running pipeline into an MCAP file. It
 //! only reads: its subscribers are lossy (a reader that stalls loses its own
-//! samples) except with `--lossless` in lock-step mode.
+//! samples) except with `--lossless` in lock-step mode. The camera's frames
+//! are recorded as Foxglove's images (frames.rs).
+
+#[cfg(feature = "camera")]
+pub mod frames;
 
 use crate::{Failure, fail1};
 use anticipate_ipc::ipc::{
@@ -19,9 +23,13 @@ pub struct RecordArgs {
     /// The MCAP file to write (written as FILE.partial, renamed when complete).
     #[arg(long, value_name = "FILE.mcap")]
     pub out: PathBuf,
-    /// Topics to record (default: all).
+    /// Topics to record (default: all the run has, with a camera its frames).
     #[arg(long, value_name = "TOPIC", num_args = 1.., value_delimiter = ',')]
     pub topics: Vec<String>,
+    /// Keep the frames whose tick is a multiple of N (the others are read
+    /// and not written): a camera run makes 30 MB a second of VGA frames.
+    #[arg(long, value_name = "N", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub frame_every: u64,
     /// In lock-step mode, make the pipeline wait for this recorder rather than drop samples.
     #[arg(long)]
     pub lossless: bool,
@@ -171,12 +179,18 @@ pub fn record(args: &RecordArgs) -> Result<(), Failure> {
     // facts say which (`record_into`).
     let names = args.topics.clone();
     for n in &names {
-        if !topics::ALL.contains(&n.as_str()) {
+        if !topics::ALL.contains(&n.as_str()) && n != topics::FRAME {
             return Err(Failure::usage(anyhow!(
-                "unknown topic {n:?}; the topics are {}",
-                topics::ALL.join(", ")
+                "unknown topic {n:?}; the topics are {}, {}",
+                topics::ALL.join(", "),
+                topics::FRAME
             )));
         }
+    }
+    if !cfg!(feature = "camera") && names.iter().any(|n| n == topics::FRAME) {
+        return Err(Failure::usage(anyhow!(
+            "this anticipate was built without its camera feature, which records frames: build it with `cargo build` or deploy/build.sh camera"
+        )));
     }
     let partial = args.out.with_extension("mcap.partial");
     let file = std::fs::File::create(&partial)
@@ -232,6 +246,9 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
                 && ipc.run_info().ok().flatten().is_some_and(|i| i.camera);
             let p = anticipate_ipc::graph::Pipeline { camera };
             names = p.topics().map(str::to_owned).collect();
+            if camera && cfg!(feature = "camera") {
+                names.push(topics::FRAME.to_owned());
+            }
         }
         let all_there = names
             .iter()
@@ -272,8 +289,19 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     // them there, so every other topic is already attached when it starts.
     names.sort_by_key(|n| n == DriveSample::NAME);
     for n in &names {
-        channels
-            .push(anticipate_ipc::with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?);
+        channels.push(if n == topics::FRAME {
+            open_frames(&ipc, args, &mut w)?
+        } else {
+            anticipate_ipc::with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?
+        });
+    }
+    if info.as_ref().is_some_and(|i| i.camera)
+        && !names.iter().any(|n| n == topics::FRAME)
+        && args.topics.is_empty()
+    {
+        eprintln!(
+            "anticipate record: the run has a camera; its frames are not recorded (this anticipate was built without its camera feature: deploy/build.sh camera)"
+        );
     }
     let stamps = Stamps::new(info.as_ref());
     let exit = run_recorder(&channels, &mut w, &stamps)?;
@@ -311,6 +339,22 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         );
     }
     Ok(exit)
+}
+
+#[cfg(feature = "camera")]
+fn open_frames(
+    ipc: &Ipc,
+    args: &RecordArgs,
+    w: &mut McapWriter,
+) -> Result<Box<dyn Channel>, Failure> {
+    frames::open(ipc, args.lossless, args.frame_every, w)
+}
+
+#[cfg(not(feature = "camera"))]
+fn open_frames(_: &Ipc, _: &RecordArgs, _: &mut McapWriter) -> Result<Box<dyn Channel>, Failure> {
+    Err(Failure::usage(anyhow!(
+        "this anticipate was built without its camera feature, which records frames"
+    )))
 }
 
 fn run_recorder(
