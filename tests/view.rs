@@ -313,3 +313,193 @@ fn the_page_draws_the_live_run_in_a_real_browser() {
     drop(v);
     drop(pipeline);
 }
+
+/// A run of the camera scenario for `seconds`, as TOML text.
+fn camera_scenario(seconds: f64) -> String {
+    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    format!("{text}\n[time]\nduration_s = {seconds}\n")
+}
+
+/// Contract (issue #26, item 5): with the camera the view advertises the
+/// frames as Foxglove's `foxglove.RawImage` (protobuf, its schema as base64
+/// text, which is the Foxglove SDK's) beside their `FrameHeader` (JSON), and
+/// sends them thinned to `--frame-hz`: each picture decodes as a RawImage of
+/// the camera's size after its header at the same log time, one in every
+/// rate / frame-hz ticks.
+#[test]
+fn the_view_sends_the_camera_frames_as_foxglove_images_thinned() {
+    use base64::Engine;
+    use foxglove::{Decode, Encode};
+    let (_tmp, ns, pipeline) = running_pipeline("view-cam", &camera_scenario(8.0));
+    let port = free_port();
+    let v = view(&ns, port, &["--frame-hz", "20"]);
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    rt.block_on(async {
+        let mut ws = connect(port).await;
+        let info = text(&mut ws).await;
+        assert_eq!(info["metadata"]["anticipate.camera"], "0.03", "{info}");
+        let adv = text(&mut ws).await;
+        let channels = adv["channels"].as_array().cloned().unwrap_or_default();
+        let find = |suffix: &str| {
+            channels
+                .iter()
+                .find(|c| {
+                    c["topic"]
+                        .as_str()
+                        .is_some_and(|t| t == format!("{ns}{suffix}"))
+                })
+                .cloned()
+                .unwrap_or_else(|| panic!("no {suffix} channel: {adv}"))
+        };
+        let (image, header) = (find("/frame"), find("/frame/header"));
+        let theirs =
+            foxglove::messages::RawImage::get_schema().unwrap_or_else(|| panic!("no schema"));
+        assert_eq!(
+            (
+                &image["encoding"],
+                &image["schemaName"],
+                &image["schemaEncoding"]
+            ),
+            (
+                &"protobuf".into(),
+                &"foxglove.RawImage".into(),
+                &"protobuf".into()
+            ),
+            "{image}"
+        );
+        let schema = base64::engine::general_purpose::STANDARD
+            .decode(image["schema"].as_str().unwrap_or_default())
+            .unwrap_or_default();
+        assert_eq!(
+            schema,
+            theirs.data.as_ref(),
+            "not the Foxglove SDK's schema"
+        );
+        assert_eq!(
+            (&header["encoding"], &header["schemaName"]),
+            (&"json".into(), &"anticipate::FrameHeader".into()),
+            "{header}"
+        );
+        ws.send(Message::Text(
+            subscribe_msg(&[(1, &header), (2, &image)]).into(),
+        ))
+        .await
+        .unwrap_or_else(|e| panic!("{e}"));
+        let mut ticks = Vec::new();
+        let mut pending: Option<(u64, u64)> = None;
+        while ticks.len() < 8 {
+            let m = match tokio::time::timeout(Duration::from_secs(5), ws.next()).await {
+                Ok(Some(Ok(Message::Binary(b)))) => b,
+                Ok(Some(Ok(_))) => continue,
+                other => panic!("no frame: {other:?}"),
+            };
+            let sub = u32::from_le_bytes([m[1], m[2], m[3], m[4]]);
+            let mut t = [0u8; 8];
+            t.copy_from_slice(&m[5..13]);
+            let log_time = u64::from_le_bytes(t);
+            if sub == 1 {
+                let h: serde_json::Value = serde_json::from_slice(&m[13..]).unwrap_or_default();
+                let tick = h["header"]["tick"]
+                    .as_u64()
+                    .unwrap_or_else(|| panic!("{h}"));
+                assert_eq!(
+                    (&h["width"], &h["stride"]),
+                    (&640.into(), &640.into()),
+                    "{h}"
+                );
+                pending = Some((tick, log_time));
+                continue;
+            }
+            let img = foxglove::messages::RawImage::decode(&m[13..])
+                .unwrap_or_else(|e| panic!("not a RawImage: {e}"));
+            assert_eq!(
+                (
+                    img.width,
+                    img.height,
+                    img.step,
+                    img.encoding.as_str(),
+                    img.data.len()
+                ),
+                (640, 480, 640, "mono8", 640 * 480)
+            );
+            let (tick, at) = pending
+                .take()
+                .unwrap_or_else(|| panic!("a picture before its header"));
+            assert_eq!(at, log_time, "header and picture at other times");
+            ticks.push(tick);
+        }
+        // 100 Hz thinned to 20: one frame in 5 ticks at least (a lossy
+        // reader may lose some, never send more).
+        assert!(
+            ticks.windows(2).all(|w| w[1] >= w[0] + 5),
+            "ticks {ticks:?}"
+        );
+    });
+    drop(v);
+    drop(pipeline);
+}
+
+/// Contract: with the camera the page draws the frames too, with the
+/// tracked and the true ball over them: it counts the frames it drew in its
+/// title (checked in headless Chromium; the screenshot
+/// docs/figures/view-camera.png is one such, looked at).
+#[test]
+fn the_page_draws_the_camera_frames_in_a_real_browser() {
+    let Some(browser) = ["chromium", "chromium-browser"].into_iter().find(|b| {
+        Command::new(b)
+            .arg("--version")
+            .output()
+            .is_ok_and(|o| o.status.success())
+    }) else {
+        skip("chromium", "not installed (apt-get install chromium)");
+        return;
+    };
+    let (tmp, ns, pipeline) = running_pipeline("page-cam", &camera_scenario(20.0));
+    let port = free_port();
+    let v = view(&ns, port, &[]);
+    let dom = Command::new(browser)
+        .args(["--headless", "--no-sandbox", "--disable-gpu", "--dump-dom"])
+        .arg(format!("http://127.0.0.1:{port}/?wait=3"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let html = String::from_utf8_lossy(&dom.stdout);
+    let frames = html
+        .split("ticks drawn, ")
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse::<u64>().ok())
+        .unwrap_or(0);
+    // 3 s at 10 frames a second: about 30 (fewer when the browser starts slowly).
+    assert!(
+        frames > 3,
+        "the page drew {frames} frames:\n{}",
+        &html[..html.len().min(2000)]
+    );
+    assert!(
+        html.contains("id=\"camfig\"") && !html.contains("id=\"camfig\" hidden"),
+        "the camera's figure is hidden"
+    );
+    let shot = tmp.path().join("view-camera.png");
+    let out = Command::new(browser)
+        .args([
+            "--headless",
+            "--no-sandbox",
+            "--disable-gpu",
+            "--hide-scrollbars",
+            "--window-size=1280,1300",
+        ])
+        .arg(format!("--screenshot={}", shot.display()))
+        .arg(format!("http://127.0.0.1:{port}/?wait=3"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert_success("chromium --screenshot", &out);
+    if let Ok(dir) = std::env::var("ANTICIPATE_SCREENSHOT_DIR") {
+        let _ = std::fs::copy(&shot, std::path::Path::new(&dir).join("view-camera.png"));
+    }
+    drop(v);
+    drop(pipeline);
+}

@@ -52,6 +52,8 @@ fn load_dir(dir: &Path) -> Result<RunData, Failure> {
         },
         method: summary.detector_method.clone(),
         camera: summary.camera.is_some(),
+        // summary.json does not say it; nothing read from a run folder needs it.
+        metres_per_pixel: None,
     };
     Ok(RunData {
         rows,

@@ -215,6 +215,7 @@ mod tests {
                 threshold: 1.0,
                 method: "paper".into(),
                 camera: false,
+                metres_per_pixel: None,
             },
             scenario: String::new(),
             lockstep: true,

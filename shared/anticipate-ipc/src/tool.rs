@@ -133,6 +133,7 @@ mod tests {
             threshold: 3.0,
             method: "paper".to_owned(),
             camera: false,
+            metres_per_pixel: None,
         };
         let stamps = Stamps::new(Some(&info));
         let origin = crate::clock::now_ns();

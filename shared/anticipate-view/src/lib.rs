@@ -4,12 +4,15 @@
 //! own that speaks it too (`page.html`, shipped inside the binary).
 //!
 //! Every topic is a channel with `encoding: json` and `schemaEncoding:
-//! jsonschema`: the JSON and the schemas `record` writes. The run's facts go
-//! in `serverInfo.metadata`. A reader thread takes the samples from iceoryx2
+//! jsonschema`: the JSON and the schemas `record` writes; the camera's
+//! frames, thinned to `--frame-hz`, are Foxglove's `foxglove.RawImage`
+//! (protobuf) with their header beside them, as in a recording (frames.rs).
+//! The run's facts go in `serverInfo.metadata`. A reader thread takes the samples from iceoryx2
 //! (lossy, as every tool: it never slows the pipeline) and hands each
 //! client's subscribed ones to that client's bounded queue; a client that
 //! stops reading loses its own oldest messages only, counted.
 
+mod frames;
 mod protocol;
 
 use anticipate_ipc::failure::{Failure, fail1};
@@ -43,6 +46,10 @@ pub struct ViewArgs {
     /// Messages queued per client before its oldest are dropped.
     #[arg(long, value_name = "N", default_value_t = 2048)]
     pub backlog: usize,
+    /// The camera's frames a second at most, of the run's rate (a browser
+    /// draws 10 VGA frames a second with ease; 0.3 MB each on the socket).
+    #[arg(long, value_name = "HZ", default_value_t = 10.0)]
+    pub frame_hz: f64,
 }
 
 /// The page, as served at `/`.
@@ -108,14 +115,22 @@ fn feed<T: Wire>(ipc: &Ipc, id: u32) -> Result<(Box<dyn Feed>, Channel), Failure
     let channel = Channel {
         id,
         topic: ipc.namespace().service(T::NAME),
+        encoding: "json",
         schema_name: inbox.type_name(),
         schema: String::from_utf8(tools::schema_of::<T>()).unwrap_or_default(),
+        schema_encoding: "jsonschema",
     };
     Ok((Box::new(TopicFeed { inbox, channel: id }), channel))
 }
 
 /// `anticipate view`.
 pub fn run(args: &ViewArgs) -> Result<(), Failure> {
+    let hz = args.frame_hz;
+    if !(hz > 0.0 && hz <= 1000.0) {
+        return Err(Failure::usage(anyhow!(
+            "--frame-hz must be above 0 and at most 1000, not {hz}"
+        )));
+    }
     let addr = format!("{}:{}", args.host, args.port);
     let listener = std::net::TcpListener::bind(&addr)
         .map_err(|e| fail1(anyhow!("cannot listen on {addr}: {e}")))?;
@@ -137,6 +152,14 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
         let (f, c) = anticipate_ipc::with_topic!(*name, T => feed::<T>(&ipc, i as u32 + 1))?;
         feeds.push(f);
         channels.push(c);
+    }
+    if pipeline.camera {
+        // After the registry's ids; one frame every `rate / frame_hz` ticks.
+        let rate = info.as_ref().map_or(100.0, |i| i.rate_hz);
+        let every = (rate / hz).round().max(1.0) as u64;
+        let (f, c) = frames::feed(&ipc, topics::ALL.len() as u32 + 1, every)?;
+        feeds.push(f);
+        channels.extend(c);
     }
     let mut metadata = vec![("namespace".to_owned(), args.namespace.to_string())];
     if let Some(i) = &info {

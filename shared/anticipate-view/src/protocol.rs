@@ -13,7 +13,7 @@ use serde_json::json;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::sync::Mutex;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use tokio::sync::mpsc;
 
 /// The WebSocket subprotocol Foxglove and Lichtblick ask for.
@@ -24,15 +24,26 @@ pub(super) const SUBPROTOCOL: &str = "foxglove.websocket.v1";
 pub(super) struct Channel {
     pub(super) id: u32,
     pub(super) topic: String,
+    /// `json` (a topic's samples, a frame's header) or `protobuf` (a frame's picture).
+    pub(super) encoding: &'static str,
     pub(super) schema_name: String,
+    /// The schema as text (a protobuf FileDescriptorSet in base64).
     pub(super) schema: String,
+    /// `jsonschema` or `protobuf`.
+    pub(super) schema_encoding: &'static str,
 }
+
+/// Bytes queued for one client at most (a frame is 0.3 to 6 MB): past it
+/// the client loses what does not fit, counted as a dropped message.
+pub(super) const CLIENT_QUEUE_BYTES: usize = 64 << 20;
 
 struct Client {
     id: u64,
     /// channel id -> the client's subscription id.
     subs: HashMap<u32, u32>,
     tx: mpsc::Sender<Vec<u8>>,
+    /// Bytes in `tx` not yet sent (at most `CLIENT_QUEUE_BYTES`).
+    queued: Arc<AtomicUsize>,
 }
 
 /// The channels, the connected clients and their subscriptions.
@@ -61,8 +72,16 @@ impl Hub {
         }
     }
 
+    /// Whether any client is subscribed to `channel`.
+    pub(super) fn subscribed(&self, channel: u32) -> bool {
+        self.clients
+            .lock()
+            .is_ok_and(|cs| cs.iter().any(|c| c.subs.contains_key(&channel)))
+    }
+
     /// Sends `payload` of `channel` to every client subscribed to it; a
-    /// client whose queue is full loses this message (counted). Never blocks.
+    /// client whose queue is full (in messages, or in bytes: at most
+    /// `CLIENT_QUEUE_BYTES`) loses this message (counted). Never blocks.
     pub(super) fn publish(&self, channel: u32, log_time: u64, payload: &[u8]) {
         let Ok(clients) = self.clients.lock() else {
             return;
@@ -71,12 +90,21 @@ impl Hub {
             let Some(&sub) = c.subs.get(&channel) else {
                 continue;
             };
-            let mut frame = Vec::with_capacity(13 + payload.len());
+            let len = 13 + payload.len();
+            if c.queued.load(Ordering::Relaxed) + len > CLIENT_QUEUE_BYTES {
+                self.dropped.fetch_add(1, Ordering::Relaxed);
+                continue;
+            }
+            let mut frame = Vec::with_capacity(len);
             frame.push(1);
             frame.extend_from_slice(&sub.to_le_bytes());
             frame.extend_from_slice(&log_time.to_le_bytes());
             frame.extend_from_slice(payload);
+            // Counted before it is queued: the client's task takes it off
+            // once sent, which may come before `try_send` returns.
+            c.queued.fetch_add(len, Ordering::Relaxed);
             if c.tx.try_send(frame).is_err() {
+                c.queued.fetch_sub(len, Ordering::Relaxed);
                 self.dropped.fetch_add(1, Ordering::Relaxed);
             }
         }
@@ -115,10 +143,10 @@ impl Hub {
                 json!({
                     "id": c.id,
                     "topic": c.topic,
-                    "encoding": "json",
+                    "encoding": c.encoding,
                     "schemaName": c.schema_name,
                     "schema": c.schema,
-                    "schemaEncoding": "jsonschema",
+                    "schemaEncoding": c.schema_encoding,
                 })
             })
             .collect();
@@ -139,8 +167,12 @@ impl Hub {
         match msg["op"].as_str() {
             Some("subscribe") => {
                 for s in msg["subscriptions"].as_array().into_iter().flatten() {
-                    if let (Some(sub), Some(ch)) = (s["id"].as_u64(), s["channelId"].as_u64()) {
-                        c.subs.insert(ch as u32, sub as u32);
+                    // Only the channels advertised: a client cannot grow the map.
+                    if let (Some(sub), Some(ch)) = (s["id"].as_u64(), s["channelId"].as_u64())
+                        && let (Ok(sub), Ok(ch)) = (u32::try_from(sub), u32::try_from(ch))
+                        && self.channels.iter().any(|k| k.id == ch)
+                    {
+                        c.subs.insert(ch, sub);
                     }
                 }
             }
@@ -194,11 +226,13 @@ async fn root(
 async fn client(mut socket: WebSocket, hub: Arc<Hub>) {
     let (tx, mut rx) = mpsc::channel::<Vec<u8>>(hub.backlog);
     let id = hub.served.fetch_add(1, Ordering::Relaxed);
+    let queued = Arc::new(AtomicUsize::new(0));
     if let Ok(mut clients) = hub.clients.lock() {
         clients.push(Client {
             id,
             subs: HashMap::new(),
             tx,
+            queued: Arc::clone(&queued),
         });
     }
     let hello = [hub.server_info(), hub.advertise()];
@@ -214,7 +248,11 @@ async fn client(mut socket: WebSocket, hub: Arc<Hub>) {
                 Some(Ok(_)) => {}
             },
             frame = rx.recv() => match frame {
-                Some(f) => ok = socket.send(Message::Binary(f.into())).await.is_ok(),
+                Some(f) => {
+                    let len = f.len();
+                    ok = socket.send(Message::Binary(f.into())).await.is_ok();
+                    queued.fetch_sub(len, Ordering::Relaxed);
+                }
                 None => break,
             },
         }

@@ -28,3 +28,44 @@ pub(super) fn verifier(info: &RunInfo) -> Option<iceoryx2::service::attribute::A
     }
     Some(v)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use anticipate_model::output::RunMode;
+
+    /// Every fact fits in a service's attributes (iceoryx2 keeps
+    /// `MAX_ATTRIBUTES` of them; one more and the verifier would be None,
+    /// the topics made without facts), and they read back as they were.
+    #[test]
+    fn the_facts_fit_in_the_attributes_and_read_back() {
+        for (camera, m) in [(false, None), (true, Some(0.03))] {
+            let info = RunInfo {
+                rate_hz: 100.0,
+                delay_ticks: 65,
+                ticks: 10_000,
+                mode: RunMode::LockStep,
+                anticipation: true,
+                threshold: 3.0,
+                method: "paper".to_owned(),
+                camera,
+                metres_per_pixel: m,
+            };
+            assert!(info.pairs().len() <= iceoryx2::constants::MAX_ATTRIBUTES);
+            assert!(verifier(&info).is_some());
+            let pairs = info.pairs();
+            let back = RunInfo::from_pairs(|k| {
+                pairs.iter().find(|(p, _)| *p == k).map(|(_, v)| v.clone())
+            });
+            assert_eq!(back.as_ref(), Some(&info));
+        }
+        // A recording made before the camera's scale was written.
+        let old = RunInfo::from_pairs(|k| match k {
+            "anticipate.camera" | "anticipate.anticipation" => Some("true".to_owned()),
+            "anticipate.mode" => Some("lockstep".to_owned()),
+            "anticipate.method" => None,
+            _ => Some("1".to_owned()),
+        });
+        assert!(old.is_some_and(|i| i.camera && i.metres_per_pixel.is_none()));
+    }
+}

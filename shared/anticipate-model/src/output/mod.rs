@@ -510,11 +510,15 @@ pub struct RunInfo {
     /// Whether the scenario has a `[camera]`: the pipeline then has the
     /// `frame` and `measured` topics and `ball-tracker` (`graph::Pipeline`).
     pub camera: bool,
+    /// The camera's metres a pixel (`[camera] metres_per_pixel`), for a tool
+    /// that places a position in a frame; None without a camera.
+    pub metres_per_pixel: Option<f64>,
 }
 
 impl RunInfo {
     /// The run's facts as key-value pairs (`anticipate.rate_hz`, ...), as
     /// iceoryx2 attributes and MCAP metadata carry them.
+    /// At most 8: iceoryx2 0.10 keeps 8 attributes a service.
     pub fn pairs(&self) -> [(&'static str, String); 8] {
         [
             ("anticipate.rate_hz", format!("{:?}", self.rate_hz)),
@@ -524,7 +528,16 @@ impl RunInfo {
             ("anticipate.anticipation", self.anticipation.to_string()),
             ("anticipate.threshold", format!("{:?}", self.threshold)),
             ("anticipate.method", self.method.clone()),
-            ("anticipate.camera", self.camera.to_string()),
+            // With the camera its metres a pixel (`true` in recordings made
+            // before the scale was written), else `false`.
+            (
+                "anticipate.camera",
+                match (self.camera, self.metres_per_pixel) {
+                    (false, _) => "false".to_owned(),
+                    (true, None) => "true".to_owned(),
+                    (true, Some(m)) => format!("{m:?}"),
+                },
+            ),
         ]
     }
 
@@ -540,7 +553,10 @@ impl RunInfo {
             // Recordings made before the method was recorded used the report's rule.
             method: get("anticipate.method").unwrap_or_else(|| "paper".to_owned()),
             // Recordings made before the camera had none.
-            camera: get("anticipate.camera").is_some_and(|c| c == "true"),
+            camera: get("anticipate.camera").is_some_and(|c| c != "false"),
+            metres_per_pixel: get("anticipate.camera")
+                .and_then(|m| m.parse().ok())
+                .filter(|m: &f64| m.is_finite() && *m > 0.0),
         })
     }
 }

@@ -195,6 +195,7 @@ fn open_node(
         threshold: scenario.detector_params().b_threshold(),
         method: scenario.detector.method.name().to_owned(),
         camera: scenario.camera.is_some(),
+        metres_per_pixel: scenario.camera.as_ref().map(|c| c.metres_per_pixel),
     };
     node.describe_run(run_info.clone());
     node.limit_ticks(scenario.ticks().saturating_sub(1), true);
