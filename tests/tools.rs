@@ -409,7 +409,10 @@ fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
             .as_f64()
             .is_some_and(|ms| ms >= 0.0)
     );
-    assert_eq!(r["processes"].as_object().map(|o| o.len()), Some(5), "{r}");
+    // The five services and their launcher.
+    let procs = r["processes"].as_object().cloned().unwrap_or_default();
+    assert_eq!(procs.len(), 6, "{r}");
+    assert!(procs.contains_key("launcher"), "{r}");
     for (name, p) in r["processes"].as_object().cloned().unwrap_or_default() {
         assert!(p["peak_rss_kib"].as_u64().unwrap_or(0) > 0, "{name}: {p}");
         assert!(p["cpu_percent"].is_f64(), "{name}: {p}");

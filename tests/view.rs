@@ -250,66 +250,87 @@ fn subscribe_msg(subs: &[(u32, &serde_json::Value)]) -> String {
     serde_json::json!({"op": "subscribe", "subscriptions": s}).to_string()
 }
 
-/// Contract: the page served at `/` draws the live run in a real browser
-/// (headless Chromium): it reports the ticks it drew in its title, and the
-/// screenshot is written (docs/figures/view.png is one such, looked at).
-#[test]
-fn the_page_draws_the_live_run_in_a_real_browser() {
-    let Some(browser) = ["chromium", "chromium-browser"].into_iter().find(|b| {
+/// Debian's chromium (or chromium-browser), or None after saying the test skips.
+fn browser() -> Option<&'static str> {
+    let found = ["chromium", "chromium-browser"].into_iter().find(|b| {
         Command::new(b)
             .arg("--version")
             .output()
             .is_ok_and(|o| o.status.success())
-    }) else {
+    });
+    if found.is_none() {
         skip("chromium", "not installed (apt-get install chromium)");
-        return;
-    };
-    let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 20.0");
-    let (tmp, ns, pipeline) = running_pipeline("page", &scenario);
-    let port = free_port();
-    let v = view(&ns, port, &[]);
-    let shot = tmp.path().join("view.png");
-    // `?wait=S` holds the page's load event S seconds: S seconds of live data.
+    }
+    found
+}
+
+/// The page at `port` as headless `browser` leaves it after `wait` seconds
+/// of live data (its DOM), and the number its title gives after `after`.
+fn page_after(browser: &str, port: u16, wait: u32, after: &str) -> (String, u64) {
+    let dom = Command::new(browser)
+        .args(["--headless", "--no-sandbox", "--disable-gpu", "--dump-dom"])
+        .arg(format!("http://127.0.0.1:{port}/?wait={wait}"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let html = String::from_utf8_lossy(&dom.stdout).into_owned();
+    let n = html
+        .split(after)
+        .nth(1)
+        .and_then(|t| t.split(' ').next())
+        .and_then(|n| n.parse::<u64>().ok())
+        .unwrap_or(0);
+    (html, n)
+}
+
+/// A screenshot of the page at `port` in headless `browser`, `height`
+/// pixels high, after `wait` seconds of live data, written to `shot` (and
+/// copied into `ANTICIPATE_SCREENSHOT_DIR`, if set); returns its bytes.
+fn screenshot(browser: &str, port: u16, wait: u32, height: u32, shot: &std::path::Path) -> Vec<u8> {
     let out = Command::new(browser)
         .args([
             "--headless",
             "--no-sandbox",
             "--disable-gpu",
             "--hide-scrollbars",
-            "--window-size=1280,900",
+            &format!("--window-size=1280,{height}"),
         ])
         .arg(format!("--screenshot={}", shot.display()))
-        .arg(format!("http://127.0.0.1:{port}/?wait=4"))
+        .arg(format!("http://127.0.0.1:{port}/?wait={wait}"))
         .output()
         .unwrap_or_else(|e| panic!("{e}"));
     assert_success("chromium --screenshot", &out);
-    let png = std::fs::read(&shot).unwrap_or_default();
+    if let (Ok(dir), Some(name)) = (std::env::var("ANTICIPATE_SCREENSHOT_DIR"), shot.file_name()) {
+        let _ = std::fs::copy(shot, std::path::Path::new(&dir).join(name));
+    }
+    std::fs::read(shot).unwrap_or_default()
+}
+
+/// Contract: the page served at `/` draws the live run in a real browser
+/// (headless Chromium): it reports the ticks it drew in its title, and the
+/// screenshot is written (docs/figures/view.png is one such, looked at).
+#[test]
+fn the_page_draws_the_live_run_in_a_real_browser() {
+    let Some(browser) = browser() else {
+        return;
+    };
+    let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 20.0");
+    let (tmp, ns, pipeline) = running_pipeline("page", &scenario);
+    let port = free_port();
+    let v = view(&ns, port, &[]);
+    // `?wait=S` holds the page's load event S seconds: S seconds of live data.
+    let png = screenshot(browser, port, 4, 900, &tmp.path().join("view.png"));
     assert!(
         png.starts_with(b"\x89PNG") && png.len() > 20_000,
         "screenshot of {} bytes",
         png.len()
     );
-    let dom = Command::new(browser)
-        .args(["--headless", "--no-sandbox", "--disable-gpu", "--dump-dom"])
-        .arg(format!("http://127.0.0.1:{port}/?wait=3"))
-        .output()
-        .unwrap_or_else(|e| panic!("{e}"));
-    let html = String::from_utf8_lossy(&dom.stdout);
-    let drawn = html
-        .split("<title>anticipate view: ")
-        .nth(1)
-        .and_then(|t| t.split(' ').next())
-        .and_then(|n| n.parse::<u64>().ok())
-        .unwrap_or(0);
+    let (html, drawn) = page_after(browser, port, 3, "<title>anticipate view: ");
     // 3 s at 100 Hz: about 300 ticks (less when the browser starts slowly).
     assert!(
         drawn > 50,
         "the page drew {drawn} ticks:\n{}",
         &html[..html.len().min(2000)]
     );
-    if let Ok(dir) = std::env::var("ANTICIPATE_SCREENSHOT_DIR") {
-        let _ = std::fs::copy(&shot, std::path::Path::new(&dir).join("view.png"));
-    }
     drop(v);
     drop(pipeline);
 }
@@ -449,30 +470,13 @@ fn the_view_sends_the_camera_frames_as_foxglove_images_thinned() {
 /// docs/figures/view-camera.png is one such, looked at).
 #[test]
 fn the_page_draws_the_camera_frames_in_a_real_browser() {
-    let Some(browser) = ["chromium", "chromium-browser"].into_iter().find(|b| {
-        Command::new(b)
-            .arg("--version")
-            .output()
-            .is_ok_and(|o| o.status.success())
-    }) else {
-        skip("chromium", "not installed (apt-get install chromium)");
+    let Some(browser) = browser() else {
         return;
     };
     let (tmp, ns, pipeline) = running_pipeline("page-cam", &camera_scenario(20.0));
     let port = free_port();
     let v = view(&ns, port, &[]);
-    let dom = Command::new(browser)
-        .args(["--headless", "--no-sandbox", "--disable-gpu", "--dump-dom"])
-        .arg(format!("http://127.0.0.1:{port}/?wait=3"))
-        .output()
-        .unwrap_or_else(|e| panic!("{e}"));
-    let html = String::from_utf8_lossy(&dom.stdout);
-    let frames = html
-        .split("ticks drawn, ")
-        .nth(1)
-        .and_then(|t| t.split(' ').next())
-        .and_then(|n| n.parse::<u64>().ok())
-        .unwrap_or(0);
+    let (html, frames) = page_after(browser, port, 3, "ticks drawn, ");
     // 3 s at 10 frames a second: about 30 (fewer when the browser starts slowly).
     assert!(
         frames > 3,
@@ -483,23 +487,12 @@ fn the_page_draws_the_camera_frames_in_a_real_browser() {
         html.contains("id=\"camfig\"") && !html.contains("id=\"camfig\" hidden"),
         "the camera's figure is hidden"
     );
-    let shot = tmp.path().join("view-camera.png");
-    let out = Command::new(browser)
-        .args([
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--hide-scrollbars",
-            "--window-size=1280,1300",
-        ])
-        .arg(format!("--screenshot={}", shot.display()))
-        .arg(format!("http://127.0.0.1:{port}/?wait=3"))
-        .output()
-        .unwrap_or_else(|e| panic!("{e}"));
-    assert_success("chromium --screenshot", &out);
-    if let Ok(dir) = std::env::var("ANTICIPATE_SCREENSHOT_DIR") {
-        let _ = std::fs::copy(&shot, std::path::Path::new(&dir).join("view-camera.png"));
-    }
+    let png = screenshot(browser, port, 3, 1300, &tmp.path().join("view-camera.png"));
+    assert!(
+        png.starts_with(b"\x89PNG"),
+        "screenshot of {} bytes",
+        png.len()
+    );
     drop(v);
     drop(pipeline);
 }

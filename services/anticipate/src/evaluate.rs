@@ -29,6 +29,12 @@ pub struct EvaluateArgs {
     /// Also write a Markdown report here (e.g. EVALUATION.md).
     #[arg(long, value_name = "FILE")]
     pub report: Option<PathBuf>,
+    /// See through the camera (`[camera]` at its defaults, 640 x 480 mono8)
+    /// with this sensor noise, grey levels (0 to 64), instead of the state
+    /// with `perception.noise_std`: the same scenarios through pixels and
+    /// the tracker (about 0.7 ms a tick: minutes, not seconds).
+    #[arg(long, value_name = "GREY")]
+    pub camera_noise: Option<f64>,
 }
 
 /// Runs the evaluation and writes its files.
@@ -44,12 +50,20 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
             "--false-alarms-per-hour must be > 0"
         )));
     }
+    if let Some(n) = args.camera_noise
+        && !(0.0..=64.0).contains(&n)
+    {
+        return Err(Failure::usage(anyhow!(
+            "--camera-noise must be 0 to 64 grey levels, not {n}"
+        )));
+    }
     crate::check_out_dir(&args.out)?;
     let cfg = Config {
         scenarios: args.scenarios,
         calibration_hours: args.calibration_hours,
         false_alarms_per_hour: args.false_alarms_per_hour,
         seed: args.seed,
+        camera_noise: args.camera_noise,
     };
     let bar = indicatif::ProgressBar::new(0);
     let ev = evaluate(&cfg, &|n| {
@@ -63,7 +77,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
     let json = serde_json::json!({
         "scenarios": args.scenarios, "seed": args.seed, "calibration_hours": args.calibration_hours,
         "false_alarms_per_hour_target": target, "noise_std_max": noise_max,
-        "changes": ev.changes, "results": ev.results,
+        "changes": ev.changes, "results": ev.results, "camera_noise": args.camera_noise,
         "paired_delays": ev.paired_delays,
     });
     let bytes = serde_json::to_vec_pretty(&json).map_err(|e| Failure {
@@ -84,8 +98,16 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
     );
     if let Some(report) = &args.report {
         let md = format!(
-            "Suite: {} seeded scenarios (seed {}), {} changes of plane, noise_std up to {:.3}; {} h of change-free runs for calibration; every detector set to {} false alarm(s) per hour.\n\n{table}",
-            args.scenarios, args.seed, json["changes"], noise_max, args.calibration_hours, target
+            "Suite: {} seeded scenarios (seed {}), {} changes of plane, {}; {} h of change-free runs for calibration; every detector set to {} false alarm(s) per hour.\n\n{table}",
+            args.scenarios,
+            args.seed,
+            json["changes"],
+            match args.camera_noise {
+                Some(n) => format!("seen through the camera with {n} grey levels of sensor noise"),
+                None => format!("noise_std up to {noise_max:.3}"),
+            },
+            args.calibration_hours,
+            target
         );
         anticipate_model::output::write_atomic(report, md.as_bytes())
             .map_err(|e| Failure::usage(anyhow!("cannot write {e}")))?;

@@ -107,7 +107,7 @@ pub struct Report {
     pub samples_lost_by_tool: u64,
     /// Ticks that some stage never published (lost inside the pipeline).
     pub ticks_missing_in_pipeline: u64,
-    /// CPU and memory of each service.
+    /// CPU and memory of each service and of the launcher.
     pub processes: BTreeMap<String, ProcessStats>,
     /// The bare ring, when `--baseline`.
     pub baseline: Option<Stats>,
@@ -138,7 +138,8 @@ fn peak_rss_kib(pid: u32) -> Option<u64> {
     line.split_whitespace().nth(1)?.parse().ok()
 }
 
-/// The pids of the services of a namespace, from their command lines.
+/// The pids of the services of a namespace and of its launcher (as
+/// `launcher`), from their command lines.
 pub fn service_pids(ns: &Namespace) -> BTreeMap<String, u32> {
     let mut out = BTreeMap::new();
     let Ok(entries) = std::fs::read_dir("/proc") else {
@@ -162,6 +163,13 @@ pub fn service_pids(ns: &Namespace) -> BTreeMap<String, u32> {
             .any(|w| w[0] == "--namespace" && w[1] == ns.as_str());
         if ours && anticipate_ipc::graph::SERVICES.contains(&name) {
             out.insert(name.to_owned(), pid);
+        } else if name == "anticipate"
+            && args.get(1).is_some_and(|a| a == "launch")
+            && (ours
+                || (ns.as_str() == anticipate_ipc::topics::DEFAULT_NAMESPACE
+                    && !args.iter().any(|a| a.starts_with("--namespace"))))
+        {
+            out.insert("launcher".to_owned(), pid);
         }
     }
     out

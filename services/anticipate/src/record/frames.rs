@@ -13,23 +13,20 @@
 //! frame is still read, so that a lossless recorder keeps a lock-step run
 //! whole).
 
-use super::{Channel, McapWriter, RecordError};
+use super::{Channel, McapWriter, RecordError, Tally};
 use crate::{Failure, fail1};
 use anticipate_ipc::images::{self, HEADER_SUFFIX};
 use anticipate_ipc::ipc::{self, FrameInbox, Ipc};
 use anticipate_ipc::samples::{FLAG_LAST_TICK, FrameHeader};
 use anticipate_ipc::tool::{Stamps, not_running, schema_of};
 use anticipate_ipc::topics::FRAME;
-use std::cell::Cell;
 
 pub(super) struct FrameChannel {
     inbox: FrameInbox,
     image: u16,
     header: u16,
     every: u64,
-    count: Cell<u64>,
-    first_tick: Cell<Option<u64>>,
-    ended: Cell<bool>,
+    tally: Tally,
 }
 
 /// Opens the frame topic's reader and its two channels in `w`.
@@ -69,9 +66,7 @@ pub(super) fn open(
         image,
         header,
         every: every.max(1),
-        count: Cell::default(),
-        first_tick: Cell::default(),
-        ended: Cell::default(),
+        tally: Tally::default(),
     }))
 }
 
@@ -91,7 +86,7 @@ impl Channel for FrameChannel {
         self.inbox.drain(|f| {
             let h = *f.header();
             if h.header.flags & FLAG_LAST_TICK != 0 {
-                self.ended.set(true);
+                self.tally.ended.set(true);
             }
             if !h.header.tick.is_multiple_of(self.every) {
                 return Ok::<_, RecordError>(());
@@ -110,22 +105,16 @@ impl Channel for FrameChannel {
             serde_json::to_writer(&mut buf, &h).map_err(write_error)?;
             w.write_to_known_channel(&message(self.header), &buf)
                 .map_err(write_error)?;
-            self.count.set(self.count.get() + 1);
-            if self.first_tick.get().is_none() {
-                self.first_tick.set(Some(h.header.tick));
-            }
+            self.tally.wrote(h.header.tick);
             Ok(())
         })
     }
-    fn ended(&self) -> bool {
-        self.ended.get()
-    }
-    fn count(&self) -> u64 {
-        self.count.get()
+    fn tally(&self) -> &Tally {
+        &self.tally
     }
     fn first_tick(&self) -> Option<u64> {
         // Thinned, the first frame kept may come after the first one read.
-        self.first_tick.get().filter(|_| self.every == 1)
+        self.tally.first_tick.get().filter(|_| self.every == 1)
     }
     fn lost(&self) -> u64 {
         self.inbox.lost()

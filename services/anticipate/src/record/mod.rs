@@ -46,14 +46,38 @@ pub struct RecordArgs {
 
 type McapWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
 
+/// What a channel has written: how many samples, the first one's tick,
+/// whether the run's last tick came.
+#[derive(Default)]
+struct Tally {
+    count: std::cell::Cell<u64>,
+    first_tick: std::cell::Cell<Option<u64>>,
+    ended: std::cell::Cell<bool>,
+}
+
+impl Tally {
+    /// One sample of `tick` written.
+    fn wrote(&self, tick: u64) {
+        self.count.set(self.count.get() + 1);
+        if self.first_tick.get().is_none() {
+            self.first_tick.set(Some(tick));
+        }
+    }
+}
+
 /// One recorded topic, type-erased.
 trait Channel {
     fn name(&self) -> &'static str;
     fn wakeable(&self) -> &dyn ipc::Wakeable;
     /// Writes every waiting sample, stamped by `stamps`; returns how many.
     fn drain_into(&self, w: &mut McapWriter, stamps: &Stamps) -> Result<usize, RecordError>;
-    fn ended(&self) -> bool;
-    fn count(&self) -> u64;
+    fn tally(&self) -> &Tally;
+    fn ended(&self) -> bool {
+        self.tally().ended.get()
+    }
+    fn count(&self) -> u64 {
+        self.tally().count.get()
+    }
     /// The tick of the first sample written, if any, of a topic with a
     /// sample at every tick (`events` has one at each event only).
     fn first_tick(&self) -> Option<u64>;
@@ -88,9 +112,7 @@ impl std::error::Error for RecordError {}
 struct TopicChannel<T: Wire> {
     inbox: Inbox<T>,
     channel: u16,
-    count: std::cell::Cell<u64>,
-    first_tick: std::cell::Cell<Option<u64>>,
-    ended: std::cell::Cell<bool>,
+    tally: Tally,
 }
 
 impl<T: Wire> Channel for TopicChannel<T> {
@@ -105,7 +127,7 @@ impl<T: Wire> Channel for TopicChannel<T> {
         self.inbox.drain(|s: T| {
             let h = *s.header();
             if h.flags & FLAG_LAST_TICK != 0 {
-                self.ended.set(true);
+                self.tally.ended.set(true);
             }
             buf.clear();
             serde_json::to_writer(&mut buf, &s).map_err(|e| RecordError::Write(e.to_string()))?;
@@ -117,21 +139,15 @@ impl<T: Wire> Channel for TopicChannel<T> {
             };
             w.write_to_known_channel(&header, &buf)
                 .map_err(|e| RecordError::Write(format!("{:#}", anyhow::Error::new(e))))?;
-            self.count.set(self.count.get() + 1);
-            if self.first_tick.get().is_none() {
-                self.first_tick.set(Some(h.tick));
-            }
+            self.tally.wrote(h.tick);
             Ok(())
         })
     }
-    fn ended(&self) -> bool {
-        self.ended.get()
-    }
-    fn count(&self) -> u64 {
-        self.count.get()
+    fn tally(&self) -> &Tally {
+        &self.tally
     }
     fn first_tick(&self) -> Option<u64> {
-        self.first_tick.get().filter(|_| T::EVERY_TICK)
+        self.tally.first_tick.get().filter(|_| T::EVERY_TICK)
     }
     fn lost(&self) -> u64 {
         self.inbox.lost()
@@ -166,9 +182,7 @@ fn open_channel<T: Wire>(
     Ok(Box::new(TopicChannel {
         inbox,
         channel,
-        count: Default::default(),
-        first_tick: Default::default(),
-        ended: Default::default(),
+        tally: Tally::default(),
     }))
 }
 

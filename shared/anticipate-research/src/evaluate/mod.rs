@@ -14,6 +14,9 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
+use tables::{PAIRED_REFERENCE, markdown_table, paired_table};
+
+mod tables;
 
 /// What to evaluate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -26,6 +29,11 @@ pub struct Config {
     pub false_alarms_per_hour: f64,
     /// Seed of the suite.
     pub seed: u64,
+    /// The loop sees through the camera (`[camera]` at its defaults) with
+    /// this sensor noise, grey levels, instead of the drive's state with
+    /// `perception.noise_std` (which is then 0): the same scenarios, drawn
+    /// from the same seed, seen through pixels and the tracker.
+    pub camera_noise: Option<f64>,
 }
 
 /// What an evaluation found.
@@ -57,14 +65,14 @@ impl Evaluation {
 pub fn evaluate(cfg: &Config, progress: &(dyn Fn(usize) + Sync)) -> Evaluation {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let suite: Vec<Scenario> = (0..cfg.scenarios)
-        .map(|_| random_scenario(&mut rng, None))
+        .map(|_| random_scenario(&mut rng, None, cfg.camera_noise))
         .collect();
     let free_runs = 4usize;
     let free_s = (cfg.calibration_hours * 3600.0 / free_runs as f64)
         .round()
         .max(120.0);
     let free: Vec<Scenario> = (0..free_runs)
-        .map(|_| random_scenario(&mut rng, Some(free_s)))
+        .map(|_| random_scenario(&mut rng, Some(free_s), cfg.camera_noise))
         .collect();
     let all: Vec<&Scenario> = suite.iter().chain(&free).collect();
     let mut streams: Vec<Stream> = all
@@ -180,8 +188,13 @@ struct Stream {
     noise: f64,
 }
 
-/// A random scenario of the suite (or a change-free one, with one plane).
-fn random_scenario(rng: &mut ChaCha8Rng, change_free_s: Option<f64>) -> Scenario {
+/// A random scenario of the suite (or a change-free one, with one plane),
+/// seen through the camera with `camera_noise`, if given.
+fn random_scenario(
+    rng: &mut ChaCha8Rng,
+    change_free_s: Option<f64>,
+    camera_noise: Option<f64>,
+) -> Scenario {
     let mut s = Scenario::paper();
     let planes = if change_free_s.is_some() {
         1
@@ -218,6 +231,15 @@ fn random_scenario(rng: &mut ChaCha8Rng, change_free_s: Option<f64>) -> Scenario
     s.perception.noise_std = rng.random_range(0.0..=0.05);
     s.perception.delay_ticks = rng.random_range(10..=100);
     s.perception.seed = rng.random();
+    if let Some(noise) = camera_noise {
+        // No draw of its own: the same scenarios as in the state mode.
+        s.camera = Some(anticipate_model::camera::CameraConfig {
+            noise,
+            seed: s.perception.seed,
+            ..Default::default()
+        });
+        s.perception.noise_std = 0.0;
+    }
     s
 }
 
@@ -240,7 +262,10 @@ fn stream(s: &Scenario) -> Stream {
         changes,
         delay: s.perception.delay_ticks,
         rate: s.time.rate_hz,
-        noise: s.perception.noise_std,
+        noise: s
+            .camera
+            .as_ref()
+            .map_or(s.perception.noise_std, |c| c.noise),
     }
 }
 
@@ -543,51 +568,4 @@ fn paired(
         same_tick: same,
         reference_later: later,
     }
-}
-
-/// The detector every other one's delays are paired with.
-const PAIRED_REFERENCE: &str = "peak-ratio (ours, calibrated)";
-
-fn paired_table(pairs: &[PairedDelays]) -> String {
-    let mut s = format!(
-        "Delays paired with `{PAIRED_REFERENCE}`, on the changes both find (difference = the detector's delay - ours; positive: ours is sooner):\n\n| detector | changes both find | median difference, s [95% CI] | 5th / 95th percentile, s | ours sooner / same tick / ours later |\n|---|---|---|---|---|\n"
-    );
-    for p in pairs {
-        let c = &p.median_difference_s;
-        s.push_str(&format!(
-            "| {} | {} | {:.3} [{:.3}, {:.3}] | {:.3} / {:.3} | {} / {} / {} |\n",
-            p.method,
-            p.changes_both_find,
-            c.value,
-            c.lo,
-            c.hi,
-            p.p5_difference_s,
-            p.p95_difference_s,
-            p.reference_sooner,
-            p.same_tick,
-            p.reference_later
-        ));
-    }
-    s
-}
-
-fn markdown_table(results: &[MethodResult]) -> String {
-    let ci = |c: &Ci, d: usize| format!("{:.d$} [{:.d$}, {:.d$}]", c.value, c.lo, c.hi);
-    let mut s = String::from(
-        "| detector | threshold (ours: FA/h setting) | FA/h change-free | recall [95% CI] | FA/h in the suite [95% CI] | median delay beyond tau, s [95% CI] | p95 delay, s | F1 [95% CI] |\n|---|---|---|---|---|---|---|---|\n",
-    );
-    for r in results {
-        s.push_str(&format!(
-            "| {} | {:.3} | {:.2} | {} | {} | {} | {:.3} | {} |\n",
-            r.method,
-            r.threshold,
-            r.false_alarms_per_hour_change_free,
-            ci(&r.recall, 3),
-            ci(&r.false_alarms_per_hour_suite, 1),
-            ci(&r.median_delay_s, 3),
-            r.p95_delay_s,
-            ci(&r.f1, 3)
-        ));
-    }
-    s
 }
