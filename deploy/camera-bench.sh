@@ -15,16 +15,18 @@
 # table only.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
-build_binaries release camera
 run_s="${RUN_S:-100}"
 measure_s="${MEASURE_S:-90}"
 domain="camb$$"
 camera="$(cat deploy/scenarios/camera.toml)"
 printf '[time]\nduration_s = %s\n' "$run_s" > "$work/state.toml"
 printf '%s\n[time]\nduration_s = %s\n' "$camera" "$run_s" > "$work/vga.toml"
-# 1080p rgb at 30 Hz: the same run, the frame 1920 x 1080 x 3 (the camera's
-# keys are the first lines of camera.toml's [camera]).
-printf '%s\n[time]\nduration_s = %s\nrate_hz = 30.0\n' \
+# 1080p rgb at 30 Hz: the same run, the frame 1920 x 1080 x 3 at 0.015 m a
+# pixel (28.8 m x 16.2 m; the camera's keys are the first lines of
+# camera.toml's [camera]), and the perception delay kept at 0.65 s: 20
+# ticks at 30 Hz (65 ticks, 2.2 s there, make the loop diverge: the ball
+# leaves the frame for good).
+printf '%s\n[time]\nduration_s = %s\nrate_hz = 30.0\n[perception]\ndelay_ticks = 20\n' \
   "$(printf '%s\n' "$camera" | sed -e 's/^width = .*/width = 1920/' -e 's/^height = .*/height = 1080/' -e 's/^encoding = .*/encoding = "rgb8"/' -e 's/^metres_per_pixel = .*/metres_per_pixel = 0.015/')" \
   "$run_s" > "$work/hd.toml"
 for s in state vga hd; do

@@ -16,11 +16,16 @@ source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 scenarios="${SCENARIOS:-10}"
 hours="${HOURS:-0.5}"
 noises="${NOISES:-0 2 8 16 32}"
+# Each run's evaluation.json is kept in target/evaluate-camera/ (the table
+# can be made again from them).
+keep="$target/evaluate-camera"
+mkdir -p "$keep"
 ev() { # name, extra args
   local name="$1"; shift
   echo "== evaluate $name" >&2
   "$bin/anticipate" evaluate --scenarios "$scenarios" --seed 1 --calibration-hours "$hours" \
     --out "$work/$name" "$@" > /dev/null
+  mkdir -p "$keep/$name" && cp "$work/$name/evaluation.json" "$keep/$name/"
 }
 # The state, with its own sensor noise (noise_std 0 to 0.05), beside it.
 ev state
@@ -56,8 +61,9 @@ def rows(name, label):
     d = json.load(open(f"{w}/{name}/evaluation.json"))
     for r in d["results"]:
         if r["method"] in ("peak-ratio (ours, set to the rate)", "paper (b = 3, the report's)", "cusum (calibrated)"):
-            ci = lambda c: f"{c['value']:.3f} [{c['lo']:.3f}, {c['hi']:.3f}]"
-            print(f"| {label} | {r['method']} | {ci(r['recall'])} | {ci(r['false_alarms_per_hour_suite'])} | {r['false_alarms_per_hour_change_free']:.2f} | {ci(r['median_delay_s'])} | {r['p95_delay_s']:.3f} |")
+            f = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"   # null: nothing found to take a delay of
+            ci = lambda c: f"{f(c['value'])} [{f(c['lo'])}, {f(c['hi'])}]"
+            print(f"| {label} | {r['method']} | {ci(r['recall'])} | {ci(r['false_alarms_per_hour_suite'])} | {f(r['false_alarms_per_hour_change_free'], 2)} | {ci(r['median_delay_s'])} | {f(r['p95_delay_s'])} |")
 rows("state", "state, noise_std 0 to 0.05")
 for n in noises:
     rows(f"camera-{n}", f"camera, {n} grey levels")
