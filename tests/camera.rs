@@ -70,12 +70,7 @@ fn the_paper_run_seen_through_the_camera_finds_both_events_and_is_deterministic(
 
 /// The camera scenario cut to `seconds` (the first change of plane is at 33 s).
 fn camera_for(dir: &std::path::Path, seconds: f64) -> std::path::PathBuf {
-    let text = std::fs::read_to_string(camera_toml()).unwrap_or_default();
-    scenario_file(
-        dir,
-        "camera-short.toml",
-        &format!("{text}\n[time]\nduration_s = {seconds}\n"),
-    )
+    scenario_file(dir, "camera-short.toml", &camera_toml_for(seconds))
 }
 
 /// Contract (issue #26, item 4): the pipeline with the camera, six

@@ -307,17 +307,6 @@ fn wait_for_topic(ns: &str) {
     }
 }
 
-/// The camera scenario cut to `seconds`.
-fn camera_scenario(dir: &Path, seconds: f64) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
-        .unwrap_or_else(|e| panic!("{e}"));
-    scenario_file(
-        dir,
-        "camera.toml",
-        &format!("{text}\n[time]\nduration_s = {seconds}\n"),
-    )
-}
-
 /// Checks `file`'s frames with tests/support/foxglove_frames.py (Foxglove's
 /// schema package and PyPI's mcap reader); returns what it printed.
 fn foxglove_check(python: &Path, file: &Path, every: u64) -> serde_json::Value {
@@ -385,7 +374,7 @@ fn nth_message(file: &Path, suffix: &str, n: usize) -> usize {
 fn frames_are_recorded_as_foxglove_images_and_replay_to_the_byte() {
     let tmp = tempdir();
     let dir = tmp.path();
-    let scen = camera_scenario(dir, 2.0);
+    let scen = scenario_file(dir, "camera.toml", &camera_toml_for(2.0));
     let ns = namespace("rec-cam");
     let recorded = dir.join("cam-run");
     let l = launch(

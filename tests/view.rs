@@ -335,13 +335,6 @@ fn the_page_draws_the_live_run_in_a_real_browser() {
     drop(pipeline);
 }
 
-/// A run of the camera scenario for `seconds`, as TOML text.
-fn camera_scenario(seconds: f64) -> String {
-    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
-        .unwrap_or_else(|e| panic!("{e}"));
-    format!("{text}\n[time]\nduration_s = {seconds}\n")
-}
-
 /// Contract (issue #26, item 5): with the camera the view advertises the
 /// frames as Foxglove's `foxglove.RawImage` (protobuf, its schema as base64
 /// text, which is the Foxglove SDK's) beside their `FrameHeader` (JSON), and
@@ -352,7 +345,7 @@ fn camera_scenario(seconds: f64) -> String {
 fn the_view_sends_the_camera_frames_as_foxglove_images_thinned() {
     use base64::Engine;
     use foxglove::{Decode, Encode};
-    let (_tmp, ns, pipeline) = running_pipeline("view-cam", &camera_scenario(8.0));
+    let (_tmp, ns, pipeline) = running_pipeline("view-cam", &camera_toml_for(8.0));
     let port = free_port();
     let v = view(&ns, port, &["--frame-hz", "20"]);
     let rt = tokio::runtime::Builder::new_current_thread()
@@ -473,7 +466,7 @@ fn the_page_draws_the_camera_frames_in_a_real_browser() {
     let Some(browser) = browser() else {
         return;
     };
-    let (tmp, ns, pipeline) = running_pipeline("page-cam", &camera_scenario(20.0));
+    let (tmp, ns, pipeline) = running_pipeline("page-cam", &camera_toml_for(20.0));
     let port = free_port();
     let v = view(&ns, port, &[]);
     let (html, frames) = page_after(browser, port, 3, "ticks drawn, ");

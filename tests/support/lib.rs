@@ -413,3 +413,11 @@ pub fn python_or_skip() -> Option<&'static Path> {
         }
     }
 }
+
+/// deploy/scenarios/camera.toml (the report's run through the camera) cut
+/// to `seconds`, as TOML text (the first change of plane is at 33 s).
+pub fn camera_toml_for(seconds: f64) -> String {
+    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
+        .unwrap_or_else(|e| panic!("{e}"));
+    format!("{text}\n[time]\nduration_s = {seconds}\n")
+}
