@@ -232,12 +232,15 @@ fn a_camera_launch_refuses_what_it_cannot_do_yet_by_name() {
         toml.to_str().unwrap_or_default(),
         "--out",
         out.to_str().unwrap_or_default(),
-        "--restart",
+        "--listen",
+        "tcp/127.0.0.1:0",
+        "--remote",
+        "adaptive-response",
     ]);
     assert_eq!(code(&o.status), 2, "{}", show(&o));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("`camera`") && err.contains("--restart"),
+        err.contains("`camera`") && err.contains("--remote"),
         "{err}"
     );
     assert!(!out.exists());

@@ -119,6 +119,38 @@ fn lockstep_trace_is_byte_identical_after_a_crash_with_the_peak_ratio_detector()
     assert_eq!(j["events"].as_array().map(Vec::len), Some(2), "{j}");
 }
 
+/// With the camera (the report's run seen through pixels, cut to 12 s):
+/// the tracker crashes, and the world, which renders the frames, crashes;
+/// each is restarted from its checkpoint (the world renders the frames
+/// since the tracker's checkpoint again, to the byte) and the lock-step
+/// trace equals `simulate`'s with the camera byte for byte.
+#[test]
+fn lockstep_trace_is_byte_identical_after_a_crash_with_the_camera() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "camera.toml", &camera_toml_for(12.0));
+    let s = scen.to_str().unwrap_or_default();
+    let reference = simulate(&tmp.path().join("ref"), &["--scenario", s]);
+    for (service, tick) in [("ball-tracker", 517), ("world-simulator", 733)] {
+        let out = tmp.path().join(service);
+        let fault = format!("{service}@{tick}");
+        let ns = namespace(&format!("rs-cam-{}", &service[..5]));
+        let o = launch_restartable(&ns, &out, Some(&fault), &["--lockstep", "--scenario", s]);
+        let o = o.wait();
+        assert_ran(&fault, &o, &out);
+        let (who, died, resumed, _) = the_restart(&out);
+        assert_eq!(who, service);
+        println!("{fault}: died at {died:?}, resumed from {resumed:?}");
+        assert!(resumed.is_some(), "{fault}: no checkpoint to resume from");
+        let trace = std::fs::read(out.join("trace.csv")).unwrap_or_default();
+        assert!(
+            trace == reference,
+            "{fault}: trace.csv differs from simulate's"
+        );
+        let j = read_json(&out.join("summary.json"));
+        assert_eq!(j["camera"]["frames"].as_u64(), Some(1200), "{j}");
+    }
+}
+
 /// Two neighbours crash at once (adaptive-response and one of its readers,
 /// on the same percept sample): one is restarted while the other is still
 /// dead, then the other; the lock-step trace still equals `simulate`'s.

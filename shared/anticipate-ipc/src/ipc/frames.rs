@@ -9,14 +9,12 @@
 //! memory then holds. The policy is the other topics' (`ipc`'s module
 //! docs): real time overflows, lock-step waits for a lossless reader.
 
+use super::frame_out::FrameOutbox;
 use super::inbox::Stream;
-use super::{ConnectError, Ipc, Ipc2, LOSSLESS_PREFIX, MAX_NODES, Mode, TransferError};
+use super::{ConnectError, Ipc, Ipc2, MAX_NODES, Mode, TransferError};
 use crate::samples::{FrameError, FrameHeader, HasHeader};
-use anticipate_model::ScheduledWorld;
-use anticipate_model::camera::{self, CameraConfig, Encoding};
+use anticipate_model::camera::Encoding;
 use iceoryx2::port::listener::Listener;
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
@@ -45,22 +43,7 @@ pub fn frame_segment_bytes(frame_bytes: usize) -> usize {
     (FRAME_SUBSCRIBERS * (FRAME_BUFFER + FRAME_BORROWED) + FRAME_LOANED) * frame_bytes
 }
 
-type Factory = PubSubFactory<Ipc2, [u8], FrameHeader>;
-
-/// The sending side of a frame topic.
-pub struct FrameOutbox {
-    service_name: String,
-    factory: Factory,
-    publisher: Publisher<Ipc2, [u8], FrameHeader>,
-    notifier: Notifier<Ipc2>,
-    seq: u64,
-    lock_step: bool,
-    lossy: Arc<Mutex<Vec<u128>>>,
-    max_bytes: usize,
-    last_tick: Option<u64>,
-    last_sent: bool,
-    camera: Option<CameraConfig>,
-}
+pub(super) type Factory = PubSubFactory<Ipc2, [u8], FrameHeader>;
 
 /// One frame as it lies in shared memory, its header checked against its
 /// payload.
@@ -177,6 +160,8 @@ impl Ipc {
             last_tick: None,
             last_sent: false,
             camera: None,
+            replay: None,
+            pending: false,
         };
         out.refresh_lossy();
         Ok(out)
@@ -225,163 +210,6 @@ impl Ipc {
             malformed: Cell::new(0),
             last_malformed: Cell::new(None),
         })
-    }
-}
-
-impl FrameOutbox {
-    /// Publishes one frame written in place: `fill` gets the loaned
-    /// shared-memory bytes (`header.bytes()` of them, zeroed by iceoryx2)
-    /// and writes the pixels there. `seq` and `published_ns` (when the
-    /// pixels were written) are set here;
-    /// the readers are woken at once (a frame is worth a wake-up).
-    pub fn send_in_place(
-        &mut self,
-        header: FrameHeader,
-        fill: impl FnOnce(&mut [u8]),
-    ) -> Result<(), TransferError> {
-        let len = self.length(&header)?;
-        let mut sample = self
-            .publisher
-            .loan_slice(len)
-            .map_err(|e| self.error(format!("{e:?}")))?;
-        fill(sample.payload_mut());
-        *sample.user_header_mut() = self.stamp(header);
-        sample.send().map_err(|e| self.error(format!("{e:?}")))?;
-        self.sent()
-    }
-
-    /// The camera whose view `send_view` renders.
-    pub fn for_camera(mut self, cfg: &CameraConfig) -> Self {
-        self.camera = Some(cfg.clone());
-        self
-    }
-
-    /// Publishes what the camera (`for_camera`) sees of the world at its
-    /// tick (the ball at x's image position, the texture placed by the
-    /// camera's c), rendered in place (`camera::render`), under the common
-    /// `header` and with the control the world applied to reach it. Without
-    /// a camera it publishes nothing.
-    pub fn send_view(
-        &mut self,
-        header: crate::samples::Header,
-        world: &ScheduledWorld,
-    ) -> Result<(), TransferError> {
-        let Some(cfg) = self.camera.take() else {
-            return Ok(());
-        };
-        let w = &world.world;
-        let (x, c, k) = (w.x(), w.camera(), w.tick());
-        let u = [world.applied[0], world.applied[1]];
-        let h = FrameHeader::for_camera(&cfg, header, u);
-        let sent = self.send_in_place(h, |p| {
-            camera::render(&cfg, [x[2], x[3]], [c[2], c[3]], k, p)
-        });
-        self.camera = Some(cfg);
-        sent
-    }
-
-    /// Publishes one frame from the caller's own bytes, copied into the
-    /// loaned sample (what a transport without loans costs: one copy);
-    /// `published_ns` is when the copy began.
-    pub fn send_copy(&mut self, header: FrameHeader, pixels: &[u8]) -> Result<(), TransferError> {
-        let len = self.length(&header)?;
-        if pixels.len() != len {
-            return Err(self.error(format!(
-                "{} bytes of pixels for a frame of {len}",
-                pixels.len()
-            )));
-        }
-        // Stamped before the copy: the copy is this transport's cost.
-        let header = self.stamp(header);
-        let sample = self
-            .publisher
-            .loan_slice_uninit(len)
-            .map_err(|e| self.error(format!("{e:?}")))?;
-        let mut sample = sample.write_from_slice(pixels);
-        *sample.user_header_mut() = header;
-        sample.send().map_err(|e| self.error(format!("{e:?}")))?;
-        self.sent()
-    }
-
-    /// The payload length of a frame with `header`, if it is within this
-    /// publisher's bound.
-    fn length(&self, header: &FrameHeader) -> Result<usize, TransferError> {
-        let len = usize::try_from(header.bytes()).unwrap_or(usize::MAX);
-        if len > self.max_bytes {
-            return Err(self.error(format!(
-                "a frame of {len} bytes on a topic of at most {}",
-                self.max_bytes
-            )));
-        }
-        Ok(len)
-    }
-
-    fn stamp(&mut self, mut header: FrameHeader) -> FrameHeader {
-        let h = header.header_mut();
-        h.seq = self.seq;
-        if self.last_tick == Some(h.tick) {
-            h.flags |= crate::samples::FLAG_LAST_TICK;
-            self.last_sent = true;
-        }
-        h.published_ns = crate::clock::now_ns();
-        header
-    }
-
-    /// Marks the frame of `tick` with `FLAG_LAST_TICK` when it is sent.
-    pub fn with_last_tick(mut self, tick: u64) -> Self {
-        self.last_tick = Some(tick);
-        self
-    }
-
-    /// How many lossless readers (the pipeline's own) read frames now.
-    pub fn lossless_subscribers(&self) -> usize {
-        let mut n = 0;
-        self.factory.dynamic_config().list_subscribers(|d| {
-            n += usize::from(d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX));
-            CallbackProgression::Continue
-        });
-        n
-    }
-
-    fn sent(&mut self) -> Result<(), TransferError> {
-        self.seq += 1;
-        self.notifier
-            .notify()
-            .map_err(|e| self.error(format!("{e:?}")))?;
-        if self.lock_step {
-            self.refresh_lossy();
-        }
-        Ok(())
-    }
-
-    fn error(&self, detail: String) -> TransferError {
-        TransferError::Send {
-            service: self.service_name.clone(),
-            detail,
-        }
-    }
-
-    /// Re-reads which readers may be dropped from under backpressure (all
-    /// but the lossless ones).
-    fn refresh_lossy(&mut self) {
-        super::outbox::refresh_lossy(&self.lossy, |f| {
-            self.factory.dynamic_config().list_subscribers(f)
-        });
-    }
-
-    /// The sequence number the next frame gets.
-    pub fn seq(&self) -> u64 {
-        self.seq
-    }
-
-    /// Readers of the topic now.
-    pub fn subscribers(&self) -> usize {
-        self.factory.dynamic_config().number_of_subscribers()
-    }
-
-    /// The service name.
-    pub fn service_name(&self) -> &str {
-        &self.service_name
     }
 }
 
@@ -483,9 +311,9 @@ impl FrameInbox {
 }
 
 /// The frame topic as a stage's runner sees its input. A frame reader
-/// restarted from a checkpoint takes up at the next frame the world
-/// publishes: frames are not replayed (a launch with the camera refuses
-/// `--restart`).
+/// restarted from a checkpoint takes up where it stood: in lock-step the
+/// world renders the frames since then again (`FrameOutbox::with_replay`),
+/// in real time it reads the next frame the world publishes.
 impl super::Input for FrameInbox {
     fn reconnect(&self) -> Result<(), ConnectError> {
         self.connect()
@@ -533,42 +361,10 @@ impl super::Input for FrameInbox {
     }
 }
 
-/// The frame topic as a stage's runner sees its output: every frame wakes
-/// its readers when it is sent, so a flush has nothing to do; frames are
-/// not kept for a restarted reader.
-impl super::Output for FrameOutbox {
-    fn guard(&mut self) -> Result<(), TransferError> {
-        Ok(())
-    }
-    fn flush(&mut self) -> Result<(), TransferError> {
-        Ok(())
-    }
-    fn seq(&self) -> u64 {
-        self.seq
-    }
-    fn resume_seq(&mut self, seq: u64) {
-        self.seq = seq;
-    }
-    fn finish(&mut self) {
-        self.last_sent = true;
-    }
-    fn sent_last(&self) -> bool {
-        self.last_sent
-    }
-    fn lossless_readers(&self) -> usize {
-        self.lossless_subscribers()
-    }
-    fn kept(&self) -> Vec<u8> {
-        Vec::new()
-    }
-    fn restore_kept(&mut self, _bytes: &[u8]) -> Result<(), String> {
-        Ok(())
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use anticipate_model::camera::CameraConfig;
     use crate::samples::Header;
     use crate::topics::Namespace;
 

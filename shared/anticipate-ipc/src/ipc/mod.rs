@@ -11,19 +11,21 @@
 mod domain;
 mod error;
 mod facts;
+mod frame_out;
 mod frames;
 mod inbox;
 mod outbox;
 pub mod raw;
+mod replay;
 mod supervise;
 mod wait;
 
 pub use anticipate_model::output::RunInfo;
 pub use domain::{DOMAIN_ENV, Domain, config, domain, set_domain};
 pub use error::{ConnectError, TransferError};
+pub use frame_out::FrameOutbox;
 pub use frames::{
-    FRAME_BORROWED, FRAME_BUFFER, FRAME_SUBSCRIBERS, Frame, FrameInbox, FrameOutbox,
-    frame_segment_bytes,
+    FRAME_BORROWED, FRAME_BUFFER, FRAME_SUBSCRIBERS, Frame, FrameInbox, frame_segment_bytes,
 };
 pub use inbox::{Inbox, ReadPosition, SignalInbox};
 pub use outbox::Outbox;

@@ -1,7 +1,8 @@
 //! The sending side of a topic: sequence numbers, batching of wake-ups,
 //! lock-step backpressure and the replay to a restarted reader.
 
-use super::{Ipc2, LOSSLESS_PREFIX, TransferError, orphaned, pending_signal};
+use super::replay::Replay;
+use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
 use crate::topics::Topic;
 use iceoryx2::port::BackpressureAction;
 use iceoryx2::port::notifier::Notifier;
@@ -10,7 +11,6 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::dynamic_config::publish_subscribe::SubscriberDetails;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant};
 
 /// The backpressure handler of a lock-step publisher (real-time ones
 /// overflow and never get here): it waits for a lossless reader to make
@@ -84,30 +84,6 @@ pub struct Outbox<T: Topic + ZeroCopySend> {
     pub(super) notify_every: usize,
 }
 
-/// A lock-step publisher's memory for restarts: its last samples, and the
-/// pipeline readers it had at the start.
-pub(super) struct Replay<T> {
-    pub(super) ring: std::collections::VecDeque<T>,
-    pub(super) capacity: usize,
-    /// The file the launcher keeps while it restarts a stage.
-    pub(super) marker: std::path::PathBuf,
-    /// Port names of the pipeline's lossless readers at the first flush.
-    pub(super) readers: Option<Vec<String>>,
-    /// Their port ids last seen.
-    pub(super) ids: Vec<u128>,
-    /// Restored from a checkpoint (`restore_kept`) and not sent yet: the
-    /// first send or flush sends the ring to every reader, before anything
-    /// new (a lock-step reader takes only the next tick), since a reader
-    /// restarted from an older checkpoint than this publisher's needs it.
-    pub(super) restored: bool,
-    /// The ids seen now (kept, so that a flush allocates nothing).
-    pub(super) scratch: Vec<u128>,
-}
-
-/// Longest a lock-step publisher waits for a pipeline reader to come back
-/// (a restarted stage) before it gives up.
-const READER_RETURN: Duration = Duration::from_secs(30);
-
 impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// Marks the sample of `tick` with `FLAG_LAST_TICK` when it is sent.
     pub fn with_last_tick(mut self, tick: u64) -> Self {
@@ -124,15 +100,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// a reader that is missing without it has simply finished.
     pub fn with_replay(mut self, capacity: usize, marker: std::path::PathBuf) -> Self {
         if self.lock_step {
-            self.replay = Some(Replay {
-                ring: std::collections::VecDeque::with_capacity(capacity),
-                capacity: capacity.max(1),
-                marker,
-                readers: None,
-                ids: Vec::new(),
-                restored: false,
-                scratch: Vec::new(),
-            });
+            self.replay = Some(Replay::new(capacity, marker));
         }
         self
     }
@@ -150,10 +118,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         h.published_ns = crate::clock::now_ns();
         self.send_as_is(sample)?;
         if let Some(r) = &mut self.replay {
-            if r.ring.len() == r.capacity {
-                r.ring.pop_front();
-            }
-            r.ring.push_back(sample);
+            r.keep(sample);
         }
         self.seq += 1;
         self.pending = true;
@@ -211,53 +176,23 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// replay what its previous life sent, to a reader restarted from an
     /// older one). Empty without `with_replay`.
     pub fn kept(&self) -> Vec<u8> {
-        let Some(r) = &self.replay else {
-            return Vec::new();
-        };
-        let (a, b) = r.ring.as_slices();
-        [bytemuck::cast_slice(a), bytemuck::cast_slice(b)].concat()
+        self.replay.as_ref().map(Replay::bytes).unwrap_or_default()
     }
 
     /// Takes back the samples `kept` returned in a previous life (at most
     /// the ring's capacity, the newest), to replay them at the first flush.
     pub fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String> {
         let size = std::mem::size_of::<T>();
-        if !bytes.len().is_multiple_of(size) {
-            return Err(format!(
+        match &mut self.replay {
+            Some(r) => r.restore(bytes, &self.service_name),
+            // Checked all the same: bytes that are no samples are a bad checkpoint.
+            None if !bytes.len().is_multiple_of(size) => Err(format!(
                 "the samples kept for {} are {} bytes, not a multiple of {size}",
                 self.service_name,
                 bytes.len()
-            ));
+            )),
+            None => Ok(()),
         }
-        let Some(r) = &mut self.replay else {
-            return Ok(());
-        };
-        let skip = (bytes.len() / size).saturating_sub(r.capacity);
-        r.ring.clear();
-        let kept = bytes.chunks_exact(size).skip(skip);
-        r.ring.extend(kept.map(bytemuck::pod_read_unaligned::<T>));
-        r.restored = !r.ring.is_empty();
-        Ok(())
-    }
-
-    /// Calls `f` with the port name and id of each of the pipeline's own
-    /// lossless readers now.
-    fn each_pipeline_reader(&self, mut f: impl FnMut(&str, u128)) {
-        self.factory.dynamic_config().list_subscribers(|d| {
-            let name = d.subscriber_name.as_str();
-            let role = name.strip_prefix(LOSSLESS_PREFIX).unwrap_or("");
-            if crate::graph::SERVICES.contains(&role) || role == crate::graph::COLLECTOR {
-                f(name, d.subscriber_id.value());
-            }
-            CallbackProgression::Continue
-        });
-    }
-
-    /// The pipeline's own lossless readers now: (port name, port id).
-    fn pipeline_readers(&self) -> Vec<(String, u128)> {
-        let mut out = Vec::new();
-        self.each_pipeline_reader(|n, id| out.push((n.to_owned(), id)));
-        out
     }
 
     /// With `with_replay`: waits while a pipeline reader is missing and
@@ -269,65 +204,13 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         let Some(mut r) = self.replay.take() else {
             return Ok(());
         };
-        // The common case, once per batch: the same readers as before.
-        let mut scratch = std::mem::take(&mut r.scratch);
-        scratch.clear();
-        self.each_pipeline_reader(|_, id| scratch.push(id));
-        let unchanged = r.readers.is_some() && scratch == r.ids;
-        r.scratch = scratch;
-        if unchanged {
-            self.replay = Some(r);
-            return Ok(());
-        }
-        let result = self.readers_changed(&mut r);
+        let factory = &self.factory;
+        let list = |f: EachSubscriber<'_>| factory.dynamic_config().list_subscribers(f);
+        let result = r
+            .reader_returned(&list, self.last_sent, &self.service_name)
+            .and_then(|back| if back { self.replay_ring(&r) } else { Ok(()) });
         self.replay = Some(r);
         result
-    }
-
-    /// `check_readers` when the pipeline's readers are not those of the last flush.
-    fn readers_changed(&mut self, r: &mut Replay<T>) -> Result<(), TransferError> {
-        let mut now = self.pipeline_readers();
-        let Some(wanted) = r.readers.clone() else {
-            // The first flush: these are the pipeline's readers.
-            r.readers = Some(now.iter().map(|(n, _)| n.clone()).collect());
-            r.ids = now.iter().map(|(_, i)| *i).collect();
-            return Ok(());
-        };
-        let until = Instant::now() + READER_RETURN;
-        // Readers leave when they have all they need (the perception needs
-        // no drive sample of the last d ticks, and after the last tick all
-        // leave): wait only while the one being restarted (the marker holds
-        // its name) is missing.
-        let restarting = |marker: &std::path::Path| {
-            let name = std::fs::read_to_string(marker).unwrap_or_default();
-            format!("{LOSSLESS_PREFIX}{}", name.trim())
-        };
-        while let Some(gone) = wanted.iter().find(|w| {
-            !self.last_sent && !now.iter().any(|(n, _)| n == *w) && **w == restarting(&r.marker)
-        }) {
-            if pending_signal().is_some() || orphaned() {
-                return Ok(());
-            }
-            if Instant::now() >= until {
-                return Err(TransferError::Send {
-                    service: self.service_name.clone(),
-                    detail: format!(
-                        "reader {gone} left and did not come back within {} s",
-                        READER_RETURN.as_secs()
-                    ),
-                });
-            }
-            // Only while a stage is being restarted: iceoryx2 has no event
-            // for "a subscriber appeared".
-            std::thread::sleep(Duration::from_millis(1));
-            now = self.pipeline_readers();
-        }
-        let returned = now.iter().any(|(_, id)| !r.ids.contains(id));
-        r.ids = now.iter().map(|(_, i)| *i).collect();
-        if returned {
-            self.replay_ring(r)?;
-        }
-        Ok(())
     }
 
     /// Sends what `restore_kept` took back, once, before anything new.

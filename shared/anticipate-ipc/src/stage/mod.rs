@@ -19,6 +19,7 @@ use crate::ipc::{
 };
 use crate::samples::{FLAG_INPUT_REJECTED, HasHeader, Header};
 use crate::topics::Namespace;
+use anticipate_model::camera::CameraConfig;
 use anticipate_model::scenario::{Scenario, ScenarioError};
 use either::Either;
 use std::fmt;
@@ -286,12 +287,7 @@ impl<A: Wire, B: Wire> Outputs for (A, B, Frames) {
     }
     fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
         let frames = match &node.scenario.camera {
-            Some(cam) => Some(
-                node.ipc
-                    .publish_frames(crate::topics::FRAME, cam.frame_bytes())?
-                    .with_last_tick(node.last_tick)
-                    .for_camera(cam),
-            ),
+            Some(cam) => Some(node.publish_frames(cam)?),
             None => None,
         };
         Ok((node.publish()?, node.publish()?, frames))
@@ -371,6 +367,22 @@ impl Opened {
     /// The publisher of a topic; its last-tick sample is flagged `FLAG_LAST_TICK`.
     pub fn publish<T: Wire>(&self) -> Result<Outbox<T>, ConnectError> {
         let out = self.ipc.publish::<T>()?.with_last_tick(self.last_tick);
+        Ok(match &self.restart_marker {
+            Some(m) => out.with_replay(
+                replay_capacity(self.scenario.perception.delay_ticks),
+                m.clone(),
+            ),
+            None => out,
+        })
+    }
+
+    /// The publisher of what `cam` sees, with the same flag and replay as
+    /// `publish`'s.
+    pub fn publish_frames(&self, cam: &CameraConfig) -> Result<FrameOutbox, ConnectError> {
+        let out = self
+            .ipc
+            .publish_frames(crate::topics::FRAME, cam.frame_bytes())?;
+        let out = out.with_last_tick(self.last_tick).for_camera(cam);
         Ok(match &self.restart_marker {
             Some(m) => out.with_replay(
                 replay_capacity(self.scenario.perception.delay_ticks),

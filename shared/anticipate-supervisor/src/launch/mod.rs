@@ -236,9 +236,8 @@ fn fresh_checkpoints(dir: Option<&Path>) -> Result<(), Failure> {
 }
 
 /// What a launch with the camera cannot do yet, refused naming it (exit 2,
-/// nothing written): restart a stage (frames are not kept for a restarted
-/// tracker), place a stage on another host (the bridge carries no frames
-/// yet) or take the world from outside (`replay` feeds no frames).
+/// nothing written): place a stage on another host (the bridge carries no
+/// frames yet).
 fn camera_launch(args: &LaunchArgs, scenario: &anticipate_model::Scenario) -> Result<(), Failure> {
     if scenario.camera.is_none() {
         return Ok(());
@@ -252,9 +251,6 @@ fn camera_launch(args: &LaunchArgs, scenario: &anticipate_model::Scenario) -> Re
             "`camera` in {origin}: a pipeline with the camera does not take {what} yet (docs/camera.md)"
         )))
     };
-    if args.restart {
-        return refuse("--restart (frames are not kept for a restarted stage)");
-    }
     if !args.remote.is_empty() || args.listen.is_some() {
         return refuse("--remote or --listen (the bridge carries no frames)");
     }

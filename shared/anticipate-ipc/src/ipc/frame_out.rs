@@ -1,0 +1,334 @@
+//! The `frame` topic's sending side: a frame written in place into a
+//! loaned sample, and in lock-step with `--restart` what the last frames
+//! were made of, to render them again for a restarted reader.
+
+use super::frames::Factory;
+use super::outbox::EachSubscriber;
+use super::replay::Replay;
+use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
+use crate::samples::{FrameHeader, HasHeader};
+use anticipate_model::ScheduledWorld;
+use anticipate_model::camera::{self, CameraConfig};
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use std::sync::{Arc, Mutex};
+
+/// The sending side of a frame topic.
+pub struct FrameOutbox {
+    pub(super) service_name: String,
+    pub(super) factory: Factory,
+    pub(super) publisher: Publisher<Ipc2, [u8], FrameHeader>,
+    pub(super) notifier: Notifier<Ipc2>,
+    pub(super) seq: u64,
+    pub(super) lock_step: bool,
+    pub(super) lossy: Arc<Mutex<Vec<u128>>>,
+    pub(super) max_bytes: usize,
+    pub(super) last_tick: Option<u64>,
+    pub(super) last_sent: bool,
+    pub(super) camera: Option<CameraConfig>,
+    /// Lock-step with `--restart`: what the last frames were made of, to
+    /// render them again for a restarted reader (`with_replay`).
+    pub(super) replay: Option<Replay<KeptFrame>>,
+    /// A frame was sent since the last flush.
+    pub(super) pending: bool,
+}
+
+/// What one frame was made of: a frame is a pure function of the ball's
+/// and the camera's positions and the tick (`camera::render`: the noise is
+/// seeded by the tick), so a publisher keeps these 120 bytes, not the
+/// pixels, for a restarted reader, and renders the frame again to the
+/// byte.
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+pub(super) struct KeptFrame {
+    /// The header as it was sent (its `seq`, flags and stamps).
+    header: FrameHeader,
+    /// The ball's position, as `render` takes it.
+    ball: [f64; 2],
+    /// The camera's.
+    pub(super) camera: [f64; 2],
+}
+
+impl FrameOutbox {
+    /// Publishes one frame written in place: `fill` gets the loaned
+    /// shared-memory bytes (`header.bytes()` of them, zeroed by iceoryx2)
+    /// and writes the pixels there. `seq` and `published_ns` (when the
+    /// pixels were written) are set here;
+    /// the readers are woken at once (a frame is worth a wake-up).
+    pub fn send_in_place(
+        &mut self,
+        header: FrameHeader,
+        fill: impl FnOnce(&mut [u8]),
+    ) -> Result<(), TransferError> {
+        let len = self.length(&header)?;
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        fill(sample.payload_mut());
+        *sample.user_header_mut() = self.stamp(header);
+        sample.send().map_err(|e| self.error(format!("{e:?}")))?;
+        self.sent()
+    }
+
+    /// The camera whose view `send_view` renders.
+    pub fn for_camera(mut self, cfg: &CameraConfig) -> Self {
+        self.camera = Some(cfg.clone());
+        self
+    }
+
+    /// Keeps what the last `capacity` frames were made of, to render them
+    /// again for a restarted reader (lock-step only, as
+    /// `Outbox::with_replay`, whose policy this is; `marker` likewise).
+    pub fn with_replay(mut self, capacity: usize, marker: std::path::PathBuf) -> Self {
+        if self.lock_step {
+            self.replay = Some(Replay::new(capacity, marker));
+        }
+        self
+    }
+
+    /// Publishes what the camera (`for_camera`) sees of the world at its
+    /// tick (the ball at x's image position, the texture placed by the
+    /// camera's c), rendered in place (`camera::render`), under the common
+    /// `header` and with the control the world applied to reach it. Without
+    /// a camera it publishes nothing.
+    pub fn send_view(
+        &mut self,
+        header: crate::samples::Header,
+        world: &ScheduledWorld,
+    ) -> Result<(), TransferError> {
+        self.replay_restored()?;
+        let Some(cfg) = self.camera.take() else {
+            return Ok(());
+        };
+        let w = &world.world;
+        let (x, c) = (w.x(), w.camera());
+        let u = [world.applied[0], world.applied[1]];
+        let view = KeptFrame {
+            header: FrameHeader::for_camera(&cfg, header, u),
+            ball: [x[2], x[3]],
+            camera: [c[2], c[3]],
+        };
+        let sent = self.render(&cfg, view, true);
+        self.camera = Some(cfg);
+        sent
+    }
+
+    /// Renders `view` into a loaned sample and sends it: a new frame
+    /// (`fresh`: stamped, kept, its sequence number taken) or one sent
+    /// before, again as it was.
+    fn render(
+        &mut self,
+        cfg: &CameraConfig,
+        mut view: KeptFrame,
+        fresh: bool,
+    ) -> Result<(), TransferError> {
+        let len = self.length(&view.header)?;
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        let tick = view.header.header.tick;
+        camera::render(cfg, view.ball, view.camera, tick, sample.payload_mut());
+        if fresh {
+            view.header = self.stamp(view.header);
+        }
+        *sample.user_header_mut() = view.header;
+        sample.send().map_err(|e| self.error(format!("{e:?}")))?;
+        if !fresh {
+            return self.notify();
+        }
+        if let Some(r) = &mut self.replay {
+            r.keep(view);
+        }
+        self.sent()
+    }
+
+    /// With `with_replay`: waits while a pipeline reader is missing and
+    /// renders the kept frames again when one has come back
+    /// (`Outbox::check_readers`).
+    pub fn check_readers(&mut self) -> Result<(), TransferError> {
+        self.replay_restored()?;
+        let Some(mut r) = self.replay.take() else {
+            return Ok(());
+        };
+        let factory = &self.factory;
+        let list = |f: EachSubscriber<'_>| factory.dynamic_config().list_subscribers(f);
+        let result = r
+            .reader_returned(&list, self.last_sent, &self.service_name)
+            .and_then(|back| if back { self.replay_ring(&r) } else { Ok(()) });
+        self.replay = Some(r);
+        result
+    }
+
+    /// Renders what `restore_kept` took back, once, before anything new.
+    fn replay_restored(&mut self) -> Result<(), TransferError> {
+        let Some(mut r) = self.replay.take_if(|r| r.restored) else {
+            return Ok(());
+        };
+        r.restored = false;
+        let sent = self.replay_ring(&r);
+        self.replay = Some(r);
+        sent
+    }
+
+    /// Renders the kept frames again, in order, as they were sent.
+    fn replay_ring(&mut self, r: &Replay<KeptFrame>) -> Result<(), TransferError> {
+        let Some(cfg) = self.camera.take() else {
+            return Ok(());
+        };
+        let sent = r.ring.iter().try_for_each(|v| self.render(&cfg, *v, false));
+        self.camera = Some(cfg);
+        sent
+    }
+
+    /// Publishes one frame from the caller's own bytes, copied into the
+    /// loaned sample (what a transport without loans costs: one copy);
+    /// `published_ns` is when the copy began.
+    pub fn send_copy(&mut self, header: FrameHeader, pixels: &[u8]) -> Result<(), TransferError> {
+        let len = self.length(&header)?;
+        if pixels.len() != len {
+            return Err(self.error(format!(
+                "{} bytes of pixels for a frame of {len}",
+                pixels.len()
+            )));
+        }
+        // Stamped before the copy: the copy is this transport's cost.
+        let header = self.stamp(header);
+        let sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        let mut sample = sample.write_from_slice(pixels);
+        *sample.user_header_mut() = header;
+        sample.send().map_err(|e| self.error(format!("{e:?}")))?;
+        self.sent()
+    }
+
+    /// The payload length of a frame with `header`, if it is within this
+    /// publisher's bound.
+    fn length(&self, header: &FrameHeader) -> Result<usize, TransferError> {
+        let len = usize::try_from(header.bytes()).unwrap_or(usize::MAX);
+        if len > self.max_bytes {
+            return Err(self.error(format!(
+                "a frame of {len} bytes on a topic of at most {}",
+                self.max_bytes
+            )));
+        }
+        Ok(len)
+    }
+
+    pub(super) fn stamp(&mut self, mut header: FrameHeader) -> FrameHeader {
+        let h = header.header_mut();
+        h.seq = self.seq;
+        if self.last_tick == Some(h.tick) {
+            h.flags |= crate::samples::FLAG_LAST_TICK;
+            self.last_sent = true;
+        }
+        h.published_ns = crate::clock::now_ns();
+        header
+    }
+
+    /// Marks the frame of `tick` with `FLAG_LAST_TICK` when it is sent.
+    pub fn with_last_tick(mut self, tick: u64) -> Self {
+        self.last_tick = Some(tick);
+        self
+    }
+
+    /// How many lossless readers (the pipeline's own) read frames now.
+    pub fn lossless_subscribers(&self) -> usize {
+        let mut n = 0;
+        self.factory.dynamic_config().list_subscribers(|d| {
+            n += usize::from(d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX));
+            CallbackProgression::Continue
+        });
+        n
+    }
+
+    pub(super) fn sent(&mut self) -> Result<(), TransferError> {
+        self.seq += 1;
+        self.pending = true;
+        self.notify()?;
+        if self.lock_step {
+            self.refresh_lossy();
+        }
+        Ok(())
+    }
+
+    fn notify(&self) -> Result<(), TransferError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| self.error(format!("{e:?}")))
+    }
+
+    fn error(&self, detail: String) -> TransferError {
+        TransferError::Send {
+            service: self.service_name.clone(),
+            detail,
+        }
+    }
+
+    /// Re-reads which readers may be dropped from under backpressure (all
+    /// but the lossless ones).
+    pub(super) fn refresh_lossy(&mut self) {
+        super::outbox::refresh_lossy(&self.lossy, |f| {
+            self.factory.dynamic_config().list_subscribers(f)
+        });
+    }
+
+    /// The sequence number the next frame gets.
+    pub fn seq(&self) -> u64 {
+        self.seq
+    }
+
+    /// Readers of the topic now.
+    pub fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    /// The service name.
+    pub fn service_name(&self) -> &str {
+        &self.service_name
+    }
+}
+
+/// The frame topic as a stage's runner sees its output: every frame wakes
+/// its readers when it is sent, so a flush only looks for a restarted
+/// reader (lock-step with `with_replay`).
+impl super::Output for FrameOutbox {
+    fn guard(&mut self) -> Result<(), TransferError> {
+        self.check_readers()
+    }
+    fn flush(&mut self) -> Result<(), TransferError> {
+        if std::mem::take(&mut self.pending) && self.lock_step {
+            self.check_readers()?;
+        }
+        Ok(())
+    }
+    fn seq(&self) -> u64 {
+        self.seq
+    }
+    fn resume_seq(&mut self, seq: u64) {
+        self.seq = seq;
+    }
+    fn finish(&mut self) {
+        self.last_sent = true;
+    }
+    fn sent_last(&self) -> bool {
+        self.last_sent
+    }
+    fn lossless_readers(&self) -> usize {
+        self.lossless_subscribers()
+    }
+    fn kept(&self) -> Vec<u8> {
+        self.replay.as_ref().map(Replay::bytes).unwrap_or_default()
+    }
+    fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String> {
+        match &mut self.replay {
+            Some(r) => r.restore(bytes, &self.service_name),
+            None => Ok(()),
+        }
+    }
+}
