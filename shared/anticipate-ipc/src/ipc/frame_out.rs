@@ -36,7 +36,7 @@ pub struct FrameOutbox {
 
 /// What one frame was made of: a frame is a pure function of the ball's
 /// and the camera's positions and the tick (`camera::render`: the noise is
-/// seeded by the tick), so a publisher keeps these 120 bytes, not the
+/// seeded by the tick), so a publisher keeps these 112 bytes, not the
 /// pixels, for a restarted reader, and renders the frame again to the
 /// byte.
 #[repr(C)]
@@ -47,8 +47,10 @@ pub(super) struct KeptFrame {
     /// The ball's position, as `render` takes it.
     ball: [f64; 2],
     /// The camera's.
-    pub(super) camera: [f64; 2],
+    camera: [f64; 2],
 }
+
+const _: () = assert!(size_of::<KeptFrame>() == 112);
 
 impl FrameOutbox {
     /// Publishes one frame written in place: `fill` gets the loaned
