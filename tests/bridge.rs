@@ -160,6 +160,46 @@ fn lockstep_with_a_stage_served_from_another_host_gives_simulates_trace() {
     );
 }
 
+/// Contract (issue #26): the camera's tracker served from another host.
+/// The frames cross the link (the world renders them here, the tracker
+/// reads them there, its `measured` comes back): in lock-step the trace is
+/// simulate's with the camera byte for byte, every frame tracked over
+/// there.
+#[test]
+fn the_tracker_served_from_another_host_sees_the_frames_over_the_link() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "camera.toml", &camera_toml_for(8.0));
+    let sim = std::fs::read(simulate_into(&tmp.path().join("sim"), Some(&scen)));
+    let sim = sim.unwrap_or_default();
+    let s = scen.to_str().unwrap_or_default();
+    let r = RemoteRun::start(
+        tmp.path(),
+        "brcam",
+        "ball-tracker",
+        &["--lockstep", "--scenario", s],
+    );
+    let (a, b, l, sv) = (r.a, r.b, r.launcher, r.serve);
+    let (lo, so) = (l.wait(), sv.wait());
+    assert_success("launch --remote ball-tracker", &lo);
+    assert_success("serve ball-tracker", &so);
+    let trace = std::fs::read(a.join("trace.csv")).unwrap_or_default();
+    assert!(
+        trace == sim,
+        "the tracker served from another host: trace differs from simulate's\n{}\n{}\n{}",
+        show(&lo),
+        show(&so),
+        logs(&a)
+    );
+    assert!(b.join("logs/ball-tracker.log").exists());
+    let j = read_json(&a.join("summary.json"));
+    assert_eq!(j["camera"]["frames"].as_u64(), Some(800), "{j}");
+    let link = &j["link"];
+    // Out: the 800 frames (and the copies for the launcher's tools); in:
+    // the tracker's 800 measurements.
+    assert!(link["sent"].as_u64().unwrap_or(0) >= 800, "{link}");
+    assert!(link["received"].as_u64().unwrap_or(0) >= 800, "{link}");
+}
+
 /// Contract: a real-time launch that listens serves tools of another
 /// host: `tap drive --connect` prints consecutive ticks, `topics
 /// --connect` lists every topic with its rate; a tool in another domain

@@ -217,35 +217,6 @@ fn the_camera_runs_in_real_time_and_the_tools_see_its_frames() {
     assert_eq!(s["camera"]["ball_not_found"], 0, "{s}");
 }
 
-/// Contract: what a launch with the camera cannot do yet is refused naming
-/// `camera` and the option (exit 2, nothing written), rather than run
-/// without frames.
-#[test]
-fn a_camera_launch_refuses_what_it_cannot_do_yet_by_name() {
-    let tmp = tempdir();
-    let toml = camera_toml();
-    let out = tmp.path().join("never");
-    let o = anticipate(&[
-        "launch",
-        "--lockstep",
-        "--scenario",
-        toml.to_str().unwrap_or_default(),
-        "--out",
-        out.to_str().unwrap_or_default(),
-        "--listen",
-        "tcp/127.0.0.1:0",
-        "--remote",
-        "adaptive-response",
-    ]);
-    assert_eq!(code(&o.status), 2, "{}", show(&o));
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(
-        err.contains("`camera`") && err.contains("--remote"),
-        "{err}"
-    );
-    assert!(!out.exists());
-}
-
 /// Contract: `frames-bench` moves frames of every size it is given over
 /// each transport between two processes and reports every frame after
 /// the warm-up, none lost, with its latency and CPU (figures in

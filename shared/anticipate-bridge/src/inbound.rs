@@ -5,10 +5,12 @@ use super::key;
 use super::out::{ACK_EVERY, Ack};
 use super::status::{Shared, lock};
 use crate::{Failure, fail1};
-use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, TransferError, Wire, raw};
+use anticipate_ipc::ipc::{self, FrameOutbox, Ipc, Mode, Outbox, TransferError, Wire, raw};
+use anticipate_ipc::samples::{FrameHeader, Header};
 use anticipate_ipc::stage;
-use anticipate_ipc::topics::Namespace;
+use anticipate_ipc::topics::{self, Namespace};
 use anticipate_ipc::trust::{TickGate, Verdict};
+use anticipate_model::camera::CameraConfig;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
@@ -52,9 +54,9 @@ trait InPort {
     fn flush(&mut self) -> Result<(), TransferError>;
 }
 
-struct In<T: Wire> {
-    out: Outbox<T>,
-    tag: String,
+/// What every port checks of a sample's header before it enters the
+/// domain, and what it counts of the sequence.
+struct Admit {
     gate: TickGate,
     last: Option<u64>,
     /// The sequence number the next sample should have, and the gaps so far.
@@ -63,6 +65,44 @@ struct In<T: Wire> {
     /// Real time: non-finite numbers are refused here (in lock-step the
     /// stage holds its output on them, so that the run goes on).
     check_values: bool,
+}
+
+impl Admit {
+    fn new(gate: TickGate, every_tick: bool, check_values: bool) -> Self {
+        Self {
+            gate: gate.for_topic(every_tick),
+            last: None,
+            next_seq: None,
+            lost: 0,
+            check_values,
+        }
+    }
+
+    /// Whether a sample with header `h` (and finite numbers or not) may
+    /// be published here; if so, it counts as taken.
+    fn admit(&mut self, h: &Header, finite: bool) -> Result<(), Refused> {
+        match self.gate.check(self.last, h.tick, h.seq) {
+            Verdict::Take => {}
+            Verdict::Behind => return Err(Refused::Tick("behind")),
+            Verdict::Refused(r) => return Err(Refused::Tick(r.name())),
+        }
+        if self.check_values && !finite {
+            return Err(Refused::Value);
+        }
+        self.last = Some(h.tick);
+        // A restarted publisher starts again (lower): not a loss.
+        if let Some(want) = self.next_seq.filter(|w| h.seq > *w) {
+            self.lost += h.seq - want;
+        }
+        self.next_seq = Some(h.seq + 1);
+        Ok(())
+    }
+}
+
+struct In<T: Wire> {
+    out: Outbox<T>,
+    tag: String,
+    admit: Admit,
 }
 
 impl<T: Wire> InPort for In<T> {
@@ -82,29 +122,17 @@ impl<T: Wire> InPort for In<T> {
                 self.tag
             ))));
         };
-        let h = *s.header();
-        match self.gate.check(self.last, h.tick, h.seq) {
-            Verdict::Take => {}
-            Verdict::Behind => return Ok(Err(Refused::Tick("behind"))),
-            Verdict::Refused(r) => return Ok(Err(Refused::Tick(r.name()))),
+        if let Err(why) = self.admit.admit(s.header(), s.values_finite()) {
+            return Ok(Err(why));
         }
-        if self.check_values && !s.values_finite() {
-            return Ok(Err(Refused::Value));
-        }
-        self.last = Some(h.tick);
-        // A restarted publisher starts again (lower): not a loss.
-        if let Some(want) = self.next_seq.filter(|w| h.seq > *w) {
-            self.lost += h.seq - want;
-        }
-        self.next_seq = Some(h.seq + 1);
         self.out.forward(s).map_err(|e| e.to_string())?;
         Ok(Ok(()))
     }
     fn lost(&self) -> u64 {
-        self.lost
+        self.admit.lost
     }
     fn next_seq(&self) -> u64 {
-        self.next_seq.unwrap_or(0)
+        self.admit.next_seq.unwrap_or(0)
     }
     fn flush(&mut self) -> Result<(), TransferError> {
         self.out.flush()
@@ -116,21 +144,140 @@ fn in_port<T: Wire>(
     gate: TickGate,
     check_values: bool,
 ) -> Result<Box<dyn InPort>, Failure> {
-    let gate = gate.for_topic(T::EVERY_TICK);
     Ok(Box::new(In::<T> {
         out: node.publish::<T>().map_err(fail1)?,
         tag: raw::type_tag::<T>(),
-        gate,
-        last: None,
-        next_seq: None,
-        lost: 0,
-        check_values,
+        admit: Admit::new(gate, T::EVERY_TICK, check_values),
+    }))
+}
+
+/// The camera's frames from the link: a frame is published here only if
+/// it is one of the run's camera's (its sides, stride and encoding, and
+/// exactly its bytes), beside the checks every sample has.
+struct FrameIn {
+    out: FrameOutbox,
+    tag: String,
+    admit: Admit,
+    /// The header every frame must have (tick, stamps and control aside).
+    expected: FrameHeader,
+}
+
+impl InPort for FrameIn {
+    fn topic(&self) -> &'static str {
+        topics::FRAME
+    }
+    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<Result<(), Refused>, String> {
+        let e = &self.expected;
+        let frame = (tag == self.tag.as_bytes())
+            .then(|| raw::frame_from_bytes(bytes))
+            .flatten()
+            .filter(|(h, px)| {
+                (h.width, h.height, h.stride, h.encoding)
+                    == (e.width, e.height, e.stride, e.encoding)
+                    && h.check(px.len()).is_ok()
+            });
+        let Some((h, pixels)) = frame else {
+            return Ok(Err(Refused::Type(format!(
+                "a frame on {} tagged {:?} ({} bytes), where this run's camera's are {} ({} bytes)",
+                self.out.service_name(),
+                String::from_utf8_lossy(tag),
+                bytes.len(),
+                self.tag,
+                frame_message_bytes(e)
+            ))));
+        };
+        let finite = h.u_applied.iter().all(|u| u.is_finite());
+        if let Err(why) = self.admit.admit(&h.header, finite) {
+            return Ok(Err(why));
+        }
+        self.out.forward(h, pixels).map_err(|e| e.to_string())?;
+        Ok(Ok(()))
+    }
+    fn lost(&self) -> u64 {
+        self.admit.lost
+    }
+    fn next_seq(&self) -> u64 {
+        self.admit.next_seq.unwrap_or(0)
+    }
+    fn flush(&mut self) -> Result<(), TransferError> {
+        ipc::Output::flush(&mut self.out)
+    }
+}
+
+/// The bytes of one frame of the camera whose header is `e` as the link
+/// carries it (`raw::frame_to_bytes`).
+fn frame_message_bytes(e: &FrameHeader) -> usize {
+    size_of::<FrameHeader>() + usize::try_from(e.bytes()).unwrap_or(usize::MAX)
+}
+
+fn frame_port(
+    node: &Ipc,
+    cam: &CameraConfig,
+    gate: TickGate,
+    check_values: bool,
+) -> Result<Box<dyn InPort>, Failure> {
+    Ok(Box::new(FrameIn {
+        out: node
+            .publish_frames(topics::FRAME, cam.frame_bytes())
+            .map_err(fail1)?,
+        tag: raw::frame_tag(),
+        admit: Admit::new(gate, true, check_values),
+        expected: FrameHeader::for_camera(cam, Header::default(), [0.0; 2]),
     }))
 }
 
 enum Msg {
     Sample(usize, Vec<u8>, Vec<u8>),
+    /// A message longer than any sample of its topic (its length, its
+    /// tag): its bytes are not kept.
+    TooLong(usize, usize, Vec<u8>),
     Start,
+}
+
+/// Most frames queued between zenoh and the `in` thread: the queue of
+/// messages is bounded in number (`InThread::run`), which for frames of
+/// up to 64 MiB would not bound its memory. In lock-step a frame waits for
+/// room (the sender over there waits for our acknowledgements anyway); in
+/// real time it is dropped and counted (`dropped`).
+const FRAME_QUEUE: usize = 4;
+
+/// The frames queued now, and a condition to wait on for room.
+#[derive(Default)]
+struct FrameRoom {
+    queued: std::sync::Mutex<usize>,
+    freed: std::sync::Condvar,
+}
+
+impl FrameRoom {
+    /// Takes a place in the queue: waits for one (`wait`) or says there
+    /// is none.
+    fn take(&self, wait: bool, stop: &AtomicBool) -> bool {
+        let mut q = self
+            .queued
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        while *q >= FRAME_QUEUE {
+            if !wait || stop.load(Ordering::Relaxed) {
+                return false;
+            }
+            q = self
+                .freed
+                .wait_timeout(q, Duration::from_millis(100))
+                .map(|(g, _)| g)
+                .unwrap_or_else(|e| e.into_inner().0);
+        }
+        *q += 1;
+        true
+    }
+
+    fn release(&self) {
+        let mut q = self
+            .queued
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        *q = q.saturating_sub(1);
+        self.freed.notify_all();
+    }
 }
 
 pub(super) struct InThread {
@@ -139,6 +286,8 @@ pub(super) struct InThread {
     pub(super) buffer: usize,
     pub(super) topics: Vec<&'static str>,
     pub(super) run: ipc::RunInfo,
+    /// The run's camera (the scenario's), whose frames alone are taken.
+    pub(super) camera: Option<CameraConfig>,
     /// Fire the start event here when the launcher starts (serve).
     pub(super) start: bool,
     /// Close the ports here when the launcher is gone (a tool's copy, which
@@ -151,8 +300,9 @@ pub(super) struct InThread {
 
 type Subs = Vec<zenoh::pubsub::Subscriber<()>>;
 
-/// The thread's node, its ports (one per topic) and its zenoh subscribers.
-type Opened = (Ipc, Vec<Box<dyn InPort>>, Subs);
+/// The thread's node, its ports (one per topic), its zenoh subscribers
+/// and the frames' room in the queue.
+type Opened = (Ipc, Vec<Box<dyn InPort>>, Subs, Arc<FrameRoom>);
 
 impl InThread {
     fn open(&self, tx: &SyncSender<Msg>) -> Result<Opened, String> {
@@ -171,20 +321,45 @@ impl InThread {
         .exact(lockstep);
         let mut ports: Vec<Box<dyn InPort>> = Vec::new();
         let mut subs = Vec::new();
+        let room = Arc::new(FrameRoom::default());
         for (i, &topic) in self.topics.iter().enumerate() {
-            let port: Result<Box<dyn InPort>, Failure> =
-                anticipate_ipc::with_topic!(topic, T => in_port::<T>(&node, gate, !lockstep));
+            let (port, longest): (Result<Box<dyn InPort>, Failure>, usize) =
+                match (topic, &self.camera) {
+                    (topics::FRAME, Some(cam)) => (
+                        frame_port(&node, cam, gate, !lockstep),
+                        size_of::<FrameHeader>() + cam.frame_bytes(),
+                    ),
+                    _ => anticipate_ipc::with_topic!(topic, T => (
+                        in_port::<T>(&node, gate, !lockstep),
+                        size_of::<T>()
+                    ), other => (Err(anticipate_ipc::failure::unknown_topic(other)), 0)),
+                };
             ports.push(port.map_err(|f| format!("{:#}", f.error))?);
             let tx = tx.clone();
+            let frames = (topic == topics::FRAME).then(|| room.clone());
+            let (stop, status) = (self.stop.clone(), self.status.clone());
             let sub = self
                 .session
                 .declare_subscriber(key(&self.ns, topic))
                 .callback(move |s| {
-                    let bytes = s.payload().to_bytes().into_owned();
                     let tag = s
                         .attachment()
                         .map(|a| a.to_bytes().into_owned())
                         .unwrap_or_default();
+                    // Nothing longer than the topic's samples is kept: the
+                    // queue is bounded in bytes as well as in messages.
+                    let len = s.payload().len();
+                    if len > longest {
+                        let _ = tx.send(Msg::TooLong(i, len, tag));
+                        return;
+                    }
+                    if let Some(room) = &frames
+                        && !room.take(lockstep, &stop)
+                    {
+                        lock(&status).counts.dropped += 1;
+                        return;
+                    }
+                    let bytes = s.payload().to_bytes().into_owned();
                     // Full (a lock-step reader here is behind): wait, as
                     // the publisher over there waits for us.
                     let _ = tx.send(Msg::Sample(i, bytes, tag));
@@ -215,7 +390,7 @@ impl InThread {
                 })?;
             subs.push(sub);
         }
-        Ok((node, ports, subs))
+        Ok((node, ports, subs, room))
     }
 
     /// Counts a refused sample; the first of each reason is said once.
@@ -242,7 +417,7 @@ impl InThread {
 
     pub(super) fn run(self, ready: SyncSender<Result<(), String>>) {
         let (tx, rx) = sync_channel::<Msg>(self.buffer * 4);
-        let (node, mut ports, subs) = match self.open(&tx) {
+        let (node, mut ports, subs, room) = match self.open(&tx) {
             Ok(p) => p,
             Err(e) => {
                 let _ = ready.send(Err(e));
@@ -285,27 +460,41 @@ impl InThread {
             let mut batch = 0;
             while let Some(m) = next {
                 match m {
-                    Msg::Sample(i, bytes, tag) => match ports[i].push(&bytes, &tag) {
-                        Ok(Ok(())) => {
-                            received += 1;
-                            counts[i] += 1;
-                            if !self.follow && counts[i] % ACK_EVERY == 0 {
-                                let next_seq = ports[i].next_seq();
-                                ack(
-                                    i,
-                                    Ack {
-                                        count: counts[i],
-                                        next_seq,
-                                    },
-                                );
+                    Msg::TooLong(i, len, tag) => {
+                        let why = Refused::Type(format!(
+                            "a message of {len} bytes on {} tagged {:?}, longer than any of its samples",
+                            key(&self.ns, ports[i].topic()),
+                            String::from_utf8_lossy(&tag)
+                        ));
+                        self.refused(ports[i].topic(), &why);
+                    }
+                    Msg::Sample(i, bytes, tag) => {
+                        let pushed = ports[i].push(&bytes, &tag);
+                        if ports[i].topic() == topics::FRAME {
+                            room.release();
+                        }
+                        match pushed {
+                            Ok(Ok(())) => {
+                                received += 1;
+                                counts[i] += 1;
+                                if !self.follow && counts[i] % ACK_EVERY == 0 {
+                                    let next_seq = ports[i].next_seq();
+                                    ack(
+                                        i,
+                                        Ack {
+                                            count: counts[i],
+                                            next_seq,
+                                        },
+                                    );
+                                }
+                            }
+                            Ok(Err(why)) => self.refused(ports[i].topic(), &why),
+                            Err(e) => {
+                                fail(format!("bridge: {e}"));
+                                break 'run;
                             }
                         }
-                        Ok(Err(why)) => self.refused(ports[i].topic(), &why),
-                        Err(e) => {
-                            fail(format!("bridge: {e}"));
-                            break 'run;
-                        }
-                    },
+                    }
                     Msg::Start => {
                         if let Err(e) = node.signal(stage::START_EVENT) {
                             fail(format!("bridge: {e}"));

@@ -61,7 +61,7 @@ pub use zenoh::Session;
 use anticipate_ipc::failure::{Failure, fail1};
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{self, RunInfo, raw};
-use anticipate_ipc::topics::Namespace;
+use anticipate_ipc::topics::{self, Namespace};
 use anyhow::anyhow;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -86,14 +86,19 @@ pub struct Facts {
 }
 
 impl Facts {
-    /// Every topic's type tag in this build.
+    /// Every topic's type tag in this build, the camera's included
+    /// (whichever pipeline this process is part of: the facts are fetched
+    /// before it knows).
     pub fn types_here() -> BTreeMap<String, String> {
-        graph::topics()
+        let frames = (topics::FRAME.to_owned(), raw::frame_tag());
+        graph::Pipeline { camera: true }
+            .topics()
             .map(|t| {
                 let tag: Result<String, Failure> =
                     anticipate_ipc::with_topic!(t, T => Ok(raw::type_tag::<T>()));
                 (t.to_owned(), tag.unwrap_or_default())
             })
+            .chain([frames])
             .collect()
     }
 
@@ -118,6 +123,14 @@ impl Facts {
                 env!("CARGO_PKG_VERSION")
             )
         })
+    }
+
+    /// The run's camera, from its scenario (a scenario that this build
+    /// cannot read is an error naming it).
+    pub fn camera(&self) -> Result<Option<anticipate_model::camera::CameraConfig>, Failure> {
+        anticipate_model::Scenario::from_toml_str(&self.scenario, "the launcher's scenario")
+            .map(|s| s.camera)
+            .map_err(|e| fail1(anyhow!(e)))
     }
 
     /// The iceoryx2 mode and subscriber buffer of the run.

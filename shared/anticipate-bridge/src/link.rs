@@ -34,6 +34,15 @@ impl LinkSide {
     }
 }
 
+/// Whether the camera's frames cross the link: their writer (the world)
+/// is on one host and a stage that reads them (the tracker) on the other.
+/// Tools read them where the world is.
+fn frames_cross(side: &LinkSide) -> bool {
+    let writer_here = side.here(graph::writer_of(topics::FRAME).unwrap_or_default());
+    !matches!(side, LinkSide::Mirror(_))
+        && graph::readers_of_topic(topics::FRAME).any(|r| side.here(r) != writer_here)
+}
+
 /// One side of the link, running.
 pub struct Link {
     session: zenoh::Session,
@@ -57,10 +66,19 @@ impl Link {
         facts: &Facts,
     ) -> Result<Self, Failure> {
         let (mode, buffer) = facts.mode();
+        let camera = facts.camera()?;
+        // This process is part of the launcher's run, camera or not.
+        graph::set_camera(camera.is_some());
         let mut out = Vec::new();
         let mut inn = Vec::new();
         let mut stages_away = Vec::new();
-        for topic in graph::topics() {
+        // The frames cross only to a stage that reads them (not to tools:
+        // `tap frame` and the others read them on the launcher's host).
+        let frames = camera.is_some().then_some(topics::FRAME);
+        for topic in graph::topics().chain(frames) {
+            if topic == topics::FRAME && !frames_cross(&side) {
+                continue;
+            }
             let writer = graph::writer_of(topic).unwrap_or_default();
             if side.here(writer) {
                 // Lossless only where a reader over there is part of the run.
@@ -122,6 +140,7 @@ impl Link {
                 buffer,
                 topics: inn,
                 run: facts.run.clone(),
+                camera,
                 start: matches!(link.side, LinkSide::Serve(_)),
                 follow: matches!(link.side, LinkSide::Mirror(_)),
                 session: link.session.clone(),

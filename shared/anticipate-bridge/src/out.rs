@@ -6,10 +6,10 @@ use super::status::{Shared, lock};
 use crate::{Failure, fail1};
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{
-    self, Flow, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop,
+    self, Flow, FrameInbox, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop,
 };
-use anticipate_ipc::samples::FLAG_LAST_TICK;
-use anticipate_ipc::topics::Namespace;
+use anticipate_ipc::samples::{FLAG_LAST_TICK, Header};
+use anticipate_ipc::topics::{self, Namespace};
 use std::cell::{Cell, RefCell};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -32,8 +32,55 @@ trait OutPort {
     fn connect(&self);
 }
 
-struct Out<T: Wire> {
-    inbox: Inbox<T>,
+/// What an `Out` reads here: a topic's samples, or the camera's frames.
+trait Source {
+    fn name(&self) -> &'static str;
+    fn wakeable(&self) -> &dyn Wakeable;
+    fn connect(&self);
+    /// Hands each sample waiting to `f`: its header, and the bytes to put
+    /// on the link.
+    fn take(&self, f: &mut dyn FnMut(Header, Vec<u8>)) -> Result<usize, TransferError>;
+}
+
+impl<T: Wire> Source for Inbox<T> {
+    fn name(&self) -> &'static str {
+        T::NAME
+    }
+    fn wakeable(&self) -> &dyn Wakeable {
+        self
+    }
+    fn connect(&self) {
+        let _ = Inbox::connect(self);
+    }
+    fn take(&self, f: &mut dyn FnMut(Header, Vec<u8>)) -> Result<usize, TransferError> {
+        self.take_all(|s| f(*s.header(), raw::to_bytes(&s).to_vec()))
+    }
+}
+
+/// A frame goes as its header's bytes and then its pixels (`raw::frame_to_bytes`).
+impl Source for FrameInbox {
+    fn name(&self) -> &'static str {
+        topics::FRAME
+    }
+    fn wakeable(&self) -> &dyn Wakeable {
+        self
+    }
+    fn connect(&self) {
+        let _ = FrameInbox::connect(self);
+    }
+    fn take(&self, f: &mut dyn FnMut(Header, Vec<u8>)) -> Result<usize, TransferError> {
+        self.drain(|fr| {
+            f(
+                fr.header().header,
+                raw::frame_to_bytes(fr.header(), fr.pixels()),
+            );
+            Ok::<_, TransferError>(())
+        })
+    }
+}
+
+struct Out<S: Source> {
+    inbox: S,
     publisher: zenoh::pubsub::Publisher<'static>,
     /// The type tag, built once (a clone shares its bytes).
     tag: zenoh::bytes::ZBytes,
@@ -167,9 +214,9 @@ impl Credit {
     }
 }
 
-impl<T: Wire> OutPort for Out<T> {
+impl<S: Source> OutPort for Out<S> {
     fn wakeable(&self) -> &dyn Wakeable {
-        &self.inbox
+        self.inbox.wakeable()
     }
     fn for_tools(&self) -> bool {
         self.for_tools
@@ -182,8 +229,8 @@ impl<T: Wire> OutPort for Out<T> {
             return Ok(0);
         }
         let (mut sent, mut failed, mut dropped) = (0, 0, 0);
-        let n = self.inbox.take_all(|s| {
-            let (seq, last) = (s.header().seq, s.header().flags & FLAG_LAST_TICK != 0);
+        let n = self.inbox.take(&mut |h, bytes| {
+            let (seq, last) = (h.seq, h.flags & FLAG_LAST_TICK != 0);
             if let Some(c) = &self.credit {
                 if self.lossless {
                     c.wait(self.sent.get(), stop);
@@ -196,7 +243,7 @@ impl<T: Wire> OutPort for Out<T> {
             self.sent.set(self.sent.get() + 1);
             let put = self
                 .publisher
-                .put(raw::to_bytes(&s).to_vec())
+                .put(bytes)
                 .attachment(self.tag.clone())
                 .wait();
             match put {
@@ -216,17 +263,17 @@ impl<T: Wire> OutPort for Out<T> {
             st.counts.failed += failed;
             st.counts.dropped += dropped;
             if self.last.get() {
-                st.last_ticks.insert(T::NAME);
+                st.last_ticks.insert(self.inbox.name());
             }
         }
         Ok(n)
     }
     fn connect(&self) {
-        let _ = self.inbox.connect();
+        self.inbox.connect();
     }
 }
 
-impl<T: Wire> Out<T> {
+impl<S: Source> Out<S> {
     /// Real time: whether fewer than `RT_WINDOW` samples are on the way
     /// to the slowest receiver (those before the `seq` it takes next have
     /// arrived or are lost).
@@ -281,8 +328,10 @@ impl OutThread {
             Ipc::new(&self.ns, "bridge-out", self.mode, self.buffer).map_err(|e| e.to_string())?;
         let mut ports: Vec<Box<dyn OutPort>> = Vec::new();
         for &(topic, lossless) in &self.topics {
-            let port: Result<Box<dyn OutPort>, Failure> =
-                anticipate_ipc::with_topic!(topic, T => self.port::<T>(&node, lossless));
+            let port: Result<Box<dyn OutPort>, Failure> = match topic {
+                topics::FRAME => self.frame_port(&node, lossless),
+                _ => anticipate_ipc::with_topic!(topic, T => self.port::<T>(&node, lossless)),
+            };
             ports.push(port.map_err(|f| format!("{:#}", f.error))?);
         }
         Ok((node, ports))
@@ -293,29 +342,52 @@ impl OutThread {
         // (and in lock-step, where every reader paces the pipeline); a copy
         // for tools and the collector is looked at every 20 ms while a tool
         // reads it, and not at all otherwise.
-        let for_tools = self.mode == Mode::RealTime && !self.stages_away.contains(&T::NAME);
-        let wake = match for_tools {
+        let wake = match self.for_tools(T::NAME) {
             false => ipc::ReaderWake::PerBatch,
             true => ipc::ReaderWake::Periodic,
         };
         let inbox = node
             .subscribe_with_wake::<T>(graph::BRIDGE, lossless, true, wake)
             .map_err(fail1)?;
+        self.out(inbox, raw::type_tag::<T>(), lossless)
+    }
+
+    /// The frames: read as every frame reader is, woken at each.
+    fn frame_port(&self, node: &Ipc, lossless: bool) -> Result<Box<dyn OutPort>, Failure> {
+        let inbox = node
+            .subscribe_frames(topics::FRAME, graph::BRIDGE, lossless, true)
+            .map_err(fail1)?;
+        self.out(inbox, raw::frame_tag(), lossless)
+    }
+
+    /// A real-time copy that no stage over there reads (`OutPort::for_tools`).
+    fn for_tools(&self, topic: &str) -> bool {
+        self.mode == Mode::RealTime && !self.stages_away.contains(&topic)
+    }
+
+    fn out<S: Source + 'static>(
+        &self,
+        inbox: S,
+        tag: String,
+        lossless: bool,
+    ) -> Result<Box<dyn OutPort>, Failure> {
+        let name = inbox.name();
+        let for_tools = self.for_tools(name);
         let publisher = self
             .session
-            .declare_publisher(key(&self.ns, T::NAME))
+            .declare_publisher(key(&self.ns, name))
             .congestion_control(match lossless {
                 true => CongestionControl::Block,
                 false => CongestionControl::Drop,
             })
             .express(!lossless)
             .wait()
-            .map_err(|e| super::session::cannot_declare(&T::NAME, &e))?;
+            .map_err(|e| super::session::cannot_declare(&name, &e))?;
         let credit = match lossless || !for_tools {
             true => {
                 let c = Arc::new(Credit::default());
                 let mine = c.clone();
-                let k = key(&self.ns, &format!("meta/ack/{}/*", T::NAME));
+                let k = key(&self.ns, &format!("meta/ack/{name}/*"));
                 let sub = self
                     .session
                     .declare_subscriber(&k)
@@ -335,7 +407,7 @@ impl OutThread {
         Ok(Box::new(Out {
             inbox,
             publisher,
-            tag: raw::type_tag::<T>().into(),
+            tag: tag.into(),
             last: Cell::new(false),
             credit,
             lossless,

@@ -189,6 +189,26 @@ impl FrameOutbox {
     /// loaned sample (what a transport without loans costs: one copy);
     /// `published_ns` is when the copy began.
     pub fn send_copy(&mut self, header: FrameHeader, pixels: &[u8]) -> Result<(), TransferError> {
+        // Stamped before the copy: the copy is this transport's cost.
+        let header = self.stamp(header);
+        self.copy(header, pixels)?;
+        self.sent()
+    }
+
+    /// Publishes a frame that another publisher made, header and all (a
+    /// bridge's copy of a frame from another host), copied in: its `seq`
+    /// goes on, so that the readers here count what the link lost.
+    pub fn forward(&mut self, header: FrameHeader, pixels: &[u8]) -> Result<(), TransferError> {
+        self.copy(header, pixels)?;
+        self.pending = true;
+        self.notify()?;
+        if self.lock_step {
+            self.refresh_lossy();
+        }
+        Ok(())
+    }
+
+    fn copy(&mut self, header: FrameHeader, pixels: &[u8]) -> Result<(), TransferError> {
         let len = self.length(&header)?;
         if pixels.len() != len {
             return Err(self.error(format!(
@@ -196,8 +216,6 @@ impl FrameOutbox {
                 pixels.len()
             )));
         }
-        // Stamped before the copy: the copy is this transport's cost.
-        let header = self.stamp(header);
         let sample = self
             .publisher
             .loan_slice_uninit(len)
@@ -205,7 +223,7 @@ impl FrameOutbox {
         let mut sample = sample.write_from_slice(pixels);
         *sample.user_header_mut() = header;
         sample.send().map_err(|e| self.error(format!("{e:?}")))?;
-        self.sent()
+        Ok(())
     }
 
     /// The payload length of a frame with `header`, if it is within this

@@ -364,9 +364,9 @@ impl super::Input for FrameInbox {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use anticipate_model::camera::CameraConfig;
     use crate::samples::Header;
     use crate::topics::Namespace;
+    use anticipate_model::camera::CameraConfig;
 
     fn ipc(tag: &str, mode: Mode) -> Ipc {
         let ns = Namespace::new(&format!("ut-frames-{tag}-{}", std::process::id()));

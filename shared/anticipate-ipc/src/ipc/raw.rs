@@ -3,6 +3,7 @@
 //! shares, so a sample crosses a host unchanged.
 
 use super::{PayloadName, Wire};
+use crate::samples::FrameHeader;
 
 /// The bytes of `sample`, in its `#[repr(C)]` layout (`size_of::<T>()` of them).
 pub fn to_bytes<T: Wire>(sample: &T) -> &[u8] {
@@ -32,6 +33,31 @@ pub fn type_tag<T: Wire>() -> String {
     format!("{}/{}", T::payload_name(), size_of::<T>())
 }
 
+/// What a link says of a frame's type: its header's iceoryx2 type name and
+/// size, and that the pixels follow (`frame_to_bytes`).
+pub fn frame_tag() -> String {
+    format!(
+        "anticipate::FrameHeader/{}+pixels",
+        size_of::<FrameHeader>()
+    )
+}
+
+/// A frame as a link carries it: its header's bytes, then its pixels.
+pub fn frame_to_bytes(header: &FrameHeader, pixels: &[u8]) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(size_of::<FrameHeader>() + pixels.len());
+    bytes.extend_from_slice(bytemuck::bytes_of(header));
+    bytes.extend_from_slice(pixels);
+    bytes
+}
+
+/// The header and the pixels of a frame that `frame_to_bytes` made, if
+/// `bytes` hold at least a header (the pixels are not checked here:
+/// `FrameHeader::check` is the reader's).
+pub fn frame_from_bytes(bytes: &[u8]) -> Option<(FrameHeader, &[u8])> {
+    let (h, pixels) = bytes.split_at_checked(size_of::<FrameHeader>())?;
+    Some((bytemuck::pod_read_unaligned(h), pixels))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -52,5 +78,15 @@ mod tests {
             size_of::<EventSample>()
         );
         assert!(type_tag::<DriveSample>().starts_with("anticipate::DriveState/"));
+    }
+
+    #[test]
+    fn frames_round_trip_through_their_bytes() {
+        let mut h = FrameHeader::default();
+        h.header.tick = 9;
+        h.width = 2;
+        let b = frame_to_bytes(&h, &[1, 2, 3]);
+        assert_eq!(frame_from_bytes(&b), Some((h, &[1u8, 2, 3][..])));
+        assert_eq!(frame_from_bytes(&b[..size_of::<FrameHeader>() - 1]), None);
     }
 }

@@ -35,7 +35,6 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = timeouts(args)?;
     let mut scenario = load_scenario(args.scenario.as_deref())?;
-    camera_launch(args, &scenario)?;
     anticipate_ipc::graph::set_camera(scenario.camera.is_some());
     if args.no_anticipation {
         scenario.controller.anticipation = false;
@@ -233,28 +232,6 @@ fn fresh_checkpoints(dir: Option<&Path>) -> Result<(), Failure> {
         .recursive(true)
         .create(dir)
         .map_err(|e| fail1(anyhow!("cannot create {}: {e}", dir.display())))
-}
-
-/// What a launch with the camera cannot do yet, refused naming it (exit 2,
-/// nothing written): place a stage on another host (the bridge carries no
-/// frames yet).
-fn camera_launch(args: &LaunchArgs, scenario: &anticipate_model::Scenario) -> Result<(), Failure> {
-    if scenario.camera.is_none() {
-        return Ok(());
-    }
-    let origin = args.scenario.as_deref().map_or_else(
-        || "the built-in scenario".to_owned(),
-        |p| p.display().to_string(),
-    );
-    let refuse = |what: &str| {
-        Err(Failure::usage(anyhow!(
-            "`camera` in {origin}: a pipeline with the camera does not take {what} yet (docs/camera.md)"
-        )))
-    };
-    if !args.remote.is_empty() || args.listen.is_some() {
-        return refuse("--remote or --listen (the bridge carries no frames)");
-    }
-    Ok(())
 }
 
 /// Every service of the run: the spawned ones started (each with a fresh
