@@ -7,7 +7,7 @@
 //! this machine stand for hosts; everything is on 127.0.0.1.
 
 use anticipate_ipc::ipc::raw;
-use anticipate_ipc::samples::{ControlSample, DriveSample, Header};
+use anticipate_ipc::samples::{ControlSample, DriveSample, FrameHeader, Header};
 use anticipate_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -163,6 +163,10 @@ fn forge(session: &zenoh::Session, ns: &str, stop: &AtomicBool) -> u64 {
     puts
 }
 
+/// What a forger does with its session: puts until the flag says stop,
+/// returns how many.
+type Forge = fn(&zenoh::Session, &str, &AtomicBool) -> u64;
+
 /// A lock-step launch of `LONG` in domain `hosta` with
 /// anticipating-response served from `hostb` over `ep`, while `forger`
 /// (if any) connects and forges. Returns the launcher's and serve's
@@ -175,7 +179,21 @@ fn remote_run(
     serve_tls: &[String],
     forger: Option<Box<dyn FnOnce() -> zenoh::Session + Send>>,
 ) -> (Output, Output, u64) {
-    let scen = scenario_file(dir, "long.toml", LONG);
+    let run = ("long.toml", LONG, "anticipating-response", forge as Forge);
+    remote_run_of(dir, ns, ep, (launch_tls, serve_tls), forger, run)
+}
+
+/// `remote_run` of another scenario (file name, text), served service
+/// and forgery.
+fn remote_run_of(
+    dir: &Path,
+    ns: &str,
+    ep: &str,
+    (launch_tls, serve_tls): (&[String], &[String]),
+    forger: Option<Box<dyn FnOnce() -> zenoh::Session + Send>>,
+    (file, scenario, service, forge): (&str, &str, &str, Forge),
+) -> (Output, Output, u64) {
+    let scen = scenario_file(dir, file, scenario);
     let mut args: Vec<String> = ["launch", "--lockstep", "--no-plots", "--namespace", ns]
         .iter()
         .map(|s| s.to_string())
@@ -189,14 +207,7 @@ fn remote_run(
     args.extend(launch_tls.iter().cloned());
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let l = in_domain(&domain("hosta"), "launch", &args);
-    let mut sargs = vec![
-        "serve",
-        "anticipating-response",
-        "--namespace",
-        ns,
-        "--connect",
-        ep,
-    ];
+    let mut sargs = vec!["serve", service, "--namespace", ns, "--connect", ep];
     let b = dir.join("b");
     sargs.extend(["--out", p(&b)]);
     sargs.extend(serve_tls.iter().map(String::as_str));
@@ -263,6 +274,99 @@ fn forged_samples_from_a_stranger_on_the_port_are_refused_and_counted() {
         err.contains("refused: ") && err.contains("anticipate: bridge: refused a sample"),
         "{err}"
     );
+}
+
+/// Puts forged `frame`s on the link (where the launcher takes the frames
+/// from it: the world served from another host), made from a real frame
+/// the stranger read once the run is past tick 300: a tick beyond the
+/// run, tick 0 (behind), a frame cut short, one tagged as another type,
+/// and once a message of 64 MiB and a byte, longer than any frame (not
+/// even queued). Returns the puts made.
+fn forge_frames(session: &zenoh::Session, ns: &str, stop: &AtomicBool) -> u64 {
+    let key = format!("anticipate/{ns}/frame");
+    let frames = session
+        .declare_subscriber(&key)
+        .wait()
+        .unwrap_or_else(|e| panic!("{e}"));
+    let tag = raw::frame_tag();
+    let (mut real, mut puts, mut huge) = (None::<(FrameHeader, Vec<u8>)>, 0u64, true);
+    while !stop.load(Ordering::Relaxed) {
+        while let Ok(Some(s)) = frames.try_recv() {
+            if let Some((h, px)) = raw::frame_from_bytes(&s.payload().to_bytes()) {
+                real = Some((h, px.to_vec()));
+            }
+        }
+        if let Some((h, px)) = real.as_ref().filter(|(h, _)| h.header.tick > 300) {
+            let at = |tick: u64| {
+                let mut h = *h;
+                (h.header.tick, h.header.seq) = (tick, tick);
+                raw::frame_to_bytes(&h, px)
+            };
+            let now = h.header.tick;
+            let mut forged = vec![
+                (at(1_000_000_000), tag.clone()),
+                (at(0), tag.clone()),
+                (at(now)[..1000].to_vec(), tag.clone()),
+                (at(now + 1), "anticipate::Other/96".to_owned()),
+            ];
+            if std::mem::take(&mut huge) {
+                forged.push((vec![0u8; (64 << 20) + 1], tag.clone()));
+            }
+            for (bytes, t) in forged {
+                if session.put(&key, bytes).attachment(t).wait().is_ok() {
+                    puts += 1;
+                }
+            }
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    puts
+}
+
+/// Contract (issues #24 and #26): the camera's frames from the link are
+/// trusted no more than any sample. With the world served from another
+/// host, a stranger on the port puts forged frames: each is refused
+/// before use and counted by reason (a tick beyond the run, behind, not a
+/// frame of the run's camera), and the lock-step trace is simulate's with
+/// the camera byte for byte.
+#[test]
+fn forged_frames_from_a_stranger_are_refused_and_counted() {
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let text = camera_toml_for(8.0);
+    let scen = scenario_file(dir, "cam.toml", &text);
+    let sim = std::fs::read(simulate_into(&dir.join("sim"), Some(&scen))).unwrap_or_default();
+    let (ns, ep) = (namespace("lt-frames"), free_endpoint());
+    let launch_args = ["--remote".to_owned(), "world-simulator".to_owned()];
+    let e2 = ep.clone();
+    let forger: Box<dyn FnOnce() -> zenoh::Session + Send> = Box::new(move || stranger(&e2, None));
+    let run = (
+        "cam.toml",
+        text.as_str(),
+        "world-simulator",
+        forge_frames as Forge,
+    );
+    let (lo, so, puts) = remote_run_of(dir, &ns, &ep, (&launch_args, &[]), Some(forger), run);
+    assert_success("the launch with forged frames", &lo);
+    assert_success("serve world-simulator", &so);
+    assert!(puts > 0, "the stranger put nothing");
+    assert!(
+        sim == trace_of(dir),
+        "trace differs\n{}\n{}",
+        show(&lo),
+        show(&so)
+    );
+    let summary = read_json(&dir.join("a/summary.json"));
+    assert_eq!(summary["camera"]["frames"].as_u64(), Some(800), "{summary}");
+    let bridge = &summary["samples_refused"]["bridge"];
+    for reason in ["beyond_run", "behind", "type"] {
+        assert!(
+            bridge[reason].as_u64().unwrap_or(0) > 0,
+            "{reason}: {summary}"
+        );
+    }
+    let err = String::from_utf8_lossy(&lo.stderr);
+    assert!(err.contains("anticipate: bridge: refused a frame"), "{err}");
 }
 
 /// Contract: lock-step over TLS with mutual authentication, the stage
