@@ -131,6 +131,11 @@ pub struct TapArgs {
 
 /// Prints a topic's samples as JSON Lines on stdout.
 pub fn tap(args: &TapArgs) -> Result<(), Failure> {
+    if args.topic == topics::FRAME && args.remote.connect.is_some() {
+        return Err(Failure::usage(anyhow!(
+            "the frames do not cross the link to tools: tap frame on the host of world-simulator (docs/camera.md)"
+        )));
+    }
     let wanted = std::slice::from_ref(&args.topic);
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, wanted)?;
     let ipc = attach(&args.namespace, "tap")?;
