@@ -392,3 +392,64 @@ fn a_slow_link_in_real_time_drops_and_counts_and_the_loop_at_home_keeps_its_pace
     );
     assert!(took < Duration::from_secs(90), "the run took {took:?}");
 }
+
+/// Contract (issue #26): the camera's tracker served over a link that
+/// passes 3 MB/s, a tenth of the 31 MB/s its VGA frames need at 100 Hz.
+/// The launcher's bridge keeps at most 32 frames on the way and drops the
+/// rest, counted (its end line and summary.json's `link`); the serving host
+/// counts the gaps lost on the way; the run ends (not when the link's
+/// buffers have drained) and both sides exit 0.
+#[test]
+fn frames_over_a_slow_link_in_real_time_are_dropped_and_counted() {
+    let tmp = tempdir();
+    let scen = scenario_file(tmp.path(), "cam.toml", &camera_toml_for(10.0));
+    let scen = scen.to_str().unwrap_or_default();
+    let ep = free_endpoint();
+    let addr: SocketAddr = ep
+        .trim_start_matches("tcp/")
+        .parse()
+        .unwrap_or_else(|e| panic!("{ep}: {e}"));
+    let relay = Relay::start(addr, 3_000_000);
+    let run_ns = namespace("nsframes");
+    let a = tmp.path().join("a");
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args([
+        "--domain",
+        &domain("hosta"),
+        "launch",
+        "--namespace",
+        &run_ns,
+    ])
+    .arg("--out")
+    .arg(&a)
+    .args(["--no-plots", "--listen", &ep, "--remote", "ball-tracker"])
+    .args(["--scenario", scen]);
+    let started = Instant::now();
+    let l = Proc::spawn("anticipate launch", cmd);
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["--domain", &domain("hostb"), "serve", "ball-tracker"])
+        .args(["--namespace", &run_ns, "--connect"])
+        .arg(format!("tcp/127.0.0.1:{}", relay.port))
+        .arg("--out")
+        .arg(tmp.path().join("b"));
+    let s = Proc::spawn("anticipate serve", cmd);
+    let (lo, so) = (l.wait(), s.wait());
+    let took = started.elapsed();
+    drop(relay);
+    assert_success("launch with frames over a slow link", &lo);
+    assert_success("serve ball-tracker over a slow link", &so);
+    let dropped = count_before(&stderr(&lo), " dropped: the link was behind");
+    let lost = count_before(&stderr(&so), " lost on the way");
+    eprintln!(
+        "slow link, frames: the launcher dropped {dropped:?}, serve counted {lost:?} lost, run {took:?}"
+    );
+    assert!(dropped.is_some_and(|n| n > 300), "{}", show(&lo));
+    assert!(lost.is_some_and(|n| n > 300), "{}", show(&so));
+    let summary = read_json(&a.join("summary.json"));
+    assert_eq!(
+        summary["link"]["dropped"].as_u64(),
+        dropped,
+        "summary.json's link: {summary}"
+    );
+    assert!(took < Duration::from_secs(90), "the run took {took:?}");
+}

@@ -6,7 +6,7 @@ use super::out::{ACK_EVERY, Ack};
 use super::status::{Shared, lock};
 use crate::{Failure, fail1};
 use anticipate_ipc::ipc::{self, FrameOutbox, Ipc, Mode, Outbox, TransferError, Wire, raw};
-use anticipate_ipc::samples::{FrameHeader, Header};
+use anticipate_ipc::samples::{FLAG_LAST_TICK, FrameHeader, Header};
 use anticipate_ipc::stage;
 use anticipate_ipc::topics::{self, Namespace};
 use anticipate_ipc::trust::{TickGate, Verdict};
@@ -14,7 +14,7 @@ use anticipate_model::camera::CameraConfig;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::mpsc::{RecvTimeoutError, SyncSender, sync_channel};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 use zenoh::Wait;
 use zenoh::qos::Priority;
 
@@ -65,22 +65,50 @@ struct Admit {
     /// Real time: non-finite numbers are refused here (in lock-step the
     /// stage holds its output on them, so that the run goes on).
     check_values: bool,
+    /// Real time: the stream's pace (`Pace`).
+    pace: Option<Pace>,
+}
+
+/// In real time a stream over a link can jump further than a reader's
+/// buffer (a congested link drops whole seconds), but not further than the
+/// time since its newest sample allows: the gate's window grows by twice
+/// the run's rate for every second since the last sample taken. Without
+/// it a slow link that lost more than a window's worth locked the topic
+/// out for good (every later sample too far ahead of the stale newest),
+/// the last tick with it, and the run never ended.
+struct Pace {
+    rate_hz: f64,
+    /// The gate's window at rest.
+    window: u64,
+    since: std::time::Instant,
 }
 
 impl Admit {
-    fn new(gate: TickGate, every_tick: bool, check_values: bool) -> Self {
+    /// `rate_hz`: the run's, in real time (None in lock-step).
+    fn new(gate: TickGate, every_tick: bool, check_values: bool, rate_hz: Option<f64>) -> Self {
+        let gate = gate.for_topic(every_tick);
+        let pace = rate_hz.zip(gate.window).map(|(rate_hz, window)| Pace {
+            rate_hz,
+            window,
+            since: std::time::Instant::now(),
+        });
         Self {
-            gate: gate.for_topic(every_tick),
+            gate,
             last: None,
             next_seq: None,
             lost: 0,
             check_values,
+            pace,
         }
     }
 
     /// Whether a sample with header `h` (and finite numbers or not) may
     /// be published here; if so, it counts as taken.
     fn admit(&mut self, h: &Header, finite: bool) -> Result<(), Refused> {
+        if let Some(p) = &self.pace {
+            let moved = p.since.elapsed().as_secs_f64() * p.rate_hz * 2.0;
+            self.gate.window = Some(p.window.saturating_add(moved.min(1e15) as u64));
+        }
         match self.gate.check(self.last, h.tick, h.seq) {
             Verdict::Take => {}
             Verdict::Behind => return Err(Refused::Tick("behind")),
@@ -90,6 +118,9 @@ impl Admit {
             return Err(Refused::Value);
         }
         self.last = Some(h.tick);
+        if let Some(p) = &mut self.pace {
+            p.since = std::time::Instant::now();
+        }
         // A restarted publisher starts again (lower): not a loss.
         if let Some(want) = self.next_seq.filter(|w| h.seq > *w) {
             self.lost += h.seq - want;
@@ -143,11 +174,12 @@ fn in_port<T: Wire>(
     node: &Ipc,
     gate: TickGate,
     check_values: bool,
+    rate_hz: Option<f64>,
 ) -> Result<Box<dyn InPort>, Failure> {
     Ok(Box::new(In::<T> {
         out: node.publish::<T>().map_err(fail1)?,
         tag: raw::type_tag::<T>(),
-        admit: Admit::new(gate, T::EVERY_TICK, check_values),
+        admit: Admit::new(gate, T::EVERY_TICK, check_values, rate_hz),
     }))
 }
 
@@ -215,13 +247,14 @@ fn frame_port(
     cam: &CameraConfig,
     gate: TickGate,
     check_values: bool,
+    rate_hz: Option<f64>,
 ) -> Result<Box<dyn InPort>, Failure> {
     Ok(Box::new(FrameIn {
         out: node
             .publish_frames(topics::FRAME, cam.frame_bytes())
             .map_err(fail1)?,
         tag: raw::frame_tag(),
-        admit: Admit::new(gate, true, check_values),
+        admit: Admit::new(gate, true, check_values, rate_hz),
         expected: FrameHeader::for_camera(cam, Header::default(), [0.0; 2]),
     }))
 }
@@ -240,6 +273,9 @@ enum Msg {
 /// room (the sender over there waits for our acknowledgements anyway); in
 /// real time it is dropped and counted (`dropped`).
 const FRAME_QUEUE: usize = 4;
+
+/// See `InThread::run`'s acknowledgements.
+const ACK_AFTER: Duration = Duration::from_millis(50);
 
 /// The frames queued now, and a condition to wait on for room.
 #[derive(Default)]
@@ -319,6 +355,7 @@ impl InThread {
             (!self.follow).then_some(0),
         )
         .exact(lockstep);
+        let pace = (!lockstep).then_some(self.run.rate_hz);
         let mut ports: Vec<Box<dyn InPort>> = Vec::new();
         let mut subs = Vec::new();
         let room = Arc::new(FrameRoom::default());
@@ -326,11 +363,11 @@ impl InThread {
             let (port, longest): (Result<Box<dyn InPort>, Failure>, usize) =
                 match (topic, &self.camera) {
                     (topics::FRAME, Some(cam)) => (
-                        frame_port(&node, cam, gate, !lockstep),
+                        frame_port(&node, cam, gate, !lockstep, pace),
                         size_of::<FrameHeader>() + cam.frame_bytes(),
                     ),
                     _ => anticipate_ipc::with_topic!(topic, T => (
-                        in_port::<T>(&node, gate, !lockstep),
+                        in_port::<T>(&node, gate, !lockstep, pace),
                         size_of::<T>()
                     ), other => (Err(anticipate_ipc::failure::unknown_topic(other)), 0)),
                 };
@@ -353,8 +390,14 @@ impl InThread {
                         let _ = tx.send(Msg::TooLong(i, len, tag));
                         return;
                     }
+                    // The last tick always goes: it ends the run here.
+                    let last = || {
+                        let b = s.payload().to_bytes();
+                        raw::frame_from_bytes(&b)
+                            .is_some_and(|(h, _)| h.header.flags & FLAG_LAST_TICK != 0)
+                    };
                     if let Some(room) = &frames
-                        && !room.take(lockstep, &stop)
+                        && !room.take(lockstep || last(), &stop)
                     {
                         lock(&status).counts.dropped += 1;
                         return;
@@ -445,6 +488,26 @@ impl InThread {
                 .priority(Priority::InteractiveHigh)
                 .wait();
         };
+        // A topic's newest count is also acknowledged when it is older
+        // than `ACK_AFTER` (not only every `ACK_EVERY` samples): on a
+        // lossy link fewer than `ACK_EVERY` of the sender's window may
+        // arrive, and without a word from here its window would stay shut.
+        let mut acked = vec![(0u64, Instant::now()); ports.len()];
+        let stale = |acked: &mut [(u64, Instant)], counts: &[u64], ports: &[Box<dyn InPort>]| {
+            for (i, p) in ports.iter().enumerate() {
+                if !self.follow && counts[i] > acked[i].0 && acked[i].1.elapsed() >= ACK_AFTER {
+                    let next_seq = p.next_seq();
+                    ack(
+                        i,
+                        Ack {
+                            count: counts[i],
+                            next_seq,
+                        },
+                    );
+                    acked[i] = (counts[i], Instant::now());
+                }
+            }
+        };
         'run: while !self.stop.load(Ordering::Relaxed) {
             let first = match rx.recv_timeout(Duration::from_millis(100)) {
                 Ok(m) => m,
@@ -452,6 +515,7 @@ impl InThread {
                     if self.follow && lock(&self.status).launcher_gone {
                         break;
                     }
+                    stale(&mut acked, &counts, &ports);
                     continue;
                 }
                 Err(RecvTimeoutError::Disconnected) => break,
@@ -486,6 +550,7 @@ impl InThread {
                                             next_seq,
                                         },
                                     );
+                                    acked[i] = (counts[i], Instant::now());
                                 }
                             }
                             Ok(Err(why)) => self.refused(ports[i].topic(), &why),
@@ -517,6 +582,7 @@ impl InThread {
                 fail(format!("bridge: {e}"));
                 break;
             }
+            stale(&mut acked, &counts, &ports);
         }
         drop(subs);
         // The ports here close with the node; a tool reading them sees the

@@ -82,6 +82,8 @@ impl Source for FrameInbox {
 struct Out<S: Source> {
     inbox: S,
     publisher: zenoh::pubsub::Publisher<'static>,
+    /// For the last tick's put (`pump`).
+    session: zenoh::Session,
     /// The type tag, built once (a clone shares its bytes).
     tag: zenoh::bytes::ZBytes,
     last: Cell<bool>,
@@ -241,11 +243,22 @@ impl<S: Source> OutPort for Out<S> {
                 }
             }
             self.sent.set(self.sent.get() + 1);
-            let put = self
-                .publisher
-                .put(bytes)
-                .attachment(self.tag.clone())
-                .wait();
+            let put = match last && !self.lossless {
+                // A real-time publisher's puts are dropped by zenoh when its
+                // queue is full (a slow link with frames of 300 KiB, always);
+                // the last tick must arrive: it ends the run over there.
+                true => self
+                    .session
+                    .put(self.publisher.key_expr().clone(), bytes)
+                    .congestion_control(CongestionControl::Block)
+                    .attachment(self.tag.clone())
+                    .wait(),
+                false => self
+                    .publisher
+                    .put(bytes)
+                    .attachment(self.tag.clone())
+                    .wait(),
+            };
             match put {
                 Ok(()) => sent += 1,
                 Err(_) => failed += 1,
@@ -407,6 +420,7 @@ impl OutThread {
         Ok(Box::new(Out {
             inbox,
             publisher,
+            session: self.session.clone(),
             tag: tag.into(),
             last: Cell::new(false),
             credit,

@@ -206,7 +206,12 @@ impl Ipc {
             factory: service,
             subscriber,
             listener,
-            stream: self.stream(lossless, FRAME_BUFFER, true),
+            // The ticks' window is the other topics' (a delay line's), not
+            // the frames' buffer: in real time a reader that falls behind
+            // by more than two frames (the bridge putting one on a slow
+            // link) jumps further, and a window of two refused the frame
+            // after such a jump, the last tick's too, for good.
+            stream: self.stream(lossless, self.buffer, true),
             malformed: Cell::new(0),
             last_malformed: Cell::new(None),
         })
