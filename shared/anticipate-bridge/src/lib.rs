@@ -235,7 +235,11 @@ mod tests {
             remote: vec![],
             types: Facts::types_here(),
         };
-        assert_eq!(f.types.len(), graph::topics().count());
+        // Every topic of the camera's pipeline (a superset of the
+        // report's), and the frames.
+        let all = graph::Pipeline { camera: true }.topics().count() + 1;
+        assert_eq!(f.types.len(), all);
+        assert!(f.types["frame"].starts_with("anticipate::FrameHeader/80"));
         assert_eq!(f.mismatch(), None);
         f.types
             .insert("drive".into(), "anticipate::DriveState/1".into());
