@@ -68,7 +68,9 @@ impl Stage for Drive {
         let k = self.0.world.tick();
         let deadline = self.0.deadline_ns(cx.scenario.period_ns());
         if self.0.schedule.has(k) && cx.now_ns < deadline {
-            // u(k) is here early: step exactly on the tick.
+            // u(k) is here early: step exactly on the tick, the next
+            // frame's noise drawn while it waits (if there is time).
+            out.2.prepare_view(k + 1, deadline);
             clock::sleep_until_ns(deadline);
         } else if clock::now_ns() < deadline {
             return Ok(Flow::until(deadline));

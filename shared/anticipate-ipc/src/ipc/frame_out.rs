@@ -32,6 +32,11 @@ pub struct FrameOutbox {
     pub(super) replay: Option<Replay<KeptFrame>>,
     /// A frame was sent since the last flush.
     pub(super) pending: bool,
+    /// The tick whose sensor noise `noise` holds, drawn ahead (`prepare`),
+    /// and how long the last draw took.
+    pub(super) ahead: Option<u64>,
+    pub(super) noise: Vec<i16>,
+    pub(super) draw_ns: Option<u64>,
 }
 
 /// What one frame was made of: a frame is a pure function of the ball's
@@ -132,7 +137,16 @@ impl FrameOutbox {
             .loan_slice(len)
             .map_err(|e| self.error(format!("{e:?}")))?;
         let tick = view.header.header.tick;
-        camera::render(cfg, view.ball, view.camera, tick, sample.payload_mut());
+        match self.ahead.take_if(|t| *t == tick) {
+            Some(_) => camera::render_drawn(
+                cfg,
+                view.ball,
+                view.camera,
+                &self.noise,
+                sample.payload_mut(),
+            ),
+            None => camera::render(cfg, view.ball, view.camera, tick, sample.payload_mut()),
+        }
         if fresh {
             view.header = self.stamp(view.header);
         }
@@ -145,6 +159,27 @@ impl FrameOutbox {
             r.keep(view);
         }
         self.sent()
+    }
+
+    /// Draws the sensor noise of tick `tick`'s frame ahead (the camera's
+    /// `draw_noise`), for `send_view` of that tick: the world calls it while
+    /// it waits for the deadline with the control already in hand, so that
+    /// only the scene is drawn between the state and the frame (the frame's
+    /// bytes are the same). Only if it can be done twice over before
+    /// `deadline_ns` (CLOCK_MONOTONIC), as the last draw took; the first
+    /// with 5 ms to spare.
+    pub fn prepare(&mut self, tick: u64, deadline_ns: u64) {
+        let Some(cfg) = &self.camera else {
+            return;
+        };
+        let t0 = crate::clock::now_ns();
+        let cost = self.draw_ns.map_or(5_000_000, |d| 2 * d);
+        if t0.saturating_add(cost) >= deadline_ns {
+            return;
+        }
+        camera::draw_noise(cfg, tick, &mut self.noise);
+        self.ahead = Some(tick);
+        self.draw_ns = Some(crate::clock::now_ns().saturating_sub(t0));
     }
 
     /// With `with_replay`: waits while a pipeline reader is missing and

@@ -10,7 +10,10 @@ mod render;
 mod tracker;
 
 pub use config::{Background, CameraConfig, Encoding, MAX_FRAME_BYTES, MAX_SIDE, TrackerConfig};
-pub use render::{BALL_GREY, BALL_RGB, PLAIN_GREY, TEXTURE_GREYS, render, to_metres, to_pixels};
+pub use render::{
+    BALL_GREY, BALL_RGB, PLAIN_GREY, TEXTURE_GREYS, draw_noise, render, render_drawn, to_metres,
+    to_pixels,
+};
 pub use tracker::{Track, Tracker};
 
 /// What the tracker made of the frames, tick by tick: the counts of

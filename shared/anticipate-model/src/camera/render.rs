@@ -48,6 +48,40 @@ pub fn to_metres(cfg: &CameraConfig, px: [f64; 2]) -> [f64; 2] {
 /// background, the ball's box, the noise. The same arguments give the
 /// same bytes, in every process.
 pub fn render(cfg: &CameraConfig, ball: [f64; 2], camera: [f64; 2], tick: u64, out: &mut [u8]) {
+    draw_scene(cfg, ball, camera, out);
+    Noise::new(cfg.seed, tick, cfg.noise).add(out);
+}
+
+/// The sensor noise of tick `tick`'s frame drawn ahead, one draw a byte
+/// (`out` is made `cfg.frame_bytes()` long; empty without noise): it
+/// depends on the tick alone, so a world can draw it before it knows the
+/// state the frame shows, off the control loop's path.
+pub fn draw_noise(cfg: &CameraConfig, tick: u64, out: &mut Vec<i16>) {
+    out.clear();
+    let noise = Noise::new(cfg.seed, tick, cfg.noise);
+    if noise.table.is_some() {
+        out.resize(cfg.frame_bytes(), 0);
+        noise.each(out.len(), |n, d| out[n] = d);
+    }
+}
+
+/// `render` with the noise drawn ahead (`draw_noise` of the same tick):
+/// the same bytes.
+pub fn render_drawn(
+    cfg: &CameraConfig,
+    ball: [f64; 2],
+    camera: [f64; 2],
+    noise: &[i16],
+    out: &mut [u8],
+) {
+    draw_scene(cfg, ball, camera, out);
+    for (v, d) in out.iter_mut().zip(noise) {
+        bump(v, *d);
+    }
+}
+
+/// The frame without its noise: the background, then the ball.
+fn draw_scene(cfg: &CameraConfig, ball: [f64; 2], camera: [f64; 2], out: &mut [u8]) {
     let ch = cfg.encoding.channels();
     let stride = cfg.stride();
     let texture = Texture::new(cfg, camera);
@@ -71,7 +105,6 @@ pub fn render(cfg: &CameraConfig, ball: [f64; 2], camera: [f64; 2], tick: u64, o
         }
     }
     draw_ball(cfg, ball, out);
-    Noise::new(cfg.seed, tick, cfg.noise).add(out);
 }
 
 /// The ball over the background: each pixel of its box takes the share
@@ -191,6 +224,12 @@ impl Noise {
     }
 
     fn add(&self, out: &mut [u8]) {
+        self.each(out.len(), |n, d| bump(&mut out[n], d));
+    }
+
+    /// Calls `f` with each byte's index and draw, for `len` bytes (what
+    /// `add` adds).
+    fn each(&self, len: usize, mut f: impl FnMut(usize, i16)) {
         let Some(table) = &self.table else {
             return;
         };
@@ -198,15 +237,19 @@ impl Noise {
             let sum = (h & 0xFF) + ((h >> 8) & 0xFF) + ((h >> 16) & 0xFF) + ((h >> 24) & 0xFF);
             table[sum as usize]
         };
-        let bump = |v: &mut u8, d: i16| *v = (i16::from(*v) + d).clamp(0, 255) as u8;
-        for (n, pair) in out.chunks_mut(2).enumerate() {
+        for n in 0..len.div_ceil(2) {
             let h = mix(self.key ^ (n as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            bump(&mut pair[0], draw(h));
-            if let Some(v) = pair.get_mut(1) {
-                bump(v, draw(h >> 32));
+            f(2 * n, draw(h));
+            if 2 * n + 1 < len {
+                f(2 * n + 1, draw(h >> 32));
             }
         }
     }
+}
+
+/// Adds a draw to a byte, with saturation.
+fn bump(v: &mut u8, d: i16) {
+    *v = (i16::from(*v) + d).clamp(0, 255) as u8;
 }
 
 /// splitmix64's finaliser: a bijective mix of 64 bits.

@@ -173,3 +173,33 @@ fn bad_camera_values_are_named() {
         );
     }
 }
+
+/// Contract: a frame rendered with its noise drawn ahead (`draw_noise`,
+/// then `render_drawn`) is `render`'s to the byte, in every encoding and
+/// background, with and without noise, at an odd number of bytes too.
+#[test]
+fn noise_drawn_ahead_renders_the_same_bytes() {
+    for encoding in [Encoding::Mono8, Encoding::Rgb8] {
+        for background in [Background::Plain, Background::Texture] {
+            for (noise, width) in [(0.0, 64), (3.0, 64), (40.0, 63)] {
+                let c = CameraConfig {
+                    encoding,
+                    background,
+                    width,
+                    height: 37,
+                    ..cfg(noise)
+                };
+                let (ball, camera) = ([0.05, -0.02], [1.3, -0.7]);
+                let mut drawn = Vec::new();
+                draw_noise(&c, 17, &mut drawn);
+                assert_eq!(drawn.len(), if noise > 0.0 { c.frame_bytes() } else { 0 });
+                let mut f = vec![0; c.frame_bytes()];
+                render_drawn(&c, ball, camera, &drawn, &mut f);
+                assert!(
+                    f == frame_of(&c, ball, camera, 17),
+                    "{encoding:?} {background:?} noise {noise} width {width}"
+                );
+            }
+        }
+    }
+}
