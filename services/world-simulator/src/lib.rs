@@ -70,8 +70,7 @@ impl Stage for Drive {
         if self.0.schedule.has(k) && cx.now_ns < deadline {
             // u(k) is here early: step exactly on the tick, the next
             // frame's noise drawn while it waits (if there is time).
-            out.2.prepare_view(k + 1, deadline);
-            clock::sleep_until_ns(deadline);
+            out.2.wait_ahead(k + 1, deadline);
         } else if clock::now_ns() < deadline {
             return Ok(Flow::until(deadline));
         }

@@ -4,7 +4,7 @@
 
 use super::frames::Factory;
 use super::outbox::EachSubscriber;
-use super::replay::Replay;
+use super::replay::{Replay, Replays};
 use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
 use crate::samples::{FrameHeader, HasHeader};
 use anticipate_model::ScheduledWorld;
@@ -105,7 +105,7 @@ impl FrameOutbox {
         header: crate::samples::Header,
         world: &ScheduledWorld,
     ) -> Result<(), TransferError> {
-        self.replay_restored()?;
+        Replays::replay_restored(self)?;
         let Some(cfg) = self.camera.take() else {
             return Ok(());
         };
@@ -186,38 +186,7 @@ impl FrameOutbox {
     /// renders the kept frames again when one has come back
     /// (`Outbox::check_readers`).
     pub fn check_readers(&mut self) -> Result<(), TransferError> {
-        self.replay_restored()?;
-        let Some(mut r) = self.replay.take() else {
-            return Ok(());
-        };
-        let factory = &self.factory;
-        let list = |f: EachSubscriber<'_>| factory.dynamic_config().list_subscribers(f);
-        let result = r
-            .reader_returned(&list, self.last_sent, &self.service_name)
-            .and_then(|back| if back { self.replay_ring(&r) } else { Ok(()) });
-        self.replay = Some(r);
-        result
-    }
-
-    /// Renders what `restore_kept` took back, once, before anything new.
-    fn replay_restored(&mut self) -> Result<(), TransferError> {
-        let Some(mut r) = self.replay.take_if(|r| r.restored) else {
-            return Ok(());
-        };
-        r.restored = false;
-        let sent = self.replay_ring(&r);
-        self.replay = Some(r);
-        sent
-    }
-
-    /// Renders the kept frames again, in order, as they were sent.
-    fn replay_ring(&mut self, r: &Replay<KeptFrame>) -> Result<(), TransferError> {
-        let Some(cfg) = self.camera.take() else {
-            return Ok(());
-        };
-        let sent = r.ring.iter().try_for_each(|v| self.render(&cfg, *v, false));
-        self.camera = Some(cfg);
-        sent
+        Replays::check_readers(self)
     }
 
     /// Publishes one frame from the caller's own bytes, copied into the
@@ -346,6 +315,31 @@ impl FrameOutbox {
     /// The service name.
     pub fn service_name(&self) -> &str {
         &self.service_name
+    }
+}
+
+impl Replays for FrameOutbox {
+    type Kept = KeptFrame;
+    fn replay_mut(&mut self) -> &mut Option<Replay<KeptFrame>> {
+        &mut self.replay
+    }
+    fn list_subscribers(&self, f: EachSubscriber<'_>) {
+        self.factory.dynamic_config().list_subscribers(f);
+    }
+    fn finished(&self) -> bool {
+        self.last_sent
+    }
+    fn service(&self) -> &str {
+        &self.service_name
+    }
+    /// Renders the kept frames again, in order, as they were sent.
+    fn resend(&mut self, r: &Replay<KeptFrame>) -> Result<(), TransferError> {
+        let Some(cfg) = self.camera.take() else {
+            return Ok(());
+        };
+        let sent = r.ring.iter().try_for_each(|v| self.render(&cfg, *v, false));
+        self.camera = Some(cfg);
+        sent
     }
 }
 

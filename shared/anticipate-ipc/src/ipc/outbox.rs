@@ -1,7 +1,7 @@
 //! The sending side of a topic: sequence numbers, batching of wake-ups,
 //! lock-step backpressure and the replay to a restarted reader.
 
-use super::replay::Replay;
+use super::replay::{Replay, Replays};
 use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
 use crate::topics::Topic;
 use iceoryx2::port::BackpressureAction;
@@ -108,7 +108,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// Publishes one sample; the header's `seq` and `published_ns` are set
     /// here. Readers are woken by `flush`, once per batch.
     pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
-        self.replay_restored()?;
+        Replays::replay_restored(self)?;
         let h = sample.header_mut();
         h.seq = self.seq;
         if self.last_tick == Some(h.tick) {
@@ -200,40 +200,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// flush; a stage also calls it when the launcher announces a restart
     /// (an idle publisher has nothing to flush).
     pub fn check_readers(&mut self) -> Result<(), TransferError> {
-        self.replay_restored()?;
-        let Some(mut r) = self.replay.take() else {
-            return Ok(());
-        };
-        let factory = &self.factory;
-        let list = |f: EachSubscriber<'_>| factory.dynamic_config().list_subscribers(f);
-        let result = r
-            .reader_returned(&list, self.last_sent, &self.service_name)
-            .and_then(|back| if back { self.replay_ring(&r) } else { Ok(()) });
-        self.replay = Some(r);
-        result
-    }
-
-    /// Sends what `restore_kept` took back, once, before anything new.
-    fn replay_restored(&mut self) -> Result<(), TransferError> {
-        let Some(mut r) = self.replay.take_if(|r| r.restored) else {
-            return Ok(());
-        };
-        r.restored = false;
-        let sent = self.replay_ring(&r);
-        self.replay = Some(r);
-        sent
-    }
-
-    /// Sends the kept samples again and wakes the readers.
-    fn replay_ring(&mut self, r: &Replay<T>) -> Result<(), TransferError> {
-        for s in &r.ring {
-            self.send_as_is(*s)?;
-        }
-        self.notifier.notify().map_err(|e| TransferError::Send {
-            service: self.service_name.clone(),
-            detail: format!("{e:?}"),
-        })?;
-        Ok(())
+        Replays::check_readers(self)
     }
 
     /// Wakes every reader if anything was sent since the last flush.
@@ -277,6 +244,32 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// The service name.
     pub fn service_name(&self) -> &str {
         &self.service_name
+    }
+}
+
+impl<T: Topic + ZeroCopySend> Replays for Outbox<T> {
+    type Kept = T;
+    fn replay_mut(&mut self) -> &mut Option<Replay<T>> {
+        &mut self.replay
+    }
+    fn list_subscribers(&self, f: EachSubscriber<'_>) {
+        self.factory.dynamic_config().list_subscribers(f);
+    }
+    fn finished(&self) -> bool {
+        self.last_sent
+    }
+    fn service(&self) -> &str {
+        &self.service_name
+    }
+    fn resend(&mut self, r: &Replay<T>) -> Result<(), TransferError> {
+        for s in &r.ring {
+            self.send_as_is(*s)?;
+        }
+        self.notifier.notify().map_err(|e| TransferError::Send {
+            service: self.service_name.clone(),
+            detail: format!("{e:?}"),
+        })?;
+        Ok(())
     }
 }
 
