@@ -10,7 +10,7 @@
 use anticipate_tests::*;
 use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpListener, TcpStream};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
@@ -342,55 +342,8 @@ fn count_before(text: &str, marker: &str) -> Option<u64> {
 fn a_slow_link_in_real_time_drops_and_counts_and_the_loop_at_home_keeps_its_pace() {
     let tmp = tempdir();
     let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 20.0\n");
-    let scen = scen.to_str().unwrap_or_default();
-    let ep = free_endpoint();
-    let addr: SocketAddr = ep
-        .trim_start_matches("tcp/")
-        .parse()
-        .unwrap_or_else(|e| panic!("{ep}: {e}"));
-    let relay = Relay::start(addr, 4000);
-    let run_ns = namespace("nsslow");
-    let a = tmp.path().join("a");
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args([
-        "--domain",
-        &domain("hosta"),
-        "launch",
-        "--namespace",
-        &run_ns,
-    ])
-    .arg("--out")
-    .arg(&a)
-    .args(["--no-plots", "--listen", &ep, "--remote", "event-detector"])
-    .args(["--scenario", scen]);
-    let started = Instant::now();
-    let l = Proc::spawn("anticipate launch", cmd);
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args(["--domain", &domain("hostb"), "serve", "event-detector"])
-        .args(["--namespace", &run_ns, "--connect"])
-        .arg(format!("tcp/127.0.0.1:{}", relay.port))
-        .arg("--out")
-        .arg(tmp.path().join("b"));
-    let s = Proc::spawn("anticipate serve", cmd);
-    let (lo, so) = (l.wait(), s.wait());
-    let took = started.elapsed();
-    drop(relay);
-    assert_success("launch over a slow link", &lo);
-    assert_success("serve over a slow link", &so);
-    let dropped = count_before(&stderr(&lo), " dropped: the link was behind");
-    let lost = count_before(&stderr(&so), " lost on the way");
-    eprintln!(
-        "slow link: the launcher dropped {dropped:?}, serve counted {lost:?} lost, run {took:?}"
-    );
-    assert!(dropped.is_some_and(|n| n > 500), "{}", show(&lo));
-    assert!(lost.is_some_and(|n| n > 500), "{}", show(&so));
-    let summary = read_json(&a.join("summary.json"));
-    assert_eq!(
-        summary["link"]["dropped"].as_u64(),
-        dropped,
-        "summary.json's link: {summary}"
-    );
-    assert!(took < Duration::from_secs(90), "the run took {took:?}");
+    let run = SlowRun::start(tmp.path(), "nsslow", &scen, "event-detector", 4000);
+    run.assert_dropped_and_lost(500);
 }
 
 /// Contract (issue #26): the camera's tracker served over a link that
@@ -403,53 +356,88 @@ fn a_slow_link_in_real_time_drops_and_counts_and_the_loop_at_home_keeps_its_pace
 fn frames_over_a_slow_link_in_real_time_are_dropped_and_counted() {
     let tmp = tempdir();
     let scen = scenario_file(tmp.path(), "cam.toml", &camera_toml_for(10.0));
-    let scen = scen.to_str().unwrap_or_default();
-    let ep = free_endpoint();
-    let addr: SocketAddr = ep
-        .trim_start_matches("tcp/")
-        .parse()
-        .unwrap_or_else(|e| panic!("{ep}: {e}"));
-    let relay = Relay::start(addr, 3_000_000);
-    let run_ns = namespace("nsframes");
-    let a = tmp.path().join("a");
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args([
-        "--domain",
-        &domain("hosta"),
-        "launch",
-        "--namespace",
-        &run_ns,
-    ])
-    .arg("--out")
-    .arg(&a)
-    .args(["--no-plots", "--listen", &ep, "--remote", "ball-tracker"])
-    .args(["--scenario", scen]);
-    let started = Instant::now();
-    let l = Proc::spawn("anticipate launch", cmd);
-    let mut cmd = Command::new(bin("anticipate"));
-    cmd.args(["--domain", &domain("hostb"), "serve", "ball-tracker"])
-        .args(["--namespace", &run_ns, "--connect"])
-        .arg(format!("tcp/127.0.0.1:{}", relay.port))
+    let run = SlowRun::start(tmp.path(), "nsframes", &scen, "ball-tracker", 3_000_000);
+    run.assert_dropped_and_lost(300);
+}
+
+/// A real-time launch of `scenario` in domain `hosta` with `service`
+/// served from `hostb` through a relay that passes `bytes_per_s`: both
+/// sides' outputs and how long the whole took from the launcher's spawn.
+struct SlowRun {
+    dir: PathBuf,
+    lo: Output,
+    so: Output,
+    took: Duration,
+}
+
+impl SlowRun {
+    fn start(dir: &Path, tag: &str, scenario: &Path, service: &str, bytes_per_s: usize) -> Self {
+        let ep = free_endpoint();
+        let addr: SocketAddr = ep
+            .trim_start_matches("tcp/")
+            .parse()
+            .unwrap_or_else(|e| panic!("{ep}: {e}"));
+        let relay = Relay::start(addr, bytes_per_s);
+        let run_ns = namespace(tag);
+        let mut cmd = Command::new(bin("anticipate"));
+        cmd.args([
+            "--domain",
+            &domain("hosta"),
+            "launch",
+            "--namespace",
+            &run_ns,
+        ])
         .arg("--out")
-        .arg(tmp.path().join("b"));
-    let s = Proc::spawn("anticipate serve", cmd);
-    let (lo, so) = (l.wait(), s.wait());
-    let took = started.elapsed();
-    drop(relay);
-    assert_success("launch with frames over a slow link", &lo);
-    assert_success("serve ball-tracker over a slow link", &so);
-    let dropped = count_before(&stderr(&lo), " dropped: the link was behind");
-    let lost = count_before(&stderr(&so), " lost on the way");
-    eprintln!(
-        "slow link, frames: the launcher dropped {dropped:?}, serve counted {lost:?} lost, run {took:?}"
-    );
-    assert!(dropped.is_some_and(|n| n > 300), "{}", show(&lo));
-    assert!(lost.is_some_and(|n| n > 300), "{}", show(&so));
-    let summary = read_json(&a.join("summary.json"));
-    assert_eq!(
-        summary["link"]["dropped"].as_u64(),
-        dropped,
-        "summary.json's link: {summary}"
-    );
-    assert!(took < Duration::from_secs(90), "the run took {took:?}");
+        .arg(dir.join("a"))
+        .args(["--no-plots", "--listen", &ep, "--remote", service])
+        .arg("--scenario")
+        .arg(scenario);
+        let started = Instant::now();
+        let l = Proc::spawn("anticipate launch", cmd);
+        let mut cmd = Command::new(bin("anticipate"));
+        cmd.args(["--domain", &domain("hostb"), "serve", service])
+            .args(["--namespace", &run_ns, "--connect"])
+            .arg(format!("tcp/127.0.0.1:{}", relay.port))
+            .arg("--out")
+            .arg(dir.join("b"));
+        let s = Proc::spawn("anticipate serve", cmd);
+        let (lo, so) = (l.wait(), s.wait());
+        let took = started.elapsed();
+        drop(relay);
+        Self {
+            dir: dir.to_owned(),
+            lo,
+            so,
+            took,
+        }
+    }
+
+    /// Both sides exit 0; the launcher's bridge dropped more than `least`
+    /// samples and counted them (its end line is summary.json's), the
+    /// serving side counted more than `least` lost on the way, and the run
+    /// ended when its time was over (the bound, 90 s from the spawn, is far
+    /// above the runs' 10 to 20 s so that a loaded VM does not fail it).
+    fn assert_dropped_and_lost(&self, least: u64) {
+        assert_success("launch over a slow link", &self.lo);
+        assert_success("serve over a slow link", &self.so);
+        let dropped = count_before(&stderr(&self.lo), " dropped: the link was behind");
+        let lost = count_before(&stderr(&self.so), " lost on the way");
+        eprintln!(
+            "slow link: the launcher dropped {dropped:?}, serve counted {lost:?} lost, run {:?}",
+            self.took
+        );
+        assert!(dropped.is_some_and(|n| n > least), "{}", show(&self.lo));
+        assert!(lost.is_some_and(|n| n > least), "{}", show(&self.so));
+        let summary = read_json(&self.dir.join("a/summary.json"));
+        assert_eq!(
+            summary["link"]["dropped"].as_u64(),
+            dropped,
+            "summary.json's link: {summary}"
+        );
+        assert!(
+            self.took < Duration::from_secs(90),
+            "the run took {:?}",
+            self.took
+        );
+    }
 }
