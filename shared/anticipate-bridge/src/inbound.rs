@@ -285,15 +285,18 @@ struct FrameRoom {
 }
 
 impl FrameRoom {
-    /// Takes a place in the queue: waits for one (`wait`) or says there
-    /// is none.
-    fn take(&self, wait: bool, stop: &AtomicBool) -> bool {
+    /// Takes a place in the queue: when it is full, waits for one if
+    /// `wait` says so (asked only then), or says there is none.
+    fn take(&self, wait: impl FnOnce() -> bool, stop: &AtomicBool) -> bool {
         let mut q = self
             .queued
             .lock()
             .unwrap_or_else(std::sync::PoisonError::into_inner);
+        let mut wait = Some(wait);
+        let mut waits = false;
         while *q >= FRAME_QUEUE {
-            if !wait || stop.load(Ordering::Relaxed) {
+            waits |= wait.take().is_some_and(|w| w());
+            if !waits || stop.load(Ordering::Relaxed) {
                 return false;
             }
             q = self
@@ -391,13 +394,16 @@ impl InThread {
                         return;
                     }
                     // The last tick always goes: it ends the run here.
+                    // (Its header alone is read: a frame is not copied to
+                    // be looked at.)
                     let last = || {
-                        let b = s.payload().to_bytes();
-                        raw::frame_from_bytes(&b)
-                            .is_some_and(|(h, _)| h.header.flags & FLAG_LAST_TICK != 0)
+                        let mut h = [0u8; size_of::<FrameHeader>()];
+                        std::io::Read::read_exact(&mut s.payload().reader(), &mut h).is_ok()
+                            && raw::frame_from_bytes(&h)
+                                .is_some_and(|(h, _)| h.header.flags & FLAG_LAST_TICK != 0)
                     };
                     if let Some(room) = &frames
-                        && !room.take(lockstep || last(), &stop)
+                        && !room.take(|| lockstep || last(), &stop)
                     {
                         lock(&status).counts.dropped += 1;
                         return;
