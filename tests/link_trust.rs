@@ -7,7 +7,7 @@
 //! this machine stand for hosts; everything is on 127.0.0.1.
 
 use anticipate_ipc::ipc::raw;
-use anticipate_ipc::samples::{ControlSample, DriveSample, FrameHeader, Header};
+use anticipate_ipc::samples::{ControlSample, FrameHeader, Header, PerceptSample};
 use anticipate_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -125,15 +125,20 @@ fn forge(session: &zenoh::Session, ns: &str, stop: &AtomicBool) -> u64 {
         u: [u, u],
         ..ControlSample::default()
     };
-    let drive = session
-        .declare_subscriber(format!("anticipate/{ns}/drive"))
+    // The run's progress from `percept`, which the served stage reads: the
+    // launcher puts it on the link reliably. (Not `drive`: nothing over
+    // there reads it, so its copies on the link stop after the first 32,
+    // and the forgery began only after the last tick, racing the
+    // launcher's end: a flaky test, once in a CI rehearsal.)
+    let percept = session
+        .declare_subscriber(format!("anticipate/{ns}/percept"))
         .wait()
         .unwrap_or_else(|e| panic!("{e}"));
     let (mut newest, mut puts) = (0u64, 0u64);
     while !stop.load(Ordering::Relaxed) {
-        while let Ok(Some(s)) = drive.try_recv() {
+        while let Ok(Some(s)) = percept.try_recv() {
             let bytes = s.payload().to_bytes();
-            if let Some(d) = raw::from_bytes::<DriveSample>(&bytes) {
+            if let Some(d) = raw::from_bytes::<PerceptSample>(&bytes) {
                 newest = newest.max(d.header.tick);
             }
         }
