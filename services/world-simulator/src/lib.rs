@@ -68,9 +68,8 @@ impl Stage for Drive {
         let k = self.0.world.tick();
         let deadline = self.0.deadline_ns(cx.scenario.period_ns());
         if self.0.schedule.has(k) && cx.now_ns < deadline {
-            // u(k) is here early: step exactly on the tick, the next
-            // frame's noise drawn while it waits (if there is time).
-            out.2.wait_ahead(k + 1, deadline);
+            // u(k) is here early: step exactly on the tick.
+            clock::sleep_until_ns(deadline);
         } else if clock::now_ns() < deadline {
             return Ok(Flow::until(deadline));
         }

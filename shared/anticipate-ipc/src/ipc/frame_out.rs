@@ -8,7 +8,7 @@ use super::replay::{Replay, Replays};
 use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
 use crate::samples::{FrameHeader, HasHeader};
 use anticipate_model::ScheduledWorld;
-use anticipate_model::camera::{self, CameraConfig};
+use anticipate_model::camera::{CameraConfig, Renderer};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
@@ -26,21 +26,16 @@ pub struct FrameOutbox {
     pub(super) max_bytes: usize,
     pub(super) last_tick: Option<u64>,
     pub(super) last_sent: bool,
-    pub(super) camera: Option<CameraConfig>,
+    pub(super) camera: Option<Renderer>,
     /// Lock-step with `--restart`: what the last frames were made of, to
     /// render them again for a restarted reader (`with_replay`).
     pub(super) replay: Option<Replay<KeptFrame>>,
     /// A frame was sent since the last flush.
     pub(super) pending: bool,
-    /// The tick whose sensor noise `noise` holds, drawn ahead (`prepare`),
-    /// and how long the last draw took.
-    pub(super) ahead: Option<u64>,
-    pub(super) noise: Vec<i16>,
-    pub(super) draw_ns: Option<u64>,
 }
 
 /// What one frame was made of: a frame is a pure function of the ball's
-/// and the camera's positions and the tick (`camera::render`: the noise is
+/// and the camera's positions and the tick (`Renderer::render`: the noise is
 /// seeded by the tick), so a publisher keeps these 112 bytes, not the
 /// pixels, for a restarted reader, and renders the frame again to the
 /// byte.
@@ -81,7 +76,7 @@ impl FrameOutbox {
 
     /// The camera whose view `send_view` renders.
     pub fn for_camera(mut self, cfg: &CameraConfig) -> Self {
-        self.camera = Some(cfg.clone());
+        self.camera = Some(Renderer::new(cfg));
         self
     }
 
@@ -97,7 +92,7 @@ impl FrameOutbox {
 
     /// Publishes what the camera (`for_camera`) sees of the world at its
     /// tick (the ball at x's image position, the texture placed by the
-    /// camera's c), rendered in place (`camera::render`), under the common
+    /// camera's c), rendered in place (`Renderer::render`), under the common
     /// `header` and with the control the world applied to reach it. Without
     /// a camera it publishes nothing.
     pub fn send_view(
@@ -106,19 +101,19 @@ impl FrameOutbox {
         world: &ScheduledWorld,
     ) -> Result<(), TransferError> {
         Replays::replay_restored(self)?;
-        let Some(cfg) = self.camera.take() else {
+        let Some(renderer) = self.camera.take() else {
             return Ok(());
         };
         let w = &world.world;
         let (x, c) = (w.x(), w.camera());
         let u = [world.applied[0], world.applied[1]];
         let view = KeptFrame {
-            header: FrameHeader::for_camera(&cfg, header, u),
+            header: FrameHeader::for_camera(renderer.config(), header, u),
             ball: [x[2], x[3]],
             camera: [c[2], c[3]],
         };
-        let sent = self.render(&cfg, view, true);
-        self.camera = Some(cfg);
+        let sent = self.render(&renderer, view, true);
+        self.camera = Some(renderer);
         sent
     }
 
@@ -127,7 +122,7 @@ impl FrameOutbox {
     /// before, again as it was.
     fn render(
         &mut self,
-        cfg: &CameraConfig,
+        renderer: &Renderer,
         mut view: KeptFrame,
         fresh: bool,
     ) -> Result<(), TransferError> {
@@ -137,16 +132,7 @@ impl FrameOutbox {
             .loan_slice(len)
             .map_err(|e| self.error(format!("{e:?}")))?;
         let tick = view.header.header.tick;
-        match self.ahead.take_if(|t| *t == tick) {
-            Some(_) => camera::render_drawn(
-                cfg,
-                view.ball,
-                view.camera,
-                &self.noise,
-                sample.payload_mut(),
-            ),
-            None => camera::render(cfg, view.ball, view.camera, tick, sample.payload_mut()),
-        }
+        renderer.render(view.ball, view.camera, tick, sample.payload_mut());
         if fresh {
             view.header = self.stamp(view.header);
         }
@@ -159,27 +145,6 @@ impl FrameOutbox {
             r.keep(view);
         }
         self.sent()
-    }
-
-    /// Draws the sensor noise of tick `tick`'s frame ahead (the camera's
-    /// `draw_noise`), for `send_view` of that tick: the world calls it while
-    /// it waits for the deadline with the control already in hand, so that
-    /// only the scene is drawn between the state and the frame (the frame's
-    /// bytes are the same). Only if it can be done twice over before
-    /// `deadline_ns` (CLOCK_MONOTONIC), as the last draw took; the first
-    /// with 5 ms to spare.
-    pub fn prepare(&mut self, tick: u64, deadline_ns: u64) {
-        let Some(cfg) = &self.camera else {
-            return;
-        };
-        let t0 = crate::clock::now_ns();
-        let cost = self.draw_ns.map_or(5_000_000, |d| 2 * d);
-        if t0.saturating_add(cost) >= deadline_ns {
-            return;
-        }
-        camera::draw_noise(cfg, tick, &mut self.noise);
-        self.ahead = Some(tick);
-        self.draw_ns = Some(crate::clock::now_ns().saturating_sub(t0));
     }
 
     /// With `with_replay`: waits while a pipeline reader is missing and
@@ -334,11 +299,14 @@ impl Replays for FrameOutbox {
     }
     /// Renders the kept frames again, in order, as they were sent.
     fn resend(&mut self, r: &Replay<KeptFrame>) -> Result<(), TransferError> {
-        let Some(cfg) = self.camera.take() else {
+        let Some(renderer) = self.camera.take() else {
             return Ok(());
         };
-        let sent = r.ring.iter().try_for_each(|v| self.render(&cfg, *v, false));
-        self.camera = Some(cfg);
+        let sent = r
+            .ring
+            .iter()
+            .try_for_each(|v| self.render(&renderer, *v, false));
+        self.camera = Some(renderer);
         sent
     }
 }

@@ -162,9 +162,6 @@ impl Ipc {
             camera: None,
             replay: None,
             pending: false,
-            ahead: None,
-            noise: Vec::new(),
-            draw_ns: None,
         };
         out.refresh_lossy();
         Ok(out)

@@ -311,21 +311,11 @@ pub trait View {
     /// What the camera sees of `world` now, under `header`; nothing
     /// without a camera.
     fn send_view(&mut self, header: Header, world: &anticipate_model::ScheduledWorld) -> Sent;
-    /// Sleeps until `deadline_ns` (CLOCK_MONOTONIC), drawing ahead first
-    /// what tick `tick`'s frame needs before its state is known
-    /// (`FrameOutbox::prepare`; nothing without a camera).
-    fn wait_ahead(&mut self, tick: u64, deadline_ns: u64);
 }
 
 impl View for Option<FrameOutbox> {
     fn send_view(&mut self, header: Header, world: &anticipate_model::ScheduledWorld) -> Sent {
         self.as_mut().map_or(Ok(()), |f| f.send_view(header, world))
-    }
-    fn wait_ahead(&mut self, tick: u64, deadline_ns: u64) {
-        if let Some(f) = self {
-            f.prepare(tick, deadline_ns);
-        }
-        crate::clock::sleep_until_ns(deadline_ns);
     }
 }
 

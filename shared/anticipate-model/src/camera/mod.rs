@@ -10,10 +10,7 @@ mod render;
 mod tracker;
 
 pub use config::{Background, CameraConfig, Encoding, MAX_FRAME_BYTES, MAX_SIDE, TrackerConfig};
-pub use render::{
-    BALL_GREY, BALL_RGB, PLAIN_GREY, TEXTURE_GREYS, draw_noise, render, render_drawn, to_metres,
-    to_pixels,
-};
+pub use render::{BALL_GREY, BALL_RGB, PLAIN_GREY, Renderer, TEXTURE_GREYS, to_metres, to_pixels};
 pub use tracker::{Track, Tracker};
 
 /// What the tracker made of the frames, tick by tick: the counts of
@@ -53,7 +50,7 @@ impl CameraTally {
 /// tracked each tick.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Camera {
-    cfg: CameraConfig,
+    renderer: Renderer,
     frame: Vec<u8>,
     tracker: Tracker,
     tally: CameraTally,
@@ -63,7 +60,7 @@ impl Camera {
     /// The camera of a validated `[camera]`, tracking every `dt` s.
     pub fn new(cfg: &CameraConfig, dt: f64) -> Self {
         Self {
-            cfg: cfg.clone(),
+            renderer: Renderer::new(cfg),
             frame: vec![0; cfg.frame_bytes()],
             tracker: Tracker::new(cfg, dt),
             tally: CameraTally::default(),
@@ -73,7 +70,8 @@ impl Camera {
     /// Renders tick `tick` (the drive state `x`, the camera state `c`) and
     /// tracks it.
     pub fn see(&mut self, tick: u64, x: &crate::State, c: &crate::State) -> Track {
-        render(&self.cfg, [x[2], x[3]], [c[2], c[3]], tick, &mut self.frame);
+        self.renderer
+            .render([x[2], x[3]], [c[2], c[3]], tick, &mut self.frame);
         let track = self.tracker.step(&self.frame);
         self.tally.add(&track.x, x, track.found);
         track

@@ -41,65 +41,62 @@ pub fn to_metres(cfg: &CameraConfig, px: [f64; 2]) -> [f64; 2] {
     ]
 }
 
-/// Renders tick `tick`'s frame into `out` (`cfg.frame_bytes()` long; a
-/// shorter one is filled as far as it goes): the ball at image position
-/// `ball` (pos1, pos2 of x, m) with the camera at `camera` (pos1, pos2 of
-/// c, m, which places the texture). Three passes over the bytes: the
-/// background, the ball's box, the noise. The same arguments give the
-/// same bytes, in every process.
-pub fn render(cfg: &CameraConfig, ball: [f64; 2], camera: [f64; 2], tick: u64, out: &mut [u8]) {
-    draw_scene(cfg, ball, camera, out);
-    Noise::new(cfg.seed, tick, cfg.noise).add(out);
+/// A camera's renderer: the scenario's `[camera]` and the pool of its
+/// sensor noise, drawn once (`Noise`). Cheap to clone (the pool is
+/// shared).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Renderer {
+    cfg: CameraConfig,
+    noise: Noise,
 }
 
-/// The sensor noise of tick `tick`'s frame drawn ahead, one draw a byte
-/// (`out` is made `cfg.frame_bytes()` long; empty without noise): it
-/// depends on the tick alone, so a world can draw it before it knows the
-/// state the frame shows, off the control loop's path.
-pub fn draw_noise(cfg: &CameraConfig, tick: u64, out: &mut Vec<i16>) {
-    out.clear();
-    let noise = Noise::new(cfg.seed, tick, cfg.noise);
-    if noise.table.is_some() {
-        out.resize(cfg.frame_bytes(), 0);
-        noise.each(out.len(), |n, d| out[n] = d);
+impl Renderer {
+    /// The renderer of a validated `[camera]` (draws its noise's pool: 2
+    /// MiB, a few ms).
+    pub fn new(cfg: &CameraConfig) -> Self {
+        Self {
+            cfg: cfg.clone(),
+            noise: Noise::new(cfg.seed, cfg.noise),
+        }
     }
-}
 
-/// `render` with the noise drawn ahead (`draw_noise` of the same tick):
-/// the same bytes.
-pub fn render_drawn(
-    cfg: &CameraConfig,
-    ball: [f64; 2],
-    camera: [f64; 2],
-    noise: &[i16],
-    out: &mut [u8],
-) {
-    draw_scene(cfg, ball, camera, out);
-    for (v, d) in out.iter_mut().zip(noise) {
-        bump(v, *d);
+    /// The camera it renders.
+    pub fn config(&self) -> &CameraConfig {
+        &self.cfg
+    }
+
+    /// Renders tick `tick`'s frame into `out` (`cfg.frame_bytes()` long; a
+    /// shorter one is filled as far as it goes): the ball at image position
+    /// `ball` (pos1, pos2 of x, m) with the camera at `camera` (pos1, pos2
+    /// of c, m, which places the texture). Two passes over the bytes, the
+    /// background and the noise, beside the ball's box. The same arguments
+    /// give the same bytes, in every process.
+    pub fn render(&self, ball: [f64; 2], camera: [f64; 2], tick: u64, out: &mut [u8]) {
+        draw_scene(&self.cfg, ball, camera, out);
+        self.noise.add(tick, self.cfg.stride(), out);
     }
 }
 
 /// The frame without its noise: the background, then the ball.
 fn draw_scene(cfg: &CameraConfig, ball: [f64; 2], camera: [f64; 2], out: &mut [u8]) {
-    let ch = cfg.encoding.channels();
     let stride = cfg.stride();
     let texture = Texture::new(cfg, camera);
-    for (j, row) in out.chunks_mut(stride).enumerate() {
+    // The texture's square row of the row above, whose bytes a row of the
+    // same squares copies.
+    let mut band = None;
+    for j in 0..out.len().div_ceil(stride) {
+        let (above, rest) = out.split_at_mut(j * stride);
+        let len = stride.min(rest.len());
+        let row = &mut rest[..len];
         match texture.kind {
             Background::Plain => row.fill(PLAIN_GREY),
             Background::Texture => {
-                // A square spans 8 columns: its grey is drawn once.
-                let mut last: Option<(i64, u8)> = None;
                 let c2 = texture.cell_row(j);
-                for (i, px) in row.chunks_mut(ch).enumerate() {
-                    let c1 = texture.cell_column(i);
-                    let g = match last {
-                        Some((c, g)) if c == c1 => g,
-                        _ => texture.grey(c1, c2),
-                    };
-                    last = Some((c1, g));
-                    px.fill(g);
+                if band == Some(c2) {
+                    row.copy_from_slice(&above[(j - 1) * stride..][..row.len()]);
+                } else {
+                    texture.fill_row(row, cfg.encoding.channels(), c2);
+                    band = Some(c2);
                 }
             }
         }
@@ -166,6 +163,21 @@ impl Texture {
         }
     }
 
+    /// Fills a row of the squares' row `c2` (`ch` bytes a pixel). A square
+    /// spans 8 columns: its grey is drawn once.
+    fn fill_row(&self, row: &mut [u8], ch: usize, c2: i64) {
+        let mut last: Option<(i64, u8)> = None;
+        for (i, px) in row.chunks_mut(ch).enumerate() {
+            let c1 = self.cell_column(i);
+            let g = match last {
+                Some((c, g)) if c == c1 => g,
+                _ => self.grey(c1, c2),
+            };
+            last = Some((c1, g));
+            px.fill(g);
+        }
+    }
+
     /// The texture square of column i and of row j.
     fn cell_column(&self, i: usize) -> i64 {
         floor((self.origin[0] + (i as f64 + 0.5) * self.mpp) / self.cell())
@@ -195,53 +207,63 @@ fn floor(q: f64) -> i64 {
     if (t as f64) > q { t - 1 } else { t }
 }
 
-/// Seeded sensor noise: for each byte of tick k's frame a draw that depends
-/// on (seed, k, byte) alone, approximately Gaussian (the sum of four
-/// uniform bytes of a hash, scaled to unit variance), times `std`, rounded
-/// to whole grey levels and added with saturation. One 64-bit hash serves
-/// two bytes.
+/// Draws of the pool of a camera's sensor noise; a power of two above the
+/// longest row (8192 rgb8 pixels, 24,576 bytes).
+const NOISE_POOL: usize = 1 << 20;
+
+/// Seeded sensor noise: a pool of `NOISE_POOL` draws, draw n depending on
+/// (seed, n) alone, approximately Gaussian (the sum of four uniform bytes
+/// of a hash, scaled to unit variance) times `std`, rounded to whole grey
+/// levels. Row j of tick k's frame adds, byte by byte and with saturation,
+/// the pool's draws from an offset that depends on (seed, k, j) alone: a
+/// frame costs one pass over its bytes, not a hash for every pixel. Every
+/// byte's draw has the pool's distribution; two rows of a frame take
+/// overlapping windows of the pool for about one pair of rows in a
+/// thousand at VGA (the noise of one then repeats, shifted, in the other).
+#[derive(Debug, Clone, PartialEq)]
 struct Noise {
     key: u64,
-    /// The rounded draw for each sum of four bytes (0 ..= 1020), on the
-    /// stack (no allocation per frame); `None` without noise.
-    table: Option<[i16; 1021]>,
+    /// Empty without noise.
+    pool: std::sync::Arc<[i16]>,
 }
 
 impl Noise {
-    fn new(seed: u64, tick: u64, std: f64) -> Self {
+    fn new(seed: u64, std: f64) -> Self {
         // Four uniforms on 0..=255: variance 4 (256^2 - 1) / 12.
         let unit = (4.0 * (256.0f64 * 256.0 - 1.0) / 12.0).sqrt();
-        let table = (std > 0.0).then(|| {
-            std::array::from_fn(|sum| {
-                let z = (sum as f64 - 510.0) * std / unit;
-                floor(z + 0.5) as i16
-            })
+        let table: [i16; 1021] = std::array::from_fn(|sum| {
+            let z = (sum as f64 - 510.0) * std / unit;
+            floor(z + 0.5) as i16
         });
-        Self {
-            key: mix(seed ^ mix(tick)),
-            table,
-        }
-    }
-
-    fn add(&self, out: &mut [u8]) {
-        self.each(out.len(), |n, d| bump(&mut out[n], d));
-    }
-
-    /// Calls `f` with each byte's index and draw, for `len` bytes (what
-    /// `add` adds).
-    fn each(&self, len: usize, mut f: impl FnMut(usize, i16)) {
-        let Some(table) = &self.table else {
-            return;
-        };
         let draw = |h: u64| {
             let sum = (h & 0xFF) + ((h >> 8) & 0xFF) + ((h >> 16) & 0xFF) + ((h >> 24) & 0xFF);
             table[sum as usize]
         };
-        for n in 0..len.div_ceil(2) {
-            let h = mix(self.key ^ (n as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-            f(2 * n, draw(h));
-            if 2 * n + 1 < len {
-                f(2 * n + 1, draw(h >> 32));
+        let key = mix(seed);
+        let len = if std > 0.0 { NOISE_POOL } else { 0 };
+        // One 64-bit hash serves two draws.
+        let pool = (0..len)
+            .map(|n| {
+                let h = mix(key ^ ((n / 2) as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+                draw(if n % 2 == 0 { h } else { h >> 32 })
+            })
+            .collect();
+        Self { key, pool }
+    }
+
+    /// Adds tick `tick`'s noise to a frame of rows `stride` bytes long.
+    fn add(&self, tick: u64, stride: usize, out: &mut [u8]) {
+        if self.pool.is_empty() {
+            return;
+        }
+        let frame = mix(self.key ^ mix(tick));
+        let offsets = (self.pool.len() - stride + 1) as u64;
+        for (j, row) in out.chunks_mut(stride).enumerate() {
+            let h = mix(frame ^ (j as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+            let from = (h % offsets) as usize;
+            let len = row.len();
+            for (v, d) in row.iter_mut().zip(&self.pool[from..from + len]) {
+                bump(v, *d);
             }
         }
     }

@@ -10,7 +10,7 @@ fn cfg(noise: f64) -> CameraConfig {
 
 fn frame_of(c: &CameraConfig, ball: [f64; 2], camera: [f64; 2], tick: u64) -> Vec<u8> {
     let mut f = vec![0; c.frame_bytes()];
-    render(c, ball, camera, tick, &mut f);
+    Renderer::new(c).render(ball, camera, tick, &mut f);
     f
 }
 
@@ -174,32 +174,39 @@ fn bad_camera_values_are_named() {
     }
 }
 
-/// Contract: a frame rendered with its noise drawn ahead (`draw_noise`,
-/// then `render_drawn`) is `render`'s to the byte, in every encoding and
-/// background, with and without noise, at an odd number of bytes too.
+/// Contract: the sensor noise has the standard deviation the scenario asks
+/// for, is fresh at every tick (uncorrelated with the last frame's) and in
+/// every row (no row's noise that of the row below).
 #[test]
-fn noise_drawn_ahead_renders_the_same_bytes() {
-    for encoding in [Encoding::Mono8, Encoding::Rgb8] {
-        for background in [Background::Plain, Background::Texture] {
-            for (noise, width) in [(0.0, 64), (3.0, 64), (40.0, 63)] {
-                let c = CameraConfig {
-                    encoding,
-                    background,
-                    width,
-                    height: 37,
-                    ..cfg(noise)
-                };
-                let (ball, camera) = ([0.05, -0.02], [1.3, -0.7]);
-                let mut drawn = Vec::new();
-                draw_noise(&c, 17, &mut drawn);
-                assert_eq!(drawn.len(), if noise > 0.0 { c.frame_bytes() } else { 0 });
-                let mut f = vec![0; c.frame_bytes()];
-                render_drawn(&c, ball, camera, &drawn, &mut f);
-                assert!(
-                    f == frame_of(&c, ball, camera, 17),
-                    "{encoding:?} {background:?} noise {noise} width {width}"
-                );
-            }
-        }
+fn the_noise_has_its_spread_and_is_fresh_in_every_frame_and_row() {
+    let c = CameraConfig {
+        ball_radius_m: 0.03,
+        ..cfg(8.0)
+    };
+    let noise = |tick| -> Vec<f64> {
+        // The ball far outside: the plain background and its noise.
+        let f = frame_of(&c, [50.0, 50.0], [0.0, 0.0], tick);
+        f.iter()
+            .map(|&g| f64::from(g) - f64::from(PLAIN_GREY))
+            .collect()
+    };
+    let (a, b) = (noise(5), noise(6));
+    let n = a.len() as f64;
+    let std = (a.iter().map(|d| d * d).sum::<f64>() / n).sqrt();
+    assert!((std - 8.0).abs() < 0.2, "std {std}");
+    let corr = |x: &[f64], y: &[f64]| {
+        let xy: f64 = x.iter().zip(y).map(|(p, q)| p * q).sum();
+        xy / (x.len() as f64 * std * std)
+    };
+    assert!(corr(&a, &b).abs() < 0.01, "ticks 5 and 6: {}", corr(&a, &b));
+    let w = c.width as usize;
+    for j in 0..c.height as usize - 1 {
+        let (r, s) = (&a[j * w..(j + 1) * w], &a[(j + 1) * w..(j + 2) * w]);
+        assert!(
+            corr(r, s).abs() < 0.25,
+            "rows {j} and {}: {}",
+            j + 1,
+            corr(r, s)
+        );
     }
 }
