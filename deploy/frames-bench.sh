@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # One hop between two processes against the payload's size (issue #26):
 # iceoryx2 with the frame written in place into the loaned sample, iceoryx2
-# with one copy into the loan, and a Unix-domain socket, side by side in one
-# run of `anticipate frames-bench` (each size: the three transports in turn).
+# with one copy into the loan, zenoh over TCP loopback as the bridge puts a
+# real-time frame, and a Unix-domain socket, side by side in one run of
+# `anticipate frames-bench` (each size: the four transports in turn).
 # Prints a Markdown table for BENCHMARKS.md with each transport's ratio to
 # its own 96-byte figure. Usage:
 #

@@ -247,15 +247,19 @@ fn frames_bench_moves_every_frame_over_each_transport_and_reports_it() {
         .collect();
     let want: Vec<(String, u64)> = [96, 307200]
         .iter()
-        .flat_map(|b| ["loaned", "copy", "uds"].map(|t| (t.to_owned(), *b)))
+        .flat_map(|b| ["loaned", "copy", "zenoh", "uds"].map(|t| (t.to_owned(), *b)))
         .collect();
     assert_eq!(got, want);
     for r in &rows {
-        assert_eq!(
-            (r["frames"].as_u64(), r["lost"].as_u64()),
-            (Some(20), Some(0)),
-            "{r}"
-        );
+        if r["transport"] == "zenoh" {
+            // Dropped by zenoh under congestion, as the bridge's real-time
+            // frames are: counted, and most come through on loopback.
+            let (frames, lost) = (r["frames"].as_u64(), r["lost"].as_u64());
+            assert!(frames >= Some(10) && lost <= Some(10), "{r}");
+        } else {
+            let measured = (r["frames"].as_u64(), r["lost"].as_u64());
+            assert_eq!(measured, (Some(20), Some(0)), "{r}");
+        }
         for k in ["p50_us", "p99_us", "send_cpu_us", "recv_cpu_us"] {
             assert!(r[k].as_f64().is_some_and(|v| v > 0.0), "{k}: {r}");
         }

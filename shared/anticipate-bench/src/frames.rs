@@ -2,9 +2,12 @@
 //! against the payload's size, for the transports a camera frame could take:
 //! iceoryx2 with the frame written in place into the loaned sample
 //! (`loaned`), iceoryx2 with the frame copied in from the sender's own
-//! buffer (`copy`, what `send_copy` costs), and a Unix-domain stream socket
-//! (`uds`, a copy into the kernel and one out). The zenoh link is measured
-//! by `deploy/bridge-bench.sh`.
+//! buffer (`copy`, what `send_copy` costs), zenoh over TCP loopback as the
+//! bridge puts a real-time frame (`zenoh`: the header and pixels copied into
+//! one message, `anticipate_bridge::ProbeSender`; skipped in a build without
+//! the link), and a Unix-domain stream socket (`uds`, a copy into the kernel
+//! and one out). The whole bridge, iceoryx2 on both ends, is measured by
+//! `deploy/camera-bench.sh`'s `remote` leg.
 //!
 //! One hop: the sender (this process) produces each frame's pixels (a fill
 //! of every byte: the same work for every transport) and hands it over at
@@ -12,13 +15,15 @@
 //! Latency is from the moment the pixels exist where the sender made them
 //! (in the loan; in its own buffer) to the moment the receiver holds the
 //! frame (iceoryx2: the sample in its hands, the pixels readable in place;
-//! the socket: every byte read into its buffer), on CLOCK_MONOTONIC, which
+//! zenoh: the message's bytes in one piece; the socket: every byte read
+//! into its buffer), on CLOCK_MONOTONIC, which
 //! both processes share. CPU per frame is each process's CPU time
 //! (CLOCK_PROCESS_CPUTIME_ID) over the frames, the fill included.
 
+use anticipate_bridge::{Endpoint, ProbeReceiver, ProbeSender};
 use anticipate_ipc::clock;
 use anticipate_ipc::failure::Failure;
-use anticipate_ipc::ipc::{FrameOutbox, Ipc, Mode};
+use anticipate_ipc::ipc::{Ipc, Mode};
 use anticipate_ipc::samples::{ENCODING_MONO8, FrameHeader, Header};
 use anticipate_ipc::topics::Namespace;
 use anticipate_model::camera::MAX_SIDE;
@@ -41,6 +46,8 @@ pub enum Transport {
     Loaned,
     /// iceoryx2, the frame copied into the loan from the sender's buffer.
     Copy,
+    /// zenoh over TCP loopback, as the bridge puts a real-time frame.
+    Zenoh,
     /// A Unix-domain stream socket.
     Uds,
 }
@@ -52,7 +59,7 @@ pub struct FramesBenchArgs {
     #[arg(long, value_delimiter = ',', default_values_t = DEFAULT_SIZES)]
     pub sizes: Vec<usize>,
     /// Transports, in the order they run at each size (comma-separated).
-    #[arg(long, value_delimiter = ',', default_values = ["loaned", "copy", "uds"])]
+    #[arg(long, value_delimiter = ',', default_values = ["loaned", "copy", "zenoh", "uds"])]
     pub transports: Vec<Transport>,
     /// Frames per transport and size (the first 10 are not measured: warm-up).
     #[arg(long, default_value_t = 300)]
@@ -77,6 +84,9 @@ pub struct FramesNodeArgs {
     /// The socket's path (`uds`).
     #[arg(long, value_name = "PATH")]
     pub socket: Option<PathBuf>,
+    /// The sender's endpoint (`zenoh`).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub endpoint: Option<Endpoint>,
     /// Frames to take before it reports.
     #[arg(long)]
     pub frames: u64,
@@ -92,7 +102,8 @@ pub struct NodeResult {
     pub latency_ns: Vec<u64>,
     /// The receiver's CPU time over them, ns.
     pub cpu_ns: u64,
-    /// Frames the receiver missed (iceoryx2: sequence gaps).
+    /// Frames the receiver missed (iceoryx2: sequence gaps; zenoh: frames
+    /// that never came).
     pub lost: u64,
 }
 
@@ -174,8 +185,14 @@ pub fn run(args: &FramesBenchArgs) -> Result<Vec<Row>, Failure> {
     println!(
         "transport  bytes      frames  p50 µs   p99 µs   max µs   send CPU µs  recv CPU µs  lost"
     );
+    if !anticipate_bridge::LINKED && args.transports.contains(&Transport::Zenoh) {
+        println!("zenoh: skipped (this build has no link: deploy/install.sh builds it)");
+    }
     for &bytes in &args.sizes {
         for &t in &args.transports {
+            if t == Transport::Zenoh && !anticipate_bridge::LINKED {
+                continue;
+            }
             let row = one(&exe, args, t, bytes).map_err(fail)?;
             println!(
                 "{:<10} {:<10} {:<7} {:<8.1} {:<8.1} {:<8.1} {:<12.1} {:<12.1} {}",
@@ -213,16 +230,25 @@ fn one(exe: &Path, args: &FramesBenchArgs, t: Transport, bytes: usize) -> anyhow
     // The sender's topic exists before the receiver opens it.
     let ipc = Ipc::new(&ns, "frames-bench", Mode::RealTime, 4)?;
     let mut out = match t {
-        Transport::Uds => None,
-        _ => Some(ipc.publish_frames("frame", bytes)?),
+        Transport::Loaned | Transport::Copy => Some(ipc.publish_frames("frame", bytes)?),
+        _ => None,
     };
-    let mut child = spawn(exe, t, &ns, &socket, args.frames, bytes)?;
+    let endpoint = free_endpoint()?;
+    let zenoh = match t {
+        Transport::Zenoh => {
+            Some(ProbeSender::listen(&endpoint, &ns, "frame").map_err(|f| f.error)?)
+        }
+        _ => None,
+    };
+    let mut child = spawn(exe, t, &ns, (&socket, &endpoint), args.frames, bytes)?;
     let mut stream = match listener {
         Some(l) => Some(l.accept().context("the receiver did not connect")?.0),
         None => None,
     };
-    if let Some(o) = &out {
-        wait_for_reader(o, &mut child)?;
+    match (&out, &zenoh) {
+        (Some(o), _) => wait_for_reader(&mut child, &o.service_name(), || o.subscribers() > 0)?,
+        (_, Some(z)) => wait_for_reader(&mut child, "the zenoh key", || z.has_receiver())?,
+        _ => {}
     }
     let period = (1e9 / args.rate_hz) as u64;
     let mut own = vec![0u8; bytes];
@@ -241,6 +267,16 @@ fn one(exe: &Path, args: &FramesBenchArgs, t: Transport, bytes: usize) -> anyhow
                 own.fill(fill);
                 o.send_copy(h, &own)?
             }
+            (Transport::Zenoh, _, _) => {
+                own.fill(fill);
+                let mut h = h;
+                h.header.published_ns = clock::now_ns();
+                let mut msg = Vec::with_capacity(size_of::<FrameHeader>() + bytes);
+                msg.extend_from_slice(bytemuck::bytes_of(&h));
+                msg.extend_from_slice(&own);
+                let z = zenoh.as_ref().context("no zenoh publisher")?;
+                z.put(msg).map_err(|f| f.error)?;
+            }
             (Transport::Uds, _, Some(s)) => {
                 own.fill(fill);
                 let mut h = h;
@@ -254,6 +290,7 @@ fn one(exe: &Path, args: &FramesBenchArgs, t: Transport, bytes: usize) -> anyhow
     let send_cpu = cpu_ns().saturating_sub(cpu0);
     let result = finish(&mut child)?;
     drop(out);
+    drop(zenoh);
     let _ = std::fs::remove_file(&socket);
     let measured = (args.frames - WARM_UP) as f64;
     let mut lat = result.latency_ns.clone();
@@ -279,7 +316,7 @@ fn spawn(
     exe: &Path,
     t: Transport,
     ns: &Namespace,
-    socket: &Path,
+    (socket, endpoint): (&Path, &Endpoint),
     frames: u64,
     bytes: usize,
 ) -> anyhow::Result<Child> {
@@ -294,16 +331,32 @@ fn spawn(
     .args(["--size", &bytes.to_string()])
     .arg("--socket")
     .arg(socket)
+    .args(["--endpoint", &endpoint.to_string()])
     .stdout(Stdio::piped());
     cmd.spawn().context("cannot start anticipate frames-node")
 }
 
-/// Waits until the receiver's subscriber is there (or it died).
-fn wait_for_reader(out: &FrameOutbox, child: &mut Child) -> anyhow::Result<()> {
+/// A TCP endpoint on 127.0.0.1 whose port was free a moment ago.
+fn free_endpoint() -> anyhow::Result<Endpoint> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    format!("tcp/127.0.0.1:{port}")
+        .parse()
+        .map_err(|e: String| anyhow!(e))
+}
+
+/// Waits until the receiver has subscribed to `what` (`subscribed`), or
+/// died.
+fn wait_for_reader(
+    child: &mut Child,
+    what: &str,
+    subscribed: impl Fn() -> bool,
+) -> anyhow::Result<()> {
     let until = std::time::Instant::now() + Duration::from_secs(10);
-    while out.subscribers() == 0 {
+    while !subscribed() {
         if child.try_wait()?.is_some() || std::time::Instant::now() > until {
-            bail!("the receiver did not subscribe to {}", out.service_name());
+            bail!("the receiver did not subscribe to {what}");
         }
         std::thread::sleep(Duration::from_millis(1));
     }
@@ -329,6 +382,7 @@ pub fn node(args: &FramesNodeArgs) -> Result<(), Failure> {
     let fail = |e: anyhow::Error| Failure { error: e, code: 1 };
     let result = match args.transport {
         Transport::Uds => node_uds(args),
+        Transport::Zenoh => node_zenoh(args),
         _ => node_iceoryx2(args),
     }
     .map_err(fail)?;
@@ -363,6 +417,46 @@ fn node_iceoryx2(args: &FramesNodeArgs) -> anyhow::Result<NodeResult> {
     }
     r.cpu_ns = cpu_ns().saturating_sub(cpu0);
     r.lost = inbox.lost();
+    Ok(r)
+}
+
+fn node_zenoh(args: &FramesNodeArgs) -> anyhow::Result<NodeResult> {
+    let ep = args
+        .endpoint
+        .as_ref()
+        .context("--endpoint is needed for zenoh")?;
+    let rx = ProbeReceiver::connect(ep, &args.namespace, "frame").map_err(|f| f.error)?;
+    let mut r = NodeResult::default();
+    let (mut taken, mut cpu0) = (0u64, 0);
+    let hlen = size_of::<FrameHeader>();
+    // Until the last frame, or a second without one once they came.
+    let last = std::time::Instant::now() + Duration::from_secs(30 + args.frames / 10);
+    while std::time::Instant::now() < last {
+        let wait = Duration::from_millis(if taken == 0 { 100 } else { 1000 });
+        let Some(got) = rx.recv(wait, |b| {
+            let now = clock::now_ns();
+            let h: FrameHeader = bytemuck::pod_read_unaligned(b.get(..hlen)?);
+            (b.len() - hlen == args.size).then_some((now, h.header))
+        }) else {
+            if taken > 0 {
+                break;
+            }
+            continue;
+        };
+        let (now, h) = got.context("a message that is no frame of --size bytes")?;
+        if h.tick >= WARM_UP {
+            r.latency_ns.push(now.saturating_sub(h.published_ns));
+        }
+        if h.tick + 1 == WARM_UP {
+            cpu0 = cpu_ns();
+        }
+        taken += 1;
+        if h.tick + 1 == args.frames {
+            break;
+        }
+    }
+    r.cpu_ns = cpu_ns().saturating_sub(cpu0);
+    r.lost = args.frames - taken.min(args.frames);
     Ok(r)
 }
 

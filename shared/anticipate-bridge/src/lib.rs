@@ -41,6 +41,8 @@ mod nolink;
 #[cfg(feature = "link")]
 mod out;
 #[cfg(feature = "link")]
+mod probe;
+#[cfg(feature = "link")]
 mod secure;
 #[cfg(feature = "link")]
 mod session;
@@ -51,9 +53,14 @@ pub use args::{ConnectArgs, Endpoint, LinkSide, SessionOpts, Tls, TlsArgs, split
 #[cfg(feature = "link")]
 pub use link::Link;
 #[cfg(not(feature = "link"))]
-pub use nolink::{Link, Session, fetch_facts, open_session};
+pub use nolink::{Link, ProbeReceiver, ProbeSender, Session, fetch_facts, open_session};
+#[cfg(feature = "link")]
+pub use probe::{ProbeReceiver, ProbeSender};
 #[cfg(feature = "link")]
 pub use session::{fetch_facts, open_session};
+/// Whether this build has the link (the `link` feature: zenoh).
+pub const LINKED: bool = cfg!(feature = "link");
+
 /// A zenoh session (the launcher opens one before it knows the run).
 #[cfg(feature = "link")]
 pub use zenoh::Session;

@@ -53,6 +53,37 @@ pub fn fetch_facts(
     match *session {}
 }
 
+/// No probe's sending end in this build.
+#[derive(Debug)]
+pub enum ProbeSender {}
+
+#[allow(missing_docs, clippy::unused_self)]
+impl ProbeSender {
+    pub fn listen(ep: &Endpoint, _ns: &Namespace, _topic: &str) -> Result<Self, Failure> {
+        Err(not_built(ep))
+    }
+    pub fn has_receiver(&self) -> bool {
+        match *self {}
+    }
+    pub fn put(&self, _bytes: Vec<u8>) -> Result<(), Failure> {
+        match *self {}
+    }
+}
+
+/// No probe's receiving end in this build.
+#[derive(Debug)]
+pub enum ProbeReceiver {}
+
+#[allow(missing_docs, clippy::unused_self)]
+impl ProbeReceiver {
+    pub fn connect(ep: &Endpoint, _ns: &Namespace, _topic: &str) -> Result<Self, Failure> {
+        Err(not_built(ep))
+    }
+    pub fn recv<T>(&self, _timeout: Duration, _f: impl FnOnce(&[u8]) -> T) -> Option<T> {
+        match *self {}
+    }
+}
+
 /// No link in this build: the methods of the real one, none reachable.
 #[derive(Debug)]
 pub struct Link(Infallible);
