@@ -246,7 +246,7 @@ fn one(exe: &Path, args: &FramesBenchArgs, t: Transport, bytes: usize) -> anyhow
         None => None,
     };
     match (&out, &zenoh) {
-        (Some(o), _) => wait_for_reader(&mut child, &o.service_name(), || o.subscribers() > 0)?,
+        (Some(o), _) => wait_for_reader(&mut child, o.service_name(), || o.subscribers() > 0)?,
         (_, Some(z)) => wait_for_reader(&mut child, "the zenoh key", || z.has_receiver())?,
         _ => {}
     }
