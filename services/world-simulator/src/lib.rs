@@ -26,9 +26,13 @@ impl Drive {
         out.2.send_view(header, &self.0)
     }
 
-    /// Applies a control over one tick and publishes the next.
-    fn apply(&mut self, a: Applied, out: &mut Out<Self>) -> Sent {
+    /// Applies a control over one tick and publishes the next. With
+    /// `early` (real time, u(k) here before tick k's deadline), x(k + 1)
+    /// and its frame are made at once and published exactly on the
+    /// deadline.
+    fn apply(&mut self, a: Applied, out: &mut Out<Self>, early: Option<u64>) -> Sent {
         self.0.apply(a);
+        early.map_or(Ok(()), |deadline| out.2.wait_ahead(&self.0, deadline))?;
         self.publish(out, if a.missed { FLAG_DEADLINE_MISSED } else { 0 })
     }
 }
@@ -61,20 +65,23 @@ impl Stage for Drive {
     fn poll(&mut self, cx: &Context, out: &mut Out<Self>) -> Result<Flow, TransferError> {
         if !cx.realtime {
             while let Some(a) = self.0.next_control(cx.last_tick) {
-                self.apply(a, out)?;
+                self.apply(a, out, None)?;
             }
             return Ok(Flow::Wait(None));
         }
         let k = self.0.world.tick();
         let deadline = self.0.deadline_ns(cx.scenario.period_ns());
-        if self.0.schedule.has(k) && cx.now_ns < deadline {
-            // u(k) is here early: step exactly on the tick.
-            clock::sleep_until_ns(deadline);
-        } else if clock::now_ns() < deadline {
+        let early = self.0.schedule.has(k) && cx.now_ns < deadline;
+        if !early && clock::now_ns() < deadline {
             return Ok(Flow::until(deadline));
         }
-        // The deadline: the freshest u, or the last one held (a miss).
-        self.apply(self.0.schedule.at_deadline(k), out)?;
+        // u(k), here early, or at the deadline the freshest u or the last
+        // one held (a miss).
+        self.apply(
+            self.0.schedule.at_deadline(k),
+            out,
+            early.then_some(deadline),
+        )?;
         Ok(Flow::until(self.0.deadline_ns(cx.scenario.period_ns())))
     }
 

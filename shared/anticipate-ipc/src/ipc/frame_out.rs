@@ -12,6 +12,7 @@ use anticipate_model::camera::{CameraConfig, Renderer};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut::SampleMut;
 use std::sync::{Arc, Mutex};
 
 /// The sending side of a frame topic.
@@ -32,7 +33,13 @@ pub struct FrameOutbox {
     pub(super) replay: Option<Replay<KeptFrame>>,
     /// A frame was sent since the last flush.
     pub(super) pending: bool,
+    /// Real time: the next frame, rendered ahead into a loan
+    /// (`prepare_view`), and what it was made of.
+    pub(super) ready: Option<(FrameSample, KeptFrame)>,
 }
+
+/// A loaned frame.
+pub(super) type FrameSample = SampleMut<Ipc2, [u8], FrameHeader>;
 
 /// What one frame was made of: a frame is a pure function of the ball's
 /// and the camera's positions and the tick (`Renderer::render`: the noise is
@@ -51,6 +58,27 @@ pub(super) struct KeptFrame {
 }
 
 const _: () = assert!(size_of::<KeptFrame>() == 112);
+
+impl KeptFrame {
+    /// What the camera sees of `world` under the common `header`, with the
+    /// control the world applied to reach it.
+    fn of(renderer: &Renderer, header: crate::samples::Header, world: &ScheduledWorld) -> Self {
+        let w = &world.world;
+        let (x, c) = (w.x(), w.camera());
+        let u = [world.applied[0], world.applied[1]];
+        Self {
+            header: FrameHeader::for_camera(renderer.config(), header, u),
+            ball: [x[2], x[3]],
+            camera: [c[2], c[3]],
+        }
+    }
+
+    /// What the pixels are a function of: the tick (the noise), the ball's
+    /// and the camera's positions.
+    fn pixels(&self) -> (u64, [f64; 2], [f64; 2]) {
+        (self.header.header.tick, self.ball, self.camera)
+    }
+}
 
 impl FrameOutbox {
     /// Publishes one frame written in place: `fill` gets the loaned
@@ -104,28 +132,49 @@ impl FrameOutbox {
         let Some(renderer) = self.camera.take() else {
             return Ok(());
         };
-        let w = &world.world;
-        let (x, c) = (w.x(), w.camera());
-        let u = [world.applied[0], world.applied[1]];
-        let view = KeptFrame {
-            header: FrameHeader::for_camera(renderer.config(), header, u),
-            ball: [x[2], x[3]],
-            camera: [c[2], c[3]],
+        let view = KeptFrame::of(&renderer, header, world);
+        // Rendered ahead, if of the same pixels (the header is this one's).
+        let ahead = self
+            .ready
+            .take()
+            .filter(|(_, v)| v.pixels() == view.pixels());
+        let sample = match ahead {
+            Some((s, _)) => Ok(s),
+            None => self.loan_rendered(&renderer, &view),
         };
-        let sent = self.render(&renderer, view, true);
+        let sent = sample.and_then(|s| self.send_sample(s, view, true));
         self.camera = Some(renderer);
         sent
     }
 
-    /// Renders `view` into a loaned sample and sends it: a new frame
-    /// (`fresh`: stamped, kept, its sequence number taken) or one sent
-    /// before, again as it was.
-    fn render(
+    /// Real time: renders ahead, into a loan it holds, the frame that
+    /// `send_view` of the same `header` and `world` sends next, so that
+    /// the rendering is off the control loop's path (the world calls it
+    /// once it has x(k + 1), while it waits for tick k + 1's deadline: a
+    /// camera whose frame is read out the moment it is exposed). A
+    /// `send_view` of another view renders its own.
+    pub fn prepare_view(
         &mut self,
-        renderer: &Renderer,
-        mut view: KeptFrame,
-        fresh: bool,
+        header: crate::samples::Header,
+        world: &ScheduledWorld,
     ) -> Result<(), TransferError> {
+        self.ready = None;
+        let Some(renderer) = self.camera.take() else {
+            return Ok(());
+        };
+        let view = KeptFrame::of(&renderer, header, world);
+        let sample = self.loan_rendered(&renderer, &view);
+        self.camera = Some(renderer);
+        self.ready = Some((sample?, view));
+        Ok(())
+    }
+
+    /// A loaned sample with `view` rendered into it.
+    fn loan_rendered(
+        &self,
+        renderer: &Renderer,
+        view: &KeptFrame,
+    ) -> Result<FrameSample, TransferError> {
         let len = self.length(&view.header)?;
         let mut sample = self
             .publisher
@@ -133,6 +182,17 @@ impl FrameOutbox {
             .map_err(|e| self.error(format!("{e:?}")))?;
         let tick = view.header.header.tick;
         renderer.render(view.ball, view.camera, tick, sample.payload_mut());
+        Ok(sample)
+    }
+
+    /// Sends a rendered frame: a new one (`fresh`: stamped, kept, its
+    /// sequence number taken) or one sent before, again as it was.
+    fn send_sample(
+        &mut self,
+        mut sample: FrameSample,
+        mut view: KeptFrame,
+        fresh: bool,
+    ) -> Result<(), TransferError> {
         if fresh {
             view.header = self.stamp(view.header);
         }
@@ -302,10 +362,10 @@ impl Replays for FrameOutbox {
         let Some(renderer) = self.camera.take() else {
             return Ok(());
         };
-        let sent = r
-            .ring
-            .iter()
-            .try_for_each(|v| self.render(&renderer, *v, false));
+        let sent = r.ring.iter().try_for_each(|v| {
+            let sample = self.loan_rendered(&renderer, v)?;
+            self.send_sample(sample, *v, false)
+        });
         self.camera = Some(renderer);
         sent
     }

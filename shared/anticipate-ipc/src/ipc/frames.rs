@@ -162,6 +162,7 @@ impl Ipc {
             camera: None,
             replay: None,
             pending: false,
+            ready: None,
         };
         out.refresh_lossy();
         Ok(out)

@@ -6,12 +6,14 @@
 
 mod checkpoint;
 mod run;
+mod view;
 
 pub use checkpoint::{
     CHECKPOINT_EVERY, CheckpointError, RECONNECT, RECONNECTED, RESTART_MARKER, RESUME,
     checkpoint_dir, checkpoint_tick, replay_capacity, restart_marker,
 };
 pub use run::{LINGER, START_EVENT, STARTUP, linger, run};
+pub use view::View;
 
 use crate::ipc::{
     ConnectError, Exit, Flow, Frame, FrameInbox, FrameOutbox, Inbox, Input, Ipc, Outbox, Output,
@@ -302,20 +304,6 @@ impl<A: Wire, B: Wire> Outputs for (A, B, Frames) {
             Some(frames) => f(frames),
             None => Ok(()),
         }
-    }
-}
-
-/// The world's frame port, which renders only when the scenario has a
-/// camera (`FrameOutbox::send_view`).
-pub trait View {
-    /// What the camera sees of `world` now, under `header`; nothing
-    /// without a camera.
-    fn send_view(&mut self, header: Header, world: &anticipate_model::ScheduledWorld) -> Sent;
-}
-
-impl View for Option<FrameOutbox> {
-    fn send_view(&mut self, header: Header, world: &anticipate_model::ScheduledWorld) -> Sent {
-        self.as_mut().map_or(Ok(()), |f| f.send_view(header, world))
     }
 }
 
