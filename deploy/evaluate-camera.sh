@@ -7,7 +7,7 @@
 # section between <!-- camera --> and <!-- /camera --> of EVALUATION.md and
 # of deploy/evaluation-notes.md (which deploy/evaluate.sh keeps). Usage:
 #
-#   deploy/evaluate-camera.sh         # about 10 min on 2 cores
+#   deploy/evaluate-camera.sh         # a few minutes on 2 cores
 #
 # Knobs (environment): SCENARIOS (10), HOURS (0.5 h of change-free runs for
 # calibration), NOISES ("0 2 8 16 32" grey levels). Needs python3.
@@ -43,8 +43,8 @@ ch = [c["t_s"] for c in s["truth_changes"]]
 print("<!-- camera -->")
 print("## Detection from pixels")
 print()
-print("Regenerate with `deploy/evaluate-camera.sh` (about 10 min on 2 cores: a tick")
-print("through the camera renders and tracks 640 x 480 pixels, about 0.7 ms).")
+print("Regenerate with `deploy/evaluate-camera.sh` (a few minutes on 2 cores: a tick")
+print("through the camera renders and tracks 640 x 480 pixels, about 45 µs).")
 print()
 late = [round((e - c - tau) * s["rate_hz"]) for e, c in zip(ev, ch)]
 print(f"The report's run through the camera (deploy/scenarios/camera.toml, 2 grey levels of noise): changes at {', '.join(f'{c:.2f}' for c in ch)} s, "
@@ -67,6 +67,29 @@ def rows(name, label):
 rows("state", "state, noise_std 0 to 0.05")
 for n in noises:
     rows(f"camera-{n}", f"camera, {n} grey levels")
+print()
+# Which changes were missed, and on what planes (evaluation.json's per_scenario).
+ours = "peak-ratio (ours, set to the rate)"
+runs = {name: json.load(open(f"{w}/{name}/evaluation.json")) for name in ["state"] + [f"camera-{n}" for n in noises]}
+def threshold(name, method):
+    return next(r["threshold"] for r in runs[name]["results"] if r["method"] == method)
+print(f"`cusum (calibrated)`'s threshold, calibrated on the change-free runs of each mode: "
+      + ", ".join(f"{threshold(k, 'cusum (calibrated)'):.3g} ({k})" for k in runs) + ".")
+print()
+print(f"The changes `{ours}` missed through the camera, with what the state mode made of them (delay beyond tau, s; - missed), the planes either side, tau, and how far the ball got from the image centre (the frame's half sides are 9.6 m and 7.2 m):")
+print()
+print("| scenario | change at, s | slopes, degrees | tau, ticks | missed at (grey levels) | state mode | ball's largest offset, m | ticks out of frame |")
+print("|---|---|---|---|---|---|---|---|")
+state = runs["state"]["per_scenario"]
+for i, sc in enumerate(runs[f"camera-{noises[0]}"]["per_scenario"]):
+    for j, t in enumerate(sc["changes_s"]):
+        missed = [n for n in noises if runs[f"camera-{n}"]["per_scenario"][i]["delays_beyond_tau_s"][ours][j] is None]
+        if not missed:
+            continue
+        d = state[i]["delays_beyond_tau_s"][ours][j]
+        off = sc["max_image_offset_m"]
+        print(f"| {i + 1} | {t:.2f} | {sc['slopes_deg'][j]:.1f} -> {sc['slopes_deg'][j + 1]:.1f} | {sc['delay_ticks']} | {', '.join(missed)} | "
+              f"{'-' if d is None else f'{d:.2f}'} | {off[0]:.2f}, {off[1]:.2f} | {sc['ticks_out_of_frame']} |")
 print("<!-- /camera -->")
 PY
 for f in EVALUATION.md deploy/evaluation-notes.md; do

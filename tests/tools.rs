@@ -477,6 +477,29 @@ fn evaluate_and_sweep_write_their_results() {
             .sum::<u64>();
         assert_eq!(split, n, "{p}");
     }
+    // Each scenario of the suite, with every setting's delay for each of
+    // its changes: the found ones are the recall.
+    let per = j["per_scenario"].as_array().cloned().unwrap_or_default();
+    assert_eq!(per.len(), 3, "{per:?}");
+    for name in &names {
+        let (mut found, mut changes) = (0, 0);
+        for sc in &per {
+            let delays = sc["delays_beyond_tau_s"][name].as_array().cloned();
+            let delays = delays.unwrap_or_default();
+            let n = sc["changes_s"].as_array().map_or(0, Vec::len);
+            assert_eq!(delays.len(), n, "{name}: {sc}");
+            assert_eq!(sc["slopes_deg"].as_array().map(Vec::len), Some(n + 1));
+            assert!(sc["false_alarms"][name].as_u64().is_some(), "{sc}");
+            assert!(sc["ticks_out_of_frame"].is_null(), "no camera: {sc}");
+            found += delays.iter().filter(|d| d.is_number()).count();
+            changes += n;
+        }
+        let recall = j["results"]
+            .as_array()
+            .and_then(|r| r.iter().find(|r| r["method"] == name.as_str()))
+            .and_then(|r| r["recall"]["value"].as_f64());
+        assert_eq!(recall, Some(found as f64 / changes as f64), "{name}");
+    }
     assert!(ev.join("evaluation.png").exists());
     let sw = tmp.path().join("sw");
     let out = anticipate(&[

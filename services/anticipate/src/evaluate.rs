@@ -32,7 +32,7 @@ pub struct EvaluateArgs {
     /// See through the camera (`[camera]` at its defaults, 640 x 480 mono8)
     /// with this sensor noise, grey levels (0 to 64), instead of the state
     /// with `perception.noise_std`: the same scenarios through pixels and
-    /// the tracker (about 0.7 ms a tick: minutes, not seconds).
+    /// the tracker (about 45 µs a tick).
     #[arg(long, value_name = "GREY")]
     pub camera_noise: Option<f64>,
 }
@@ -78,7 +78,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         "scenarios": args.scenarios, "seed": args.seed, "calibration_hours": args.calibration_hours,
         "false_alarms_per_hour_target": target, "noise_std_max": noise_max,
         "changes": ev.changes, "results": ev.results, "camera_noise": args.camera_noise,
-        "paired_delays": ev.paired_delays,
+        "paired_delays": ev.paired_delays, "per_scenario": ev.per_scenario,
     });
     let bytes = serde_json::to_vec_pretty(&json).map_err(|e| Failure {
         error: e.into(),

@@ -16,7 +16,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 use tables::{PAIRED_REFERENCE, markdown_table, paired_table};
 
+mod detail;
 mod tables;
+
+pub use detail::{ScenarioDetail, Scene};
 
 /// What to evaluate.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -47,6 +50,8 @@ pub struct Evaluation {
     pub changes: usize,
     /// The strongest sensor noise in the suite.
     pub noise_std_max: f64,
+    /// Each scenario of the suite and what every setting made of it.
+    pub per_scenario: Vec<ScenarioDetail>,
 }
 
 impl Evaluation {
@@ -165,7 +170,10 @@ pub fn evaluate(cfg: &Config, progress: &(dyn Fn(usize) + Sync)) -> Evaluation {
             )
         })
         .collect();
+    let names: Vec<&str> = configs.iter().map(|c| c.0.as_str()).collect();
+    let scenes: Vec<&Scene> = streams.iter().map(|s| &s.scene).collect();
     Evaluation {
+        per_scenario: detail::details(&scenes, &names, &scored),
         changes: streams.iter().map(|s| s.changes.len()).sum(),
         noise_std_max: streams.iter().map(|s| s.noise).fold(0.0, f64::max),
         results,
@@ -186,6 +194,7 @@ struct Stream {
     delay: u64,
     rate: f64,
     noise: f64,
+    scene: Scene,
 }
 
 /// A random scenario of the suite (or a change-free one, with one plane),
@@ -258,6 +267,7 @@ fn stream(s: &Scenario) -> Stream {
     Stream {
         bocpd: statistic(Method::Bocpd),
         peak: statistic(Method::PeakRatio),
+        scene: detail::scene(s, &rows),
         v,
         changes,
         delay: s.perception.delay_ticks,
