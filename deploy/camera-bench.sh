@@ -104,6 +104,17 @@ print("|---|" + "---|" * len(procs))
 for s, r in rows.items():
     ps = r["lat"]["processes"]
     print(f"| {s} | " + " | ".join(f"{ps[p]['cpu_percent']:.1f}" if p in ps else "-" for p in procs) + " |")
+print()
+print("Each hop's p50 µs (published by the first to received by the second; with the camera the world's x(k) to the tracker holding the frame):")
+print()
+hops = [h for h in ("world-simulator -> delayed-perception", "world-simulator -> ball-tracker", "ball-tracker -> delayed-perception",
+                    "delayed-perception -> adaptive-response", "adaptive-response -> anticipating-response", "anticipating-response -> world-simulator")
+        if any(h in r["lat"]["hops"] for r in rows.values())]
+print("| pipeline | " + " | ".join(hops) + " |")
+print("|---|" + "---|" * len(hops))
+for s, r in rows.items():
+    hs = r["lat"]["hops"]
+    print(f"| {s} | " + " | ".join(f"{hs[h]['p50_us']:.0f}" if h in hs else "-" for h in hops) + " |")
 # bash's `times`: the subshell's own line, then its children's (serve and,
 # reaped by it, the tracker): user and system, as 1m2.345s.
 import re

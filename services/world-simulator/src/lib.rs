@@ -71,17 +71,13 @@ impl Stage for Drive {
         }
         let k = self.0.world.tick();
         let deadline = self.0.deadline_ns(cx.scenario.period_ns());
-        let early = self.0.schedule.has(k) && cx.now_ns < deadline;
-        if !early && clock::now_ns() < deadline {
+        let early = (self.0.schedule.has(k) && cx.now_ns < deadline).then_some(deadline);
+        if early.is_none() && clock::now_ns() < deadline {
             return Ok(Flow::until(deadline));
         }
         // u(k), here early, or at the deadline the freshest u or the last
         // one held (a miss).
-        self.apply(
-            self.0.schedule.at_deadline(k),
-            out,
-            early.then_some(deadline),
-        )?;
+        self.apply(self.0.schedule.at_deadline(k), out, early)?;
         Ok(Flow::until(self.0.deadline_ns(cx.scenario.period_ns())))
     }
 

@@ -3,10 +3,10 @@
 
 use crate::ring::{self, RingResult};
 use anticipate_ipc::failure::{Failure, fail1};
-use anticipate_ipc::ipc::{Flow, Inbox, TransferError, wait_loop};
+use anticipate_ipc::ipc::{Flow, Inbox, TransferError, Wakeable, wait_loop};
 use anticipate_ipc::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_DEADLINE_MISSED,
-    FLAG_LAST_TICK, PerceptSample,
+    FLAG_LAST_TICK, MeasuredSample, PerceptSample,
 };
 use anticipate_ipc::tool as tools;
 use anticipate_ipc::topics::{self, Namespace};
@@ -122,6 +122,7 @@ struct Tick {
     adaptive: Option<AdaptiveSample>,
     control: Option<ControlSample>,
     detection: Option<DetectionSample>,
+    measured: Option<MeasuredSample>,
 }
 
 /// /proc/<pid>/stat utime + stime, clock ticks.
@@ -232,13 +233,15 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The tool's readers of the five topics whose stamps it measures.
+/// The tool's readers of the five topics whose stamps it measures, and
+/// with the camera the tracker's `measured`.
 struct Inputs {
     drive: Inbox<DriveSample>,
     percept: Inbox<PerceptSample>,
     adaptive: Inbox<AdaptiveSample>,
     control: Inbox<ControlSample>,
     detection: Inbox<DetectionSample>,
+    measured: Option<Inbox<MeasuredSample>>,
 }
 
 impl Inputs {
@@ -251,6 +254,8 @@ impl Inputs {
             adaptive: ipc.subscribe("latency", false, false).map_err(nr)?,
             control: ipc.subscribe("latency", false, false).map_err(nr)?,
             detection: ipc.subscribe("latency", false, false).map_err(nr)?,
+            // Only a run with the camera has it.
+            measured: ipc.subscribe("latency", false, false).ok(),
         };
         for c in [
             me.drive.connect(),
@@ -258,6 +263,7 @@ impl Inputs {
             me.adaptive.connect(),
             me.control.connect(),
             me.detection.connect(),
+            me.measured.as_ref().map_or(Ok(()), Inbox::connect),
         ] {
             c.map_err(fail1)?;
         }
@@ -278,8 +284,11 @@ impl Inputs {
             adaptive,
             control,
             detection,
+            measured,
         } = self;
-        wait_loop::<TransferError>(&[drive, percept, adaptive, control, detection], |_| {
+        let mut all: Vec<&dyn Wakeable> = vec![drive, percept, adaptive, control, detection];
+        all.extend(measured.as_ref().map(|m| m as &dyn Wakeable));
+        wait_loop::<TransferError>(&all, |_| {
             drive.drain(|s| {
                 ended |= s.header.flags & FLAG_LAST_TICK != 0;
                 ticks.entry(s.header.tick).or_default().drive = Some(s);
@@ -301,6 +310,12 @@ impl Inputs {
                 let _: () = ticks.entry(s.header.tick).or_default().detection = Some(s);
                 Ok::<_, TransferError>(())
             })?;
+            if let Some(m) = measured {
+                m.drain(|s| {
+                    let _: () = ticks.entry(s.header.tick).or_default().measured = Some(s);
+                    Ok::<_, TransferError>(())
+                })?;
+            }
             bar.set_position((started.elapsed().as_secs_f64() * 10.0) as u64);
             let left = until.saturating_duration_since(Instant::now());
             Ok(if left.is_zero() || ended {
@@ -320,6 +335,7 @@ impl Inputs {
             + self.adaptive.lost()
             + self.control.lost()
             + self.detection.lost()
+            + self.measured.as_ref().map_or(0, Inbox::lost)
     }
 }
 
@@ -371,6 +387,21 @@ fn analyse(ticks: &BTreeMap<u64, Tick>, rate: f64) -> (Report, Histogram<u64>) {
             from.zip(to).map(|(f, t)| (f.published_ns, t.received_ns))
         };
         for (name, stamps) in [
+            // With the camera: through the tracker.
+            (
+                "world-simulator -> ball-tracker",
+                hop(
+                    t.drive.as_ref().map(|s| &s.header),
+                    t.measured.as_ref().map(|s| &s.header),
+                ),
+            ),
+            (
+                "ball-tracker -> delayed-perception",
+                hop(
+                    t.measured.as_ref().map(|s| &s.header),
+                    t.percept.as_ref().map(|s| &s.header),
+                ),
+            ),
             (
                 "world-simulator -> delayed-perception",
                 hop(
