@@ -15,8 +15,13 @@
 #
 #   deploy/camera-bench.sh            # 100 s a run, measured for 90 s
 #
-# Knobs (environment): RUN_S (100), MEASURE_S (90). Needs python3 for the
-# table only.
+#   LEGS="state vga" ROUNDS=3 deploy/camera-bench.sh   # alternated, medians
+#
+# Knobs (environment): RUN_S (100), MEASURE_S (90), LEGS (the legs to run,
+# of "state vga remote hd"; state is the ratios' base and always runs),
+# ROUNDS (1: with more, the legs run in turn that many times and each
+# figure of the tables is the median over the rounds; the VM's speed moves
+# by a fifth between minutes). Needs python3 for the table only.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 run_s="${RUN_S:-100}"
@@ -35,29 +40,34 @@ printf '%s\n[time]\nduration_s = %s\nrate_hz = 30.0\n[perception]\ndelay_ticks =
   "$run_s" > "$work/hd.toml"
 cp "$work/vga.toml" "$work/remote.toml"
 port="$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
-for s in state vga remote hd; do
+legs="state $(printf '%s\n' ${LEGS:-vga remote hd} | { grep -vx state || true; } | tr '\n' ' ')"
+rounds="${ROUNDS:-1}"
+for r in $(seq 1 "$rounds"); do
+for leg in $legs; do
+  s="$leg.$r"
+  cp "$work/$leg.toml" "$work/$s.toml"
   echo "== $s: $run_s s in real time, measured for $measure_s s" >&2
-  ns="cb$s"
+  ns="cb$leg$r"
   remote=()
-  if [ "$s" = remote ]; then
+  if [ "$leg" = remote ]; then
     remote=(--listen "tcp/127.0.0.1:$port" --remote ball-tracker)
   fi
   "$bin/anticipate" launch --domain "$domain" --namespace "$ns" --scenario "$work/$s.toml" \
     --out "$work/$s" --no-plots "${remote[@]}" > "$work/$s.log" 2>&1 &
   launcher=$!
   served=""
-  if [ "$s" = remote ]; then
+  if [ "$leg" = remote ]; then
     sleep 1
     ( "$bin/anticipate" serve ball-tracker --domain "${domain}b" --namespace "$ns" \
         --connect "tcp/127.0.0.1:$port" --out "$work/served" > "$work/served.log" 2>&1
-      times > "$work/served.times" ) &
+      times > "$work/$s.served.times" ) &
     served=$!
   fi
   sleep 3
   "$bin/anticipate" latency --domain "$domain" --namespace "$ns" --duration "$measure_s" \
     --out "$work/$s.latency.json" > "$work/$s.latency.log" 2>&1 &
   latency=$!
-  if [ "$s" != state ]; then
+  if [ "$leg" != state ]; then
     sleep 5
     "$bin/anticipate" tap frame --domain "$domain" --namespace "$ns" --count 300 > "$work/$s.frames.jsonl" || true
     "$bin/anticipate" tap measured --domain "$domain" --namespace "$ns" --count 300 > "$work/$s.measured.jsonl" || true
@@ -66,61 +76,80 @@ for s in state vga remote hd; do
   wait "$launcher"
   if [ -n "$served" ]; then wait "$served"; fi
 done
-python3 - "$work" <<'PY'
-import json, os, statistics, sys
+done
+LEGS="$legs" ROUNDS="$rounds" python3 - "$work" <<'PY'
+import json, os, re, statistics, sys
 w = sys.argv[1]
+legs, rounds = os.environ["LEGS"].split(), int(os.environ["ROUNDS"])
+run_s = float(os.environ.get("RUN_S", "100"))
 def q(v, p):
     v = sorted(v); return v[min(len(v) - 1, int(p * len(v)))] if v else float("nan")
-rows = {}
-for s in ("state", "vga", "remote", "hd"):
+med = statistics.median
+HOPS = ("world-simulator -> delayed-perception", "world-simulator -> ball-tracker", "ball-tracker -> delayed-perception",
+        "delayed-perception -> adaptive-response", "adaptive-response -> anticipating-response", "anticipating-response -> world-simulator")
+def one(s):
+    """The figures of one run, by name."""
     lat = json.load(open(f"{w}/{s}.latency.json"))
-    summ = json.load(open(f"{w}/{s}/summary.json"))
-    r = {"lat": lat, "summ": summ}
+    m = json.load(open(f"{w}/{s}/summary.json"))
+    f = {"p50": lat["loop_latency"]["p50_us"], "p99": lat["loop_latency"]["p99_us"],
+         "cpu": sum(p["cpu_percent"] for p in lat["processes"].values()),
+         "misses": m["deadline_misses"]}
+    c = m.get("deadline_miss_causes", {})
+    f["world_late"], f["control_late"] = c.get("world_late", 0), c.get("control_late", 0)
+    for p, v in lat["processes"].items():
+        f["cpu " + p] = v["cpu_percent"]
+    for h in HOPS:
+        if h in lat["hops"]:
+            f["hop " + h] = lat["hops"][h]["p50_us"]
+    cam = m.get("camera") or {}
+    if cam:
+        f["frames"], f["not_found"] = cam["frames"], cam["ball_not_found"]
     if os.path.exists(f"{w}/{s}.frames.jsonl"):
         fr = [json.loads(l) for l in open(f"{w}/{s}.frames.jsonl") if l.strip()]
         me = [json.loads(l) for l in open(f"{w}/{s}.measured.jsonl") if l.strip()]
-        r["render"] = [(f["published_ns"] - f["origin_ns"]) / 1e3 for f in fr]
-        r["track"] = [(m["header"]["published_ns"] - m["header"]["received_ns"]) / 1e3 for m in me]
-    rows[s] = r
-base = rows["state"]["lat"]["loop_latency"]["p50_us"]
+        render = [(x["published_ns"] - x["origin_ns"]) / 1e3 for x in fr]
+        track = [(x["header"]["published_ns"] - x["header"]["received_ns"]) / 1e3 for x in me]
+        f["render50"], f["render99"] = q(render, .5), q(render, .99)
+        f["track50"], f["track99"] = q(track, .5), q(track, .99)
+    if os.path.exists(f"{w}/{s}.served.times"):
+        # bash's `times`: the subshell's own line, then its children's (serve
+        # and, reaped by it, the tracker): user and system, as 1m2.345s.
+        t = open(f"{w}/{s}.served.times").read().split("\n")[1].split()
+        f["served"] = 100 * sum(float(a) * 60 + float(b) for a, b in (re.match(r"(\d+)m([\d.]+)s", x).groups() for x in t)) / run_s
+    return f
+runs = {leg: [one(f"{leg}.{r}") for r in range(1, rounds + 1)] for leg in legs}
+# Each figure: the median over the rounds; the ratio: the median of each
+# round's ratio to that round's state run.
+rows = {leg: {k: med([f[k] for f in fs if k in f]) for k in set().union(*fs)} for leg, fs in runs.items()}
+for leg in legs:
+    rows[leg]["ratio"] = med([f["p50"] / s["p50"] for f, s in zip(runs[leg], runs["state"])])
 names = {"state": "state (report's run, 100 Hz)", "vga": "camera 640 x 480 mono8, 100 Hz", "remote": "the same, the tracker on another host (zenoh, TCP loopback)", "hd": "camera 1920 x 1080 rgb8, 30 Hz"}
+if rounds > 1:
+    print(f"Medians of {rounds} rounds (the legs in turn in each):")
+    print()
 print("| pipeline | loop p50 µs | loop p99 µs | p50 / state's | CPU, all processes, % of one core | render p50 / p99 µs | track p50 / p99 µs | misses (world late, control late) | frames, ball not found |")
 print("|---|---|---|---|---|---|---|---|---|")
-for s, r in rows.items():
-    l, m = r["lat"]["loop_latency"], r["summ"]
-    cpu = sum(p["cpu_percent"] for p in r["lat"]["processes"].values())
-    rend = f"{q(r['render'], .5):.0f} / {q(r['render'], .99):.0f}" if "render" in r else "-"
-    trk = f"{q(r['track'], .5):.0f} / {q(r['track'], .99):.0f}" if "track" in r else "-"
-    c = m.get("deadline_miss_causes", {})
-    cam = m.get("camera") or {}
-    frames = f"{cam.get('frames', '-')}, {cam.get('ball_not_found', '-')}" if cam else "-"
-    print(f"| {names[s]} | {l['p50_us']:.0f} | {l['p99_us']:.0f} | {l['p50_us'] / base:.2f}x | {cpu:.1f} | {rend} | {trk} | {m['deadline_misses']} ({c.get('world_late', 0)}, {c.get('control_late', 0)}) | {frames} |")
+for leg, r in rows.items():
+    g = lambda k, d=0: f"{r[k]:.{d}f}" if k in r else "-"
+    print(f"| {names[leg]} | {g('p50')} | {g('p99')} | {r['ratio']:.2f}x | {g('cpu', 1)} | {g('render50')} / {g('render99')} | {g('track50')} / {g('track99')} | "
+          f"{g('misses')} ({g('world_late')}, {g('control_late')}) | {g('frames')}, {g('not_found')} |".replace("- / -", "-").replace("-, -", "-"))
 print()
 print("CPU by process, % of one core:")
 print()
-procs = sorted({p for r in rows.values() for p in r["lat"]["processes"]})
+procs = sorted({k[4:] for r in rows.values() for k in r if k.startswith("cpu ")})
 print("| pipeline | " + " | ".join(procs) + " |")
 print("|---|" + "---|" * len(procs))
-for s, r in rows.items():
-    ps = r["lat"]["processes"]
-    print(f"| {s} | " + " | ".join(f"{ps[p]['cpu_percent']:.1f}" if p in ps else "-" for p in procs) + " |")
+for leg, r in rows.items():
+    print(f"| {leg} | " + " | ".join(f"{r['cpu ' + p]:.1f}" if "cpu " + p in r else "-" for p in procs) + " |")
 print()
 print("Each hop's p50 µs (published by the first to received by the second; with the camera the world's x(k) to the tracker holding the frame):")
 print()
-hops = [h for h in ("world-simulator -> delayed-perception", "world-simulator -> ball-tracker", "ball-tracker -> delayed-perception",
-                    "delayed-perception -> adaptive-response", "adaptive-response -> anticipating-response", "anticipating-response -> world-simulator")
-        if any(h in r["lat"]["hops"] for r in rows.values())]
+hops = [h for h in HOPS if any("hop " + h in r for r in rows.values())]
 print("| pipeline | " + " | ".join(hops) + " |")
 print("|---|" + "---|" * len(hops))
-for s, r in rows.items():
-    hs = r["lat"]["hops"]
-    print(f"| {s} | " + " | ".join(f"{hs[h]['p50_us']:.0f}" if h in hs else "-" for h in hops) + " |")
-# bash's `times`: the subshell's own line, then its children's (serve and,
-# reaped by it, the tracker): user and system, as 1m2.345s.
-import re
-t = open(f"{w}/served.times").read().split("\n")[1].split()
-secs = sum(float(m[0]) * 60 + float(m[1]) for m in (re.match(r"(\d+)m([\d.]+)s", x).groups() for x in t))
-run_s = float(os.environ.get("RUN_S", "100"))
-print()
-print(f"The serving side of `remote` (serve and its ball-tracker, the whole run): {100 * secs / run_s:.1f} % of one core.")
+for leg, r in rows.items():
+    print(f"| {leg} | " + " | ".join(f"{r['hop ' + h]:.0f}" if "hop " + h in r else "-" for h in hops) + " |")
+if "remote" in rows:
+    print()
+    print(f"The serving side of `remote` (serve and its ball-tracker, the whole run): {rows['remote']['served']:.1f} % of one core.")
 PY

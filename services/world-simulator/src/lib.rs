@@ -17,13 +17,14 @@ use anticipate_model::{Applied, ScheduledWorld};
 pub struct Drive(ScheduledWorld);
 
 impl Drive {
-    /// Publishes x(k), the ground truth and what the camera sees of the
-    /// world's current tick.
+    /// Publishes what the camera sees of the world's current tick, x(k)
+    /// and the ground truth: the loop's input first (the frame with a
+    /// camera, else x(k)).
     fn publish(&mut self, out: &mut Out<Self>, flags: u32) -> Sent {
         let header = Header::originating(self.0.world.tick(), self.0.received_ns, flags);
+        out.2.send_view(header, &self.0)?;
         out.0.send(DriveSample::new(header, &self.0))?;
-        out.1.send(TruthSample::new(header, &self.0.world))?;
-        out.2.send_view(header, &self.0)
+        out.1.send(TruthSample::new(header, &self.0.world))
     }
 
     /// Applies a control over one tick and publishes the next. With
