@@ -125,7 +125,10 @@ for leg in legs:
     rows[leg]["ratio"] = med([f["p50"] / s["p50"] for f, s in zip(runs[leg], runs["state"])])
 names = {"state": "state (report's run, 100 Hz)", "vga": "camera 640 x 480 mono8, 100 Hz", "remote": "the same, the tracker on another host (zenoh, TCP loopback)", "hd": "camera 1920 x 1080 rgb8, 30 Hz"}
 if rounds > 1:
-    print(f"Medians of {rounds} rounds (the legs in turn in each):")
+    print(f"Medians of {rounds} rounds (the legs in turn in each); each round's loop p50 and ratio to its state run:")
+    print()
+    for leg in legs:
+        print(f"- {leg}: " + ", ".join(f"{f['p50']:.0f} µs ({f['p50'] / s['p50']:.2f}x)" for f, s in zip(runs[leg], runs["state"])))
     print()
 print("| pipeline | loop p50 µs | loop p99 µs | p50 / state's | CPU, all processes, % of one core | render p50 / p99 µs | track p50 / p99 µs | misses (world late, control late) | frames, ball not found |")
 print("|---|---|---|---|---|---|---|---|---|")
