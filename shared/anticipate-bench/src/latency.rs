@@ -382,64 +382,29 @@ fn analyse(ticks: &BTreeMap<u64, Tick>, rate: f64) -> (Report, Histogram<u64>) {
     let last = ticks.keys().next_back().copied().unwrap_or(0);
     for (&k, t) in ticks {
         let next = ticks.get(&(k + 1)).and_then(|n| n.drive);
-        let hop = |from: Option<&anticipate_ipc::samples::Header>,
-                   to: Option<&anticipate_ipc::samples::Header>| {
-            from.zip(to).map(|(f, t)| (f.published_ns, t.received_ns))
-        };
-        for (name, stamps) in [
+        let (drive, measured) = (t.drive.map(|s| s.header), t.measured.map(|s| s.header));
+        let (percept, adaptive) = (t.percept.map(|s| s.header), t.adaptive.map(|s| s.header));
+        let (control, detection) = (t.control.map(|s| s.header), t.detection.map(|s| s.header));
+        for (name, from, to) in [
             // With the camera: through the tracker.
-            (
-                "world-simulator -> ball-tracker",
-                hop(
-                    t.drive.as_ref().map(|s| &s.header),
-                    t.measured.as_ref().map(|s| &s.header),
-                ),
-            ),
-            (
-                "ball-tracker -> delayed-perception",
-                hop(
-                    t.measured.as_ref().map(|s| &s.header),
-                    t.percept.as_ref().map(|s| &s.header),
-                ),
-            ),
-            (
-                "world-simulator -> delayed-perception",
-                hop(
-                    t.drive.as_ref().map(|s| &s.header),
-                    t.percept.as_ref().map(|s| &s.header),
-                ),
-            ),
-            (
-                "delayed-perception -> adaptive-response",
-                hop(
-                    t.percept.as_ref().map(|s| &s.header),
-                    t.adaptive.as_ref().map(|s| &s.header),
-                ),
-            ),
+            ("world-simulator -> ball-tracker", drive, measured),
+            ("ball-tracker -> delayed-perception", measured, percept),
+            ("world-simulator -> delayed-perception", drive, percept),
+            ("delayed-perception -> adaptive-response", percept, adaptive),
             (
                 "adaptive-response -> anticipating-response",
-                hop(
-                    t.adaptive.as_ref().map(|s| &s.header),
-                    t.control.as_ref().map(|s| &s.header),
-                ),
+                adaptive,
+                control,
             ),
-            (
-                "adaptive-response -> event-detector",
-                hop(
-                    t.adaptive.as_ref().map(|s| &s.header),
-                    t.detection.as_ref().map(|s| &s.header),
-                ),
-            ),
+            ("adaptive-response -> event-detector", adaptive, detection),
             (
                 "anticipating-response -> world-simulator",
-                hop(
-                    t.control.as_ref().map(|s| &s.header),
-                    next.as_ref().map(|s| &s.header),
-                ),
+                control,
+                next.map(|s| s.header),
             ),
         ] {
-            if let Some((from, to)) = stamps {
-                rec(name, from, to);
+            if let (Some(f), Some(t)) = (from, to) {
+                rec(name, f.published_ns, t.received_ns);
             }
         }
         if let (Some(d), Some(n)) = (t.drive, next) {

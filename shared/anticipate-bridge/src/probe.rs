@@ -12,7 +12,7 @@ use crate::Failure;
 use anticipate_ipc::topics::Namespace;
 use std::time::Duration;
 use zenoh::Wait;
-use zenoh::handlers::FifoChannelHandler;
+use zenoh::handlers::{FifoChannel, FifoChannelHandler};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 
@@ -66,8 +66,12 @@ impl ProbeReceiver {
     /// Connects to `ep` and subscribes to `anticipate/<ns>/<topic>`.
     pub fn connect(ep: &Endpoint, ns: &Namespace, topic: &str) -> Result<Self, Failure> {
         let session = session::open_session(None, Some(ep), &SessionOpts::default(), TIMEOUT)?;
+        // A few messages wait, whatever is put on the key: the bench takes
+        // each at once; a full queue holds zenoh's reader, and the sender's
+        // puts are then dropped under congestion, counted as lost.
         let subscriber = session
             .declare_subscriber(key(ns, topic))
+            .with(FifoChannel::new(QUEUE))
             .wait()
             .map_err(|e| session::cannot_declare(&topic, &e))?;
         Ok(Self {
@@ -83,6 +87,9 @@ impl ProbeReceiver {
         Some(f(&s.payload().to_bytes()))
     }
 }
+
+/// Messages that may wait for the receiver.
+const QUEUE: usize = 4;
 
 /// How long a session waits for its peer.
 const TIMEOUT: Duration = Duration::from_secs(10);

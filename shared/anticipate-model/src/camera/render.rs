@@ -257,12 +257,14 @@ impl Noise {
             return;
         }
         let frame = mix(self.key ^ mix(tick));
-        let offsets = (self.pool.len() - stride + 1) as u64;
+        // A validated camera's rows are far shorter than the pool; a longer
+        // one would take noise on its first `NOISE_POOL` bytes only.
+        let span = stride.min(self.pool.len());
+        let offsets = (self.pool.len() - span + 1) as u64;
         for (j, row) in out.chunks_mut(stride).enumerate() {
             let h = mix(frame ^ (j as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
             let from = (h % offsets) as usize;
-            let len = row.len();
-            for (v, d) in row.iter_mut().zip(&self.pool[from..from + len]) {
+            for (v, d) in row.iter_mut().zip(&self.pool[from..from + span]) {
                 bump(v, *d);
             }
         }
