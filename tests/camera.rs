@@ -255,7 +255,8 @@ fn frames_bench_moves_every_frame_over_each_transport_and_reports_it() {
             // Dropped by zenoh under congestion, as the bridge's real-time
             // frames are: counted, and most come through on loopback.
             let (frames, lost) = (r["frames"].as_u64(), r["lost"].as_u64());
-            assert!(frames >= Some(10) && lost <= Some(10), "{r}");
+            let most = frames.zip(lost).is_some_and(|(f, l)| f >= 10 && l <= 10);
+            assert!(most, "{r}");
         } else {
             let measured = (r["frames"].as_u64(), r["lost"].as_u64());
             assert_eq!(measured, (Some(20), Some(0)), "{r}");
