@@ -32,14 +32,20 @@ pub(super) struct FrameChannel {
 /// Opens the frame topic's reader and its two channels in `w`.
 pub(super) fn open(
     ipc: &Ipc,
-    lossless: bool,
+    lossless: Option<std::time::Duration>,
     every: u64,
     w: &mut McapWriter,
 ) -> Result<Box<dyn Channel>, Failure> {
     let inbox = ipc
-        .subscribe_frames(FRAME, "record", lossless, false)
+        .subscribe_frames(FRAME, "record", lossless.is_some(), false)
         .map_err(|e| not_running(e, ipc.namespace()))?;
-    inbox.connect().map_err(fail1)?;
+    // As `open_channel`: a lossless reader connects to the publisher first.
+    match lossless {
+        Some(wait) => inbox
+            .await_publisher(wait)
+            .map_err(|e| super::no_publisher(e, wait)),
+        None => inbox.connect().map_err(fail1),
+    }?;
     let (name, encoding, schema) = images::schema();
     let image_schema = w.add_schema(&name, &encoding, &schema).map_err(fail1)?;
     let topic = ipc.namespace().service(FRAME);

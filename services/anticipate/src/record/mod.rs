@@ -157,15 +157,46 @@ impl<T: Wire> Channel for TopicChannel<T> {
     }
 }
 
+/// How long a lossless recorder waits for a topic's publisher (`--wait-s`,
+/// at least a second), and `None` for one that may miss samples. iceoryx2
+/// drops what a publisher sends into the full buffer of a reader it is not
+/// connected with yet (it cannot wait for it without risking a deadlock),
+/// and connects a reader only to publishers that exist: a lossless reader
+/// connects to each topic's publisher before it attaches to `drive`, which
+/// lets a launcher waiting for tools start.
+fn publisher_wait(args: &RecordArgs, until: Instant) -> Option<Duration> {
+    args.lossless.then(|| {
+        until
+            .saturating_duration_since(Instant::now())
+            .max(Duration::from_secs(1))
+    })
+}
+
+/// A lossless recorder's error when a topic had no publisher in `wait`.
+pub(super) fn no_publisher(e: ConnectError, wait: Duration) -> Failure {
+    match e {
+        ConnectError::NotRunning { service } => fail1(anyhow!(
+            "{service} had no publisher within {:.1} s: a lossless recorder connects to every topic's publisher before the run starts (is a stage still starting, or --external and not started?)",
+            wait.as_secs_f64()
+        )),
+        e => fail1(e),
+    }
+}
+
 fn open_channel<T: Wire>(
     ipc: &Ipc,
-    lossless: bool,
+    lossless: Option<Duration>,
     w: &mut McapWriter,
 ) -> Result<Box<dyn Channel>, Failure> {
     let inbox = ipc
-        .subscribe::<T>("record", lossless, false)
+        .subscribe::<T>("record", lossless.is_some(), false)
         .map_err(|e| not_running(e, ipc.namespace()))?;
-    inbox.connect().map_err(fail1)?;
+    match lossless {
+        Some(wait) => inbox
+            .await_publisher(wait)
+            .map_err(|e| no_publisher(e, wait)),
+        None => inbox.connect().map_err(fail1),
+    }?;
     let schema = schema_of::<T>();
     let type_name = inbox.type_name();
     let schema_id = w
@@ -303,10 +334,11 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     // them there, so every other topic is already attached when it starts.
     names.sort_by_key(|n| n == DriveSample::NAME);
     for n in &names {
+        let lossless = publisher_wait(args, until);
         channels.push(if n == topics::FRAME {
-            open_frames(&ipc, args, &mut w)?
+            open_frames(&ipc, args, lossless, &mut w)?
         } else {
-            anticipate_ipc::with_topic!(n.as_str(), T => open_channel::<T>(&ipc, args.lossless, &mut w))?
+            anticipate_ipc::with_topic!(n.as_str(), T => open_channel::<T>(&ipc, lossless, &mut w))?
         });
     }
     if info.as_ref().is_some_and(|i| i.camera)
@@ -359,13 +391,19 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
 fn open_frames(
     ipc: &Ipc,
     args: &RecordArgs,
+    lossless: Option<Duration>,
     w: &mut McapWriter,
 ) -> Result<Box<dyn Channel>, Failure> {
-    frames::open(ipc, args.lossless, args.frame_every, w)
+    frames::open(ipc, lossless, args.frame_every, w)
 }
 
 #[cfg(not(feature = "camera"))]
-fn open_frames(_: &Ipc, _: &RecordArgs, _: &mut McapWriter) -> Result<Box<dyn Channel>, Failure> {
+fn open_frames(
+    _: &Ipc,
+    _: &RecordArgs,
+    _: Option<Duration>,
+    _: &mut McapWriter,
+) -> Result<Box<dyn Channel>, Failure> {
     Err(Failure::usage(anyhow!(
         "this anticipate was built without its camera feature, which records frames"
     )))
