@@ -1,5 +1,6 @@
 # Sourced by the deploy scripts: `build_binaries PROFILE [FEATURE...]` builds
-# the six binaries (release or debug) of the checkout at $root into $target.
+# the binaries of the checkout at $root into $target/PROFILE (release,
+# debug, or launch: deploy/launch.sh's, optimised less; Cargo.toml).
 #
 # With no FEATURE it builds everything: the anticipate command line with
 # all its features (`link`: zenoh, for --listen, --remote, serve and
@@ -18,7 +19,11 @@ build_binaries() {
   local profile="${1:-release}"
   [ $# -gt 0 ] && shift
   local flags=(--bins --manifest-path "$root/Cargo.toml") want d
-  [ "$profile" = release ] && flags+=(--release)
+  case "$profile" in
+    debug) ;;
+    release) flags+=(--release) ;;
+    *) flags+=(--profile "$profile") ;;
+  esac
   local record="$target/$profile/.anticipate-features" had=""
   # Only the words this script writes are taken from the record: a file
   # edited or cut short by hand cannot inject a feature or a flag.
@@ -60,7 +65,7 @@ build_binaries() {
     case " $want " in *" link "*) what="$what, the link to other hosts (zenoh)" ;; esac
     case " $want " in *" view "*) what="$what, the live view" ;; esac
     case " $want " in *" camera "*) what="$what, the camera's tracker" ;; esac
-    echo "building the $profile binaries, $what (a few minutes the first time)..." >&2
+    echo "building $what into $target/$profile (a few minutes the first time)..." >&2
     cargo build "${flags[@]}"
   fi
   mkdir -p "$target/$profile" && printf '%s' "$want" > "$record"

@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Launches the five-process pipeline (world-simulator, delayed-perception,
 # adaptive-response, anticipating-response, event-detector) over iceoryx2.
-# Builds the release binaries if they are missing or stale, then hands over to
+# Builds its binaries if they are missing or stale, then hands over to
 # `anticipate launch`, which starts, watches, collects and stops the services.
 # The first build is what the report's run on this host needs; with --listen
 # or --remote it adds the link to other hosts (zenoh), with a scenario that
@@ -28,5 +28,13 @@ for a in "$@"; do
   if [ -n "$scen" ] && [ -f "$scen" ] && grep -qE '^[[:space:]]*\[camera[].]' "$scen"; then features+=(camera); fi
   prev="$a"
 done
-build_binaries release "${features[@]}"
-exec "$target/release/anticipate" launch --bin-dir "$target/release" "$@"
+# The binaries of the `launch` profile (target/launch: optimised at level 1,
+# the first build in less than two thirds of the time, the same results);
+# ANTICIPATE_PROFILE=release for those the measurement scripts build.
+profile="${ANTICIPATE_PROFILE:-launch}"
+case "$profile" in
+  launch|release) ;;
+  *) echo "deploy/launch.sh: ANTICIPATE_PROFILE is $profile; it is launch (the default) or release" >&2; exit 2 ;;
+esac
+build_binaries "$profile" "${features[@]}"
+exec "$target/$profile/anticipate" launch --bin-dir "$target/$profile" "$@"

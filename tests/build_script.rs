@@ -133,3 +133,110 @@ fn a_tampered_feature_record_brings_in_nothing_but_known_features() {
         assert!(!calls[0].contains(junk), "{junk}: {}", calls[0]);
     }
 }
+
+/// Contract: `build_binaries launch` builds cargo's `launch` profile (the
+/// manifest's: release at opt-level 1) into its own folder, apart from the
+/// release binaries of the measurement scripts, each folder with its own
+/// record of what was built.
+#[test]
+fn the_launch_profile_is_built_apart_from_release() {
+    let tmp = tempdir();
+    let calls = build_calls(tmp.path(), &["launch core", "release", "debug core"]);
+    assert_eq!(calls.len(), 3, "{calls:?}");
+    assert!(
+        calls[0].contains("--profile launch") && !calls[0].contains("--release"),
+        "{}",
+        calls[0]
+    );
+    assert!(
+        calls[1].contains("--release") && !calls[1].contains("--profile"),
+        "{}",
+        calls[1]
+    );
+    assert!(
+        !calls[2].contains("--release") && !calls[2].contains("--profile"),
+        "{}",
+        calls[2]
+    );
+    let record = |p: &str| {
+        std::fs::read_to_string(tmp.path().join(p).join(".anticipate-features"))
+            .unwrap_or_else(|e| panic!("{p}: {e}"))
+    };
+    assert_eq!(record("launch"), "");
+    assert_eq!(record("release"), "camera link view");
+    let manifest: toml::Table = std::fs::read_to_string(root().join("Cargo.toml"))
+        .unwrap_or_default()
+        .parse()
+        .unwrap_or_else(|e| panic!("Cargo.toml: {e}"));
+    let launch = &manifest["profile"]["launch"];
+    assert_eq!(launch["inherits"].as_str(), Some("release"));
+    assert_eq!(launch["opt-level"].as_integer(), Some(1));
+}
+
+/// Contract: deploy/launch.sh runs the `launch` profile's binaries (or
+/// release ones with ANTICIPATE_PROFILE=release) and refuses any other
+/// profile, exit 2, naming it. cargo and the binaries are stubs here.
+#[test]
+fn deploy_launch_runs_the_launch_profile_binaries() {
+    let tmp = tempdir();
+    let stubs = tmp.path().join("stubs");
+    std::fs::create_dir_all(&stubs).unwrap_or_else(|e| panic!("{e}"));
+    let script = |p: &Path, body: &str| {
+        std::fs::write(p, format!("#!/bin/sh\n{body}\n")).unwrap_or_else(|e| panic!("{e}"));
+        let out = Command::new("chmod").arg("+x").arg(p).status();
+        assert!(out.is_ok_and(|s| s.success()), "chmod {}", p.display());
+    };
+    script(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
+    for profile in ["launch", "release"] {
+        let dir = tmp.path().join(profile);
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        script(&dir.join("anticipate"), &format!("echo \"{profile}: $*\""));
+    }
+    let run = |profile: Option<&str>| {
+        let mut cmd = Command::new(root().join("deploy/launch.sh"));
+        cmd.args(["--lockstep", "--out", "o"])
+            .env("CARGO_TARGET_DIR", tmp.path())
+            .env("CALLS", tmp.path().join("calls"))
+            .env(
+                "PATH",
+                format!(
+                    "{}:{}",
+                    stubs.display(),
+                    std::env::var("PATH").unwrap_or_default()
+                ),
+            )
+            .env_remove("ANTICIPATE_PROFILE");
+        if let Some(p) = profile {
+            cmd.env("ANTICIPATE_PROFILE", p);
+        }
+        cmd.output()
+            .unwrap_or_else(|e| panic!("deploy/launch.sh: {e}"))
+    };
+    let out = run(None);
+    let said = String::from_utf8_lossy(&out.stdout).into_owned();
+    let bin_dir = tmp.path().join("launch");
+    assert_eq!(
+        said.trim(),
+        format!(
+            "launch: launch --bin-dir {} --lockstep --out o",
+            bin_dir.display()
+        ),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let calls = std::fs::read_to_string(tmp.path().join("calls")).unwrap_or_default();
+    assert!(calls.contains("--profile launch"), "{calls}");
+    let out = run(Some("release"));
+    assert!(
+        String::from_utf8_lossy(&out.stdout).starts_with("release: launch --bin-dir"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = run(Some("fast"));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("ANTICIPATE_PROFILE is fast"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

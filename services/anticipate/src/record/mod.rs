@@ -234,7 +234,7 @@ pub fn record(args: &RecordArgs) -> Result<(), Failure> {
     }
     if !cfg!(feature = "camera") && names.iter().any(|n| n == topics::FRAME) {
         return Err(Failure::usage(anyhow!(
-            "this anticipate was built without its camera feature, which records frames: build it with `cargo build` or deploy/build.sh camera"
+            "this anticipate was built without its camera feature, which records frames: deploy/launch.sh builds it for a scenario with a [camera], deploy/install.sh builds everything"
         )));
     }
     let partial = args.out.with_extension("mcap.partial");
@@ -346,7 +346,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         && args.topics.is_empty()
     {
         eprintln!(
-            "anticipate record: the run has a camera; its frames are not recorded (this anticipate was built without its camera feature: deploy/build.sh camera)"
+            "anticipate record: the run has a camera; its frames are not recorded (this anticipate was built without its camera feature: deploy/launch.sh builds it for a scenario with a [camera], deploy/install.sh builds everything)"
         );
     }
     let stamps = Stamps::new(info.as_ref());

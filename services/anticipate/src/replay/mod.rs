@@ -323,7 +323,7 @@ fn frame_track<'a>(
 #[cfg(not(feature = "camera"))]
 fn frame_track<'a>(_: &Path, _: &'a [u8], _: u64) -> Result<Box<dyn Track + 'a>, Failure> {
     Err(Failure::usage(anyhow!(
-        "this anticipate was built without its camera feature, which replays frames: build it with `cargo build` or deploy/build.sh camera"
+        "this anticipate was built without its camera feature, which replays frames: deploy/launch.sh builds it for a scenario with a [camera], deploy/install.sh builds everything"
     )))
 }
 
