@@ -28,8 +28,9 @@ for a in "$@"; do
   if [ -n "$scen" ] && [ -f "$scen" ] && grep -qE '^[[:space:]]*\[camera[].]' "$scen"; then features+=(camera); fi
   prev="$a"
 done
-# The binaries of the `launch` profile (target/launch: optimised at level 1,
-# the first build in less than two thirds of the time, the same results);
+# The binaries of the `launch` profile (target/launch: our crates optimised
+# at level 1, the dependencies not at all; the first build in about half the
+# time of release's, the same results; Cargo.toml says what it costs);
 # ANTICIPATE_PROFILE=release for those the measurement scripts build.
 profile="${ANTICIPATE_PROFILE:-launch}"
 case "$profile" in
