@@ -2,13 +2,12 @@
 //! features) holds what the report's run on one host needs and no more, and
 //! what it leaves out says how to build it.
 
-use anticipate_tests::root;
-use std::process::Command;
+use anticipate_tests::{cargo, root, run_slow};
 
 /// The crates `anticipate` is built from (normal and build dependencies),
 /// with `features` (None: its defaults).
 fn crates_of_anticipate(features: Option<&str>) -> Vec<String> {
-    let mut cmd = Command::new(env!("CARGO"));
+    let mut cmd = cargo();
     cmd.current_dir(root()).args([
         "tree",
         "--offline",
@@ -86,7 +85,7 @@ fn the_first_build_has_no_zenoh_no_web_server_no_zstd_and_each_feature_brings_it
 /// `cargo test ARGS` on the packages of the first build, without their
 /// default features.
 fn test_first_build(args: &[&str]) -> (bool, String) {
-    let out = Command::new(env!("CARGO"))
+    let out = cargo()
         .current_dir(root())
         .args([
             "test",
@@ -112,6 +111,11 @@ fn test_first_build(args: &[&str]) -> (bool, String) {
 /// refusals of `view` and of a link.
 #[test]
 fn what_the_first_build_leaves_out_is_refused_naming_how_to_build_it() {
+    if !run_slow(
+        "builds two crates and their dependencies without the default features: 90 s on 2 cores",
+    ) {
+        return;
+    }
     let (ok, listed) = test_first_build(&["--", "--list"]);
     assert!(ok, "{listed}");
     for t in [

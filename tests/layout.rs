@@ -91,7 +91,7 @@ fn every_service_is_a_stage_impl_of_at_most_60_code_lines_and_a_short_main() {
 
 #[test]
 fn the_model_crate_depends_on_no_ipc_command_line_or_plotting_crate() {
-    let out = std::process::Command::new(env!("CARGO"))
+    let out = anticipate_tests::cargo()
         .args([
             "tree",
             "--offline",

@@ -24,7 +24,7 @@ pub fn bin_dir() -> &'static Path {
         // test build's dependencies. Without one it resolves them without
         // and builds about sixty crates (zenoh's among them) a second time,
         // about 1.5 min on 2 cores and 3 GB of disk.
-        let mut cmd = Command::new(env!("CARGO"));
+        let mut cmd = cargo();
         cmd.current_dir(root).args([
             "build",
             "--workspace",
@@ -44,6 +44,37 @@ pub fn bin_dir() -> &'static Path {
             std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
         target.join(if release { "release" } else { "debug" })
     })
+}
+
+/// `cargo`, as the test was built by, without the variables cargo sets for
+/// the test process itself (`CARGO_MANIFEST_DIR`, `CARGO_PKG_*`, ...).
+/// ring's build script reruns when one of them differs from the last build
+/// (`rerun-if-env-changed=CARGO_MANIFEST_DIR` and the like), so a build
+/// started from a test with them set rebuilt ring and all above it (rustls,
+/// quinn, zenoh, the bridge, the command line: about a minute on 2 cores),
+/// and the next `cargo test` rebuilt them back.
+pub fn cargo() -> Command {
+    let mut cmd = Command::new(env!("CARGO"));
+    for (name, _) in std::env::vars_os() {
+        let Some(n) = name.to_str() else { continue };
+        let set_by_cargo_for_crates = n.starts_with("CARGO_PKG_")
+            || matches!(
+                n,
+                "CARGO_MANIFEST_DIR"
+                    | "CARGO_MANIFEST_PATH"
+                    | "CARGO_MANIFEST_LINKS"
+                    | "CARGO_CRATE_NAME"
+                    | "CARGO_BIN_NAME"
+                    | "CARGO_PRIMARY_PACKAGE"
+                    | "CARGO_TARGET_TMPDIR"
+                    | "CARGO_RUSTC_CURRENT_DIR"
+                    | "OUT_DIR"
+            );
+        if set_by_cargo_for_crates {
+            cmd.env_remove(&name);
+        }
+    }
+    cmd
 }
 
 /// The path of one binary.
@@ -356,7 +387,35 @@ pub fn skip(what: &str, why: &str) -> bool {
     if std::env::var_os(REQUIRE_ALL_ENV).is_some_and(|v| v == "1") {
         panic!("{what} is needed and missing: {why} ({REQUIRE_ALL_ENV}=1)");
     }
-    eprintln!("skipped: needs {what}: {why}");
+    say_past_the_harness(&format!("skipped: needs {what}: {why}"));
+    false
+}
+
+/// Writes `line` to the terminal even from a passing test: the test harness
+/// captures what `eprintln!` prints and shows it only for a failing test,
+/// but not what is written to the standard error stream directly.
+fn say_past_the_harness(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr().lock(), "{line}");
+}
+
+/// Set to 1 to run the slow tests too (`.ci/run` runs them: it sets
+/// `ANTICIPATE_TESTS_REQUIRE_ALL=1`, which implies this).
+pub const SLOW_ENV: &str = "ANTICIPATE_TESTS_SLOW";
+
+/// Whether a slow test (one that takes `what` on 2 cores: a real-time run
+/// of the report's 100 s, a build of the workspace with other features)
+/// should go on. Without `ANTICIPATE_TESTS_SLOW=1` (or
+/// `ANTICIPATE_TESTS_REQUIRE_ALL=1`) it says in one line that it skipped
+/// and how to run it, and returns false, so that a first `cargo test
+/// --workspace` stays within minutes (the practice of rust-analyzer's
+/// `RUN_SLOW_TESTS`).
+pub fn run_slow(what: &str) -> bool {
+    let set = |name: &str| std::env::var_os(name).is_some_and(|v| v == "1");
+    if set(SLOW_ENV) || set(REQUIRE_ALL_ENV) {
+        return true;
+    }
+    say_past_the_harness(&format!("skipped: slow ({what}); {SLOW_ENV}=1 runs it"));
     false
 }
 
