@@ -174,6 +174,9 @@ fn a_python_world_replaces_ours_in_real_time() {
 /// found, every row is whole, and the ball is found in every frame.
 #[test]
 fn a_python_tracker_replaces_ours_in_real_time_and_finds_both_events() {
+    if !run_slow("75 s of the report's run in real time") {
+        return;
+    }
     let Some(python) = python_or_skip() else {
         return;
     };
