@@ -4,30 +4,44 @@
 # that `anticipate launch`, the tools and everything deploy/launch.sh does
 # work from any directory.
 #
-#   deploy/install.sh [--root DIR] [--debug]
+#   deploy/install.sh [--root DIR] [--debug] [--no-build]
 #
 # --debug installs the unoptimised build (quicker to build; for tests).
-# Exit code: 0 when installed, 2 for bad arguments, 1 when the build or a
-# copy fails (the binaries already in DIR/bin are then left as they were).
+# --no-build installs the binaries already in target/PROFILE as they are
+# (built by `cargo build --workspace --bins`, or by the tests' own build)
+# instead of building them first; one that is not there is an error.
+# Exit code: 0 when installed, 2 for bad arguments, 1 when the build, a
+# binary or a copy is missing or fails (the binaries already in DIR/bin are
+# then left as they were).
 set -euo pipefail
 root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 target="${CARGO_TARGET_DIR:-$root/target}"
 dest="${CARGO_INSTALL_ROOT:-${CARGO_HOME:-$HOME/.cargo}}"
 profile=release
+build=1
 while [ $# -gt 0 ]; do
   case "$1" in
     --root) [ $# -ge 2 ] || { echo "install.sh: --root needs a folder" >&2; exit 2; }; dest="$2"; shift 2 ;;
     --root=*) dest="${1#--root=}"; shift ;;
     --debug) profile=debug; shift ;;
-    -h|--help) sed -n '2,12p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    --no-build) build=0; shift ;;
+    -h|--help) sed -n '2,15p' "${BASH_SOURCE[0]}" | sed 's/^# \{0,1\}//'; exit 0 ;;
     *) echo "install.sh: unknown argument $1 (see --help)" >&2; exit 2 ;;
   esac
 done
-source "$root/deploy/build.sh"
-build_binaries "$profile"
 # One binary per folder of services/ (folder = crate = binary).
 names=()
 for d in "$root"/services/*/; do names+=("$(basename "$d")"); done
+if [ "$build" -eq 1 ]; then
+  source "$root/deploy/build.sh"
+  build_binaries "$profile"
+else
+  how="cargo build --workspace --bins"
+  [ "$profile" = release ] && how="$how --release"
+  for n in "${names[@]}"; do
+    [ -x "$target/$profile/$n" ] || { echo "install.sh: --no-build: $target/$profile/$n is not built ($how builds it)" >&2; exit 1; }
+  done
+fi
 mkdir -p "$dest/bin"
 # Copy all first, then rename each into place: a failed copy leaves the
 # installed set as it was.

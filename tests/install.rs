@@ -16,11 +16,17 @@ fn install_sh(args: &[&str]) -> std::process::Output {
         .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"))
 }
 
-/// The debug build, which the tests have built already (`bin_dir`).
+/// The debug build, which the tests have built already (`bin_dir`), as it
+/// is: `install.sh`'s own `cargo build --workspace --bins` would resolve the
+/// features without the tests' dev-dependencies and build about sixty
+/// crates again (90 s here); what it runs is tested in build_script.rs.
 fn install_into(dest: &Path) {
     let _ = bin_dir();
     let dest = dest.to_str().unwrap_or_default();
-    assert_success("install.sh", &install_sh(&["--debug", "--root", dest]));
+    assert_success(
+        "install.sh",
+        &install_sh(&["--debug", "--no-build", "--root", dest]),
+    );
 }
 
 /// A lock-step run of the installed set, started from another directory,
@@ -119,6 +125,30 @@ fn launch_finds_the_services_on_path_and_names_where_it_looked_when_they_are_not
             "the error does not name {needle}: {err}"
         );
     }
+}
+
+/// `--no-build` with a binary missing: exit 1 naming it and what builds
+/// it, and the folder installed into left as it was.
+#[test]
+fn install_without_building_names_a_binary_that_is_not_built() {
+    let tmp = tempdir();
+    let dest = tmp.path().join("root");
+    let empty = tmp.path().join("target");
+    let o = Command::new("bash")
+        .arg(root().join("deploy/install.sh"))
+        .args(["--no-build", "--root"])
+        .arg(&dest)
+        .env("CARGO_TARGET_DIR", &empty)
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"));
+    assert_eq!(code(&o.status), 1, "{}", show(&o));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("{}/release/", empty.display()))
+            && err.contains("is not built (cargo build --workspace --bins --release"),
+        "{err}"
+    );
+    assert!(!dest.exists(), "install.sh made {}", dest.display());
 }
 
 #[test]
