@@ -92,10 +92,7 @@ impl FrameOutbox {
         fill: impl FnOnce(&mut [u8]),
     ) -> Result<(), TransferError> {
         let len = self.length(&header)?;
-        let mut sample = self
-            .publisher
-            .loan_slice(len)
-            .map_err(|e| self.error(format!("{e:?}")))?;
+        let mut sample = self.loan_zeroed(len)?;
         fill(sample.payload_mut());
         *sample.user_header_mut() = self.stamp(header);
         sample.send().map_err(|e| self.error(format!("{e:?}")))?;
@@ -176,10 +173,7 @@ impl FrameOutbox {
         view: &KeptFrame,
     ) -> Result<FrameSample, TransferError> {
         let len = self.length(&view.header)?;
-        let mut sample = self
-            .publisher
-            .loan_slice(len)
-            .map_err(|e| self.error(format!("{e:?}")))?;
+        let mut sample = self.loan_zeroed(len)?;
         let tick = view.header.header.tick;
         renderer.render(view.ball, view.camera, tick, sample.payload_mut());
         Ok(sample)
@@ -253,6 +247,24 @@ impl FrameOutbox {
         *sample.user_header_mut() = header;
         sample.send().map_err(|e| self.error(format!("{e:?}")))?;
         Ok(())
+    }
+
+    /// A loaned frame of `len` bytes, zeroed in one `memset`. iceoryx2's
+    /// `loan_slice` initialises a slice element by element through a
+    /// closure: at opt-level 0 (the tests' build) a loop over every pixel
+    /// that took a tenth of the tests' CPU.
+    fn loan_zeroed(&self, len: usize) -> Result<FrameSample, TransferError> {
+        let mut sample = self
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        let payload = sample.payload_mut();
+        // SAFETY: the pointer and length are those of the loaned payload,
+        // which this sample borrows exclusively.
+        unsafe { std::ptr::write_bytes(payload.as_mut_ptr(), 0, payload.len()) };
+        // SAFETY: every byte of the payload was written just above, and
+        // every bit pattern is a valid `u8`.
+        Ok(unsafe { sample.assume_init() })
     }
 
     /// The payload length of a frame with `header`, if it is within this
