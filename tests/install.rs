@@ -19,7 +19,8 @@ fn install_sh(args: &[&str]) -> std::process::Output {
 /// The debug build, which the tests have built already (`bin_dir`), as it
 /// is: `install.sh`'s own `cargo build --workspace --bins` would resolve the
 /// features without the tests' dev-dependencies and build about sixty
-/// crates again (90 s here); what it runs is tested in build_script.rs.
+/// crates again (90 s here); its own build is tested with a stub cargo
+/// (`install_builds_the_release_set_first_and_installs_it`).
 fn install_into(dest: &Path) {
     let _ = bin_dir();
     let dest = dest.to_str().unwrap_or_default();
@@ -149,6 +150,68 @@ fn install_without_building_names_a_binary_that_is_not_built() {
         "{err}"
     );
     assert!(!dest.exists(), "install.sh made {}", dest.display());
+}
+
+/// Without `--no-build`, install.sh builds the whole set in release first
+/// (deploy/build.sh's `build_binaries`) and installs what that built. cargo
+/// and the binaries are stubs here.
+#[test]
+fn install_builds_the_release_set_first_and_installs_it() {
+    let tmp = tempdir();
+    let (stubs, target, dest) = (
+        tmp.path().join("stubs"),
+        tmp.path().join("target"),
+        tmp.path().join("root"),
+    );
+    let script = |p: &Path, body: &str| {
+        std::fs::write(p, format!("#!/bin/sh\n{body}\n")).unwrap_or_else(|e| panic!("{e}"));
+        let out = Command::new("chmod").arg("+x").arg(p).status();
+        assert!(out.is_ok_and(|s| s.success()), "chmod {}", p.display());
+    };
+    for d in [&stubs, &target.join("release")] {
+        std::fs::create_dir_all(d).unwrap_or_else(|e| panic!("{e}"));
+    }
+    script(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
+    // What install.sh installs: one binary per folder of services/.
+    let names: Vec<String> = std::fs::read_dir(root().join("services"))
+        .unwrap_or_else(|e| panic!("services/: {e}"))
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .collect();
+    assert!(names.len() >= 7, "{names:?}");
+    for name in &names {
+        script(&target.join("release").join(name), &format!("echo {name}"));
+    }
+    let o = Command::new("bash")
+        .arg(root().join("deploy/install.sh"))
+        .arg("--root")
+        .arg(&dest)
+        .env("CARGO_TARGET_DIR", &target)
+        .env("CALLS", tmp.path().join("calls"))
+        .env(
+            "PATH",
+            format!(
+                "{}:{}",
+                stubs.display(),
+                std::env::var("PATH").unwrap_or_default()
+            ),
+        )
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"));
+    assert_success("install.sh with a stub cargo", &o);
+    let calls = std::fs::read_to_string(tmp.path().join("calls")).unwrap_or_default();
+    assert!(
+        calls.starts_with("cargo build ")
+            && calls.contains(" --release")
+            && calls.contains(" --workspace"),
+        "{calls}"
+    );
+    for name in &names {
+        let installed = std::fs::read_to_string(dest.join("bin").join(name)).unwrap_or_default();
+        assert!(
+            installed.contains(&format!("echo {name}")),
+            "{name} not installed"
+        );
+    }
 }
 
 #[test]
