@@ -2,7 +2,7 @@
 //! and features it asks cargo for, and that what was built once in a target
 //! folder stays built. cargo is a stub here that prints its arguments.
 
-use anticipate_tests::{root, tempdir};
+use anticipate_tests::{path_with_stubs, root, tempdir, write_stub};
 use std::path::Path;
 use std::process::Command;
 
@@ -181,30 +181,18 @@ fn deploy_launch_runs_the_launch_profile_binaries() {
     let tmp = tempdir();
     let stubs = tmp.path().join("stubs");
     std::fs::create_dir_all(&stubs).unwrap_or_else(|e| panic!("{e}"));
-    let script = |p: &Path, body: &str| {
-        std::fs::write(p, format!("#!/bin/sh\n{body}\n")).unwrap_or_else(|e| panic!("{e}"));
-        let out = Command::new("chmod").arg("+x").arg(p).status();
-        assert!(out.is_ok_and(|s| s.success()), "chmod {}", p.display());
-    };
-    script(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
+    write_stub(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
     for profile in ["launch", "release"] {
         let dir = tmp.path().join(profile);
         std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
-        script(&dir.join("anticipate"), &format!("echo \"{profile}: $*\""));
+        write_stub(&dir.join("anticipate"), &format!("echo \"{profile}: $*\""));
     }
     let run = |profile: Option<&str>| {
         let mut cmd = Command::new(root().join("deploy/launch.sh"));
         cmd.args(["--lockstep", "--out", "o"])
             .env("CARGO_TARGET_DIR", tmp.path())
             .env("CALLS", tmp.path().join("calls"))
-            .env(
-                "PATH",
-                format!(
-                    "{}:{}",
-                    stubs.display(),
-                    std::env::var("PATH").unwrap_or_default()
-                ),
-            )
+            .env("PATH", path_with_stubs(&stubs))
             .env_remove("ANTICIPATE_PROFILE");
         if let Some(p) = profile {
             cmd.env("ANTICIPATE_PROFILE", p);

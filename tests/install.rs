@@ -163,15 +163,10 @@ fn install_builds_the_release_set_first_and_installs_it() {
         tmp.path().join("target"),
         tmp.path().join("root"),
     );
-    let script = |p: &Path, body: &str| {
-        std::fs::write(p, format!("#!/bin/sh\n{body}\n")).unwrap_or_else(|e| panic!("{e}"));
-        let out = Command::new("chmod").arg("+x").arg(p).status();
-        assert!(out.is_ok_and(|s| s.success()), "chmod {}", p.display());
-    };
     for d in [&stubs, &target.join("release")] {
         std::fs::create_dir_all(d).unwrap_or_else(|e| panic!("{e}"));
     }
-    script(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
+    write_stub(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
     // What install.sh installs: one binary per folder of services/.
     let names: Vec<String> = std::fs::read_dir(root().join("services"))
         .unwrap_or_else(|e| panic!("services/: {e}"))
@@ -179,7 +174,7 @@ fn install_builds_the_release_set_first_and_installs_it() {
         .collect();
     assert!(names.len() >= 7, "{names:?}");
     for name in &names {
-        script(&target.join("release").join(name), &format!("echo {name}"));
+        write_stub(&target.join("release").join(name), &format!("echo {name}"));
     }
     let o = Command::new("bash")
         .arg(root().join("deploy/install.sh"))
@@ -187,14 +182,7 @@ fn install_builds_the_release_set_first_and_installs_it() {
         .arg(&dest)
         .env("CARGO_TARGET_DIR", &target)
         .env("CALLS", tmp.path().join("calls"))
-        .env(
-            "PATH",
-            format!(
-                "{}:{}",
-                stubs.display(),
-                std::env::var("PATH").unwrap_or_default()
-            ),
-        )
+        .env("PATH", path_with_stubs(&stubs))
         .output()
         .unwrap_or_else(|e| panic!("cannot run install.sh: {e}"));
     assert_success("install.sh with a stub cargo", &o);

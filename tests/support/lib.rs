@@ -77,6 +77,26 @@ pub fn cargo() -> Command {
     cmd
 }
 
+/// Writes `body` as an executable shell script at `p`: a stub of a command
+/// (cargo, a binary) for the tests of the deploy scripts.
+pub fn write_stub(p: &Path, body: &str) {
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::write(p, format!("#!/bin/sh\n{body}\n"))
+        .unwrap_or_else(|e| panic!("{}: {e}", p.display()));
+    std::fs::set_permissions(p, std::fs::Permissions::from_mode(0o755))
+        .unwrap_or_else(|e| panic!("chmod {}: {e}", p.display()));
+}
+
+/// This process's PATH with `stubs` first, so that its stubs are found
+/// before the real commands.
+pub fn path_with_stubs(stubs: &Path) -> String {
+    format!(
+        "{}:{}",
+        stubs.display(),
+        std::env::var("PATH").unwrap_or_default()
+    )
+}
+
 /// The path of one binary.
 pub fn bin(name: &str) -> PathBuf {
     bin_dir().join(name)
