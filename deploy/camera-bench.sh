@@ -18,7 +18,9 @@
 #   LEGS="state vga" ROUNDS=3 deploy/camera-bench.sh   # alternated, medians
 #
 # Knobs (environment): RUN_S (100), MEASURE_S (90), LEGS (the legs to run,
-# of "state vga remote hd"; state is the ratios' base and always runs),
+# of "state vga asleep remote hd"; state is the ratios' base and always
+# runs; asleep is vga with the tracker's look_ahead_us = 0, not run unless
+# asked for),
 # ROUNDS (1: with more, the legs run in turn that many times and each
 # figure of the tables is the median over the rounds; the VM's speed moves
 # by a fifth between minutes). Needs python3 for the table only.
@@ -39,6 +41,10 @@ printf '%s\n[time]\nduration_s = %s\nrate_hz = 30.0\n[perception]\ndelay_ticks =
   "$(printf '%s\n' "$camera" | sed -e 's/^width = .*/width = 1920/' -e 's/^height = .*/height = 1080/' -e 's/^encoding = .*/encoding = "rgb8"/' -e 's/^metres_per_pixel = .*/metres_per_pixel = 0.015/')" \
   "$run_s" > "$work/hd.toml"
 cp "$work/vga.toml" "$work/remote.toml"
+# The VGA camera with the tracker asleep until the frame's notification
+# wakes it (no look ahead: docs/camera.md, "Waiting for a frame").
+sed -e 's/^look_ahead_us = .*/look_ahead_us = 0/' "$work/vga.toml" > "$work/asleep.toml"
+grep -qx 'look_ahead_us = 0' "$work/asleep.toml"
 port="$(python3 -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); print(s.getsockname()[1])')"
 legs="state $(printf '%s\n' ${LEGS:-vga remote hd} | { grep -vx state || true; } | tr '\n' ' ')"
 rounds="${ROUNDS:-1}"
@@ -123,7 +129,8 @@ runs = {leg: [one(f"{leg}.{r}") for r in range(1, rounds + 1)] for leg in legs}
 rows = {leg: {k: med([f[k] for f in fs if k in f]) for k in set().union(*fs)} for leg, fs in runs.items()}
 for leg in legs:
     rows[leg]["ratio"] = med([f["p50"] / s["p50"] for f, s in zip(runs[leg], runs["state"])])
-names = {"state": "state (report's run, 100 Hz)", "vga": "camera 640 x 480 mono8, 100 Hz", "remote": "the same, the tracker on another host (zenoh, TCP loopback)", "hd": "camera 1920 x 1080 rgb8, 30 Hz"}
+names = {"state": "state (report's run, 100 Hz)", "vga": "camera 640 x 480 mono8, 100 Hz", "remote": "the same, the tracker on another host (zenoh, TCP loopback)", "hd": "camera 1920 x 1080 rgb8, 30 Hz",
+         "asleep": "the VGA camera, the tracker asleep until notified (look_ahead_us = 0)"}
 if rounds > 1:
     print(f"Medians of {rounds} rounds (the legs in turn in each); each round's loop p50 and ratio to its state run:")
     print()

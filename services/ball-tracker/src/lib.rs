@@ -3,9 +3,11 @@
 //! publishes the image-plane state its alpha-beta filter estimates on
 //! `measured`, which the delay line reads (docs/camera.md). A frame not of
 //! the scenario's camera is not tracked: the last measurement is repeated,
-//! flagged `FLAG_INPUT_REJECTED`.
+//! flagged `FLAG_INPUT_REJECTED`. In real time it sleeps until shortly
+//! before the next frame is due and looks for it from then on without
+//! sleeping (`Flow::Poll`): its wake-up is then off the control loop's path.
 
-use anticipate_ipc::ipc::Frame;
+use anticipate_ipc::ipc::{Flow, Frame, TransferError};
 use anticipate_ipc::samples::{FLAG_BALL_NOT_FOUND, FrameHeader, MeasuredSample, array4};
 use anticipate_ipc::stage::{self, Context, Frames, Out, Sent, Stage};
 use anticipate_model::camera::Tracker;
@@ -37,8 +39,9 @@ impl Stage for Tracking {
         }
     }
 
-    fn input(&mut self, _: &Context, f: Frame, out: &mut Out<Self>) -> Sent {
+    fn input(&mut self, cx: &Context, f: Frame, out: &mut Out<Self>) -> Sent {
         let h = *f.header();
+        self.tracker.clock().saw(h.header.origin_ns, cx.now_ns);
         let e = &self.expected;
         let header = stage::received(h.header);
         let sample = if (h.width, h.height, h.stride, h.encoding)
@@ -59,6 +62,11 @@ impl Stage for Tracking {
         };
         drop(f);
         out.0.send(sample)
+    }
+
+    fn poll(&mut self, cx: &Context, _: &mut Out<Self>) -> Result<Flow, TransferError> {
+        let look = self.tracker.clock().look().filter(|_| cx.realtime);
+        Ok(Flow::looking(look))
     }
 
     fn report(&self, _: &Context) -> Option<String> {

@@ -185,6 +185,18 @@ pub enum Wake {
 pub enum Flow {
     /// Sleep until a notification, or at most this long.
     Wait(Option<Duration>),
+    /// Sleep until `from_ns` (CLOCK_MONOTONIC; a notification ends the
+    /// sleep earlier), then call back at once, again and again without
+    /// sleeping, until `until_ns`; after it, as `Wait(None)`. For a reader
+    /// that knows when its next input is due and would rather look for it
+    /// for a few microseconds than pay a wake-up on the loop's path (the
+    /// tracker: docs/camera.md).
+    Poll {
+        /// When to start looking.
+        from_ns: u64,
+        /// When to give up looking and sleep on notifications again.
+        until_ns: u64,
+    },
     /// Leave the loop.
     Stop,
 }
@@ -194,6 +206,15 @@ impl Flow {
     pub fn until(deadline_ns: u64) -> Self {
         let now = crate::clock::now_ns();
         Self::Wait(Some(Duration::from_nanos(deadline_ns.saturating_sub(now))))
+    }
+
+    /// `Poll` over `window` (from, until), or without one a sleep until a
+    /// notification.
+    pub fn looking(window: Option<(u64, u64)>) -> Self {
+        window.map_or(Self::Wait(None), |(from_ns, until_ns)| Self::Poll {
+            from_ns,
+            until_ns,
+        })
     }
 }
 
@@ -241,13 +262,70 @@ pub fn wait_loop<E: From<TransferError>>(
                 .map_err(|e| wait_err(format!("{e:?}")))?,
         );
     }
+    // Sleeps until a notification or `timeout`; whether one came. An
+    // interrupted wait (any signal) returns too: only ours end the loop.
+    let wait_once = |timeout: Duration| -> Result<bool, E> {
+        let mut notified = false;
+        if guards.is_empty() {
+            // Periodic readers only (iceoryx2's WaitSet needs an attachment).
+            std::thread::sleep(timeout);
+        } else {
+            ws.wait_and_process_once_with_timeout(
+                |_| {
+                    notified = true;
+                    CallbackProgression::Continue
+                },
+                timeout,
+            )
+            .map_err(|e| wait_err(format!("{e:?}")))?;
+        }
+        Ok(notified)
+    };
     let mut last_poll = Instant::now();
     let mut last_check = Instant::now();
     let mut flow = f(Wake::Notified)?;
     loop {
+        if let Flow::Poll { from_ns, until_ns } = flow {
+            let now = crate::clock::now_ns();
+            if now < until_ns {
+                let notified = match now < from_ns {
+                    // The wait set's timeout is whole milliseconds (rounded
+                    // up): on it for those before the last, then to the ns.
+                    true => {
+                        let ms = (from_ns - now).saturating_sub(1_000_000) / 1_000_000;
+                        let n = ms > 0 && wait_once(Duration::from_millis(ms))?;
+                        if !n {
+                            crate::clock::sleep_until_ns(from_ns);
+                        }
+                        n
+                    }
+                    false => {
+                        std::hint::spin_loop();
+                        false
+                    }
+                };
+                if let Some(sig) = pending_signal() {
+                    return Ok(Exit::Signal(sig));
+                }
+                if last_check.elapsed() >= WATCHDOG {
+                    last_check = Instant::now();
+                    if orphaned() {
+                        return Ok(Exit::Orphaned);
+                    }
+                }
+                flow = f(if notified {
+                    Wake::Notified
+                } else {
+                    Wake::Timeout
+                })?;
+                continue;
+            }
+            flow = Flow::Wait(None);
+        }
         let timeout = match flow {
             Flow::Stop => return Ok(Exit::Stopped),
             Flow::Wait(t) => t.map_or(WATCHDOG, |t| t.min(WATCHDOG)),
+            Flow::Poll { .. } => WATCHDOG,
         };
         let timeout = match periodic {
             true => timeout.min(POLL_PERIOD.saturating_sub(last_poll.elapsed())),
@@ -258,21 +336,7 @@ pub fn wait_loop<E: From<TransferError>>(
             _ => Duration::MAX,
         };
         let started = Instant::now();
-        let mut notified = false;
-        if guards.is_empty() {
-            // Periodic readers only (iceoryx2's WaitSet needs an attachment).
-            std::thread::sleep(timeout);
-        } else {
-            // An interrupted wait (any signal) returns too: only ours end the loop.
-            ws.wait_and_process_once_with_timeout(
-                |_| {
-                    notified = true;
-                    CallbackProgression::Continue
-                },
-                timeout,
-            )
-            .map_err(|e| wait_err(format!("{e:?}")))?;
-        }
+        let notified = wait_once(timeout)?;
         if let Some(sig) = pending_signal() {
             return Ok(Exit::Signal(sig));
         }

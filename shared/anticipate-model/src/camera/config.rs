@@ -92,6 +92,11 @@ pub struct TrackerConfig {
     /// How far from the predicted position the ball is looked for first,
     /// m, > 0 (default 1); the whole frame when it is not found there.
     pub search_radius_m: f64,
+    /// Real time only: how long before a frame is due the tracker starts
+    /// looking for it without sleeping, µs, 0 to 1000 (default 100, about
+    /// one wake-up of this VM); 0: it sleeps until the frame's notification
+    /// wakes it (a wake-up more on the control loop's path, no look).
+    pub look_ahead_us: u32,
 }
 
 impl Default for CameraConfig {
@@ -117,6 +122,7 @@ impl Default for TrackerConfig {
             alpha: 0.5,
             beta: 0.1,
             search_radius_m: 1.0,
+            look_ahead_us: 100,
         }
     }
 }
@@ -203,6 +209,13 @@ impl TrackerConfig {
                 "camera.tracker.beta",
                 format!("{:?}", self.beta),
                 "must be less than 2 (the filter is unstable beyond)",
+            ));
+        }
+        if self.look_ahead_us > 1000 {
+            return Err(c.bad(
+                "camera.tracker.look_ahead_us",
+                self.look_ahead_us.to_string(),
+                "must be 0 to 1000 microseconds",
             ));
         }
         c.positive("camera.tracker.search_radius_m", self.search_radius_m)

@@ -165,6 +165,11 @@ fn bad_camera_values_are_named() {
             "camera.tracker.beta",
             "less than 2",
         ),
+        (
+            "[camera.tracker]\nlook_ahead_us = 1001",
+            "camera.tracker.look_ahead_us",
+            "0 to 1000 microseconds",
+        ),
     ] {
         let e = camera_error(&format!("[camera]\n{text}\n"));
         assert!(
@@ -209,4 +214,31 @@ fn the_noise_has_its_spread_and_is_fresh_in_every_frame_and_row() {
             corr(r, s)
         );
     }
+}
+
+/// Contract: the next frame is looked for from the look-ahead before it is
+/// due (a period after the last one's origin) until `LOOK_PAST_NS` after;
+/// a forged origin, ahead of the clock or far behind it, moves the look by
+/// one period at most; a look-ahead of 0 never looks.
+#[test]
+fn the_next_frame_is_looked_for_around_a_period_after_the_last_believed_origin() {
+    let (period, now) = (10_000_000, 1_000_000_000);
+    let look = |origin: u64, now: u64, ahead: u32| {
+        let mut c = FrameClock::new(ahead, period);
+        assert_eq!(c.look(), None, "nothing seen yet");
+        c.saw(origin, now);
+        c.look()
+    };
+    let due = now - 60_000 + period;
+    assert_eq!(
+        look(now - 60_000, now, 100),
+        Some((due - 100_000, due + LOOK_PAST_NS))
+    );
+    assert_eq!(
+        look(u64::MAX, now, 100).map(|l| l.0),
+        Some(now + period - 100_000)
+    );
+    assert_eq!(look(0, now, 100).map(|l| l.0), Some(now - 100_000));
+    assert_eq!(look(0, 3, 100).map(|l| l.0), Some(period - 100_000));
+    assert_eq!(look(now, now, 0), None);
 }

@@ -21,6 +21,51 @@ use super::render::to_metres;
 use crate::State;
 use serde::{Deserialize, Serialize};
 
+/// How long after a frame was due the tracker gives up looking and sleeps
+/// until it is notified (a late world: a stall, a miss).
+pub const LOOK_PAST_NS: u64 = 400_000;
+
+/// When the tracker looks for its next frame, in real time: from
+/// `[camera.tracker] look_ahead_us` before the frame is due until
+/// `LOOK_PAST_NS` after (docs/camera.md, "Waiting for a frame").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct FrameClock {
+    look_ahead_ns: u64,
+    period_ns: u64,
+    due_ns: Option<u64>,
+}
+
+impl FrameClock {
+    /// A clock of frames `period_ns` apart that looks `look_ahead_us`
+    /// ahead (0: never looks).
+    pub fn new(look_ahead_us: u32, period_ns: u64) -> Self {
+        Self {
+            look_ahead_ns: u64::from(look_ahead_us) * 1000,
+            period_ns,
+            due_ns: None,
+        }
+    }
+
+    /// A frame published at `origin_ns` (the world's word) came at `now_ns`:
+    /// the next is due one period after it, the origin believed within one
+    /// period before `now_ns` (a forged one moves the next look by a period
+    /// at most).
+    pub fn saw(&mut self, origin_ns: u64, now_ns: u64) {
+        let published = origin_ns.clamp(now_ns.saturating_sub(self.period_ns), now_ns);
+        self.due_ns = Some(published.saturating_add(self.period_ns));
+    }
+
+    /// When to start and stop looking for the next frame (CLOCK_MONOTONIC
+    /// ns), once a frame was seen and unless the look-ahead is 0.
+    pub fn look(&self) -> Option<(u64, u64)> {
+        let due = self.due_ns.filter(|_| self.look_ahead_ns > 0)?;
+        Some((
+            due.saturating_sub(self.look_ahead_ns),
+            due.saturating_add(LOOK_PAST_NS),
+        ))
+    }
+}
+
 /// What the tracker makes of one frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Track {
@@ -38,6 +83,8 @@ pub struct Tracker {
     /// Position and velocity (m, m/s) once the ball was seen.
     estimate: Option<([f64; 2], [f64; 2])>,
     lost: u64,
+    /// When to look for the next frame, in real time.
+    clock: FrameClock,
 }
 
 impl Tracker {
@@ -48,7 +95,13 @@ impl Tracker {
             dt,
             estimate: None,
             lost: 0,
+            clock: FrameClock::new(cfg.tracker.look_ahead_us, (dt * 1e9).round() as u64),
         }
+    }
+
+    /// When to look for the next frame (`FrameClock`), once one was seen.
+    pub fn clock(&mut self) -> &mut FrameClock {
+        &mut self.clock
     }
 
     /// Frames in which the ball was not found so far.
