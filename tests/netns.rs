@@ -211,8 +211,9 @@ fn a_link_back_within_the_lease_loses_nothing_in_lockstep() {
     let Some(hosts) = Hosts::new() else { return };
     let tmp = tempdir();
     let (a, b) = (tmp.path().join("a"), tmp.path().join("b"));
-    // Long enough that the outage falls inside the run.
-    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 1200.0\n");
+    // Long enough that the outage falls inside the run (40,000 ticks:
+    // about 9 s here; the link goes down a second or two in).
+    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 400.0\n");
     let sim = std::fs::read(simulate_into(&tmp.path().join("sim"), Some(&scen)));
     let scen = scen.to_str().unwrap_or_default();
     let run_ns = namespace("nsblip");
@@ -248,7 +249,7 @@ fn a_link_back_within_the_lease_loses_nothing_in_lockstep() {
     );
     assert!(stderr(&so).contains("(0 lost on the way)"), "{}", show(&so));
     assert!(
-        rows > 0 && rows < 120_000,
+        rows > 0 && rows < 40_000,
         "the link went down at row {rows}, not inside the run: make the scenario longer"
     );
 }

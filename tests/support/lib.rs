@@ -18,21 +18,15 @@ pub fn bin_dir() -> &'static Path {
     DIR.get_or_init(|| {
         let root = Path::new(env!("CARGO_MANIFEST_DIR"));
         let release = !cfg!(debug_assertions);
-        // With a test target (`layout`, the cheapest, already built by
-        // `cargo test`): cargo then resolves the features as `cargo test`
-        // does, with the dev-dependencies', and the binaries reuse the
+        // With the test target (`e2e`, already built by `cargo test`):
+        // cargo then resolves the features as `cargo test` does, with the
+        // dev-dependencies', and the binaries reuse the
         // test build's dependencies. Without one it resolves them without
         // and builds about sixty crates (zenoh's among them) a second time,
         // about 1.5 min on 2 cores and 3 GB of disk.
         let mut cmd = cargo();
-        cmd.current_dir(root).args([
-            "build",
-            "--workspace",
-            "--bins",
-            "--test",
-            "layout",
-            "--quiet",
-        ]);
+        cmd.current_dir(root)
+            .args(["build", "--workspace", "--bins", "--test", "e2e", "--quiet"]);
         if release {
             cmd.arg("--release");
         }
