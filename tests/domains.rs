@@ -114,7 +114,7 @@ fn a_second_user_runs_beside_roots_pipeline_and_sees_nothing_of_it() {
     assert!(!err.contains("InternalError"), "{err}");
     // Root's run is still going (and is stopped when `root_run` drops).
     assert!(
-        !processes_mentioning(&format!("--namespace {ns}")).is_empty(),
+        !processes_mentioning(&format!("--namespace {ns} ")).is_empty(),
         "root's pipeline ended early"
     );
     drop(root_run);
@@ -126,8 +126,8 @@ fn a_second_user_runs_beside_roots_pipeline_and_sees_nothing_of_it() {
 fn two_domains_of_one_user_are_isolated() {
     let tmp = tempdir();
     let ns = namespace("domains");
-    let d1 = format!("t{}-a", std::process::id());
-    let d2 = format!("t{}-b", std::process::id());
+    let d1 = domain("t-a");
+    let d2 = domain("t-b");
     let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
     let start = |d: &str, out: &str| {
         let mut cmd = Command::new(bin("anticipate"));
@@ -150,7 +150,7 @@ fn two_domains_of_one_user_are_isolated() {
         assert!(t0.elapsed().as_secs() < 10, "{}\n{}", seen(&d1), seen(&d2));
         std::thread::sleep(std::time::Duration::from_millis(50));
     }
-    let other = format!("t{}-c", std::process::id());
+    let other = domain("t-c");
     let none = anticipate(&["--domain", &other, "tap", "drive", "--namespace", &ns]);
     assert_eq!(code(&none.status), 1, "{}", show(&none));
     assert!(String::from_utf8_lossy(&none.stderr).contains(&format!("domain {other}")));
@@ -174,7 +174,7 @@ fn a_plain_iceoryx2_process_joins_a_domain_through_its_config_file() {
     use iceoryx2::prelude::*;
     let tmp = tempdir();
     let ns = namespace("iox2cfg");
-    let d = format!("t{}-x", std::process::id());
+    let d = domain("t-x");
     let cfg = anticipate(&["domain", &d, "--iceoryx2-config"]);
     assert_success("domain --iceoryx2-config", &cfg);
     let file = tmp.path().join("iceoryx2.toml");

@@ -87,7 +87,7 @@ fn a_missing_external_service_is_named_with_what_is_missing() {
         "{err}"
     );
     assert!(t0.elapsed() < Duration::from_secs(10));
-    assert!(processes_mentioning(&format!("--namespace {ns}")).is_empty());
+    assert!(processes_mentioning(&format!("--namespace {ns} ")).is_empty());
     let bad = anticipate(&[
         "launch",
         "--external",
@@ -149,7 +149,7 @@ fn an_external_service_that_dies_is_named_within_a_second() {
     // Noticed within a second, then the others stopped (at most ~2 s more).
     assert!(took < Duration::from_secs(4), "took {took:?}");
     assert!(out.join("summary.json").is_file() && out.join("trace.csv").is_file());
-    assert!(processes_mentioning(&format!("--namespace {ns}")).is_empty());
+    assert!(processes_mentioning(&format!("--namespace {ns} ")).is_empty());
 }
 
 /// Contract: `--restart` restarts the services the launcher spawned, with

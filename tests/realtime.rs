@@ -84,7 +84,9 @@ fn rt_options_are_applied_as_root_and_recorded() {
             .into_iter()
             .find(|p| {
                 let cmd = std::fs::read(format!("/proc/{p}/cmdline")).unwrap_or_default();
-                String::from_utf8_lossy(&cmd).contains(&ns)
+                // This run's, not one whose namespace begins with ours
+                // (`rt-nobody`'s, in the same test process).
+                cmd.split(|b| *b == 0).any(|a| a == ns.as_bytes())
             })
             .unwrap_or_else(|| panic!("{service} is not running"));
         let (policy, p, cpus, locked) = proc_settings(pid);
