@@ -385,9 +385,38 @@ pub fn free_endpoint() -> String {
     format!("tcp/127.0.0.1:{port}")
 }
 
-/// A domain name no other test (or test run) uses: `<tag><pid>`.
+/// A domain name no other test (or test run) uses: `<tag><pid>`. Its
+/// iceoryx2 folder (`/tmp/anticipate-<domain>`) is removed when the test
+/// process exits, if it is empty by then (`remove_empty_domains`).
 pub fn domain(tag: &str) -> String {
-    format!("{tag}{}", std::process::id())
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    let name = format!("{tag}{}", std::process::id());
+    ONCE.call_once(|| {
+        // SAFETY: atexit takes a plain function, which runs once at exit
+        // (the test harness returns from main or calls exit); it touches
+        // only the Mutex below.
+        let _ = unsafe { libc::atexit(remove_empty_domains) };
+    });
+    if let Ok(d) = name.parse::<anticipate_ipc::ipc::Domain>() {
+        MADE.lock().map(|mut m| m.push(d.root_path())).ok();
+    }
+    name
+}
+
+/// The iceoryx2 folders of the domains `domain` named.
+static MADE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+/// Removes the folders of `MADE` that are empty (iceoryx2 leaves `nodes/`
+/// and `services/` behind when the last process of a domain has gone);
+/// a folder something still uses is not empty, and stays.
+extern "C" fn remove_empty_domains() {
+    let Ok(made) = MADE.lock() else { return };
+    for root in made.iter() {
+        for sub in ["nodes", "services"] {
+            let _ = std::fs::remove_dir(root.join(sub));
+        }
+        let _ = std::fs::remove_dir(root);
+    }
 }
 
 /// Set (by `.ci/run`) when every test must run: a test whose requirement
