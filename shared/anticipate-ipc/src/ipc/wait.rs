@@ -364,3 +364,47 @@ pub fn wait_loop<E: From<TransferError>>(
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::clock::now_ns;
+
+    /// Contract: `Flow::Poll` calls back no sooner than its `from_ns`, and
+    /// once its `until_ns` has passed the loop sleeps again (here, with
+    /// nothing to be notified by, until the watchdog's 250 ms).
+    #[test]
+    fn a_poll_looks_from_its_start_and_sleeps_after_its_end() {
+        let t0 = now_ns();
+        let (from_ns, until_ns) = (t0 + 30_000_000, t0 + 40_000_000);
+        let mut calls = Vec::new();
+        let exit = wait_loop::<TransferError>(&[], |_| {
+            let now = now_ns();
+            calls.push(now);
+            Ok(match calls.len() {
+                1 => Flow::Poll { from_ns, until_ns },
+                _ if now < until_ns => Flow::Poll { from_ns, until_ns },
+                _ if calls.len() > 1_000_000 => Flow::Stop,
+                _ => match calls[calls.len() - 2] < until_ns {
+                    // The first call after the look: the loop sleeps next.
+                    true => Flow::Poll { from_ns, until_ns },
+                    false => Flow::Stop,
+                },
+            })
+        });
+        assert_eq!(exit.ok(), Some(Exit::Stopped));
+        let looked = &calls[1..calls.len() - 1];
+        assert!(!looked.is_empty(), "{calls:?}");
+        assert!(looked.iter().all(|&t| t >= from_ns), "called before from");
+        let (last_look, after) = (looked[looked.len() - 1], calls[calls.len() - 1]);
+        assert!(
+            last_look >= until_ns,
+            "looked until {last_look}, not past {until_ns}"
+        );
+        assert!(
+            after - last_look >= WATCHDOG.as_nanos() as u64,
+            "called again {} ns after the look ended: it did not sleep",
+            after - last_look
+        );
+    }
+}
