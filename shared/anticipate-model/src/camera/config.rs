@@ -93,9 +93,10 @@ pub struct TrackerConfig {
     /// m, > 0 (default 1); the whole frame when it is not found there.
     pub search_radius_m: f64,
     /// Real time only: how long before a frame is due the tracker starts
-    /// looking for it without sleeping, µs, 0 to 1000 (default 100, about
-    /// one wake-up of this VM); 0: it sleeps until the frame's notification
-    /// wakes it (a wake-up more on the control loop's path, no look).
+    /// looking for it without sleeping, µs, 0 to 1000 (default 100: a
+    /// wake-up on this VM takes 45 to 75 µs, BENCHMARKS.md section 17); 0:
+    /// it sleeps until the frame's notification wakes it (a wake-up more on
+    /// the control loop's path, no look).
     pub look_ahead_us: u32,
 }
 

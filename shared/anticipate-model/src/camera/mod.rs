@@ -11,7 +11,7 @@ mod tracker;
 
 pub use config::{Background, CameraConfig, Encoding, MAX_FRAME_BYTES, MAX_SIDE, TrackerConfig};
 pub use render::{BALL_GREY, BALL_RGB, PLAIN_GREY, Renderer, TEXTURE_GREYS, to_metres, to_pixels};
-pub use tracker::{FrameClock, LOOK_PAST_NS, Track, Tracker};
+pub use tracker::{FrameClock, LATENESS_FRAMES, LOOK_PAST_NS, Track, Tracker};
 
 /// What the tracker made of the frames, tick by tick: the counts of
 /// summary.json's `camera`, summed in tick order by `simulate` and by the

@@ -217,28 +217,56 @@ fn the_noise_has_its_spread_and_is_fresh_in_every_frame_and_row() {
 }
 
 /// Contract: the next frame is looked for from the look-ahead before it is
-/// due (a period after the last one's origin) until `LOOK_PAST_NS` after;
-/// a forged origin, ahead of the clock or far behind it, moves the look by
-/// one period at most; a look-ahead of 0 never looks.
+/// due until `LOOK_PAST_NS` after; it is due a period after the last one
+/// came, less how much later than the most punctual of the recent frames
+/// it came, whatever the world's clock reads (another host's, a bridge's
+/// delay); a frame far behind the others (a stall, a forged origin) is
+/// followed by no look, and a look-ahead of 0 never looks.
 #[test]
-fn the_next_frame_is_looked_for_around_a_period_after_the_last_believed_origin() {
-    let (period, now) = (10_000_000, 1_000_000_000);
-    let look = |origin: u64, now: u64, ahead: u32| {
-        let mut c = FrameClock::new(ahead, period);
+fn the_next_frame_is_looked_for_a_period_after_the_punctual_ones() {
+    let (p, ahead) = (10_000_000u64, 100_000u64);
+    let window = |due: u64| Some((due - ahead, due + LOOK_PAST_NS));
+    for offset in [
+        0u64,
+        700_000,
+        5_000_000_000_000,
+        u64::MAX - 1_000_000_000_000,
+    ] {
+        // The world publishes at k p by its clock, `offset` from ours.
+        let mut c = FrameClock::new(100, p);
         assert_eq!(c.look(), None, "nothing seen yet");
-        c.saw(origin, now);
-        c.look()
-    };
-    let due = now - 60_000 + period;
-    assert_eq!(
-        look(now - 60_000, now, 100),
-        Some((due - 100_000, due + LOOK_PAST_NS))
-    );
-    assert_eq!(
-        look(u64::MAX, now, 100).map(|l| l.0),
-        Some(now + period - 100_000)
-    );
-    assert_eq!(look(0, now, 100).map(|l| l.0), Some(now - 100_000));
-    assert_eq!(look(0, 3, 100).map(|l| l.0), Some(period - 100_000));
-    assert_eq!(look(now, now, 0), None);
+        let t = |k: u64| 1_000_000_000 + k * p;
+        let origin = |k: u64| t(k).wrapping_sub(offset);
+        // Punctual frames (5 us after publication): due a period on.
+        for k in 0..3 {
+            c.saw(origin(k), t(k) + 5_000);
+            assert_eq!(
+                c.look(),
+                window(t(k) + 5_000 + p),
+                "offset {offset}, frame {k}"
+            );
+        }
+        // One seen 60 us late (woken, not looked for): due as if punctual.
+        c.saw(origin(3), t(3) + 65_000);
+        assert_eq!(c.look(), window(t(4) + 5_000), "offset {offset}");
+        // One after a stall of 30 ms: no look, then as before.
+        c.saw(origin(4), t(4) + 30_000_000);
+        assert_eq!(c.look(), None, "offset {offset}");
+        c.saw(origin(5), t(5) + 5_000);
+        assert_eq!(c.look(), window(t(6) + 5_000), "offset {offset}");
+    }
+    // A forged origin far ahead: no look at the next genuine frames until
+    // it is forgotten, then looks again.
+    let mut c = FrameClock::new(100, p);
+    c.saw(0, 1_000_000);
+    c.saw(u64::MAX / 2, 2_000_000);
+    c.saw(0, 3_000_000);
+    assert_eq!(c.look(), None);
+    for k in 0..LATENESS_FRAMES as u64 {
+        c.saw(k, 4_000_000 + k);
+    }
+    assert_eq!(c.look(), window(4_000_000 + 15 + p));
+    let mut off = FrameClock::new(0, p);
+    off.saw(0, 5_000);
+    assert_eq!(off.look(), None, "a look-ahead of 0");
 }

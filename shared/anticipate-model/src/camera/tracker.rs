@@ -25,14 +25,29 @@ use serde::{Deserialize, Serialize};
 /// until it is notified (a late world: a stall, a miss).
 pub const LOOK_PAST_NS: u64 = 400_000;
 
+/// How many frames back `FrameClock` remembers how late each came.
+pub const LATENESS_FRAMES: usize = 16;
+
 /// When the tracker looks for its next frame, in real time: from
 /// `[camera.tracker] look_ahead_us` before the frame is due until
 /// `LOOK_PAST_NS` after (docs/camera.md, "Waiting for a frame").
+///
+/// A frame is due a period after the last one came, less how much later
+/// than the most punctual of the last `LATENESS_FRAMES` it came (each one's
+/// lateness: when it came, by the tracker's clock, less its `origin_ns`).
+/// Only differences of origins count, never an origin itself: the world's
+/// clock may be another host's (`serve ball-tracker`) and a frame's
+/// transport takes its time (the bridge), and a forged origin costs at most
+/// `LATENESS_FRAMES` frames without a look.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct FrameClock {
     look_ahead_ns: u64,
     period_ns: u64,
     due_ns: Option<u64>,
+    /// How late the last frames came (ns, of any sign), the newest at
+    /// `(seen - 1) % LATENESS_FRAMES`.
+    lateness: [i64; LATENESS_FRAMES],
+    seen: usize,
 }
 
 impl FrameClock {
@@ -42,21 +57,31 @@ impl FrameClock {
         Self {
             look_ahead_ns: u64::from(look_ahead_us) * 1000,
             period_ns,
-            due_ns: None,
+            ..Self::default()
         }
     }
 
-    /// A frame published at `origin_ns` (the world's word) came at `now_ns`:
-    /// the next is due one period after it, the origin believed within one
-    /// period before `now_ns` (a forged one moves the next look by a period
-    /// at most).
+    /// A frame published at `origin_ns` (by the world's clock) came at
+    /// `now_ns` (by ours).
     pub fn saw(&mut self, origin_ns: u64, now_ns: u64) {
-        let published = origin_ns.clamp(now_ns.saturating_sub(self.period_ns), now_ns);
-        self.due_ns = Some(published.saturating_add(self.period_ns));
+        let late = now_ns.wrapping_sub(origin_ns) as i64;
+        self.lateness[self.seen % LATENESS_FRAMES] = late;
+        self.seen += 1;
+        let known = &self.lateness[..self.seen.min(LATENESS_FRAMES)];
+        let best = known.iter().copied().min().unwrap_or(late);
+        // This frame against the most punctual: 0 for it, more for a frame
+        // whose wake-up or transport took longer.
+        let behind = i128::from(late) - i128::from(best);
+        self.due_ns = u64::try_from(behind)
+            .ok()
+            .filter(|&b| b <= self.period_ns)
+            .map(|b| now_ns.saturating_add(self.period_ns - b));
     }
 
     /// When to start and stop looking for the next frame (CLOCK_MONOTONIC
-    /// ns), once a frame was seen and unless the look-ahead is 0.
+    /// ns): none before a frame was seen, after one that came more than a
+    /// period behind the most punctual (a stall, a forged origin), or with
+    /// a look-ahead of 0.
     pub fn look(&self) -> Option<(u64, u64)> {
         let due = self.due_ns.filter(|_| self.look_ahead_ns > 0)?;
         Some((
