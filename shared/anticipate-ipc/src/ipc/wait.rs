@@ -186,8 +186,9 @@ pub enum Flow {
     /// Sleep until a notification, or at most this long.
     Wait(Option<Duration>),
     /// Sleep until `from_ns` (CLOCK_MONOTONIC; a notification ends the
-    /// sleep earlier), then call back at once, again and again without
-    /// sleeping, until `until_ns`; after it, as `Wait(None)`. For a reader
+    /// sleep earlier), then call back again and again without sleeping
+    /// (yielding the CPU between calls to whatever else is ready on it),
+    /// until `until_ns`; after it, as `Wait(None)`. For a reader
     /// that knows when its next input is due and would rather look for it
     /// for a few microseconds than pay a wake-up on the loop's path (the
     /// tracker: docs/camera.md).
@@ -227,6 +228,23 @@ pub enum Exit {
     Signal(&'static str),
     /// The process that started us died (we were re-parented).
     Orphaned,
+}
+
+/// Sleeps from `now_ns` until `from_ns`, on `wait_once` (a wait set's wait:
+/// whether a notification ended it) for the whole milliseconds before the
+/// last (its timeout is whole ms, rounded up), then to the ns; whether a
+/// notification ended it early.
+fn sleep_until<E>(
+    from_ns: u64,
+    now_ns: u64,
+    wait_once: &impl Fn(Duration) -> Result<bool, E>,
+) -> Result<bool, E> {
+    let ms = from_ns.saturating_sub(now_ns).saturating_sub(1_000_000) / 1_000_000;
+    let notified = ms > 0 && wait_once(Duration::from_millis(ms))?;
+    if !notified {
+        crate::clock::sleep_until_ns(from_ns);
+    }
+    Ok(notified)
 }
 
 /// How often a wait loop looks at periodic readers (`ReaderWake::Periodic`).
@@ -281,43 +299,45 @@ pub fn wait_loop<E: From<TransferError>>(
         }
         Ok(notified)
     };
-    let mut last_poll = Instant::now();
+    // A signal of ours, or the parent gone (looked at every `WATCHDOG`).
     let mut last_check = Instant::now();
+    let mut ended = || {
+        if let Some(sig) = pending_signal() {
+            return Some(Exit::Signal(sig));
+        }
+        if last_check.elapsed() >= WATCHDOG {
+            last_check = Instant::now();
+            if orphaned() {
+                return Some(Exit::Orphaned);
+            }
+        }
+        None
+    };
+    let mut last_poll = Instant::now();
     let mut flow = f(Wake::Notified)?;
     loop {
         if let Flow::Poll { from_ns, until_ns } = flow {
             let now = crate::clock::now_ns();
             if now < until_ns {
                 let notified = match now < from_ns {
-                    // The wait set's timeout is whole milliseconds (rounded
-                    // up): on it for those before the last, then to the ns.
-                    true => {
-                        let ms = (from_ns - now).saturating_sub(1_000_000) / 1_000_000;
-                        let n = ms > 0 && wait_once(Duration::from_millis(ms))?;
-                        if !n {
-                            crate::clock::sleep_until_ns(from_ns);
-                        }
-                        n
-                    }
+                    true => sleep_until(from_ns, now, &wait_once)?,
+                    // Looking: yields the CPU to whatever else is ready
+                    // on it (on 2 cores, often the world that is to
+                    // publish what we look for) and looks again.
                     false => {
-                        std::hint::spin_loop();
+                        std::thread::yield_now();
                         false
                     }
                 };
-                if let Some(sig) = pending_signal() {
-                    return Ok(Exit::Signal(sig));
+                if let Some(exit) = ended() {
+                    return Ok(exit);
                 }
-                if last_check.elapsed() >= WATCHDOG {
-                    last_check = Instant::now();
-                    if orphaned() {
-                        return Ok(Exit::Orphaned);
-                    }
-                }
-                flow = f(if notified {
+                let wake = if notified {
                     Wake::Notified
                 } else {
                     Wake::Timeout
-                })?;
+                };
+                flow = f(wake)?;
                 continue;
             }
             flow = Flow::Wait(None);
@@ -337,14 +357,8 @@ pub fn wait_loop<E: From<TransferError>>(
         };
         let started = Instant::now();
         let notified = wait_once(timeout)?;
-        if let Some(sig) = pending_signal() {
-            return Ok(Exit::Signal(sig));
-        }
-        if last_check.elapsed() >= WATCHDOG {
-            last_check = Instant::now();
-            if orphaned() {
-                return Ok(Exit::Orphaned);
-            }
+        if let Some(exit) = ended() {
+            return Ok(exit);
         }
         let polled = periodic && last_poll.elapsed() >= POLL_PERIOD;
         if polled {
