@@ -43,10 +43,16 @@ pub const LATENESS_FRAMES: usize = 16;
 pub struct FrameClock {
     look_ahead_ns: u64,
     period_ns: u64,
+    // What the clock saw is of this process's run alone (wall-clock
+    // times): no checkpoint holds it, and a restored tracker looks again
+    // once it has seen a frame.
+    #[serde(skip)]
     due_ns: Option<u64>,
     /// How late the last frames came (ns, of any sign), the newest at
     /// `(seen - 1) % LATENESS_FRAMES`.
+    #[serde(skip)]
     lateness: [i64; LATENESS_FRAMES],
+    #[serde(skip)]
     seen: usize,
 }
 
