@@ -243,9 +243,13 @@ fn a_python_tracker_replaces_ours_in_real_time_and_finds_both_events() {
 /// 7,500 rows with 744 deadline misses, the tracker's run beside three
 /// other tests on a loaded 2-core VM.
 fn every_tick_accounted_for(summary: &serde_json::Value, ticks: u64) {
-    let n = |k: &str| summary[k].as_u64().unwrap_or(u64::MAX);
+    let n = |k: &str| {
+        summary[k]
+            .as_u64()
+            .unwrap_or_else(|| panic!("summary.json has no count `{k}`: {summary}"))
+    };
     let (rows, incomplete, misses) = (n("ticks"), n("rows_incomplete"), n("deadline_misses"));
-    assert_eq!(rows.checked_add(incomplete), Some(ticks), "{summary}");
+    assert_eq!(rows + incomplete, ticks, "{summary}");
     assert!(
         incomplete <= misses,
         "{incomplete} rows incomplete, {misses} misses: {summary}"
