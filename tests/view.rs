@@ -489,3 +489,333 @@ fn the_page_draws_the_camera_frames_in_a_real_browser() {
     drop(v);
     drop(pipeline);
 }
+
+/// A WebSocket handshake to the view at `127.0.0.1:port` with `headers`
+/// (and `query` after `/`): the HTTP status it was answered with (101 when
+/// it was let in, whose first message must then be `serverInfo`).
+async fn handshake(port: u16, query: &str, headers: &[(&str, &str)]) -> u16 {
+    use tokio_tungstenite::tungstenite::Error;
+    let mut req = format!("ws://127.0.0.1:{port}/{query}")
+        .into_client_request()
+        .unwrap_or_else(|e| panic!("{e}"));
+    req.headers_mut().insert(
+        "sec-websocket-protocol",
+        HeaderValue::from_static("foxglove.websocket.v1"),
+    );
+    for (k, v) in headers {
+        let name = tokio_tungstenite::tungstenite::http::HeaderName::from_bytes(k.as_bytes())
+            .unwrap_or_else(|e| panic!("{e}"));
+        req.headers_mut().insert(
+            name,
+            HeaderValue::from_str(v).unwrap_or_else(|e| panic!("{e}")),
+        );
+    }
+    match tokio_tungstenite::connect_async(req).await {
+        Ok((mut ws, resp)) => {
+            let info = text(&mut ws).await;
+            assert_eq!(info["op"], "serverInfo", "{info}");
+            resp.status().as_u16()
+        }
+        Err(Error::Http(resp)) => resp.status().as_u16(),
+        Err(e) => panic!("handshake with {headers:?}: {e}"),
+    }
+}
+
+/// A plain HTTP/1.1 GET of `path` from `127.0.0.1:port` with `headers`
+/// (each a whole header line): (status, body).
+fn http_get(port: u16, path: &str, headers: &[&str]) -> (u16, String) {
+    use std::io::{Read, Write};
+    let mut s = std::net::TcpStream::connect(("127.0.0.1", port)).unwrap_or_else(|e| panic!("{e}"));
+    let _ = s.set_read_timeout(Some(Duration::from_secs(10)));
+    let mut req = format!("GET {path} HTTP/1.1\r\nConnection: close\r\n");
+    for h in headers {
+        req.push_str(h);
+        req.push_str("\r\n");
+    }
+    req.push_str("\r\n");
+    s.write_all(req.as_bytes())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut resp = String::new();
+    let _ = s.read_to_string(&mut resp);
+    let status = resp
+        .split(' ')
+        .nth(1)
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("not an HTTP answer: {resp:?}"));
+    let body = resp
+        .split_once("\r\n\r\n")
+        .map_or("", |(_, b)| b)
+        .to_owned();
+    (status, body)
+}
+
+/// Contract (issue #37, item 1): a page of another site cannot read the
+/// view. A WebSocket whose `Origin` is not the view's own nor allowed
+/// (`--allow-origin`), and any request whose `Host` names no address the
+/// view listens on (a DNS-rebinding page), is answered 403 and counted;
+/// the view's own page, an allowed origin and a desktop client (no
+/// Origin) are let in. Real clients: tungstenite's handshake, plain HTTP.
+#[test]
+fn the_view_refuses_other_sites_pages_and_rebound_hosts() {
+    let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 30.0");
+    let (_tmp, ns, pipeline) = running_pipeline("view-origin", &scenario);
+    let port = free_port();
+    let v = view(&ns, port, &["--allow-origin", "https://app.foxglove.dev/"]);
+    let own = format!("http://127.0.0.1:{port}");
+    let host = format!("127.0.0.1:{port}");
+    let rebound = format!("evil.example:{port}");
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap_or_else(|e| panic!("{e}"));
+    rt.block_on(async {
+        assert_eq!(handshake(port, "", &[]).await, 101, "a desktop client");
+        assert_eq!(
+            handshake(port, "", &[("origin", &own)]).await,
+            101,
+            "the view's page"
+        );
+        let fox = [("origin", "https://app.foxglove.dev")];
+        assert_eq!(handshake(port, "", &fox).await, 101, "an allowed origin");
+        for (what, headers) in [
+            ("another site", vec![("origin", "https://evil.example")]),
+            ("a sandboxed page", vec![("origin", "null")]),
+            ("another port", vec![("origin", "http://127.0.0.1:1")]),
+            ("a rebound name", vec![("host", rebound.as_str())]),
+            (
+                "a rebound page",
+                vec![
+                    ("host", rebound.as_str()),
+                    ("origin", "http://evil.example:80"),
+                ],
+            ),
+        ] {
+            assert_eq!(
+                handshake(port, "", &headers).await,
+                403,
+                "{what}: {headers:?}"
+            );
+        }
+    });
+    let (status, page) = http_get(port, "/", &[&format!("Host: {host}")]);
+    assert_eq!(status, 200);
+    assert!(page.contains("anticipate view"), "{page}");
+    let (status, body) = http_get(port, "/", &[&format!("Host: {rebound}")]);
+    assert_eq!((status, body.contains("Host")), (403, true), "{body}");
+    let (status, _) = http_get(port, "/hold?s=0", &[&format!("Host: {rebound}")]);
+    assert_eq!(status, 403, "/hold to a rebound name");
+    let (status, _) = http_get(port, "/", &[]);
+    assert_eq!(status, 403, "no Host at all");
+    v.signal(rustix::process::Signal::INT);
+    let out = v.wait();
+    assert_success("view", &out);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains(
+            "8 requests refused (403): 5 for their Host, 3 for their Origin, 0 without the token"
+        ),
+        "{said}"
+    );
+    drop(pipeline);
+}
+
+/// Contract (issue #37, item 1): off loopback every request needs the
+/// token the view prints, in the URL or as a bearer token. The view runs
+/// in a network namespace of the test's own (only `lo` in it), listening
+/// on every address; the test's client is a thread that enters it.
+#[test]
+fn off_loopback_the_view_needs_its_token() {
+    if !rustix::process::geteuid().is_root() {
+        skip(
+            "root",
+            "a network namespace for a view on 0.0.0.0 (unshare -n)",
+        );
+        return;
+    }
+    if !have_command("ip") {
+        skip(
+            "ip (iproute2)",
+            "to bring up lo in the test's network namespace",
+        );
+        return;
+    }
+    let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 30.0");
+    let (tmp, ns, pipeline) = running_pipeline("view-token", &scenario);
+    let port = 8765;
+    let said_file = tmp.path().join("view.out");
+    let mut cmd = Command::new("unshare");
+    cmd.args([
+        "-n",
+        "sh",
+        "-c",
+        r#"ip link set lo up && exec "$0" "$@" > "$VIEW_OUT""#,
+    ])
+    .env("VIEW_OUT", &said_file)
+    .arg(bin("anticipate"))
+    .args([
+        "view",
+        "--namespace",
+        &ns,
+        "--host",
+        "0.0.0.0",
+        "--port",
+        &port.to_string(),
+    ]);
+    let v = Proc::spawn("anticipate view (own netns)", cmd);
+    let netns = std::fs::File::open(format!("/proc/{}/ns/net", v.pid()))
+        .unwrap_or_else(|e| panic!("the view's network namespace: {e}"));
+    // The token, from the first line the view prints.
+    let t0 = Instant::now();
+    let token = loop {
+        let said = std::fs::read_to_string(&said_file).unwrap_or_default();
+        if let Some(t) = said.split("?token=").nth(1) {
+            break t
+                .chars()
+                .take_while(char::is_ascii_hexdigit)
+                .collect::<String>();
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(20),
+            "the view printed no token: {said:?}"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    assert_eq!(token.len(), 32, "{token}");
+    let answers = std::thread::scope(|s| {
+        s.spawn(|| {
+            rustix::thread::move_into_link_name_space(
+                std::os::fd::AsFd::as_fd(&netns),
+                Some(rustix::thread::LinkNameSpaceType::Network),
+            )
+            .unwrap_or_else(|e| panic!("setns: {e}"));
+            let t0 = Instant::now();
+            while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+                assert!(
+                    t0.elapsed() < Duration::from_secs(15),
+                    "view never listened"
+                );
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            let host = format!("Host: 127.0.0.1:{port}");
+            let bearer = format!("Authorization: Bearer {token}");
+            let rt = tokio::runtime::Builder::new_current_thread()
+                .enable_all()
+                .build()
+                .unwrap_or_else(|e| panic!("{e}"));
+            let ws = rt.block_on(async {
+                [
+                    handshake(port, "", &[]).await,
+                    handshake(port, "?token=0123", &[]).await,
+                    handshake(port, &format!("?token={token}"), &[]).await,
+                ]
+            });
+            [
+                http_get(port, "/", &[&host]).0,
+                http_get(port, &format!("/?token={token}"), &[&host]).0,
+                http_get(port, "/", &[&host, &bearer]).0,
+                http_get(port, &format!("/hold?s=0&token={token}"), &[&host]).0,
+                ws[0],
+                ws[1],
+                ws[2],
+            ]
+        })
+        .join()
+        .unwrap_or_else(|_| panic!("the client thread panicked"))
+    });
+    assert_eq!(answers, [403, 200, 200, 204, 403, 403, 101]);
+    v.signal(rustix::process::Signal::INT);
+    let out = v.wait();
+    assert_success("view", &out);
+    let said = std::fs::read_to_string(&said_file).unwrap_or_default();
+    assert!(
+        said.contains(
+            "3 requests refused (403): 0 for their Host, 0 for their Origin, 3 without the token"
+        ),
+        "{said}"
+    );
+    drop(pipeline);
+}
+
+/// Serves `page` at every path of a listener of its own on 127.0.0.1 (a
+/// site other than the view: another port is another origin) until the
+/// returned flag is set; `/slow` answers after 3 s, so that a page that
+/// loads it holds its load event while its script works.
+fn other_site(page: String) -> (u16, std::sync::Arc<std::sync::atomic::AtomicBool>) {
+    use std::io::{Read, Write};
+    use std::sync::atomic::Ordering;
+    let l = std::net::TcpListener::bind("127.0.0.1:0").unwrap_or_else(|e| panic!("{e}"));
+    let port = l
+        .local_addr()
+        .map(|a| a.port())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let _ = l.set_nonblocking(true);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let done = std::sync::Arc::clone(&stop);
+    std::thread::spawn(move || {
+        while !done.load(Ordering::Relaxed) {
+            let Ok((mut s, _)) = l.accept() else {
+                std::thread::sleep(Duration::from_millis(20));
+                continue;
+            };
+            let page = page.clone();
+            std::thread::spawn(move || {
+                let _ = s.set_nonblocking(false);
+                let mut buf = [0u8; 4096];
+                let n = s.read(&mut buf).unwrap_or(0);
+                let slow = String::from_utf8_lossy(&buf[..n]).starts_with("GET /slow");
+                if slow {
+                    std::thread::sleep(Duration::from_secs(3));
+                }
+                let body = if slow { String::new() } else { page };
+                let _ = write!(
+                    s,
+                    "HTTP/1.1 200 OK\r\nContent-Type: text/html\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+                    body.len()
+                );
+            });
+        }
+    });
+    (port, stop)
+}
+
+/// Contract (issue #37, item 1), in a real browser: a page of another
+/// origin that opens a WebSocket to the view (what a site in another tab
+/// would do) is refused, and the view counts it; the same browser on the
+/// view's own page is let in (the page tests above draw the live run).
+#[test]
+fn a_page_of_another_origin_cannot_read_the_view_in_a_real_browser() {
+    let Some(browser) = browser() else {
+        return;
+    };
+    let scenario = SHORT_SCENARIO.replace("duration_s = 6.0", "duration_s = 30.0");
+    let (_tmp, ns, pipeline) = running_pipeline("view-cswsh", &scenario);
+    let port = free_port();
+    let v = view(&ns, port, &[]);
+    let page = format!(
+        r#"<!doctype html><html><head><title>pending</title></head><body><script>
+const ws = new WebSocket("ws://127.0.0.1:{port}/", ["foxglove.websocket.v1"]);
+ws.onmessage = (m) => {{ document.title = "read: " + String(m.data).slice(0, 40); }};
+ws.onerror = () => {{ if (document.title === "pending") document.title = "refused"; }};
+</script><img src="/slow" alt=""></body></html>"#
+    );
+    let (site, stop) = other_site(page);
+    let dom = Command::new(browser)
+        .args(["--headless", "--no-sandbox", "--disable-gpu", "--dump-dom"])
+        .args(["--disable-background-networking", "--no-first-run"])
+        .arg(format!("http://127.0.0.1:{site}/"))
+        .output()
+        .unwrap_or_else(|e| panic!("{e}"));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let html = String::from_utf8_lossy(&dom.stdout).into_owned();
+    assert!(
+        html.contains("<title>refused</title>"),
+        "the other site's page read the view:\n{}",
+        &html[..html.len().min(800)]
+    );
+    v.signal(rustix::process::Signal::INT);
+    let out = v.wait();
+    assert_success("view", &out);
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(said.contains("1 for their Origin"), "{said}");
+    drop(pipeline);
+}

@@ -12,9 +12,11 @@
 //! client's subscribed ones to that client's bounded queue; a client that
 //! stops reading loses its own oldest messages only, counted.
 
+mod access;
 mod frames;
 mod protocol;
 
+use access::Access;
 use anticipate_ipc::failure::{Failure, fail1};
 use anticipate_ipc::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, RunInfo, Wire};
 use anticipate_ipc::samples::FLAG_LAST_TICK;
@@ -37,9 +39,23 @@ pub struct ViewArgs {
     /// Port of the WebSocket server and the page.
     #[arg(long, value_name = "PORT", default_value_t = 8765)]
     pub port: u16,
-    /// Address to listen on (0.0.0.0 for the LAN; the view is not encrypted).
+    /// Address to listen on (0.0.0.0 for the LAN: then every request needs
+    /// the token the view prints; the view is not encrypted).
     #[arg(long, value_name = "ADDR", default_value = "127.0.0.1")]
     pub host: String,
+    /// A web origin whose pages may read the view besides its own page,
+    /// e.g. https://app.foxglove.dev (repeatable). Desktop clients send
+    /// none and need none.
+    #[arg(long, value_name = "URL")]
+    pub allow_origin: Vec<String>,
+    /// A host name (besides localhost and this machine's name) under which
+    /// browsers may reach the view, e.g. robot.lab (repeatable).
+    #[arg(long, value_name = "NAME")]
+    pub allow_host: Vec<String>,
+    /// Off loopback, serve without the token: anyone who can reach the
+    /// port reads the run.
+    #[arg(long)]
+    pub insecure: bool,
     /// Seconds to wait for the pipeline to appear.
     #[arg(long, value_name = "S", default_value_t = 30.0)]
     pub wait_s: f64,
@@ -135,6 +151,17 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let listener = std::net::TcpListener::bind(&addr)
         .map_err(|e| fail1(anyhow!("cannot listen on {addr}: {e}")))?;
     listener.set_nonblocking(true).map_err(fail1)?;
+    let bound = listener.local_addr().map_err(fail1)?;
+    let token = match args.insecure {
+        true => None,
+        false => Some(access::new_token().map_err(fail1)?),
+    };
+    let access = Arc::new(Access::new(
+        bound,
+        &args.allow_origin,
+        &args.allow_host,
+        token,
+    ));
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let (ipc, info) = attach(&args.namespace, args.wait_s)?;
     let mut feeds = Vec::new();
@@ -166,13 +193,20 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
         metadata.extend(i.pairs().into_iter().map(|(k, v)| (k.to_owned(), v)));
     }
     let hub = Arc::new(Hub::new(channels, metadata, args.backlog));
-    let server = protocol::serve(listener, Arc::clone(&hub), PAGE).map_err(fail1)?;
-    let shown = listener_url(&addr);
+    let server =
+        protocol::serve(listener, Arc::clone(&hub), PAGE, Arc::clone(&access)).map_err(fail1)?;
+    let query = access
+        .token()
+        .map_or(String::new(), |t| format!("?token={t}"));
+    let shown = format!("http://{addr}/{query}");
     println!(
-        "view: serving {} ({}): open {shown} in a browser, or connect Foxglove / Lichtblick to ws://{addr}",
+        "view: serving {} ({}): open {shown} in a browser, or connect Foxglove / Lichtblick to ws://{addr}/{query}",
         args.namespace,
         ipc::domain()
     );
+    if !bound.ip().is_loopback() && access.token().is_none() {
+        println!("view: --insecure: anyone who can reach {addr} reads the run, unencrypted");
+    }
     let stamps = Stamps::new(info.as_ref());
     let wake: Vec<&dyn ipc::Wakeable> = feeds.iter().map(|f| f.wakeable()).collect();
     let mut ended = false;
@@ -195,9 +229,12 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     println!(
         "view: {clients} clients served; messages dropped for clients that did not keep up: {dropped}"
     );
+    let [host, origin, token] = access.refused();
+    if host + origin + token > 0 {
+        println!(
+            "view: {} requests refused (403): {host} for their Host, {origin} for their Origin, {token} without the token",
+            host + origin + token
+        );
+    }
     Ok(())
-}
-
-fn listener_url(addr: &str) -> String {
-    format!("http://{addr}/")
 }

@@ -4,6 +4,7 @@
 //! subscription id u32 LE, log time u64 LE ns, payload). HTTP and the
 //! WebSocket itself are axum's (on tokio-tungstenite).
 
+use super::access::{Access, forbidden};
 use axum::extract::State;
 use axum::extract::ws::{
     Message, WebSocket, WebSocketUpgrade, rejection::WebSocketUpgradeRejection,
@@ -195,7 +196,7 @@ impl Hub {
 async fn hold(uri: axum::http::Uri) -> axum::http::StatusCode {
     let s = uri
         .query()
-        .and_then(|q| q.strip_prefix("s="))
+        .and_then(|q| q.split('&').find_map(|kv| kv.strip_prefix("s=")))
         .and_then(|v| v.parse::<f64>().ok())
         .filter(|v| v.is_finite())
         .unwrap_or(0.0)
@@ -208,6 +209,19 @@ async fn hold(uri: axum::http::Uri) -> axum::http::StatusCode {
 struct App {
     hub: Arc<Hub>,
     page: &'static str,
+    access: Arc<Access>,
+}
+
+/// Every request passes `Access` first (access.rs): refused, it gets 403.
+async fn guard(
+    State(app): State<App>,
+    req: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> Response {
+    match app.access.check(req.headers(), req.uri().query()) {
+        Ok(()) => next.run(req).await,
+        Err(why) => forbidden(why).into_response(),
+    }
 }
 
 async fn root(
@@ -281,11 +295,12 @@ impl Server {
 }
 
 /// Serves `page` at `/` and the protocol on the same port, on a thread of
-/// its own (a one-thread tokio runtime).
+/// its own (a one-thread tokio runtime), to the requests `access` lets in.
 pub(super) fn serve(
     listener: std::net::TcpListener,
     hub: Arc<Hub>,
     page: &'static str,
+    access: Arc<Access>,
 ) -> std::io::Result<Server> {
     let rt = tokio::runtime::Builder::new_current_thread()
         .enable_all()
@@ -294,10 +309,12 @@ pub(super) fn serve(
         let _guard = rt.enter();
         tokio::net::TcpListener::from_std(listener)?
     };
+    let app = App { hub, page, access };
     let app = axum::Router::new()
         .route("/", axum::routing::get(root))
         .route("/hold", axum::routing::get(hold))
-        .with_state(App { hub, page });
+        .layer(axum::middleware::from_fn_with_state(app.clone(), guard))
+        .with_state(app);
     let (stop, stopped) = tokio::sync::oneshot::channel::<()>();
     let thread = std::thread::Builder::new()
         .name("view-server".into())
