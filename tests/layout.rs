@@ -120,3 +120,65 @@ fn the_model_crate_depends_on_no_ipc_command_line_or_plotting_crate() {
         assert!(found.is_none(), "anticipate-model depends on {banned}");
     }
 }
+
+/// Every `deploy/*.sh` that README.md or docs/ tells a user to run has its
+/// run bit, in the checkout and in git's index (a fresh clone takes the
+/// index's): `deploy/certs.sh` once lacked it and failed with "Permission
+/// denied" as documented.
+#[test]
+fn every_deploy_script_the_docs_name_can_be_run() {
+    use std::os::unix::fs::PermissionsExt;
+    let mut docs = vec![root().join("README.md")];
+    if let Ok(entries) = std::fs::read_dir(root().join("docs")) {
+        docs.extend(
+            entries
+                .flatten()
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "md")),
+        );
+    }
+    let mut named = std::collections::BTreeSet::new();
+    for d in &docs {
+        let text = std::fs::read_to_string(d).unwrap_or_else(|e| panic!("{}: {e}", d.display()));
+        for (i, _) in text.match_indices("deploy/") {
+            let name: String = text[i..]
+                .chars()
+                .take_while(|c| c.is_ascii_alphanumeric() || matches!(c, '/' | '-' | '_' | '.'))
+                .collect();
+            if let Some(script) = name.strip_suffix('.').or(Some(&name))
+                && script.ends_with(".sh")
+                && script.matches('/').count() == 1
+            {
+                named.insert(script.to_owned());
+            }
+        }
+    }
+    assert!(
+        named.contains("deploy/launch.sh") && named.contains("deploy/certs.sh"),
+        "the docs' scripts were not found: {named:?}"
+    );
+    let index = std::process::Command::new("git")
+        .args(["ls-files", "-s", "--", "deploy"])
+        .current_dir(root())
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned());
+    for script in &named {
+        let path = root().join(script);
+        let mode = std::fs::metadata(&path)
+            .unwrap_or_else(|e| panic!("{script}, named in the docs: {e}"))
+            .permissions()
+            .mode();
+        assert!(mode & 0o111 != 0, "{script} has no run bit ({mode:o})");
+        if let Some(index) = &index {
+            let line = index.lines().find(|l| l.ends_with(&format!("\t{script}")));
+            if let Some(l) = line {
+                assert!(
+                    l.starts_with("100755"),
+                    "{script} lacks its run bit in git's index: {l} (git update-index --chmod=+x {script})"
+                );
+            }
+        }
+    }
+}
