@@ -5,6 +5,7 @@
 //! file after file with one core idle at each file's slowest test, and it
 //! is linked once (BENCHMARKS.md, section 20).
 
+mod bad_input;
 mod bridge;
 mod build_script;
 mod camera;

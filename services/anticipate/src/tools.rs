@@ -139,6 +139,7 @@ pub fn tap(args: &TapArgs) -> Result<(), Failure> {
     let wanted = std::slice::from_ref(&args.topic);
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, wanted)?;
     let ipc = attach(&args.namespace, "tap")?;
+    anticipate_ipc::tool::check_topic_in_run(&ipc, &args.namespace, &args.topic)?;
     anticipate_ipc::with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args), other => {
         if other == topics::FRAME {
             crate::frame_tools::tap(&ipc, args.every, args.count)

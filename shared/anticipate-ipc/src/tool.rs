@@ -38,6 +38,34 @@ pub fn not_running(e: ConnectError, ns: &Namespace) -> Failure {
     }
 }
 
+/// Refuses (bad input) a topic that the pipeline running under `ns` does
+/// not have, e.g. `measured` or `frame` of a run without a camera: "no
+/// pipeline is running" would be false. Without the run's facts (none
+/// yet, or no pipeline) it lets the tool go on to its own error.
+pub fn check_topic_in_run(ipc: &Ipc, ns: &Namespace, topic: &str) -> Result<(), Failure> {
+    let Ok(Some(info)) = ipc.run_info() else {
+        return Ok(());
+    };
+    let run = crate::graph::Pipeline {
+        camera: info.camera,
+    };
+    let known = crate::topics::ALL.contains(&topic) || topic == crate::topics::FRAME;
+    // An unknown name is the caller's own error (it names every topic).
+    if !known || run.rows().any(|r| run.writes(r).any(|w| w == topic)) {
+        return Ok(());
+    }
+    let have: Vec<&str> = run.topics().collect();
+    Err(crate::failure::Failure::usage(anyhow!(
+        "the pipeline under {ns} has no topic {topic:?}{}; its topics are {}",
+        match info.camera {
+            false =>
+                " (it runs without a camera: the camera's topics come with a [camera] in its scenario)",
+            true => "",
+        },
+        have.join(", ")
+    )))
+}
+
 /// The error of a tool that found no pipeline under `ns`.
 pub fn no_pipeline(ns: &Namespace) -> Failure {
     fail1(anyhow!(

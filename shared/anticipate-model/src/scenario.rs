@@ -281,14 +281,9 @@ impl fmt::Display for ScenarioError {
     }
 }
 
-impl std::error::Error for ScenarioError {
-    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
-        match self {
-            Self::Read { source, .. } => Some(source),
-            _ => None,
-        }
-    }
-}
+/// No `source()`: `Display` already says the operating system's reason,
+/// and a chain printed whole (`{:#}`) would say it twice.
+impl std::error::Error for ScenarioError {}
 
 /// The checks of `Scenario::validate`, each naming the key and the value
 /// of the scenario called `origin`.

@@ -215,7 +215,8 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
         t.open(&node, last).map_err(fail1)?;
     }
     // A launcher starts its pipeline with the start event, once everything is connected.
-    if ipc::live_nodes(ns).contains(&ns.node("launcher")) {
+    let launcher = Launcher::of(ns);
+    if let Some(l) = &launcher {
         eprintln!("anticipate replay: waiting for the launcher under {ns} to start");
         let until = Instant::now() + Duration::from_secs_f64(args.start_timeout_s.max(0.1));
         while !start.fired() {
@@ -225,6 +226,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
                     args.start_timeout_s
                 )));
             }
+            l.still_there().map_err(fail1)?;
             // Start-up only.
             std::thread::sleep(Duration::from_millis(2));
         }
@@ -238,6 +240,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
         control: control.as_ref(),
         period: 1.0 / recorded.rate_hz / speed,
         t0,
+        launcher: launcher.as_ref(),
     };
     let due = rec_ticks.iter().copied().take_while(|k| *k <= last);
     if let Exit::Signal(sig) = publish(&mut tracks, due, &pace).map_err(fail1)? {
@@ -405,6 +408,13 @@ fn schedule(
                     "the pipeline under {ns} sees the world through its camera: replay the frames of a run with the camera (--topics ...,frame)"
                 )));
             }
+            // The pipeline counts from tick 0 and refuses what is not its
+            // next tick: a recording that joined its run late feeds nothing.
+            if let Some(&first) = rec_ticks.first().filter(|&&t| t > 0) {
+                return Err(bad(format!(
+                    "it begins at tick {first} (the recorder joined its run late), and the pipeline under {ns} begins at tick 0; record a run from its first tick: launch --wait-for-tools 1, and record --lossless --wait-s 10"
+                )));
+            }
             let have = rec_ticks.last().map_or(0, |t| t + 1);
             if have < p.ticks {
                 return Err(bad(format!(
@@ -428,6 +438,46 @@ struct Pace<'a> {
     control: Option<&'a Inbox<ControlSample>>,
     period: f64,
     t0: Instant,
+    /// The launcher this replay feeds, if one ran when it began.
+    launcher: Option<&'a Launcher>,
+}
+
+/// The launcher a replay feeds: once it is gone, nothing reads what the
+/// replay would send, and the replay ends at once (exit 1).
+struct Launcher {
+    ns: Namespace,
+    node: String,
+    /// When it was last seen alive (looked up at most every `EVERY`).
+    seen: std::cell::Cell<Instant>,
+}
+
+impl Launcher {
+    const EVERY: Duration = Duration::from_millis(200);
+
+    /// The launcher under `ns`, if one is alive.
+    fn of(ns: &Namespace) -> Option<Self> {
+        let node = ns.node("launcher");
+        ipc::live_nodes(ns).contains(&node).then(|| Self {
+            ns: ns.clone(),
+            node,
+            seen: std::cell::Cell::new(Instant::now()),
+        })
+    }
+
+    /// An error once the launcher has exited (a look every `EVERY`).
+    fn still_there(&self) -> anyhow::Result<()> {
+        if self.seen.get().elapsed() < Self::EVERY {
+            return Ok(());
+        }
+        if !ipc::live_nodes(&self.ns).contains(&self.node) {
+            return Err(anyhow!(
+                "the launcher under {} has exited: nothing reads this replay any more",
+                self.ns
+            ));
+        }
+        self.seen.set(Instant::now());
+        Ok(())
+    }
 }
 
 /// Publishes every track's samples of the ticks `due`, each when `pace`
@@ -436,13 +486,16 @@ fn publish(
     tracks: &mut [Box<dyn Track + '_>],
     due: impl Iterator<Item = u64>,
     pace: &Pace<'_>,
-) -> Result<Exit, TransferError> {
+) -> anyhow::Result<Exit> {
     let mut ticks = due.peekable();
     let first = ticks.peek().copied().unwrap_or(0);
     let gated = pace.lockstep && pace.control.is_some();
     let mut newest_control: Option<u64> = None;
     let wake: Vec<&dyn ipc::Wakeable> = pace.control.iter().map(|c| c.wakeable()).collect();
-    ipc::wait_loop::<TransferError>(&wake, |_| {
+    ipc::wait_loop::<anyhow::Error>(&wake, |_| {
+        if let Some(l) = pace.launcher {
+            l.still_there()?;
+        }
         if let Some(c) = pace.control {
             c.take_all(|u| newest_control = Some(u.header.tick))?;
         }

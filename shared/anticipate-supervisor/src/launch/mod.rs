@@ -47,8 +47,9 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
         None => None,
     };
     let fault = fault_from_env()?;
-    let (logs, scenario_file) = prepare_out(&args.out, &scenario)?;
+    // A namespace in use is refused before anything is written.
     let (node, run_info) = open_node(args, &scenario, &plan)?;
+    let (logs, scenario_file) = prepare_out(&args.out, &scenario)?;
     let inputs = Collector::open(&node).map_err(fail1)?;
     // The bridge before the spawns: local stages that read a remote
     // service's topic find its publisher (the bridge) in place.
@@ -206,7 +207,7 @@ fn open_node(
     let mut peers = node.live_peers();
     peers.retain(|p| !external.contains(p));
     if !peers.is_empty() {
-        return Err(fail1(anyhow!(
+        return Err(Failure::usage(anyhow!(
             "namespace {ns} is in use by a running pipeline ({}); pick another --namespace",
             peers.join(", ")
         )));
