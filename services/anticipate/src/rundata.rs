@@ -63,14 +63,19 @@ fn load_dir(dir: &Path) -> Result<RunData, Failure> {
 }
 
 fn load_mcap(path: &Path) -> Result<RunData, Failure> {
-    let bytes = read(path)?;
+    from_mcap(path, &read(path)?)
+}
+
+/// The run a recording's `bytes` hold (`path` names it in errors): every
+/// byte is checked before it is believed (fuzzed: fuzz/, target `recording`).
+pub fn from_mcap(path: &Path, bytes: &[u8]) -> Result<RunData, Failure> {
     let bad = |e: String| {
         Failure::usage(anyhow!(
             "{}: not a readable MCAP recording: {e}",
             path.display()
         ))
     };
-    let meta = mcap_metadata(&bytes).map_err(|e| bad(unreadable(&e)))?;
+    let meta = mcap_metadata(bytes).map_err(|e| bad(unreadable(&e)))?;
     let info = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it recorded from a launched pipeline?)".into())
     })?;
@@ -81,7 +86,7 @@ fn load_mcap(path: &Path) -> Result<RunData, Failure> {
         .with_last_tick(info.ticks.saturating_sub(1))
         .from_first_sample();
     let mut balls: Vec<(u64, [f64; 4])> = Vec::new();
-    for msg in mcap::MessageStream::new(&bytes).map_err(|e| bad(unreadable(&e)))? {
+    for msg in mcap::MessageStream::new(bytes).map_err(|e| bad(unreadable(&e)))? {
         let msg = msg.map_err(|e| bad(unreadable(&e)))?;
         let topic = msg
             .channel

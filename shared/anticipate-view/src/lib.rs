@@ -68,6 +68,13 @@ pub struct ViewArgs {
     pub frame_hz: f64,
 }
 
+/// What a client's text messages (one a line of `data`) do to the view's
+/// hub: the fuzz target `view_client` (fuzz/) and its regression tests.
+/// Panics only on a broken invariant.
+pub fn fuzz_client_messages(data: &[u8]) {
+    protocol::client_messages(data);
+}
+
 /// The page, as served at `/`.
 const PAGE: &str = include_str!("page.html");
 

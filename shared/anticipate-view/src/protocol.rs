@@ -191,6 +191,41 @@ impl Hub {
     }
 }
 
+/// What a client's text messages do to a hub of three channels, one
+/// message a line of `data`: the fuzz target `view_client` (fuzz/). A
+/// client may subscribe to advertised channels only, so its map never
+/// holds more than there are channels, whatever it sends.
+pub(super) fn client_messages(data: &[u8]) {
+    let channel = |id| Channel {
+        id,
+        topic: format!("t/{id}"),
+        encoding: "json",
+        schema_name: String::new(),
+        schema: String::new(),
+        schema_encoding: "jsonschema",
+    };
+    let hub = Hub::new(vec![channel(1), channel(2), channel(7)], Vec::new(), 4);
+    let (tx, _rx) = mpsc::channel(4);
+    if let Ok(mut cs) = hub.clients.lock() {
+        cs.push(Client {
+            id: 0,
+            subs: HashMap::new(),
+            tx,
+            queued: Arc::default(),
+        });
+    }
+    for line in data.split(|b| *b == b'\n') {
+        hub.client_op(0, &String::from_utf8_lossy(line));
+        hub.publish(1, 0, line);
+    }
+    let subs = hub
+        .clients
+        .lock()
+        .map(|cs| cs.iter().map(|c| c.subs.len()).sum::<usize>())
+        .unwrap_or(0);
+    assert!(subs <= hub.channels.len(), "{subs} subscriptions");
+}
+
 /// `/hold?s=S`: answers after S seconds (at most 60), so that a page that
 /// asks for it (`/?wait=S`) holds its load event that long.
 async fn hold(uri: axum::http::Uri) -> axum::http::StatusCode {

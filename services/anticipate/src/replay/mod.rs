@@ -181,7 +181,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
         return Err(Failure::usage(anyhow!("--speed must be above 0, not {x}")));
     }
     let bytes = read(&args.file)?;
-    let (recorded, names, mut tracks) = load(args, &bytes)?;
+    let (recorded, names, mut tracks) = load(&args.file, &args.topics, &bytes)?;
     let ns = &args.namespace;
     let pipeline = pipeline_facts(ns, args.wait_s)?;
     let (lockstep, last) = schedule(args, &names, &recorded, &tracks, pipeline.as_ref())?;
@@ -272,13 +272,28 @@ fn read(file: &Path) -> Result<Vec<u8>, Failure> {
     std::fs::read(file).map_err(|e| Failure::usage(anyhow!("{}: cannot read: {e}", file.display())))
 }
 
+/// Checks a recording as `replay` would before it publishes anything: its
+/// run facts and every sample of `wanted` (the world's without any), as
+/// `file` holds them in `bytes`; returns the number of samples of each.
+/// Nothing of the file is believed before it is checked (fuzzed: fuzz/,
+/// target `recording`).
+pub fn check_recording(
+    file: &Path,
+    wanted: &[String],
+    bytes: &[u8],
+) -> Result<Vec<usize>, Failure> {
+    let (_, _, tracks) = load(file, wanted, bytes)?;
+    Ok(tracks.iter().map(|t| t.ticks().len()).collect())
+}
+
 /// The recording's run facts, the topics to publish and one checked track
 /// for each.
 fn load<'a>(
-    args: &ReplayArgs,
+    file: &Path,
+    wanted: &[String],
     bytes: &'a [u8],
 ) -> Result<(RunInfo, Vec<String>, Tracks<'a>), Failure> {
-    let bad = |e: String| Failure::usage(anyhow!("{}: {e}", args.file.display()));
+    let bad = |e: String| Failure::usage(anyhow!("{}: {e}", file.display()));
     if !bytes.starts_with(mcap::MAGIC) {
         return Err(bad(
             "not an MCAP file (no MCAP magic at its start)".to_owned()
@@ -291,22 +306,22 @@ fn load<'a>(
     })?;
     // The recorded pipeline's graph: with the camera the world writes frames.
     graph::set_camera(recorded.camera);
-    let names = match args.topics.is_empty() {
+    let names = match wanted.is_empty() {
         true => graph::Pipeline::current()
             .rows()
             .filter(|r| r.service == "world-simulator")
             .flat_map(|r| graph::Pipeline::current().writes(r))
             .map(str::to_owned)
             .collect(),
-        false => args.topics.clone(),
+        false => wanted.to_vec(),
     };
     let last_tick = recorded.ticks.saturating_sub(1);
     let mut tracks: Tracks<'a> = Vec::new();
     for t in &names {
         let track = match t.as_str() {
-            topics::FRAME => frame_track(&args.file, bytes, last_tick)?,
+            topics::FRAME => frame_track(file, bytes, last_tick)?,
             t => {
-                anticipate_ipc::with_topic!(t, T => decode::<T>(&args.file, bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track + 'a>))?
+                anticipate_ipc::with_topic!(t, T => decode::<T>(file, bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track + 'a>))?
             }
         };
         tracks.push(track);

@@ -107,6 +107,24 @@ pub fn checkpoint_tick(path: &Path) -> Option<u64> {
         .map(|(t, _)| t)
 }
 
+/// A checkpoint file's bytes as a stage `P` saved them, or why not (at
+/// most `CHECKPOINT_LIMIT` allocated, whatever the bytes say).
+fn decode<P: serde::de::DeserializeOwned>(bytes: &[u8]) -> Result<Snapshot<P>, String> {
+    let (snap, _): (Snapshot<P>, usize) = bincode::serde::decode_from_slice(
+        bytes,
+        bincode::config::standard().with_limit::<CHECKPOINT_LIMIT>(),
+    )
+    .map_err(|e| format!("cannot decode: {e}"))?;
+    Ok(snap)
+}
+
+/// What a restarted stage `S` would resume from, given a checkpoint file's
+/// `bytes`: its tick and state, or why the file is refused. The fuzz
+/// target `checkpoint` (fuzz/) runs it on every stage's type.
+pub fn decode_checkpoint<S: super::Stage>(bytes: &[u8]) -> Result<(u64, S), String> {
+    decode::<S>(bytes).map(|s| (s.tick, s.progress))
+}
+
 /// A stage's outputs, one after the other (`Outputs::each` on its ports).
 pub(super) type EachOutput<'a> = &'a mut dyn FnMut(
     &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
@@ -265,12 +283,9 @@ impl Checkpoints {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
             Err(e) => return Err(err(e.to_string()).into()),
         };
-        let (snap, _): (Snapshot<P>, usize) = bincode::serde::decode_from_slice(
-            &bytes,
-            bincode::config::standard().with_limit::<CHECKPOINT_LIMIT>(),
-        )
-        .map_err(|e| err(format!("cannot decode: {e}")))?;
-        self.next_due.set(snap.tick + CHECKPOINT_EVERY);
+        let snap = decode::<P>(&bytes).map_err(err)?;
+        self.next_due
+            .set(snap.tick.saturating_add(CHECKPOINT_EVERY));
         Ok(Some(snap))
     }
 

@@ -10,7 +10,7 @@ mod view;
 
 pub use checkpoint::{
     CHECKPOINT_EVERY, CheckpointError, RECONNECT, RECONNECTED, RESTART_MARKER, RESUME,
-    checkpoint_dir, checkpoint_tick, replay_capacity, restart_marker,
+    checkpoint_dir, checkpoint_tick, decode_checkpoint, replay_capacity, restart_marker,
 };
 pub use run::{LINGER, START_EVENT, STARTUP, linger, run};
 pub use view::View;
