@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 pub mod domain_cmd;
 pub mod evaluate;
 pub mod frame_tools;
+pub mod mcap_read;
 pub mod plot;
 pub mod record;
 pub mod replay;

@@ -86,7 +86,7 @@ pub fn from_mcap(path: &Path, bytes: &[u8]) -> Result<RunData, Failure> {
         .with_last_tick(info.ticks.saturating_sub(1))
         .from_first_sample();
     let mut balls: Vec<(u64, [f64; 4])> = Vec::new();
-    for msg in mcap::MessageStream::new(bytes).map_err(|e| bad(unreadable(&e)))? {
+    for msg in crate::mcap_read::messages(bytes) {
         let msg = msg.map_err(|e| bad(unreadable(&e)))?;
         let topic = msg
             .channel
@@ -161,7 +161,7 @@ pub fn mcap_metadata(
     bytes: &[u8],
 ) -> Result<std::collections::BTreeMap<String, String>, mcap::McapError> {
     let mut meta = std::collections::BTreeMap::new();
-    for rec in mcap::read::ChunkFlattener::new(bytes)? {
+    for rec in crate::mcap_read::records(bytes) {
         if let mcap::records::Record::Metadata(m) = rec?
             && m.name == "anticipate"
         {

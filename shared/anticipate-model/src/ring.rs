@@ -5,9 +5,27 @@ use serde::{Deserialize, Serialize};
 
 /// The last `capacity` values of a per-tick series, each stored with its tick
 /// so that a stale slot is never mistaken for the wanted one.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TickRing<T> {
     slots: Vec<Option<(u64, T)>>,
+}
+
+/// A ring read back (a checkpoint) has at least one slot: one of none
+/// would divide by zero at its first use (found by the fuzz target
+/// `checkpoint`). A slot holding another tick than its place is harmless:
+/// `get` compares the tick it holds.
+impl<'de, T: Deserialize<'de>> Deserialize<'de> for TickRing<T> {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        #[derive(Deserialize)]
+        struct Raw<T> {
+            slots: Vec<Option<(u64, T)>>,
+        }
+        let raw = Raw::deserialize(d)?;
+        if raw.slots.is_empty() {
+            return Err(serde::de::Error::custom("a tick ring without slots"));
+        }
+        Ok(Self { slots: raw.slots })
+    }
 }
 
 impl<T: Copy> TickRing<T> {
@@ -41,6 +59,21 @@ impl<T: Copy> TickRing<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_tick_ring_without_slots_is_not_read_back() {
+        let cfg = bincode::config::standard();
+        let empty = bincode::serde::encode_to_vec(&TickRing::<u64> { slots: vec![] }, cfg)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(bincode::serde::decode_from_slice::<TickRing<u64>, _>(&empty, cfg).is_err());
+        let mut r = TickRing::new(2);
+        r.insert(5, 50u64);
+        let one = bincode::serde::encode_to_vec(&r, cfg).unwrap_or_else(|e| panic!("{e}"));
+        let back = bincode::serde::decode_from_slice::<TickRing<u64>, _>(&one, cfg)
+            .map(|(b, _)| b)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(back, r);
+    }
 
     #[test]
     fn tick_ring_forgets_values_older_than_its_capacity() {

@@ -74,10 +74,16 @@ pub fn parse_range(set: &str) -> Result<(String, Vec<f64>), SweepError> {
     if !(from.is_finite() && to.is_finite() && step.is_finite()) || step <= 0.0 || to < from {
         return Err(bad());
     }
-    let n = ((to - from) / step + 1e-9).floor() as usize + 1;
-    if n > 100_000 {
-        return Err(SweepError(format!("--set {set:?}: {n} values is too many")));
+    // Counted in floating point first: a range of 1e100 steps would
+    // saturate the cast and wrap the count to none (fuzz target sweep_set).
+    let steps = ((to - from) / step + 1e-9).floor();
+    if !(steps < 100_000.0) {
+        return Err(SweepError(format!(
+            "--set {set:?}: {} values is too many (at most 100000)",
+            steps + 1.0
+        )));
     }
+    let n = steps as usize + 1;
     Ok((
         key.trim().to_owned(),
         (0..n).map(|i| from + step * i as f64).collect(),

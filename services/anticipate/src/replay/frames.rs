@@ -23,16 +23,11 @@ type Pair = (usize, FrameHeader, RawImage);
 
 /// The frames of `bytes` in file order, paired; an error names the message.
 fn pairs(bytes: &[u8]) -> impl Iterator<Item = Result<Pair, String>> + '_ {
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| crate::rundata::unreadable(&e));
     let mut picture: Option<(usize, u64, RawImage)> = None;
     let mut failed = false;
-    let messages: Box<dyn Iterator<Item = _>> = match stream {
-        Ok(s) => Box::new(
-            s.enumerate()
-                .map(|(i, m)| (i, m.map_err(|e| crate::rundata::unreadable(&e)))),
-        ),
-        Err(e) => Box::new(std::iter::once((0, Err(e)))),
-    };
+    let messages = crate::mcap_read::messages(bytes)
+        .enumerate()
+        .map(|(i, m)| (i, m.map_err(|e| crate::rundata::unreadable(&e))));
     messages.filter_map(move |(i, m)| {
         if failed {
             return None;

@@ -114,9 +114,7 @@ fn decode<T: Wire>(
     let bad = |e: String| Failure::usage(anyhow!("{}: {e}", file.display()));
     let mut samples = Vec::new();
     let mut channels = std::collections::BTreeSet::new();
-    let stream = mcap::MessageStream::new(bytes)
-        .map_err(|e| bad(format!("not a readable MCAP file ({})", unreadable(&e))))?;
-    for (i, msg) in stream.enumerate() {
+    for (i, msg) in crate::mcap_read::messages(bytes).enumerate() {
         let msg = msg.map_err(|e| bad(format!("not a readable MCAP file ({})", unreadable(&e))))?;
         channels.insert(msg.channel.topic.clone());
         if msg.channel.topic.rsplit('/').next() != Some(topic) {

@@ -1,0 +1,186 @@
+//! Reading a recording (MCAP) without believing the lengths it declares:
+//! every record, chunks unpacked, is at most `record_limit` bytes long.
+//! mcap 0.26's `ChunkFlattener` and `MessageStream` set no such limit, and
+//! a record (or a record inside a chunk) that claims 2^64 bytes made them
+//! panic with "capacity overflow", or allocate what it claimed (found by
+//! the fuzz target `recording`: RELIABILITY.md). This drives mcap's own
+//! sans-io reader with the limit set, and pairs messages with their
+//! channels as `MessageStream` does.
+
+use mcap::records::Record;
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::{Channel, McapError, McapResult, Message, Schema};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// The longest record believed in `bytes`: the file's own length, or a
+/// frame's largest message for a file shorter than that (a compressed
+/// chunk can hold more than its file).
+fn record_limit(bytes: &[u8]) -> usize {
+    let frame = usize::try_from(anticipate_model::camera::MAX_FRAME_BYTES).unwrap_or(usize::MAX);
+    bytes.len().max(frame + (1 << 20))
+}
+
+/// Every record of the file `bytes`, those of its chunks in their place.
+pub struct Records<'a> {
+    rest: &'a [u8],
+    reader: LinearReader,
+    failed: bool,
+}
+
+/// The records of `bytes` (an MCAP file, magic and all).
+pub fn records(bytes: &[u8]) -> Records<'_> {
+    let options = LinearReaderOptions::default().with_record_length_limit(record_limit(bytes));
+    Records {
+        rest: bytes,
+        reader: LinearReader::new_with_options(options),
+        failed: false,
+    }
+}
+
+impl Iterator for Records<'_> {
+    type Item = McapResult<Record<'static>>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        if self.failed {
+            return None;
+        }
+        while let Some(event) = self.reader.next_event() {
+            let r = match event {
+                Ok(LinearReadEvent::ReadRequest(need)) => {
+                    let n = need.min(self.rest.len());
+                    self.reader.insert(n).copy_from_slice(&self.rest[..n]);
+                    self.reader.notify_read(n);
+                    self.rest = &self.rest[n..];
+                    continue;
+                }
+                Ok(LinearReadEvent::Record { data, opcode }) => {
+                    mcap::parse_record(opcode, data).map(Record::into_owned)
+                }
+                Err(e) => Err(e),
+            };
+            self.failed = r.is_err();
+            return Some(r);
+        }
+        None
+    }
+}
+
+/// The messages of `bytes` with their channels, in file order.
+pub fn messages(bytes: &[u8]) -> impl Iterator<Item = McapResult<Message<'static>>> + '_ {
+    let mut schemas: HashMap<u16, Arc<Schema<'static>>> = HashMap::new();
+    let mut channels: HashMap<u16, Arc<Channel<'static>>> = HashMap::new();
+    records(bytes).filter_map(move |r| match r {
+        Err(e) => Some(Err(e)),
+        Ok(Record::Schema { header, data }) => {
+            let s = Schema {
+                id: header.id,
+                name: header.name,
+                encoding: header.encoding,
+                data,
+            };
+            schemas.insert(s.id, Arc::new(s));
+            None
+        }
+        Ok(Record::Channel(c)) => {
+            let schema = match c.schema_id {
+                0 => None,
+                id => match schemas.get(&id) {
+                    Some(s) => Some(Arc::clone(s)),
+                    None => return Some(Err(McapError::UnknownSchema(c.topic, id))),
+                },
+            };
+            let channel = Channel {
+                id: c.id,
+                topic: c.topic,
+                schema,
+                message_encoding: c.message_encoding,
+                metadata: c.metadata,
+            };
+            channels.insert(channel.id, Arc::new(channel));
+            None
+        }
+        Ok(Record::Message { header, data }) => Some(match channels.get(&header.channel_id) {
+            Some(c) => Ok(Message {
+                channel: Arc::clone(c),
+                sequence: header.sequence,
+                log_time: header.log_time,
+                publish_time: header.publish_time,
+                data,
+            }),
+            None => Err(McapError::UnknownChannel(
+                header.sequence,
+                header.channel_id,
+            )),
+        }),
+        Ok(_) => None,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A file of `records` between the magics, each `(opcode, body)`.
+    fn file(records: &[(u8, Vec<u8>)]) -> Vec<u8> {
+        let mut f = mcap::MAGIC.to_vec();
+        for (op, body) in records {
+            f.push(*op);
+            f.extend_from_slice(&(body.len() as u64).to_le_bytes());
+            f.extend_from_slice(body);
+        }
+        f
+    }
+
+    #[test]
+    fn a_record_longer_than_anything_is_an_error_not_an_allocation() {
+        let mut f = file(&[]);
+        f.push(0x04); // a Message record
+        f.extend_from_slice(&u64::MAX.to_le_bytes());
+        f.extend_from_slice(&[0; 32]);
+        let got: Vec<_> = messages(&f).collect();
+        assert!(matches!(got.as_slice(), [Err(_)]), "{got:?}");
+    }
+
+    #[test]
+    fn messages_come_with_their_channels_and_schemas() {
+        let mut buf = std::io::Cursor::new(Vec::new());
+        let mut w = mcap::Writer::new(&mut buf).unwrap_or_else(|e| panic!("{e}"));
+        let schema = w
+            .add_schema("s", "jsonschema", b"{}")
+            .unwrap_or_else(|e| panic!("{e}"));
+        let ch = w
+            .add_channel(schema, "ns/drive", "json", &Default::default())
+            .unwrap_or_else(|e| panic!("{e}"));
+        for k in 0..3u64 {
+            let header = mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: k as u32,
+                log_time: k,
+                publish_time: k,
+            };
+            w.write_to_known_channel(&header, b"{}")
+                .unwrap_or_else(|e| panic!("{e}"));
+        }
+        w.finish().unwrap_or_else(|e| panic!("{e}"));
+        drop(w);
+        let bytes = buf.into_inner();
+        let ours: Vec<(String, Option<String>, u64)> = messages(&bytes)
+            .map(|m| m.unwrap_or_else(|e| panic!("{e}")))
+            .map(|m| {
+                let schema = m.channel.schema.as_ref().map(|s| s.name.clone());
+                (m.channel.topic.clone(), schema, m.log_time)
+            })
+            .collect();
+        let theirs: Vec<(String, Option<String>, u64)> = mcap::MessageStream::new(&bytes)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .map(|m| m.unwrap_or_else(|e| panic!("{e}")))
+            .map(|m| {
+                let schema = m.channel.schema.as_ref().map(|s| s.name.clone());
+                (m.channel.topic.clone(), schema, m.log_time)
+            })
+            .collect();
+        assert_eq!(ours.len(), 3);
+        assert_eq!(ours, theirs);
+    }
+}
