@@ -79,6 +79,8 @@ pub fn from_mcap(path: &Path, bytes: &[u8]) -> Result<RunData, Failure> {
     let info = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it recorded from a launched pipeline?)".into())
     })?;
+    info.check()
+        .map_err(|e| bad(format!("its run metadata is not a run's: {e}")))?;
     // The rows held at once are bounded whatever the file says: a
     // recording's samples of one tick lie close together.
     let capacity = anticipate_ipc::ipc::buffer_for_delay(info.delay_ticks).min(1 << 14) * 4;

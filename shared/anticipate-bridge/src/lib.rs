@@ -93,6 +93,15 @@ pub struct Facts {
 }
 
 impl Facts {
+    /// The facts a launcher answered on `meta/run` (JSON), if they are a
+    /// run's (`RunInfo::check`): they come from another host, and the
+    /// readers' buffers are sized by them.
+    pub fn from_json(bytes: &[u8]) -> Result<Self, String> {
+        let f: Self = serde_json::from_slice(bytes).map_err(|e| e.to_string())?;
+        f.run.check()?;
+        Ok(f)
+    }
+
     /// Every topic's type tag in this build, the camera's included
     /// (whichever pipeline this process is part of: the facts are fetched
     /// before it knows).

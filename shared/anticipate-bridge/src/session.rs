@@ -140,7 +140,7 @@ pub fn fetch_facts(
         while let Ok(reply) = replies.recv() {
             if let Ok(sample) = reply.result() {
                 let bytes = sample.payload().to_bytes();
-                return serde_json::from_slice(&bytes).map_err(|e| {
+                return crate::Facts::from_json(&bytes).map_err(|e| {
                     fail1(anyhow!(
                         "the launcher at {endpoint} answered {k} with something else than its facts ({e}): run the same anticipate version on both hosts"
                     ))

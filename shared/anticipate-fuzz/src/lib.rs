@@ -144,12 +144,13 @@ pub fn frame(data: &[u8]) {
 }
 
 /// The run's facts as a launcher answers them to a serving host or a
-/// remote tool (`meta/run`, JSON): decoded as `fetch_facts` does, then
+/// remote tool (`meta/run`, JSON): decoded as `fetch_facts` does
+/// (`Facts::from_json`), then
 /// what `serve` asks of them (the build's types, the camera, the mode and
 /// the readers' buffer). Facts that decode describe a run that can be
 /// served: its buffer is bounded.
 pub fn run_facts(data: &[u8]) {
-    let Ok(facts) = serde_json::from_slice::<anticipate_bridge::Facts>(data) else {
+    let Ok(facts) = anticipate_bridge::Facts::from_json(data) else {
         return;
     };
     let _ = facts.mismatch();

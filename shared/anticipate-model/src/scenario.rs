@@ -10,6 +10,11 @@ use std::path::{Path, PathBuf};
 /// The report's experiment as docs/report.md fixes it (`deploy/scenarios/paper.toml`).
 pub const PAPER_TOML: &str = include_str!("../../../deploy/scenarios/paper.toml");
 
+/// The longest perception delay, in ticks (1,000 s at 100 Hz): every
+/// reader's buffer grows with it (`reference::lockstep_window`), so a delay
+/// from a file or a peer is bounded before any buffer is made of it.
+pub const MAX_DELAY_TICKS: u64 = 100_000;
+
 /// A whole scenario. Every key is optional; an absent key takes the default
 /// shown, which together make the report's experiment.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -383,12 +388,12 @@ impl Scenario {
         }
         self.validate_world(&c)?;
         let d = self.perception.delay_ticks;
-        if d < 1 || d >= self.ticks() {
+        if d < 1 || d >= self.ticks() || d > MAX_DELAY_TICKS {
             return Err(c.bad(
                 "perception.delay_ticks",
                 d.to_string(),
                 &format!(
-                    "must be at least 1 and less than the {} ticks of the run",
+                    "must be at least 1, less than the {} ticks of the run and at most {MAX_DELAY_TICKS}",
                     self.ticks()
                 ),
             ));

@@ -302,6 +302,9 @@ fn load<'a>(
     let recorded = RunInfo::from_pairs(|k| meta.get(k).cloned()).ok_or_else(|| {
         bad("it has no anticipate run metadata (was it written by `anticipate record`?)".to_owned())
     })?;
+    recorded
+        .check()
+        .map_err(|e| bad(format!("its run metadata is not a run's: {e}")))?;
     // The recorded pipeline's graph: with the camera the world writes frames.
     graph::set_camera(recorded.camera);
     let names = match wanted.is_empty() {

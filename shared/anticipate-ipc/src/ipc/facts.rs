@@ -11,7 +11,8 @@ pub(super) fn from_attributes(a: &iceoryx2::service::attribute::AttributeSet) ->
         let key = AttributeKey::new(k.as_bytes()).ok()?;
         a.key_value(&key, 0).map(|v| v.to_string())
     };
-    RunInfo::from_pairs(get)
+    // Facts no run could have are none (a tool then waits or says no run).
+    RunInfo::from_pairs(get).filter(|i| i.check().is_ok())
 }
 
 /// What a topic created with these facts requires of its attributes.

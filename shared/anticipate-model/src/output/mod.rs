@@ -541,7 +541,38 @@ impl RunInfo {
         ]
     }
 
-    /// Reads the pairs back.
+    /// Why these facts cannot be a run's (they come from outside: a
+    /// recording, a launcher on another host, a topic's attributes): a
+    /// rate, a length and a delay a scenario could have, the delay's
+    /// readers' buffers bounded with them (`reference::lockstep_window`).
+    pub fn check(&self) -> Result<(), String> {
+        if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1e6) {
+            return Err(format!(
+                "anticipate.rate_hz = {:?} is not a rate (above 0, at most 1e6 Hz)",
+                self.rate_hz
+            ));
+        }
+        if !(1..=1_000_000_000_000).contains(&self.ticks) {
+            return Err(format!(
+                "anticipate.ticks = {} is not between 1 and 1e12",
+                self.ticks
+            ));
+        }
+        if self.delay_ticks >= self.ticks || self.delay_ticks > crate::scenario::MAX_DELAY_TICKS {
+            return Err(format!(
+                "anticipate.delay_ticks = {} is not below the run's {} ticks and at most {}",
+                self.delay_ticks,
+                self.ticks,
+                crate::scenario::MAX_DELAY_TICKS
+            ));
+        }
+        if self.threshold.is_nan() {
+            return Err("anticipate.threshold is not a number".into());
+        }
+        Ok(())
+    }
+
+    /// Reads the pairs back (`check` says whether they can be a run's).
     pub fn from_pairs(get: impl Fn(&str) -> Option<String>) -> Option<Self> {
         Some(Self {
             rate_hz: get("anticipate.rate_hz")?.parse().ok()?,
@@ -594,6 +625,47 @@ mod tests {
         assert_eq!(m.causes.world_late, 7);
         assert_eq!(m.misses(), 8);
         assert_eq!(m.longest_stall_ns, 77_000_000 - 200_000);
+    }
+
+    #[test]
+    fn run_facts_no_run_could_have_are_refused_naming_the_key() {
+        let good = RunInfo {
+            rate_hz: 100.0,
+            delay_ticks: 65,
+            ticks: 10_000,
+            mode: RunMode::LockStep,
+            anticipation: true,
+            threshold: 3.0,
+            method: "paper".into(),
+            camera: false,
+            metres_per_pixel: None,
+        };
+        assert_eq!(good.check(), Ok(()));
+        let bad = |f: &dyn Fn(&mut RunInfo), key: &str| {
+            let mut i = good.clone();
+            f(&mut i);
+            let e = i.check().err().unwrap_or_default();
+            assert!(e.starts_with(key), "{key}: {e}");
+        };
+        bad(&|i| i.rate_hz = f64::NAN, "anticipate.rate_hz");
+        bad(&|i| i.rate_hz = -1.0, "anticipate.rate_hz");
+        bad(&|i| i.ticks = 0, "anticipate.ticks");
+        bad(&|i| i.delay_ticks = 10_000, "anticipate.delay_ticks");
+        bad(
+            &|i| {
+                i.ticks = u64::MAX / 4;
+                i.delay_ticks = u64::MAX / 8;
+            },
+            "anticipate.ticks",
+        );
+        bad(
+            &|i| {
+                i.ticks = 1_000_000;
+                i.delay_ticks = 500_000;
+            },
+            "anticipate.delay_ticks",
+        );
+        bad(&|i| i.threshold = f64::NAN, "anticipate.threshold");
     }
 
     #[test]
