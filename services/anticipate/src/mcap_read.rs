@@ -55,7 +55,18 @@ impl Iterator for Records<'_> {
                     continue;
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
-                    mcap::parse_record(opcode, data).map(Record::into_owned)
+                    if !PARSED.contains(&opcode) {
+                        continue;
+                    }
+                    if !lengths_fit(opcode, data) {
+                        // A length inside the record passes its end.
+                        Err(McapError::RecordTooLarge {
+                            opcode,
+                            len: data.len() as u64,
+                        })
+                    } else {
+                        mcap::parse_record(opcode, data).map(Record::into_owned)
+                    }
                 }
                 Err(e) => Err(e),
             };
@@ -63,6 +74,69 @@ impl Iterator for Records<'_> {
             return Some(r);
         }
         None
+    }
+}
+
+/// The records a reader of ours needs (schema, channel, message,
+/// metadata); the others are passed over unparsed.
+const PARSED: [u8; 4] = [0x03, 0x04, 0x05, 0x0C];
+
+/// Whether every length that a record of `opcode` declares inside its
+/// `body` fits in what is left of it (the MCAP specification's layouts).
+/// mcap's parser reserves a string's declared length before it reads it:
+/// 4 GiB for a four-byte lie (the fuzz target `recording` found it).
+fn lengths_fit(opcode: u8, body: &[u8]) -> bool {
+    let mut w = Walk(body);
+    match opcode {
+        // Schema: id, name, encoding, data (u32 length).
+        0x03 => w
+            .skip(2)
+            .and_then(|()| w.string())
+            .and_then(|()| w.string())
+            .and_then(|()| w.string()),
+        // Channel: id, schema id, topic, message encoding, metadata.
+        0x04 => w
+            .skip(4)
+            .and_then(|()| w.string())
+            .and_then(|()| w.string())
+            .and_then(|()| w.map()),
+        // Metadata: name, metadata.
+        0x0C => w.string().and_then(|()| w.map()),
+        _ => Some(()),
+    }
+    .is_some()
+}
+
+/// A cursor over a record's body that refuses to pass its end.
+struct Walk<'a>(&'a [u8]);
+
+impl<'a> Walk<'a> {
+    fn take(&mut self, n: usize) -> Option<&'a [u8]> {
+        let (head, rest) = self.0.split_at_checked(n)?;
+        self.0 = rest;
+        Some(head)
+    }
+    fn skip(&mut self, n: usize) -> Option<()> {
+        self.take(n).map(|_| ())
+    }
+    fn len(&mut self) -> Option<usize> {
+        let b = self.take(4)?;
+        usize::try_from(u32::from_le_bytes([b[0], b[1], b[2], b[3]])).ok()
+    }
+    /// A string or byte array: a u32 length, then that many bytes.
+    fn string(&mut self) -> Option<()> {
+        let n = self.len()?;
+        self.skip(n)
+    }
+    /// A map of strings: a u32 length in bytes, then keys and values.
+    fn map(&mut self) -> Option<()> {
+        let n = self.len()?;
+        let mut entries = Walk(self.take(n)?);
+        while !entries.0.is_empty() {
+            entries.string()?;
+            entries.string()?;
+        }
+        Some(())
     }
 }
 
@@ -140,6 +214,30 @@ mod tests {
         f.extend_from_slice(&[0; 32]);
         let got: Vec<_> = messages(&f).collect();
         assert!(matches!(got.as_slice(), [Err(_)]), "{got:?}");
+    }
+
+    #[test]
+    fn a_string_longer_than_its_record_is_an_error_not_an_allocation() {
+        // A metadata record whose name claims 4 GiB.
+        let mut body = u32::MAX.to_le_bytes().to_vec();
+        body.extend_from_slice(b"anticipate");
+        let f = file(&[(0x0C, body)]);
+        let got: Vec<_> = records(&f).collect();
+        assert!(matches!(got.as_slice(), [Err(_), ..]), "{got:?}");
+        let mut map = Vec::new();
+        for s in ["k", "v"] {
+            map.extend_from_slice(&(s.len() as u32).to_le_bytes());
+            map.extend_from_slice(s.as_bytes());
+        }
+        let mut ok = 1u32.to_le_bytes().to_vec();
+        ok.push(b'm');
+        ok.extend_from_slice(&(map.len() as u32).to_le_bytes());
+        ok.extend_from_slice(&map);
+        assert!(lengths_fit(0x0C, &ok));
+        let mut lying = ok.clone();
+        let at = 1 + 4 + 4 + 4 + 1;
+        lying[at..at + 4].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(!lengths_fit(0x0C, &lying));
     }
 
     #[test]
