@@ -14,9 +14,12 @@ use anticipate_model::camera::{CameraConfig, Encoding, Tracker};
 use anticipate_model::{Control, Params, State};
 use std::path::Path;
 
+/// A target's body: one input, no result (a broken promise panics).
+pub type Body = fn(&[u8]);
+
 /// Every target: its name (the file in `fuzz/fuzz_targets/` and the
 /// folders of its inputs) and its body.
-pub const TARGETS: &[(&str, fn(&[u8]))] = &[
+pub const TARGETS: &[(&str, Body)] = &[
     ("link_sample", link_sample),
     ("frame", frame),
     ("run_facts", run_facts),

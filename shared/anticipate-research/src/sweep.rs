@@ -77,7 +77,7 @@ pub fn parse_range(set: &str) -> Result<(String, Vec<f64>), SweepError> {
     // Counted in floating point first: a range of 1e100 steps would
     // saturate the cast and wrap the count to none (fuzz target sweep_set).
     let steps = ((to - from) / step + 1e-9).floor();
-    if !(steps < 100_000.0) {
+    if steps.is_nan() || steps >= 100_000.0 {
         return Err(SweepError(format!(
             "--set {set:?}: {} values is too many (at most 100000)",
             steps + 1.0
