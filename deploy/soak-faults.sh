@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Faults combined (issue #37): for SOAK_S seconds (default 1800), rounds of
-# the pipeline with --restart and adaptive-response served from a second
+# the pipeline with --restart and event-detector served from a second
 # network namespace over the link (two namespaces joined by a veth, as
 # tests/netns.rs makes them), one round in three in lock-step, the others
 # in real time, while the script kills a random local stage, blinks the
@@ -12,7 +12,10 @@
 # What each round must show: a lock-step round's trace.csv is simulate's,
 # byte for byte; a real-time round accounts for every tick (rows plus
 # incomplete rows), every deadline miss by cause and every refusal by
-# reason (summary.json); a round on the filled disk fails naming the file
+# reason (summary.json), and a killed stage is restarted (summary.json's
+# restarts), except adaptive-response, the remote stage's neighbour, whose
+# kill ends the run as designed (exit 1, naming why: a remote process keeps
+# no history to replay to it); a round on the filled disk fails naming the file
 # it could not write and leaves nothing half-written, and the next round
 # works. Over all rounds: every process's largest RSS (sampled each
 # second), and at the end no shared memory, folder or namespace left.
@@ -62,7 +65,7 @@ inB() { ip netns exec "$B" env ANTICIPATE_DOMAIN="$domB" "$@"; }
 # ticks), real time 30 s; the reference trace of the lock-step one.
 printf '[time]\nduration_s = 300.0\n' > "$work/lockstep.toml"
 printf '[time]\nduration_s = 30.0\n' > "$work/realtime.toml"
-"$bin/anticipate" simulate --scenario "$work/lockstep.toml" --out "$work/sim" --no-plots > /dev/null
+"$bin/anticipate" simulate --scenario "$work/lockstep.toml" --out "$work/sim" --no-plots > /dev/null 2>&1
 sim_sum=$(sha256sum < "$work/sim/trace.csv")
 
 # RSS (KiB) of every process of ours, by name, once a second, into $work/rss.
@@ -81,7 +84,7 @@ rss_sampler() {
 rss_sampler &
 kids+=($!)
 
-stage_pid() { pgrep -f -- "^[^ ]*$1 --namespace $2 " | head -1; }
+stage_pid() { pgrep -f -- "^[^ ]*/$1 .*--namespace $2 " | head -1; }
 
 # The faults of one round, in the background while it runs: each at a
 # random moment, what it did into $work/faults.$round.
@@ -89,11 +92,6 @@ faults() {
     local round=$1 ns=$2 out=$3 fill=$4 lockstep=$5 f="$work/faults.$1"
     local t0=$SECONDS
     while [ ! -e "$out/trace.csv.partial" ] && [ $((SECONDS - t0)) -lt 60 ]; do sleep 0.2; done
-    sleep "0.$((RANDOM % 9 + 1))"
-    local svcs=(world-simulator delayed-perception anticipating-response event-detector)
-    local svc=${svcs[$((RANDOM % 4))]} pid
-    pid=$(stage_pid "$svc" "$ns" || true)
-    [ -n "$pid" ] && kill -KILL "$pid" && echo "killed $svc" >> "$f"
     sleep "0.$((RANDOM % 9 + 1))"
     ip -n "$B" link set "$vb" down && sleep 0.3 && ip -n "$B" link set "$vb" up && echo "link blinked 300 ms" >> "$f"
     inA "$forge" local "$ns" >> "$f" 2>&1 || echo "local forge failed" >> "$f"
@@ -113,10 +111,17 @@ faults() {
         rm -f "$disk/fill"
         echo "disk freed" >> "$f"
     fi
+    # Last, so that the faults above meet a live run.
+    sleep "0.$((RANDOM % 9 + 1))"
+    local svcs=(world-simulator delayed-perception anticipating-response adaptive-response)
+    local svc=${svcs[$((RANDOM % 4))]} pid
+    pid=$(stage_pid "$svc" "$ns" || true)
+    [ -n "$pid" ] && kill -KILL "$pid" && echo "killed $svc" >> "$f"
+    return 0
 }
 
 start=$SECONDS
-round=0
+round=${SOAK_FIRST_ROUND:-0}
 printf 'round\tmode\tfaults\texit\tticks\trows\tincomplete\tmisses\tmiss causes\trefused\trestarts\tverdict\n' > "$log"
 while [ $((SECONDS - start)) -lt "$secs" ]; do
     ns="$tag-r$round"
@@ -125,7 +130,7 @@ while [ $((SECONDS - start)) -lt "$secs" ]; do
     fill=$(( round % 5 == 4 ))
     mode=realtime
     args=(--namespace "$ns" --out "$out" --no-plots --restart --listen "$ep" --insecure
-        --remote adaptive-response --connect-timeout-s 60)
+        --remote event-detector --connect-timeout-s 60)
     if [ "$lockstep" = 1 ]; then
         mode=lockstep
         args+=(--lockstep --scenario "$work/lockstep.toml")
@@ -134,7 +139,7 @@ while [ $((SECONDS - start)) -lt "$secs" ]; do
     fi
     inA "$bin/anticipate" launch "${args[@]}" > "$work/launch.$round" 2>&1 &
     lp=$!
-    inB "$bin/anticipate" serve adaptive-response --namespace "$ns" --connect "$ep" \
+    inB "$bin/anticipate" serve event-detector --namespace "$ns" --connect "$ep" \
         --out "$work/serve$round" > "$work/serve.$round" 2>&1 &
     sp=$!
     faults "$round" "$ns" "$out" "$fill" "$lockstep" &
@@ -143,17 +148,18 @@ while [ $((SECONDS - start)) -lt "$secs" ]; do
     wait "$lp" || code=$?
     wait "$sp" || true
     wait "$fp" || true
-    python3 - "$round" "$mode" "$code" "$out" "$work" "$sim_sum" "$fill" >> "$log" <<'PY'
+    want=$([ "$lockstep" = 1 ] && echo 30000 || echo 3000)
+    python3 - "$round" "$mode" "$code" "$out" "$work" "$sim_sum" "$fill" "$want" >> "$log" <<'PY'
 import hashlib, json, os, sys
-round_, mode, code, out, work, sim_sum, fill = sys.argv[1:]
+round_, mode, code, out, work, sim_sum, fill, want = sys.argv[1:]
 faults = open(os.path.join(work, f"faults.{round_}")).read().strip().splitlines() if os.path.exists(os.path.join(work, f"faults.{round_}")) else []
-kinds = [l for l in faults if not l.startswith("forge:")]
-forged = sum(int(l.split()[1]) for l in faults if l.startswith("forge:"))
+kinds = [l for l in faults if not l.startswith("forge: ") or not l.split()[1].isdigit()]
+forged = sum(int(l.split()[1]) for l in faults if l.startswith("forge:") and l.split()[1].isdigit())
 try:
     s = json.load(open(os.path.join(out, "summary.json")))
 except Exception:
     s = {}
-ticks = s.get("ticks", 0)
+ticks = int(want)
 trace = os.path.join(out, "trace.csv")
 rows = max(sum(1 for _ in open(trace)) - 1, 0) if os.path.exists(trace) else 0
 inc = s.get("rows_incomplete", 0)
@@ -166,7 +172,11 @@ if (s.get("link") or {}).get("refused"):
 restarts = len(s.get("restarts", []))
 left = [f for f in os.listdir(out) if f.endswith(".partial")] if os.path.isdir(out) else []
 said = open(os.path.join(work, f"launch.{round_}")).read()
-if fill == "1" and code != "0":
+neighbour = "killed adaptive-response" in faults
+if neighbour and code == "1":
+    ok = "adaptive-response was killed by signal 9 (SIGKILL) and was not restarted: its neighbour event-detector is external" in said
+    verdict = "ended as designed (exit 1, said why): the remote stage's neighbour cannot be restarted" if ok else f"BAD: {said[-300:]!r}"
+elif fill == "1" and code != "0":
     ok = ("trace.csv" in said or "summary.json" in said) and not left
     verdict = "failed naming its file, nothing half-written" if ok else f"BAD: full disk {left} {said[-300:]!r}"
 elif code != "0":
@@ -180,14 +190,21 @@ else:
 print("\t".join(map(str, [round_, mode, "; ".join(kinds) + f"; {forged} forged", code, ticks, rows, inc, misses,
                           json.dumps(causes), json.dumps(refused), restarts, verdict])))
 PY
-    tail -1 "$log" | cut -f1,2,4,12 | tr '\t' ' ' >&2
+    tail -1 "$log" | cut -f1,2,3,4,10,12 | tr '\t' ' ' >&2
+    [ -n "${SOAK_KEEP:-}" ] && cp -r "$out" "$SOAK_KEEP/r$round" && cp "$work/launch.$round" "$work/serve.$round" "$SOAK_KEEP/"
     rm -rf "$out" "$work/serve$round"
     round=$((round + 1))
 done
 kill "${kids[@]}" 2> /dev/null || true
 sleep 1
-leftover_shm=$(ls /dev/shm | grep -c -e "$domA" -e "$domB" || true)
-leftover_dirs=$(ls -d /tmp/anticipate-"$domA"* /tmp/anticipate-"$domB"* /dev/shm/anticipate-"$domA"-* 2> /dev/null | wc -l)
+# What is left of the runs: iceoryx2's nodes and services in the soak's
+# domains, their shared memory (each domain's one management file aside),
+# checkpoint folders, and the network namespaces. The domains' own folders
+# and management files, which iceoryx2 keeps for the next process of the
+# domain, are then removed with the namespaces.
+leftover_shm=$( (ls /dev/shm | grep -e "$domA" -e "$domB" | grep -v 'global_mgmt$' || true) | wc -l)
+leftover_dirs=$( (find /tmp/anticipate-"$domA" /tmp/anticipate-"$domB" -mindepth 2 2> /dev/null; ls -d /dev/shm/anticipate-"$domA"-* 2> /dev/null || true) | wc -l)
+rm -rf /tmp/anticipate-"$domA" /tmp/anticipate-"$domB" /dev/shm/anticipate_"$domA"_* /dev/shm/anticipate_"$domB"_*
 python3 - "$work" "$secs" "$leftover_shm" "$leftover_dirs" "$round" <<'PY'
 import collections, datetime, os, sys
 work, secs, shm, dirs, rounds = sys.argv[1:]
@@ -202,7 +219,7 @@ commit = os.popen("git rev-parse --short HEAD 2>/dev/null").read().strip()
 cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
 out = [f"## Faults combined\n",
        f"`sudo deploy/soak-faults.sh` (SOAK_S={secs}) on {datetime.date.today()}, commit {commit}, {os.cpu_count()} cores ({cpu}): "
-       f"{rounds} rounds, {len(bad)} of them not as they must be. Leftovers at the end: {shm} shared-memory files and {dirs} folders of the soak's domains.\n",
+       f"{int(rounds) - int(os.environ.get('SOAK_FIRST_ROUND', '0'))} rounds, {len(bad)} of them not as they must be. Left at the end: {shm} shared-memory files, {dirs} iceoryx2 nodes, services or checkpoint folders of the soak's domains.\n",
        "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 out += ["| " + " | ".join(r) + " |" for r in rows]
 out += ["", "Largest RSS of each process, over every round (KiB, sampled each second):", "",

@@ -2,14 +2,20 @@
 //! running pipeline, as a buggy tool or a stranger would, and says how
 //! many. `forge local NS` publishes in this host's domain
 //! (`ANTICIPATE_DOMAIN`) on `control` and `drive`; `forge link NS
-//! ENDPOINT` puts on the link's `control` key as an unknown zenoh peer.
+//! ENDPOINT` puts on the link's `detection` key as an unknown zenoh peer
+//! (what a launcher takes from a remote `event-detector`).
 //! Each waits for the run to pass tick 100, then sends one burst: a tick
 //! beyond any run, tick 0 (behind), ticks just ahead and 300 ahead, and on
 //! the link a short payload, another type's tag and NaN. The pipeline must
-//! refuse and count every one (`refused` in summary.json).
+//! refuse (and but for those behind, count in summary.json's
+//! `samples_refused`) every one it cannot tell from its own: locally a
+//! forged next tick in real time is taken as the stream's, and the real
+//! one after it is behind.
 
 use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, raw};
-use anticipate_ipc::samples::{ControlSample, DriveSample, Header, HasHeader, PerceptSample};
+use anticipate_ipc::samples::{
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, HasHeader, Header,
+};
 use anticipate_ipc::topics::Namespace;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -41,14 +47,24 @@ fn past_100(mut newest: impl FnMut() -> u64, wait: Duration) -> Result<u64, Stri
     }
 }
 
-fn local(ns: &Namespace) -> Result<u64, String> {
-    let me = Ipc::new(ns, &format!("forger-{}", std::process::id()), Mode::RealTime, 256)
+/// The forger's node and ports in the run's mode (a lock-step run's topics
+/// do not overflow, a real-time run's do: iceoryx2 opens only the same).
+type Ports = (Ipc, ipc::Inbox<DriveSample>, Outbox<ControlSample>, Outbox<DriveSample>);
+
+fn ports(ns: &Namespace, mode: Mode) -> Result<Ports, String> {
+    let me = Ipc::new(ns, &format!("forger-{}", std::process::id()), mode, 256)
         .map_err(|e| e.to_string())?;
     let drive_in = me
         .subscribe::<DriveSample>("forger", false, false)
         .map_err(|e| e.to_string())?;
-    let mut control: Outbox<ControlSample> = me.publish().map_err(|e| e.to_string())?;
-    let mut drive: Outbox<DriveSample> = me.publish().map_err(|e| e.to_string())?;
+    let control = me.publish().map_err(|e| e.to_string())?;
+    let drive = me.publish().map_err(|e| e.to_string())?;
+    Ok((me, drive_in, control, drive))
+}
+
+fn local(ns: &Namespace) -> Result<u64, String> {
+    let (_me, drive_in, mut control, mut drive) =
+        ports(ns, Mode::RealTime).or_else(|_| ports(ns, Mode::LockStep))?;
     let mut seen = 0;
     let newest = past_100(
         || {
@@ -65,6 +81,8 @@ fn local(ns: &Namespace) -> Result<u64, String> {
     }
     control.flush().map_err(|e| e.to_string())?;
     drive.flush().map_err(|e| e.to_string())?;
+    // The readers take them from this publisher: it stays a moment.
+    std::thread::sleep(Duration::from_millis(500));
     Ok(sent)
 }
 
@@ -81,15 +99,17 @@ fn link(ns: &Namespace, endpoint: &str) -> Result<u64, String> {
         cfg.insert_json5(k, &v).map_err(|e| format!("zenoh config {k}: {e}"))?;
     }
     let session = zenoh::open(cfg).wait().map_err(|e| e.to_string())?;
-    let percept = session
-        .declare_subscriber(format!("anticipate/{ns}/percept"))
+    // The run's progress from `adaptive`, which the launcher sends the
+    // remote event-detector reliably.
+    let adaptive = session
+        .declare_subscriber(format!("anticipate/{ns}/adaptive"))
         .wait()
         .map_err(|e| e.to_string())?;
     let mut seen = 0;
     let newest = past_100(
         || {
-            while let Ok(Some(s)) = percept.try_recv() {
-                if let Some(p) = raw::from_bytes::<PerceptSample>(&s.payload().to_bytes()) {
+            while let Ok(Some(s)) = adaptive.try_recv() {
+                if let Some(p) = raw::from_bytes::<AdaptiveSample>(&s.payload().to_bytes()) {
                     seen = seen.max(p.header.tick);
                 }
             }
@@ -97,19 +117,23 @@ fn link(ns: &Namespace, endpoint: &str) -> Result<u64, String> {
         },
         Duration::from_secs(60),
     )?;
-    let tag = raw::type_tag::<ControlSample>();
-    let whole = |tick: u64, u: f64| {
-        let mut s: ControlSample = forged(tick);
-        s.u = [u, u];
+    let tag = raw::type_tag::<DetectionSample>();
+    let whole = |tick: u64, b: f64| {
+        let mut s: DetectionSample = forged(tick);
+        s.b = b;
         raw::to_bytes(&s).to_vec()
     };
-    let key = format!("anticipate/{ns}/control");
+    let key = format!("anticipate/{ns}/detection");
     let mut sent = 0;
     for (bytes, t) in [
         (whole(FAR, 0.0), tag.clone()),
         (whole(0, 0.0), tag.clone()),
         (whole(newest + 300, 0.0), tag.clone()),
-        (whole(newest + 1, f64::NAN), tag.clone()),
+        // Not NaN at the next tick: on a link without TLS (`--insecure`)
+        // a stranger's well-formed next tick cannot be told from the
+        // stage's own (deploy/certs.sh and quic/ make strangers unable to
+        // put at all: tests/link_trust.rs).
+        (whole(0, f64::NAN), tag.clone()),
         (whole(newest + 1, 0.0)[..40].to_vec(), tag.clone()),
         (whole(newest + 1, 0.0), "anticipate::Other/96".to_owned()),
     ] {
