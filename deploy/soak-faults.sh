@@ -97,11 +97,10 @@ faults() {
     inA "$forge" local "$ns" >> "$f" 2>&1 || echo "local forge failed" >> "$f"
     ip netns exec "$B" "$forge" link "$ns" "$ep" >> "$f" 2>&1 || echo "link forge failed" >> "$f"
     inA "$bin/anticipate" tap drive --namespace "$ns" --count 20 > /dev/null 2>> "$f" && echo "tap attached, detached" >> "$f"
-    inA "$bin/anticipate" record --namespace "$ns" --out "$work/rec.$round.mcap" > /dev/null 2>&1 &
-    local rp=$!
-    sleep 2
-    kill -INT "$rp" 2> /dev/null || true
-    wait "$rp" 2> /dev/null || true
+    # In the foreground under timeout: a background job of a script
+    # ignores SIGINT, and so would the recorder.
+    timeout -s INT 2 ip netns exec "$A" env ANTICIPATE_DOMAIN="$domA" \
+        "$bin/anticipate" record --namespace "$ns" --out "$work/rec.$round.mcap" > /dev/null 2>&1 || true
     rm -f "$work/rec.$round.mcap"
     echo "record attached 2 s, detached" >> "$f"
     if [ "$fill" = 1 ]; then
