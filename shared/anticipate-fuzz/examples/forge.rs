@@ -5,12 +5,11 @@
 //! ENDPOINT` puts on the link's `detection` key as an unknown zenoh peer
 //! (what a launcher takes from a remote `event-detector`).
 //! Each waits for the run to pass tick 100, then sends one burst: a tick
-//! beyond any run, tick 0 (behind), ticks just ahead and 300 ahead, and on
-//! the link a short payload, another type's tag and NaN. The pipeline must
-//! refuse (and but for those behind, count in summary.json's
-//! `samples_refused`) every one it cannot tell from its own: locally a
-//! forged next tick in real time is taken as the stream's, and the real
-//! one after it is behind.
+//! beyond any run, tick 0 (behind), one 300 ahead, and on the link a short
+//! payload, another type's tag and NaN. The pipeline must refuse every one
+//! (and, but for those behind, count it in summary.json's
+//! `samples_refused`). Not sent: a well-formed next tick, which neither
+//! the local topics nor a link without TLS can tell from the stream's own.
 
 use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, raw};
 use anticipate_ipc::samples::{
@@ -74,7 +73,11 @@ fn local(ns: &Namespace) -> Result<u64, String> {
         Duration::from_secs(60),
     )?;
     let mut sent = 0;
-    for tick in [newest + 1, newest + 2, newest + 300, 0, FAR] {
+    // Not the next tick or the one after: a well-formed sample of those,
+    // from a publisher in the run's own domain, is taken as the stream's
+    // (in lock-step it changes the trace; in real time its stamps are
+    // believed): RELIABILITY.md, "Faults combined".
+    for tick in [newest + 300, 0, FAR] {
         control.forward(forged(tick)).map_err(|e| e.to_string())?;
         drive.forward(forged(tick)).map_err(|e| e.to_string())?;
         sent += 2;
