@@ -61,9 +61,10 @@ mount -t tmpfs -o size=32m tmpfs "$disk"
 inA() { ip netns exec "$A" env ANTICIPATE_DOMAIN="$domA" "$@"; }
 inB() { ip netns exec "$B" env ANTICIPATE_DOMAIN="$domB" "$@"; }
 
-# The rounds' scenarios: lock-step long enough for its faults (30,000
-# ticks), real time 30 s; the reference trace of the lock-step one.
-printf '[time]\nduration_s = 300.0\n' > "$work/lockstep.toml"
+# The rounds' scenarios: lock-step long enough for all its faults, the
+# kill last (100,000 ticks, about 25 s here), real time 30 s; the
+# reference trace of the lock-step one.
+printf '[time]\nduration_s = 1000.0\n' > "$work/lockstep.toml"
 printf '[time]\nduration_s = 30.0\n' > "$work/realtime.toml"
 "$bin/anticipate" simulate --scenario "$work/lockstep.toml" --out "$work/sim" --no-plots > /dev/null 2>&1
 sim_sum=$(sha256sum < "$work/sim/trace.csv")
@@ -147,7 +148,7 @@ while [ $((SECONDS - start)) -lt "$secs" ]; do
     wait "$lp" || code=$?
     wait "$sp" || true
     wait "$fp" || true
-    want=$([ "$lockstep" = 1 ] && echo 30000 || echo 3000)
+    want=$([ "$lockstep" = 1 ] && echo 100000 || echo 3000)
     python3 - "$round" "$mode" "$code" "$out" "$work" "$sim_sum" "$fill" "$want" >> "$log" <<'PY'
 import hashlib, json, os, sys
 round_, mode, code, out, work, sim_sum, fill, want = sys.argv[1:]
