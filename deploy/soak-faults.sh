@@ -56,7 +56,8 @@ ip -n "$A" addr add 10.233.0.1/24 dev "$va"
 ip -n "$B" addr add 10.233.0.2/24 dev "$vb"
 for d in "$A lo" "$A $va" "$B lo" "$B $vb"; do ip -n ${d% *} link set "${d#* }" up; done
 mkdir -p "$disk"
-mount -t tmpfs -o size=32m tmpfs "$disk"
+# Room for a lock-step round's trace (100,000 rows, 30 MB) twice over.
+mount -t tmpfs -o size=128m tmpfs "$disk"
 
 inA() { ip netns exec "$A" env ANTICIPATE_DOMAIN="$domA" "$@"; }
 inB() { ip netns exec "$B" env ANTICIPATE_DOMAIN="$domB" "$@"; }
@@ -98,8 +99,8 @@ faults() {
     inA "$forge" local "$ns" >> "$f" 2>&1 || echo "local forge failed" >> "$f"
     ip netns exec "$B" "$forge" link "$ns" "$ep" >> "$f" 2>&1 || echo "link forge failed" >> "$f"
     inA "$bin/anticipate" tap drive --namespace "$ns" --count 20 > /dev/null 2>> "$f" && echo "tap attached, detached" >> "$f"
-    # In the foreground under timeout: a background job of a script
-    # ignores SIGINT, and so would the recorder.
+    # In the foreground under timeout: with `&` around a shell function,
+    # SIGINT went to its subshell (which, a background job, ignores it).
     timeout -s INT 2 ip netns exec "$A" env ANTICIPATE_DOMAIN="$domA" \
         "$bin/anticipate" record --namespace "$ns" --out "$work/rec.$round.mcap" > /dev/null 2>&1 || true
     rm -f "$work/rec.$round.mcap"
