@@ -195,7 +195,8 @@ fn a_second_pipeline_in_a_namespace_in_use_is_refused_and_the_first_is_unaffecte
         std::thread::sleep(Duration::from_millis(20));
     }
     let second = launch(&ns, &tmp.path().join("second"), &["--lockstep"]).wait();
-    assert_eq!(code(&second.status), 1, "{}", show(&second));
+    // Bad input (issue #37): exit 2, with nothing written (tests/bad_input.rs).
+    assert_eq!(code(&second.status), 2, "{}", show(&second));
     let err = String::from_utf8_lossy(&second.stderr);
     assert!(err.contains(&format!("namespace {ns} is in use")), "{err}");
     assert_eq!(

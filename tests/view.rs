@@ -632,7 +632,8 @@ fn off_loopback_the_view_needs_its_token() {
         );
         return;
     }
-    if !have_command("ip") {
+    let ip = Command::new("ip").arg("-V").output();
+    if !ip.is_ok_and(|o| o.status.success()) {
         skip(
             "ip (iproute2)",
             "to bring up lo in the test's network namespace",

@@ -543,8 +543,9 @@ impl RunInfo {
 
     /// Why these facts cannot be a run's (they come from outside: a
     /// recording, a launcher on another host, a topic's attributes): a
-    /// rate, a length and a delay a scenario could have, the delay's
-    /// readers' buffers bounded with them (`reference::lockstep_window`).
+    /// rate and a length a scenario could have, and a delay within the
+    /// scenarios' bound, by which every reader's buffer is sized
+    /// (`reference::lockstep_window`).
     pub fn check(&self) -> Result<(), String> {
         if !(self.rate_hz.is_finite() && self.rate_hz > 0.0 && self.rate_hz <= 1e6) {
             return Err(format!(
@@ -558,11 +559,10 @@ impl RunInfo {
                 self.ticks
             ));
         }
-        if self.delay_ticks >= self.ticks || self.delay_ticks > crate::scenario::MAX_DELAY_TICKS {
+        if self.delay_ticks > crate::scenario::MAX_DELAY_TICKS {
             return Err(format!(
-                "anticipate.delay_ticks = {} is not below the run's {} ticks and at most {}",
+                "anticipate.delay_ticks = {} is more than {}",
                 self.delay_ticks,
-                self.ticks,
                 crate::scenario::MAX_DELAY_TICKS
             ));
         }
@@ -650,7 +650,6 @@ mod tests {
         bad(&|i| i.rate_hz = f64::NAN, "anticipate.rate_hz");
         bad(&|i| i.rate_hz = -1.0, "anticipate.rate_hz");
         bad(&|i| i.ticks = 0, "anticipate.ticks");
-        bad(&|i| i.delay_ticks = 10_000, "anticipate.delay_ticks");
         bad(
             &|i| {
                 i.ticks = u64::MAX / 4;
