@@ -74,6 +74,8 @@ sim_sum=$(sha256sum < "$work/sim/trace.csv")
 rss_sampler() {
     while :; do
         for p in /proc/[0-9]*; do
+            # The soak's own processes only: their command lines name its domains or namespaces.
+            tr '\0' ' ' < "$p/cmdline" 2> /dev/null | grep -q -- "$tag" || continue
             c=$(cat "$p/comm" 2> /dev/null) || continue
             case "$c" in
                 anticipate|world-simulator|delayed-percept*|adaptive-respon*|anticipating-re*|event-detector|ball-tracker|forge)
