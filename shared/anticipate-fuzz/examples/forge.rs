@@ -48,7 +48,12 @@ fn past_100(mut newest: impl FnMut() -> u64, wait: Duration) -> Result<u64, Stri
 
 /// The forger's node and ports in the run's mode (a lock-step run's topics
 /// do not overflow, a real-time run's do: iceoryx2 opens only the same).
-type Ports = (Ipc, ipc::Inbox<DriveSample>, Outbox<ControlSample>, Outbox<DriveSample>);
+type Ports = (
+    Ipc,
+    ipc::Inbox<DriveSample>,
+    Outbox<ControlSample>,
+    Outbox<DriveSample>,
+);
 
 fn ports(ns: &Namespace, mode: Mode) -> Result<Ports, String> {
     let me = Ipc::new(ns, &format!("forger-{}", std::process::id()), mode, 256)
@@ -99,7 +104,8 @@ fn link(ns: &Namespace, endpoint: &str) -> Result<u64, String> {
         ("scouting/multicast/enabled", "false".to_owned()),
         ("scouting/gossip/enabled", "false".to_owned()),
     ] {
-        cfg.insert_json5(k, &v).map_err(|e| format!("zenoh config {k}: {e}"))?;
+        cfg.insert_json5(k, &v)
+            .map_err(|e| format!("zenoh config {k}: {e}"))?;
     }
     let session = zenoh::open(cfg).wait().map_err(|e| e.to_string())?;
     // The run's progress from `adaptive`, which the launcher sends the
