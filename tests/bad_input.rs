@@ -136,7 +136,7 @@ fn a_replay_whose_launcher_is_gone_exits_at_once() {
         std::thread::sleep(Duration::from_millis(50));
     }
     std::thread::sleep(Duration::from_millis(500));
-    l.signal(rustix::process::Signal::KILL);
+    l.signal(rustix::process::Signal::TERM);
     let out = rep.wait();
     assert_eq!(code(&out.status), 1, "{}", show(&out));
     let err = String::from_utf8_lossy(&out.stderr);
