@@ -221,7 +221,10 @@ fn the_camera_runs_in_real_time_and_the_tools_see_its_frames() {
 /// each transport between two processes and reports every frame after
 /// the warm-up, none lost, with its latency and CPU (figures in
 /// BENCHMARKS.md; none are asserted here but that they were measured);
-/// a size that is no frame is refused naming it, exit 2.
+/// a size that is no frame is refused naming it, exit 2. At 10 frames a
+/// second: a frame topic keeps the newest two (a camera's), so a receiver
+/// the host stalls for over two periods loses one, which at 100 Hz the
+/// rest of the suite beside it made happen (3 and 11 of 20 lost).
 #[test]
 fn frames_bench_moves_every_frame_over_each_transport_and_reports_it() {
     let tmp = tempdir();
@@ -230,6 +233,8 @@ fn frames_bench_moves_every_frame_over_each_transport_and_reports_it() {
         "frames-bench",
         "--frames",
         "30",
+        "--rate-hz",
+        "10",
         "--sizes",
         "96,307200",
         "--json",

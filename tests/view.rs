@@ -663,8 +663,6 @@ fn off_loopback_the_view_needs_its_token() {
         &port.to_string(),
     ]);
     let v = Proc::spawn("anticipate view (own netns)", cmd);
-    let netns = std::fs::File::open(format!("/proc/{}/ns/net", v.pid()))
-        .unwrap_or_else(|e| panic!("the view's network namespace: {e}"));
     // The token, from the first line the view prints.
     let t0 = Instant::now();
     let token = loop {
@@ -682,6 +680,11 @@ fn off_loopback_the_view_needs_its_token() {
         std::thread::sleep(Duration::from_millis(50));
     };
     assert_eq!(token.len(), 32, "{token}");
+    // Only now: the process has left `unshare` (one pid, exec'd twice) for
+    // the view, so it is in the namespace (opened at spawn, under load, it
+    // was still the host's).
+    let netns = std::fs::File::open(format!("/proc/{}/ns/net", v.pid()))
+        .unwrap_or_else(|e| panic!("the view's network namespace: {e}"));
     let answers = std::thread::scope(|s| {
         s.spawn(|| {
             rustix::thread::move_into_link_name_space(
