@@ -142,6 +142,38 @@ fn a_replayed_lockstep_recording_gives_the_recorded_trace_byte_for_byte() {
     assert_eq!(summary["detector_method"], "cusum", "{summary}");
 }
 
+/// Contract (issue #38, item 7): a recording whose chunks another writer
+/// (PyPI's mcap) compressed with zstd or lz4, or left uncompressed, replays
+/// to the recorded trace byte for byte, in every build: reading both is not
+/// a feature (anticipate-recording's chunks.rs).
+#[test]
+fn recordings_in_zstd_lz4_or_plain_chunks_of_another_writer_replay_the_same() {
+    let Some(python) = python_or_skip() else {
+        return;
+    };
+    let tmp = tempdir();
+    let dir = tmp.path();
+    let scen = scenario_file(dir, "s.toml", SHORT_SCENARIO);
+    let (file, recorded) = record_run(dir, "rec", &scen, "");
+    let want = read(&recorded.join("trace.csv"));
+    // Small chunks: each file has many, and each is decoded on its own.
+    for how in ["zstd", "lz4", "none"] {
+        let again = dir.join(format!("{how}.mcap"));
+        let o = Command::new(python)
+            .arg(root().join("tests/support/recompress.py"))
+            .args([s(&file), s(&again), how, "65536"])
+            .output()
+            .unwrap_or_else(|e| panic!("cannot run recompress.py: {e}"));
+        assert_success("recompress.py", &o);
+        let (out, rep) = replayed(dir, how, &scen, &again);
+        assert!(
+            !want.is_empty() && read(&out.join("trace.csv")) == want,
+            "the {how} recording replays another trace\n{}",
+            show(&rep)
+        );
+    }
+}
+
 /// Contract: a file that is not MCAP, a recording without the requested
 /// topic, a payload that does not match the schema (named: topic and
 /// message) and a recording at another rate than the pipeline's are each

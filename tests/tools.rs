@@ -310,6 +310,22 @@ fn topics_lists_every_live_topic_with_its_type_and_rate() {
         .unwrap_or(0.0);
     println!("{text}");
     assert!(rate > 0.0, "drive rate {rate}");
+    // The build of the pipeline's processes, as `--version` says it.
+    let version = anticipate(&["--version"]);
+    let said = String::from_utf8_lossy(&version.stdout);
+    let profile = said
+        .split("(cargo profile ")
+        .nth(1)
+        .and_then(|p| p.split(')').next())
+        .unwrap_or_else(|| panic!("--version names no profile: {said}"));
+    let build = text.lines().find(|l| l.starts_with("build: ")).unwrap_or_default();
+    match profile {
+        "release" => assert_eq!(build, "build: release", "{text}"),
+        p => assert!(
+            build.contains(&format!("the {p} build (")) && build.contains("world-simulator"),
+            "{text}"
+        ),
+    }
     assert_success("pipeline", &p.wait());
 }
 
@@ -409,9 +425,27 @@ fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
             .as_f64()
             .is_some_and(|ms| ms >= 0.0)
     );
-    // The five services and their launcher.
+    // The five services and their launcher, and the build of each; a
+    // build other than release said in the first line.
     let procs = r["processes"].as_object().cloned().unwrap_or_default();
     assert_eq!(procs.len(), 6, "{r}");
+    let profiles = r["build_profiles"].as_object().cloned().unwrap_or_default();
+    assert_eq!(
+        profiles.keys().collect::<Vec<_>>(),
+        procs.keys().collect::<Vec<_>>(),
+        "{r}"
+    );
+    let first = String::from_utf8_lossy(&out.stdout).lines().next().unwrap_or_default().to_owned();
+    for (name, p) in &profiles {
+        let p = p.as_str().unwrap_or_default();
+        assert!(["dev", "launch", "release"].contains(&p), "{name}: {p}");
+        if p != "release" {
+            assert!(
+                first.starts_with("latency: measuring the ") && first.contains(name.as_str()),
+                "{first}"
+            );
+        }
+    }
     assert!(procs.contains_key("launcher"), "{r}");
     for (name, p) in r["processes"].as_object().cloned().unwrap_or_default() {
         assert!(p["peak_rss_kib"].as_u64().unwrap_or(0) > 0, "{name}: {p}");

@@ -1,9 +1,11 @@
 //! The tools on the `frame` topic, whose samples are pixels: `tap frame`
 //! prints each frame's header and statistics of its pixels (never the
-//! pixels), and `topics` probes its rate and size.
+//! pixels), and `topics` counts its rate and size.
 
 use anticipate_ipc::failure::{Failure, fail1};
-use anticipate_ipc::ipc::{Frame, FrameInbox, Ipc, TransferError};
+use crate::tools::{Counted, TopicRow};
+use anticipate_ipc::ipc::{Frame, FrameInbox, Ipc, TransferError, Wakeable};
+use std::cell::Cell;
 use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::topics::FRAME;
 use std::io::Write;
@@ -103,32 +105,45 @@ fn publishers(inbox: &FrameInbox) -> usize {
     anticipate_ipc::ipc::Input::publishers(inbox)
 }
 
-/// `topics`'s row for `frame`, if it runs: (type, publishers, subscribers
-/// but this probe, frames seen in `secs`, bytes of the last one).
-pub fn probe(ipc: &Ipc, secs: f64) -> Result<Option<(u64, usize, usize, usize)>, Failure> {
+/// `topics`'s reader of `frame`, None when the run has no camera.
+pub(crate) fn counted(ipc: &Ipc) -> Result<Option<Box<dyn Counted>>, Failure> {
     let inbox = match ipc.subscribe_frames(FRAME, "topics", false, false) {
         Ok(i) => i,
         Err(anticipate_ipc::ipc::ConnectError::NotRunning { .. }) => return Ok(None),
         Err(e) => return Err(fail1(e)),
     };
     inbox.connect().map_err(fail1)?;
-    let until = Instant::now() + Duration::from_secs_f64(secs.max(0.0));
-    let (mut count, mut bytes) = (0u64, 0usize);
-    loop {
-        count += inbox
-            .drain(|f| {
-                bytes = f.pixels().len();
-                Ok::<_, TransferError>(())
-            })
-            .map_err(fail1)? as u64;
-        let left = until.saturating_duration_since(Instant::now());
-        if left.is_zero() {
-            break;
-        }
-        inbox
-            .wait(left.min(Duration::from_millis(100)))
-            .map_err(fail1)?;
+    Ok(Some(Box::new(Frames {
+        inbox,
+        bytes: Cell::new(0),
+    })))
+}
+
+/// The frames `topics` counts, and the size of the last one's pixels.
+struct Frames {
+    inbox: FrameInbox,
+    bytes: Cell<usize>,
+}
+
+impl Counted for Frames {
+    fn wakeable(&self) -> &dyn Wakeable {
+        &self.inbox
     }
-    let subscribers = anticipate_ipc::ipc::Input::subscribers(&inbox).saturating_sub(1);
-    Ok(Some((count, publishers(&inbox), subscribers, bytes)))
+    fn take(&self) -> Result<u64, TransferError> {
+        let n = self.inbox.drain(|f| {
+            self.bytes.set(f.pixels().len());
+            Ok::<_, TransferError>(())
+        })?;
+        Ok(n as u64)
+    }
+    fn row(&self, count: u64) -> TopicRow {
+        TopicRow {
+            name: FRAME,
+            type_name: "[u8] + anticipate::FrameHeader".to_owned(),
+            publishers: publishers(&self.inbox),
+            subscribers: anticipate_ipc::ipc::Input::subscribers(&self.inbox).saturating_sub(1),
+            count,
+            bytes: self.bytes.get(),
+        }
+    }
 }

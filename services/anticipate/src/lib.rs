@@ -9,11 +9,8 @@ use std::path::{Path, PathBuf};
 pub mod domain_cmd;
 pub mod evaluate;
 pub mod frame_tools;
-pub mod mcap_read;
 pub mod plot;
-pub mod record;
-pub mod replay;
-pub mod rundata;
+pub use anticipate_recording::{record, replay, rundata};
 pub mod score_cmd;
 pub mod sweep;
 pub mod tools;
@@ -25,7 +22,7 @@ use anticipate_view as view;
 
 /// Online event segmentation by adaptive strong anticipation (Nery and Ventura, RT-701-10).
 #[derive(Debug, Parser)]
-#[command(name = "anticipate", version, about)]
+#[command(name = "anticipate", version = anticipate_model::build_info::VERSION, about)]
 pub struct Cli {
     /// The domain: an isolated iceoryx2 world on this machine (default: this
     /// user's own, user<UID>); see `anticipate domain`.

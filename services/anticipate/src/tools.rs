@@ -3,7 +3,9 @@
 //! that stalls loses its own samples).
 
 use crate::{Failure, fail1};
-use anticipate_ipc::ipc::{ConnectError, Exit, Flow, Ipc, TransferError, Wire, wait_loop};
+use anticipate_ipc::ipc::{
+    ConnectError, Exit, Flow, Inbox, Ipc, TransferError, Wakeable, Wire, wait_loop,
+};
 use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::tool::{attach, no_pipeline, not_running};
 use anticipate_ipc::topics::{self, Namespace};
@@ -17,7 +19,7 @@ pub struct TopicsArgs {
     /// Namespace of the pipeline.
     #[arg(long, value_name = "NS", default_value = topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
-    /// Seconds to measure each topic's rate.
+    /// Seconds to count the topics' samples over (all at once).
     #[arg(long, value_name = "S", default_value_t = 1.0)]
     pub duration_s: f64,
     /// A pipeline on another host.
@@ -25,27 +27,82 @@ pub struct TopicsArgs {
     pub remote: anticipate_bridge::ConnectArgs,
 }
 
-struct TopicRow {
-    name: &'static str,
-    type_name: String,
-    publishers: usize,
-    subscribers: usize,
-    count: u64,
+pub(crate) struct TopicRow {
+    pub(crate) name: &'static str,
+    pub(crate) type_name: String,
+    pub(crate) publishers: usize,
+    pub(crate) subscribers: usize,
+    pub(crate) count: u64,
     /// Bytes a sample (a frame: the last one's pixels).
-    bytes: usize,
+    pub(crate) bytes: usize,
 }
 
-fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
+/// A topic `topics` counts the samples of: all of them at once, in one
+/// wait loop, for `--duration-s`.
+pub(crate) trait Counted {
+    /// What wakes the loop when it has a sample.
+    fn wakeable(&self) -> &dyn Wakeable;
+    /// Takes what has come, and says how many.
+    fn take(&self) -> Result<u64, TransferError>;
+    /// Its row, `count` samples seen.
+    fn row(&self, count: u64) -> TopicRow;
+}
+
+struct Sampled<T: Wire>(Inbox<T>);
+
+impl<T: Wire> Counted for Sampled<T> {
+    fn wakeable(&self) -> &dyn Wakeable {
+        &self.0
+    }
+    fn take(&self) -> Result<u64, TransferError> {
+        Ok(self.0.drain(|_| Ok::<_, TransferError>(()))? as u64)
+    }
+    fn row(&self, count: u64) -> TopicRow {
+        TopicRow {
+            name: T::NAME,
+            type_name: self.0.type_name(),
+            publishers: self.0.publishers(),
+            subscribers: self.0.subscribers().saturating_sub(1),
+            count,
+            bytes: std::mem::size_of::<T>(),
+        }
+    }
+}
+
+/// A reader of topic `T`, None when nothing publishes it.
+fn open<T: Wire>(ipc: &Ipc) -> Result<Option<Box<dyn Counted>>, Failure> {
     let inbox = match ipc.subscribe::<T>("topics", false, false) {
         Ok(i) => i,
         Err(ConnectError::NotRunning { .. }) => return Ok(None),
         Err(e) => return Err(fail1(e)),
     };
     inbox.connect().map_err(fail1)?;
-    let until = Instant::now() + Duration::from_secs_f64(secs.max(0.0));
-    let mut count = 0u64;
-    wait_loop::<TransferError>(&[&inbox], |_| {
-        count += inbox.drain(|_| Ok::<_, TransferError>(()))? as u64;
+    Ok(Some(Box::new(Sampled(inbox))))
+}
+
+/// Lists the live topics of a namespace with type, publishers, subscribers
+/// and rate, every topic counted over the same `--duration-s`.
+pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
+    let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
+    let ipc = attach(&args.namespace, "topics")?;
+    let mut counted: Vec<Box<dyn Counted>> = Vec::new();
+    for name in topics::ALL {
+        counted.extend(anticipate_ipc::with_topic!(name, T => open::<T>(&ipc))?);
+    }
+    // The camera's frames after `drive` and `truth`, when the run has them.
+    if let Some(f) = crate::frame_tools::counted(&ipc)? {
+        counted.insert(counted.len().min(2), f);
+    }
+    if counted.is_empty() {
+        return Err(no_pipeline(&args.namespace));
+    }
+    let mut counts = vec![0u64; counted.len()];
+    let until = Instant::now() + Duration::from_secs_f64(args.duration_s.max(0.0));
+    let wake: Vec<&dyn Wakeable> = counted.iter().map(|c| c.wakeable()).collect();
+    wait_loop::<TransferError>(&wake, |_| {
+        for (c, n) in counted.iter().zip(&mut counts) {
+            *n += c.take()?;
+        }
         let left = until.saturating_duration_since(Instant::now());
         Ok(if left.is_zero() {
             Flow::Stop
@@ -54,49 +111,12 @@ fn probe<T: Wire>(ipc: &Ipc, secs: f64) -> Result<Option<TopicRow>, Failure> {
         })
     })
     .map_err(fail1)?;
-    Ok(Some(TopicRow {
-        name: T::NAME,
-        type_name: inbox.type_name(),
-        publishers: inbox.publishers(),
-        subscribers: inbox.subscribers().saturating_sub(1),
-        count,
-        bytes: std::mem::size_of::<T>(),
-    }))
-}
-
-/// Lists the live topics of a namespace with type, publishers, subscribers and rate.
-pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
-    let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
-    let ipc = attach(&args.namespace, "topics")?;
-    // The frames first: the camera's topic, when the run has one.
-    let frames = crate::frame_tools::probe(&ipc, args.duration_s)?;
-    let mut rows = Vec::new();
-    for name in topics::ALL {
-        let row = anticipate_ipc::with_topic!(name, T => probe::<T>(&ipc, args.duration_s))?;
-        rows.extend(row);
-    }
-    if let Some((count, publishers, subscribers, bytes)) = frames {
-        let at = rows.len().min(2);
-        rows.insert(
-            at,
-            TopicRow {
-                name: topics::FRAME,
-                type_name: "[u8] + anticipate::FrameHeader".to_owned(),
-                publishers,
-                subscribers,
-                count,
-                bytes,
-            },
-        );
-    }
-    if rows.is_empty() {
-        return Err(no_pipeline(&args.namespace));
-    }
     println!(
         "{:<28} {:<26} {:>10} {:>11} {:>10} {:>10}",
         "topic", "type", "publishers", "subscribers", "rate (Hz)", "bytes"
     );
-    for r in rows {
+    for (c, n) in counted.iter().zip(counts) {
+        let r = c.row(n);
         println!(
             "{:<28} {:<26} {:>10} {:>11} {:>10.1} {:>10}",
             args.namespace.service(r.name),
@@ -106,6 +126,20 @@ pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
             r.count as f64 / args.duration_s.max(1e-9),
             r.bytes
         );
+    }
+    // What the pipeline's processes on this host were built as.
+    let profiles: std::collections::BTreeMap<String, String> =
+        anticipate_bench::latency::service_pids(&args.namespace)
+            .into_iter()
+            .map(|(n, pid)| {
+                let p = anticipate_ipc::tool::build_profile_of(pid);
+                (n, p.unwrap_or_else(|| "unknown".to_owned()))
+            })
+            .collect();
+    match anticipate_ipc::tool::not_release(&profiles) {
+        Some(which) => println!("build: {which}, not release"),
+        None if !profiles.is_empty() => println!("build: release"),
+        None => {}
     }
     Ok(())
 }

@@ -113,6 +113,10 @@ pub struct Report {
     pub baseline: Option<Stats>,
     /// Our loop latency over the ring's round trip (p50, p99), when `--baseline`.
     pub ratio_to_baseline: Option<(f64, f64)>,
+    /// The cargo profile of each process measured (`release`, `launch`,
+    /// `dev`; `unknown` when its binary says none): only `release`'s
+    /// figures are the project's (BENCHMARKS.md).
+    pub build_profiles: BTreeMap<String, String>,
 }
 
 #[derive(Default, Clone, Copy)]
@@ -199,6 +203,19 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     }
     let rate = info.as_ref().map_or(100.0, |i| i.rate_hz);
     let pids = service_pids(&args.namespace);
+    let profiles: BTreeMap<String, String> = pids
+        .iter()
+        .map(|(n, p)| {
+            let profile = tools::build_profile_of(*p).unwrap_or_else(|| "unknown".to_owned());
+            (n.clone(), profile)
+        })
+        .collect();
+    // First: what is measured is not a release build's.
+    if let Some(which) = tools::not_release(&profiles) {
+        println!(
+            "latency: measuring {which}, not release: these are not the project's figures (ANTICIPATE_PROFILE=release deploy/launch.sh runs release)"
+        );
+    }
     let cpu0: BTreeMap<String, u64> = pids
         .iter()
         .filter_map(|(n, p)| Some((n.clone(), cpu_ticks(*p)?)))
@@ -211,6 +228,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     let (mut report, lp) = analyse(&ticks, rate);
     report.samples_lost_by_tool = lost;
     report.processes = processes;
+    report.build_profiles = profiles;
     let mut ring_hist = None;
     if args.baseline {
         let h = baseline(&args.namespace, args.duration, rate)?;
@@ -443,6 +461,7 @@ fn analyse(ticks: &BTreeMap<u64, Tick>, rate: f64) -> (Report, Histogram<u64>) {
         processes: BTreeMap::new(),
         baseline: None,
         ratio_to_baseline: None,
+        build_profiles: BTreeMap::new(),
     };
     (report, lp)
 }

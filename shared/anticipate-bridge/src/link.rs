@@ -396,12 +396,17 @@ impl Link {
             sent,
             failed,
             dropped,
+            tools_dropped,
             received,
             lost,
         } = self.carried();
         let refused = self.refused();
+        let tools = match tools_dropped {
+            0 => String::new(),
+            n => format!("; {n} tools' copies not sent, by design: they go only while the link has room"),
+        };
         let mut line = format!(
-            "{sent} samples sent ({failed} failed, {dropped} dropped: the link was behind), {received} received ({lost} lost on the way)"
+            "{sent} samples sent ({failed} failed, {dropped} dropped: the link was behind{tools}), {received} received ({lost} lost on the way)"
         );
         if !refused.is_empty() {
             let per: Vec<String> = refused.iter().map(|(k, n)| format!("{n} {k}")).collect();

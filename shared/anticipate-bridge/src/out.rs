@@ -4,6 +4,7 @@
 use super::key;
 use super::status::{Shared, lock};
 use crate::{Failure, fail1};
+use anticipate_model::output::LinkCounts;
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{
     self, Flow, FrameInbox, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop,
@@ -231,6 +232,11 @@ impl<S: Source> OutPort for Out<S> {
             return Ok(0);
         }
         let (mut sent, mut failed, mut dropped) = (0, 0, 0);
+        // A tool's copy that finds no room is not the pipeline's loss.
+        let behind: fn(&mut LinkCounts, u64) = match self.for_tools {
+            true => |c: &mut LinkCounts, n| c.tools_dropped += n,
+            false => |c: &mut LinkCounts, n| c.dropped += n,
+        };
         let n = self.inbox.take(&mut |h, bytes| {
             let (seq, last) = (h.seq, h.flags & FLAG_LAST_TICK != 0);
             if let Some(c) = &self.credit {
@@ -274,7 +280,7 @@ impl<S: Source> OutPort for Out<S> {
             let mut st = lock(st);
             st.counts.sent += sent;
             st.counts.failed += failed;
-            st.counts.dropped += dropped;
+            behind(&mut st.counts, dropped);
             if self.last.get() {
                 st.last_ticks.insert(self.inbox.name());
             }

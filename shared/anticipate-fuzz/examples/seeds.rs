@@ -118,7 +118,7 @@ fn from_recording(file: &Path, corpus: &Path, per_topic: usize, frames: usize) -
 
 /// The recording's run facts (its metadata) and the report's scenario.
 fn recording_facts(bytes: &[u8]) -> Result<(RunInfo, String)> {
-    let pairs = anticipate::rundata::mcap_metadata(bytes).map_err(|e| e.to_string())?;
+    let pairs = anticipate_recording::rundata::mcap_metadata(bytes).map_err(|e| e.to_string())?;
     let info = RunInfo::from_pairs(|k| pairs.get(k).cloned()).ok_or("no run facts")?;
     let scenario = anticipate_model::Scenario::default().to_toml_string();
     Ok((info, scenario))

@@ -202,14 +202,14 @@ pub fn sweep_set(data: &[u8]) {
 /// and as `plot --from` and `score --from` load it.
 pub fn recording(data: &[u8]) {
     let file = Path::new("fuzz.mcap");
-    let _ = anticipate::replay::check_recording(file, &[], data);
+    let _ = anticipate_recording::replay::check_recording(file, &[], data);
     let all: Vec<String> = topics::ALL
         .iter()
         .map(|t| (*t).to_owned())
         .chain([topics::FRAME.to_owned()])
         .collect();
-    let _ = anticipate::replay::check_recording(file, &all, data);
-    if let Ok(run) = anticipate::rundata::from_mcap(file, data) {
+    let _ = anticipate_recording::replay::check_recording(file, &all, data);
+    if let Ok(run) = anticipate_recording::rundata::from_mcap(file, data) {
         assert!(!run.rows.is_empty());
     }
 }

@@ -15,6 +15,7 @@
 
 pub mod adaptive;
 pub mod anticipating;
+pub mod build_info;
 pub mod camera;
 pub mod controller;
 pub mod detect;

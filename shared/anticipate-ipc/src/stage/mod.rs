@@ -618,7 +618,7 @@ pub fn main<S: Stage>() -> std::process::ExitCode {
     let cmd = StageArgs::augment_args(
         Command::new(S::NAME)
             .about(S::ABOUT)
-            .version(env!("CARGO_PKG_VERSION")),
+            .version(anticipate_model::build_info::VERSION),
     );
     let args = match cmd
         .try_get_matches()

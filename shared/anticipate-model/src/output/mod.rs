@@ -247,6 +247,12 @@ pub struct Summary {
     /// (the five services and the launcher) really ran with.
     #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
     pub realtime: std::collections::BTreeMap<String, RtSettings>,
+    /// The cargo profile of the binary that wrote this summary (the
+    /// launcher's, whose folder the services are spawned from; `simulate`'s):
+    /// `release`, `launch` or `dev` (`build_info.rs`). Only `release`'s
+    /// timings are the project's figures. Absent in summaries written before.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub build_profile: Option<String>,
 }
 
 /// What the tracker made of the camera's frames.
@@ -273,6 +279,11 @@ pub struct LinkCounts {
     /// Samples not put because the link was behind (real time: more than
     /// the window on the way to the slowest receiver).
     pub dropped: u64,
+    /// Tools' copies (of a topic only a tool over there reads) not put
+    /// because the link had no room for them: by design, a tool's copy
+    /// never holds up the pipeline's samples.
+    #[serde(default)]
+    pub tools_dropped: u64,
     /// Samples taken from the link.
     pub received: u64,
     /// Gaps in the other side's sequence numbers: lost on the way here.
@@ -330,6 +341,7 @@ impl SummaryBuilder {
             link: None,
             camera: None,
             realtime: Default::default(),
+            build_profile: Some(crate::build_info::PROFILE.to_owned()),
         };
         Self {
             summary,

@@ -143,16 +143,12 @@ pub fn from_mcap(path: &Path, bytes: &[u8]) -> Result<RunData, Failure> {
     Ok(RunData { rows, info, ball })
 }
 
-/// Why a recording cannot be read, for a user: a compression this build
-/// does not read (the first build has no zstd) is named with the way out.
+/// Why a recording cannot be read, for a user.
 pub fn unreadable(e: &mcap::McapError) -> String {
     match e {
-        mcap::McapError::UnsupportedCompression(c) if c == "zstd" => format!(
-            "its chunks are {c}-compressed, which this build of anticipate does not read (built without the `zstd` feature, as deploy/launch.sh's first build is; deploy/install.sh builds everything)"
+        mcap::McapError::UnsupportedCompression(c) => format!(
+            "its chunks are {c}-compressed, which anticipate does not read (it reads zstd, lz4 and uncompressed chunks)"
         ),
-        mcap::McapError::UnsupportedCompression(c) => {
-            format!("its chunks are {c}-compressed, which anticipate does not read")
-        }
         e => e.to_string(),
     }
 }
@@ -210,20 +206,15 @@ mod tests {
         out
     }
 
-    /// Contract: a build without the `zstd` feature (deploy/launch.sh's
-    /// first build) refuses a zstd-compressed recording by name, with the
-    /// build that reads it.
-    #[cfg(not(feature = "zstd"))]
+    /// Contract: every build reads zstd chunks (chunks.rs), and one that
+    /// only says it is zstd is an error naming the compression.
     #[test]
-    fn a_build_without_zstd_names_the_compression_it_cannot_read() {
+    fn a_chunk_that_is_not_what_it_says_is_named() {
         let e = mcap_metadata(&recording_with_chunk("zstd"))
             .err()
             .map(|e| unreadable(&e))
             .unwrap_or_default();
-        assert!(
-            e.contains("zstd-compressed") && e.contains("deploy/install.sh"),
-            "{e}"
-        );
+        assert!(e.contains("a zstd chunk"), "{e}");
     }
 
     /// Contract: any other unreadable chunk is named as mcap says it.
@@ -234,7 +225,7 @@ mod tests {
             .map(|e| unreadable(&e))
             .unwrap_or_default();
         assert!(
-            e.contains("brotli-compressed") && !e.contains("zstd"),
+            e.contains("brotli-compressed") && e.contains("it reads zstd, lz4"),
             "{e}"
         );
     }

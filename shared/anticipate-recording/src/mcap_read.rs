@@ -5,7 +5,7 @@
 //! panic with "capacity overflow", or allocate what it claimed (found by
 //! the fuzz target `recording`: RELIABILITY.md). This drives mcap's own
 //! sans-io reader with the limit set, and pairs messages with their
-//! channels as `MessageStream` does.
+//! channels as `MessageStream` does. Compressed chunks: chunks.rs.
 
 use mcap::records::Record;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
@@ -26,15 +26,24 @@ pub struct Records<'a> {
     rest: &'a [u8],
     reader: LinearReader,
     failed: bool,
+    /// A decompressor mcap would not take (first thing `next` says).
+    setup: Option<McapError>,
 }
 
 /// The records of `bytes` (an MCAP file, magic and all).
 pub fn records(bytes: &[u8]) -> Records<'_> {
-    let options = LinearReaderOptions::default().with_record_length_limit(record_limit(bytes));
+    let limit = record_limit(bytes);
+    let options = LinearReaderOptions::default().with_record_length_limit(limit);
+    let mut reader = LinearReader::new_with_options(options);
+    // Every build reads both (chunks.rs).
+    let registered = reader
+        .add_decompressor(crate::chunks::WholeChunk::zstd(limit))
+        .and_then(|()| reader.add_decompressor(crate::chunks::WholeChunk::lz4(limit)));
     Records {
         rest: bytes,
-        reader: LinearReader::new_with_options(options),
+        reader,
         failed: false,
+        setup: registered.err(),
     }
 }
 
@@ -42,6 +51,10 @@ impl Iterator for Records<'_> {
     type Item = McapResult<Record<'static>>;
 
     fn next(&mut self) -> Option<Self::Item> {
+        if let Some(e) = self.setup.take() {
+            self.failed = true;
+            return Some(Err(e));
+        }
         if self.failed {
             return None;
         }
