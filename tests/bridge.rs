@@ -107,6 +107,10 @@ fn lockstep_with_a_stage_served_from_another_host_gives_simulates_trace() {
         let (lo, so) = (l.wait(), s.wait());
         assert_success(&format!("launch --remote {service}"), &lo);
         assert_success(&format!("serve {service}"), &so);
+        // No tool attached: nothing of the pipeline's own was dropped (a
+        // tool's copy not sent is counted apart, issue #38).
+        let summary = read_json(&a.join("summary.json"));
+        assert_eq!(summary["link"]["dropped"], 0, "{summary}\n{}", show(&lo));
         let trace = std::fs::read(a.join("trace.csv")).unwrap_or_default();
         assert!(
             trace == sim,

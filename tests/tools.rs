@@ -318,7 +318,10 @@ fn topics_lists_every_live_topic_with_its_type_and_rate() {
         .nth(1)
         .and_then(|p| p.split(')').next())
         .unwrap_or_else(|| panic!("--version names no profile: {said}"));
-    let build = text.lines().find(|l| l.starts_with("build: ")).unwrap_or_default();
+    let build = text
+        .lines()
+        .find(|l| l.starts_with("build: "))
+        .unwrap_or_default();
     match profile {
         "release" => assert_eq!(build, "build: release", "{text}"),
         p => assert!(
@@ -435,7 +438,11 @@ fn latency_reports_every_field_for_a_realtime_pipeline_and_its_baseline() {
         procs.keys().collect::<Vec<_>>(),
         "{r}"
     );
-    let first = String::from_utf8_lossy(&out.stdout).lines().next().unwrap_or_default().to_owned();
+    let first = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .next()
+        .unwrap_or_default()
+        .to_owned();
     for (name, p) in &profiles {
         let p = p.as_str().unwrap_or_default();
         assert!(["dev", "launch", "release"].contains(&p), "{name}: {p}");

@@ -9,7 +9,11 @@ fn main() {
         .nth(3)
         .and_then(|p| p.file_name())
         .and_then(|n| n.to_str())
-        .filter(|n| !n.is_empty() && n.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_'))
+        .filter(|n| {
+            !n.is_empty()
+                && n.bytes()
+                    .all(|b| b.is_ascii_alphanumeric() || b == b'-' || b == b'_')
+        })
         .unwrap_or("unknown");
     let profile = if folder == "debug" { "dev" } else { folder };
     println!("cargo:rustc-env=ANTICIPATE_CARGO_PROFILE={profile}");

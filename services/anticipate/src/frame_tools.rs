@@ -2,12 +2,12 @@
 //! prints each frame's header and statistics of its pixels (never the
 //! pixels), and `topics` counts its rate and size.
 
-use anticipate_ipc::failure::{Failure, fail1};
 use crate::tools::{Counted, TopicRow};
+use anticipate_ipc::failure::{Failure, fail1};
 use anticipate_ipc::ipc::{Frame, FrameInbox, Ipc, TransferError, Wakeable};
-use std::cell::Cell;
 use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::topics::FRAME;
+use std::cell::Cell;
 use std::io::Write;
 use std::time::{Duration, Instant};
 

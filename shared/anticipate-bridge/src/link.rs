@@ -403,7 +403,9 @@ impl Link {
         let refused = self.refused();
         let tools = match tools_dropped {
             0 => String::new(),
-            n => format!("; {n} tools' copies not sent, by design: they go only while the link has room"),
+            n => format!(
+                "; {n} tools' copies not sent, by design: they go only while the link has room"
+            ),
         };
         let mut line = format!(
             "{sent} samples sent ({failed} failed, {dropped} dropped: the link was behind{tools}), {received} received ({lost} lost on the way)"

@@ -4,13 +4,13 @@
 use super::key;
 use super::status::{Shared, lock};
 use crate::{Failure, fail1};
-use anticipate_model::output::LinkCounts;
 use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{
     self, Flow, FrameInbox, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop,
 };
 use anticipate_ipc::samples::{FLAG_LAST_TICK, Header};
 use anticipate_ipc::topics::{self, Namespace};
+use anticipate_model::output::LinkCounts;
 use std::cell::{Cell, RefCell};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -102,6 +102,12 @@ struct Out<S: Source> {
     sent: Cell<u64>,
     /// See `OutPort::for_tools`.
     for_tools: bool,
+    /// A lock-step topic that neither a stage nor the collector over there
+    /// reads (not lossless): tools' copies, which the window drops by
+    /// design rather than hold up the run (`tools_dropped`). In real time
+    /// a drop here is of a topic a stage over there reads: the link was
+    /// behind.
+    tools_copy: bool,
     /// For tools: whether one is attached, and when that was last asked.
     attached: Cell<(bool, Option<Instant>)>,
 }
@@ -232,8 +238,9 @@ impl<S: Source> OutPort for Out<S> {
             return Ok(0);
         }
         let (mut sent, mut failed, mut dropped) = (0, 0, 0);
-        // A tool's copy that finds no room is not the pipeline's loss.
-        let behind: fn(&mut LinkCounts, u64) = match self.for_tools {
+        // A copy only tools read that finds no room is not the pipeline's
+        // loss (`Out::tools_copy`).
+        let behind: fn(&mut LinkCounts, u64) = match self.tools_copy {
             true => |c: &mut LinkCounts, n| c.tools_dropped += n,
             false => |c: &mut LinkCounts, n| c.dropped += n,
         };
@@ -435,6 +442,7 @@ impl OutThread {
             _acks: acks,
             sent: Cell::new(0),
             for_tools,
+            tools_copy: !lossless && self.mode == Mode::LockStep,
             attached: Cell::new((false, None)),
         }))
     }

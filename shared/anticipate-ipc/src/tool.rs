@@ -128,6 +128,49 @@ impl Stamps {
     }
 }
 
+/// The cargo profile the running process `pid` was built with, read from
+/// its binary (`anticipate_model::build_info`); None when it says none (not
+/// ours, or older) or cannot be read. The file is read in pieces.
+pub fn build_profile_of(pid: u32) -> Option<String> {
+    use std::io::Read;
+    let mut f = std::fs::File::open(format!("/proc/{pid}/exe")).ok()?;
+    let mut buf = vec![0u8; 4 << 20];
+    // What a piece's end keeps for the next: more than a needle and a name.
+    const KEEP: usize = 64;
+    let mut have = 0;
+    loop {
+        let n = f.read(&mut buf[have..]).ok()?;
+        if n == 0 {
+            return None;
+        }
+        have += n;
+        if let Some(p) = anticipate_model::build_info::profile_in(&buf[..have]) {
+            return Some(p.to_owned());
+        }
+        let keep = have.min(KEEP);
+        buf.copy_within(have - keep..have, 0);
+        have = keep;
+    }
+}
+
+/// The profiles of the processes `pids` (by name) other than `release`,
+/// or of those whose build is not known, as one clause for a person:
+/// `the launch build (world-simulator, ...)`; None when every one is
+/// release.
+pub fn not_release(profiles: &std::collections::BTreeMap<String, String>) -> Option<String> {
+    let mut by: std::collections::BTreeMap<&str, Vec<&str>> = Default::default();
+    for (name, p) in profiles {
+        if !anticipate_model::build_info::is_release(p) {
+            by.entry(p.as_str()).or_default().push(name.as_str());
+        }
+    }
+    let said: Vec<String> = by
+        .iter()
+        .map(|(p, names)| format!("the {p} build ({})", names.join(", ")))
+        .collect();
+    (!said.is_empty()).then(|| said.join(" and "))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -171,47 +214,4 @@ mod tests {
         assert_eq!(later - first, 40_000_000);
         assert_eq!(first, stamps.unix(origin));
     }
-}
-
-/// The cargo profile the running process `pid` was built with, read from
-/// its binary (`anticipate_model::build_info`); None when it says none (not
-/// ours, or older) or cannot be read. The file is read in pieces.
-pub fn build_profile_of(pid: u32) -> Option<String> {
-    use std::io::Read;
-    let mut f = std::fs::File::open(format!("/proc/{pid}/exe")).ok()?;
-    let mut buf = vec![0u8; 4 << 20];
-    // What a piece's end keeps for the next: more than a needle and a name.
-    const KEEP: usize = 64;
-    let mut have = 0;
-    loop {
-        let n = f.read(&mut buf[have..]).ok()?;
-        if n == 0 {
-            return None;
-        }
-        have += n;
-        if let Some(p) = anticipate_model::build_info::profile_in(&buf[..have]) {
-            return Some(p.to_owned());
-        }
-        let keep = have.min(KEEP);
-        buf.copy_within(have - keep..have, 0);
-        have = keep;
-    }
-}
-
-/// The profiles of the processes `pids` (by name) other than `release`,
-/// or of those whose build is not known, as one clause for a person:
-/// `the launch build (world-simulator, ...)`; None when every one is
-/// release.
-pub fn not_release(profiles: &std::collections::BTreeMap<String, String>) -> Option<String> {
-    let mut by: std::collections::BTreeMap<&str, Vec<&str>> = Default::default();
-    for (name, p) in profiles {
-        if !anticipate_model::build_info::is_release(p) {
-            by.entry(p.as_str()).or_default().push(name.as_str());
-        }
-    }
-    let said: Vec<String> = by
-        .iter()
-        .map(|(p, names)| format!("the {p} build ({})", names.join(", ")))
-        .collect();
-    (!said.is_empty()).then(|| said.join(" and "))
 }

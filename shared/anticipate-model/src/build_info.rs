@@ -32,7 +32,10 @@ pub fn is_release(profile: &str) -> bool {
 pub fn profile_in(bytes: &[u8]) -> Option<&str> {
     let needle = [b" (cargo ".as_slice(), b"profile "].concat();
     let mut rest = bytes;
-    while let Some(at) = rest.windows(needle.len()).position(|w| w == needle.as_slice()) {
+    while let Some(at) = rest
+        .windows(needle.len())
+        .position(|w| w == needle.as_slice())
+    {
         let after = &rest[at + needle.len()..];
         let name = after
             .iter()
@@ -40,7 +43,10 @@ pub fn profile_in(bytes: &[u8]) -> Option<&str> {
             .position(|b| *b == b')')
             .map(|n| &after[..n])
             .filter(|n| !n.is_empty())
-            .filter(|n| n.iter().all(|b| b.is_ascii_alphanumeric() || *b == b'-' || *b == b'_'));
+            .filter(|n| {
+                n.iter()
+                    .all(|b| b.is_ascii_alphanumeric() || *b == b'-' || *b == b'_')
+            });
         if let Some(n) = name {
             return std::str::from_utf8(n).ok();
         }
@@ -57,7 +63,12 @@ mod tests {
     /// as a binary holds it, and nothing else is taken for one.
     #[test]
     fn the_profile_is_found_in_a_binary_and_nothing_else_is() {
-        let file = [b"\x00junk (cargo profile \x00".as_slice(), VERSION.as_bytes(), b"\x00"].concat();
+        let file = [
+            b"\x00junk (cargo profile \x00".as_slice(),
+            VERSION.as_bytes(),
+            b"\x00",
+        ]
+        .concat();
         assert_eq!(profile_in(&file), Some(PROFILE));
         assert_eq!(profile_in(b"0.1.0 (cargo profile launch)"), Some("launch"));
         assert_eq!(profile_in(b"(cargo profile )"), None);

@@ -279,9 +279,9 @@ pub struct LinkCounts {
     /// Samples not put because the link was behind (real time: more than
     /// the window on the way to the slowest receiver).
     pub dropped: u64,
-    /// Tools' copies (of a topic only a tool over there reads) not put
-    /// because the link had no room for them: by design, a tool's copy
-    /// never holds up the pipeline's samples.
+    /// Tools' copies (lock-step: a topic neither a stage nor the collector
+    /// over there reads) not put because the window was full: by design, a
+    /// tool's copy never holds up the run.
     #[serde(default)]
     pub tools_dropped: u64,
     /// Samples taken from the link.
