@@ -45,6 +45,12 @@ for run in camera state; do
     wait "$launcher"
     "$seeds" recording "$tmp/$run.mcap" "$corpus"
 done
+# The state run again in small zstd and lz4 chunks of another writer (PyPI's
+# mcap), for the decoders every build has (anticipate-recording's chunks.rs).
+py="$(deploy/python-env.sh)"
+for c in zstd lz4; do
+    "$py" tests/support/recompress.py "$corpus/recording/state.mcap" "$corpus/recording/state-$c.mcap" "$c" 4096 > /dev/null
+done
 
 # A real-time run with --restart: its checkpoint files, taken while it runs.
 printf '[time]\nduration_s = 4.0\n' > "$tmp/restart.toml"
