@@ -1,23 +1,25 @@
 #!/usr/bin/env bash
 # Whole-process benchmarks of the pipeline against its baselines, run side by
 # side and alternated (A B C A B C ...), reported as medians and ratios.
-# Writes BENCHMARKS.md (machine, commands, tables). Regenerate with:
+# Writes a sitting's report (machine, commands, tables) to target/bench.md;
+# its figures go into BENCHMARKS.md by hand, the sitting into
+# docs/benchmarks-history.md. Run with:
 #
 #   deploy/bench.sh
 #
 # Knobs (environment): BENCH_REPS (5), BENCH_LATENCY_S (60; the issue's
-# target is stated for 600), BENCH_RATE_S (10), BENCH_OUT (BENCHMARKS.md;
-# elsewhere, the latency JSON is written beside it, not to deploy/).
+# target is stated for 600), BENCH_RATE_S (10), BENCH_OUT (target/bench.md;
+# the latency JSON is written beside it).
 # Needs python3 for the statistics (medians, percent) only.
 set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 reps="${BENCH_REPS:-5}"
 lat_s="${BENCH_LATENCY_S:-60}"
 rate_s="${BENCH_RATE_S:-10}"
-out_md="${BENCH_OUT:-BENCHMARKS.md}"
-# The latency JSON goes beside the report: a trial run elsewhere leaves the
-# committed figures alone.
-if [ "$out_md" = BENCHMARKS.md ]; then lat_json=deploy/latency-baseline.json; else lat_json="${out_md%.md}.latency.json"; fi
+out_md="${BENCH_OUT:-target/bench.md}"
+# The latency JSON goes beside the report.
+lat_json="${out_md%.md}.latency.json"
+mkdir -p "$(dirname "$out_md")"
 ns="bench$$"
 
 json() { python3 -c "import json,sys; d=json.load(open(sys.argv[1])); print(eval(sys.argv[2], {}, {'d': d}))" "$@"; }

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
-# Measures `launch --restart` on this machine and appends the figures to
-# BENCHMARKS.md:
+# Measures `launch --restart` on this machine and prints the figures (a
+# sitting for docs/benchmarks-history.md; its results go into
+# BENCHMARKS.md by hand):
 #  - real time: a 6 s scenario at 100 Hz; each service in turn is killed
 #    (kill -9, from outside) 2 s into the run; reports when its output was
 #    back (recovery_ms from summary.json), deadline misses and rows lost;
@@ -73,4 +74,3 @@ for s in $services; do
   echo "| $s | $(field "$work/ls-$s/summary.json" "s['restarts'][0]['resumed_from_tick']") | $same | $(field "$work/ls-$s/timing.json" "round(s['run_ms'], 1)") |" >> "$report"
 done
 cat "$report"
-cat "$report" >> BENCHMARKS.md

@@ -3,7 +3,7 @@
 //! `--test e2e camera::`). One binary instead of one a file: its tests run
 //! side by side across files (four at a time: .cargo/config.toml), not
 //! file after file with one core idle at each file's slowest test, and it
-//! is linked once (BENCHMARKS.md, section 20).
+//! is linked once (BENCHMARKS.md, "Builds and tests").
 
 mod bad_input;
 mod bridge;

@@ -134,7 +134,9 @@ fn every_deploy_script_the_docs_name_can_be_run() {
             entries
                 .flatten()
                 .map(|e| e.path())
-                .filter(|p| p.extension().is_some_and(|x| x == "md")),
+                .filter(|p| p.extension().is_some_and(|x| x == "md"))
+                // A journal, not instructions: it names scripts as they were.
+                .filter(|p| !p.ends_with("docs/benchmarks-history.md")),
         );
     }
     let mut named = std::collections::BTreeSet::new();
@@ -177,6 +179,70 @@ fn every_deploy_script_the_docs_name_can_be_run() {
                 assert!(
                     l.starts_with("100755"),
                     "{script} lacks its run bit in git's index: {l} (git update-index --chmod=+x {script})"
+                );
+            }
+        }
+    }
+}
+
+/// Contract (issue #38, item 5): BENCHMARKS.md is a reference of at most
+/// 400 lines; the sittings are history (docs/benchmarks-history.md), and
+/// nothing in the repository cites a benchmark by a sitting's number.
+#[test]
+fn benchmarks_are_a_short_reference_that_nothing_cites_by_section_number() {
+    let text = std::fs::read_to_string(root().join("BENCHMARKS.md")).unwrap_or_default();
+    let lines = text.lines().count();
+    assert!(
+        (20..=400).contains(&lines),
+        "BENCHMARKS.md has {lines} lines"
+    );
+    assert!(root().join("docs/benchmarks-history.md").is_file());
+    fn texts(dir: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+            let p = e.path();
+            let ext = p.extension().and_then(|x| x.to_str()).unwrap_or_default();
+            if p.is_dir() && !p.ends_with("target") {
+                texts(&p, out);
+            } else if ["rs", "md", "toml", "sh"].contains(&ext) {
+                out.push(p);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    for d in ["services", "shared", "tests", "deploy", "docs"] {
+        texts(&root().join(d), &mut files);
+    }
+    for f in [
+        "README.md",
+        "Cargo.toml",
+        "RELIABILITY.md",
+        "EVALUATION.md",
+        "BENCHMARKS.md",
+    ] {
+        files.push(root().join(f));
+    }
+    for f in files {
+        if f.ends_with("docs/benchmarks-history.md") {
+            continue;
+        }
+        let t = std::fs::read_to_string(&f).unwrap_or_default();
+        let flat = t.split_whitespace().collect::<Vec<_>>().join(" ");
+        for cited in [
+            "BENCHMARKS.md, section",
+            "BENCHMARKS.md section",
+            "benchmarks-history.md, section",
+            "BENCHMARKS.md#",
+        ] {
+            if let Some(at) = flat.find(cited) {
+                let rest = &flat[at + cited.len()..];
+                let numbered = rest
+                    .trim_start_matches(['s', ' '])
+                    .starts_with(|c: char| c.is_ascii_digit());
+                assert!(
+                    !numbered,
+                    "{} cites {cited}{}",
+                    f.display(),
+                    &rest[..rest.len().min(12)]
                 );
             }
         }
