@@ -2,7 +2,9 @@
 //! the `zstd` feature, and most MCAP writers, rosbag2's presets included)
 //! and lz4, decoded in pure Rust (ruzstd, lz4_flex: seconds to build, no C
 //! compiler) and registered with mcap's reader under the names the MCAP
-//! specification gives them. Writing zstd still takes the `zstd` feature.
+//! specification gives them. Writing zstd still takes the `zstd` feature,
+//! and a build with it reads zstd with mcap's own decoder (libzstd, about
+//! twice as fast: BENCHMARKS.md, "Recordings").
 //!
 //! A chunk is decoded whole: the reader is asked for all of its compressed
 //! bytes first (at most its record limit), then the output is handed out as

@@ -35,10 +35,13 @@ pub fn records(bytes: &[u8]) -> Records<'_> {
     let limit = record_limit(bytes);
     let options = LinearReaderOptions::default().with_record_length_limit(limit);
     let mut reader = LinearReader::new_with_options(options);
-    // Every build reads both (chunks.rs).
-    let registered = reader
-        .add_decompressor(crate::chunks::WholeChunk::zstd(limit))
-        .and_then(|()| reader.add_decompressor(crate::chunks::WholeChunk::lz4(limit)));
+    // Every build reads both (chunks.rs); a build with the `zstd` feature
+    // keeps mcap's own zstd decoder (libzstd: a recording of 10,000 ticks
+    // scored in half the time of ruzstd's, BENCHMARKS.md "Recordings").
+    let registered = reader.add_decompressor(crate::chunks::WholeChunk::lz4(limit));
+    #[cfg(not(feature = "zstd"))]
+    let registered =
+        registered.and_then(|()| reader.add_decompressor(crate::chunks::WholeChunk::zstd(limit)));
     Records {
         rest: bytes,
         reader,
