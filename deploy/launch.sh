@@ -29,8 +29,9 @@ for a in "$@"; do
   prev="$a"
 done
 # The binaries of the `launch` profile (target/launch: our crates optimised
-# at level 1, the dependencies not at all; the first build in about half the
-# time of release's, the same results; Cargo.toml says what it costs);
+# at level 1, the dependencies not at all but for those a tick runs through;
+# the first build quicker than release's, the same results; Cargo.toml says
+# what it costs);
 # ANTICIPATE_PROFILE=release for those the measurement scripts build.
 profile="${ANTICIPATE_PROFILE:-launch}"
 case "$profile" in

@@ -1,7 +1,8 @@
 //! Which build a binary is: the cargo profile it was made with. `release`
 //! (what the measurement scripts and `deploy/install.sh` build: everything
 //! optimised), `launch` (deploy/launch.sh's first build: our crates at
-//! opt-level 1, the dependencies at 0) or `dev` (`cargo build`, the tests).
+//! opt-level 1, most dependencies at 0: Cargo.toml) or `dev` (`cargo build`,
+//! the tests).
 //! A figure measured of a pipeline says which (`latency`, `topics`,
 //! summary.json): only `release`'s are the project's figures.
 //!
