@@ -57,10 +57,4 @@ impl Stage for Anticipate {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn its_ports_are_its_row_of_the_graph() {
-        assert!(anticipate_ipc::stage::check_graph::<super::Anticipate>().is_ok());
-    }
-}
+anticipate_ipc::graph_row_test!(Anticipate);

@@ -80,10 +80,4 @@ impl Stage for Perception {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn its_ports_are_its_row_of_the_graph() {
-        assert!(anticipate_ipc::stage::check_graph::<super::Perception>().is_ok());
-    }
-}
+anticipate_ipc::graph_row_test!(Perception);

@@ -41,10 +41,4 @@ impl Stage for Detect {
     }
 }
 
-#[cfg(test)]
-mod tests {
-    #[test]
-    fn its_ports_are_its_row_of_the_graph() {
-        assert!(anticipate_ipc::stage::check_graph::<super::Detect>().is_ok());
-    }
-}
+anticipate_ipc::graph_row_test!(Detect);

@@ -499,6 +499,24 @@ impl StageError {
     }
 }
 
+/// A service's one test: its stage's ports are its row of the graph
+/// (`check_graph`). One line at the end of the service's lib.rs:
+/// `anticipate_ipc::graph_row_test!(Adaptive);`.
+#[macro_export]
+macro_rules! graph_row_test {
+    ($stage:ident) => {
+        #[cfg(test)]
+        mod graph_row {
+            #[test]
+            fn its_ports_are_its_row_of_the_graph() {
+                if let Err(e) = $crate::stage::check_graph::<super::$stage>() {
+                    panic!("{e}");
+                }
+            }
+        }
+    };
+}
+
 /// Checks that a stage's sample types are the topics of its graph row.
 pub fn check_graph<S: Stage>() -> Result<&'static crate::graph::Row, StageError> {
     let err = |detail: String| StageError::Graph {
