@@ -23,6 +23,11 @@ fn code_lines(path: &Path) -> usize {
             cfg_test = true;
             continue;
         }
+        // A test made by a macro in one line (`graph_row_test!(...)`).
+        if cfg_test && t.contains("!(") && t.ends_with(");") {
+            cfg_test = false;
+            continue;
+        }
         if cfg_test && (t.starts_with("mod ") || t.starts_with("pub(crate) mod ")) {
             test_depth = line.matches('{').count() as i64 - line.matches('}').count() as i64;
             cfg_test = false;

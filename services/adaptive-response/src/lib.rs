@@ -36,4 +36,5 @@ impl Stage for Adaptive {
     }
 }
 
+#[cfg(test)]
 anticipate_ipc::graph_row_test!(Adaptive);

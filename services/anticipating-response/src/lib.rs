@@ -57,4 +57,5 @@ impl Stage for Anticipate {
     }
 }
 
+#[cfg(test)]
 anticipate_ipc::graph_row_test!(Anticipate);

@@ -77,4 +77,5 @@ impl Stage for Tracking {
     }
 }
 
+#[cfg(test)]
 anticipate_ipc::graph_row_test!(Tracking);

@@ -80,4 +80,5 @@ impl Stage for Perception {
     }
 }
 
+#[cfg(test)]
 anticipate_ipc::graph_row_test!(Perception);

@@ -41,4 +41,5 @@ impl Stage for Detect {
     }
 }
 
+#[cfg(test)]
 anticipate_ipc::graph_row_test!(Detect);

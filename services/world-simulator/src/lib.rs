@@ -87,4 +87,5 @@ impl Stage for Drive {
     }
 }
 
+#[cfg(test)]
 anticipate_ipc::graph_row_test!(Drive);

@@ -501,7 +501,7 @@ impl StageError {
 
 /// A service's one test: its stage's ports are its row of the graph
 /// (`check_graph`). One line at the end of the service's lib.rs:
-/// `anticipate_ipc::graph_row_test!(Adaptive);`.
+/// `#[cfg(test)] anticipate_ipc::graph_row_test!(Adaptive);`.
 #[macro_export]
 macro_rules! graph_row_test {
     ($stage:ident) => {
