@@ -242,6 +242,35 @@ fn score_of_the_paper_scenario_is_f1_one_with_delays_at_the_perception_delay() {
     }
 }
 
+/// Contract: a report printed into a pipe its reader has closed
+/// (`anticipate score ... | head -0`) ends as a Unix tool does, by SIGPIPE,
+/// without a panic's backtrace.
+#[test]
+fn a_report_into_a_closed_pipe_ends_quietly() {
+    use std::os::unix::process::ExitStatusExt;
+    let tmp = tempdir();
+    let dir = tmp.path().join("o");
+    let d = dir.to_str().unwrap_or_default();
+    assert_success(
+        "simulate",
+        &anticipate(&["simulate", "--out", d, "--no-plots"]),
+    );
+    let mut child = std::process::Command::new(bin("anticipate"))
+        .args(["score", "--from", d])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap_or_else(|e| panic!("cannot run score: {e}"));
+    drop(child.stdout.take());
+    let out = child
+        .wait_with_output()
+        .unwrap_or_else(|e| panic!("score: {e}"));
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!said.contains("panicked"), "{said}");
+    let sigpipe = out.status.signal() == Some(13);
+    assert!(sigpipe || out.status.success(), "{:?}: {said}", out.status);
+}
+
 #[test]
 fn plot_writes_the_report_figures_as_png_of_the_expected_size() {
     let tmp = tempdir();

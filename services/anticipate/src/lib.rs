@@ -119,6 +119,26 @@ pub fn headers(args: &HeadersArgs) -> Result<(), Failure> {
 pub use anticipate_ipc::failure::Failure;
 pub(crate) use anticipate_ipc::failure::{check_out_dir, fail1, load_scenario};
 
+impl Command {
+    /// Whether the command only reads files and prints a report (no
+    /// socket, no pipeline): `anticipate score ... | head` then ends
+    /// quietly when `head` closes the pipe, as a Unix tool does, instead
+    /// of panicking on the write (Rust ignores SIGPIPE; `main` restores it
+    /// for these).
+    pub fn is_report(&self) -> bool {
+        matches!(
+            self,
+            Self::Simulate(_)
+                | Self::Plot(_)
+                | Self::Score(_)
+                | Self::Evaluate(_)
+                | Self::Sweep(_)
+                | Self::Domain(_)
+                | Self::Headers(_)
+        )
+    }
+}
+
 /// Runs one subcommand.
 pub fn run(cli: Cli) -> Result<(), Failure> {
     let connects = match &cli.command {
