@@ -121,7 +121,7 @@ const TOOLS_CHECK: Duration = Duration::from_millis(250);
 /// a sample is dropped here and counted, since a slow link's buffers, the
 /// kernel's, zenoh's or QUIC's, would otherwise hold minutes of old
 /// samples and deliver them late rather than drop any: tests/netns.rs,
-/// BENCHMARKS.md). Zenoh's blocking congestion control
+/// docs/benchmarks-history.md). Zenoh's blocking congestion control
 /// holds a publisher only when the link's buffers are full, which on a
 /// fast link is thousands of samples; this keeps the lock-step pipeline as
 /// tight across the link as at home, where a reader's buffer holds it: a

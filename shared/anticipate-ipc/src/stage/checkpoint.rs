@@ -27,7 +27,7 @@ pub fn replay_capacity(delay_ticks: u64) -> usize {
 /// Where `anticipate launch --restart` keeps the checkpoints of a namespace's
 /// services: in memory (`/dev/shm/anticipate-<domain>-<namespace>/`, private to the
 /// user), since they guard against a process crash, not a machine crash,
-/// and a file on disk costs ten times as much to replace (BENCHMARKS.md).
+/// and a file on disk costs ten times as much to replace (docs/benchmarks-history.md).
 /// Falls back to the temporary folder where there is no /dev/shm.
 pub fn checkpoint_dir(ns: &Namespace) -> PathBuf {
     let shm = Path::new("/dev/shm");

@@ -94,7 +94,7 @@ pub struct TrackerConfig {
     pub search_radius_m: f64,
     /// Real time only: how long before a frame is due the tracker starts
     /// looking for it without sleeping, µs, 0 to 1000 (default 100: a
-    /// wake-up on this VM takes 45 to 75 µs, BENCHMARKS.md, "The camera"); 0:
+    /// wake-up on this VM takes 45 to 75 µs, docs/benchmarks-history.md); 0:
     /// it sleeps until the frame's notification wakes it (a wake-up more on
     /// the control loop's path, no look).
     pub look_ahead_us: u32,
