@@ -238,7 +238,7 @@ fn benchmarks_are_a_short_reference_that_nothing_cites_by_section_number() {
             "benchmarks-history.md, section",
             "BENCHMARKS.md#",
         ] {
-            if let Some(at) = flat.find(cited) {
+            for (at, _) in flat.match_indices(cited) {
                 let rest = &flat[at + cited.len()..];
                 let numbered = rest
                     .trim_start_matches(['s', ' '])
@@ -247,7 +247,7 @@ fn benchmarks_are_a_short_reference_that_nothing_cites_by_section_number() {
                     !numbered,
                     "{} cites {cited}{}",
                     f.display(),
-                    &rest[..rest.len().min(12)]
+                    rest.chars().take(12).collect::<String>()
                 );
             }
         }

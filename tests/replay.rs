@@ -144,8 +144,9 @@ fn a_replayed_lockstep_recording_gives_the_recorded_trace_byte_for_byte() {
 
 /// Contract (issue #38, item 7): a recording whose chunks another writer
 /// (PyPI's mcap) compressed with zstd or lz4, or left uncompressed, replays
-/// to the recorded trace byte for byte, in every build: reading both is not
-/// a feature (anticipate-recording's chunks.rs).
+/// to the recorded trace byte for byte. Reading both is not a feature: this
+/// (default) build reads zstd with libzstd and lz4 with lz4_flex; a build
+/// without `zstd` reads zstd with ruzstd (chunks.rs's own tests).
 #[test]
 fn recordings_in_zstd_lz4_or_plain_chunks_of_another_writer_replay_the_same() {
     let Some(python) = python_or_skip() else {

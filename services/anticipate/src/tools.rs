@@ -128,14 +128,8 @@ pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
         );
     }
     // What the pipeline's processes on this host were built as.
-    let profiles: std::collections::BTreeMap<String, String> =
-        anticipate_bench::latency::service_pids(&args.namespace)
-            .into_iter()
-            .map(|(n, pid)| {
-                let p = anticipate_ipc::tool::build_profile_of(pid);
-                (n, p.unwrap_or_else(|| "unknown".to_owned()))
-            })
-            .collect();
+    let pids = anticipate_bench::latency::service_pids(&args.namespace);
+    let profiles = anticipate_ipc::tool::build_profiles(&pids);
     match anticipate_ipc::tool::not_release(&profiles) {
         Some(which) => println!("build: {which}, not release"),
         None if !profiles.is_empty() => println!("build: release"),

@@ -203,13 +203,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     }
     let rate = info.as_ref().map_or(100.0, |i| i.rate_hz);
     let pids = service_pids(&args.namespace);
-    let profiles: BTreeMap<String, String> = pids
-        .iter()
-        .map(|(n, p)| {
-            let profile = tools::build_profile_of(*p).unwrap_or_else(|| "unknown".to_owned());
-            (n.clone(), profile)
-        })
-        .collect();
+    let profiles = tools::build_profiles(&pids);
     // First: what is measured is not a release build's.
     if let Some(which) = tools::not_release(&profiles) {
         println!(

@@ -10,7 +10,6 @@ use anticipate_ipc::ipc::{
 };
 use anticipate_ipc::samples::{FLAG_LAST_TICK, Header};
 use anticipate_ipc::topics::{self, Namespace};
-use anticipate_model::output::LinkCounts;
 use std::cell::{Cell, RefCell};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -238,12 +237,6 @@ impl<S: Source> OutPort for Out<S> {
             return Ok(0);
         }
         let (mut sent, mut failed, mut dropped) = (0, 0, 0);
-        // A copy only tools read that finds no room is not the pipeline's
-        // loss (`Out::tools_copy`).
-        let behind: fn(&mut LinkCounts, u64) = match self.tools_copy {
-            true => |c: &mut LinkCounts, n| c.tools_dropped += n,
-            false => |c: &mut LinkCounts, n| c.dropped += n,
-        };
         let n = self.inbox.take(&mut |h, bytes| {
             let (seq, last) = (h.seq, h.flags & FLAG_LAST_TICK != 0);
             if let Some(c) = &self.credit {
@@ -287,7 +280,12 @@ impl<S: Source> OutPort for Out<S> {
             let mut st = lock(st);
             st.counts.sent += sent;
             st.counts.failed += failed;
-            behind(&mut st.counts, dropped);
+            // A copy only tools read that found no room is not the
+            // pipeline's loss (`Out::tools_copy`).
+            match self.tools_copy {
+                true => st.counts.tools_dropped += dropped,
+                false => st.counts.dropped += dropped,
+            }
             if self.last.get() {
                 st.last_ticks.insert(self.inbox.name());
             }

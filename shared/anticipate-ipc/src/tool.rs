@@ -153,6 +153,21 @@ pub fn build_profile_of(pid: u32) -> Option<String> {
     }
 }
 
+/// The cargo profile of each process of `pids` (by name), `unknown` where
+/// its binary says none.
+pub fn build_profiles(
+    pids: &std::collections::BTreeMap<String, u32>,
+) -> std::collections::BTreeMap<String, String> {
+    pids.iter()
+        .map(|(n, p)| {
+            (
+                n.clone(),
+                build_profile_of(*p).unwrap_or_else(|| "unknown".to_owned()),
+            )
+        })
+        .collect()
+}
+
 /// The profiles of the processes `pids` (by name) other than `release`,
 /// or of those whose build is not known, as one clause for a person:
 /// `the launch build (world-simulator, ...)`; None when every one is
