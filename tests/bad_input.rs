@@ -123,7 +123,7 @@ fn a_replay_whose_launcher_is_gone_exits_at_once() {
         .args(["--start-timeout-s", "600"]);
     let rep = Proc::spawn("replay", cmd);
     let t0 = std::time::Instant::now();
-    let ns_ = anticipate_ipc::topics::Namespace::new(&ns).unwrap_or_default();
+    let ns_ = anticipate_contract::topics::Namespace::new(&ns).unwrap_or_default();
     // The replay is up once its node is.
     while !anticipate_ipc::ipc::live_nodes(&ns_)
         .iter()

@@ -258,7 +258,7 @@ fn tools_on_another_host_attach_with_connect() {
     let topics = Proc::spawn("anticipate topics --connect", cmd).wait();
     assert_success("topics --connect with ANTICIPATE_DOMAIN set", &topics);
     let text = String::from_utf8_lossy(&topics.stdout);
-    for t in anticipate_ipc::graph::topics() {
+    for t in anticipate_contract::graph::Pipeline::REPORT.topics() {
         assert!(text.contains(&format!("{ns}/{t} ")), "{t} missing:\n{text}");
     }
     let alone = anticipate(&[

@@ -150,7 +150,7 @@ fn the_camera_runs_in_real_time_and_the_tools_see_its_frames() {
     );
     let start = std::time::Instant::now();
     while anticipate_ipc::ipc::live_nodes(
-        &anticipate_ipc::topics::Namespace::new(&ns).unwrap_or_default(),
+        &anticipate_contract::topics::Namespace::new(&ns).unwrap_or_default(),
     )
     .len()
         < 7

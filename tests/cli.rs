@@ -69,7 +69,7 @@ fn unknown_flag_and_missing_file_exit_with_code_2() {
     ]);
     assert_eq!(code(&o.status), 2, "{}", show(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("/nonexistent/x.toml"));
-    for s in anticipate_ipc::graph::SERVICES {
+    for s in anticipate_contract::graph::SERVICES {
         let o = std::process::Command::new(bin(s))
             .arg("--frobnicate")
             .output()

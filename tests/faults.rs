@@ -1,8 +1,8 @@
 //! Faults, signals, bad input and access, against the real binaries.
 
+use anticipate_contract::samples::{AdaptiveSample, DriveSample, FLAG_INPUT_REJECTED, Header};
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::ipc::{self, Ipc, Mode};
-use anticipate_ipc::samples::{AdaptiveSample, DriveSample, FLAG_INPUT_REJECTED, Header};
-use anticipate_ipc::topics::Namespace;
 use anticipate_tests::*;
 use rustix::process::Signal;
 use std::process::Command;
@@ -62,7 +62,7 @@ fn assert_namespace_clean(name: &str) {
 fn kill_9_of_any_service_is_reported_cleaned_up_and_the_next_launch_starts() {
     let tmp = tempdir();
     let scen = scenario_file(tmp.path(), "long.toml", LONG);
-    for service in anticipate_ipc::graph::services() {
+    for service in anticipate_contract::graph::Pipeline::REPORT.services() {
         let name = namespace(&format!("k9-{}", &service[..5]));
         let p = launch(
             &name,

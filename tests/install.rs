@@ -37,7 +37,7 @@ fn the_installed_set_runs_a_lockstep_pipeline_from_any_directory() {
     let tmp = tempdir();
     let dest = tmp.path().join("root");
     install_into(&dest);
-    for name in anticipate_ipc::graph::SERVICES
+    for name in anticipate_contract::graph::SERVICES
         .iter()
         .chain(&["anticipate"])
     {

@@ -75,7 +75,7 @@ fn no_source_file_in_services_or_shared_has_more_than_500_code_lines() {
 
 #[test]
 fn every_service_is_a_stage_impl_of_at_most_60_code_lines_and_a_short_main() {
-    for s in anticipate_ipc::graph::SERVICES {
+    for s in anticipate_contract::graph::SERVICES {
         let dir = root().join("services").join(s).join("src");
         let lib = code_lines(&dir.join("lib.rs"));
         assert!(lib <= 60, "{s}: lib.rs has {lib} code lines");
@@ -96,26 +96,7 @@ fn every_service_is_a_stage_impl_of_at_most_60_code_lines_and_a_short_main() {
 
 #[test]
 fn the_model_crate_depends_on_no_ipc_command_line_or_plotting_crate() {
-    let out = anticipate_tests::cargo()
-        .args([
-            "tree",
-            "--offline",
-            "-p",
-            "anticipate-model",
-            "-e",
-            "normal",
-            "--prefix",
-            "none",
-        ])
-        .current_dir(root())
-        .output()
-        .unwrap_or_else(|e| panic!("cannot run cargo tree: {e}"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let tree = String::from_utf8_lossy(&out.stdout);
+    let tree = normal_dependencies("anticipate-model", &[]);
     assert!(
         tree.contains("nalgebra"),
         "unexpected cargo tree output: {tree}"
@@ -124,6 +105,61 @@ fn the_model_crate_depends_on_no_ipc_command_line_or_plotting_crate() {
         let found = tree.lines().find(|l| l.split(' ').next() == Some(banned));
         assert!(found.is_none(), "anticipate-model depends on {banned}");
     }
+}
+
+/// The contract (samples, topics, graph) names no transport: without its
+/// `iceoryx2` feature nothing of iceoryx2 is built (and none of zenoh, the
+/// web server or the command line), with it the samples are iceoryx2's
+/// payloads. Its modules import each other one way only (`samples` <-
+/// `topics` <- `graph`), so that none of them is a circle's part.
+#[test]
+fn the_contract_crate_names_no_transport_and_its_modules_form_no_circle() {
+    let banned = ["iceoryx2", "zenoh", "axum", "tokio", "clap", "mcap"];
+    let tree = normal_dependencies("anticipate-contract", &[]);
+    assert!(tree.contains("anticipate-model"), "unexpected: {tree}");
+    for b in banned {
+        let found = tree.lines().find(|l| l.split(' ').next() == Some(b));
+        assert!(found.is_none(), "anticipate-contract depends on {b}");
+    }
+    let with = normal_dependencies("anticipate-contract", &["--features", "iceoryx2"]);
+    assert!(with.lines().any(|l| l.starts_with("iceoryx2 ")), "{with}");
+    let src = root().join("shared/anticipate-contract/src");
+    let imports = |module: &str| -> Vec<String> {
+        let text = std::fs::read_to_string(src.join(format!("{module}.rs"))).unwrap_or_default();
+        ["samples", "topics", "graph", "trust", "failure", "clock"]
+            .iter()
+            .filter(|m| **m != module && text.contains(&format!("crate::{m}")))
+            .map(|m| (*m).to_owned())
+            .collect()
+    };
+    let order = ["clock", "trust", "samples", "topics", "graph", "failure"];
+    for (i, m) in order.iter().enumerate() {
+        for dep in imports(m) {
+            let j = order.iter().position(|o| *o == dep).unwrap_or(usize::MAX);
+            assert!(
+                j < i,
+                "contract module {m} imports {dep}, which comes after it"
+            );
+        }
+    }
+    assert_eq!(imports("graph"), ["topics"]);
+}
+
+/// `cargo tree -e normal` of one package of the workspace, one crate a line.
+fn normal_dependencies(package: &str, extra: &[&str]) -> String {
+    let out = anticipate_tests::cargo()
+        .args(["tree", "--offline", "-p", package, "-e", "normal"])
+        .args(["--prefix", "none"])
+        .args(extra)
+        .current_dir(root())
+        .output()
+        .unwrap_or_else(|e| panic!("cannot run cargo tree: {e}"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    String::from_utf8_lossy(&out.stdout).into_owned()
 }
 
 /// Every `deploy/*.sh` that README.md or docs/ tells a user to run has its

@@ -6,8 +6,8 @@
 //! lock-step over TLS is simulate's trace byte for byte. Two domains of
 //! this machine stand for hosts; everything is on 127.0.0.1.
 
+use anticipate_contract::samples::{ControlSample, FrameHeader, Header, PerceptSample};
 use anticipate_ipc::ipc::raw;
-use anticipate_ipc::samples::{ControlSample, FrameHeader, Header, PerceptSample};
 use anticipate_tests::*;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

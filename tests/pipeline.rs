@@ -1,7 +1,7 @@
 //! The five-process pipeline, end to end: real binaries, real iceoryx2.
 
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::ipc;
-use anticipate_ipc::topics::Namespace;
 use anticipate_tests::*;
 use std::time::{Duration, Instant};
 
@@ -54,7 +54,7 @@ fn realtime_run_brings_up_all_five_and_matches_lockstep_when_no_deadline_is_miss
     let sc = scen.to_str().unwrap_or_default();
     let out = launch(&namespace("realtime"), &rt, &["--scenario", sc]).wait();
     assert_success("real-time run", &out);
-    for s in anticipate_ipc::graph::services() {
+    for s in anticipate_contract::graph::Pipeline::REPORT.services() {
         let log =
             std::fs::read_to_string(rt.join("logs").join(format!("{s}.log"))).unwrap_or_default();
         assert!(

@@ -333,7 +333,7 @@ fn drive_recording(path: &Path, data: impl Fn(u64, String) -> String) {
 /// Waits until the launcher of `ns` has created its topics.
 fn wait_for_topic(ns: &str) {
     let t0 = std::time::Instant::now();
-    let ns = anticipate_ipc::topics::Namespace::new(ns).unwrap_or_default();
+    let ns = anticipate_contract::topics::Namespace::new(ns).unwrap_or_default();
     while !anticipate_ipc::ipc::live_nodes(&ns).contains(&ns.node("launcher")) {
         assert!(t0.elapsed().as_secs() < 10, "the launcher never came up");
         std::thread::sleep(std::time::Duration::from_millis(20));

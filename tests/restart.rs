@@ -3,7 +3,7 @@
 //! uninterrupted run, in real time the pipeline recovers and counts what it
 //! missed. Against the real binaries.
 
-use anticipate_ipc::graph::services;
+use anticipate_contract::graph::Pipeline;
 use anticipate_tests::*;
 use std::path::Path;
 use std::process::Command;
@@ -63,7 +63,7 @@ fn lockstep_trace_is_byte_identical_after_a_crash_of_any_service() {
     let tmp = tempdir();
     let reference = simulate(&tmp.path().join("ref"), &[]);
     let ticks = [5000, 17, 9990, 4321, 2500];
-    for (service, tick) in services().zip(ticks) {
+    for (service, tick) in Pipeline::REPORT.services().zip(ticks) {
         let out = tmp.path().join(service);
         let ns = namespace(&format!("rs-{}", &service[..5]));
         let fault = format!("{service}@{tick}");
@@ -207,7 +207,7 @@ fn lockstep_survives_an_external_kill_9() {
     let p = launch_restartable(&ns, &out, None, &["--lockstep", "--scenario", s]);
     // Kill once the stage has checkpointed some way into the run.
     let dir = anticipate_ipc::stage::checkpoint_dir(
-        &anticipate_ipc::topics::Namespace::new(&ns).unwrap_or_default(),
+        &anticipate_contract::topics::Namespace::new(&ns).unwrap_or_default(),
     );
     let ckpt = dir.join("adaptive-response.ckpt");
     let start = Instant::now();

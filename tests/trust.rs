@@ -3,9 +3,9 @@
 //! puts forged samples on the pipeline's topics, and the run completes with
 //! its memory bounded and the forgeries counted.
 
+use anticipate_contract::samples::{ControlSample, DriveSample, Header};
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox};
-use anticipate_ipc::samples::{ControlSample, DriveSample, Header};
-use anticipate_ipc::topics::Namespace;
 use anticipate_tests::*;
 use std::path::Path;
 use std::sync::Arc;
@@ -25,7 +25,7 @@ fn rss_kib(pid: u32) -> u64 {
         .unwrap_or(0)
 }
 
-fn forged<T: Default + anticipate_ipc::samples::HasHeader>(tick: u64) -> T {
+fn forged<T: Default + anticipate_contract::samples::HasHeader>(tick: u64) -> T {
     let mut s = T::default();
     *s.header_mut() = Header {
         tick,

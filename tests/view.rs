@@ -138,7 +138,7 @@ fn foxglove_clients_see_the_protocol_and_cost_the_pipeline_nothing() {
             .iter()
             .map(|c| c["topic"].as_str().unwrap_or_default().to_owned())
             .collect();
-        for t in anticipate_ipc::graph::topics() {
+        for t in anticipate_contract::graph::Pipeline::REPORT.topics() {
             assert!(
                 topics.contains(&format!("{ns}/{t}")),
                 "{t} not advertised: {topics:?}"

@@ -280,7 +280,7 @@ pub fn launch(ns: &str, out: &Path, extra: &[&str]) -> Proc {
 
 /// Waits (at most 10 s) until the launcher and the five services of `ns` are up.
 pub fn wait_until_up(ns: &str) {
-    let ns = anticipate_ipc::topics::Namespace::new(ns).unwrap_or_default();
+    let ns = anticipate_contract::topics::Namespace::new(ns).unwrap_or_default();
     let start = Instant::now();
     while anticipate_ipc::ipc::live_nodes(&ns).len() < 6 {
         assert!(
@@ -353,7 +353,7 @@ pub fn binaries_for_anyone(dir: &Path) -> PathBuf {
         std::fs::create_dir_all(&bins).unwrap_or_else(|e| panic!("{e}"));
         let names = ["anticipate"]
             .into_iter()
-            .chain(anticipate_ipc::graph::SERVICES);
+            .chain(anticipate_contract::graph::SERVICES);
         for name in names {
             let (from, to) = (bin(name), bins.join(name));
             if std::fs::hard_link(&from, &to).is_err() {

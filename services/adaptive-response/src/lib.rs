@@ -1,7 +1,7 @@
 //! `adaptive-response`: the `Stage` over `model::AdaptiveResponse` (Chen and
 //! Lu's rule, eq. 7): reads the percept, publishes y*(k), alpha(k) and V(k).
 
-use anticipate_ipc::samples::{AdaptiveSample, PerceptSample};
+use anticipate_contract::samples::{AdaptiveSample, PerceptSample};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
 use anticipate_model::{AdaptiveResponse, Ramp};
 

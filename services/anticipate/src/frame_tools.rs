@@ -3,10 +3,10 @@
 //! pixels), and `topics` counts its rate and size.
 
 use crate::tools::{Counted, TopicRow};
-use anticipate_ipc::failure::{Failure, fail1};
+use anticipate_contract::failure::{Failure, fail1};
+use anticipate_contract::samples::FLAG_LAST_TICK;
+use anticipate_contract::topics::FRAME;
 use anticipate_ipc::ipc::{Frame, FrameInbox, Ipc, TransferError, Wakeable};
-use anticipate_ipc::samples::FLAG_LAST_TICK;
-use anticipate_ipc::topics::FRAME;
 use std::cell::Cell;
 use std::io::Write;
 use std::time::{Duration, Instant};

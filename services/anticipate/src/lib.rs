@@ -116,8 +116,8 @@ pub fn headers(args: &HeadersArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-pub use anticipate_ipc::failure::Failure;
-pub(crate) use anticipate_ipc::failure::{check_out_dir, fail1, load_scenario};
+pub use anticipate_contract::failure::Failure;
+pub(crate) use anticipate_contract::failure::{check_out_dir, fail1, load_scenario};
 
 impl Command {
     /// Whether the command only reads files and prints a report (no

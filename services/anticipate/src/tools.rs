@@ -3,12 +3,12 @@
 //! that stalls loses its own samples).
 
 use crate::{Failure, fail1};
+use anticipate_contract::samples::FLAG_LAST_TICK;
+use anticipate_contract::topics::{self, Namespace};
 use anticipate_ipc::ipc::{
     ConnectError, Exit, Flow, Inbox, Ipc, TransferError, Wakeable, Wire, wait_loop,
 };
-use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::tool::{attach, no_pipeline, not_running};
-use anticipate_ipc::topics::{self, Namespace};
 use anyhow::anyhow;
 use std::io::Write;
 use std::time::{Duration, Instant};
@@ -87,7 +87,7 @@ pub fn topics(args: &TopicsArgs) -> Result<(), Failure> {
     let ipc = attach(&args.namespace, "topics")?;
     let mut counted: Vec<Box<dyn Counted>> = Vec::new();
     for name in topics::ALL {
-        counted.extend(anticipate_ipc::with_topic!(name, T => open::<T>(&ipc))?);
+        counted.extend(anticipate_contract::with_topic!(name, T => open::<T>(&ipc))?);
     }
     // The camera's frames after `drive` and `truth`, when the run has them.
     if let Some(f) = crate::frame_tools::counted(&ipc)? {
@@ -168,11 +168,11 @@ pub fn tap(args: &TapArgs) -> Result<(), Failure> {
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, wanted)?;
     let ipc = attach(&args.namespace, "tap")?;
     anticipate_ipc::tool::check_topic_in_run(&ipc, &args.namespace, &args.topic)?;
-    anticipate_ipc::with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args), other => {
+    anticipate_contract::with_topic!(args.topic.as_str(), T => tap_topic::<T>(&ipc, args), other => {
         if other == topics::FRAME {
             crate::frame_tools::tap(&ipc, args.every, args.count)
         } else {
-            Err(anticipate_ipc::failure::unknown_topic(other))
+            Err(anticipate_contract::failure::unknown_topic(other))
         }
     })
 }
@@ -237,7 +237,7 @@ fn tap_topic<T: Wire>(ipc: &Ipc, args: &TapArgs) -> Result<(), Failure> {
 
 /// A reader's refusals (`Inbox::refused`) as "N reason, ...", or None.
 fn refusals(counts: &[u64; 3]) -> Option<String> {
-    let per: Vec<String> = anticipate_ipc::trust::Refusal::ALL
+    let per: Vec<String> = anticipate_contract::trust::Refusal::ALL
         .iter()
         .zip(counts)
         .filter(|(_, n)| **n > 0)

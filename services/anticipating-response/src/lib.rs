@@ -2,7 +2,7 @@
 //! anticipating response, eq. 14, and the controller, eq. 21). Tick k needs
 //! the percept and the adaptive sample of tick k; it publishes y(k) and u(k).
 
-use anticipate_ipc::samples::{AdaptiveSample, ControlSample, PerceptSample};
+use anticipate_contract::samples::{AdaptiveSample, ControlSample, PerceptSample};
 use anticipate_ipc::stage::{self, Context, In, Join, Out, Sent, Stage};
 use anticipate_model::CameraControl;
 

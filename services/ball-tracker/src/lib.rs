@@ -7,8 +7,8 @@
 //! before the next frame is due and looks for it from then on without
 //! sleeping (`Flow::Poll`): its wake-up is then off the control loop's path.
 
+use anticipate_contract::samples::{FLAG_BALL_NOT_FOUND, FrameHeader, MeasuredSample, array4};
 use anticipate_ipc::ipc::{Flow, Frame, TransferError};
-use anticipate_ipc::samples::{FLAG_BALL_NOT_FOUND, FrameHeader, MeasuredSample, array4};
 use anticipate_ipc::stage::{self, Context, Frames, Out, Sent, Stage};
 use anticipate_model::camera::Tracker;
 
@@ -49,7 +49,7 @@ impl Stage for Tracking {
         {
             let track = self.tracker.step(f.pixels());
             let flags = if track.found { 0 } else { FLAG_BALL_NOT_FOUND };
-            let header = anticipate_ipc::samples::Header { flags, ..header };
+            let header = anticipate_contract::samples::Header { flags, ..header };
             let x = array4(&track.x);
             *self.last.insert(MeasuredSample {
                 header,

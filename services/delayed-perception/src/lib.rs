@@ -4,10 +4,10 @@
 //! each drive sample), the efference copy of a real robot. With a
 //! `[camera]` it delays what `ball-tracker` measured instead of x itself.
 
+use anticipate_contract::samples::PerceptSample;
+use anticipate_contract::samples::{DriveSample, FLAG_INPUT_REJECTED, Header, MeasuredSample};
+use anticipate_contract::samples::{control, state};
 use anticipate_ipc::ipc::{Flow, TransferError};
-use anticipate_ipc::samples::PerceptSample;
-use anticipate_ipc::samples::{DriveSample, FLAG_INPUT_REJECTED, Header, MeasuredSample};
-use anticipate_ipc::samples::{control, state};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
 use anticipate_model::{CheckedPerception, Percept};
 

@@ -1,7 +1,7 @@
 //! `event-detector`: the `Stage` over `model::detect::Detector`: reads V,
 //! publishes b(k) every tick and an event at each boundary.
 
-use anticipate_ipc::samples::{AdaptiveSample, DetectionSample, EventSample};
+use anticipate_contract::samples::{AdaptiveSample, DetectionSample, EventSample};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
 use anticipate_model::detect::Detector;
 

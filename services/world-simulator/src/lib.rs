@@ -5,10 +5,10 @@
 //! `[camera]` it also renders what the camera sees of tick k, in place into
 //! the loaned `frame` sample (`FrameOutbox::send_view`).
 
-use anticipate_ipc::clock;
+use anticipate_contract::clock;
+use anticipate_contract::samples::{ControlSample, DriveSample, FLAG_DEADLINE_MISSED, TruthSample};
+use anticipate_contract::samples::{Header, control};
 use anticipate_ipc::ipc::{Flow, TransferError};
-use anticipate_ipc::samples::{ControlSample, DriveSample, FLAG_DEADLINE_MISSED, TruthSample};
-use anticipate_ipc::samples::{Header, control};
 use anticipate_ipc::stage::{Context, Frames, Out, Sent, Stage, View};
 use anticipate_model::{Applied, ScheduledWorld};
 

@@ -21,11 +21,11 @@
 //! (CLOCK_PROCESS_CPUTIME_ID) over the frames, the fill included.
 
 use anticipate_bridge::{Endpoint, ProbeReceiver, ProbeSender};
-use anticipate_ipc::clock;
-use anticipate_ipc::failure::Failure;
+use anticipate_contract::clock;
+use anticipate_contract::failure::Failure;
+use anticipate_contract::samples::{ENCODING_MONO8, FrameHeader, Header};
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::ipc::{Ipc, Mode};
-use anticipate_ipc::samples::{ENCODING_MONO8, FrameHeader, Header};
-use anticipate_ipc::topics::Namespace;
 use anticipate_model::camera::MAX_SIDE;
 use anyhow::{Context as _, anyhow, bail};
 use std::io::{BufRead, BufReader, Read, Write};

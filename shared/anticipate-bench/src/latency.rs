@@ -2,14 +2,12 @@
 //! from the samples' header timestamps, optionally against the bare ring.
 
 use crate::ring::{self, RingResult};
-use anticipate_ipc::failure::{Failure, fail1};
-use anticipate_ipc::ipc::{Flow, Inbox, TransferError, Wakeable, wait_loop};
-use anticipate_ipc::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_DEADLINE_MISSED,
-    FLAG_LAST_TICK, MeasuredSample, PerceptSample,
-};
+use anticipate_contract::failure::{Failure, fail1};
+use anticipate_contract::graph::{Pipeline, Role};
+use anticipate_contract::samples::{FLAG_DEADLINE_MISSED, FLAG_LAST_TICK, Header};
+use anticipate_contract::topics::{self, Namespace, Topic, Visit};
+use anticipate_ipc::ipc::{Flow, Inbox, Ipc, TransferError, Wakeable, wait_loop};
 use anticipate_ipc::tool as tools;
-use anticipate_ipc::topics::{self, Namespace};
 use anyhow::anyhow;
 use hdrhistogram::Histogram;
 use serde::Serialize;
@@ -119,14 +117,46 @@ pub struct Report {
     pub build_profiles: BTreeMap<String, String>,
 }
 
-#[derive(Default, Clone, Copy)]
-struct Tick {
-    drive: Option<DriveSample>,
-    percept: Option<PerceptSample>,
-    adaptive: Option<AdaptiveSample>,
-    control: Option<ControlSample>,
-    detection: Option<DetectionSample>,
-    measured: Option<MeasuredSample>,
+/// The headers of one tick, by topic (its place in the registry): all the
+/// tool keeps of a sample.
+type Tick = [Option<Header>; topics::ALL.len()];
+
+/// One hop of the pipeline's graph, between the stamps of two topics: a
+/// stage's input, as its writer published it, and the stage's output, as
+/// the stage received that input (the next tick's, across the loop's
+/// feedback).
+struct Hop {
+    name: String,
+    from: usize,
+    to: usize,
+    next_tick: bool,
+}
+
+/// Every hop of `pipeline`: for each read of each row, from the writer's
+/// first topic (a frame's stamps are its drive's) to the row's first.
+fn hops(pipeline: Pipeline) -> Vec<Hop> {
+    let first = |service: &str| {
+        let row = anticipate_contract::graph::row(service)?;
+        pipeline.writes(row).find(|w| *w != topics::FRAME)
+    };
+    let mut out = Vec::new();
+    for row in pipeline.rows() {
+        let Some(to) = first(row.service) else {
+            continue;
+        };
+        for read in pipeline.reads(row) {
+            let writer = pipeline.writer_of(read.topic).unwrap_or_default();
+            if let Some(from) = first(writer) {
+                out.push(Hop {
+                    name: format!("{writer} -> {}", row.service),
+                    from: topics::index(from),
+                    to: topics::index(to),
+                    next_tick: read.role == Role::Feedback,
+                });
+            }
+        }
+    }
+    out
 }
 
 /// /proc/<pid>/stat utime + stime, clock ticks.
@@ -166,12 +196,12 @@ pub fn service_pids(ns: &Namespace) -> BTreeMap<String, u32> {
         let ours = args
             .windows(2)
             .any(|w| w[0] == "--namespace" && w[1] == ns.as_str());
-        if ours && anticipate_ipc::graph::SERVICES.contains(&name) {
+        if ours && anticipate_contract::graph::SERVICES.contains(&name) {
             out.insert(name.to_owned(), pid);
         } else if name == "anticipate"
             && args.get(1).is_some_and(|a| a == "launch")
             && (ours
-                || (ns.as_str() == anticipate_ipc::topics::DEFAULT_NAMESPACE
+                || (ns.as_str() == anticipate_contract::topics::DEFAULT_NAMESPACE
                     && !args.iter().any(|a| a.starts_with("--namespace"))))
         {
             out.insert("launcher".to_owned(), pid);
@@ -190,7 +220,6 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     }
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let ipc = tools::attach(&args.namespace, "latency")?;
-    let inputs = Inputs::open(&ipc, &args.namespace)?;
     let info = ipc.run_info().ok().flatten();
     if info
         .as_ref()
@@ -202,6 +231,8 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
         )));
     }
     let rate = info.as_ref().map_or(100.0, |i| i.rate_hz);
+    let graph = hops(info.as_ref().map_or(Pipeline::REPORT, Pipeline::of_run));
+    let inputs = Inputs::open(&ipc, &args.namespace, &graph)?;
     let pids = service_pids(&args.namespace);
     let profiles = tools::build_profiles(&pids);
     // First: what is measured is not a release build's.
@@ -219,7 +250,7 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     let processes = process_stats(&pids, &cpu0, started.elapsed().as_secs_f64());
     let lost = inputs.lost();
     drop(inputs);
-    let (mut report, lp) = analyse(&ticks, rate);
+    let (mut report, lp) = analyse(&ticks, rate, &graph);
     report.samples_lost_by_tool = lost;
     report.processes = processes;
     report.build_profiles = profiles;
@@ -245,87 +276,91 @@ pub fn run(args: &LatencyArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-/// The tool's readers of the five topics whose stamps it measures, and
-/// with the camera the tracker's `measured`.
+/// One of the tool's readers: a topic's inbox, whatever its sample type,
+/// of which the headers are kept.
+trait Stamps {
+    fn wakeable(&self) -> &dyn Wakeable;
+    /// Hands the header of every waiting sample to `f`, with the topic's
+    /// place in the registry.
+    fn drain_headers(&self, f: &mut dyn FnMut(usize, Header)) -> Result<(), TransferError>;
+    fn lost(&self) -> u64;
+}
+
+impl<T: Topic + anticipate_ipc::ipc::Wire> Stamps for Inbox<T> {
+    fn wakeable(&self) -> &dyn Wakeable {
+        self
+    }
+
+    fn drain_headers(&self, f: &mut dyn FnMut(usize, Header)) -> Result<(), TransferError> {
+        self.drain(|s| {
+            f(T::INDEX, *s.header());
+            Ok::<_, TransferError>(())
+        })?;
+        Ok(())
+    }
+
+    fn lost(&self) -> u64 {
+        Inbox::lost(self)
+    }
+}
+
+/// The tool's readers of every topic a hop of the run's pipeline stamps
+/// (all but `truth` and `events`), in the registry's order.
 struct Inputs {
-    drive: Inbox<DriveSample>,
-    percept: Inbox<PerceptSample>,
-    adaptive: Inbox<AdaptiveSample>,
-    control: Inbox<ControlSample>,
-    detection: Inbox<DetectionSample>,
-    measured: Option<Inbox<MeasuredSample>>,
+    readers: Vec<Box<dyn Stamps>>,
+}
+
+/// Subscribes (lossy, as every tool) to each topic in `wanted`.
+struct Subscriber<'a> {
+    ipc: &'a Ipc,
+    wanted: Vec<usize>,
+    readers: Vec<Box<dyn Stamps>>,
+    failed: Option<anticipate_ipc::ipc::ConnectError>,
+}
+
+impl Visit for Subscriber<'_> {
+    fn topic<T: Topic>(&mut self, _rust_name: &'static str) {
+        if self.failed.is_some() || !self.wanted.contains(&T::INDEX) {
+            return;
+        }
+        let inbox = self.ipc.subscribe::<T>("latency", false, false);
+        match inbox.and_then(|i| i.connect().map(|()| i)) {
+            Ok(i) => self.readers.push(Box::new(i)),
+            Err(e) => self.failed = Some(e),
+        }
+    }
 }
 
 impl Inputs {
-    /// Subscribes (lossy, as every tool) and connects to the publishers.
-    fn open(ipc: &anticipate_ipc::ipc::Ipc, ns: &Namespace) -> Result<Self, Failure> {
-        let nr = |e| tools::not_running(e, ns);
-        let me = Self {
-            drive: ipc.subscribe("latency", false, false).map_err(nr)?,
-            percept: ipc.subscribe("latency", false, false).map_err(nr)?,
-            adaptive: ipc.subscribe("latency", false, false).map_err(nr)?,
-            control: ipc.subscribe("latency", false, false).map_err(nr)?,
-            detection: ipc.subscribe("latency", false, false).map_err(nr)?,
-            // Only a run with the camera has it.
-            measured: ipc.subscribe("latency", false, false).ok(),
+    /// Subscribes to the topics of `hops` and connects to the publishers.
+    fn open(ipc: &Ipc, ns: &Namespace, hops: &[Hop]) -> Result<Self, Failure> {
+        let mut s = Subscriber {
+            ipc,
+            wanted: hops.iter().flat_map(|h| [h.from, h.to]).collect(),
+            readers: Vec::new(),
+            failed: None,
         };
-        for c in [
-            me.drive.connect(),
-            me.percept.connect(),
-            me.adaptive.connect(),
-            me.control.connect(),
-            me.detection.connect(),
-            me.measured.as_ref().map_or(Ok(()), Inbox::connect),
-        ] {
-            c.map_err(fail1)?;
+        topics::visit(&mut s);
+        match s.failed {
+            Some(e) => Err(tools::not_running(e, ns)),
+            None => Ok(Self { readers: s.readers }),
         }
-        Ok(me)
     }
 
-    /// Every sample of the next `duration` seconds (or until the run's
-    /// last tick), by tick.
+    /// Every sample's header of the next `duration` seconds (or until the
+    /// run's last tick), by tick.
     fn gather(&self, duration: f64) -> Result<BTreeMap<u64, Tick>, TransferError> {
         let started = Instant::now();
         let until = started + Duration::from_secs_f64(duration);
         let mut ticks: BTreeMap<u64, Tick> = BTreeMap::new();
         let mut ended = false;
         let bar = indicatif::ProgressBar::new((duration * 10.0) as u64);
-        let Self {
-            drive,
-            percept,
-            adaptive,
-            control,
-            detection,
-            measured,
-        } = self;
-        let mut all: Vec<&dyn Wakeable> = vec![drive, percept, adaptive, control, detection];
-        all.extend(measured.as_ref().map(|m| m as &dyn Wakeable));
+        let all: Vec<&dyn Wakeable> = self.readers.iter().map(|r| r.wakeable()).collect();
         wait_loop::<TransferError>(&all, |_| {
-            drive.drain(|s| {
-                ended |= s.header.flags & FLAG_LAST_TICK != 0;
-                ticks.entry(s.header.tick).or_default().drive = Some(s);
-                Ok(())
-            })?;
-            percept.drain(|s| {
-                let _: () = ticks.entry(s.header.tick).or_default().percept = Some(s);
-                Ok::<_, TransferError>(())
-            })?;
-            adaptive.drain(|s| {
-                let _: () = ticks.entry(s.header.tick).or_default().adaptive = Some(s);
-                Ok::<_, TransferError>(())
-            })?;
-            control.drain(|s| {
-                let _: () = ticks.entry(s.header.tick).or_default().control = Some(s);
-                Ok::<_, TransferError>(())
-            })?;
-            detection.drain(|s| {
-                let _: () = ticks.entry(s.header.tick).or_default().detection = Some(s);
-                Ok::<_, TransferError>(())
-            })?;
-            if let Some(m) = measured {
-                m.drain(|s| {
-                    let _: () = ticks.entry(s.header.tick).or_default().measured = Some(s);
-                    Ok::<_, TransferError>(())
+            for r in &self.readers {
+                r.drain_headers(&mut |topic, h| {
+                    ended |= h.flags & FLAG_LAST_TICK != 0;
+                    ticks.entry(h.tick).or_insert([None; topics::ALL.len()])[topic] = Some(h);
                 })?;
             }
             bar.set_position((started.elapsed().as_secs_f64() * 10.0) as u64);
@@ -342,12 +377,7 @@ impl Inputs {
 
     /// Samples the tool's own readers lost.
     fn lost(&self) -> u64 {
-        self.drive.lost()
-            + self.percept.lost()
-            + self.adaptive.lost()
-            + self.control.lost()
-            + self.detection.lost()
-            + self.measured.as_ref().map_or(0, Inbox::lost)
+        self.readers.iter().map(|r| r.lost()).sum()
     }
 }
 
@@ -379,63 +409,44 @@ fn process_stats(
 /// Per hop, the loop and the tick jitter from the gathered stamps (the
 /// report without the processes, the tool's losses and the baseline), and
 /// the loop's histogram.
-fn analyse(ticks: &BTreeMap<u64, Tick>, rate: f64) -> (Report, Histogram<u64>) {
+fn analyse(ticks: &BTreeMap<u64, Tick>, rate: f64, graph: &[Hop]) -> (Report, Histogram<u64>) {
     let period_ns = (1e9 / rate).round() as i64;
     let mut hops: BTreeMap<&str, Histogram<u64>> = BTreeMap::new();
     let (mut lp, mut jitter) = (hist(), hist());
     let mut misses = anticipate_model::output::MissClassifier::new(rate);
     let mut missing = 0;
-    let mut rec = |name: &'static str, from: u64, to: u64| {
-        if to >= from {
-            let _ = hops.entry(name).or_insert_with(hist).record(to - from);
-        }
-    };
+    let drive = topics::index(topics::DRIVE);
+    let stamped: Vec<usize> = graph.iter().flat_map(|h| [h.from, h.to]).collect();
     let first = ticks.keys().next().copied().unwrap_or(0);
     let last = ticks.keys().next_back().copied().unwrap_or(0);
     for (&k, t) in ticks {
-        let next = ticks.get(&(k + 1)).and_then(|n| n.drive);
-        let (drive, measured) = (t.drive.map(|s| s.header), t.measured.map(|s| s.header));
-        let (percept, adaptive) = (t.percept.map(|s| s.header), t.adaptive.map(|s| s.header));
-        let (control, detection) = (t.control.map(|s| s.header), t.detection.map(|s| s.header));
-        for (name, from, to) in [
-            // With the camera: through the tracker.
-            ("world-simulator -> ball-tracker", drive, measured),
-            ("ball-tracker -> delayed-perception", measured, percept),
-            ("world-simulator -> delayed-perception", drive, percept),
-            ("delayed-perception -> adaptive-response", percept, adaptive),
-            (
-                "adaptive-response -> anticipating-response",
-                adaptive,
-                control,
-            ),
-            ("adaptive-response -> event-detector", adaptive, detection),
-            (
-                "anticipating-response -> world-simulator",
-                control,
-                next.map(|s| s.header),
-            ),
-        ] {
-            if let (Some(f), Some(t)) = (from, to) {
-                rec(name, f.published_ns, t.received_ns);
+        let next = ticks.get(&(k + 1));
+        for hop in graph {
+            let to = match hop.next_tick {
+                true => next.and_then(|n| n[hop.to]),
+                false => t[hop.to],
+            };
+            if let (Some(f), Some(to)) = (t[hop.from], to)
+                && to.received_ns >= f.published_ns
+            {
+                let h = hops.entry(hop.name.as_str()).or_insert_with(hist);
+                let _ = h.record(to.received_ns - f.published_ns);
             }
         }
-        if let (Some(d), Some(n)) = (t.drive, next) {
-            let missed = n.header.flags & FLAG_DEADLINE_MISSED != 0;
-            misses.drive(n.header.tick, n.header.origin_ns, missed);
-            if !missed && n.header.received_ns >= d.header.origin_ns {
-                let _ = lp.record(n.header.received_ns - d.header.origin_ns);
+        // The loop: from the world's x(k) to its receiving u(k), as x(k + 1)'s
+        // stamps say.
+        if let (Some(d), Some(n)) = (t[drive], next.and_then(|n| n[drive])) {
+            let missed = n.flags & FLAG_DEADLINE_MISSED != 0;
+            misses.drive(n.tick, n.origin_ns, missed);
+            if !missed && n.received_ns >= d.origin_ns {
+                let _ = lp.record(n.received_ns - d.origin_ns);
             }
-            let dt = n.header.origin_ns as i64 - d.header.origin_ns as i64 - period_ns;
+            let dt = n.origin_ns as i64 - d.origin_ns as i64 - period_ns;
             let _ = jitter.record(dt.unsigned_abs().max(1));
         }
         // The edges of ticks at the window's border may be cut off.
         let inner = k > first && k < last;
-        if inner
-            && (t.drive.is_none()
-                || t.percept.is_none()
-                || t.adaptive.is_none()
-                || t.control.is_none())
-        {
+        if inner && stamped.iter().any(|i| t[*i].is_none()) {
             missing += 1;
         }
     }

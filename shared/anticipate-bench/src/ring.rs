@@ -3,11 +3,11 @@
 //! IPC adapter: publish, notify once, sleep in a WaitSet), and nothing else.
 //! What it costs is the floor our pipeline is compared with.
 
-use anticipate_ipc::clock;
-use anticipate_ipc::failure::Failure;
+use anticipate_contract::clock;
+use anticipate_contract::failure::Failure;
+use anticipate_contract::samples::{FLAG_LAST_TICK, Header, RingToken};
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::ipc::{Exit, Flow, Ipc, Mode, TransferError, wait_loop};
-use anticipate_ipc::samples::{FLAG_LAST_TICK, Header, RingToken};
-use anticipate_ipc::topics::Namespace;
 use anyhow::anyhow;
 use std::path::Path;
 use std::process::{Command, Stdio};

@@ -2,8 +2,8 @@
 //! the `link` feature): endpoints, the options of `--connect`, `--listen`
 //! and `--remote`, and which side of the link a process is.
 
-use anticipate_ipc::graph::Plan;
-use anticipate_ipc::topics::Namespace;
+use anticipate_contract::graph::Plan;
+use anticipate_contract::topics::Namespace;
 use std::collections::BTreeMap;
 use std::fmt;
 use std::path::PathBuf;

@@ -5,11 +5,11 @@ use super::key;
 use super::out::{ACK_EVERY, Ack};
 use super::status::{Shared, lock};
 use crate::{Failure, fail1};
+use anticipate_contract::samples::{FLAG_LAST_TICK, FrameHeader, Header};
+use anticipate_contract::topics::{self, Namespace};
+use anticipate_contract::trust::{TickGate, Verdict};
 use anticipate_ipc::ipc::{self, FrameOutbox, Ipc, Mode, Outbox, TransferError, Wire, raw};
-use anticipate_ipc::samples::{FLAG_LAST_TICK, FrameHeader, Header};
 use anticipate_ipc::stage;
-use anticipate_ipc::topics::{self, Namespace};
-use anticipate_ipc::trust::{TickGate, Verdict};
 use anticipate_model::camera::CameraConfig;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -369,10 +369,10 @@ impl InThread {
                         frame_port(&node, cam, gate, !lockstep, pace),
                         size_of::<FrameHeader>() + cam.frame_bytes(),
                     ),
-                    _ => anticipate_ipc::with_topic!(topic, T => (
+                    _ => anticipate_contract::with_topic!(topic, T => (
                         in_port::<T>(&node, gate, !lockstep, pace),
                         size_of::<T>()
-                    ), other => (Err(anticipate_ipc::failure::unknown_topic(other)), 0)),
+                    ), other => (Err(anticipate_contract::failure::unknown_topic(other)), 0)),
                 };
             ports.push(port.map_err(|f| format!("{:#}", f.error))?);
             let tx = tx.clone();

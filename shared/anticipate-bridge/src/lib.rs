@@ -65,10 +65,10 @@ pub const LINKED: bool = cfg!(feature = "link");
 #[cfg(feature = "link")]
 pub use zenoh::Session;
 
-use anticipate_ipc::failure::{Failure, fail1};
-use anticipate_ipc::graph;
+use anticipate_contract::failure::{Failure, fail1};
+use anticipate_contract::graph;
+use anticipate_contract::topics::{self, Namespace};
 use anticipate_ipc::ipc::{self, RunInfo, raw};
-use anticipate_ipc::topics::{self, Namespace};
 use anyhow::anyhow;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -107,11 +107,11 @@ impl Facts {
     /// before it knows).
     pub fn types_here() -> BTreeMap<String, String> {
         let frames = (topics::FRAME.to_owned(), raw::frame_tag());
-        graph::Pipeline { camera: true }
+        graph::Pipeline::CAMERA
             .topics()
             .map(|t| {
                 let tag: Result<String, Failure> =
-                    anticipate_ipc::with_topic!(t, T => Ok(raw::type_tag::<T>()));
+                    anticipate_contract::with_topic!(t, T => Ok(raw::type_tag::<T>()));
                 (t.to_owned(), tag.unwrap_or_default())
             })
             .chain([frames])
@@ -202,7 +202,8 @@ impl Mirror {
         if let Some(m) = facts.mismatch() {
             return Err(fail1(anyhow!(m)));
         }
-        let wanted = graph::topics()
+        let wanted = graph::Pipeline::of_run(&facts.run)
+            .topics()
             .filter(|t| topics.iter().any(|w| w == t))
             .collect();
         let link = Link::start(session, ns, LinkSide::Mirror(wanted), &facts)?;
@@ -253,7 +254,7 @@ mod tests {
         };
         // Every topic of the camera's pipeline (a superset of the
         // report's), and the frames.
-        let all = graph::Pipeline { camera: true }.topics().count() + 1;
+        let all = graph::Pipeline::CAMERA.topics().count() + 1;
         assert_eq!(f.types.len(), all);
         assert!(f.types["frame"].starts_with("anticipate::FrameHeader/80"));
         assert_eq!(f.mismatch(), None);

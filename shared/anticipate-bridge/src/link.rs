@@ -8,9 +8,9 @@ use super::out::OutThread;
 use super::status::{Shared, lock};
 use super::{Facts, LinkSide, key};
 use crate::{Failure, fail1};
-use anticipate_ipc::graph;
+use anticipate_contract::graph::{self, Pipeline};
+use anticipate_contract::topics::{self, Namespace};
 use anticipate_ipc::ipc::Mode;
-use anticipate_ipc::topics::{self, Namespace};
 use anticipate_model::output::LinkCounts;
 use anyhow::anyhow;
 use std::collections::BTreeMap;
@@ -37,10 +37,12 @@ impl LinkSide {
 /// Whether the camera's frames cross the link: their writer (the world)
 /// is on one host and a stage that reads them (the tracker) on the other.
 /// Tools read them where the world is.
-fn frames_cross(side: &LinkSide) -> bool {
-    let writer_here = side.here(graph::writer_of(topics::FRAME).unwrap_or_default());
+fn frames_cross(side: &LinkSide, pipeline: Pipeline) -> bool {
+    let writer_here = side.here(pipeline.writer_of(topics::FRAME).unwrap_or_default());
     !matches!(side, LinkSide::Mirror(_))
-        && graph::readers_of_topic(topics::FRAME).any(|r| side.here(r) != writer_here)
+        && pipeline
+            .readers_of_topic(topics::FRAME)
+            .any(|r| side.here(r) != writer_here)
 }
 
 /// One side of the link, running.
@@ -68,31 +70,34 @@ impl Link {
         let (mode, buffer) = facts.mode();
         let camera = facts.camera()?;
         // This process is part of the launcher's run, camera or not.
-        graph::set_camera(camera.is_some());
+        let pipeline = Pipeline {
+            camera: camera.is_some(),
+        };
         let mut out = Vec::new();
         let mut inn = Vec::new();
         let mut stages_away = Vec::new();
         // The frames cross only to a stage that reads them (not to tools:
         // `tap frame` and the others read them on the launcher's host).
         let frames = camera.is_some().then_some(topics::FRAME);
-        for topic in graph::topics().chain(frames) {
-            if topic == topics::FRAME && !frames_cross(&side) {
+        for topic in pipeline.topics().chain(frames) {
+            if topic == topics::FRAME && !frames_cross(&side, pipeline) {
                 continue;
             }
-            let writer = graph::writer_of(topic).unwrap_or_default();
+            let writer = pipeline.writer_of(topic).unwrap_or_default();
+            let away = || pipeline.readers_of_topic(topic).any(|r| !side.here(r));
             if side.here(writer) {
                 // Lossless only where a reader over there is part of the run.
                 let needed = match &side {
-                    LinkSide::Launcher(_) => graph::readers_of_topic(topic).any(|r| !side.here(r)),
+                    LinkSide::Launcher(_) => away(),
                     // The collector is on the launcher's host.
                     _ => true,
                 };
                 out.push((topic, mode == Mode::LockStep && needed));
-                if graph::readers_of_topic(topic).any(|r| !side.here(r)) {
+                if away() {
                     stages_away.push(topic);
                 }
             } else if match &side {
-                LinkSide::Serve(_) => graph::readers_of_topic(topic).any(|r| side.here(r)),
+                LinkSide::Serve(_) => pipeline.readers_of_topic(topic).any(|r| side.here(r)),
                 LinkSide::Mirror(wanted) => {
                     wanted.is_empty() || wanted.contains(&topic) || topic == topics::DRIVE
                 }

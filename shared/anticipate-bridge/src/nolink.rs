@@ -4,8 +4,8 @@
 //! and a `Link` cannot exist here, so what takes one is never reached.
 
 use super::{Endpoint, Facts, LinkSide, SessionOpts, Tls, TlsArgs};
-use anticipate_ipc::failure::Failure;
-use anticipate_ipc::topics::Namespace;
+use anticipate_contract::failure::Failure;
+use anticipate_contract::topics::Namespace;
 use anticipate_model::output::LinkCounts;
 use std::collections::BTreeMap;
 use std::convert::Infallible;
@@ -133,7 +133,7 @@ impl Link {
 #[cfg(test)]
 mod tests {
     use crate::{ConnectArgs, Mirror, SessionOpts, open_session};
-    use anticipate_ipc::topics::Namespace;
+    use anticipate_contract::topics::Namespace;
     use std::time::Duration;
 
     #[test]

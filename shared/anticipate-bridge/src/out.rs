@@ -4,12 +4,12 @@
 use super::key;
 use super::status::{Shared, lock};
 use crate::{Failure, fail1};
-use anticipate_ipc::graph;
+use anticipate_contract::graph;
+use anticipate_contract::samples::{FLAG_LAST_TICK, Header};
+use anticipate_contract::topics::{self, Namespace};
 use anticipate_ipc::ipc::{
     self, Flow, FrameInbox, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop,
 };
-use anticipate_ipc::samples::{FLAG_LAST_TICK, Header};
-use anticipate_ipc::topics::{self, Namespace};
 use std::cell::{Cell, RefCell};
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -354,7 +354,7 @@ impl OutThread {
         for &(topic, lossless) in &self.topics {
             let port: Result<Box<dyn OutPort>, Failure> = match topic {
                 topics::FRAME => self.frame_port(&node, lossless),
-                _ => anticipate_ipc::with_topic!(topic, T => self.port::<T>(&node, lossless)),
+                _ => anticipate_contract::with_topic!(topic, T => self.port::<T>(&node, lossless)),
             };
             ports.push(port.map_err(|f| format!("{:#}", f.error))?);
         }

@@ -9,7 +9,7 @@
 
 use super::{Endpoint, SessionOpts, key, session};
 use crate::Failure;
-use anticipate_ipc::topics::Namespace;
+use anticipate_contract::topics::Namespace;
 use std::time::Duration;
 use zenoh::Wait;
 use zenoh::handlers::{FifoChannel, FifoChannelHandler};

@@ -6,8 +6,8 @@
 
 use super::{Endpoint, Tls, TlsArgs};
 use crate::Failure;
-use anticipate_ipc::graph;
-use anticipate_ipc::topics::Namespace;
+use anticipate_contract::graph;
+use anticipate_contract::topics::Namespace;
 use anyhow::anyhow;
 use serde_json::{Value, json};
 use std::collections::BTreeMap;

@@ -3,8 +3,8 @@
 
 use super::{Endpoint, Facts, SessionOpts, key, secure};
 use crate::{Failure, fail1};
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::ipc;
-use anticipate_ipc::topics::Namespace;
 use anyhow::anyhow;
 use std::fmt;
 use std::time::Duration;

@@ -11,11 +11,11 @@
 //! `samples_refused`). Not sent: a well-formed next tick, which neither
 //! the local topics nor a link without TLS can tell from the stream's own.
 
-use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, raw};
-use anticipate_ipc::samples::{
+use anticipate_contract::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, HasHeader, Header,
 };
-use anticipate_ipc::topics::Namespace;
+use anticipate_contract::topics::Namespace;
+use anticipate_ipc::ipc::{self, Ipc, Mode, Outbox, raw};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 

@@ -6,10 +6,10 @@
 //! file of a `--restart` run, prefixed with the byte that picks its stage
 //! in the `checkpoint` target.
 
+use anticipate_contract::samples::FrameHeader;
+use anticipate_contract::topics;
 use anticipate_ipc::images::{HEADER_SUFFIX, RawImage};
 use anticipate_ipc::ipc::{RunInfo, raw};
-use anticipate_ipc::samples::FrameHeader;
-use anticipate_ipc::topics;
 use foxglove::Decode;
 use std::path::{Path, PathBuf};
 
@@ -48,7 +48,7 @@ fn from_recording(file: &Path, corpus: &Path, per_topic: usize, frames: usize) -
                     &seed,
                 )?;
                 // And the pixels alone under the target's camera (first byte 1 or 3).
-                let pick = if h.encoding == anticipate_ipc::samples::ENCODING_RGB8 {
+                let pick = if h.encoding == anticipate_contract::samples::ENCODING_RGB8 {
                     3
                 } else {
                     1
@@ -77,7 +77,7 @@ fn from_recording(file: &Path, corpus: &Path, per_topic: usize, frames: usize) -
         }
         // As the link carries it: the sample's bytes (the target's first
         // byte picks the topic; this build's tag).
-        let sample: Option<Vec<u8>> = anticipate_ipc::with_topic!(topic, T => {
+        let sample: Option<Vec<u8>> = anticipate_contract::with_topic!(topic, T => {
             serde_json::from_slice::<T>(&m.data).map(|s| raw::to_bytes(&s).to_vec()).map_err(|e| e.to_string())
         }, _other => Ok(Vec::new()))
         .ok();

@@ -6,10 +6,10 @@
 //! them on stable, so an input that once crashed a target stays a test.
 //! Depends on the crates whose parsers it drives; nothing depends on it.
 
+use anticipate_contract::samples::FrameHeader;
+use anticipate_contract::topics;
+use anticipate_contract::trust::{TickGate, Verdict};
 use anticipate_ipc::ipc::{Wire, raw};
-use anticipate_ipc::samples::FrameHeader;
-use anticipate_ipc::topics;
-use anticipate_ipc::trust::{TickGate, Verdict};
 use anticipate_model::camera::{CameraConfig, Encoding, Tracker};
 use anticipate_model::{Control, Params, State};
 use std::path::Path;
@@ -45,9 +45,9 @@ pub fn link_sample(data: &[u8]) {
         return;
     };
     let name = topics::ALL[usize::from(pick & 0x7f) % topics::ALL.len()];
-    let _ = anticipate_ipc::with_topic!(name, T => {
+    let _ = anticipate_contract::with_topic!(name, T => {
         stream::<T>(pick & 0x80 != 0, rest);
-        Ok::<(), anticipate_ipc::failure::Failure>(())
+        Ok::<(), anticipate_contract::failure::Failure>(())
     });
 }
 

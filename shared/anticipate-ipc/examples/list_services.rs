@@ -1,6 +1,6 @@
 //! Prints the live services and nodes of a namespace (a debugging aid).
 fn main() {
-    let ns = anticipate_ipc::topics::Namespace::new(
+    let ns = anticipate_contract::topics::Namespace::new(
         &std::env::args()
             .nth(1)
             .unwrap_or_else(|| "anticipate".into()),

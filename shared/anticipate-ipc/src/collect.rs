@@ -1,29 +1,63 @@
 //! Reassembles trace rows from the pipeline's topics: the sink side of the
 //! output contract. Pure (no IPC): the launcher feeds it what it receives.
+//! Which topics a row waits for and what each writes into it come from the
+//! registry (`topics::Topic`, `topics::InTrace`) and the run's pipeline:
+//! nothing here names a topic but the two whose headers carry a count.
 
-use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, FLAG_BALL_NOT_FOUND,
-    FLAG_DEADLINE_MISSED, MeasuredSample, PerceptSample, TruthSample,
-};
+use crate::graph::Pipeline;
+use crate::samples::{ControlSample, DriveSample, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED};
+use crate::topics::{self, Checks, Topic};
 use anticipate_model::camera::CameraTally;
 use anticipate_model::output::{CameraCounts, MissClassifier, TraceRow};
 use anticipate_model::{Params, State};
 use std::collections::VecDeque;
 
-#[derive(Debug, Clone, Copy, Default)]
-struct Partial {
-    drive: Option<DriveSample>,
-    truth: Option<TruthSample>,
-    percept: Option<PerceptSample>,
-    adaptive: Option<AdaptiveSample>,
-    control: Option<ControlSample>,
-    detection: Option<DetectionSample>,
-    measured: Option<MeasuredSample>,
+/// How many topics the registry has (the size of per-topic tables).
+const TOPICS: usize = topics::ALL.len();
+
+/// A bit per topic, by its place in the registry.
+const fn bit(index: usize) -> u32 {
+    1 << index
 }
 
-/// Rows in tick order, each released once all six of its samples are in
-/// (seven with the camera: `measured` too, which the row does not show but
-/// the camera's counts are made of).
+/// The row of a tick as its samples come: the columns filled so far, which
+/// topics have come, and what the tracker found (with the camera).
+#[derive(Debug, Clone, Copy)]
+struct Partial {
+    row: TraceRow,
+    have: u32,
+    tracked: Option<(State, bool)>,
+}
+
+impl Default for Partial {
+    fn default() -> Self {
+        let (s, p) = (State::zeros(), Params::zeros());
+        Self {
+            row: TraceRow {
+                tick: 0,
+                t_s: 0.0,
+                x: s,
+                x_tau: s,
+                ystar: s,
+                alpha: p,
+                y: s,
+                u: [0.0; 2],
+                v: 0.0,
+                b: 0.0,
+                event: false,
+                theta: p,
+                segment: 0,
+            },
+            have: 0,
+            tracked: None,
+        }
+    }
+}
+
+/// Rows in tick order, each released once the sample of every topic of the
+/// run's pipeline that has one at every tick is in (six topics; seven with
+/// the camera: `measured` too, which the row does not show but the
+/// camera's counts are made of).
 /// It holds at most `capacity` pending rows whatever ticks it is shown: a
 /// sample beyond the run's last tick, or further ahead of everything seen
 /// than `capacity`, is refused (counted in `refused`); one that is only
@@ -50,19 +84,29 @@ pub struct RowAssembler {
     /// Ticks whose adaptive sample was a held output (a stage rejected a
     /// non-finite input for that tick).
     pub inputs_rejected: u64,
-    /// The newest tick seen per topic (drive, truth, percept, adaptive,
-    /// control, detection, measured): ticks only grow on a topic, so a
-    /// sample older than its topic's newest that is still missing will
-    /// never come.
-    newest: [Option<u64>; 7],
+    /// The topics a row waits for (`bit` of each).
+    awaited: u32,
+    /// The newest tick seen per topic (by registry index): ticks only grow
+    /// on a topic, so a sample older than its topic's newest that is still
+    /// missing will never come.
+    newest: [Option<u64>; TOPICS],
     /// With the camera: what the tracker made of the frames of the rows
     /// released.
     camera: Option<CameraTally>,
 }
 
+/// The topics of `pipeline` whose rows wait for them: those with a sample
+/// at every tick.
+fn awaited(pipeline: Pipeline) -> u32 {
+    pipeline
+        .topics()
+        .filter(|t| anticipate_contract::with_topic!(*t, T => T::EVERY_TICK, _other => false))
+        .fold(0, |m, t| m | bit(topics::index(t)))
+}
+
 impl RowAssembler {
-    /// Rows at `rate_hz`; at most `capacity` ticks may be pending at once
-    /// before the oldest incomplete one is given up.
+    /// Rows of the report's pipeline at `rate_hz`; at most `capacity` ticks
+    /// may be pending at once before the oldest incomplete one is given up.
     pub fn new(rate_hz: f64, capacity: usize) -> Self {
         Self {
             rate_hz,
@@ -76,15 +120,18 @@ impl RowAssembler {
             incomplete: 0,
             misses: MissClassifier::new(rate_hz),
             inputs_rejected: 0,
-            newest: [None; 7],
+            awaited: awaited(Pipeline::REPORT),
+            newest: [None; TOPICS],
             camera: None,
         }
     }
 
-    /// Awaits each row's `measured` sample too, and counts what the
-    /// tracker made of the frames (a run with the camera).
-    pub fn with_camera(mut self) -> Self {
-        self.camera = Some(CameraTally::default());
+    /// Rows of `pipeline`'s topics: with the camera each row awaits its
+    /// `measured` sample too, and what the tracker made of the frames is
+    /// counted.
+    pub fn with_pipeline(mut self, pipeline: Pipeline) -> Self {
+        self.awaited = awaited(pipeline);
+        self.camera = pipeline.camera.then(CameraTally::default);
         self
     }
 
@@ -128,19 +175,8 @@ impl RowAssembler {
 
     /// Whether a sample still missing from `p` (of tick `tick`) can still come.
     fn may_complete(&self, tick: u64, p: &Partial) -> bool {
-        let missing = [
-            p.drive.is_none(),
-            p.truth.is_none(),
-            p.percept.is_none(),
-            p.adaptive.is_none(),
-            p.control.is_none(),
-            p.detection.is_none(),
-            self.camera.is_some() && p.measured.is_none(),
-        ];
-        missing
-            .iter()
-            .zip(&self.newest)
-            .any(|(m, n)| *m && n.is_none_or(|n| n <= tick))
+        let missing = self.awaited & !p.have;
+        (0..TOPICS).any(|i| missing & bit(i) != 0 && self.newest[i].is_none_or(|n| n <= tick))
     }
 
     /// The pending row of `tick` (a believed one): None if it is already
@@ -170,68 +206,31 @@ impl RowAssembler {
         self.base += 1;
     }
 
-    /// Adds a drive sample.
-    pub fn drive(&mut self, s: DriveSample) {
-        let h = s.header;
-        if !self.believe(0, h.tick) {
+    /// Whether a row waits for `topic` (a topic of the pipeline with a
+    /// sample at every tick): the samples of any other are not looked at.
+    pub fn awaits(&self, topic: &str) -> bool {
+        topics::index(topic) < TOPICS && self.awaited & bit(topics::index(topic)) != 0
+    }
+
+    /// Adds a sample of any topic; one of a topic the rows do not wait for
+    /// (`events`, whose ticks are in `detection`'s; `measured` without the
+    /// camera) is no part of a row.
+    pub fn add<T: Topic>(&mut self, s: T) {
+        let h = *s.header();
+        if self.awaited & bit(T::INDEX) == 0 || !self.believe(T::INDEX, h.tick) {
             return;
         }
-        let missed = h.flags & FLAG_DEADLINE_MISSED != 0;
-        self.misses.drive(h.tick, h.origin_ns, missed);
-        if let Some(p) = self.slot(h.tick) {
-            p.drive = Some(s);
+        if T::NAME == topics::DRIVE {
+            let missed = h.flags & FLAG_DEADLINE_MISSED != 0;
+            self.misses.drive(h.tick, h.origin_ns, missed);
         }
-    }
-    /// Adds a ground-truth sample.
-    pub fn truth(&mut self, s: TruthSample) {
-        if self.believe(1, s.header.tick)
-            && let Some(p) = self.slot(s.header.tick)
-        {
-            p.truth = Some(s);
-        }
-    }
-    /// Adds a percept sample.
-    pub fn percept(&mut self, s: PerceptSample) {
-        if self.believe(2, s.header.tick)
-            && let Some(p) = self.slot(s.header.tick)
-        {
-            p.percept = Some(s);
-        }
-    }
-    /// Adds an adaptive sample.
-    pub fn adaptive(&mut self, s: AdaptiveSample) {
-        if !self.believe(3, s.header.tick) {
-            return;
-        }
-        if s.header.flags & crate::samples::FLAG_INPUT_REJECTED != 0 {
+        if T::NAME == topics::ADAPTIVE && h.flags & FLAG_INPUT_REJECTED != 0 {
             self.inputs_rejected += 1;
         }
-        if let Some(p) = self.slot(s.header.tick) {
-            p.adaptive = Some(s);
-        }
-    }
-    /// Adds a control sample.
-    pub fn control(&mut self, s: ControlSample) {
-        if self.believe(4, s.header.tick)
-            && let Some(p) = self.slot(s.header.tick)
-        {
-            p.control = Some(s);
-        }
-    }
-    /// Adds a measured sample (with the camera).
-    pub fn measured(&mut self, s: MeasuredSample) {
-        if self.believe(6, s.header.tick)
-            && let Some(p) = self.slot(s.header.tick)
-        {
-            p.measured = Some(s);
-        }
-    }
-    /// Adds a detection sample.
-    pub fn detection(&mut self, s: DetectionSample) {
-        if self.believe(5, s.header.tick)
-            && let Some(p) = self.slot(s.header.tick)
-        {
-            p.detection = Some(s);
+        if let Some(p) = self.slot(h.tick) {
+            s.fill(&mut p.row);
+            p.tracked = s.tracked().or(p.tracked);
+            p.have |= bit(T::INDEX);
         }
     }
 
@@ -262,13 +261,16 @@ impl RowAssembler {
     }
 
     /// Releases the complete rows still pending and gives up the others
-    /// (end of a run); returns how many rows were incomplete in all.
+    /// (end of a run); returns how many rows were incomplete in all. A row
+    /// counts as begun, and so as incomplete, once its drive or its
+    /// control came (the loop's two ends).
     pub fn finish(&mut self, out: &mut Vec<TraceRow>) -> u64 {
         self.pop(out);
+        let begun = bit(DriveSample::INDEX) | bit(ControlSample::INDEX);
         while let Some(front) = self.pending.pop_front() {
             match self.release(self.base, &front) {
                 Some(row) => out.push(row),
-                None if front.drive.is_some() || front.control.is_some() => self.incomplete += 1,
+                None if front.have & begun != 0 => self.incomplete += 1,
                 None => {}
             }
             self.base += 1;
@@ -279,48 +281,23 @@ impl RowAssembler {
     /// The row of `tick` if it is complete, counted as released (the
     /// camera's counts take its frame).
     fn release(&mut self, tick: u64, p: &Partial) -> Option<TraceRow> {
-        let row = self.row(tick, p)?;
-        if let (Some(tally), Some(m)) = (&mut self.camera, p.measured) {
-            let found = m.header.flags & FLAG_BALL_NOT_FOUND == 0;
-            tally.add(&State::from(m.x), &row.x, found);
-        }
-        Some(row)
-    }
-
-    fn row(&self, tick: u64, p: &Partial) -> Option<TraceRow> {
-        if self.camera.is_some() && p.measured.is_none() {
+        if p.have & self.awaited != self.awaited {
             return None;
         }
-        let (d, t, pe, a, c, de) = (
-            p.drive?,
-            p.truth?,
-            p.percept?,
-            p.adaptive?,
-            p.control?,
-            p.detection?,
-        );
-        Some(TraceRow {
-            tick,
-            t_s: tick as f64 / self.rate_hz,
-            x: State::from(d.x),
-            x_tau: State::from(pe.x_tau),
-            ystar: State::from(a.ystar),
-            alpha: Params::from(a.alpha),
-            y: State::from(c.y),
-            u: c.u,
-            v: a.v,
-            b: de.b,
-            event: de.event != 0,
-            theta: Params::from(t.theta),
-            segment: t.segment as usize,
-        })
+        let mut row = p.row;
+        row.tick = tick;
+        row.t_s = tick as f64 / self.rate_hz;
+        if let (Some(tally), Some((measured, found))) = (&mut self.camera, p.tracked) {
+            tally.add(&measured, &row.x, found);
+        }
+        Some(row)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::samples::Header;
+    use crate::samples::{AdaptiveSample, DetectionSample, Header, PerceptSample, TruthSample};
 
     fn h(tick: u64) -> Header {
         Header {
@@ -331,29 +308,29 @@ mod tests {
 
     /// Feeds every topic's sample of `tick` but `skip_control`.
     fn feed(a: &mut RowAssembler, tick: u64, skip_control: bool) {
-        a.drive(DriveSample {
+        a.add(DriveSample {
             header: h(tick),
             ..DriveSample::default()
         });
-        a.truth(TruthSample {
+        a.add(TruthSample {
             header: h(tick),
             ..TruthSample::default()
         });
-        a.percept(PerceptSample {
+        a.add(PerceptSample {
             header: h(tick),
             ..PerceptSample::default()
         });
-        a.adaptive(AdaptiveSample {
+        a.add(AdaptiveSample {
             header: h(tick),
             ..AdaptiveSample::default()
         });
         if !skip_control {
-            a.control(ControlSample {
+            a.add(ControlSample {
                 header: h(tick),
                 ..ControlSample::default()
             });
         }
-        a.detection(DetectionSample {
+        a.add(DetectionSample {
             header: h(tick),
             ..DetectionSample::default()
         });
@@ -388,7 +365,7 @@ mod tests {
         let mut out = Vec::new();
         feed(&mut a, 0, false);
         for t in [1_000_000_000, 100, 20] {
-            a.drive(DriveSample {
+            a.add(DriveSample {
                 header: h(t),
                 ..DriveSample::default()
             });
@@ -413,7 +390,7 @@ mod tests {
         let mut a = RowAssembler::new(100.0, 1000);
         let mut out = Vec::new();
         feed(&mut a, 0, true);
-        a.drive(DriveSample {
+        a.add(DriveSample {
             header: h(1),
             ..DriveSample::default()
         });
@@ -426,5 +403,38 @@ mod tests {
         feed(&mut b, 1, false);
         assert_eq!(b.finish(&mut out), 1);
         assert_eq!(out.iter().map(|r| r.tick).collect::<Vec<_>>(), [1]);
+    }
+
+    /// With the camera a row waits for its `measured` sample as well, and
+    /// the tracker's finds are counted from it; without, `measured` and
+    /// `events` are no part of a row.
+    #[test]
+    fn the_pipeline_says_which_topics_a_row_waits_for() {
+        use crate::samples::{EventSample, FLAG_BALL_NOT_FOUND, MeasuredSample};
+        let mut a = RowAssembler::new(100.0, 1000).with_pipeline(Pipeline::CAMERA);
+        assert!(a.awaits("measured") && !a.awaits("events") && !a.awaits("frame"));
+        let mut out = Vec::new();
+        feed(&mut a, 0, false);
+        a.pop(&mut out);
+        assert!(out.is_empty(), "row 0 waits for its measured sample");
+        let mut lost = h(0);
+        lost.flags = FLAG_BALL_NOT_FOUND;
+        a.add(MeasuredSample {
+            header: lost,
+            ..MeasuredSample::default()
+        });
+        a.pop(&mut out);
+        assert_eq!(out.len(), 1);
+        let counts = a.camera_counts().map(|c| (c.frames, c.ball_not_found));
+        assert_eq!(counts, Some((1, 1)));
+        let mut r = RowAssembler::new(100.0, 1000);
+        assert!(!r.awaits("measured"));
+        r.add(EventSample {
+            header: h(0),
+            ..EventSample::default()
+        });
+        feed(&mut r, 0, false);
+        r.pop(&mut out);
+        assert_eq!(out.len(), 2);
     }
 }

@@ -1,18 +1,17 @@
 //! The launcher's collector: one lossless subscriber on every topic of the
-//! graph, what it checks before the start (every service connected, as the
-//! graph says) and how it feeds the `collect::RowAssembler`.
+//! run's pipeline (from the registry: nothing here names a topic but the
+//! one tools are counted on), what it checks before the start (every
+//! service connected, as the graph says) and how it feeds the
+//! `collect::RowAssembler`.
 
 use crate::collect::RowAssembler;
-use crate::graph::Plan;
 use crate::graph::{self, COLLECTOR};
+use crate::graph::{Pipeline, Plan};
 use crate::ipc::{
     ConnectError, Inbox, Input, Ipc, LOSSLESS_PREFIX, ReaderWake, TopicPorts, TransferError,
     Wakeable, Wire,
 };
-use crate::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, MeasuredSample,
-    PerceptSample, TruthSample,
-};
+use crate::topics::{self, Topic, Visit};
 
 /// What the launcher still waits for before the start.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -29,17 +28,32 @@ impl std::fmt::Display for Missing {
     }
 }
 
-/// The collector's subscribers, one per topic.
+/// The collector's subscribers, one per topic of the run's pipeline, in
+/// the registry's order.
 pub struct Collector {
-    drive: Inbox<DriveSample>,
-    truth: Inbox<TruthSample>,
-    percept: Inbox<PerceptSample>,
-    adaptive: Inbox<AdaptiveSample>,
-    control: Inbox<ControlSample>,
-    detection: Inbox<DetectionSample>,
-    events: Inbox<EventSample>,
-    /// With the camera (`graph::Pipeline::current`).
-    measured: Option<Inbox<MeasuredSample>>,
+    readers: Vec<Box<dyn Reader>>,
+    /// The run's pipeline.
+    pipeline: Pipeline,
+}
+
+/// One of the collector's subscribers, whatever its topic's sample type.
+trait Reader {
+    /// Its port.
+    fn input(&self) -> &dyn Input;
+    /// Hands every waiting sample to `asm`; returns how many came of a
+    /// topic without a sample at every tick (the events), else 0.
+    fn drain_into(&self, asm: &mut RowAssembler) -> Result<u64, TransferError>;
+}
+
+impl<T: Wire> Reader for Inbox<T> {
+    fn input(&self) -> &dyn Input {
+        self
+    }
+
+    fn drain_into(&self, asm: &mut RowAssembler) -> Result<u64, TransferError> {
+        let n = self.take_all(|s| asm.add(s))?;
+        Ok(if T::EVERY_TICK { 0 } else { n as u64 })
+    }
 }
 
 /// What is not connected yet on one host, if anything, as `plan` places
@@ -54,11 +68,12 @@ pub fn missing_here(
     ports: impl Fn(&str) -> Option<Option<TopicPorts>>,
     service: impl Fn(&str) -> String,
 ) -> Option<Missing> {
-    for topic in graph::topics() {
-        let writer = graph::writer_of(topic).unwrap_or_default();
+    let pipeline = plan.pipeline();
+    for topic in pipeline.topics() {
+        let writer = pipeline.writer_of(topic).unwrap_or_default();
         let touched = collector_here
             || plan.here(writer)
-            || graph::readers_of_topic(topic).any(|r| plan.here(r));
+            || pipeline.readers_of_topic(topic).any(|r| plan.here(r));
         if !touched {
             continue;
         }
@@ -89,7 +104,8 @@ pub fn missing_here(
             .find(|r| ours.contains(r) && !names.iter().any(|n| n == *r))
         {
             let who = match *r {
-                graph::BRIDGE => graph::readers_of_topic(topic)
+                graph::BRIDGE => pipeline
+                    .readers_of_topic(topic)
                     .find(|r| !plan.here(r))
                     .unwrap_or(graph::COLLECTOR),
                 _ => graph::COLLECTOR,
@@ -119,45 +135,64 @@ pub fn missing_here(
 
 /// The collector's lossless subscriber on `T`'s topic, woken as `ipc` says
 /// (per batch in lock-step, periodic in real time), or periodic where
-/// another topic is made from it (`graph::wakes_collector`): whatever wakes
-/// the collector then finds its samples of that tick in.
-fn subscribe<T: Wire>(ipc: &Ipc) -> Result<Inbox<T>, ConnectError> {
-    let wake = match graph::wakes_collector(T::NAME) {
+/// another topic is made from it (`Pipeline::wakes_collector`): whatever
+/// wakes the collector then finds its samples of that tick in.
+fn subscribe<T: Wire>(ipc: &Ipc, pipeline: Pipeline) -> Result<Inbox<T>, ConnectError> {
+    let wake = match pipeline.wakes_collector(T::NAME) {
         true => ipc.reader_wake(),
         false => ReaderWake::Periodic,
     };
     ipc.subscribe_with_wake(COLLECTOR, true, true, wake)
 }
 
+/// Subscribes to each topic of a pipeline as the registry visits them.
+struct Subscriber<'a> {
+    ipc: &'a Ipc,
+    pipeline: Pipeline,
+    readers: Vec<Box<dyn Reader>>,
+    failed: Option<ConnectError>,
+}
+
+impl Visit for Subscriber<'_> {
+    fn topic<T: Topic>(&mut self, _rust_name: &'static str) {
+        if self.failed.is_some() || !self.pipeline.topics().any(|t| t == T::NAME) {
+            return;
+        }
+        match subscribe::<T>(self.ipc, self.pipeline) {
+            Ok(inbox) => self.readers.push(Box::new(inbox)),
+            Err(e) => self.failed = Some(e),
+        }
+    }
+}
+
 impl Collector {
-    /// Subscribes to every topic of this process's pipeline (creating them
-    /// if needed).
-    pub fn open(ipc: &Ipc) -> Result<Self, ConnectError> {
-        let camera = graph::Pipeline::current().camera;
-        Ok(Self {
-            measured: camera.then(|| subscribe(ipc)).transpose()?,
-            drive: subscribe(ipc)?,
-            truth: subscribe(ipc)?,
-            percept: subscribe(ipc)?,
-            adaptive: subscribe(ipc)?,
-            control: subscribe(ipc)?,
-            detection: subscribe(ipc)?,
-            events: subscribe(ipc)?,
-        })
+    /// Subscribes to every topic of the run's pipeline (creating them if
+    /// needed).
+    pub fn open(ipc: &Ipc, pipeline: Pipeline) -> Result<Self, ConnectError> {
+        let mut s = Subscriber {
+            ipc,
+            pipeline,
+            readers: Vec::new(),
+            failed: None,
+        };
+        topics::visit(&mut s);
+        match s.failed {
+            Some(e) => Err(e),
+            None => Ok(Self {
+                readers: s.readers,
+                pipeline,
+            }),
+        }
     }
 
-    /// Every subscriber, in the order of `graph::topics`.
+    /// The run's pipeline, whose topics it reads.
+    pub fn pipeline(&self) -> Pipeline {
+        self.pipeline
+    }
+
+    /// Every subscriber, in the order of the pipeline's topics.
     pub fn ports(&self) -> Vec<&dyn Input> {
-        let mut ports: Vec<&dyn Input> = vec![&self.drive, &self.truth];
-        ports.extend(self.measured.as_ref().map(|m| m as &dyn Input));
-        ports.extend([
-            &self.percept as &dyn Input,
-            &self.adaptive,
-            &self.control,
-            &self.detection,
-            &self.events,
-        ]);
-        ports
+        self.readers.iter().map(|r| r.input()).collect()
     }
 
     /// What the launcher's wait loop sleeps on.
@@ -180,13 +215,16 @@ impl Collector {
         if let Some(m) = missing_here(plan, true, |t| Some(ports(t)), |t| self.service_of(t)) {
             return Some(m);
         }
-        let drive: &dyn Input = &self.drive;
+        let drive = self
+            .ports()
+            .into_iter()
+            .find(|p| p.topic() == topics::DRIVE)?;
         let drive_readers = plan.readers_here(drive.topic(), true).len();
-        (self.drive.subscribers() < drive_readers + tools).then(|| Missing {
+        (drive.subscribers() < drive_readers + tools).then(|| Missing {
             service: "the tools (--wait-for-tools)",
             what: format!(
                 "{} of {tools} subscribed to {}",
-                self.drive.subscribers().saturating_sub(drive_readers),
+                drive.subscribers().saturating_sub(drive_readers),
                 drive.service_name()
             ),
         })
@@ -253,16 +291,8 @@ impl Collector {
 
     /// Hands every waiting sample to `asm`; returns how many events came.
     pub fn drain(&self, asm: &mut RowAssembler) -> Result<u64, TransferError> {
-        self.drive.take_all(|s| asm.drive(s))?;
-        self.truth.take_all(|s| asm.truth(s))?;
-        self.percept.take_all(|s| asm.percept(s))?;
-        self.adaptive.take_all(|s| asm.adaptive(s))?;
-        self.control.take_all(|s| asm.control(s))?;
-        self.detection.take_all(|s| asm.detection(s))?;
-        if let Some(m) = &self.measured {
-            m.take_all(|s| asm.measured(s))?;
-        }
-        let events = self.events.take_all(|_| ())?;
-        Ok(events as u64)
+        self.readers
+            .iter()
+            .try_fold(0, |n, r| Ok(n + r.drain_into(asm)?))
     }
 }

@@ -11,5 +11,5 @@ pub mod record;
 pub mod replay;
 pub mod rundata;
 
-pub use anticipate_ipc::failure::Failure;
-pub(crate) use anticipate_ipc::failure::fail1;
+pub use anticipate_contract::failure::Failure;
+pub(crate) use anticipate_contract::failure::fail1;

@@ -2,12 +2,10 @@
 //! `trace.csv`) or from an MCAP recording, into trace rows and the run's facts.
 
 use crate::Failure;
+use anticipate_contract::samples::TruthSample;
+use anticipate_contract::topics;
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::ipc::RunInfo;
-use anticipate_ipc::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, PerceptSample, TruthSample,
-};
-use anticipate_ipc::topics;
 use anticipate_model::output::{self, Summary};
 use anyhow::anyhow;
 use std::path::Path;
@@ -98,28 +96,17 @@ pub fn from_mcap(path: &Path, bytes: &[u8]) -> Result<RunData, Failure> {
             .unwrap_or_default()
             .to_owned();
         let json = |e: serde_json::Error| bad(format!("message on {}: {e}", msg.channel.topic));
-        match topic.as_str() {
-            topics::DRIVE => {
-                asm.drive(serde_json::from_slice::<DriveSample>(&msg.data).map_err(json)?)
-            }
-            topics::TRUTH => {
-                let t: TruthSample = serde_json::from_slice(&msg.data).map_err(json)?;
-                balls.push((t.header.tick, t.ball));
-                asm.truth(t);
-            }
-            topics::PERCEPT => {
-                asm.percept(serde_json::from_slice::<PerceptSample>(&msg.data).map_err(json)?)
-            }
-            topics::ADAPTIVE => {
-                asm.adaptive(serde_json::from_slice::<AdaptiveSample>(&msg.data).map_err(json)?)
-            }
-            topics::CONTROL => {
-                asm.control(serde_json::from_slice::<ControlSample>(&msg.data).map_err(json)?)
-            }
-            topics::DETECTION => {
-                asm.detection(serde_json::from_slice::<DetectionSample>(&msg.data).map_err(json)?)
-            }
-            _ => {}
+        // The report's topics of a row (a recording with the camera is
+        // read as the report's pipeline: its rows do not wait for `measured`).
+        if topic == topics::TRUTH {
+            let t: TruthSample = serde_json::from_slice(&msg.data).map_err(json)?;
+            balls.push((t.header.tick, t.ball));
+            asm.add(t);
+        } else if asm.awaits(&topic) {
+            anticipate_contract::with_topic!(topic.as_str(), T => {
+                asm.add(serde_json::from_slice::<T>(&msg.data).map_err(json)?);
+                Ok::<(), Failure>(())
+            })?;
         }
     }
     let mut rows = Vec::new();

@@ -6,11 +6,11 @@
 use crate::launch::children::{self, Service, Spawner};
 use crate::launch::rt::RtPlan;
 use anticipate_bridge::{self as bridge, Endpoint, Facts, Link, LinkSide};
+use anticipate_contract::failure::{Failure, check_out_dir, fail1};
+use anticipate_contract::graph::{self, Pipeline, Plan, SERVICES};
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::collector::missing_here;
-use anticipate_ipc::failure::{Failure, check_out_dir, fail1};
-use anticipate_ipc::graph::{self, Plan, SERVICES};
 use anticipate_ipc::ipc::{self, Ipc};
-use anticipate_ipc::topics::Namespace;
 use anticipate_model::output;
 use anyhow::anyhow;
 use std::path::PathBuf;
@@ -34,7 +34,7 @@ pub struct ServeArgs {
     #[command(flatten)]
     pub tls: bridge::TlsArgs,
     /// Namespace of the pipeline (the launcher's).
-    #[arg(long, value_name = "NS", default_value = anticipate_ipc::topics::DEFAULT_NAMESPACE)]
+    #[arg(long, value_name = "NS", default_value = anticipate_contract::topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
     /// Folder for the services' logs and the scenario they were given.
     #[arg(long, value_name = "DIR", default_value = "out-serve")]
@@ -68,7 +68,8 @@ pub fn run(args: &ServeArgs) -> Result<(), Failure> {
         )));
     }
     let timeout = Duration::from_secs_f64(t);
-    let bin_dir = children::locate_services(args.bin_dir.as_deref()).map_err(Failure::usage)?;
+    let bin_dir =
+        children::locate_services(args.bin_dir.as_deref(), &served).map_err(Failure::usage)?;
     check_out_dir(&args.out)?;
     let logs = args.out.join("logs");
     std::fs::create_dir_all(&logs)
@@ -158,7 +159,7 @@ fn serve_loop(
     t0: Instant,
 ) -> Result<(), Failure> {
     let ns = &args.namespace;
-    let plan = Plan::served(served);
+    let plan = Plan::served(Pipeline::of_run(&facts.run), served);
     let deadline = t0 + Duration::from_secs_f64(args.connect_timeout_s);
     let mut ready = false;
     let list = served.join(", ");
@@ -212,7 +213,7 @@ fn serve_loop(
                 false,
                 |t| {
                     let p: Result<_, Failure> =
-                        anticipate_ipc::with_topic!(t, T => node.peek::<T>().map_err(fail1));
+                        anticipate_contract::with_topic!(t, T => node.peek::<T>().map_err(fail1));
                     Some(p.ok().flatten())
                 },
                 |t| ns.service(t),

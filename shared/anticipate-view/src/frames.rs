@@ -8,12 +8,12 @@
 
 use super::Feed;
 use super::protocol::{Channel, Hub};
-use anticipate_ipc::failure::{Failure, fail1};
+use anticipate_contract::failure::{Failure, fail1};
+use anticipate_contract::samples::{FLAG_LAST_TICK, FrameHeader};
+use anticipate_contract::topics::FRAME;
 use anticipate_ipc::images::{self, HEADER_SUFFIX};
 use anticipate_ipc::ipc::{self, FrameInbox, Ipc, TransferError};
-use anticipate_ipc::samples::{FLAG_LAST_TICK, FrameHeader};
 use anticipate_ipc::tool::{self as tools, Stamps};
-use anticipate_ipc::topics::FRAME;
 use base64::Engine;
 use std::cell::Cell;
 
@@ -85,7 +85,7 @@ impl Feed for FrameFeed {
             if !hub.subscribed(self.header) && !hub.subscribed(self.image) {
                 return Ok(());
             }
-            let log_time = stamps.log_time(&h.header, anticipate_ipc::clock::now_ns());
+            let log_time = stamps.log_time(&h.header, anticipate_contract::clock::now_ns());
             if let Ok(json) = serde_json::to_vec(&h) {
                 hub.publish(self.header, log_time, &json);
             }

@@ -17,11 +17,11 @@ mod frames;
 mod protocol;
 
 use access::Access;
-use anticipate_ipc::failure::{Failure, fail1};
+use anticipate_contract::failure::{Failure, fail1};
+use anticipate_contract::samples::FLAG_LAST_TICK;
+use anticipate_contract::topics::{self, DEFAULT_NAMESPACE, Namespace};
 use anticipate_ipc::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, RunInfo, Wire};
-use anticipate_ipc::samples::FLAG_LAST_TICK;
 use anticipate_ipc::tool::{self as tools, Stamps};
-use anticipate_ipc::topics::{self, DEFAULT_NAMESPACE, Namespace};
 use anyhow::anyhow;
 use protocol::{Channel, Hub};
 use std::sync::Arc;
@@ -104,7 +104,7 @@ impl<T: Wire> Feed for TopicFeed<T> {
             if serde_json::to_writer(&mut buf, &s).is_ok() {
                 hub.publish(
                     self.channel,
-                    stamps.log_time(&h, anticipate_ipc::clock::now_ns()),
+                    stamps.log_time(&h, anticipate_contract::clock::now_ns()),
                     &buf,
                 );
             }
@@ -175,7 +175,7 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let mut channels = Vec::new();
     // The run's topics (its facts say whether it has the camera's), each
     // with the channel id of its place in the registry.
-    let pipeline = anticipate_ipc::graph::Pipeline {
+    let pipeline = anticipate_contract::graph::Pipeline {
         camera: info.as_ref().is_some_and(|i| i.camera),
     };
     let in_run: Vec<&str> = pipeline.topics().collect();
@@ -183,7 +183,7 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
         if !in_run.contains(name) {
             continue;
         }
-        let (f, c) = anticipate_ipc::with_topic!(*name, T => feed::<T>(&ipc, i as u32 + 1))?;
+        let (f, c) = anticipate_contract::with_topic!(*name, T => feed::<T>(&ipc, i as u32 + 1))?;
         feeds.push(f);
         channels.push(c);
     }

@@ -311,6 +311,8 @@ impl<A: Wire, B: Wire> Outputs for (A, B, Frames) {
 pub struct Opened {
     /// The validated scenario.
     pub scenario: Scenario,
+    /// The run's pipeline (the scenario's).
+    pub pipeline: crate::graph::Pipeline,
     /// The IPC connection.
     pub ipc: Ipc,
     /// The last tick of the run.
@@ -327,7 +329,7 @@ impl Opened {
             Some(p) => Scenario::load(p)?,
             None => Scenario::paper(),
         };
-        crate::graph::set_camera(scenario.camera.is_some());
+        let pipeline = crate::graph::Pipeline::of(&scenario);
         if args.no_anticipation {
             scenario.controller.anticipation = false;
         }
@@ -346,6 +348,7 @@ impl Opened {
         let restart_marker = args.checkpoint.as_deref().map(restart_marker);
         Ok(Self {
             scenario,
+            pipeline,
             ipc,
             last_tick,
             restart_marker,

@@ -29,11 +29,11 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
     // In real time an input read along with another is not slept on (one
     // wake-up fewer per tick); lock-step keeps a wake-up per input, which
     // measured faster (the stage starts on a batch as soon as it comes).
+    let pipeline = node.pipeline;
     let wakes = match node.realtime() {
-        true => row.wakes(),
-        false => vec![true; row.reads_now().count()],
+        true => pipeline.wakes(row),
+        false => vec![true; pipeline.reads(row).count()],
     };
-    let pipeline = crate::graph::Pipeline::current();
     let active: Vec<bool> = row
         .reads
         .iter()
@@ -41,11 +41,11 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
         .collect();
     let inputs = S::Inputs::open(&node.ipc, S::NAME, &active, &wakes)?;
     let input_ports = S::Inputs::each(&inputs);
-    let start = match row.is_source() {
+    let start = match pipeline.is_source(row) {
         true => Some(node.ipc.signal_listener(START_EVENT)?),
         false => None,
     };
-    for (port, read) in input_ports.iter().zip(row.reads_now()) {
+    for (port, read) in input_ports.iter().zip(pipeline.reads(row)) {
         if read.role == Role::Upstream {
             port.await_publisher(Duration::from_secs_f64(
                 args.startup_timeout_s.clamp(0.1, 1e6),

@@ -15,11 +15,11 @@
 
 use super::{Channel, McapWriter, RecordError, Tally};
 use crate::{Failure, fail1};
+use anticipate_contract::samples::{FLAG_LAST_TICK, FrameHeader};
+use anticipate_contract::topics::FRAME;
 use anticipate_ipc::images::{self, HEADER_SUFFIX};
 use anticipate_ipc::ipc::{self, FrameInbox, Ipc};
-use anticipate_ipc::samples::{FLAG_LAST_TICK, FrameHeader};
 use anticipate_ipc::tool::{Stamps, not_running, schema_of};
-use anticipate_ipc::topics::FRAME;
 
 pub(super) struct FrameChannel {
     inbox: FrameInbox,
@@ -97,7 +97,7 @@ impl Channel for FrameChannel {
             if !h.header.tick.is_multiple_of(self.every) {
                 return Ok::<_, RecordError>(());
             }
-            let log_time = stamps.log_time(&h.header, anticipate_ipc::clock::now_ns());
+            let log_time = stamps.log_time(&h.header, anticipate_contract::clock::now_ns());
             let message = |channel_id| mcap::records::MessageHeader {
                 channel_id,
                 sequence: u32::try_from(h.header.seq).unwrap_or(u32::MAX),

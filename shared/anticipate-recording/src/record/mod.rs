@@ -7,12 +7,12 @@
 pub mod frames;
 
 use crate::{Failure, fail1};
+use anticipate_contract::samples::{DriveSample, EventSample, FLAG_LAST_TICK};
+use anticipate_contract::topics::{self, Namespace, Topic};
 use anticipate_ipc::ipc::{
     self, ConnectError, Exit, Flow, Inbox, Ipc, RunInfo, TransferError, Wire, wait_loop,
 };
-use anticipate_ipc::samples::{DriveSample, EventSample, FLAG_LAST_TICK};
 use anticipate_ipc::tool::{Stamps, attach, not_running, schema_of};
-use anticipate_ipc::topics::{self, Namespace, Topic};
 use anyhow::anyhow;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -134,7 +134,7 @@ impl<T: Wire> Channel for TopicChannel<T> {
             let header = mcap::records::MessageHeader {
                 channel_id: self.channel,
                 sequence: u32::try_from(h.seq).unwrap_or(u32::MAX),
-                log_time: stamps.log_time(&h, anticipate_ipc::clock::now_ns()),
+                log_time: stamps.log_time(&h, anticipate_contract::clock::now_ns()),
                 publish_time: stamps.unix(h.published_ns),
             };
             w.write_to_known_channel(&header, &buf)
@@ -289,7 +289,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
             // report's, whose topics all exist once the launcher is up).
             let camera = live.contains(&args.namespace.service(DriveSample::NAME))
                 && ipc.run_info().ok().flatten().is_some_and(|i| i.camera);
-            let p = anticipate_ipc::graph::Pipeline { camera };
+            let p = anticipate_contract::graph::Pipeline { camera };
             names = p.topics().map(str::to_owned).collect();
             if camera && cfg!(feature = "camera") {
                 names.push(topics::FRAME.to_owned());
@@ -338,7 +338,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         channels.push(if n == topics::FRAME {
             open_frames(&ipc, args, lossless, &mut w)?
         } else {
-            anticipate_ipc::with_topic!(n.as_str(), T => open_channel::<T>(&ipc, lossless, &mut w))?
+            anticipate_contract::with_topic!(n.as_str(), T => open_channel::<T>(&ipc, lossless, &mut w))?
         });
     }
     if info.as_ref().is_some_and(|i| i.camera)

@@ -9,10 +9,10 @@
 
 use super::Track;
 use crate::Failure;
+use anticipate_contract::samples::FrameHeader;
+use anticipate_contract::topics::FRAME;
 use anticipate_ipc::images::{HEADER_SUFFIX, RawImage};
 use anticipate_ipc::ipc::{self, FrameOutbox, Ipc, TransferError};
-use anticipate_ipc::samples::FrameHeader;
-use anticipate_ipc::topics::FRAME;
 use anyhow::anyhow;
 use foxglove::Decode;
 use std::path::Path;
@@ -176,7 +176,7 @@ impl Track for RecordedFrames<'_> {
             }
             match self.next.take() {
                 Some((mut h, img)) if h.header.tick <= k => {
-                    let now = anticipate_ipc::clock::now_ns();
+                    let now = anticipate_contract::clock::now_ns();
                     (h.header.origin_ns, h.header.received_ns) = (now, now);
                     out.send_copy(h, &img.data)?;
                 }

@@ -9,13 +9,13 @@ mod frames;
 
 use crate::rundata::{mcap_metadata, unreadable};
 use crate::{Failure, fail1};
-use anticipate_ipc::graph;
+use anticipate_contract::graph;
+use anticipate_contract::samples::ControlSample;
+use anticipate_contract::topics::{self, DEFAULT_NAMESPACE, Namespace};
 use anticipate_ipc::ipc::{
     self, Exit, Flow, Inbox, Input, Ipc, Mode, Outbox, PayloadName, RunInfo, TransferError, Wire,
 };
-use anticipate_ipc::samples::ControlSample;
 use anticipate_ipc::stage;
-use anticipate_ipc::topics::{self, DEFAULT_NAMESPACE, Namespace};
 use anticipate_model::output::RunMode;
 use anyhow::anyhow;
 use std::path::{Path, PathBuf};
@@ -80,7 +80,7 @@ impl<T: Wire> Track for Recorded<T> {
         };
         while let Some(s) = self.samples.get(self.next).filter(|s| s.header().tick <= k) {
             let mut s = *s;
-            let now = anticipate_ipc::clock::now_ns();
+            let now = anticipate_contract::clock::now_ns();
             let h = s.header_mut();
             (h.origin_ns, h.received_ns) = (now, now);
             out.send(s)?;
@@ -198,7 +198,7 @@ pub fn run(args: &ReplayArgs) -> Result<(), Failure> {
     node.limit_ticks(last, true);
     let replaces_world = names
         .iter()
-        .any(|t| graph::writer_of(t) == Some("world-simulator"));
+        .any(|t| graph::Pipeline::of_run(&recorded).writer_of(t) == Some("world-simulator"));
     // As the world's stand-in, read `control` as the graph says: in
     // lock-step x(k + 1) goes out once u(k) is in, as the world does.
     let control = match replaces_world {
@@ -306,12 +306,12 @@ fn load<'a>(
         .check()
         .map_err(|e| bad(format!("its run metadata is not a run's: {e}")))?;
     // The recorded pipeline's graph: with the camera the world writes frames.
-    graph::set_camera(recorded.camera);
+    let p = graph::Pipeline::of_run(&recorded);
     let names = match wanted.is_empty() {
-        true => graph::Pipeline::current()
+        true => p
             .rows()
             .filter(|r| r.service == "world-simulator")
-            .flat_map(|r| graph::Pipeline::current().writes(r))
+            .flat_map(|r| p.writes(r))
             .map(str::to_owned)
             .collect(),
         false => wanted.to_vec(),
@@ -322,7 +322,7 @@ fn load<'a>(
         let track = match t.as_str() {
             topics::FRAME => frame_track(file, bytes, last_tick)?,
             t => {
-                anticipate_ipc::with_topic!(t, T => decode::<T>(file, bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track + 'a>))?
+                anticipate_contract::with_topic!(t, T => decode::<T>(file, bytes, t, last_tick).map(|r| Box::new(r) as Box<dyn Track + 'a>))?
             }
         };
         tracks.push(track);
@@ -418,7 +418,7 @@ fn schedule(
             }
             let world = names
                 .iter()
-                .any(|t| graph::writer_of(t) == Some("world-simulator"));
+                .any(|t| graph::Pipeline::of_run(recorded).writer_of(t) == Some("world-simulator"));
             if world && p.camera && !names.iter().any(|n| n == topics::FRAME) {
                 return Err(bad(format!(
                     "the pipeline under {ns} sees the world through its camera: replay the frames of a run with the camera (--topics ...,frame)"

@@ -1,6 +1,6 @@
 //! `anticipate launch`'s command line.
 
-use anticipate_ipc::topics::Namespace;
+use anticipate_contract::topics::Namespace;
 use std::path::PathBuf;
 
 /// `anticipate launch` (what `deploy/launch.sh` runs).
@@ -16,7 +16,7 @@ pub struct LaunchArgs {
     #[arg(long, value_name = "DIR", default_value = "out")]
     pub out: PathBuf,
     /// Namespace prefix of every topic and node of this pipeline.
-    #[arg(long, value_name = "NS", default_value = anticipate_ipc::topics::DEFAULT_NAMESPACE)]
+    #[arg(long, value_name = "NS", default_value = anticipate_contract::topics::DEFAULT_NAMESPACE)]
     pub namespace: Namespace,
     /// Feed the controller y* instead of y (the report's fig. 3).
     #[arg(long)]

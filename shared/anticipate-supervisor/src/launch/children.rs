@@ -2,11 +2,11 @@
 //! under `--restart`), how a failed one is noticed and said, and how all of
 //! them are stopped.
 
+use anticipate_contract::failure::Failure;
+use anticipate_contract::graph::SERVICES;
+use anticipate_contract::topics::Namespace;
 use anticipate_ipc::collector::Collector;
-use anticipate_ipc::failure::Failure;
-use anticipate_ipc::graph::SERVICES;
 use anticipate_ipc::ipc::Ipc;
-use anticipate_ipc::topics::Namespace;
 use anticipate_ipc::{ipc, stage};
 use anyhow::anyhow;
 use std::path::{Path, PathBuf};
@@ -94,13 +94,15 @@ pub(crate) fn service_binary(dir: &Path, name: &str) -> PathBuf {
     dir.join(name)
 }
 
-/// The folder of the run's service binaries (`graph::services`: the five of
-/// the report's run, and `ball-tracker` with the camera): `bin_dir` if
-/// given, else the folder of this executable, else the first folder on PATH
-/// that holds them all. The error names what is missing and every folder
-/// looked in.
-pub(crate) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow::Error> {
-    let needed: Vec<&str> = anticipate_ipc::graph::services().collect();
+/// The folder of the binaries of the services `needed` (a run's: the five of
+/// the report's pipeline, and `ball-tracker` with the camera; those a host
+/// serves): `bin_dir` if given, else the folder of this executable, else
+/// the first folder on PATH that holds them all. The error names what is
+/// missing and every folder looked in.
+pub(crate) fn locate_services(
+    bin_dir: Option<&Path>,
+    needed: &[&str],
+) -> Result<PathBuf, anyhow::Error> {
     let has_all = |d: &Path| needed.iter().all(|s| service_binary(d, s).is_file());
     let candidates: Vec<PathBuf> = match bin_dir {
         Some(d) => vec![d.to_path_buf()],
@@ -125,7 +127,7 @@ pub(crate) fn locate_services(bin_dir: Option<&Path>) -> Result<PathBuf, anyhow:
             .copied()
             .filter(|s| !service_binary(d, s).is_file())
             .collect(),
-        None => needed.clone(),
+        None => needed.to_vec(),
     };
     Err(anyhow!(
         "service binaries not found: {} missing in {}{} (build them with `cargo build --release`, or install the set with deploy/install.sh; deploy/launch.sh builds ball-tracker for a scenario with a [camera])",
@@ -303,7 +305,9 @@ pub(crate) fn fault_from_env() -> Result<Vec<(String, u64)>, Failure> {
 /// Why a lock-step run that stopped making progress is ended: where each
 /// topic stands, so that the stage that holds the others up can be seen.
 pub(crate) fn stalled(next_row: u64, inputs: &Collector, after: Duration) -> String {
-    let newest = anticipate_ipc::graph::services()
+    let newest = inputs
+        .pipeline()
+        .services()
         .map(|s| {
             let t = inputs
                 .output_of(s)

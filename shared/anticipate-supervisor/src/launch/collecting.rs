@@ -6,10 +6,10 @@ use super::args::LaunchArgs;
 use super::children::{EXTERNAL_CHECK, Service, external_gone, stalled};
 use super::restart::{Restarts, Supervisor};
 use anticipate_bridge::Link;
+use anticipate_contract::failure::{Failure, fail1};
+use anticipate_contract::graph::Plan;
 use anticipate_ipc::collect::RowAssembler;
 use anticipate_ipc::collector::Collector;
-use anticipate_ipc::failure::{Failure, fail1};
-use anticipate_ipc::graph::Plan;
 use anticipate_ipc::ipc::{self, Flow, Ipc, TransferError};
 use anticipate_model::output::{self, MissClassifier, SummaryBuilder, TraceRow, TraceWriter};
 use anyhow::anyhow;
@@ -113,11 +113,8 @@ impl<'a> Collecting<'a> {
             ipc::buffer_for_delay(scenario.perception.delay_ticks)
                 * if plan.has_remote() { 8 } else { 4 },
         )
-        .with_last_tick(ticks.saturating_sub(1));
-        let asm = match scenario.camera {
-            Some(_) => asm.with_camera(),
-            None => asm,
-        };
+        .with_last_tick(ticks.saturating_sub(1))
+        .with_pipeline(plan.pipeline());
         let bar = ProgressBar::new(ticks);
         bar.set_style(
             ProgressStyle::with_template("{elapsed_precise} [{bar:30}] tick {pos}/{len} {msg}")

@@ -16,9 +16,9 @@ use restart::Supervisor;
 use rt::RtPlan;
 
 use anticipate_bridge::{self as bridge, Link};
+use anticipate_contract::failure::{Failure, check_out_dir, fail1, load_scenario};
+use anticipate_contract::graph::{Pipeline, Placement, Plan, SERVICES};
 use anticipate_ipc::collector::Collector;
-use anticipate_ipc::failure::{Failure, check_out_dir, fail1, load_scenario};
-use anticipate_ipc::graph::{Placement, Plan, SERVICES};
 use anticipate_ipc::ipc::{self, Exit, Ipc, Mode, RunInfo, TransferError, wait_loop};
 use anticipate_ipc::{realtime, stage};
 use anticipate_model::output::{self, MissClassifier, RunMode, SummaryBuilder, TraceWriter};
@@ -31,15 +31,17 @@ use std::time::{Duration, Instant};
 /// finished run into its folder (unless --no-plots).
 pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure> {
     let (remote, hosts) = bridge::split_remote(&args.remote);
-    let plan = Plan::new(&args.external, &remote).map_err(|e| Failure::usage(anyhow!(e)))?;
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = timeouts(args)?;
     let mut scenario = load_scenario(args.scenario.as_deref())?;
-    anticipate_ipc::graph::set_camera(scenario.camera.is_some());
+    let plan = Plan::new(Pipeline::of(&scenario), &args.external, &remote)
+        .map_err(|e| Failure::usage(anyhow!(e)))?;
     if args.no_anticipation {
         scenario.controller.anticipation = false;
     }
-    let bin_dir = children::locate_services(args.bin_dir.as_deref()).map_err(Failure::usage)?;
+    let needed: Vec<&str> = plan.pipeline().services().collect();
+    let bin_dir =
+        children::locate_services(args.bin_dir.as_deref(), &needed).map_err(Failure::usage)?;
     // The bridge's port before any output exists: a port in use fails the
     // launch with nothing written.
     let session = match &args.listen {
@@ -50,7 +52,7 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
     // A namespace in use is refused before anything is written.
     let (node, run_info) = open_node(args, &scenario, &plan)?;
     let (logs, scenario_file) = prepare_out(&args.out, &scenario)?;
-    let inputs = Collector::open(&node).map_err(fail1)?;
+    let inputs = Collector::open(&node, plan.pipeline()).map_err(fail1)?;
     // The bridge before the spawns: local stages that read a remote
     // service's topic find its publisher (the bridge) in place.
     let link = match session {
@@ -239,7 +241,7 @@ fn fresh_checkpoints(dir: Option<&Path>) -> Result<(), Failure> {
 /// log), the others waited for; a spawn that fails stops those started.
 fn spawn_all(spawner: &Spawner, plan: &Plan, logs: &Path) -> Result<Vec<Service>, Failure> {
     let mut services = Vec::with_capacity(SERVICES.len());
-    for name in anticipate_ipc::graph::services() {
+    for name in plan.pipeline().services() {
         let _ = std::fs::remove_file(logs.join(format!("{name}.log")));
         let child = match plan.placement(name) {
             Placement::External | Placement::Remote => Ok(None),

@@ -2,8 +2,8 @@
 
 use super::LaunchArgs;
 use anticipate_bridge::{self as bridge, Link, LinkSide};
-use anticipate_ipc::failure::Failure;
-use anticipate_ipc::graph::{Placement, Plan};
+use anticipate_contract::failure::Failure;
+use anticipate_contract::graph::{Placement, Plan};
 use anticipate_ipc::ipc::RunInfo;
 use anyhow::anyhow;
 use std::collections::BTreeMap;

@@ -4,9 +4,9 @@
 
 use super::children::{Service, Spawner, check_children, describe, failed_child_but};
 use super::{fail1, tracing_line};
+use anticipate_contract::failure::Failure;
+use anticipate_contract::graph::{self, Pipeline};
 use anticipate_ipc::collector::Collector;
-use anticipate_ipc::failure::Failure;
-use anticipate_ipc::graph;
 use anticipate_ipc::ipc::{self, Ipc};
 use anticipate_ipc::stage;
 use anticipate_model::output;
@@ -70,10 +70,16 @@ struct Scene<'s, 'a> {
 
 /// A service next to `name` in the graph (it reads from it or writes to
 /// it) that the launcher did not spawn.
-fn external_neighbour(name: &str, services: &[Service]) -> Option<&'static str> {
+fn external_neighbour(
+    pipeline: Pipeline,
+    name: &str,
+    services: &[Service],
+) -> Option<&'static str> {
     let row = graph::row(name)?;
-    let writers = row.reads.iter().filter_map(|r| graph::writer_of(r.topic));
-    let mut near = writers.chain(graph::readers_of(name));
+    let writers = pipeline
+        .reads(row)
+        .filter_map(|r| pipeline.writer_of(r.topic));
+    let mut near = writers.chain(pipeline.readers_of(name));
     near.find(|n| services.iter().any(|s| s.name == *n && s.child.is_none()))
 }
 
@@ -123,7 +129,7 @@ impl Restarts {
         };
         let (i, how) = self.pending.remove(first);
         let name = services[i].name;
-        if let Some(n) = external_neighbour(name, services) {
+        if let Some(n) = external_neighbour(at.inputs.pipeline(), name, services) {
             return Ok(Some(format!(
                 "{name} {how} and was not restarted: its neighbour {n} is external (an external process keeps no history to replay to a restarted stage)"
             )));
@@ -216,7 +222,10 @@ impl Restarts {
                     // Readers that have finished and left answer no more.
                     // Their answers carry their index in `SERVICES`; the
                     // run's own list holds only the run's services.
-                    let readers = graph::readers_of(name)
+                    let readers = at
+                        .inputs
+                        .pipeline()
+                        .readers_of(name)
                         .iter()
                         .filter_map(|n| {
                             let id = graph::index_of(n)?;

@@ -7,8 +7,8 @@
 //! below 1): a late event or a late row costs nothing, a late control is a
 //! deadline miss.
 
-use anticipate_ipc::failure::Failure;
-use anticipate_ipc::graph::SERVICES;
+use anticipate_contract::failure::Failure;
+use anticipate_contract::graph::SERVICES;
 use anticipate_ipc::realtime::{self, CpuList, RtRequest};
 use anticipate_model::output::RtSettings;
 use anyhow::anyhow;

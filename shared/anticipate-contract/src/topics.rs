@@ -2,11 +2,12 @@
 //! namespace prefix (`<namespace>/<topic>`, default namespace `anticipate`).
 //! The user-facing description of each is docs/topics.md.
 
-use crate::graph::GRAPH;
 use crate::samples::{
     AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, MeasuredSample,
     PerceptSample, TruthSample,
 };
+use anticipate_model::output::TraceRow;
+use anticipate_model::{Params, State};
 use std::fmt;
 
 /// What a reader checks of a sample type beyond its tick (`Topic`'s
@@ -24,6 +25,22 @@ pub trait Checks {
     }
 }
 
+/// What a topic's sample gives the row of its tick in trace.csv
+/// (`Topic`'s supertrait, beside `Checks`): the launcher's collector, `score`
+/// and `plot` assemble rows through it, whatever the topics are. A row waits
+/// for every topic of the run's pipeline with a sample at every tick
+/// (`Checks::EVERY_TICK`); one that fills no column (`measured`) is awaited
+/// all the same.
+pub trait InTrace {
+    /// Writes this sample's columns into `row` (the row of its tick).
+    fn fill(&self, _row: &mut TraceRow) {}
+    /// What the tracker found at this tick, for the camera's counts: the
+    /// state it measured and whether it found the ball (`measured` only).
+    fn tracked(&self) -> Option<(State, bool)> {
+        None
+    }
+}
+
 /// A sample type bound to the topic it travels on (the pipeline's topics:
 /// implemented by `registry!` below, nowhere else).
 pub trait Topic:
@@ -34,19 +51,49 @@ pub trait Topic:
     + serde::de::DeserializeOwned
     + schemars::JsonSchema
     + crate::samples::HasHeader
+    + crate::samples::Payload
     + bytemuck::Pod
     + Checks
+    + InTrace
     + 'static
 {
     /// The topic's name inside a namespace.
     const NAME: &'static str;
+    /// Its place in the registry (`ALL[INDEX] == NAME`): per-topic tables
+    /// are arrays indexed by it.
+    const INDEX: usize = index(Self::NAME);
+}
+
+/// The place of `name` in `ALL` (`ALL.len()` for a name that is none).
+pub const fn index(name: &str) -> usize {
+    let mut i = 0;
+    while i < ALL.len() && !same(ALL[i], name) {
+        i += 1;
+    }
+    i
+}
+
+/// Whether two names are the same (in a `const` context).
+pub const fn same(a: &str, b: &str) -> bool {
+    let (a, b) = (a.as_bytes(), b.as_bytes());
+    if a.len() != b.len() {
+        return false;
+    }
+    let mut i = 0;
+    while i < a.len() {
+        if a[i] != b[i] {
+            return false;
+        }
+        i += 1;
+    }
+    true
 }
 
 /// Called by `visit` once per topic, in the registry's order.
 pub trait Visit {
     /// One topic: its sample type `T` and the name of that type in Rust
     /// (`"DriveSample"`).
-    fn topic<T: crate::ipc::Wire>(&mut self, rust_name: &'static str);
+    fn topic<T: Topic>(&mut self, rust_name: &'static str);
 }
 
 /// The one list of the pipeline's topics, each `CONST = "name" => Type`,
@@ -77,7 +124,8 @@ macro_rules! registry {
         /// the type alias `T` bound to the sample type of the topic
         /// `name` (a `&str`), or `fallback` with `other` bound to a name
         /// that is no topic. Without the fallback, an unknown name gives
-        /// `Err(failure::unknown_topic(name))`.
+        /// `Err(UnknownTopic(name).into())` (a `failure::Failure` of bad
+        /// input, or any error type that takes one).
         #[macro_export]
         macro_rules! with_topic {
             ($d n:expr, $d U:ident => $d body:expr, $d other:ident => $d fallback:expr) => {
@@ -95,7 +143,7 @@ macro_rules! registry {
                         type $d U = $crate::samples::$T;
                         $d body
                     } )*
-                    other => Err($crate::failure::unknown_topic(other).into()),
+                    other => Err($crate::topics::UnknownTopic(other.to_owned()).into()),
                 }
             };
         }
@@ -127,6 +175,24 @@ registry! {$
 /// header, read and written through `ipc::FrameInbox` / `ipc::FrameOutbox`,
 /// never as a `Topic`.
 pub const FRAME: &str = "frame";
+
+/// A name that is no topic: bad input (`failure::Failure` takes it with
+/// exit code 2); it says which topics there are.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct UnknownTopic(pub String);
+
+impl fmt::Display for UnknownTopic {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "unknown topic {:?}; the topics are {} and {FRAME}",
+            self.0,
+            ALL.join(", ")
+        )
+    }
+}
+
+impl std::error::Error for UnknownTopic {}
 
 fn finite(v: &[f64]) -> bool {
     v.iter().all(|x| x.is_finite())
@@ -163,48 +229,55 @@ impl Checks for EventSample {
     const EVERY_TICK: bool = false;
 }
 
+impl InTrace for DriveSample {
+    fn fill(&self, row: &mut TraceRow) {
+        row.x = State::from(self.x);
+    }
+}
+impl InTrace for TruthSample {
+    fn fill(&self, row: &mut TraceRow) {
+        row.theta = Params::from(self.theta);
+        row.segment = self.segment as usize;
+    }
+}
+impl InTrace for MeasuredSample {
+    fn tracked(&self) -> Option<(State, bool)> {
+        let found = self.header.flags & crate::samples::FLAG_BALL_NOT_FOUND == 0;
+        Some((State::from(self.x), found))
+    }
+}
+impl InTrace for PerceptSample {
+    fn fill(&self, row: &mut TraceRow) {
+        row.x_tau = State::from(self.x_tau);
+    }
+}
+impl InTrace for AdaptiveSample {
+    fn fill(&self, row: &mut TraceRow) {
+        row.ystar = State::from(self.ystar);
+        row.alpha = Params::from(self.alpha);
+        row.v = self.v;
+    }
+}
+impl InTrace for ControlSample {
+    fn fill(&self, row: &mut TraceRow) {
+        row.y = State::from(self.y);
+        row.u = self.u;
+    }
+}
+impl InTrace for DetectionSample {
+    fn fill(&self, row: &mut TraceRow) {
+        row.b = self.b;
+        row.event = self.event != 0;
+    }
+}
+impl InTrace for EventSample {}
+
 /// `ring/<i>`: the baseline ring's hops (not a topic of the pipeline).
 impl Topic for crate::samples::RingToken {
     const NAME: &'static str = "ring/0";
 }
 impl Checks for crate::samples::RingToken {}
-
-const fn same(a: &str, b: &str) -> bool {
-    let (a, b) = (a.as_bytes(), b.as_bytes());
-    if a.len() != b.len() {
-        return false;
-    }
-    let mut i = 0;
-    while i < a.len() {
-        if a[i] != b[i] {
-            return false;
-        }
-        i += 1;
-    }
-    true
-}
-
-// The graph writes exactly the registry's topics, in its order (and `frame`).
-const _: () = {
-    let mut n = 0;
-    let mut i = 0;
-    while i < GRAPH.len() {
-        let mut j = 0;
-        while j < GRAPH[i].writes.len() {
-            // `frame` is no `Topic` (its samples have no fixed size).
-            if !same(GRAPH[i].writes[j], FRAME) {
-                assert!(
-                    n < ALL.len() && same(GRAPH[i].writes[j], ALL[n]),
-                    "the graph must write the registry's topics, in its order"
-                );
-                n += 1;
-            }
-            j += 1;
-        }
-        i += 1;
-    }
-    assert!(n == ALL.len(), "a topic of the registry that nobody writes");
-};
+impl InTrace for crate::samples::RingToken {}
 
 /// The default namespace.
 pub const DEFAULT_NAMESPACE: &str = "anticipate";
@@ -287,7 +360,8 @@ mod tests {
     fn every_topic_is_the_name_of_its_sample_type_and_dispatches_to_it() {
         struct Names(Vec<(&'static str, &'static str)>);
         impl Visit for Names {
-            fn topic<T: crate::ipc::Wire>(&mut self, rust_name: &'static str) {
+            fn topic<T: Topic>(&mut self, rust_name: &'static str) {
+                assert_eq!(ALL[T::INDEX], T::NAME);
                 self.0.push((T::NAME, rust_name));
             }
         }
@@ -295,6 +369,7 @@ mod tests {
         visit(&mut names);
         assert_eq!(names.0.iter().map(|n| n.0).collect::<Vec<_>>(), ALL);
         assert_eq!(names.0[0], ("drive", "DriveSample"));
+        assert_eq!(index("nope"), ALL.len());
         for (name, rust) in names.0 {
             let got: Option<&str> =
                 with_topic!(name, T => Some(std::any::type_name::<T>()), _x => None);

@@ -6,11 +6,13 @@
 //! Units: positions m, velocities m/s, accelerations m/s^2, times ns of
 //! CLOCK_MONOTONIC. States are `[vel1, vel2, pos1, pos2]` (velocities first).
 
-// The derive needs the trait in scope; this is a type-level dependency only:
-// no code here talks to iceoryx2 (that is `ipc`).
 use anticipate_model::{
     AdaptiveOutput, Control, DetectorOutput, Params, Percept, ScheduledWorld, State, World,
 };
+// With the `iceoryx2` feature the samples derive its `ZeroCopySend` (the
+// derive needs the trait in scope): a type-level promise only, no code here
+// talks to iceoryx2 (that is `anticipate-ipc`).
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
@@ -39,14 +41,17 @@ pub const FLAG_LAST_TICK: u32 = 4;
     Default,
     PartialEq,
     Eq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::Header")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::Header")
+)]
 pub struct Header {
     /// The tick k this sample belongs to (t = k / rate_hz).
     pub tick: u64,
@@ -65,6 +70,22 @@ pub struct Header {
     /// Always 0; keeps the layout free of implicit padding.
     pub reserved: u32,
 }
+
+/// The transport's layout promise, which every sample type keeps: with the
+/// `iceoryx2` feature, iceoryx2's `ZeroCopySend` (derived with each type's
+/// stable name, which a process in another language gives its payload);
+/// without it, nothing. `topics::Topic` has it as a supertrait, so that the
+/// adapter needs no bound of its own.
+#[cfg(feature = "iceoryx2")]
+pub trait Payload: ZeroCopySend {}
+#[cfg(feature = "iceoryx2")]
+impl<T: ZeroCopySend> Payload for T {}
+/// The transport's layout promise (see the `iceoryx2` feature): nothing
+/// without a transport.
+#[cfg(not(feature = "iceoryx2"))]
+pub trait Payload {}
+#[cfg(not(feature = "iceoryx2"))]
+impl<T> Payload for T {}
 
 /// Access to the common header, for the IPC adapter and the tools.
 pub trait HasHeader {
@@ -92,14 +113,17 @@ macro_rules! has_header {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::DriveState")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::DriveState")
+)]
 // The schema keeps the name recordings have always carried.
 #[schemars(rename = "DriveState")]
 pub struct DriveSample {
@@ -121,14 +145,17 @@ pub struct DriveSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::GroundTruth")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::GroundTruth")
+)]
 #[schemars(rename = "GroundTruth")]
 pub struct TruthSample {
     /// Common header.
@@ -153,14 +180,17 @@ pub struct TruthSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::Percept")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::Percept")
+)]
 pub struct PerceptSample {
     /// Common header.
     pub header: Header,
@@ -178,14 +208,17 @@ pub struct PerceptSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::Adaptive")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::Adaptive")
+)]
 pub struct AdaptiveSample {
     /// Common header.
     pub header: Header,
@@ -206,14 +239,17 @@ pub struct AdaptiveSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::Control")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::Control")
+)]
 pub struct ControlSample {
     /// Common header.
     pub header: Header,
@@ -231,14 +267,17 @@ pub struct ControlSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::Detection")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::Detection")
+)]
 pub struct DetectionSample {
     /// Common header.
     pub header: Header,
@@ -258,14 +297,17 @@ pub struct DetectionSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::Event")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::Event")
+)]
 pub struct EventSample {
     /// Common header; `tick` is the tick of the detection.
     pub header: Header,
@@ -286,14 +328,17 @@ pub struct EventSample {
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::RingToken")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::RingToken")
+)]
 pub struct RingToken {
     /// Common header; `origin_ns` is when the driver sent the token.
     pub header: Header,

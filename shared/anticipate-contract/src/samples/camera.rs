@@ -9,6 +9,7 @@
 
 use super::Header;
 use anticipate_model::camera::{CameraConfig, Encoding, MAX_FRAME_BYTES, MAX_SIDE};
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize};
 
@@ -26,14 +27,17 @@ pub const ENCODING_RGB8: u32 = 1;
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::FrameHeader")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::FrameHeader")
+)]
 pub struct FrameHeader {
     /// Common header (`tick` is the tick the frame shows).
     pub header: Header,
@@ -66,14 +70,17 @@ pub const FLAG_BALL_NOT_FOUND: u32 = 8;
     Copy,
     Default,
     PartialEq,
-    ZeroCopySend,
     bytemuck::Pod,
     bytemuck::Zeroable,
     Serialize,
     Deserialize,
     schemars::JsonSchema,
 )]
-#[type_name("anticipate::Measured")]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("anticipate::Measured")
+)]
 pub struct MeasuredSample {
     /// Common header (`FLAG_BALL_NOT_FOUND` when the ball was not found).
     pub header: Header,

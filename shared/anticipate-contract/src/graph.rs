@@ -6,14 +6,15 @@
 //!
 //! A row or a read may hold only with the camera (`When`): a scenario with
 //! a `[camera]` adds `ball-tracker` between the world's frames and the
-//! delay line, which then reads `measured` instead of `drive`. Which
-//! pipeline a process is part of is said once, by whoever reads the
-//! scenario (`set_camera`: the launcher, a stage's runner); the functions
-//! below answer for that pipeline. `SERVICES` lists every service either
-//! pipeline has (the binaries).
+//! delay line, which then reads `measured` instead of `drive`. A run's
+//! pipeline is its scenario's (`Pipeline::of`), and every question about
+//! who writes or reads what is asked of a `Pipeline`; a run's `Plan` holds
+//! its pipeline and where each service runs. `SERVICES` lists every
+//! service either pipeline has (the binaries).
 
-use crate::topics::{ADAPTIVE, CONTROL, DETECTION, DRIVE, EVENTS, FRAME, MEASURED, PERCEPT, TRUTH};
-use std::sync::atomic::{AtomicBool, Ordering};
+use crate::topics::{
+    ADAPTIVE, ALL, CONTROL, DETECTION, DRIVE, EVENTS, FRAME, MEASURED, PERCEPT, TRUTH, same,
+};
 
 /// When a row or a read is part of a run's pipeline.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -37,16 +38,10 @@ impl When {
     }
 }
 
-static CAMERA: AtomicBool = AtomicBool::new(false);
-
-/// Says which pipeline this process is part of: with the camera (its
-/// scenario has a `[camera]`) or the report's (the default).
-pub fn set_camera(on: bool) {
-    CAMERA.store(on, Ordering::Relaxed);
-}
-
-/// One of the two pipelines `GRAPH` describes. The free functions of this
-/// module answer for `Pipeline::current()`, this process's.
+/// One of the two pipelines `GRAPH` describes: the report's, or the one
+/// with the camera and its tracker. A run's is its scenario's
+/// (`Pipeline::of`); whoever reads the scenario says it, and every question
+/// about the graph is asked of it.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Pipeline {
     /// With the camera and its tracker.
@@ -54,10 +49,23 @@ pub struct Pipeline {
 }
 
 impl Pipeline {
-    /// This process's pipeline (`set_camera`).
-    pub fn current() -> Self {
+    /// The report's pipeline (no `[camera]`).
+    pub const REPORT: Self = Self { camera: false };
+    /// The pipeline with the camera and its tracker.
+    pub const CAMERA: Self = Self { camera: true };
+
+    /// The pipeline of a run of `scenario`.
+    pub fn of(scenario: &anticipate_model::Scenario) -> Self {
         Self {
-            camera: CAMERA.load(Ordering::Relaxed),
+            camera: scenario.camera.is_some(),
+        }
+    }
+
+    /// The pipeline of a run known by its facts (a recording's metadata,
+    /// another host's launcher's answer).
+    pub fn of_run(info: &anticipate_model::output::RunInfo) -> Self {
+        Self {
+            camera: info.camera,
         }
     }
 
@@ -105,8 +113,25 @@ impl Pipeline {
             .map(|r| r.service)
     }
 
+    /// The services that read any of `service`'s topics (the collector
+    /// aside): whom a restarted service must wait for.
+    pub fn readers_of(self, service: &str) -> Vec<&'static str> {
+        let writes: Vec<&str> = row(service).map_or(Vec::new(), |r| self.writes(r).collect());
+        self.rows()
+            .filter(|r| self.reads(r).any(|i| writes.contains(&i.topic)))
+            .map(|r| r.service)
+            .collect()
+    }
+
+    /// Whether `row` is its source (no upstream input): it waits for the
+    /// launcher's `start` event before its first output.
+    pub fn is_source(self, row: &'static Row) -> bool {
+        self.reads(row).all(|r| r.role == Role::Feedback)
+    }
+
     /// Whether the sample of `topic` of a tick is made, through one stage
-    /// or more, from the sample of `from` of the same tick (see `made_from`).
+    /// or more, from the sample of `from` of the same tick (reads with
+    /// `same_tick`), so that it is always published after it.
     pub fn made_from(self, topic: &str, from: &str) -> bool {
         self.made_from_within(topic, from, GRAPH.len())
     }
@@ -125,7 +150,11 @@ impl Pipeline {
                 })
     }
 
-    /// Which of `row`'s inputs must wake it (see `Row::wakes`).
+    /// Which of `row`'s inputs must wake it, in the order of `reads`: all
+    /// but one that another input is made from (anticipating-response's
+    /// `percept`: `adaptive` of a tick is published only after its percept,
+    /// so whenever `adaptive` wakes the stage the percept is already there,
+    /// and a wake-up per percept would be wasted).
     pub fn wakes(self, row: &'static Row) -> Vec<bool> {
         self.reads(row)
             .map(|x| {
@@ -135,16 +164,17 @@ impl Pipeline {
             })
             .collect()
     }
-}
 
-/// The rows of this process's pipeline, in start order.
-pub fn rows() -> impl Iterator<Item = &'static Row> {
-    Pipeline::current().rows()
-}
-
-/// The services of this process's pipeline, in start order.
-pub fn services() -> impl Iterator<Item = &'static str> {
-    Pipeline::current().services()
+    /// Whether `topic` must wake the launcher's collector in lock-step:
+    /// unless another topic is made from it in the same tick (`percept`,
+    /// `adaptive`: their samples of a tick are in by the time `control` and
+    /// `detection` of that tick wake the collector, which then drains every
+    /// topic).
+    pub fn wakes_collector(self, topic: &str) -> bool {
+        !self
+            .topics()
+            .any(|y| y != topic && self.made_from(y, topic))
+    }
 }
 
 /// How a stage reads a topic.
@@ -190,48 +220,6 @@ pub struct Row {
     pub writes: &'static [&'static str],
     /// In which runs it is there.
     pub when: When,
-}
-
-impl Row {
-    /// The topics it reads in this process's pipeline, in row order.
-    pub fn reads_now(&'static self) -> impl Iterator<Item = &'static Read> {
-        Pipeline::current().reads(self)
-    }
-
-    /// The topics it writes in this process's pipeline.
-    pub fn writes_now(&'static self) -> impl Iterator<Item = &'static str> {
-        Pipeline::current().writes(self)
-    }
-
-    /// Whether this is the pipeline's source (no upstream input): it waits
-    /// for the launcher's `start` event before its first output.
-    pub fn is_source(&'static self) -> bool {
-        self.reads_now().all(|r| r.role == Role::Feedback)
-    }
-
-    /// Which inputs must wake the stage, in the order of `reads_now`: all
-    /// but one that another input is made from (anticipating-response's
-    /// `percept`: `adaptive` of a tick is published only after its percept,
-    /// so whenever `adaptive` wakes the stage the percept is already there,
-    /// and a wake-up per percept would be wasted).
-    pub fn wakes(&'static self) -> Vec<bool> {
-        Pipeline::current().wakes(self)
-    }
-}
-
-/// Whether the sample of `topic` of a tick is made, through one stage or
-/// more, from the sample of `from` of the same tick (reads with
-/// `same_tick`), so that it is always published after it.
-pub fn made_from(topic: &str, from: &str) -> bool {
-    Pipeline::current().made_from(topic, from)
-}
-
-/// Whether `topic` must wake the launcher's collector in lock-step: unless
-/// another topic is made from it in the same tick (`percept`, `adaptive`:
-/// their samples of a tick are in by the time `control` and `detection` of
-/// that tick wake the collector, which then drains every topic).
-pub fn wakes_collector(topic: &str) -> bool {
-    !topics().any(|y| y != topic && made_from(y, topic))
 }
 
 const fn up(topic: &'static str) -> Read {
@@ -302,6 +290,28 @@ pub const GRAPH: [Row; 6] = [
     },
 ];
 
+// The rows write exactly the registry's topics, in its order (and `frame`).
+const _: () = {
+    let mut n = 0;
+    let mut i = 0;
+    while i < GRAPH.len() {
+        let mut j = 0;
+        while j < GRAPH[i].writes.len() {
+            // `frame` is no `Topic` (its samples have no fixed size).
+            if !same(GRAPH[i].writes[j], FRAME) {
+                assert!(
+                    n < ALL.len() && same(GRAPH[i].writes[j], ALL[n]),
+                    "the graph must write the registry's topics, in its order"
+                );
+                n += 1;
+            }
+            j += 1;
+        }
+        i += 1;
+    }
+    assert!(n == ALL.len(), "a topic of the registry that nobody writes");
+};
+
 /// The services, in start order.
 pub const SERVICES: [&str; GRAPH.len()] = {
     let mut names = [""; GRAPH.len()];
@@ -322,32 +332,6 @@ pub fn row(service: &str) -> Option<&'static Row> {
     GRAPH.iter().find(|r| r.service == service)
 }
 
-/// Every topic of fixed-size samples of this process's pipeline, in the
-/// order the rows write them (`frame`, whose samples are not, aside).
-pub fn topics() -> impl Iterator<Item = &'static str> {
-    Pipeline::current().topics()
-}
-
-/// The service that writes `topic`.
-pub fn writer_of(topic: &str) -> Option<&'static str> {
-    Pipeline::current().writer_of(topic)
-}
-
-/// The services that read `topic` (the collector aside).
-pub fn readers_of_topic(topic: &str) -> impl Iterator<Item = &'static str> + '_ {
-    Pipeline::current().readers_of_topic(topic)
-}
-
-/// The services that read any of `service`'s topics (the collector aside):
-/// whom a restarted service must wait for.
-pub fn readers_of(service: &str) -> Vec<&'static str> {
-    let writes: Vec<&str> = row(service).map_or(Vec::new(), |r| r.writes_now().collect());
-    rows()
-        .filter(|r| r.reads_now().any(|i| writes.contains(&i.topic)))
-        .map(|r| r.service)
-        .collect()
-}
-
 /// A service's index in `SERVICES` (the event id of its restart answers).
 pub fn index_of(service: &str) -> Option<usize> {
     SERVICES.iter().position(|s| *s == service)
@@ -357,7 +341,7 @@ pub fn index_of(service: &str) -> Option<usize> {
 mod tests {
     use super::*;
 
-    const BOTH: [Pipeline; 2] = [Pipeline { camera: false }, Pipeline { camera: true }];
+    const BOTH: [Pipeline; 2] = [Pipeline::REPORT, Pipeline::CAMERA];
 
     #[test]
     fn every_topic_has_one_writer_and_every_read_topic_is_written() {
@@ -395,14 +379,15 @@ mod tests {
 
     #[test]
     fn only_topics_no_other_is_made_from_in_the_same_tick_wake_the_collector() {
-        for t in topics() {
-            assert!(!made_from(t, t), "{t} is made from itself");
+        let p = Pipeline::REPORT;
+        for t in p.topics() {
+            assert!(!p.made_from(t, t), "{t} is made from itself");
         }
-        assert!(made_from("control", "percept"));
-        assert!(made_from("events", "percept"));
-        assert!(!made_from("percept", "drive"), "the delay line");
-        assert!(!made_from("drive", "control"), "the loop's feedback");
-        let wake: Vec<(&str, bool)> = topics().map(|t| (t, wakes_collector(t))).collect();
+        assert!(p.made_from("control", "percept"));
+        assert!(p.made_from("events", "percept"));
+        assert!(!p.made_from("percept", "drive"), "the delay line");
+        assert!(!p.made_from("drive", "control"), "the loop's feedback");
+        let wake: Vec<(&str, bool)> = p.topics().map(|t| (t, p.wakes_collector(t))).collect();
         assert_eq!(
             wake,
             [
@@ -435,18 +420,21 @@ mod tests {
 
     #[test]
     fn the_world_is_the_only_source_and_readers_follow_from_the_rows() {
-        let sources: Vec<_> = rows().filter(|r| r.is_source()).collect();
-        assert_eq!(sources.len(), 1);
-        assert_eq!(sources[0].service, "world-simulator");
+        let p = Pipeline::REPORT;
+        for q in BOTH {
+            let sources: Vec<_> = q.rows().filter(|r| q.is_source(r)).collect();
+            assert_eq!(sources.len(), 1);
+            assert_eq!(sources[0].service, "world-simulator");
+        }
         assert_eq!(
-            readers_of("delayed-perception"),
+            p.readers_of("delayed-perception"),
             ["adaptive-response", "anticipating-response"]
         );
-        assert_eq!(readers_of("anticipating-response"), ["world-simulator"]);
-        assert!(readers_of("event-detector").is_empty());
-        assert_eq!(readers_of_topic("truth").count(), 0);
+        assert_eq!(p.readers_of("anticipating-response"), ["world-simulator"]);
+        assert!(p.readers_of("event-detector").is_empty());
+        assert_eq!(p.readers_of_topic("truth").count(), 0);
         assert_eq!(
-            readers_of_topic("drive").collect::<Vec<_>>(),
+            p.readers_of_topic("drive").collect::<Vec<_>>(),
             ["delayed-perception"]
         );
         // With the camera nothing in the loop reads the drive's true state:
@@ -462,8 +450,9 @@ mod tests {
             ["delayed-perception"]
         );
         assert_eq!(cam.writer_of(FRAME), Some("world-simulator"));
-        assert_eq!(writer_of(FRAME), None, "no frames without the camera");
-        assert!(!services().any(|s| s == "ball-tracker"));
+        assert_eq!(p.writer_of(FRAME), None, "no frames without the camera");
+        assert_eq!(BOTH[1].readers_of("world-simulator"), ["ball-tracker"]);
+        assert!(!p.services().any(|s| s == "ball-tracker"));
         assert_eq!(cam.services().count(), SERVICES.len());
     }
 
@@ -472,7 +461,8 @@ mod tests {
     #[test]
     fn docs_topics_md_lists_the_graph() {
         let doc = include_str!("../../../docs/topics.md");
-        for topic in topics() {
+        let p = Pipeline::REPORT;
+        for topic in p.topics() {
             let cell = format!("| `{topic}` |");
             let line = doc
                 .lines()
@@ -480,8 +470,8 @@ mod tests {
                 .unwrap_or_else(|| panic!("docs/topics.md has no row for {topic}"));
             let cols: Vec<&str> = line.split('|').map(str::trim).collect();
             // | topic | type | published by | read by (pipeline) | rate |
-            assert_eq!(Some(cols[3]), writer_of(topic), "publisher of {topic}");
-            let mut want: Vec<&str> = readers_of_topic(topic).collect();
+            assert_eq!(Some(cols[3]), p.writer_of(topic), "publisher of {topic}");
+            let mut want: Vec<&str> = p.readers_of_topic(topic).collect();
             want.push(COLLECTOR);
             let listed: Vec<&str> = cols[4]
                 .split([',', '('])
@@ -492,7 +482,7 @@ mod tests {
             assert_eq!(listed, want, "readers of {topic} in docs/topics.md");
         }
         // The camera's topics: their writer first in its cell, their readers.
-        let cam = Pipeline { camera: true };
+        let cam = Pipeline::CAMERA;
         for topic in [FRAME, MEASURED] {
             let cell = format!("| `{topic}` |");
             let line = doc.lines().find(|l| l.starts_with(&cell));
@@ -526,32 +516,33 @@ pub enum Placement {
     Remote,
 }
 
-/// A run's graph: every row with its placement.
+/// A run's graph: its pipeline, and every row with its placement.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Plan {
+    pipeline: Pipeline,
     placements: [Placement; GRAPH.len()],
 }
 
-impl Default for Plan {
-    fn default() -> Self {
+impl Plan {
+    /// Every service of `pipeline` spawned here.
+    pub fn spawned(pipeline: Pipeline) -> Self {
         Self {
+            pipeline,
             placements: [Placement::Spawned; GRAPH.len()],
         }
     }
-}
 
-impl Plan {
     /// Every service spawned but `external` ones; an unknown name is an
     /// error naming the services there are.
-    pub fn with_external(external: &[String]) -> Result<Self, String> {
-        Self::new(external, &[])
+    pub fn with_external(pipeline: Pipeline, external: &[String]) -> Result<Self, String> {
+        Self::new(pipeline, external, &[])
     }
 
     /// Every service spawned but the `external` and the `remote` ones
     /// (`--external`, `--remote`); a service in both, or an unknown one, is
     /// an error.
-    pub fn new(external: &[String], remote: &[String]) -> Result<Self, String> {
-        let mut plan = Self::default();
+    pub fn new(pipeline: Pipeline, external: &[String], remote: &[String]) -> Result<Self, String> {
+        let mut plan = Self::spawned(pipeline);
         for (flag, names, p) in [
             ("--external", external, Placement::External),
             ("--remote", remote, Placement::Remote),
@@ -574,8 +565,9 @@ impl Plan {
 
     /// The plan of the host that serves `served` (`anticipate serve`): those
     /// spawned there, every other service remote from it.
-    pub fn served(served: &[&str]) -> Self {
+    pub fn served(pipeline: Pipeline, served: &[&str]) -> Self {
         let mut plan = Self {
+            pipeline,
             placements: [Placement::Remote; GRAPH.len()],
         };
         for s in served {
@@ -584,6 +576,11 @@ impl Plan {
             }
         }
         plan
+    }
+
+    /// The run's pipeline.
+    pub fn pipeline(&self) -> Pipeline {
+        self.pipeline
     }
 
     /// Where `service` runs (an unknown one: spawned).
@@ -596,10 +593,9 @@ impl Plan {
         self.placement(service) != Placement::Remote
     }
 
-    /// The services of one placement, in graph order.
-    /// (of this process's pipeline: `Pipeline::current`).
+    /// The services of the run's pipeline of one placement, in graph order.
     pub fn services(&self, p: Placement) -> impl Iterator<Item = &'static str> + '_ {
-        let camera = Pipeline::current().camera;
+        let camera = self.pipeline.camera;
         GRAPH
             .iter()
             .zip(&self.placements)
@@ -617,11 +613,12 @@ impl Plan {
     /// reader is on the other side (a remote service, or the collector when
     /// it is not here).
     pub fn readers_here(&self, topic: &str, collector_here: bool) -> Vec<&'static str> {
+        let p = self.pipeline;
         let mut here: Vec<&'static str> =
-            readers_of_topic(topic).filter(|r| self.here(r)).collect();
+            p.readers_of_topic(topic).filter(|r| self.here(r)).collect();
         // Readers away get the topic from the bridge of the writer's host.
-        let away = self.here(writer_of(topic).unwrap_or_default())
-            && (readers_of_topic(topic).any(|r| !self.here(r)) || !collector_here);
+        let away = self.here(p.writer_of(topic).unwrap_or_default())
+            && (p.readers_of_topic(topic).any(|r| !self.here(r)) || !collector_here);
         if collector_here {
             here.push(COLLECTOR);
         }
@@ -638,7 +635,9 @@ mod plan_tests {
 
     #[test]
     fn a_remote_reader_is_one_bridge_reader_on_each_side() {
-        let plan = Plan::new(&[], &["adaptive-response".to_owned()]).unwrap_or_default();
+        let p = Pipeline::REPORT;
+        let plan = Plan::new(p, &[], &["adaptive-response".to_owned()])
+            .unwrap_or_else(|_| Plan::spawned(p));
         assert_eq!(
             plan.readers_here("percept", true),
             ["anticipating-response", COLLECTOR, BRIDGE]
@@ -647,17 +646,18 @@ mod plan_tests {
             plan.readers_here("adaptive", true),
             ["anticipating-response", "event-detector", COLLECTOR]
         );
-        let there = Plan::served(&["adaptive-response"]);
+        let there = Plan::served(p, &["adaptive-response"]);
         assert_eq!(there.readers_here("percept", false), ["adaptive-response"]);
         assert_eq!(there.readers_here("adaptive", false), [BRIDGE]);
         assert!(!there.here("event-detector"));
         assert!(
             Plan::new(
+                p,
                 &["event-detector".to_owned()],
                 &["event-detector".to_owned()]
             )
             .is_err()
         );
-        assert!(Plan::new(&[], &["camera".to_owned()]).is_err());
+        assert!(Plan::new(p, &[], &["camera".to_owned()]).is_err());
     }
 }

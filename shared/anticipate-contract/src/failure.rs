@@ -31,13 +31,16 @@ impl Failure {
     }
 }
 
+/// A name that is no topic is bad input.
+impl From<crate::topics::UnknownTopic> for Failure {
+    fn from(e: crate::topics::UnknownTopic) -> Self {
+        Self::usage(e)
+    }
+}
+
 /// A name that is no topic (bad input), naming the topics.
 pub fn unknown_topic(name: &str) -> Failure {
-    Failure::usage(anyhow::anyhow!(
-        "unknown topic {name:?}; the topics are {} and {}",
-        crate::topics::ALL.join(", "),
-        crate::topics::FRAME
-    ))
+    crate::topics::UnknownTopic(name.to_owned()).into()
 }
 
 /// The scenario of a `--scenario FILE` option (the built-in one without it);
