@@ -89,6 +89,45 @@ fn wait_for_file(p: &Path) {
     }
 }
 
+/// Contract: a `serve` started before its launcher listens waits for it
+/// (`--wait-for-launcher-s`, 600 s by default), saying so, however short its
+/// `--connect-timeout-s` (which counts once the launcher answers): a
+/// launcher whose first `deploy/launch.sh --listen` builds the link for
+/// minutes finds it there, and the run ends as any other.
+#[test]
+fn a_serve_started_before_its_launcher_waits_for_it() {
+    let tmp = tempdir();
+    let (ns, ep) = (namespace("brearly"), free_endpoint());
+    let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
+    let mut cmd = Command::new(bin("anticipate"));
+    cmd.args(["--domain", &domain("hostb"), "serve", "event-detector"])
+        .args(["--namespace", &ns, "--connect", &ep])
+        .args(["--connect-timeout-s", "10", "--out"])
+        .arg(tmp.path().join("b"));
+    let serve = Proc::spawn("anticipate serve", cmd);
+    // Longer than its connect timeout: before, it gave up here.
+    std::thread::sleep(Duration::from_secs(12));
+    let args = [
+        "--no-plots",
+        "--lockstep",
+        "--listen",
+        &ep,
+        "--remote",
+        "event-detector",
+        "--scenario",
+        scen.to_str().unwrap_or_default(),
+    ];
+    let launcher = launch_in(&domain("hosta"), &ns, &tmp.path().join("a"), &args);
+    let (lo, so) = (launcher.wait(), serve.wait());
+    assert_success("launch with a serve that came first", &lo);
+    assert_success("serve that came before its launcher", &so);
+    assert!(
+        stderr(&so).contains("waiting up to 600 s for the launcher"),
+        "{}",
+        show(&so)
+    );
+}
+
 /// Contract: lock-step with `adaptive-response` (in the control loop), and
 /// then with `event-detector` (beside it), served from another domain
 /// over zenoh: trace.csv is simulate's byte for byte; the launcher did not
@@ -448,11 +487,18 @@ fn bad_endpoints_ports_in_use_and_nothing_to_connect_to_are_said() {
         &ep,
         "--connect-timeout-s",
         "1",
+        "--wait-for-launcher-s",
+        "3",
         "--out",
         tmp.path().join("s").to_str().unwrap_or_default(),
     ]);
     assert_eq!(code(&o.status), 1, "{}", show(&o));
-    assert!(stderr(&o).contains("cannot reach"), "{}", show(&o));
+    assert!(
+        stderr(&o).contains(&format!("cannot reach {ep} within 3.0 s")),
+        "{}",
+        show(&o)
+    );
+    assert!(stderr(&o).contains("waiting up to 3 s"), "{}", show(&o));
 
     // A launcher that spawns the service itself refuses it from elsewhere;
     // one under another namespace is not found.

@@ -53,11 +53,13 @@ pub use args::{ConnectArgs, Endpoint, LinkSide, SessionOpts, Tls, TlsArgs, split
 #[cfg(feature = "link")]
 pub use link::Link;
 #[cfg(not(feature = "link"))]
-pub use nolink::{Link, ProbeReceiver, ProbeSender, Session, fetch_facts, open_session};
+pub use nolink::{
+    Link, ProbeReceiver, ProbeSender, Session, fetch_facts, open_client_waiting, open_session,
+};
 #[cfg(feature = "link")]
 pub use probe::{ProbeReceiver, ProbeSender};
 #[cfg(feature = "link")]
-pub use session::{fetch_facts, open_session};
+pub use session::{fetch_facts, open_client_waiting, open_session};
 /// Whether this build has the link (the `link` feature: zenoh).
 pub const LINKED: bool = cfg!(feature = "link");
 

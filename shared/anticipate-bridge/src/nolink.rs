@@ -43,6 +43,17 @@ pub fn open_session(
     ))
 }
 
+/// Refused at once: a session needs the `link` feature.
+pub fn open_client_waiting(
+    connect: &Endpoint,
+    opts: &SessionOpts,
+    attempt: Duration,
+    _wait: Duration,
+    _waiting: impl FnOnce(),
+) -> Result<Session, Failure> {
+    open_session(None, Some(connect), opts, attempt)
+}
+
 /// Never called: there is no session to ask.
 pub fn fetch_facts(
     session: &Session,

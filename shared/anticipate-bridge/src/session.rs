@@ -17,6 +17,18 @@ pub fn open_session(
     opts: &SessionOpts,
     timeout: Duration,
 ) -> Result<zenoh::Session, Failure> {
+    open_session_as(listen, connect, opts, timeout, timeout)
+}
+
+/// `open_session` whose failure to reach `connect` says it tried for
+/// `told` (the whole wait of `open_client_waiting`, not its last attempt).
+fn open_session_as(
+    listen: Option<&Endpoint>,
+    connect: Option<&Endpoint>,
+    opts: &SessionOpts,
+    timeout: Duration,
+    told: Duration,
+) -> Result<zenoh::Session, Failure> {
     let scouting = opts.scouting;
     use zenoh::Wait;
     let json = |v: &serde_json::Value| v.to_string();
@@ -63,15 +75,15 @@ pub fn open_session(
         (_, Some(c), e) => match secure::last_refusal() {
             Some(why) if closed_by_peer(&why) => fail1(anyhow!(
                 "cannot reach {c} within {:.1} s: {why} (the other side refused this host's certificate: is it signed by the CA that side trusts, and still valid?)",
-                timeout.as_secs_f64()
+                told.as_secs_f64()
             )),
             Some(why) => fail1(anyhow!(
                 "cannot reach {c} within {:.1} s: {why}",
-                timeout.as_secs_f64()
+                told.as_secs_f64()
             )),
             None => fail1(anyhow!(
                 "cannot reach {c} within {:.1} s: {e} (is a launch with --listen {c} running there, and the port open?)",
-                timeout.as_secs_f64()
+                told.as_secs_f64()
             )),
         },
         (_, _, e) => fail1(anyhow!("cannot open a zenoh session: {e}")),
@@ -115,6 +127,37 @@ pub(crate) fn said(e: &dyn fmt::Display) -> String {
         s.replace_range(i..end, "");
     }
     s.trim_end_matches(['.', ' ']).to_owned()
+}
+
+/// A client session to `connect` like `open_session`'s, but one that waits
+/// for the other side to come: while nothing answers there it tries again
+/// (every `attempt`) for at most `wait`, calling `waiting` once when the
+/// first attempt found nobody (a launcher whose first `deploy/launch.sh
+/// --listen` is still building the link). A refusal of this host's
+/// certificate by the other side ends it at once.
+pub fn open_client_waiting(
+    connect: &Endpoint,
+    opts: &SessionOpts,
+    attempt: Duration,
+    wait: Duration,
+    waiting: impl FnOnce(),
+) -> Result<zenoh::Session, Failure> {
+    let until = std::time::Instant::now() + wait;
+    let mut waiting = Some(waiting);
+    loop {
+        let left = until.saturating_duration_since(std::time::Instant::now());
+        let e = match open_session_as(None, Some(connect), opts, attempt.min(left), wait) {
+            Ok(session) => return Ok(session),
+            Err(e) => e,
+        };
+        let refused = secure::last_refusal().is_some_and(|why| closed_by_peer(&why));
+        if refused || left <= attempt || ipc::pending_signal().is_some() {
+            return Err(e);
+        }
+        if let Some(w) = waiting.take() {
+            w();
+        }
+    }
 }
 
 fn fail_cfg(key: &str, e: &str) -> Failure {

@@ -39,9 +39,14 @@ pub struct ServeArgs {
     /// Folder for the services' logs and the scenario they were given.
     #[arg(long, value_name = "DIR", default_value = "out-serve")]
     pub out: PathBuf,
-    /// Seconds to reach the launcher and get everything here connected.
+    /// Seconds to reach the launcher and get everything here connected,
+    /// once it listens.
     #[arg(long, value_name = "S", default_value_t = 60.0)]
     pub connect_timeout_s: f64,
+    /// Seconds to wait for the launcher to listen at all (its first
+    /// `deploy/launch.sh --listen` builds the link first, a few minutes).
+    #[arg(long, value_name = "S", default_value_t = 600.0)]
+    pub wait_for_launcher_s: f64,
     /// Folder holding the service binaries (default: as for `launch`).
     #[arg(long, value_name = "DIR")]
     pub bin_dir: Option<PathBuf>,
@@ -68,6 +73,12 @@ pub fn run(args: &ServeArgs) -> Result<(), Failure> {
         )));
     }
     let timeout = Duration::from_secs_f64(t);
+    let w = args.wait_for_launcher_s;
+    if !(w > 0.0 && w < 1e9) {
+        return Err(Failure::usage(anyhow!(
+            "--wait-for-launcher-s must be a number of seconds above 0, not {w}"
+        )));
+    }
     let bin_dir =
         children::locate_services(args.bin_dir.as_deref(), &served).map_err(Failure::usage)?;
     check_out_dir(&args.out)?;
@@ -76,12 +87,19 @@ pub fn run(args: &ServeArgs) -> Result<(), Failure> {
         .map_err(|e| Failure::usage(anyhow!("cannot create {}: {e}", logs.display())))?;
     let ns = &args.namespace;
     let ep = &args.connect;
-    let t0 = Instant::now();
     let opts = bridge::SessionOpts {
         tls: args.tls.for_endpoint(ep)?,
         ..bridge::SessionOpts::default()
     };
-    let session = bridge::open_session(None, Some(ep), &opts, timeout)?;
+    let waiting = || {
+        eprintln!(
+            "anticipate serve: nothing answers at {ep} yet; waiting up to {w} s for the launcher (--wait-for-launcher-s; the first `deploy/launch.sh --listen` builds the link before it listens)"
+        );
+    };
+    let attempt = timeout.min(Duration::from_secs(2));
+    let wait = Duration::from_secs_f64(w).max(attempt);
+    let session = bridge::open_client_waiting(ep, &opts, attempt, wait, waiting)?;
+    let t0 = Instant::now();
     let facts = bridge::fetch_facts(&session, ns, ep, timeout.saturating_sub(t0.elapsed()))?;
     if let Some(m) = facts.mismatch() {
         return Err(fail1(anyhow!(m)));
