@@ -8,7 +8,7 @@ use anticipate_contract::graph;
 use anticipate_contract::samples::{FLAG_LAST_TICK, Header};
 use anticipate_contract::topics::{self, Namespace};
 use anticipate_ipc::ipc::{
-    self, Flow, FrameInbox, Inbox, Ipc, Mode, TransferError, Wakeable, Wire, raw, wait_loop,
+    self, Flow, Inbox, Ipc, Mode, Payload, TransferError, Wakeable, Wire, raw, wait_loop,
 };
 use std::cell::{Cell, RefCell};
 use std::collections::{BTreeMap, VecDeque};
@@ -42,9 +42,11 @@ trait Source {
     fn take(&self, f: &mut dyn FnMut(Header, Vec<u8>)) -> Result<usize, TransferError>;
 }
 
-impl<T: Wire> Source for Inbox<T> {
+/// A sample goes as its layout's bytes, a frame as its header's bytes and
+/// then its pixels (`Payload::to_bytes`).
+impl<P: Payload> Source for Inbox<P> {
     fn name(&self) -> &'static str {
-        T::NAME
+        P::TOPIC
     }
     fn wakeable(&self) -> &dyn Wakeable {
         self
@@ -53,29 +55,7 @@ impl<T: Wire> Source for Inbox<T> {
         let _ = Inbox::connect(self);
     }
     fn take(&self, f: &mut dyn FnMut(Header, Vec<u8>)) -> Result<usize, TransferError> {
-        self.take_all(|s| f(*s.header(), raw::to_bytes(&s).to_vec()))
-    }
-}
-
-/// A frame goes as its header's bytes and then its pixels (`raw::frame_to_bytes`).
-impl Source for FrameInbox {
-    fn name(&self) -> &'static str {
-        topics::FRAME
-    }
-    fn wakeable(&self) -> &dyn Wakeable {
-        self
-    }
-    fn connect(&self) {
-        let _ = FrameInbox::connect(self);
-    }
-    fn take(&self, f: &mut dyn FnMut(Header, Vec<u8>)) -> Result<usize, TransferError> {
-        self.drain(|fr| {
-            f(
-                fr.header().header,
-                raw::frame_to_bytes(fr.header(), fr.pixels()),
-            );
-            Ok::<_, TransferError>(())
-        })
+        self.take_all(|s| f(*P::header(&s), P::to_bytes(&s)))
     }
 }
 

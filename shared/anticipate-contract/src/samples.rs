@@ -77,15 +77,15 @@ pub struct Header {
 /// without it, nothing. `topics::Topic` has it as a supertrait, so that the
 /// adapter needs no bound of its own.
 #[cfg(feature = "iceoryx2")]
-pub trait Payload: ZeroCopySend {}
+pub trait ZeroCopy: ZeroCopySend {}
 #[cfg(feature = "iceoryx2")]
-impl<T: ZeroCopySend> Payload for T {}
+impl<T: ZeroCopySend> ZeroCopy for T {}
 /// The transport's layout promise (see the `iceoryx2` feature): nothing
 /// without a transport.
 #[cfg(not(feature = "iceoryx2"))]
-pub trait Payload {}
+pub trait ZeroCopy {}
 #[cfg(not(feature = "iceoryx2"))]
-impl<T> Payload for T {}
+impl<T> ZeroCopy for T {}
 
 /// Access to the common header, for the IPC adapter and the tools.
 pub trait HasHeader {

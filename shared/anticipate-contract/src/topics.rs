@@ -51,7 +51,7 @@ pub trait Topic:
     + serde::de::DeserializeOwned
     + schemars::JsonSchema
     + crate::samples::HasHeader
-    + crate::samples::Payload
+    + crate::samples::ZeroCopy
     + bytemuck::Pod
     + Checks
     + InTrace

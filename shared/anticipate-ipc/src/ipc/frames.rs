@@ -10,19 +10,14 @@
 //! docs): real time overflows, lock-step waits for a lossless reader.
 
 use super::frame_out::FrameOutbox;
-use super::inbox::Stream;
-use super::{ConnectError, Ipc, Ipc2, MAX_NODES, Mode, TransferError};
-use crate::samples::{FrameError, FrameHeader, HasHeader};
+use super::payload::Pixels;
+use super::{ConnectError, FrameInbox, Ipc, Ipc2, MAX_NODES, Mode, ReaderWake};
+use crate::samples::FrameHeader;
 use anticipate_model::camera::Encoding;
-use iceoryx2::port::listener::Listener;
-use iceoryx2::port::subscriber::Subscriber;
-use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use std::cell::Cell;
 use std::sync::{Arc, Mutex};
-use std::time::Duration;
 
 /// Frames a reader's buffer holds.
 pub const FRAME_BUFFER: usize = 2;
@@ -48,8 +43,8 @@ pub(super) type Factory = PubSubFactory<Ipc2, [u8], FrameHeader>;
 /// One frame as it lies in shared memory, its header checked against its
 /// payload.
 pub struct Frame {
-    sample: Sample<Ipc2, [u8], FrameHeader>,
-    encoding: Encoding,
+    pub(super) sample: Sample<Ipc2, [u8], FrameHeader>,
+    pub(super) encoding: Encoding,
 }
 
 impl Frame {
@@ -69,20 +64,8 @@ impl Frame {
     }
 }
 
-/// The receiving side of a frame topic.
-pub struct FrameInbox {
-    service_name: String,
-    factory: Factory,
-    subscriber: Subscriber<Ipc2, [u8], FrameHeader>,
-    pub(super) listener: Option<Listener<Ipc2>>,
-    stream: Stream,
-    /// Frames whose header did not describe their payload, and the last reason.
-    malformed: Cell<u64>,
-    last_malformed: Cell<Option<FrameError>>,
-}
-
 impl Ipc {
-    fn frame_service(&self, topic: &str, create: bool) -> Result<Factory, ConnectError> {
+    pub(super) fn frame_service(&self, topic: &str, create: bool) -> Result<Factory, ConnectError> {
         let (s, name) = self.service_name(topic)?;
         let builder = || {
             self.node
@@ -171,7 +154,12 @@ impl Ipc {
     /// A reader of `<namespace>/<topic>`'s frames as `role` (`lossless`:
     /// never dropped from in lock-step; `create`: a stage's, which makes
     /// the topic if needed, where a tool fails with `NotRunning`), woken
-    /// at every frame whatever `Ipc::set_reader_wake` says.
+    /// at every frame whatever `Ipc::set_reader_wake` says. Its ticks'
+    /// window is the other topics' (a delay line's), not the frames'
+    /// buffer: in real time a reader that falls behind by more than two
+    /// frames (the bridge putting one on a slow link) jumps further, and a
+    /// window of two refused the frame after such a jump, the last tick's
+    /// too, for good.
     pub fn subscribe_frames(
         &self,
         topic: &str,
@@ -179,197 +167,15 @@ impl Ipc {
         lossless: bool,
         create: bool,
     ) -> Result<FrameInbox, ConnectError> {
-        let service = self.frame_service(topic, create)?;
-        let event = self.event(topic)?;
-        let s = self.ns.service(topic);
-        let port = |e: String| ConnectError::Port {
-            service: s.clone(),
-            detail: e,
-        };
-        let port_name =
-            super::inbox::reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
-        let subscriber = service
-            .subscriber_builder()
-            .name(&port_name)
-            .buffer_size(FRAME_BUFFER)
-            .create()
-            .map_err(|e| port(format!("{e:?}")))?;
-        // Every reader of frames is woken at every frame (a tool's too: a
-        // buffer of two frames would overflow between periodic looks).
-        let listener = Some(
-            event
-                .listener_builder()
-                .create()
-                .map_err(|e| port(format!("{e:?}")))?,
-        );
-        Ok(FrameInbox {
-            service_name: s,
-            factory: service,
-            subscriber,
-            listener,
-            // The ticks' window is the other topics' (a delay line's), not
-            // the frames' buffer: in real time a reader that falls behind
-            // by more than two frames (the bridge putting one on a slow
-            // link) jumps further, and a window of two refused the frame
-            // after such a jump, the last tick's too, for good.
-            stream: self.stream(lossless, self.buffer, true),
-            malformed: Cell::new(0),
-            last_malformed: Cell::new(None),
-        })
-    }
-}
-
-impl FrameInbox {
-    /// Hands every frame waiting to `f`, in order; returns how many. A frame
-    /// whose tick is not believed (`trust::TickGate`) or whose header does
-    /// not describe its payload (`FrameHeader::check`: counted in
-    /// `malformed`) is not handed on. Stops at the first error of `f`.
-    pub fn drain<E: From<TransferError>>(
-        &self,
-        mut f: impl FnMut(Frame) -> Result<(), E>,
-    ) -> Result<usize, E> {
-        if let Some(l) = &self.listener {
-            let _ = l.try_wait(|_| {});
-        }
-        let mut n = 0;
-        loop {
-            let s = self.subscriber.receive().map_err(|e| {
-                E::from(TransferError::Receive {
-                    service: self.service_name.clone(),
-                    detail: format!("{e:?}"),
-                })
-            })?;
-            let Some(sample) = s else { break };
-            let header = *sample.user_header();
-            let encoding = match header.check(sample.payload().len()) {
-                Ok(e) => e,
-                Err(e) => {
-                    self.malformed.set(self.malformed.get() + 1);
-                    self.last_malformed.set(Some(e));
-                    continue;
-                }
-            };
-            if !self.stream.admit(header.header()) {
-                continue;
-            }
-            n += 1;
-            f(Frame { sample, encoding })?;
-        }
-        Ok(n)
-    }
-
-    /// Connects to every publisher of the topic now (`Inbox::connect`).
-    pub fn connect(&self) -> Result<(), ConnectError> {
-        self.subscriber
-            .update_connections()
-            .map_err(|e| ConnectError::Port {
-                service: self.service_name.clone(),
-                detail: format!("{e:?}"),
-            })
-    }
-
-    /// Waits until the topic has a publisher (at most `timeout`), then connects.
-    pub fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
-        let publishers = || self.factory.dynamic_config().number_of_publishers();
-        super::inbox::await_publisher(&self.service_name, publishers, timeout)?;
-        self.connect()
-    }
-
-    /// Frames lost so far (gaps in the sequence numbers).
-    pub fn lost(&self) -> u64 {
-        self.stream.lost.get()
-    }
-
-    /// Frames refused so far for their tick, per `trust::Refusal::ALL`.
-    pub fn refused(&self) -> [u64; 3] {
-        self.stream.gate.get().refused()
-    }
-
-    /// Frames refused so far because their header did not describe their
-    /// payload, and the last reason.
-    pub fn malformed(&self) -> (u64, Option<FrameError>) {
-        let last = self.last_malformed.take();
-        self.last_malformed.set(last.clone());
-        (self.malformed.get(), last)
-    }
-
-    /// Sleeps until a publisher wakes this reader, at most `timeout` (a
-    /// periodic reader, woken by nobody, sleeps `timeout`).
-    pub fn wait(&self, timeout: Duration) -> Result<(), TransferError> {
-        match &self.listener {
-            Some(l) => l
-                .timed_wait(|_| {}, timeout)
-                .map(|_| ())
-                .map_err(|e| TransferError::Wait {
-                    detail: format!("{e:?}"),
-                }),
-            None => {
-                std::thread::sleep(timeout);
-                Ok(())
-            }
-        }
-    }
-
-    /// The service name.
-    pub fn service_name(&self) -> &str {
-        &self.service_name
-    }
-}
-
-/// The frame topic as a stage's runner sees its input. A frame reader
-/// restarted from a checkpoint takes up where it stood: in lock-step the
-/// world renders the frames since then again (`FrameOutbox::with_replay`),
-/// in real time it reads the next frame the world publishes.
-impl super::Input for FrameInbox {
-    fn reconnect(&self) -> Result<(), ConnectError> {
-        self.connect()
-    }
-    fn await_publisher(&self, timeout: Duration) -> Result<(), ConnectError> {
-        FrameInbox::await_publisher(self, timeout)
-    }
-    fn position(&self) -> super::ReadPosition {
-        self.stream.position()
-    }
-    fn resume_at(&self, p: super::ReadPosition) {
-        self.stream.resume_at(p);
-    }
-    fn wakeable(&self) -> &dyn super::Wakeable {
-        self
-    }
-    fn topic(&self) -> &'static str {
-        crate::topics::FRAME
-    }
-    fn publishers(&self) -> usize {
-        self.factory.dynamic_config().number_of_publishers()
-    }
-    fn subscribers(&self) -> usize {
-        self.factory.dynamic_config().number_of_subscribers()
-    }
-    fn subscriber_names(&self) -> Vec<String> {
-        let mut names = Vec::new();
-        self.factory.dynamic_config().list_subscribers(|d| {
-            names.push(d.subscriber_name.as_str().to_owned());
-            CallbackProgression::Continue
-        });
-        names
-    }
-    fn lost(&self) -> u64 {
-        FrameInbox::lost(self)
-    }
-    fn refused(&self) -> [u64; 3] {
-        FrameInbox::refused(self)
-    }
-    fn malformed(&self) -> u64 {
-        self.malformed.get()
-    }
-    fn service_name(&self) -> &str {
-        &self.service_name
+        self.subscriber::<Pixels>(topic, role, lossless, create, ReaderWake::PerBatch)
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ipc::TransferError;
+    use crate::samples::FrameError;
     use crate::samples::Header;
     use crate::topics::Namespace;
     use anticipate_model::camera::CameraConfig;

@@ -1,14 +1,14 @@
 //! The receiving side of a topic (sequence gaps counted, replays skipped)
 //! and the listener on a bare event.
 
+use super::payload::{Factory, Payload};
 use super::{ConnectError, Ipc2, LOSSLESS_PREFIX, RunInfo, TransferError, pending_signal};
-use crate::topics::Topic;
+use crate::samples::FrameError;
 use crate::trust::{TickGate, Verdict};
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::cell::Cell;
 use std::time::{Duration, Instant};
 
@@ -21,20 +21,28 @@ pub(super) fn reader_port(role: &str, lossless: bool) -> Result<PortName, Semant
     }
 }
 
-/// The receiving side of a topic.
-pub struct Inbox<T: Topic + ZeroCopySend> {
+/// The receiving side of a topic, whatever its payload (`Payload`: a
+/// fixed-size sample, or the camera's frames, `FrameInbox`).
+pub struct Inbox<P: Payload> {
     pub(super) service_name: String,
-    pub(super) factory: PubSubFactory<Ipc2, T, ()>,
-    pub(super) subscriber: Subscriber<Ipc2, T, ()>,
+    pub(super) factory: Factory<P>,
+    pub(super) subscriber: Subscriber<Ipc2, P::Data, P::User>,
     /// None: a periodic reader (`ReaderWake::Periodic`), woken by no publisher.
     pub(super) listener: Option<Listener<Ipc2>>,
     /// Where the reader stands in the topic's stream.
     pub(super) stream: Stream,
+    /// Samples whose header did not describe their payload (frames only),
+    /// and the last reason.
+    pub(super) malformed: Cell<u64>,
+    pub(super) last_malformed: Cell<Option<FrameError>>,
 }
+
+/// The receiving side of the camera's frames.
+pub type FrameInbox = Inbox<super::payload::Pixels>;
 
 /// What a reader keeps of a topic's stream to judge each sample's header:
 /// the ticks and sequence numbers it has taken, what it lost, and what it
-/// believes of a tick (shared by `Inbox` and `FrameInbox`).
+/// believes of a tick.
 pub(super) struct Stream {
     /// A lossless reader in lock-step: nothing is lost, and if it is a
     /// restarted stage's, its publisher replays its last samples to it.
@@ -143,12 +151,15 @@ pub struct ReadPosition {
     pub next_seq: Option<u64>,
 }
 
-impl<T: Topic + ZeroCopySend> Inbox<T> {
+impl<P: Payload> Inbox<P> {
     /// Hands every sample waiting to `f`, in order; returns how many.
-    /// Sequence gaps are counted in `lost`. Stops at the first error of `f`.
+    /// Sequence gaps are counted in `lost`. A sample whose tick is not
+    /// believed (`trust::TickGate`) or whose header does not describe its
+    /// payload (a frame's, `FrameHeader::check`: counted in `malformed`) is
+    /// not handed on. Stops at the first error of `f`.
     pub fn drain<E: From<TransferError>>(
         &self,
-        mut f: impl FnMut(T) -> Result<(), E>,
+        mut f: impl FnMut(P::Item) -> Result<(), E>,
     ) -> Result<usize, E> {
         // Clear the wake-ups first: one arriving after this point wakes us again.
         if let Some(l) = &self.listener {
@@ -156,26 +167,32 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
         }
         let mut n = 0;
         loop {
-            let s = self.subscriber.receive().map_err(|e| {
+            let s = P::receive(&self.subscriber).map_err(|e| {
                 E::from(TransferError::Receive {
                     service: self.service_name.clone(),
                     detail: format!("{e:?}"),
                 })
             })?;
             let Some(sample) = s else { break };
-            let v: T = *sample;
-            drop(sample);
-            if !self.stream.admit(v.header()) {
+            let item = match P::item(sample) {
+                Ok(item) => item,
+                Err(e) => {
+                    self.malformed.set(self.malformed.get() + 1);
+                    self.last_malformed.set(Some(e));
+                    continue;
+                }
+            };
+            if !self.stream.admit(P::header(&item)) {
                 continue;
             }
             n += 1;
-            f(v)?;
+            f(item)?;
         }
         Ok(n)
     }
 
     /// `drain` with a callback that cannot fail.
-    pub fn take_all(&self, mut f: impl FnMut(T)) -> Result<usize, TransferError> {
+    pub fn take_all(&self, mut f: impl FnMut(P::Item)) -> Result<usize, TransferError> {
         self.drain(|s| {
             f(s);
             Ok::<_, TransferError>(())
@@ -214,6 +231,32 @@ impl<T: Topic + ZeroCopySend> Inbox<T> {
     /// reason (`trust::Refusal::ALL`'s order).
     pub fn refused(&self) -> [u64; 3] {
         self.stream.gate.get().refused()
+    }
+
+    /// Samples refused so far because their header did not describe their
+    /// payload, and the last reason (frames only: a fixed-size sample is
+    /// its own description).
+    pub fn malformed(&self) -> (u64, Option<FrameError>) {
+        let last = self.last_malformed.take();
+        self.last_malformed.set(last.clone());
+        (self.malformed.get(), last)
+    }
+
+    /// Sleeps until a publisher wakes this reader, at most `timeout` (a
+    /// periodic reader, woken by nobody, sleeps `timeout`).
+    pub fn wait(&self, timeout: Duration) -> Result<(), TransferError> {
+        match &self.listener {
+            Some(l) => l
+                .timed_wait(|_| {}, timeout)
+                .map(|_| ())
+                .map_err(|e| TransferError::Wait {
+                    detail: format!("{e:?}"),
+                }),
+            None => {
+                std::thread::sleep(timeout);
+                Ok(())
+            }
+        }
     }
 
     /// Where this reader stands (for a checkpoint).

@@ -15,6 +15,7 @@ mod frame_out;
 mod frames;
 mod inbox;
 mod outbox;
+mod payload;
 pub mod raw;
 mod replay;
 mod supervise;
@@ -24,11 +25,10 @@ pub use anticipate_model::output::RunInfo;
 pub use domain::{DOMAIN_ENV, Domain, config, domain, set_domain};
 pub use error::{ConnectError, TransferError};
 pub use frame_out::FrameOutbox;
-pub use frames::{
-    FRAME_BORROWED, FRAME_BUFFER, FRAME_SUBSCRIBERS, Frame, FrameInbox, frame_segment_bytes,
-};
-pub use inbox::{Inbox, ReadPosition, SignalInbox};
+pub use frames::{FRAME_BORROWED, FRAME_BUFFER, FRAME_SUBSCRIBERS, Frame, frame_segment_bytes};
+pub use inbox::{FrameInbox, Inbox, ReadPosition, SignalInbox};
 pub use outbox::Outbox;
+pub use payload::{Payload, Pixels};
 use supervise::supervisor;
 pub use supervise::{SUPERVISOR_ENV, install_signal_handlers, orphaned, pending_signal};
 pub use wait::{Exit, Flow, Input, Output, POLL_PERIOD, Wake, Wakeable, wait_loop};
@@ -234,7 +234,7 @@ impl Ipc {
         Ok((s, name))
     }
 
-    fn pubsub<T: Topic + ZeroCopySend>(
+    pub(super) fn pubsub<T: Topic + ZeroCopySend>(
         &self,
         topic: &str,
         create: bool,
@@ -401,15 +401,18 @@ impl Ipc {
         self.subscriber::<T>(T::NAME, role, lossless, create, wake)
     }
 
-    fn subscriber<T: Topic + ZeroCopySend>(
+    /// A reader of `P` on `<namespace>/<topic>` (see `subscribe`; a payload
+    /// that wakes every reader, the frames, is woken per batch whatever
+    /// `wake` says).
+    fn subscriber<P: Payload>(
         &self,
         topic: &str,
         role: &str,
         lossless: bool,
         create: bool,
         wake: ReaderWake,
-    ) -> Result<Inbox<T>, ConnectError> {
-        let service = self.pubsub::<T>(topic, create)?;
+    ) -> Result<Inbox<P>, ConnectError> {
+        let service = P::service(self, topic, create)?;
         let event = self.event(topic)?;
         let s = self.ns.service(topic);
         let port = |e: String| ConnectError::Port {
@@ -417,13 +420,16 @@ impl Ipc {
             detail: e,
         };
         let port_name = inbox::reader_port(role, lossless).map_err(|e| port(format!("{e:?}")))?;
-        let max = service.static_config().subscriber_max_buffer_size();
         let subscriber = service
             .subscriber_builder()
             .name(&port_name)
-            .buffer_size(self.buffer.min(max))
+            .buffer_size(P::reader_buffer(self, &service))
             .create()
             .map_err(|e| port(format!("{e:?}")))?;
+        let wake = match P::WAKES_EVERY_READER {
+            true => ReaderWake::PerBatch,
+            false => wake,
+        };
         let listener = match wake {
             ReaderWake::PerBatch => Some(
                 event
@@ -433,13 +439,15 @@ impl Ipc {
             ),
             ReaderWake::Periodic => None,
         };
-        let stream = self.stream(lossless, self.buffer, T::EVERY_TICK);
+        let stream = self.stream(lossless, self.buffer, P::EVERY_TICK);
         Ok(Inbox {
             service_name: s,
             factory: service,
             subscriber,
             listener,
             stream,
+            malformed: std::cell::Cell::new(0),
+            last_malformed: std::cell::Cell::new(None),
         })
     }
 

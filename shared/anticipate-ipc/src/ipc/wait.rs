@@ -1,7 +1,7 @@
 //! Waiting: what a stage's runner sees of its ports (`Input`, `Output`),
 //! what a wait loop can sleep on (`Wakeable`), and the loop itself.
 
-use super::{ConnectError, Inbox, Ipc2, Outbox, ReadPosition, SignalInbox, TransferError};
+use super::{ConnectError, Inbox, Ipc2, Outbox, Payload, ReadPosition, SignalInbox, TransferError};
 use super::{orphaned, pending_signal};
 use crate::topics::Topic;
 use iceoryx2::prelude::*;
@@ -36,7 +36,7 @@ pub trait Input {
     /// See `Inbox::refused`.
     fn refused(&self) -> [u64; 3];
     /// Samples refused because their header did not describe their
-    /// payload (`FrameInbox::malformed`; a fixed-size topic has none).
+    /// payload (`Inbox::malformed`; a fixed-size topic has none).
     fn malformed(&self) -> u64 {
         0
     }
@@ -44,7 +44,7 @@ pub trait Input {
     fn service_name(&self) -> &str;
 }
 
-impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
+impl<P: Payload> Input for Inbox<P> {
     fn reconnect(&self) -> Result<(), ConnectError> {
         self.connect()
     }
@@ -61,7 +61,7 @@ impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
         self
     }
     fn topic(&self) -> &'static str {
-        T::NAME
+        P::TOPIC
     }
     fn publishers(&self) -> usize {
         Inbox::publishers(self)
@@ -77,6 +77,9 @@ impl<T: Topic + ZeroCopySend> Input for Inbox<T> {
     }
     fn refused(&self) -> [u64; 3] {
         Inbox::refused(self)
+    }
+    fn malformed(&self) -> u64 {
+        self.malformed.get()
     }
     fn service_name(&self) -> &str {
         Inbox::service_name(self)
@@ -142,22 +145,15 @@ impl<T: sealed::Listens> Wakeable for T {}
 /// The listener behind a `Wakeable`: the adapter's own, so that no
 /// iceoryx2 type is part of the public interface.
 mod sealed {
-    use super::{Inbox, Ipc2, SignalInbox, Topic};
+    use super::{Inbox, Ipc2, Payload, SignalInbox};
     use iceoryx2::port::listener::Listener;
-    use iceoryx2::prelude::ZeroCopySend;
 
     pub trait Listens {
         /// None: a periodic reader, looked at every `POLL_PERIOD`.
         fn listener(&self) -> Option<&Listener<Ipc2>>;
     }
 
-    impl<T: Topic + ZeroCopySend> Listens for Inbox<T> {
-        fn listener(&self) -> Option<&Listener<Ipc2>> {
-            self.listener.as_ref()
-        }
-    }
-
-    impl Listens for super::super::FrameInbox {
+    impl<P: Payload> Listens for Inbox<P> {
         fn listener(&self) -> Option<&Listener<Ipc2>> {
             self.listener.as_ref()
         }
