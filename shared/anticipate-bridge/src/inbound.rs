@@ -8,7 +8,9 @@ use crate::{Failure, fail1};
 use anticipate_contract::samples::{FLAG_LAST_TICK, FrameHeader, Header};
 use anticipate_contract::topics::{self, Namespace};
 use anticipate_contract::trust::{TickGate, Verdict};
-use anticipate_ipc::ipc::{self, FrameOutbox, Ipc, Mode, Outbox, TransferError, Wire, raw};
+use anticipate_ipc::ipc::{
+    self, FrameOutbox, Ipc, Mode, Outbox, Payload, Pixels, TransferError, Wire, raw,
+};
 use anticipate_ipc::stage;
 use anticipate_model::camera::CameraConfig;
 use std::sync::Arc;
@@ -130,99 +132,113 @@ impl Admit {
     }
 }
 
-struct In<T: Wire> {
-    out: Outbox<T>,
+/// One topic's port from the link, whatever its payload `P` (`K` says how
+/// its bytes are taken: `Samples` or `Frames`).
+struct In<P: Payload, K: Arrive<P>> {
+    out: Outbox<P>,
     tag: String,
     admit: Admit,
+    /// What every sample of the topic must be besides (`Arrive::Expected`).
+    expected: K::Expected,
 }
 
-impl<T: Wire> InPort for In<T> {
+/// Fixed-size samples from the link: their layout's bytes.
+struct Samples;
+/// The camera's frames from the link: a header and pixels, which must be
+/// one of the run's camera's (its sides, stride and encoding, and exactly
+/// its bytes).
+struct Frames;
+
+/// How the bytes of a payload `P` from the link are taken.
+trait Arrive<P: Payload> {
+    /// What a sample must match beyond its type tag (a frame: the camera's
+    /// header, tick, stamps and control aside).
+    type Expected;
+    /// What `take` found in the bytes.
+    type Arrival<'b>;
+    /// "sample" or "frame", for a refusal.
+    const NOUN: &'static str;
+    /// The sample `bytes` hold, if they are one this port takes.
+    fn take<'b>(bytes: &'b [u8], expected: &Self::Expected) -> Option<Self::Arrival<'b>>;
+    /// Its common header, and whether the numbers a stage checks are finite.
+    fn checked<'a>(a: &'a Self::Arrival<'_>) -> (&'a Header, bool);
+    /// What this port takes, for a refusal (`tag`: this build's type tag).
+    fn wanted(tag: &str, expected: &Self::Expected) -> String;
+    /// Publishes it here, header and all.
+    fn forward(out: &mut Outbox<P>, a: Self::Arrival<'_>) -> Result<(), TransferError>;
+}
+
+impl<T: Wire> Arrive<T> for Samples {
+    type Expected = ();
+    type Arrival<'b> = T;
+    const NOUN: &'static str = "sample";
+    fn take(bytes: &[u8], _expected: &()) -> Option<T> {
+        raw::from_bytes::<T>(bytes)
+    }
+    fn checked(s: &T) -> (&Header, bool) {
+        (s.header(), s.values_finite())
+    }
+    fn wanted(tag: &str, _expected: &()) -> String {
+        format!("this build's are {tag}")
+    }
+    fn forward(out: &mut Outbox<T>, s: T) -> Result<(), TransferError> {
+        out.forward(s)
+    }
+}
+
+impl Arrive<Pixels> for Frames {
+    type Expected = FrameHeader;
+    type Arrival<'b> = (FrameHeader, &'b [u8]);
+    const NOUN: &'static str = "frame";
+    fn take<'b>(bytes: &'b [u8], e: &FrameHeader) -> Option<(FrameHeader, &'b [u8])> {
+        raw::frame_from_bytes(bytes).filter(|(h, px)| {
+            (h.width, h.height, h.stride, h.encoding) == (e.width, e.height, e.stride, e.encoding)
+                && h.check(px.len()).is_ok()
+        })
+    }
+    fn checked<'a>(a: &'a (FrameHeader, &[u8])) -> (&'a Header, bool) {
+        (&a.0.header, a.0.u_applied.iter().all(|u| u.is_finite()))
+    }
+    fn wanted(tag: &str, e: &FrameHeader) -> String {
+        format!(
+            "this run's camera's are {tag} ({} bytes)",
+            frame_message_bytes(e)
+        )
+    }
+    fn forward(
+        out: &mut FrameOutbox,
+        (h, pixels): (FrameHeader, &[u8]),
+    ) -> Result<(), TransferError> {
+        out.forward(h, pixels)
+    }
+}
+
+impl<P: Payload, K: Arrive<P>> InPort for In<P, K>
+where
+    Outbox<P>: ipc::Output,
+{
     fn topic(&self) -> &'static str {
-        T::NAME
+        P::TOPIC
     }
     fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<Result<(), Refused>, String> {
-        let sample = (tag == self.tag.as_bytes())
-            .then(|| raw::from_bytes::<T>(bytes))
+        let arrival = (tag == self.tag.as_bytes())
+            .then(|| K::take(bytes, &self.expected))
             .flatten();
-        let Some(s) = sample else {
+        let Some(a) = arrival else {
             return Ok(Err(Refused::Type(format!(
-                "a sample on {} tagged {:?} ({} bytes), where this build's are {}",
+                "a {} on {} tagged {:?} ({} bytes), where {}",
+                K::NOUN,
                 self.out.service_name(),
                 String::from_utf8_lossy(tag),
                 bytes.len(),
-                self.tag
+                K::wanted(&self.tag, &self.expected)
             ))));
         };
-        if let Err(why) = self.admit.admit(s.header(), s.values_finite()) {
+        let (h, finite) = K::checked(&a);
+        if let Err(why) = self.admit.admit(h, finite) {
             return Ok(Err(why));
         }
-        self.out.forward(s).map_err(|e| e.to_string())?;
-        Ok(Ok(()))
-    }
-    fn lost(&self) -> u64 {
-        self.admit.lost
-    }
-    fn next_seq(&self) -> u64 {
-        self.admit.next_seq.unwrap_or(0)
-    }
-    fn flush(&mut self) -> Result<(), TransferError> {
-        self.out.flush()
-    }
-}
-
-fn in_port<T: Wire>(
-    node: &Ipc,
-    gate: TickGate,
-    check_values: bool,
-    rate_hz: Option<f64>,
-) -> Result<Box<dyn InPort>, Failure> {
-    Ok(Box::new(In::<T> {
-        out: node.publish::<T>().map_err(fail1)?,
-        tag: raw::type_tag::<T>(),
-        admit: Admit::new(gate, T::EVERY_TICK, check_values, rate_hz),
-    }))
-}
-
-/// The camera's frames from the link: a frame is published here only if
-/// it is one of the run's camera's (its sides, stride and encoding, and
-/// exactly its bytes), beside the checks every sample has.
-struct FrameIn {
-    out: FrameOutbox,
-    tag: String,
-    admit: Admit,
-    /// The header every frame must have (tick, stamps and control aside).
-    expected: FrameHeader,
-}
-
-impl InPort for FrameIn {
-    fn topic(&self) -> &'static str {
-        topics::FRAME
-    }
-    fn push(&mut self, bytes: &[u8], tag: &[u8]) -> Result<Result<(), Refused>, String> {
-        let e = &self.expected;
-        let frame = (tag == self.tag.as_bytes())
-            .then(|| raw::frame_from_bytes(bytes))
-            .flatten()
-            .filter(|(h, px)| {
-                (h.width, h.height, h.stride, h.encoding)
-                    == (e.width, e.height, e.stride, e.encoding)
-                    && h.check(px.len()).is_ok()
-            });
-        let Some((h, pixels)) = frame else {
-            return Ok(Err(Refused::Type(format!(
-                "a frame on {} tagged {:?} ({} bytes), where this run's camera's are {} ({} bytes)",
-                self.out.service_name(),
-                String::from_utf8_lossy(tag),
-                bytes.len(),
-                self.tag,
-                frame_message_bytes(e)
-            ))));
-        };
-        let finite = h.u_applied.iter().all(|u| u.is_finite());
-        if let Err(why) = self.admit.admit(&h.header, finite) {
-            return Ok(Err(why));
-        }
-        self.out.forward(h, pixels).map_err(|e| e.to_string())?;
+        K::forward(&mut self.out, a).map_err(|e| e.to_string())?;
         Ok(Ok(()))
     }
     fn lost(&self) -> u64 {
@@ -234,6 +250,20 @@ impl InPort for FrameIn {
     fn flush(&mut self) -> Result<(), TransferError> {
         ipc::Output::flush(&mut self.out)
     }
+}
+
+fn in_port<T: Wire>(
+    node: &Ipc,
+    gate: TickGate,
+    check_values: bool,
+    rate_hz: Option<f64>,
+) -> Result<Box<dyn InPort>, Failure> {
+    Ok(Box::new(In::<T, Samples> {
+        out: node.publish::<T>().map_err(fail1)?,
+        tag: raw::type_tag::<T>(),
+        admit: Admit::new(gate, T::EVERY_TICK, check_values, rate_hz),
+        expected: (),
+    }))
 }
 
 /// The bytes of one frame of the camera whose header is `e` as the link
@@ -249,7 +279,7 @@ fn frame_port(
     check_values: bool,
     rate_hz: Option<f64>,
 ) -> Result<Box<dyn InPort>, Failure> {
-    Ok(Box::new(FrameIn {
+    Ok(Box::new(In::<Pixels, Frames> {
         out: node
             .publish_frames(topics::FRAME, cam.frame_bytes())
             .map_err(fail1)?,

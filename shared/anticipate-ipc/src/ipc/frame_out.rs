@@ -2,37 +2,25 @@
 //! loaned sample, and in lock-step with `--restart` what the last frames
 //! were made of, to render them again for a restarted reader.
 
-use super::frames::Factory;
-use super::outbox::EachSubscriber;
+use super::outbox::{EachSubscriber, Outbox};
+use super::payload::Pixels;
 use super::replay::{Replay, Replays};
-use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
+use super::{Ipc2, TransferError};
 use crate::samples::{FrameHeader, HasHeader};
 use anticipate_model::ScheduledWorld;
 use anticipate_model::camera::{CameraConfig, Renderer};
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
-use std::sync::{Arc, Mutex};
 
-/// The sending side of a frame topic.
-pub struct FrameOutbox {
-    pub(super) service_name: String,
-    pub(super) factory: Factory,
-    pub(super) publisher: Publisher<Ipc2, [u8], FrameHeader>,
-    pub(super) notifier: Notifier<Ipc2>,
-    pub(super) seq: u64,
-    pub(super) lock_step: bool,
-    pub(super) lossy: Arc<Mutex<Vec<u128>>>,
+/// The sending side of the camera's frames.
+pub type FrameOutbox = Outbox<Pixels>;
+
+/// A frame publisher's own state (`Payload::Sending` of `Pixels`).
+pub struct FrameSending {
+    /// The largest frame this publisher's shared memory takes.
     pub(super) max_bytes: usize,
-    pub(super) last_tick: Option<u64>,
-    pub(super) last_sent: bool,
+    /// The camera whose view `send_view` renders.
     pub(super) camera: Option<Renderer>,
-    /// Lock-step with `--restart`: what the last frames were made of, to
-    /// render them again for a restarted reader (`with_replay`).
-    pub(super) replay: Option<Replay<KeptFrame>>,
-    /// A frame was sent since the last flush.
-    pub(super) pending: bool,
     /// Real time: the next frame, rendered ahead into a loan
     /// (`prepare_view`), and what it was made of.
     pub(super) ready: Option<(FrameSample, KeptFrame)>,
@@ -48,7 +36,7 @@ pub(super) type FrameSample = SampleMut<Ipc2, [u8], FrameHeader>;
 /// byte.
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-pub(super) struct KeptFrame {
+pub struct KeptFrame {
     /// The header as it was sent (its `seq`, flags and stamps).
     header: FrameHeader,
     /// The ball's position, as `render` takes it.
@@ -80,7 +68,7 @@ impl KeptFrame {
     }
 }
 
-impl FrameOutbox {
+impl Outbox<Pixels> {
     /// Publishes one frame written in place: `fill` gets the loaned
     /// shared-memory bytes (`header.bytes()` of them, zeroed by iceoryx2)
     /// and writes the pixels there. `seq` and `published_ns` (when the
@@ -101,17 +89,7 @@ impl FrameOutbox {
 
     /// The camera whose view `send_view` renders.
     pub fn for_camera(mut self, cfg: &CameraConfig) -> Self {
-        self.camera = Some(Renderer::new(cfg));
-        self
-    }
-
-    /// Keeps what the last `capacity` frames were made of, to render them
-    /// again for a restarted reader (lock-step only, as
-    /// `Outbox::with_replay`, whose policy this is; `marker` likewise).
-    pub fn with_replay(mut self, capacity: usize, marker: std::path::PathBuf) -> Self {
-        if self.lock_step {
-            self.replay = Some(Replay::new(capacity, marker));
-        }
+        self.own.camera = Some(Renderer::new(cfg));
         self
     }
 
@@ -126,12 +104,13 @@ impl FrameOutbox {
         world: &ScheduledWorld,
     ) -> Result<(), TransferError> {
         Replays::replay_restored(self)?;
-        let Some(renderer) = self.camera.take() else {
+        let Some(renderer) = self.own.camera.take() else {
             return Ok(());
         };
         let view = KeptFrame::of(&renderer, header, world);
         // Rendered ahead, if of the same pixels (the header is this one's).
         let ahead = self
+            .own
             .ready
             .take()
             .filter(|(_, v)| v.pixels() == view.pixels());
@@ -140,7 +119,7 @@ impl FrameOutbox {
             None => self.loan_rendered(&renderer, &view),
         };
         let sent = sample.and_then(|s| self.send_sample(s, view, true));
-        self.camera = Some(renderer);
+        self.own.camera = Some(renderer);
         sent
     }
 
@@ -155,14 +134,14 @@ impl FrameOutbox {
         header: crate::samples::Header,
         world: &ScheduledWorld,
     ) -> Result<(), TransferError> {
-        self.ready = None;
-        let Some(renderer) = self.camera.take() else {
+        self.own.ready = None;
+        let Some(renderer) = self.own.camera.take() else {
             return Ok(());
         };
         let view = KeptFrame::of(&renderer, header, world);
         let sample = self.loan_rendered(&renderer, &view);
-        self.camera = Some(renderer);
-        self.ready = Some((sample?, view));
+        self.own.camera = Some(renderer);
+        self.own.ready = Some((sample?, view));
         Ok(())
     }
 
@@ -271,40 +250,19 @@ impl FrameOutbox {
     /// publisher's bound.
     fn length(&self, header: &FrameHeader) -> Result<usize, TransferError> {
         let len = usize::try_from(header.bytes()).unwrap_or(usize::MAX);
-        if len > self.max_bytes {
+        if len > self.own.max_bytes {
             return Err(self.error(format!(
                 "a frame of {len} bytes on a topic of at most {}",
-                self.max_bytes
+                self.own.max_bytes
             )));
         }
         Ok(len)
     }
 
+    /// `header` stamped as a new frame's (`Outbox::stamp_header`).
     pub(super) fn stamp(&mut self, mut header: FrameHeader) -> FrameHeader {
-        let h = header.header_mut();
-        h.seq = self.seq;
-        if self.last_tick == Some(h.tick) {
-            h.flags |= crate::samples::FLAG_LAST_TICK;
-            self.last_sent = true;
-        }
-        h.published_ns = crate::clock::now_ns();
+        self.stamp_header(header.header_mut());
         header
-    }
-
-    /// Marks the frame of `tick` with `FLAG_LAST_TICK` when it is sent.
-    pub fn with_last_tick(mut self, tick: u64) -> Self {
-        self.last_tick = Some(tick);
-        self
-    }
-
-    /// How many lossless readers (the pipeline's own) read frames now.
-    pub fn lossless_subscribers(&self) -> usize {
-        let mut n = 0;
-        self.factory.dynamic_config().list_subscribers(|d| {
-            n += usize::from(d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX));
-            CallbackProgression::Continue
-        });
-        n
     }
 
     pub(super) fn sent(&mut self) -> Result<(), TransferError> {
@@ -315,43 +273,6 @@ impl FrameOutbox {
             self.refresh_lossy();
         }
         Ok(())
-    }
-
-    fn notify(&self) -> Result<(), TransferError> {
-        self.notifier
-            .notify()
-            .map(|_| ())
-            .map_err(|e| self.error(format!("{e:?}")))
-    }
-
-    fn error(&self, detail: String) -> TransferError {
-        TransferError::Send {
-            service: self.service_name.clone(),
-            detail,
-        }
-    }
-
-    /// Re-reads which readers may be dropped from under backpressure (all
-    /// but the lossless ones).
-    pub(super) fn refresh_lossy(&mut self) {
-        super::outbox::refresh_lossy(&self.lossy, |f| {
-            self.factory.dynamic_config().list_subscribers(f)
-        });
-    }
-
-    /// The sequence number the next frame gets.
-    pub fn seq(&self) -> u64 {
-        self.seq
-    }
-
-    /// Readers of the topic now.
-    pub fn subscribers(&self) -> usize {
-        self.factory.dynamic_config().number_of_subscribers()
-    }
-
-    /// The service name.
-    pub fn service_name(&self) -> &str {
-        &self.service_name
     }
 }
 
@@ -371,14 +292,14 @@ impl Replays for FrameOutbox {
     }
     /// Renders the kept frames again, in order, as they were sent.
     fn resend(&mut self, r: &Replay<KeptFrame>) -> Result<(), TransferError> {
-        let Some(renderer) = self.camera.take() else {
+        let Some(renderer) = self.own.camera.take() else {
             return Ok(());
         };
         let sent = r.ring.iter().try_for_each(|v| {
             let sample = self.loan_rendered(&renderer, v)?;
             self.send_sample(sample, *v, false)
         });
-        self.camera = Some(renderer);
+        self.own.camera = Some(renderer);
         sent
     }
 }
@@ -415,9 +336,6 @@ impl super::Output for FrameOutbox {
         self.replay.as_ref().map(Replay::bytes).unwrap_or_default()
     }
     fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String> {
-        match &mut self.replay {
-            Some(r) => r.restore(bytes, &self.service_name),
-            None => Ok(()),
-        }
+        Outbox::restore_kept(self, bytes)
     }
 }

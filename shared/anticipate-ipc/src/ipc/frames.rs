@@ -9,15 +9,13 @@
 //! memory then holds. The policy is the other topics' (`ipc`'s module
 //! docs): real time overflows, lock-step waits for a lossless reader.
 
-use super::frame_out::FrameOutbox;
+use super::frame_out::{FrameOutbox, FrameSending};
 use super::payload::Pixels;
 use super::{ConnectError, FrameInbox, Ipc, Ipc2, MAX_NODES, Mode, ReaderWake};
 use crate::samples::FrameHeader;
 use anticipate_model::camera::Encoding;
-use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
-use std::sync::{Arc, Mutex};
 
 /// Frames a reader's buffer holds.
 pub const FRAME_BUFFER: usize = 2;
@@ -108,47 +106,19 @@ impl Ipc {
         topic: &str,
         max_bytes: usize,
     ) -> Result<FrameOutbox, ConnectError> {
-        let service = self.frame_service(topic, true)?;
-        let event = self.event(topic)?;
-        let s = self.ns.service(topic);
-        let port = |e: String| ConnectError::Port {
-            service: s.clone(),
-            detail: e,
-        };
-        let lossy: Arc<Mutex<Vec<u128>>> = Arc::default();
-        let watch = self.frame_service(topic, false)?;
-        let publisher = service
-            .publisher_builder()
-            .initial_max_slice_len(max_bytes.max(1))
-            .max_loaned_samples(FRAME_LOANED)
-            .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
-            .set_backpressure_handler(super::outbox::backpressure(Arc::clone(&lossy), move |id| {
-                super::outbox::listed(|f| watch.dynamic_config().list_subscribers(f), id)
-            }))
-            .create()
-            .map_err(|e| port(format!("{e:?}")))?;
-        let notifier = event
-            .notifier_builder()
-            .create()
-            .map_err(|e| port(format!("{e:?}")))?;
-        let mut out = FrameOutbox {
-            service_name: s,
-            factory: service,
-            publisher,
-            notifier,
-            seq: 0,
-            lock_step: self.mode == Mode::LockStep,
-            lossy,
+        let own = FrameSending {
             max_bytes,
-            last_tick: None,
-            last_sent: false,
             camera: None,
-            replay: None,
-            pending: false,
             ready: None,
         };
-        out.refresh_lossy();
-        Ok(out)
+        self.publisher::<Pixels>(
+            topic,
+            |b| {
+                b.initial_max_slice_len(max_bytes.max(1))
+                    .max_loaned_samples(FRAME_LOANED)
+            },
+            own,
+        )
     }
 
     /// A reader of `<namespace>/<topic>`'s frames as `role` (`lossless`:

@@ -24,9 +24,10 @@ mod wait;
 pub use anticipate_model::output::RunInfo;
 pub use domain::{DOMAIN_ENV, Domain, config, domain, set_domain};
 pub use error::{ConnectError, TransferError};
-pub use frame_out::FrameOutbox;
+pub use frame_out::{FrameOutbox, FrameSending, KeptFrame};
 pub use frames::{FRAME_BORROWED, FRAME_BUFFER, FRAME_SUBSCRIBERS, Frame, frame_segment_bytes};
 pub use inbox::{FrameInbox, Inbox, ReadPosition, SignalInbox};
+pub use outbox::Batching;
 pub use outbox::Outbox;
 pub use payload::{Payload, Pixels};
 use supervise::supervisor;
@@ -44,6 +45,14 @@ use std::sync::{Arc, Mutex};
 
 /// The iceoryx2 service kind every port of ours uses (inter-process, shared memory).
 type Ipc2 = ipc::Service;
+
+/// The builder of a publisher of `P`.
+type PublisherBuilder<'a, P> = iceoryx2::service::port_factory::publisher::PortFactoryPublisher<
+    'a,
+    Ipc2,
+    <P as Payload>::Data,
+    <P as Payload>::User,
+>;
 
 /// Most subscribers a topic accepts: the pipeline's own (at most 3 per topic)
 /// plus room for 8 tools and more.
@@ -322,7 +331,24 @@ impl Ipc {
         &self,
         topic: &str,
     ) -> Result<Outbox<T>, ConnectError> {
-        let service = self.pubsub::<T>(topic, true)?;
+        let batching = outbox::Batching {
+            unnotified: 0,
+            notify_every: (self.buffer / 2).max(1),
+        };
+        self.publisher::<T>(topic, |b| b, batching)
+    }
+
+    /// A publisher of `P` on `<namespace>/<topic>`, creating the topic if
+    /// needed: `configure` sets what is the payload's own (a frame's size
+    /// and loans), the rest is every publisher's (lock-step backpressure
+    /// that waits only for a lossless reader, `own` its payload's state).
+    pub(super) fn publisher<P: Payload>(
+        &self,
+        topic: &str,
+        configure: impl for<'a> FnOnce(PublisherBuilder<'a, P>) -> PublisherBuilder<'a, P>,
+        own: P::Sending,
+    ) -> Result<Outbox<P>, ConnectError> {
+        let service = P::service(self, topic, true)?;
         let event = self.event(topic)?;
         let s = self.ns.service(topic);
         let port = |e: String| ConnectError::Port {
@@ -333,10 +359,8 @@ impl Ipc {
         let handler_set = Arc::clone(&lossy);
         // The handler's own view of the topic, to tell a slow reader from a
         // dead one (iceoryx2 would wait on a dead reader's full buffer forever).
-        let watch = self.pubsub::<T>(topic, false)?;
-
-        let publisher = service
-            .publisher_builder()
+        let watch = P::service(self, topic, false)?;
+        let publisher = configure(service.publisher_builder())
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(outbox::backpressure(handler_set, move |id| {
                 outbox::listed(|f| watch.dynamic_config().list_subscribers(f), id)
@@ -359,8 +383,7 @@ impl Ipc {
             last_tick: None,
             last_sent: false,
             replay: None,
-            unnotified: 0,
-            notify_every: (self.buffer / 2).max(1),
+            own,
         };
         out.refresh_lossy();
         Ok(out)

@@ -1,6 +1,9 @@
-//! The sending side of a topic: sequence numbers, batching of wake-ups,
-//! lock-step backpressure and the replay to a restarted reader.
+//! The sending side of a topic, for every payload: sequence numbers, the
+//! last tick's flag, lock-step backpressure and the replay to a restarted
+//! reader; and how a fixed-size sample goes out (copied into a loan, its
+//! readers woken once a batch).
 
+use super::payload::{Factory, Payload};
 use super::replay::{Replay, Replays};
 use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
 use crate::topics::Topic;
@@ -9,7 +12,6 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::prelude::*;
 use iceoryx2::service::dynamic_config::publish_subscribe::SubscriberDetails;
-use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use std::sync::{Arc, Mutex};
 
 /// The backpressure handler of a lock-step publisher (real-time ones
@@ -62,20 +64,35 @@ pub(super) fn refresh_lossy(lossy: &Mutex<Vec<u128>>, list: impl FnOnce(EachSubs
     }
 }
 
-/// The sending side of a topic.
-pub struct Outbox<T: Topic + ZeroCopySend> {
+/// The sending side of a topic, whatever its payload (`Payload`: a
+/// fixed-size sample, or the camera's frames, `FrameOutbox`): the state and
+/// the policy they share (sequence numbers, the last tick's flag,
+/// lock-step backpressure, the replay for a restarted reader) are here;
+/// how a sample goes out is its payload's impl (below for a fixed-size
+/// sample, frame_out.rs for a frame).
+pub struct Outbox<P: Payload> {
     pub(super) service_name: String,
-    pub(super) factory: PubSubFactory<Ipc2, T, ()>,
-    pub(super) publisher: Publisher<Ipc2, T, ()>,
+    pub(super) factory: Factory<P>,
+    pub(super) publisher: Publisher<Ipc2, P::Data, P::User>,
     pub(super) notifier: Notifier<Ipc2>,
     pub(super) seq: u64,
+    /// Something was sent since the last flush.
     pub(super) pending: bool,
     pub(super) lossy: Arc<Mutex<Vec<u128>>>,
     /// Only lock-step services apply backpressure, so only they need `lossy`.
     pub(super) lock_step: bool,
     pub(super) last_tick: Option<u64>,
     pub(super) last_sent: bool,
-    pub(super) replay: Option<Replay<T>>,
+    /// Lock-step with `--restart`: what the last samples were (`with_replay`).
+    pub(super) replay: Option<Replay<P::Kept>>,
+    /// What this payload's publisher keeps besides (`Payload::Sending`).
+    pub(super) own: P::Sending,
+}
+
+/// A fixed-size sample's publisher's own state: its readers are woken once
+/// a batch (`flush`), and within a long batch every `notify_every` samples.
+#[derive(Debug)]
+pub struct Batching {
     /// Samples sent since readers were last woken.
     pub(super) unnotified: usize,
     /// A long batch wakes its readers every this many samples, before their
@@ -84,20 +101,21 @@ pub struct Outbox<T: Topic + ZeroCopySend> {
     pub(super) notify_every: usize,
 }
 
-impl<T: Topic + ZeroCopySend> Outbox<T> {
+impl<P: Payload> Outbox<P> {
     /// Marks the sample of `tick` with `FLAG_LAST_TICK` when it is sent.
     pub fn with_last_tick(mut self, tick: u64) -> Self {
         self.last_tick = Some(tick);
         self
     }
 
-    /// Keeps the last `capacity` samples sent, for a restarted reader (lock-step
-    /// only; real time needs no replay). A flush then also waits while one of
-    /// the pipeline's readers is missing (a crashed stage being restarted)
-    /// and, when it is back, sends the kept samples again: readers skip the
-    /// ticks they have, the restarted one takes up from its checkpoint.
-    /// `marker` is the file that exists while the launcher restarts a stage:
-    /// a reader that is missing without it has simply finished.
+    /// Keeps the last `capacity` samples sent (of a frame: what it was made
+    /// of), for a restarted reader (lock-step only; real time needs no
+    /// replay). A flush then also waits while one of the pipeline's readers
+    /// is missing (a crashed stage being restarted) and, when it is back,
+    /// sends the kept samples again: readers skip the ticks they have, the
+    /// restarted one takes up from its checkpoint. `marker` is the file that
+    /// exists while the launcher restarts a stage: a reader that is missing
+    /// without it has simply finished.
     pub fn with_replay(mut self, capacity: usize, marker: std::path::PathBuf) -> Self {
         if self.lock_step {
             self.replay = Some(Replay::new(capacity, marker));
@@ -105,53 +123,15 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
         self
     }
 
-    /// Publishes one sample; the header's `seq` and `published_ns` are set
-    /// here. Readers are woken by `flush`, once per batch.
-    pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
-        Replays::replay_restored(self)?;
-        let h = sample.header_mut();
+    /// Sets the sequence number, the last tick's flag and the publishing
+    /// time of a sample about to be sent as new.
+    pub(super) fn stamp_header(&mut self, h: &mut crate::samples::Header) {
         h.seq = self.seq;
         if self.last_tick == Some(h.tick) {
             h.flags |= crate::samples::FLAG_LAST_TICK;
             self.last_sent = true;
         }
         h.published_ns = crate::clock::now_ns();
-        self.send_as_is(sample)?;
-        if let Some(r) = &mut self.replay {
-            r.keep(sample);
-        }
-        self.seq += 1;
-        self.pending = true;
-        Ok(())
-    }
-
-    /// Publishes a sample that another publisher made, header and all (a
-    /// bridge's copy of a sample from another host): its `seq` goes on, so
-    /// that the readers here count what the link lost.
-    pub fn forward(&mut self, sample: T) -> Result<(), TransferError> {
-        self.send_as_is(sample)?;
-        self.pending = true;
-        Ok(())
-    }
-
-    fn send_as_is(&mut self, sample: T) -> Result<(), TransferError> {
-        let err = |e: String| TransferError::Send {
-            service: self.service_name.clone(),
-            detail: e,
-        };
-        if self.unnotified >= self.notify_every {
-            self.unnotified = 0;
-            self.notifier.notify().map_err(|e| err(format!("{e:?}")))?;
-        }
-        self.unnotified += 1;
-        let slot = self
-            .publisher
-            .loan_uninit()
-            .map_err(|e| err(format!("{e:?}")))?;
-        slot.write_payload(sample)
-            .send()
-            .map_err(|e| err(format!("{e:?}")))?;
-        Ok(())
     }
 
     /// Says that this publisher has sent all it will (a topic without a
@@ -182,7 +162,7 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     /// Takes back the samples `kept` returned in a previous life (at most
     /// the ring's capacity, the newest), to replay them at the first flush.
     pub fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String> {
-        let size = std::mem::size_of::<T>();
+        let size = std::mem::size_of::<P::Kept>();
         match &mut self.replay {
             Some(r) => r.restore(bytes, &self.service_name),
             // Checked all the same: bytes that are no samples are a bad checkpoint.
@@ -193,31 +173,6 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
             )),
             None => Ok(()),
         }
-    }
-
-    /// With `with_replay`: waits while a pipeline reader is missing and
-    /// sends the kept samples again when one has come back. Runs at every
-    /// flush; a stage also calls it when the launcher announces a restart
-    /// (an idle publisher has nothing to flush).
-    pub fn check_readers(&mut self) -> Result<(), TransferError> {
-        Replays::check_readers(self)
-    }
-
-    /// Wakes every reader if anything was sent since the last flush.
-    pub fn flush(&mut self) -> Result<(), TransferError> {
-        if self.pending {
-            self.pending = false;
-            self.unnotified = 0;
-            self.notifier.notify().map_err(|e| TransferError::Send {
-                service: self.service_name.clone(),
-                detail: format!("{e:?}"),
-            })?;
-            if self.lock_step {
-                self.refresh_lossy();
-                self.check_readers()?;
-            }
-        }
-        Ok(())
     }
 
     /// Re-reads which subscribers may be dropped from under backpressure.
@@ -233,12 +188,31 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     pub fn lossless_subscribers(&self) -> usize {
         let mut n = 0;
         self.factory.dynamic_config().list_subscribers(|d| {
-            if d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX) {
-                n += 1;
-            }
+            n += usize::from(d.subscriber_name.as_str().starts_with(LOSSLESS_PREFIX));
             CallbackProgression::Continue
         });
         n
+    }
+
+    /// Readers of the topic now.
+    pub fn subscribers(&self) -> usize {
+        self.factory.dynamic_config().number_of_subscribers()
+    }
+
+    /// Wakes every reader now.
+    pub(super) fn notify(&self) -> Result<(), TransferError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| self.error(format!("{e:?}")))
+    }
+
+    /// A failure to send on this topic.
+    pub(super) fn error(&self, detail: String) -> TransferError {
+        TransferError::Send {
+            service: self.service_name.clone(),
+            detail,
+        }
     }
 
     /// The service name.
@@ -247,7 +221,70 @@ impl<T: Topic + ZeroCopySend> Outbox<T> {
     }
 }
 
-impl<T: Topic + ZeroCopySend> Replays for Outbox<T> {
+impl<T: Topic> Outbox<T> {
+    /// Publishes one sample; the header's `seq` and `published_ns` are set
+    /// here. Readers are woken by `flush`, once per batch.
+    pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
+        Replays::replay_restored(self)?;
+        self.stamp_header(sample.header_mut());
+        self.send_as_is(sample)?;
+        if let Some(r) = &mut self.replay {
+            r.keep(sample);
+        }
+        self.seq += 1;
+        self.pending = true;
+        Ok(())
+    }
+
+    /// Publishes a sample that another publisher made, header and all (a
+    /// bridge's copy of a sample from another host): its `seq` goes on, so
+    /// that the readers here count what the link lost.
+    pub fn forward(&mut self, sample: T) -> Result<(), TransferError> {
+        self.send_as_is(sample)?;
+        self.pending = true;
+        Ok(())
+    }
+
+    fn send_as_is(&mut self, sample: T) -> Result<(), TransferError> {
+        if self.own.unnotified >= self.own.notify_every {
+            self.own.unnotified = 0;
+            self.notify()?;
+        }
+        self.own.unnotified += 1;
+        let slot = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        slot.write_payload(sample)
+            .send()
+            .map_err(|e| self.error(format!("{e:?}")))?;
+        Ok(())
+    }
+
+    /// With `with_replay`: waits while a pipeline reader is missing and
+    /// sends the kept samples again when one has come back. Runs at every
+    /// flush; a stage also calls it when the launcher announces a restart
+    /// (an idle publisher has nothing to flush).
+    pub fn check_readers(&mut self) -> Result<(), TransferError> {
+        Replays::check_readers(self)
+    }
+
+    /// Wakes every reader if anything was sent since the last flush.
+    pub fn flush(&mut self) -> Result<(), TransferError> {
+        if self.pending {
+            self.pending = false;
+            self.own.unnotified = 0;
+            self.notify()?;
+            if self.lock_step {
+                self.refresh_lossy();
+                self.check_readers()?;
+            }
+        }
+        Ok(())
+    }
+}
+
+impl<T: Topic> Replays for Outbox<T> {
     type Kept = T;
     fn replay_mut(&mut self) -> &mut Option<Replay<T>> {
         &mut self.replay
@@ -265,11 +302,7 @@ impl<T: Topic + ZeroCopySend> Replays for Outbox<T> {
         for s in &r.ring {
             self.send_as_is(*s)?;
         }
-        self.notifier.notify().map_err(|e| TransferError::Send {
-            service: self.service_name.clone(),
-            detail: format!("{e:?}"),
-        })?;
-        Ok(())
+        self.notify()
     }
 }
 

@@ -1,9 +1,12 @@
 //! What a topic carries, as the adapter moves it: a fixed-size sample (any
 //! `Topic`, copied out of shared memory) or the camera's frame (`Pixels`: a
 //! slice of bytes behind a `FrameHeader`, handed on as the shared-memory
-//! sample itself). The reading side (`Inbox`: its service, its stream, its
-//! checks, its counts) is written once over it; a payload of variable size
-//! to come (another image encoding, a point cloud) is one more impl.
+//! sample itself). Both sides are written once over it: the reading side
+//! (`Inbox`: its service, its stream, its checks, its counts) and the
+//! sending side's state, sequence, stamps, backpressure, replay and restart
+//! (`Outbox`), with what only one payload does (a sample copied in, a frame
+//! rendered in place) in an impl of its own; a payload of variable size to
+//! come (another image encoding, a point cloud) is one more impl.
 
 use super::frames::{FRAME_BUFFER, Frame};
 use super::{ConnectError, Ipc, Ipc2};
@@ -32,6 +35,11 @@ pub trait Payload: 'static {
     type User: Debug + ZeroCopySend;
     /// What a reader is handed.
     type Item;
+    /// What a lock-step publisher keeps of a sample for a restarted reader
+    /// (`Outbox::with_replay`): the sample, or what a frame was made of.
+    type Kept: bytemuck::Pod;
+    /// What a publisher of this payload keeps besides the common state.
+    type Sending;
     /// The topic a port of this payload is on by default (`Topic::NAME`).
     const TOPIC: &'static str;
     /// Whether the topic has a sample at every tick (`Checks::EVERY_TICK`).
@@ -61,6 +69,8 @@ impl<T: Topic> Payload for T {
     type Data = T;
     type User = ();
     type Item = T;
+    type Kept = T;
+    type Sending = super::outbox::Batching;
     const TOPIC: &'static str = T::NAME;
     const EVERY_TICK: bool = T::EVERY_TICK;
     const WAKES_EVERY_READER: bool = false;
@@ -95,6 +105,8 @@ impl Payload for Pixels {
     type Data = [u8];
     type User = FrameHeader;
     type Item = Frame;
+    type Kept = super::frame_out::KeptFrame;
+    type Sending = super::frame_out::FrameSending;
     const TOPIC: &'static str = crate::topics::FRAME;
     const EVERY_TICK: bool = true;
     const WAKES_EVERY_READER: bool = true;
