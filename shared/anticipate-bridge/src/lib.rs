@@ -33,6 +33,8 @@
 
 mod args;
 #[cfg(feature = "link")]
+mod arrive;
+#[cfg(feature = "link")]
 mod inbound;
 #[cfg(feature = "link")]
 mod link;

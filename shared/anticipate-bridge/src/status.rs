@@ -19,7 +19,7 @@ pub(crate) struct Status {
     /// The launcher's token went away (serve, mirror).
     pub(crate) launcher_gone: bool,
     /// Samples from the link that did not enter the domain, per reason
-    /// (`inbound::Refused::name`).
+    /// (`arrive::Refused::name`).
     pub(crate) refused: BTreeMap<&'static str, u64>,
     /// Topics whose last tick the out side put on the link.
     pub(crate) last_ticks: BTreeSet<&'static str>,

@@ -2,14 +2,13 @@
 //! loaned sample, and in lock-step with `--restart` what the last frames
 //! were made of, to render them again for a restarted reader.
 
-use super::outbox::{EachSubscriber, Outbox};
+use super::outbox::Outbox;
 use super::payload::Pixels;
-use super::replay::{Replay, Replays};
+use super::replay::{Replay, Resend};
 use super::{Ipc2, TransferError};
 use crate::samples::{FrameHeader, HasHeader};
 use anticipate_model::ScheduledWorld;
 use anticipate_model::camera::{CameraConfig, Renderer};
-use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 
 /// The sending side of the camera's frames.
@@ -103,7 +102,7 @@ impl Outbox<Pixels> {
         header: crate::samples::Header,
         world: &ScheduledWorld,
     ) -> Result<(), TransferError> {
-        Replays::replay_restored(self)?;
+        self.replay_restored()?;
         let Some(renderer) = self.own.camera.take() else {
             return Ok(());
         };
@@ -178,13 +177,6 @@ impl Outbox<Pixels> {
             r.keep(view);
         }
         self.sent()
-    }
-
-    /// With `with_replay`: waits while a pipeline reader is missing and
-    /// renders the kept frames again when one has come back
-    /// (`Outbox::check_readers`).
-    pub fn check_readers(&mut self) -> Result<(), TransferError> {
-        Replays::check_readers(self)
     }
 
     /// Publishes one frame from the caller's own bytes, copied into the
@@ -276,20 +268,7 @@ impl Outbox<Pixels> {
     }
 }
 
-impl Replays for FrameOutbox {
-    type Kept = KeptFrame;
-    fn replay_mut(&mut self) -> &mut Option<Replay<KeptFrame>> {
-        &mut self.replay
-    }
-    fn list_subscribers(&self, f: EachSubscriber<'_>) {
-        self.factory.dynamic_config().list_subscribers(f);
-    }
-    fn finished(&self) -> bool {
-        self.last_sent
-    }
-    fn service(&self) -> &str {
-        &self.service_name
-    }
+impl Resend<KeptFrame> for FrameOutbox {
     /// Renders the kept frames again, in order, as they were sent.
     fn resend(&mut self, r: &Replay<KeptFrame>) -> Result<(), TransferError> {
         let Some(renderer) = self.own.camera.take() else {

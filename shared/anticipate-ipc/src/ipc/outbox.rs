@@ -4,7 +4,7 @@
 //! readers woken once a batch).
 
 use super::payload::{Factory, Payload};
-use super::replay::{Replay, Replays};
+use super::replay::{Replay, Resend};
 use super::{Ipc2, LOSSLESS_PREFIX, TransferError};
 use crate::topics::Topic;
 use iceoryx2::port::BackpressureAction;
@@ -221,11 +221,45 @@ impl<P: Payload> Outbox<P> {
     }
 }
 
+impl<P: Payload> Outbox<P>
+where
+    Self: Resend<P::Kept>,
+{
+    /// With `with_replay`: waits while a pipeline reader is missing and
+    /// sends the kept samples again when one has come back
+    /// (`Replay::reader_returned`). Runs at every flush; a stage also calls
+    /// it when the launcher announces a restart (an idle publisher has
+    /// nothing to flush).
+    pub fn check_readers(&mut self) -> Result<(), TransferError> {
+        self.replay_restored()?;
+        let Some(mut r) = self.replay.take() else {
+            return Ok(());
+        };
+        let list = |f: EachSubscriber<'_>| self.factory.dynamic_config().list_subscribers(f);
+        let result = r
+            .reader_returned(&list, self.last_sent, &self.service_name)
+            .and_then(|back| if back { self.resend(&r) } else { Ok(()) });
+        self.replay = Some(r);
+        result
+    }
+
+    /// Sends what `Replay::restore` took back, once, before anything new.
+    pub(super) fn replay_restored(&mut self) -> Result<(), TransferError> {
+        let Some(mut r) = self.replay.take_if(|r| r.restored) else {
+            return Ok(());
+        };
+        r.restored = false;
+        let sent = self.resend(&r);
+        self.replay = Some(r);
+        sent
+    }
+}
+
 impl<T: Topic> Outbox<T> {
     /// Publishes one sample; the header's `seq` and `published_ns` are set
     /// here. Readers are woken by `flush`, once per batch.
     pub fn send(&mut self, mut sample: T) -> Result<(), TransferError> {
-        Replays::replay_restored(self)?;
+        self.replay_restored()?;
         self.stamp_header(sample.header_mut());
         self.send_as_is(sample)?;
         if let Some(r) = &mut self.replay {
@@ -261,14 +295,6 @@ impl<T: Topic> Outbox<T> {
         Ok(())
     }
 
-    /// With `with_replay`: waits while a pipeline reader is missing and
-    /// sends the kept samples again when one has come back. Runs at every
-    /// flush; a stage also calls it when the launcher announces a restart
-    /// (an idle publisher has nothing to flush).
-    pub fn check_readers(&mut self) -> Result<(), TransferError> {
-        Replays::check_readers(self)
-    }
-
     /// Wakes every reader if anything was sent since the last flush.
     pub fn flush(&mut self) -> Result<(), TransferError> {
         if self.pending {
@@ -284,20 +310,7 @@ impl<T: Topic> Outbox<T> {
     }
 }
 
-impl<T: Topic> Replays for Outbox<T> {
-    type Kept = T;
-    fn replay_mut(&mut self) -> &mut Option<Replay<T>> {
-        &mut self.replay
-    }
-    fn list_subscribers(&self, f: EachSubscriber<'_>) {
-        self.factory.dynamic_config().list_subscribers(f);
-    }
-    fn finished(&self) -> bool {
-        self.last_sent
-    }
-    fn service(&self) -> &str {
-        &self.service_name
-    }
+impl<T: Topic> Resend<T> for Outbox<T> {
     fn resend(&mut self, r: &Replay<T>) -> Result<(), TransferError> {
         for s in &r.ring {
             self.send_as_is(*s)?;

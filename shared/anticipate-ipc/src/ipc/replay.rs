@@ -1,5 +1,5 @@
-//! A lock-step publisher's memory for restarts (`Outbox::with_replay`,
-//! `FrameOutbox::with_replay`): its last samples, and which of the
+//! A lock-step publisher's memory for restarts (`Outbox::with_replay`):
+//! its last samples (of a frame: what it was made of), and which of the
 //! pipeline's readers it had, to notice one that left and came back.
 //! The sending itself is the publisher's: a topic's samples are sent as
 //! they were, a frame is rendered again from what it was made of.
@@ -17,7 +17,7 @@ const READER_RETURN: Duration = Duration::from_secs(30);
 
 /// The last samples a publisher sent, and the pipeline readers it had at
 /// the start.
-pub(super) struct Replay<T> {
+pub struct Replay<T> {
     pub(super) ring: VecDeque<T>,
     capacity: usize,
     /// The file the launcher keeps while it restarts a stage.
@@ -38,45 +38,13 @@ pub(super) struct Replay<T> {
 /// A topic's subscribers, as its `list_subscribers` gives them.
 pub(super) type List<'a> = &'a dyn Fn(EachSubscriber<'_>);
 
-/// A publisher with a `Replay`: what `check_readers` needs of it, and how
-/// it sends what it kept again (a topic's samples as they were, a frame
-/// rendered again).
-pub(super) trait Replays {
-    type Kept: bytemuck::Pod;
-    fn replay_mut(&mut self) -> &mut Option<Replay<Self::Kept>>;
-    /// Calls `f` on each subscriber of the topic now.
-    fn list_subscribers(&self, f: EachSubscriber<'_>);
-    /// Whether it has sent its last tick.
-    fn finished(&self) -> bool;
-    fn service(&self) -> &str;
-    /// Sends the kept samples again, in order, and wakes the readers.
-    fn resend(&mut self, r: &Replay<Self::Kept>) -> Result<(), TransferError>;
-
-    /// With a replay: waits while a pipeline reader is missing and sends
-    /// the kept samples again when one has come back (`Replay::reader_returned`).
-    fn check_readers(&mut self) -> Result<(), TransferError> {
-        self.replay_restored()?;
-        let Some(mut r) = self.replay_mut().take() else {
-            return Ok(());
-        };
-        let list = |f: EachSubscriber<'_>| self.list_subscribers(f);
-        let result = r
-            .reader_returned(&list, self.finished(), self.service())
-            .and_then(|back| if back { self.resend(&r) } else { Ok(()) });
-        *self.replay_mut() = Some(r);
-        result
-    }
-
-    /// Sends what `Replay::restore` took back, once, before anything new.
-    fn replay_restored(&mut self) -> Result<(), TransferError> {
-        let Some(mut r) = self.replay_mut().take_if(|r| r.restored) else {
-            return Ok(());
-        };
-        r.restored = false;
-        let sent = self.resend(&r);
-        *self.replay_mut() = Some(r);
-        sent
-    }
+/// How a publisher sends what it kept again, in order, and wakes its
+/// readers: a topic's samples as they were, a frame rendered again
+/// (`Outbox::check_readers` and `replay_restored` call it). Public in name
+/// only: this module is the adapter's, so nothing outside implements it.
+pub trait Resend<K> {
+    /// Sends `r`'s samples again.
+    fn resend(&mut self, r: &Replay<K>) -> Result<(), TransferError>;
 }
 
 impl<T: bytemuck::Pod> Replay<T> {
