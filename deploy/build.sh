@@ -15,6 +15,50 @@
 # When something has to be built it says so first and lets cargo's progress
 # show (its bar on a terminal, one line per crate in a log); when everything
 # is up to date it prints nothing.
+# `up_to_date PROFILE FEATURE...` says whether $target/PROFILE already holds
+# what `build_binaries PROFILE FEATURE...` would build, newer than every
+# source, without building anything: its services' binaries, built with at
+# least those features (as its record says; a folder with every service's
+# binary and no record was built by `cargo build --workspace`, which has
+# them all). If not, `$not_up_to_date` says why.
+up_to_date() {
+  local profile="$1"
+  shift
+  local dir="$target/$profile" record="$target/$profile/.anticipate-features" had f d
+  local services=()
+  for d in "$root"/services/*/; do
+    d="$(basename "$d")"
+    if [ "$d" != ball-tracker ] || [[ " $* " == *" camera "* ]]; then services+=("$d"); fi
+  done
+  not_up_to_date=""
+  for d in "${services[@]}"; do
+    [ -x "$dir/$d" ] || { not_up_to_date="$dir has no $d"; return 1; }
+  done
+  local all=1
+  for d in "$root"/services/*/; do [ -x "$dir/$(basename "$d")" ] || all=0; done
+  if [ -f "$record" ]; then
+    had=" $(tr -s ' \n' '  ' < "$record") "
+  elif [ "$all" -eq 1 ]; then
+    had=" camera link view "
+  else
+    had=" "
+  fi
+  for f in "$@"; do
+    [ "$f" = core ] && continue
+    [[ "$had" == *" $f "* ]] || { not_up_to_date="$dir was built without $f"; return 1; }
+  done
+  local bins=()
+  for d in "${services[@]}"; do bins+=("$dir/$d"); done
+  # The oldest binary against every source: all must be newer.
+  local oldest
+  oldest="$(ls -tr "${bins[@]}" | head -n 1)"
+  if [ -n "$(find "$root/Cargo.toml" "$root/Cargo.lock" "$root/services" "$root/shared" "$root/deploy/scenarios" \
+      \( -name '*.rs' -o -name '*.toml' -o -name Cargo.lock -o -name '*.html' \) -newer "$oldest" -print -quit 2>/dev/null)" ]; then
+    not_up_to_date="the sources changed since $dir was built"
+    return 1
+  fi
+}
+
 build_binaries() {
   local profile="${1:-release}"
   [ $# -gt 0 ] && shift

@@ -31,12 +31,23 @@ done
 # The binaries of the `launch` profile (target/launch: our crates optimised
 # at level 1, the dependencies not at all but for those a tick runs through;
 # the first build quicker than release's, the same results; Cargo.toml says
-# what it costs);
-# ANTICIPATE_PROFILE=release for those the measurement scripts build.
-profile="${ANTICIPATE_PROFILE:-launch}"
+# what it costs), unless target/release already holds an up-to-date build
+# with what this run needs (deploy/install.sh's, or `cargo build --release
+# --workspace`): then that one, built for speed, with nothing to build;
+# ANTICIPATE_PROFILE=release for release in any case (built if it must be).
+profile="${ANTICIPATE_PROFILE:-}"
 case "$profile" in
-  launch|release) ;;
+  ""|launch|release) ;;
   *) echo "deploy/launch.sh: ANTICIPATE_PROFILE is $profile; it is launch (the default) or release" >&2; exit 2 ;;
 esac
-build_binaries "$profile" "${features[@]}"
+if [ -z "$profile" ] && up_to_date release "${features[@]}"; then
+  echo "deploy/launch.sh: using the release build in $target/release (up to date: nothing to build)" >&2
+  profile=release
+else
+  if [ -z "$profile" ] && [ -x "$target/release/anticipate" ]; then
+    echo "deploy/launch.sh: not using the release build in $target/release: $not_up_to_date (the first build, target/launch, is built instead; ANTICIPATE_PROFILE=release rebuilds release)" >&2
+  fi
+  profile="${profile:-launch}"
+  build_binaries "$profile" "${features[@]}"
+fi
 exec "$target/$profile/anticipate" launch --bin-dir "$target/$profile" "$@"

@@ -228,3 +228,81 @@ fn deploy_launch_runs_the_launch_profile_binaries() {
         String::from_utf8_lossy(&out.stderr)
     );
 }
+
+/// Contract: with no ANTICIPATE_PROFILE, deploy/launch.sh runs a release
+/// build it finds up to date (deploy/install.sh's, or `cargo build --release
+/// --workspace`'s: every service's binary) and builds nothing, saying so;
+/// one without a feature the run needs (as its record says) or older than
+/// the sources is not used, and it says why. cargo and the binaries are
+/// stubs here.
+#[test]
+fn deploy_launch_reuses_an_up_to_date_release_build() {
+    let tmp = tempdir();
+    let stubs = tmp.path().join("stubs");
+    std::fs::create_dir_all(&stubs).unwrap_or_else(|e| panic!("{e}"));
+    write_stub(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
+    let release = tmp.path().join("release");
+    let launch = tmp.path().join("launch");
+    for dir in [&release, &launch] {
+        std::fs::create_dir_all(dir).unwrap_or_else(|e| panic!("{e}"));
+    }
+    write_stub(&launch.join("anticipate"), "echo \"launch: $*\"");
+    let services = std::fs::read_dir(root().join("services")).unwrap_or_else(|e| panic!("{e}"));
+    for s in services.flatten() {
+        let name = s.file_name().to_string_lossy().into_owned();
+        let body = match name.as_str() {
+            "anticipate" => "echo \"release: $*\"",
+            _ => "true",
+        };
+        write_stub(&release.join(&name), body);
+    }
+    let calls = tmp.path().join("calls");
+    let run = |extra: &[&str]| {
+        let _ = std::fs::remove_file(&calls);
+        let out = Command::new(root().join("deploy/launch.sh"))
+            .args(["--lockstep", "--out", "o"])
+            .args(extra)
+            .env("CARGO_TARGET_DIR", tmp.path())
+            .env("CALLS", &calls)
+            .env("PATH", path_with_stubs(&stubs))
+            .env_remove("ANTICIPATE_PROFILE")
+            .output()
+            .unwrap_or_else(|e| panic!("deploy/launch.sh: {e}"));
+        let said = |b: &[u8]| String::from_utf8_lossy(b).into_owned();
+        let cargo = std::fs::read_to_string(&calls).unwrap_or_default();
+        (said(&out.stdout), said(&out.stderr), cargo)
+    };
+    // Every service's binary and no record: a `cargo build --workspace`.
+    let (stdout, stderr, cargo) = run(&["--listen", "tcp/127.0.0.1:7447"]);
+    assert!(
+        stdout.starts_with("release: launch --bin-dir"),
+        "{stdout}{stderr}"
+    );
+    assert!(stderr.contains("using the release build"), "{stderr}");
+    assert!(cargo.is_empty(), "built although up to date: {cargo}");
+    // A record without the link: the first build instead, and why.
+    std::fs::write(release.join(".anticipate-features"), "").unwrap_or_else(|e| panic!("{e}"));
+    let (stdout, stderr, cargo) = run(&["--listen", "tcp/127.0.0.1:7447"]);
+    assert!(
+        stdout.starts_with("launch: launch --bin-dir"),
+        "{stdout}{stderr}"
+    );
+    assert!(stderr.contains("was built without link"), "{stderr}");
+    assert!(cargo.contains("--profile launch"), "{cargo}");
+    // What the record has is enough for the report's run.
+    let (stdout, _, cargo) = run(&[]);
+    assert!(stdout.starts_with("release: launch --bin-dir"), "{stdout}");
+    assert!(cargo.is_empty(), "{cargo}");
+    // Binaries older than the sources are not used.
+    let old = Command::new("touch")
+        .args(["-d", "@0"])
+        .arg(release.join("world-simulator"))
+        .status();
+    assert!(old.is_ok_and(|s| s.success()));
+    let (stdout, stderr, _) = run(&[]);
+    assert!(
+        stdout.starts_with("launch: launch --bin-dir"),
+        "{stdout}{stderr}"
+    );
+    assert!(stderr.contains("the sources changed since"), "{stderr}");
+}
