@@ -239,41 +239,7 @@ impl InThread {
             lock(&self.status).fatal.get_or_insert(e);
         };
         let mut received = 0u64;
-        let me = self.session.zid().to_string();
-        let mut counts = vec![0u64; ports.len()];
-        let ack_keys: Vec<String> = ports
-            .iter()
-            .map(|p| key(&self.ns, &format!("meta/ack/{}/{me}", p.topic())))
-            .collect();
-        let ack = |i: usize, a: Ack| {
-            // Ahead of the samples in zenoh's queues; one lost under
-            // congestion is made good by the next.
-            let _ = self
-                .session
-                .put(&ack_keys[i], a.to_bytes())
-                .priority(Priority::InteractiveHigh)
-                .wait();
-        };
-        // A topic's newest count is also acknowledged when it is older
-        // than `ACK_AFTER` (not only every `ACK_EVERY` samples): on a
-        // lossy link fewer than `ACK_EVERY` of the sender's window may
-        // arrive, and without a word from here its window would stay shut.
-        let mut acked = vec![(0u64, Instant::now()); ports.len()];
-        let stale = |acked: &mut [(u64, Instant)], counts: &[u64], ports: &[Box<dyn InPort>]| {
-            for (i, p) in ports.iter().enumerate() {
-                if !self.follow && counts[i] > acked[i].0 && acked[i].1.elapsed() >= ACK_AFTER {
-                    let next_seq = p.next_seq();
-                    ack(
-                        i,
-                        Ack {
-                            count: counts[i],
-                            next_seq,
-                        },
-                    );
-                    acked[i] = (counts[i], Instant::now());
-                }
-            }
-        };
+        let mut acks = Acks::new(&self.session, &self.ns, &ports, self.follow);
         'run: while !self.stop.load(Ordering::Relaxed) {
             let first = match rx.recv_timeout(Duration::from_millis(100)) {
                 Ok(m) => m,
@@ -281,7 +247,7 @@ impl InThread {
                     if self.follow && lock(&self.status).launcher_gone {
                         break;
                     }
-                    stale(&mut acked, &counts, &ports);
+                    acks.stale(&ports);
                     continue;
                 }
                 Err(RecvTimeoutError::Disconnected) => break,
@@ -289,48 +255,11 @@ impl InThread {
             let mut next = Some(first);
             let mut batch = 0;
             while let Some(m) = next {
-                match m {
-                    Msg::TooLong(i, len, tag) => {
-                        let why = Refused::Type(format!(
-                            "a message of {len} bytes on {} tagged {:?}, longer than any of its samples",
-                            key(&self.ns, ports[i].topic()),
-                            String::from_utf8_lossy(&tag)
-                        ));
-                        self.refused(ports[i].topic(), &why);
-                    }
-                    Msg::Sample(i, bytes, tag) => {
-                        let pushed = ports[i].push(&bytes, &tag);
-                        if ports[i].topic() == topics::FRAME {
-                            room.release();
-                        }
-                        match pushed {
-                            Ok(Ok(())) => {
-                                received += 1;
-                                counts[i] += 1;
-                                if !self.follow && counts[i] % ACK_EVERY == 0 {
-                                    let next_seq = ports[i].next_seq();
-                                    ack(
-                                        i,
-                                        Ack {
-                                            count: counts[i],
-                                            next_seq,
-                                        },
-                                    );
-                                    acked[i] = (counts[i], Instant::now());
-                                }
-                            }
-                            Ok(Err(why)) => self.refused(ports[i].topic(), &why),
-                            Err(e) => {
-                                fail(format!("bridge: {e}"));
-                                break 'run;
-                            }
-                        }
-                    }
-                    Msg::Start => {
-                        if let Err(e) = node.signal(stage::START_EVENT) {
-                            fail(format!("bridge: {e}"));
-                            break 'run;
-                        }
+                match self.take(m, &node, &mut ports, &room, &mut acks) {
+                    Ok(taken) => received += u64::from(taken),
+                    Err(e) => {
+                        fail(format!("bridge: {e}"));
+                        break 'run;
                     }
                 }
                 batch += 1;
@@ -348,12 +277,124 @@ impl InThread {
                 fail(format!("bridge: {e}"));
                 break;
             }
-            stale(&mut acked, &counts, &ports);
+            acks.stale(&ports);
         }
         drop(subs);
         // The ports here close with the node; a tool reading them sees the
         // publishers go.
         drop(ports);
         drop(node);
+    }
+
+    /// One message from the link: a sample published here (true) or
+    /// refused, said and counted (false), the launcher's start passed on;
+    /// an error ends the link.
+    fn take(
+        &self,
+        m: Msg,
+        node: &Ipc,
+        ports: &mut [Box<dyn InPort>],
+        room: &FrameRoom,
+        acks: &mut Acks<'_>,
+    ) -> Result<bool, String> {
+        match m {
+            Msg::TooLong(i, len, tag) => {
+                let why = Refused::Type(format!(
+                    "a message of {len} bytes on {} tagged {:?}, longer than any of its samples",
+                    key(&self.ns, ports[i].topic()),
+                    String::from_utf8_lossy(&tag)
+                ));
+                self.refused(ports[i].topic(), &why);
+            }
+            Msg::Sample(i, bytes, tag) => {
+                let pushed = ports[i].push(&bytes, &tag);
+                if ports[i].topic() == topics::FRAME {
+                    room.release();
+                }
+                match pushed? {
+                    Ok(()) => {
+                        acks.taken(i, ports[i].next_seq());
+                        return Ok(true);
+                    }
+                    Err(why) => self.refused(ports[i].topic(), &why),
+                }
+            }
+            Msg::Start => node.signal(stage::START_EVENT).map_err(|e| e.to_string())?,
+        }
+        Ok(false)
+    }
+}
+
+/// The acknowledgements this side sends the sender over there, per topic
+/// (none when it follows a run as a tool's copy): every `ACK_EVERY` samples
+/// taken, and a topic's newest count also when it is older than
+/// `ACK_AFTER`: on a lossy link fewer than `ACK_EVERY` of the sender's
+/// window may arrive, and without a word from here its window would stay
+/// shut.
+struct Acks<'s> {
+    session: &'s zenoh::Session,
+    keys: Vec<String>,
+    /// Samples taken per topic.
+    counts: Vec<u64>,
+    /// The count last acknowledged per topic, and when.
+    acked: Vec<(u64, Instant)>,
+    off: bool,
+}
+
+impl<'s> Acks<'s> {
+    fn new(
+        session: &'s zenoh::Session,
+        ns: &Namespace,
+        ports: &[Box<dyn InPort>],
+        follow: bool,
+    ) -> Self {
+        let me = session.zid().to_string();
+        Self {
+            session,
+            keys: ports
+                .iter()
+                .map(|p| key(ns, &format!("meta/ack/{}/{me}", p.topic())))
+                .collect(),
+            counts: vec![0; ports.len()],
+            acked: vec![(0, Instant::now()); ports.len()],
+            off: follow,
+        }
+    }
+
+    /// Says that topic `i` has `counts[i]` samples taken, the next
+    /// expected `next_seq`.
+    fn send(&mut self, i: usize, next_seq: u64) {
+        let a = Ack {
+            count: self.counts[i],
+            next_seq,
+        };
+        // Ahead of the samples in zenoh's queues; one lost under
+        // congestion is made good by the next.
+        let _ = self
+            .session
+            .put(&self.keys[i], a.to_bytes())
+            .priority(Priority::InteractiveHigh)
+            .wait();
+        self.acked[i] = (self.counts[i], Instant::now());
+    }
+
+    /// One more sample of topic `i` taken.
+    fn taken(&mut self, i: usize, next_seq: u64) {
+        self.counts[i] += 1;
+        if !self.off && self.counts[i].is_multiple_of(ACK_EVERY) {
+            self.send(i, next_seq);
+        }
+    }
+
+    /// Acknowledges every topic whose newest count is older than `ACK_AFTER`.
+    fn stale(&mut self, ports: &[Box<dyn InPort>]) {
+        for (i, p) in ports.iter().enumerate() {
+            if !self.off
+                && self.counts[i] > self.acked[i].0
+                && self.acked[i].1.elapsed() >= ACK_AFTER
+            {
+                self.send(i, p.next_seq());
+            }
+        }
     }
 }
