@@ -49,11 +49,12 @@ up_to_date() {
   done
   local bins=()
   for d in "${services[@]}"; do bins+=("$dir/$d"); done
-  # The oldest binary against every source: all must be newer.
-  local oldest
-  oldest="$(ls -tr "${bins[@]}" | head -n 1)"
+  # The newest binary against every source, as build_binaries judges: cargo
+  # relinks only the binaries a change touches, so the others stay older.
+  local newest
+  newest="$(ls -t "${bins[@]}" | head -n 1)"
   if [ -n "$(find "$root/Cargo.toml" "$root/Cargo.lock" "$root/services" "$root/shared" "$root/deploy/scenarios" \
-      \( -name '*.rs' -o -name '*.toml' -o -name Cargo.lock -o -name '*.html' \) -newer "$oldest" -print -quit 2>/dev/null)" ]; then
+      \( -name '*.rs' -o -name '*.toml' -o -name Cargo.lock -o -name '*.html' \) -newer "$newest" -print -quit 2>/dev/null)" ]; then
     not_up_to_date="the sources changed since $dir was built"
     return 1
   fi

@@ -294,9 +294,11 @@ fn deploy_launch_reuses_an_up_to_date_release_build() {
     assert!(stdout.starts_with("release: launch --bin-dir"), "{stdout}");
     assert!(cargo.is_empty(), "{cargo}");
     // Binaries older than the sources are not used.
+    let bins = std::fs::read_dir(&release).unwrap_or_else(|e| panic!("{e}"));
+    let bins: Vec<_> = bins.flatten().map(|e| e.path()).collect();
     let old = Command::new("touch")
         .args(["-d", "@0"])
-        .arg(release.join("world-simulator"))
+        .args(&bins)
         .status();
     assert!(old.is_ok_and(|s| s.success()));
     let (stdout, stderr, _) = run(&[]);
