@@ -5,7 +5,9 @@
 //! nothing here names a topic but the two whose headers carry a count.
 
 use crate::graph::Pipeline;
-use crate::samples::{ControlSample, DriveSample, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED};
+use crate::samples::{
+    AdaptiveSample, ControlSample, DriveSample, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
+};
 use crate::topics::{self, Checks, Topic};
 use anticipate_model::camera::CameraTally;
 use anticipate_model::output::{CameraCounts, MissClassifier, TraceRow};
@@ -220,11 +222,11 @@ impl RowAssembler {
         if self.awaited & bit(T::INDEX) == 0 || !self.believe(T::INDEX, h.tick) {
             return;
         }
-        if T::NAME == topics::DRIVE {
+        if T::INDEX == DriveSample::INDEX {
             let missed = h.flags & FLAG_DEADLINE_MISSED != 0;
             self.misses.drive(h.tick, h.origin_ns, missed);
         }
-        if T::NAME == topics::ADAPTIVE && h.flags & FLAG_INPUT_REJECTED != 0 {
+        if T::INDEX == AdaptiveSample::INDEX && h.flags & FLAG_INPUT_REJECTED != 0 {
             self.inputs_rejected += 1;
         }
         if let Some(p) = self.slot(h.tick) {

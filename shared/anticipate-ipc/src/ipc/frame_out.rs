@@ -281,40 +281,12 @@ impl Resend<KeptFrame> for FrameOutbox {
         self.own.camera = Some(renderer);
         sent
     }
-}
-
-/// The frame topic as a stage's runner sees its output: every frame wakes
-/// its readers when it is sent, so a flush only looks for a restarted
-/// reader (lock-step with `with_replay`).
-impl super::Output for FrameOutbox {
-    fn guard(&mut self) -> Result<(), TransferError> {
-        self.check_readers()
-    }
-    fn flush(&mut self) -> Result<(), TransferError> {
+    /// Every frame wakes its readers when it is sent, so a batch's end only
+    /// looks for a restarted reader (lock-step with `with_replay`).
+    fn end_batch(&mut self) -> Result<(), TransferError> {
         if std::mem::take(&mut self.pending) && self.lock_step {
             self.check_readers()?;
         }
         Ok(())
-    }
-    fn seq(&self) -> u64 {
-        self.seq
-    }
-    fn resume_seq(&mut self, seq: u64) {
-        self.seq = seq;
-    }
-    fn finish(&mut self) {
-        self.last_sent = true;
-    }
-    fn sent_last(&self) -> bool {
-        self.last_sent
-    }
-    fn lossless_readers(&self) -> usize {
-        self.lossless_subscribers()
-    }
-    fn kept(&self) -> Vec<u8> {
-        self.replay.as_ref().map(Replay::bytes).unwrap_or_default()
-    }
-    fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String> {
-        Outbox::restore_kept(self, bytes)
     }
 }

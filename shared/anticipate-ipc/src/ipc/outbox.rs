@@ -317,6 +317,9 @@ impl<T: Topic> Resend<T> for Outbox<T> {
         }
         self.notify()
     }
+    fn end_batch(&mut self) -> Result<(), TransferError> {
+        self.flush()
+    }
 }
 
 #[cfg(test)]

@@ -38,13 +38,17 @@ pub struct Replay<T> {
 /// A topic's subscribers, as its `list_subscribers` gives them.
 pub(super) type List<'a> = &'a dyn Fn(EachSubscriber<'_>);
 
-/// How a publisher sends what it kept again, in order, and wakes its
-/// readers: a topic's samples as they were, a frame rendered again
-/// (`Outbox::check_readers` and `replay_restored` call it). Public in name
-/// only: this module is the adapter's, so nothing outside implements it.
+/// What a payload's publisher does its own way: send what it kept again, in
+/// order, and wake its readers (a topic's samples as they were, a frame
+/// rendered again: `Outbox::check_readers` and `replay_restored` call it),
+/// and end a batch (`Output::flush`). Public in name only: this module is
+/// the adapter's, so nothing outside implements it.
 pub trait Resend<K> {
     /// Sends `r`'s samples again.
     fn resend(&mut self, r: &Replay<K>) -> Result<(), TransferError>;
+    /// Ends a batch: wakes the readers of what was sent (unless each send
+    /// did) and, in lock-step, looks for a restarted reader.
+    fn end_batch(&mut self) -> Result<(), TransferError>;
 }
 
 impl<T: bytemuck::Pod> Replay<T> {

@@ -1,9 +1,9 @@
 //! Waiting: what a stage's runner sees of its ports (`Input`, `Output`),
 //! what a wait loop can sleep on (`Wakeable`), and the loop itself.
 
+use super::replay::Resend;
 use super::{ConnectError, Inbox, Ipc2, Outbox, Payload, ReadPosition, SignalInbox, TransferError};
 use super::{orphaned, pending_signal};
-use crate::topics::Topic;
 use iceoryx2::prelude::*;
 use std::time::{Duration, Instant};
 
@@ -108,12 +108,17 @@ pub trait Output {
     fn restore_kept(&mut self, bytes: &[u8]) -> Result<(), String>;
 }
 
-impl<T: Topic + ZeroCopySend> Output for Outbox<T> {
+/// Every payload's publisher, as a stage's runner sees it (a batch ends as
+/// the payload's `Resend::end_batch` says).
+impl<P: Payload> Output for Outbox<P>
+where
+    Self: Resend<P::Kept>,
+{
     fn guard(&mut self) -> Result<(), TransferError> {
         self.check_readers()
     }
     fn flush(&mut self) -> Result<(), TransferError> {
-        Outbox::flush(self)
+        self.end_batch()
     }
     fn seq(&self) -> u64 {
         Outbox::seq(self)
