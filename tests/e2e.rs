@@ -25,6 +25,7 @@ mod pipeline;
 mod realtime;
 mod replay;
 mod restart;
+mod ros2;
 mod systemd;
 mod tools;
 mod trust;

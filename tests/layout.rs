@@ -145,6 +145,70 @@ fn the_contract_crate_names_no_transport_and_its_modules_form_no_circle() {
     assert_eq!(imports("graph"), ["topics"]);
 }
 
+/// Each transport behind one crate: the manifests that name zenoh, the web
+/// server and DDS are the bridge's, the view's and the ROS 2 crate's only
+/// (iceoryx2 the contract's derive and the adapter's), and without the
+/// ROS 2 crate's feature `dds` nothing of DDS is built.
+#[test]
+fn each_transport_is_named_by_one_crate_and_dds_is_behind_a_feature() {
+    let owners = [
+        ("zenoh", "anticipate-bridge"),
+        ("axum", "anticipate-view"),
+        ("ros2-client", "anticipate-ros2"),
+        ("rustdds", "anticipate-ros2"),
+    ];
+    let mut manifests = Vec::new();
+    for dir in ["shared", "services"] {
+        for e in std::fs::read_dir(root().join(dir))
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let m = e.path().join("Cargo.toml");
+            if m.is_file() {
+                manifests.push(m);
+            }
+        }
+    }
+    assert!(manifests.len() > 10, "{manifests:?}");
+    for m in &manifests {
+        let text = std::fs::read_to_string(m).unwrap_or_default();
+        let crate_name = m
+            .parent()
+            .and_then(|p| p.file_name())
+            .and_then(|n| n.to_str())
+            .unwrap_or_default();
+        // Normal dependencies only (a test may name what it checks against).
+        let mut section = "";
+        for line in text.lines().map(str::trim_start) {
+            if line.starts_with('[') {
+                section = line;
+                continue;
+            }
+            for (dep, owner) in owners {
+                let names =
+                    line.starts_with(&format!("{dep} ")) || line.starts_with(&format!("{dep}."));
+                assert!(
+                    !names || section != "[dependencies]" || crate_name == owner,
+                    "{} names {dep}, which is {owner}'s",
+                    m.display()
+                );
+            }
+        }
+    }
+    let without = normal_dependencies("anticipate-ros2", &["--no-default-features"]);
+    assert!(
+        without.contains("anticipate-contract"),
+        "unexpected: {without}"
+    );
+    assert!(
+        !without.lines().any(|l| l.starts_with("rustdds ")),
+        "{without}"
+    );
+    let with = normal_dependencies("anticipate-ros2", &["--features", "dds"]);
+    assert!(with.lines().any(|l| l.starts_with("rustdds ")), "{with}");
+}
+
 /// `cargo tree -e normal` of one package of the workspace, one crate a line.
 fn normal_dependencies(package: &str, extra: &[&str]) -> String {
     let out = anticipate_tests::cargo()

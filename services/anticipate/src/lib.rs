@@ -55,6 +55,8 @@ pub enum Command {
     #[cfg(not(feature = "view"))]
     #[command(disable_help_flag = true)]
     View(NotBuilt),
+    /// Publish a running pipeline's topics on ROS 2 as stock messages (sensor_msgs, geometry_msgs), over DDS.
+    Ros2(anticipate_ros2::Ros2Args),
     /// Render the report's figures as PNG from a run's output folder or an MCAP recording.
     Plot(plot::PlotArgs),
     /// Match detected events to the true changes: delays, misses, false alarms, precision, recall, F1.
@@ -179,6 +181,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::View(args) => view::run(&args),
         #[cfg(not(feature = "view"))]
         Command::View(_) => Err(NotBuilt::error("view", "live view")),
+        Command::Ros2(args) => anticipate_ros2::run(&args),
         Command::Score(args) => score_cmd::run(&args),
         Command::Latency(args) => latency::run(&args),
         Command::Sweep(args) => sweep::run(&args),

@@ -1,0 +1,126 @@
+//! `anticipate ros2`: a running pipeline's topics on ROS 2, as stock
+//! messages (`sensor_msgs`, `geometry_msgs`; the mapping is msgs.rs and
+//! docs/ros2.md). A tool like `view` and `record`: it attaches to a run on
+//! this host (or, with `--connect`, to another host's launcher), reads every
+//! topic lossily (with `--lossless`, in lock-step, every sample) and
+//! publishes each sample as it comes under `--prefix` over DDS, which rclpy,
+//! rviz, Foxglove's ROS 2 bridge and `ros2 bag record` read.
+//!
+//! DDS (ros2-client on RustDDS, pure Rust) is behind the feature `dds`:
+//! without it the options parse and the command fails naming how to build
+//! it. DDS discovers its peers by multicast: docs/ros2.md says how to keep
+//! it inside a network namespace.
+
+pub mod msgs;
+#[cfg(feature = "dds")]
+mod out;
+
+use anticipate_contract::failure::Failure;
+use anticipate_contract::topics::{DEFAULT_NAMESPACE, Namespace};
+
+/// `anticipate ros2`.
+#[derive(Debug, clap::Args)]
+pub struct Ros2Args {
+    /// Namespace of the pipeline to publish.
+    #[arg(long, value_name = "NS", default_value = DEFAULT_NAMESPACE)]
+    pub namespace: Namespace,
+    /// A pipeline on another host.
+    #[command(flatten)]
+    pub remote: anticipate_bridge::ConnectArgs,
+    /// The ROS 2 namespace of our topics (`<prefix>/drive`, `<prefix>/events`, ...).
+    #[arg(long, value_name = "NAME", default_value = "/anticipate")]
+    pub prefix: String,
+    /// The ROS 2 domain (DDS domain id), as ROS_DOMAIN_ID.
+    #[arg(long, value_name = "ID", env = "ROS_DOMAIN_ID", default_value_t = 0)]
+    pub ros_domain_id: u16,
+    /// Seconds to wait for the pipeline to appear (and, with
+    /// --wait-for-subscribers, for the subscribers).
+    #[arg(long, value_name = "S", default_value_t = 30.0)]
+    pub wait_s: f64,
+    /// Before attaching to the run, wait until this many ROS 2
+    /// subscriptions (summed over our topics) have matched, e.g. for a
+    /// lock-step run that should reach a listener from its first tick.
+    #[arg(long, value_name = "N", default_value_t = 0)]
+    pub wait_for_subscribers: usize,
+    /// Read every sample (a lock-step run waits for this tool; start the
+    /// launcher with --wait-for-tools 1). DDS still delivers the states and
+    /// frames best effort.
+    #[arg(long)]
+    pub lossless: bool,
+}
+
+/// `anticipate ros2`.
+pub fn run(args: &Ros2Args) -> Result<(), Failure> {
+    check(args)?;
+    #[cfg(feature = "dds")]
+    return out::run(args);
+    #[cfg(not(feature = "dds"))]
+    Err(Failure::usage(anyhow::anyhow!(
+        "this build of anticipate has no ROS 2 (`anticipate ros2`, DDS): deploy/install.sh builds everything, or cargo build --release -p anticipate"
+    )))
+}
+
+/// The options a build without DDS refuses as well.
+fn check(args: &Ros2Args) -> Result<(), Failure> {
+    let p = &args.prefix;
+    let ok_char = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '/';
+    let ok = p.starts_with('/')
+        && p.chars().all(ok_char)
+        && !p.contains("//")
+        && p.split('/')
+            .all(|s| !s.starts_with(|c: char| c.is_ascii_digit()));
+    if !ok {
+        return Err(Failure::usage(anyhow::anyhow!(
+            "--prefix {p:?} is not a ROS 2 namespace: it starts with /, and each of its names is of letters, digits and _ and does not start with a digit"
+        )));
+    }
+    let w = args.wait_s;
+    if !(0.0..1e9).contains(&w) {
+        return Err(Failure::usage(anyhow::anyhow!(
+            "--wait-s must be a number of seconds of at least 0, not {w}"
+        )));
+    }
+    if args.ros_domain_id > 232 {
+        return Err(Failure::usage(anyhow::anyhow!(
+            "--ros-domain-id {} is not a DDS domain of ROS 2 (0 to 232)",
+            args.ros_domain_id
+        )));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    #[derive(clap::Parser)]
+    struct Cli {
+        #[command(flatten)]
+        a: Ros2Args,
+    }
+
+    fn args(extra: &[&str]) -> Ros2Args {
+        let mut v = vec!["ros2"];
+        v.extend_from_slice(extra);
+        Cli::parse_from(v).a
+    }
+
+    #[test]
+    fn a_prefix_that_is_no_ros_namespace_is_refused_naming_it() {
+        for bad in ["anticipate", "/a//b", "/a-b", "/1a", "/a b"] {
+            let Err(e) = check(&args(&["--prefix", bad])) else {
+                panic!("{bad} taken")
+            };
+            assert_eq!(e.code, 2);
+            assert!(
+                e.error.to_string().contains(&format!("{bad:?}")),
+                "{bad}: {}",
+                e.error
+            );
+        }
+        for good in ["/anticipate", "/robot1/anticipate", "/a_b/"] {
+            assert!(check(&args(&["--prefix", good])).is_ok(), "{good}");
+        }
+    }
+}
