@@ -5,6 +5,7 @@
 //! chunk compression the project or a common MCAP writer uses (chunks.rs);
 //! nothing a recording declares is believed (mcap_read.rs).
 
+pub mod bag;
 pub mod chunks;
 pub mod mcap_read;
 pub mod record;

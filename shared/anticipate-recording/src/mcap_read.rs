@@ -21,9 +21,10 @@ fn record_limit(bytes: &[u8]) -> usize {
     bytes.len().max(frame + (1 << 20))
 }
 
-/// Every record of the file `bytes`, those of its chunks in their place.
+/// Every record of a file, those of its chunks in their place, read as
+/// they are needed (from memory, or from a file a piece at a time).
 pub struct Records<'a> {
-    rest: &'a [u8],
+    rest: Box<dyn std::io::Read + 'a>,
     reader: LinearReader,
     failed: bool,
     /// A decompressor mcap would not take (first thing `next` says).
@@ -32,7 +33,19 @@ pub struct Records<'a> {
 
 /// The records of `bytes` (an MCAP file, magic and all).
 pub fn records(bytes: &[u8]) -> Records<'_> {
-    let limit = record_limit(bytes);
+    reading(Box::new(bytes), record_limit(bytes))
+}
+
+/// The records of an MCAP file `len` bytes long read from `from` as they
+/// are needed: a recording larger than memory (a rosbag2 file of a camera)
+/// is never read whole.
+pub fn records_from<'a>(from: impl std::io::Read + 'a, len: u64) -> Records<'a> {
+    let frame = anticipate_model::camera::MAX_FRAME_BYTES;
+    let limit = usize::try_from(len.max(frame + (1 << 20))).unwrap_or(usize::MAX);
+    reading(Box::new(from), limit)
+}
+
+fn reading<'a>(rest: Box<dyn std::io::Read + 'a>, limit: usize) -> Records<'a> {
     let options = LinearReaderOptions::default().with_record_length_limit(limit);
     let mut reader = LinearReader::new_with_options(options);
     // Every build reads both (chunks.rs); a build with the `zstd` feature
@@ -43,7 +56,7 @@ pub fn records(bytes: &[u8]) -> Records<'_> {
     let registered =
         registered.and_then(|()| reader.add_decompressor(crate::chunks::WholeChunk::zstd(limit)));
     Records {
-        rest: bytes,
+        rest,
         reader,
         failed: false,
         setup: registered.err(),
@@ -64,10 +77,20 @@ impl Iterator for Records<'_> {
         while let Some(event) = self.reader.next_event() {
             let r = match event {
                 Ok(LinearReadEvent::ReadRequest(need)) => {
-                    let n = need.min(self.rest.len());
-                    self.reader.insert(n).copy_from_slice(&self.rest[..n]);
-                    self.reader.notify_read(n);
-                    self.rest = &self.rest[n..];
+                    let buf = self.reader.insert(need);
+                    let read = loop {
+                        match self.rest.read(buf) {
+                            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
+                            r => break r,
+                        }
+                    };
+                    match read {
+                        Ok(n) => self.reader.notify_read(n),
+                        Err(e) => {
+                            self.failed = true;
+                            return Some(Err(McapError::Io(e)));
+                        }
+                    }
                     continue;
                 }
                 Ok(LinearReadEvent::Record { data, opcode }) => {
@@ -158,9 +181,14 @@ impl<'a> Walk<'a> {
 
 /// The messages of `bytes` with their channels, in file order.
 pub fn messages(bytes: &[u8]) -> impl Iterator<Item = McapResult<Message<'static>>> + '_ {
+    paired(records(bytes))
+}
+
+/// The messages of `records` with their channels, in file order.
+pub fn paired<'a>(records: Records<'a>) -> impl Iterator<Item = McapResult<Message<'static>>> + 'a {
     let mut schemas: HashMap<u16, Arc<Schema<'static>>> = HashMap::new();
     let mut channels: HashMap<u16, Arc<Channel<'static>>> = HashMap::new();
-    records(bytes).filter_map(move |r| match r {
+    records.filter_map(move |r| match r {
         Err(e) => Some(Err(e)),
         Ok(Record::Schema { header, data }) => {
             let s = Schema {
