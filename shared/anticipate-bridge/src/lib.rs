@@ -250,6 +250,7 @@ mod tests {
                 method: "paper".into(),
                 camera: false,
                 metres_per_pixel: None,
+                ground_truth: true,
             },
             scenario: String::new(),
             lockstep: true,

@@ -72,6 +72,7 @@ impl Link {
         // This process is part of the launcher's run, camera or not.
         let pipeline = Pipeline {
             camera: camera.is_some(),
+            ..Pipeline::of_run(&facts.run)
         };
         let mut out = Vec::new();
         let mut inn = Vec::new();

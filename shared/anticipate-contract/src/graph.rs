@@ -25,39 +25,67 @@ pub enum When {
     Camera,
     /// Only when it has none (the report's experiment as printed).
     NoCamera,
+    /// Only when the world is simulated (no `[source]`).
+    Simulated,
+    /// Only when the frames come from outside (`[source]`: a bag).
+    Source,
 }
 
 impl When {
-    /// Whether it holds in a run with the camera `camera` on or off.
-    pub const fn holds(self, camera: bool) -> bool {
+    /// Whether it holds in a run of pipeline `p`.
+    pub const fn holds(self, p: Pipeline) -> bool {
         match self {
             Self::Always => true,
-            Self::Camera => camera,
-            Self::NoCamera => !camera,
+            Self::Camera => p.camera,
+            Self::NoCamera => !p.camera,
+            Self::Simulated => p.simulated,
+            Self::Source => !p.simulated,
         }
     }
 }
 
-/// One of the two pipelines `GRAPH` describes: the report's, or the one
-/// with the camera and its tracker. A run's is its scenario's
-/// (`Pipeline::of`); whoever reads the scenario says it, and every question
-/// about the graph is asked of it.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+/// One of the three pipelines `GRAPH` describes: the report's, the one
+/// with the camera and its tracker, and the one whose frames come from
+/// outside (a bag: `camera-source` instead of `world-simulator`, no ground
+/// truth). A run's is its scenario's (`Pipeline::of`); whoever reads the
+/// scenario says it, and every question about the graph is asked of it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Pipeline {
     /// With the camera and its tracker.
     pub camera: bool,
+    /// With `world-simulator` (and so `drive` and `truth`, the ground
+    /// truth); false: `camera-source` gives the frames.
+    pub simulated: bool,
+}
+
+impl Default for Pipeline {
+    fn default() -> Self {
+        Self::REPORT
+    }
 }
 
 impl Pipeline {
     /// The report's pipeline (no `[camera]`).
-    pub const REPORT: Self = Self { camera: false };
+    pub const REPORT: Self = Self {
+        camera: false,
+        simulated: true,
+    };
     /// The pipeline with the camera and its tracker.
-    pub const CAMERA: Self = Self { camera: true };
+    pub const CAMERA: Self = Self {
+        camera: true,
+        simulated: true,
+    };
+    /// The camera's pipeline on frames from outside (`[source]`).
+    pub const RECORDED: Self = Self {
+        camera: true,
+        simulated: false,
+    };
 
     /// The pipeline of a run of `scenario`.
     pub fn of(scenario: &anticipate_model::Scenario) -> Self {
         Self {
             camera: scenario.camera.is_some(),
+            simulated: scenario.source.is_none(),
         }
     }
 
@@ -66,12 +94,26 @@ impl Pipeline {
     pub fn of_run(info: &anticipate_model::output::RunInfo) -> Self {
         Self {
             camera: info.camera,
+            simulated: info.ground_truth || !info.camera,
         }
+    }
+
+    /// The pipeline of a run's facts, if a tool has them (the report's
+    /// without).
+    pub fn of_facts(info: Option<&anticipate_model::output::RunInfo>) -> Self {
+        info.map_or(Self::REPORT, Self::of_run)
+    }
+
+    /// The topic a tool reads last when it attaches (a lock-step launcher
+    /// waiting for tools counts them there): the first the pipeline writes,
+    /// `drive`, or `measured` without a simulated world.
+    pub fn attach_topic(self) -> &'static str {
+        self.topics().next().unwrap_or(DRIVE)
     }
 
     /// Its rows, in start order.
     pub fn rows(self) -> impl Iterator<Item = &'static Row> {
-        GRAPH.iter().filter(move |r| r.when.holds(self.camera))
+        GRAPH.iter().filter(move |r| r.when.holds(self))
     }
 
     /// Its services, in start order.
@@ -81,7 +123,7 @@ impl Pipeline {
 
     /// The topics `row` reads in it, in row order.
     pub fn reads(self, row: &'static Row) -> impl Iterator<Item = &'static Read> {
-        row.reads.iter().filter(move |r| r.when.holds(self.camera))
+        row.reads.iter().filter(move |r| r.when.holds(self))
     }
 
     /// The topics `row` writes in it (`frame` only with the camera).
@@ -241,19 +283,29 @@ const fn delayed(topic: &'static str, when: When) -> Read {
     }
 }
 
+/// The loop's feedback to its source: u(k) moves the world (or, open loop
+/// on a bag, paces it) to tick k + 1.
+const FEEDBACK: Read = Read {
+    topic: CONTROL,
+    role: Role::Feedback,
+    same_tick: false,
+    when: When::Always,
+};
+
 /// The pipeline of the report's figure 1, in start order, with the camera's
 /// tracker where the camera puts it.
-pub const GRAPH: [Row; 6] = [
+pub const GRAPH: [Row; 7] = [
     Row {
         service: "world-simulator",
-        reads: &[Read {
-            topic: CONTROL,
-            role: Role::Feedback,
-            same_tick: false,
-            when: When::Always,
-        }],
+        reads: &[FEEDBACK],
         writes: &[DRIVE, TRUTH, FRAME],
-        when: When::Always,
+        when: When::Simulated,
+    },
+    Row {
+        service: "camera-source",
+        reads: &[FEEDBACK],
+        writes: &[FRAME],
+        when: When::Source,
     },
     Row {
         service: "ball-tracker",
@@ -453,7 +505,31 @@ mod tests {
         assert_eq!(p.writer_of(FRAME), None, "no frames without the camera");
         assert_eq!(BOTH[1].readers_of("world-simulator"), ["ball-tracker"]);
         assert!(!p.services().any(|s| s == "ball-tracker"));
-        assert_eq!(cam.services().count(), SERVICES.len());
+        assert_eq!(cam.services().count(), SERVICES.len() - 1);
+        assert!(!cam.services().any(|s| s == "camera-source"));
+    }
+
+    /// On frames from outside `camera-source` is the source instead of the
+    /// world: no `drive`, no `truth`, and the rest as with the camera.
+    #[test]
+    fn frames_from_outside_replace_the_world_and_its_ground_truth() {
+        let r = Pipeline::RECORDED;
+        let sources: Vec<_> = r.rows().filter(|row| r.is_source(row)).collect();
+        assert_eq!(sources.len(), 1);
+        assert_eq!(sources[0].service, "camera-source");
+        assert!(!r.services().any(|s| s == "world-simulator"));
+        assert_eq!(r.writer_of(FRAME), Some("camera-source"));
+        assert_eq!(r.writer_of(DRIVE), None);
+        assert_eq!(r.writer_of(TRUTH), None);
+        assert_eq!(r.attach_topic(), MEASURED);
+        assert_eq!(Pipeline::CAMERA.attach_topic(), DRIVE);
+        let cam: Vec<_> = Pipeline::CAMERA
+            .services()
+            .filter(|s| *s != "world-simulator")
+            .collect();
+        let rec: Vec<_> = r.services().filter(|s| *s != "camera-source").collect();
+        assert_eq!(cam, rec);
+        assert_eq!(r.readers_of("anticipating-response"), ["camera-source"]);
     }
 
     /// docs/topics.md's table says who publishes and who reads each topic:
@@ -595,11 +671,11 @@ impl Plan {
 
     /// The services of the run's pipeline of one placement, in graph order.
     pub fn services(&self, p: Placement) -> impl Iterator<Item = &'static str> + '_ {
-        let camera = self.pipeline.camera;
+        let pipeline = self.pipeline;
         GRAPH
             .iter()
             .zip(&self.placements)
-            .filter(move |(r, q)| **q == p && r.when.holds(camera))
+            .filter(move |(r, q)| **q == p && r.when.holds(pipeline))
             .map(|(r, _)| r.service)
     }
 

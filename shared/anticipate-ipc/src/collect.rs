@@ -95,6 +95,9 @@ pub struct RowAssembler {
     /// With the camera: what the tracker made of the frames of the rows
     /// released.
     camera: Option<CameraTally>,
+    /// Whether the rows have a ground truth (`drive`, `truth`); without, x
+    /// and theta are NaN (not known) and the segment 0.
+    truth: bool,
 }
 
 /// The topics of `pipeline` whose rows wait for them: those with a sample
@@ -125,6 +128,7 @@ impl RowAssembler {
             awaited: awaited(Pipeline::REPORT),
             newest: [None; TOPICS],
             camera: None,
+            truth: true,
         }
     }
 
@@ -134,6 +138,7 @@ impl RowAssembler {
     pub fn with_pipeline(mut self, pipeline: Pipeline) -> Self {
         self.awaited = awaited(pipeline);
         self.camera = pipeline.camera.then(CameraTally::default);
+        self.truth = pipeline.simulated;
         self
     }
 
@@ -289,6 +294,10 @@ impl RowAssembler {
         let mut row = p.row;
         row.tick = tick;
         row.t_s = tick as f64 / self.rate_hz;
+        if !self.truth {
+            row.x = State::from([f64::NAN; 4]);
+            row.theta = Params::from([f64::NAN; 2]);
+        }
         if let (Some(tally), Some((measured, found))) = (&mut self.camera, p.tracked) {
             tally.add(&measured, &row.x, found);
         }

@@ -34,6 +34,9 @@ pub struct Collector {
     readers: Vec<Box<dyn Reader>>,
     /// The run's pipeline.
     pipeline: Pipeline,
+    /// Without a simulated world: the `drive` topic held open for the
+    /// run's facts.
+    _facts: Option<Inbox<crate::samples::DriveSample>>,
 }
 
 /// One of the collector's subscribers, whatever its topic's sample type.
@@ -176,13 +179,21 @@ impl Collector {
             failed: None,
         };
         topics::visit(&mut s);
-        match s.failed {
-            Some(e) => Err(e),
-            None => Ok(Self {
-                readers: s.readers,
-                pipeline,
-            }),
+        if let Some(e) = s.failed {
+            return Err(e);
         }
+        // The run's facts travel on `drive`'s attributes (`Ipc::run_info`):
+        // a run without a simulated world has no `drive` to read, so the
+        // launcher holds the topic open for them.
+        let facts = match pipeline.simulated {
+            true => None,
+            false => Some(ipc.subscribe::<crate::samples::DriveSample>("facts", false, true)?),
+        };
+        Ok(Self {
+            readers: s.readers,
+            pipeline,
+            _facts: facts,
+        })
     }
 
     /// The run's pipeline, whose topics it reads.
@@ -215,10 +226,8 @@ impl Collector {
         if let Some(m) = missing_here(plan, true, |t| Some(ports(t)), |t| self.service_of(t)) {
             return Some(m);
         }
-        let drive = self
-            .ports()
-            .into_iter()
-            .find(|p| p.topic() == topics::DRIVE)?;
+        let attach = self.pipeline.attach_topic();
+        let drive = self.ports().into_iter().find(|p| p.topic() == attach)?;
         let drive_readers = plan.readers_here(drive.topic(), true).len();
         (drive.subscribers() < drive_readers + tools).then(|| Missing {
             service: "the tools (--wait-for-tools)",

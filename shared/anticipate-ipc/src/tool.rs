@@ -46,9 +46,7 @@ pub fn check_topic_in_run(ipc: &Ipc, ns: &Namespace, topic: &str) -> Result<(), 
     let Ok(Some(info)) = ipc.run_info() else {
         return Ok(());
     };
-    let run = crate::graph::Pipeline {
-        camera: info.camera,
-    };
+    let run = crate::graph::Pipeline::of_run(&info);
     let known = crate::topics::ALL.contains(&topic) || topic == crate::topics::FRAME;
     // An unknown name is the caller's own error (it names every topic).
     if !known || run.rows().any(|r| run.writes(r).any(|w| w == topic)) {
@@ -220,6 +218,7 @@ mod tests {
             method: "paper".to_owned(),
             camera: false,
             metres_per_pixel: None,
+            ground_truth: true,
         };
         let stamps = Stamps::new(Some(&info));
         let origin = crate::clock::now_ns();

@@ -37,6 +37,27 @@ pub struct Scenario {
     /// present, it sees the ball through a camera's frames and a tracker.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub camera: Option<crate::camera::CameraConfig>,
+    /// `[source]`: absent (default), `world-simulator` simulates the
+    /// world and renders the camera's frames; present, the frames come from
+    /// outside (a rosbag2 recording) and the run has no ground truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source: Option<SourceConfig>,
+}
+
+/// `[source]`: where the camera's frames come from when no process of ours
+/// simulates the world (docs/ros2.md). The run then has no ground truth:
+/// no `drive`, no `truth`, and `[world]` is not used.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SourceConfig {
+    /// A rosbag2 MCAP file, run open loop in lock-step (`launch --bag`).
+    pub bag: std::path::PathBuf,
+    /// Its camera's `sensor_msgs/msg/Image` topic.
+    pub camera_topic: String,
+    /// Its `geometry_msgs/msg/Vector3Stamped` control topic: what moved
+    /// the camera (none: it stood still).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub control_topic: Option<String>,
 }
 
 /// `[time]`: the sampling clock.
@@ -442,9 +463,37 @@ impl Scenario {
             ));
         }
         match &self.camera {
-            Some(cam) => cam.validate(&c),
-            None => Ok(()),
+            Some(cam) => cam.validate(&c)?,
+            None => {
+                if self.source.is_some() {
+                    return Err(c.bad(
+                        "source",
+                        "a bag".into(),
+                        "needs a [camera] (its metres a pixel and its tracker)",
+                    ));
+                }
+            }
         }
+        if let Some(src) = &self.source {
+            for (key, t) in [
+                ("source.camera_topic", Some(&src.camera_topic)),
+                ("source.control_topic", src.control_topic.as_ref()),
+            ] {
+                if let Some(t) = t
+                    && !(t.starts_with('/')
+                        && t.len() > 1
+                        && t.chars()
+                            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/'))
+                {
+                    return Err(c.bad(
+                        key,
+                        format!("{t:?}"),
+                        "must be a ROS 2 topic name (/, then letters, digits, _ and /)",
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// The world's values: gravity and every plane.

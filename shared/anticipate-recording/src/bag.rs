@@ -348,6 +348,15 @@ impl Frames {
     }
 }
 
+impl fmt::Debug for Frames {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.debug_struct("Frames")
+            .field("file", &self.file)
+            .field("camera", &self.camera)
+            .finish_non_exhaustive()
+    }
+}
+
 impl Iterator for Frames {
     type Item = Result<BagFrame, BagError>;
 

@@ -52,6 +52,7 @@ fn load_dir(dir: &Path) -> Result<RunData, Failure> {
         camera: summary.camera.is_some(),
         // summary.json does not say it; nothing read from a run folder needs it.
         metres_per_pixel: None,
+        ground_truth: summary.ground_truth,
     };
     Ok(RunData {
         rows,

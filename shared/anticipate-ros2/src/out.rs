@@ -229,9 +229,7 @@ pub(super) fn run(args: &Ros2Args) -> Result<(), Failure> {
     let until = Instant::now() + Duration::from_secs_f64(args.wait_s);
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
     let (ipc, info) = attach(&args.namespace, until)?;
-    let pipeline = Pipeline {
-        camera: info.as_ref().is_some_and(|i| i.camera),
-    };
+    let pipeline = Pipeline::of_facts(info.as_ref());
     let base = match info.as_ref() {
         Some(i) if i.mode == anticipate_model::output::RunMode::LockStep => TimeBase::LockStep {
             period_ns: (1e9 / i.rate_hz).round() as u64,
@@ -247,15 +245,15 @@ pub(super) fn run(args: &Ros2Args) -> Result<(), Failure> {
             .max(Duration::from_secs(1))
     });
     // The publishers first (a listener may match them while we wait), then
-    // the readers, `drive` last: a lock-step launcher waiting for tools
-    // starts when a lossless reader reads `drive`.
+    // the readers, the pipeline's first topic (`drive`) last: a lock-step
+    // launcher waiting for tools starts when a lossless reader reads it.
     let in_run: Vec<&str> = pipeline.topics().collect();
     let mut names: Vec<&str> = topics::ALL
         .iter()
         .copied()
         .filter(|n| in_run.contains(n))
         .collect();
-    names.sort_by_key(|n| *n == topics::DRIVE);
+    names.sort_by_key(|n| *n == pipeline.attach_topic());
     let frame = match pipeline.camera {
         true => Some(ros.add(&args.prefix, &msgs::FRAME_TOPIC)?),
         false => None,

@@ -175,9 +175,7 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
     let mut channels = Vec::new();
     // The run's topics (its facts say whether it has the camera's), each
     // with the channel id of its place in the registry.
-    let pipeline = anticipate_contract::graph::Pipeline {
-        camera: info.as_ref().is_some_and(|i| i.camera),
-    };
+    let pipeline = anticipate_contract::graph::Pipeline::of_facts(info.as_ref());
     let in_run: Vec<&str> = pipeline.topics().collect();
     for (i, name) in topics::ALL.iter().enumerate() {
         if !in_run.contains(name) {

@@ -79,6 +79,11 @@ pub enum TransferError {
         /// iceoryx2's reason.
         detail: String,
     },
+    /// The frames' source (`camera-source`: a bag) could not give a frame.
+    Source {
+        /// What went wrong, naming the file.
+        detail: String,
+    },
 }
 
 impl fmt::Display for TransferError {
@@ -89,6 +94,7 @@ impl fmt::Display for TransferError {
                 write!(f, "cannot receive from {service}: {detail}")
             }
             Self::Wait { detail } => write!(f, "cannot wait for samples: {detail}"),
+            Self::Source { detail } => write!(f, "no frame from the source: {detail}"),
         }
     }
 }

@@ -51,6 +51,7 @@ mod tests {
                 method: "paper".to_owned(),
                 camera,
                 metres_per_pixel: m,
+                ground_truth: true,
             };
             assert!(info.pairs().len() <= iceoryx2::constants::MAX_ATTRIBUTES);
             assert!(verifier(&info).is_some());

@@ -281,6 +281,24 @@ impl<A: Wire, B: Wire> Outputs for (A, B) {
     }
 }
 
+/// The frames alone (`camera-source`: a `[source]` needs a `[camera]`).
+impl Outputs for (Frames,) {
+    type Ports = (FrameOutbox,);
+    fn topics() -> Vec<&'static str> {
+        vec![crate::topics::FRAME]
+    }
+    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
+        let cam = node.scenario.camera.clone().unwrap_or_default();
+        Ok((node.publish_frames(&cam)?,))
+    }
+    fn each(
+        ports: &mut Self::Ports,
+        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
+    ) -> Result<(), TransferError> {
+        f(&mut ports.0)
+    }
+}
+
 impl<A: Wire, B: Wire> Outputs for (A, B, Frames) {
     /// The frames' publisher only when the scenario has a `[camera]`.
     type Ports = (Outbox<A>, Outbox<B>, Option<FrameOutbox>);

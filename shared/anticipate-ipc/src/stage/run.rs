@@ -34,11 +34,7 @@ pub fn run<S: Stage>(args: &StageArgs) -> Result<Exit, StageError> {
         true => pipeline.wakes(row),
         false => vec![true; pipeline.reads(row).count()],
     };
-    let active: Vec<bool> = row
-        .reads
-        .iter()
-        .map(|r| r.when.holds(pipeline.camera))
-        .collect();
+    let active: Vec<bool> = row.reads.iter().map(|r| r.when.holds(pipeline)).collect();
     let inputs = S::Inputs::open(&node.ipc, S::NAME, &active, &wakes)?;
     let input_ports = S::Inputs::each(&inputs);
     let start = match pipeline.is_source(row) {

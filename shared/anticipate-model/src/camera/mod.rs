@@ -27,10 +27,16 @@ pub struct CameraTally {
 impl CameraTally {
     /// One frame's measured position `measured` (pos1, pos2 of its state)
     /// against the true image position `x`, and whether the ball was found.
+    /// Without ground truth (`x` NaN) only the frame and whether the ball
+    /// was found count.
     pub fn add(&mut self, measured: &crate::State, x: &crate::State, found: bool) {
-        let err = (measured[2] - x[2]).hypot(measured[3] - x[3]);
         self.frames += 1;
         self.not_found += u64::from(!found);
+        if x[2].is_nan() {
+            self.max_err = f64::NAN;
+            return;
+        }
+        let err = (measured[2] - x[2]).hypot(measured[3] - x[3]);
         self.sum_sq += err * err;
         self.max_err = self.max_err.max(err);
     }
@@ -40,7 +46,11 @@ impl CameraTally {
         crate::output::CameraCounts {
             frames: self.frames,
             ball_not_found: self.not_found,
-            position_error_rms_m: (self.sum_sq / self.frames.max(1) as f64).sqrt(),
+            // NaN (no truth) once a frame had none.
+            position_error_rms_m: match self.max_err.is_nan() {
+                true => f64::NAN,
+                false => (self.sum_sq / self.frames.max(1) as f64).sqrt(),
+            },
             position_error_max_m: self.max_err,
         }
     }

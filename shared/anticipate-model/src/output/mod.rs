@@ -190,15 +190,25 @@ pub struct Summary {
     pub anticipation: bool,
     /// Detected event boundaries.
     pub events: Vec<EventRecord>,
+    /// Whether the run has a ground truth (a simulated world); absent
+    /// (true) but for a run on frames from outside (`[source]`), whose
+    /// summary then has no truth_changes, theta_final or tracking figures.
+    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    pub ground_truth: bool,
     /// True changes of plane.
+    #[serde(default)]
     pub truth_changes: Vec<ChangeRecord>,
     /// alpha at the last tick, m/s^2.
     pub alpha_final: [f64; 2],
-    /// theta at the last tick, m/s^2.
+    /// theta at the last tick, m/s^2 (NaN, and absent, without ground truth).
+    #[serde(default = "nan2", skip_serializing_if = "any_nan")]
     pub theta_final: [f64; 2],
-    /// RMS over the run of the ball's image position |x_pos|, m.
+    /// RMS over the run of the ball's image position |x_pos|, m (NaN, and
+    /// absent, without ground truth).
+    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
     pub tracking_rms_m: f64,
-    /// Max of |x_pos| over the run, m.
+    /// Max of |x_pos| over the run, m (NaN, and absent, without ground truth).
+    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
     pub tracking_max_m: f64,
     /// Ticks where the world did not have u(k) by its deadline (real time only).
     #[serde(default)]
@@ -255,6 +265,25 @@ pub struct Summary {
     pub build_profile: Option<String>,
 }
 
+fn yes() -> bool {
+    true
+}
+fn is_true(b: &bool) -> bool {
+    *b
+}
+fn nan() -> f64 {
+    f64::NAN
+}
+fn nan2() -> [f64; 2] {
+    [f64::NAN; 2]
+}
+fn f64_nan(v: &f64) -> bool {
+    v.is_nan()
+}
+fn any_nan(v: &[f64; 2]) -> bool {
+    v.iter().any(|x| x.is_nan())
+}
+
 /// What the tracker made of the camera's frames.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct CameraCounts {
@@ -263,9 +292,11 @@ pub struct CameraCounts {
     /// Frames in which the ball was not found (the state extrapolated).
     pub ball_not_found: u64,
     /// RMS over the frames of the tracked image position's distance from
-    /// the true one, m.
+    /// the true one, m (NaN, and absent, without ground truth).
+    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
     pub position_error_rms_m: f64,
-    /// Its maximum, m.
+    /// Its maximum, m (NaN, and absent, without ground truth).
+    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
     pub position_error_max_m: f64,
 }
 
@@ -323,6 +354,7 @@ impl SummaryBuilder {
             delay_ticks: scenario.perception.delay_ticks,
             anticipation: scenario.controller.anticipation,
             events: Vec::new(),
+            ground_truth: scenario.source.is_none(),
             truth_changes: Vec::new(),
             alpha_final: [0.0; 2],
             theta_final: [0.0; 2],
@@ -370,6 +402,11 @@ impl SummaryBuilder {
                 b: r.b,
             });
         }
+        s.alpha_final = [r.alpha[0], r.alpha[1]];
+        s.ticks += 1;
+        if !s.ground_truth {
+            return;
+        }
         if self.prev_segment.is_some_and(|p| p != r.segment) {
             s.truth_changes.push(ChangeRecord {
                 tick: r.tick,
@@ -380,14 +417,19 @@ impl SummaryBuilder {
         let pos = (r.x[2] * r.x[2] + r.x[3] * r.x[3]).sqrt();
         self.sum_sq += pos.powi(2);
         s.tracking_max_m = s.tracking_max_m.max(pos);
-        s.alpha_final = [r.alpha[0], r.alpha[1]];
         s.theta_final = [r.theta[0], r.theta[1]];
-        s.ticks += 1;
     }
 
     /// The summary of the rows pushed so far.
     pub fn finish(mut self) -> Summary {
-        self.summary.tracking_rms_m = (self.sum_sq / self.summary.ticks.max(1) as f64).sqrt();
+        let s = &mut self.summary;
+        match s.ground_truth {
+            true => s.tracking_rms_m = (self.sum_sq / s.ticks.max(1) as f64).sqrt(),
+            false => {
+                (s.tracking_rms_m, s.tracking_max_m) = (f64::NAN, f64::NAN);
+                s.theta_final = [f64::NAN; 2];
+            }
+        }
         self.summary
     }
 }
@@ -424,10 +466,16 @@ impl Summary {
             self.delay_ticks as f64 / self.rate_hz,
             if self.anticipation { "on" } else { "off" }
         ));
-        s.push_str(&format!(
-            "true changes of plane: [{}]\n",
-            changes.join(", ")
-        ));
+        if !self.ground_truth {
+            s.push_str(
+                "no ground truth: the frames came from outside (a bag), nothing to score against\n",
+            );
+        } else {
+            s.push_str(&format!(
+                "true changes of plane: [{}]\n",
+                changes.join(", ")
+            ));
+        }
         s.push_str(&format!("events detected:       [{}]\n", events.join(", ")));
         for c in &self.truth_changes {
             let next = self.events.iter().find(|e| e.tick >= c.tick);
@@ -441,25 +489,40 @@ impl Summary {
                 None => s.push_str(&format!("  change at {:.2} s: not detected\n", c.t_s)),
             }
         }
-        s.push_str(&format!(
-            "alpha final: [{:.6}, {:.6}]  theta: [{:.6}, {:.6}]  |alpha - theta| = {:.2e}\n",
-            self.alpha_final[0],
-            self.alpha_final[1],
-            self.theta_final[0],
-            self.theta_final[1],
-            ((self.alpha_final[0] - self.theta_final[0]).powi(2)
-                + (self.alpha_final[1] - self.theta_final[1]).powi(2))
-            .sqrt()
-        ));
-        s.push_str(&format!(
-            "ball in the image: RMS {:.4} m, max {:.4} m from the centre\n",
-            self.tracking_rms_m, self.tracking_max_m
-        ));
+        if !self.ground_truth {
+            s.push_str(&format!(
+                "alpha final: [{:.6}, {:.6}]\n",
+                self.alpha_final[0], self.alpha_final[1]
+            ));
+        }
+        if self.ground_truth {
+            s.push_str(&format!(
+                "alpha final: [{:.6}, {:.6}]  theta: [{:.6}, {:.6}]  |alpha - theta| = {:.2e}\n",
+                self.alpha_final[0],
+                self.alpha_final[1],
+                self.theta_final[0],
+                self.theta_final[1],
+                ((self.alpha_final[0] - self.theta_final[0]).powi(2)
+                    + (self.alpha_final[1] - self.theta_final[1]).powi(2))
+                .sqrt()
+            ));
+            s.push_str(&format!(
+                "ball in the image: RMS {:.4} m, max {:.4} m from the centre\n",
+                self.tracking_rms_m, self.tracking_max_m
+            ));
+        }
         if let Some(c) = &self.camera {
             s.push_str(&format!(
-                "camera: {} frames, ball not found in {}; tracked position off by RMS {:.4} m, max {:.4} m\n",
-                c.frames, c.ball_not_found, c.position_error_rms_m, c.position_error_max_m
+                "camera: {} frames, ball not found in {}",
+                c.frames, c.ball_not_found
             ));
+            s.push_str(&match self.ground_truth {
+                true => format!(
+                    "; tracked position off by RMS {:.4} m, max {:.4} m\n",
+                    c.position_error_rms_m, c.position_error_max_m
+                ),
+                false => "\n".to_owned(),
+            });
         }
         if self.mode == RunMode::RealTime {
             let c = self.deadline_miss_causes;
@@ -525,7 +588,14 @@ pub struct RunInfo {
     /// The camera's metres a pixel (`[camera] metres_per_pixel`), for a tool
     /// that places a position in a frame; None without a camera.
     pub metres_per_pixel: Option<f64>,
+    /// Whether the world is simulated (`world-simulator`: `drive` and
+    /// `truth` exist); false for a run on recorded or live frames
+    /// (`[source]`), which has no ground truth.
+    pub ground_truth: bool,
 }
+
+/// `anticipate.camera`'s mark of a camera without ground truth.
+const RECORDED: &str = "recorded:";
 
 impl RunInfo {
     /// The run's facts as key-value pairs (`anticipate.rate_hz`, ...), as
@@ -541,13 +611,15 @@ impl RunInfo {
             ("anticipate.threshold", format!("{:?}", self.threshold)),
             ("anticipate.method", self.method.clone()),
             // With the camera its metres a pixel (`true` in recordings made
-            // before the scale was written), else `false`.
+            // before the scale was written), else `false`; `recorded:` in
+            // front for a camera whose frames come from outside (no truth).
             (
                 "anticipate.camera",
                 match (self.camera, self.metres_per_pixel) {
                     (false, _) => "false".to_owned(),
                     (true, None) => "true".to_owned(),
-                    (true, Some(m)) => format!("{m:?}"),
+                    (true, Some(m)) if self.ground_truth => format!("{m:?}"),
+                    (true, Some(m)) => format!("{RECORDED}{m:?}"),
                 },
             ),
         ]
@@ -598,8 +670,9 @@ impl RunInfo {
             // Recordings made before the camera had none.
             camera: get("anticipate.camera").is_some_and(|c| c != "false"),
             metres_per_pixel: get("anticipate.camera")
-                .and_then(|m| m.parse().ok())
+                .and_then(|m| m.trim_start_matches(RECORDED).parse().ok())
                 .filter(|m: &f64| m.is_finite() && *m > 0.0),
+            ground_truth: !get("anticipate.camera").is_some_and(|c| c.starts_with(RECORDED)),
         })
     }
 }
@@ -651,6 +724,7 @@ mod tests {
             method: "paper".into(),
             camera: false,
             metres_per_pixel: None,
+            ground_truth: true,
         };
         assert_eq!(good.check(), Ok(()));
         let bad = |f: &dyn Fn(&mut RunInfo), key: &str| {

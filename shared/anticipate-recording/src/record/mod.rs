@@ -287,9 +287,12 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         if args.topics.is_empty() {
             // The run's pipeline, from the facts on `drive` (none: the
             // report's, whose topics all exist once the launcher is up).
-            let camera = live.contains(&args.namespace.service(DriveSample::NAME))
-                && ipc.run_info().ok().flatten().is_some_and(|i| i.camera);
-            let p = anticipate_contract::graph::Pipeline { camera };
+            let facts = match live.contains(&args.namespace.service(DriveSample::NAME)) {
+                true => ipc.run_info().ok().flatten(),
+                false => None,
+            };
+            let p = anticipate_contract::graph::Pipeline::of_facts(facts.as_ref());
+            let camera = p.camera;
             names = p.topics().map(str::to_owned).collect();
             if camera && cfg!(feature = "camera") {
                 names.push(topics::FRAME.to_owned());
@@ -330,9 +333,11 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
     })
     .map_err(fail1)?;
     let mut channels: Vec<Box<dyn Channel>> = Vec::new();
-    // `drive` last: a launcher waiting for tools (--wait-for-tools) counts
-    // them there, so every other topic is already attached when it starts.
-    names.sort_by_key(|n| n == DriveSample::NAME);
+    // The pipeline's first topic (`drive`) last: a launcher waiting for
+    // tools (--wait-for-tools) counts them there, so every other topic is
+    // already attached when it starts.
+    let attach = anticipate_contract::graph::Pipeline::of_facts(info.as_ref()).attach_topic();
+    names.sort_by_key(|n| n == attach);
     for n in &names {
         let lossless = publisher_wait(args, until);
         channels.push(if n == topics::FRAME {

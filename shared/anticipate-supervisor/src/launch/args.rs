@@ -98,4 +98,17 @@ pub struct LaunchArgs {
     /// With --restart: most restarts of one service before the run is given up.
     #[arg(long, value_name = "N", default_value_t = 3)]
     pub max_restarts: u32,
+    /// Run on a rosbag2 recording (MCAP, CDR) instead of the simulated
+    /// world, open loop, in lock-step: the camera's images of --camera
+    /// through the tracker and the rest; no ground truth (docs/ros2.md).
+    /// The scenario needs a [camera] (its metres a pixel, its tracker).
+    #[arg(long, value_name = "FILE", requires = "camera")]
+    pub bag: Option<PathBuf>,
+    /// With --bag: the camera's `sensor_msgs/msg/Image` topic.
+    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    pub camera: Option<String>,
+    /// With --bag: the `geometry_msgs/msg/Vector3Stamped` topic of the
+    /// control that moved the camera (none: it stood still).
+    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    pub control: Option<String>,
 }

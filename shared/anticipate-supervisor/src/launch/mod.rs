@@ -3,6 +3,7 @@
 //! end (done, a signal, a dead service) stops the rest and cleans up.
 
 mod args;
+mod bag;
 pub(crate) mod children;
 mod collecting;
 mod remote;
@@ -34,6 +35,7 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = timeouts(args)?;
     let mut scenario = load_scenario(args.scenario.as_deref())?;
+    bag::apply(args, &mut scenario)?;
     let plan = Plan::new(Pipeline::of(&scenario), &args.external, &remote)
         .map_err(|e| Failure::usage(anyhow!(e)))?;
     if args.no_anticipation {
@@ -198,6 +200,7 @@ fn open_node(
         method: scenario.detector.method.name().to_owned(),
         camera: scenario.camera.is_some(),
         metres_per_pixel: scenario.camera.as_ref().map(|c| c.metres_per_pixel),
+        ground_truth: scenario.source.is_none(),
     };
     node.describe_run(run_info.clone());
     node.limit_ticks(scenario.ticks().saturating_sub(1), true);

@@ -1,0 +1,115 @@
+//! `camera-source`: the pipeline's source when the frames come from
+//! outside (`[source]`): a rosbag2 recording's images, each copied into a
+//! loaned `frame` sample (anticipate-recording's bag.rs reads and checks
+//! them). In lock-step, open loop: frame k + 1 goes out when u(k) comes
+//! (the recorded camera is not ours to steer; u only paces the run), each
+//! frame carrying the recorded control stamped before it as its
+//! `u_applied`. Nothing here simulates or renders a world.
+
+use anticipate_contract::samples::{ControlSample, FrameHeader, Header};
+use anticipate_ipc::ipc::{Flow, TransferError};
+use anticipate_ipc::stage::{Context, Frames, Out, Sent, Stage};
+use anticipate_recording::bag::{self, BagSpec};
+
+/// Where the source is in the bag; the reader is opened again after a
+/// restart and skips what was sent.
+#[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
+pub struct Source {
+    /// The next frame (tick) to send.
+    next: u64,
+    /// The newest control's tick.
+    control: Option<u64>,
+    #[serde(skip)]
+    frames: Option<bag::Frames>,
+}
+
+fn failed(detail: String) -> TransferError {
+    TransferError::Source { detail }
+}
+
+impl Source {
+    /// The bag's frames, opened (and checked) the first time.
+    fn frames(&mut self, cx: &Context) -> Result<&mut bag::Frames, TransferError> {
+        if self.frames.is_none() {
+            let src = cx
+                .scenario
+                .source
+                .as_ref()
+                .ok_or_else(|| failed("the scenario has no [source]".into()))?;
+            let spec = BagSpec {
+                file: src.bag.clone(),
+                camera: src.camera_topic.clone(),
+                control: src.control_topic.clone(),
+            };
+            let checked = bag::check(&spec).map_err(|e| failed(e.to_string()))?;
+            let mut frames =
+                bag::Frames::open(&spec, &checked).map_err(|e| failed(e.to_string()))?;
+            // After a restart: past what was sent.
+            for _ in 0..self.next {
+                frames.next();
+            }
+            self.frames = Some(frames);
+        }
+        self.frames
+            .as_mut()
+            .ok_or_else(|| failed("no frames".into()))
+    }
+
+    /// Sends frame `self.next` and moves on.
+    fn send(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
+        let tick = self.next;
+        let f = self
+            .frames(cx)?
+            .next()
+            .ok_or_else(|| failed(format!("the bag has no frame {tick}")))?
+            .map_err(|e| failed(e.to_string()))?;
+        let header = FrameHeader {
+            header: Header::originating(tick, cx.now_ns, 0),
+            ..f.header
+        };
+        self.next += 1;
+        out.0.send_copy(header, &f.pixels)
+    }
+}
+
+impl Stage for Source {
+    const NAME: &'static str = "camera-source";
+    const ABOUT: &'static str = "The camera's frames from outside (a rosbag2 recording, [source]): no world is simulated or rendered, and the run has no ground truth.";
+    type Inputs = (ControlSample,);
+    type Outputs = (Frames,);
+
+    fn new(_: &Context) -> Self {
+        Self::default()
+    }
+
+    fn tick(&self) -> Option<u64> {
+        self.next.checked_sub(1)
+    }
+
+    fn start(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
+        self.send(cx, out)
+    }
+
+    fn input(&mut self, _: &Context, c: ControlSample, _: &mut Out<Self>) -> Sent {
+        self.control = Some(self.control.map_or(c.header.tick, |t| t.max(c.header.tick)));
+        Ok(())
+    }
+
+    fn poll(&mut self, cx: &Context, out: &mut Out<Self>) -> Result<Flow, TransferError> {
+        // Frame k + 1 once u(k) is here (open loop: u paces, it steers nothing).
+        while let Some(k) = self.control
+            && self.next <= k + 1
+            && self.next <= cx.last_tick
+        {
+            self.send(cx, out)?;
+        }
+        Ok(Flow::Wait(None))
+    }
+
+    fn report(&self, _: &Context) -> Option<String> {
+        Some(format!("{} frames sent from the bag", self.next))
+    }
+}
+
+#[cfg(test)]
+anticipate_ipc::graph_row_test!(Source);
