@@ -5,10 +5,11 @@
 # With no FEATURE it builds everything: the anticipate command line with
 # all its features (`link`: zenoh, for --listen, --remote, serve and
 # --connect; `view`: axum, for anticipate view) and every service. With
-# FEATURE words (`core` for none, or `link`, `view` and/or `camera`) it
-# builds the command line with those only and the five services of the
+# FEATURE words (`core` for none, or `link`, `view`, `camera` and/or `bag`)
+# it builds the command line with those only and the five services of the
 # report's run (`camera`: and ball-tracker, for a scenario with a
-# [camera], and the command line's recording of frames), plus whatever an
+# [camera], and the command line's recording of frames; `bag`: and
+# camera-source, for launch --bag; no cargo feature), plus whatever an
 # earlier build in this target folder had (recorded in
 # $target/$PROFILE/.anticipate-features): what was built once stays built.
 #
@@ -21,6 +22,16 @@
 # least those features (as its record says; a folder with every service's
 # binary and no record was built by `cargo build --workspace`, which has
 # them all). If not, `$not_up_to_date` says why.
+# Whether service binary $1 belongs to a build of the feature words $2:
+# ball-tracker only with `camera`, camera-source only with `bag`.
+wanted_service() {
+  case "$1" in
+    ball-tracker) [[ " $2 " == *" camera "* ]] ;;
+    camera-source) [[ " $2 " == *" bag "* ]] ;;
+    *) true ;;
+  esac
+}
+
 up_to_date() {
   local profile="$1"
   shift
@@ -28,7 +39,7 @@ up_to_date() {
   local services=()
   for d in "$root"/services/*/; do
     d="$(basename "$d")"
-    if [ "$d" != ball-tracker ] || [[ " $* " == *" camera "* ]]; then services+=("$d"); fi
+    if wanted_service "$d" "$*"; then services+=("$d"); fi
   done
   not_up_to_date=""
   for d in "${services[@]}"; do
@@ -39,7 +50,7 @@ up_to_date() {
   if [ -f "$record" ]; then
     had=" $(tr -s ' \n' '  ' < "$record") "
   elif [ "$all" -eq 1 ]; then
-    had=" camera link view "
+    had=" bag camera link view "
   else
     had=" "
   fi
@@ -72,23 +83,24 @@ build_binaries() {
   local record="$target/$profile/.anticipate-features" had=""
   # Only the words this script writes are taken from the record: a file
   # edited or cut short by hand cannot inject a feature or a flag.
-  [ -f "$record" ] && had="$(tr -s ' \n' '\n\n' < "$record" | grep -xE 'link|view|camera' | sort -u | tr '\n' ' ' | sed 's/ $//' || true)"
+  [ -f "$record" ] && had="$(tr -s ' \n' '\n\n' < "$record" | grep -xE 'link|view|camera|bag' | sort -u | tr '\n' ' ' | sed 's/ $//' || true)"
   local services=()
   if [ $# -eq 0 ]; then
     flags+=(--workspace)
-    want="camera link view"
+    want="bag camera link view"
     for d in "$root"/services/*/; do services+=("$(basename "$d")"); done
   else
     want="$(printf '%s\n' "$@" $had | { grep -vx core || true; } | sort -u | tr '\n' ' ' | sed 's/ $//')"
     for d in "$root"/services/*/; do
       d="$(basename "$d")"
-      # The tracker only for the camera (its own binary costs a minute).
-      if [ "$d" != ball-tracker ] || [[ " $want " == *" camera "* ]]; then services+=("$d"); fi
+      # The tracker only for the camera (its own binary costs a minute),
+      # the bag's source only for a bag.
+      if wanted_service "$d" "$want"; then services+=("$d"); fi
     done
     for d in "${services[@]}"; do flags+=(-p "$d"); done
     flags+=(--no-default-features)
     local cli
-    cli="$(printf '%s\n' $want | tr '\n' ' ' | sed 's/ $//')"
+    cli="$(printf '%s\n' $want | { grep -vx bag || true; } | tr '\n' ' ' | sed 's/ $//')"
     [ -n "$cli" ] && flags+=(--features "$(printf 'anticipate/%s,' $cli | sed 's/,$//')")
   fi
   # Up to date if the features are those of the last build and no source,
@@ -110,6 +122,7 @@ build_binaries() {
     case " $want " in *" link "*) what="$what, the link to other hosts (zenoh)" ;; esac
     case " $want " in *" view "*) what="$what, the live view" ;; esac
     case " $want " in *" camera "*) what="$what, the camera's tracker" ;; esac
+    case " $want " in *" bag "*) what="$what, the bag's source" ;; esac
     echo "building $what into $target/$profile (a few minutes the first time)..." >&2
     cargo build "${flags[@]}"
   fi

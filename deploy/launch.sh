@@ -5,8 +5,8 @@
 # `anticipate launch`, which starts, watches, collects and stops the services.
 # The first build is what the report's run on this host needs; with --listen
 # or --remote it adds the link to other hosts (zenoh), with a scenario that
-# has a [camera] the sixth process, ball-tracker; deploy/install.sh builds
-# everything.
+# has a [camera] the sixth process, ball-tracker, and with --bag FILE
+# camera-source (docs/ros2.md); deploy/install.sh builds everything.
 #
 #   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation] [--restart]
 #   (every option: deploy/launch.sh --help)
@@ -21,6 +21,8 @@ features=(core)
 prev=""
 for a in "$@"; do
   case "$a" in --listen|--listen=*|--remote|--remote=*) features+=(link) ;; esac
+  # A run on a rosbag2 file runs camera-source instead of world-simulator.
+  case "$a" in --bag|--bag=*) features+=(bag camera) ;; esac
   # A scenario with a [camera] (or [camera.tracker]) runs ball-tracker.
   scen=""
   case "$a" in --scenario=*) scen="${a#--scenario=}" ;; esac

@@ -76,7 +76,7 @@ fn launch_builds_the_first_build_and_keeps_what_was_built_once() {
     );
     let record = std::fs::read_to_string(tmp.path().join("release/.anticipate-features"))
         .unwrap_or_default();
-    assert_eq!(record, "camera link view");
+    assert_eq!(record, "bag camera link view");
 }
 
 /// Contract: the camera's tracker and the command line's recording of
@@ -103,7 +103,20 @@ fn the_tracker_is_built_for_the_camera_and_stays_built() {
     let calls = build_calls(other.path(), &["release core"]);
     assert!(
         !calls[0].contains("ball-tracker")
+            && !calls[0].contains("camera-source")
             && calls[0].trim_end().ends_with("--no-default-features"),
+        "{}",
+        calls[0]
+    );
+    // A bag's run: camera-source too, and `bag` is no cargo feature.
+    let bag = tempdir();
+    let calls = build_calls(bag.path(), &["release core bag camera"]);
+    assert!(
+        calls[0].contains("-p camera-source")
+            && calls[0].contains("-p ball-tracker")
+            && calls[0]
+                .trim_end()
+                .ends_with("--no-default-features --features anticipate/camera"),
         "{}",
         calls[0]
     );
@@ -163,7 +176,7 @@ fn the_launch_profile_is_built_apart_from_release() {
             .unwrap_or_else(|e| panic!("{p}: {e}"))
     };
     assert_eq!(record("launch"), "");
-    assert_eq!(record("release"), "camera link view");
+    assert_eq!(record("release"), "bag camera link view");
     let manifest: toml::Table = std::fs::read_to_string(root().join("Cargo.toml"))
         .unwrap_or_default()
         .parse()

@@ -62,13 +62,14 @@ fn ros2_python() -> Option<PathBuf> {
     let p = std::env::var_os("ANTICIPATE_ROS2_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|| root().join("target/ros2-python/bin/python"));
+    let check = "import rclpy, sensor_msgs.msg, geometry_msgs.msg, mcap_ros2.writer, foxglove_schemas_protobuf";
     let ok = Command::new(&p)
-        .args(["-c", "import rclpy, sensor_msgs.msg, geometry_msgs.msg"])
+        .args(["-c", check])
         .output()
         .is_ok_and(|o| o.status.success());
     if !ok {
         skip(
-            "PyPI's ROS 2 Jazzy wheels (rclpy, sensor_msgs, geometry_msgs)",
+            "PyPI's ROS 2 Jazzy wheels (rclpy, sensor_msgs, geometry_msgs) and mcap-ros2-support",
             "deploy/ros2-env.sh makes them",
         );
         return None;
@@ -237,5 +238,224 @@ fn an_rclpy_subscriber_receives_a_lockstep_run_as_stock_messages_equal_to_its_tr
         said.contains("messages published (0 failed)"),
         "{}",
         show(&tool)
+    );
+}
+
+/// The report's experiment through a 160 x 120 camera (a tenth of the VGA
+/// recording's bytes; the same planes, the tracker as in camera.toml).
+fn small_camera(dir: &Path) -> PathBuf {
+    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
+        .unwrap_or_default()
+        .replace("width = 640", "width = 160")
+        .replace("height = 480", "height = 120")
+        .replace("metres_per_pixel = 0.03 ", "metres_per_pixel = 0.12 ")
+        .replace("ball_radius_m = 0.15 ", "ball_radius_m = 0.36 ");
+    assert!(
+        text.contains("width = 160") && text.contains("0.36"),
+        "{text}"
+    );
+    scenario_file(dir, "small.toml", &text)
+}
+
+/// The camera's topic in the bags tests/support/ros2_bag.py writes.
+const CAMERA: &str = "/camera/image_raw";
+
+/// `launch --lockstep --bag BAG --camera CAMERA` with `extra`, into `out`.
+fn run_bag(
+    ns: &str,
+    scenario: &Path,
+    bag: &Path,
+    out: &Path,
+    camera: &str,
+    extra: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
+        "--lockstep",
+        "--no-plots",
+        "--scenario",
+        scenario.to_str().unwrap_or_default(),
+        "--bag",
+        bag.to_str().unwrap_or_default(),
+        "--camera",
+        camera,
+    ];
+    args.extend_from_slice(extra);
+    launch(ns, out, &args).wait()
+}
+
+/// trace.csv without the columns only a simulated world has (x, theta,
+/// segment), one string a row.
+fn without_truth(trace: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(trace).unwrap_or_default();
+    text.lines()
+        .map(|l| {
+            let f: Vec<&str> = l.split(',').collect();
+            let keep: Vec<&str> = f
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !(2..6).contains(i) && !(25..28).contains(i))
+                .map(|(_, v)| *v)
+                .collect();
+            keep.join(",")
+        })
+        .collect()
+}
+
+/// A rosbag2 MCAP written by PyPI's mcap-ros2-support from a camera run of
+/// the report's experiment (its frames and its control, zstd chunks, and
+/// lz4) runs open loop twice to the same trace, finds the events the run
+/// found, and every column but the ground truth's is the run's own; each
+/// broken bag exits 2 naming its topic and the message, with nothing
+/// written.
+#[test]
+fn a_rosbag2_of_a_camera_run_runs_again_to_its_events_and_a_broken_one_is_refused() {
+    let Some(py) = ros2_python() else {
+        return;
+    };
+    let tmp = tempdir();
+    let ns = namespace("bag");
+    let scenario = small_camera(tmp.path());
+    let orig = tmp.path().join("orig");
+    let rec = tmp.path().join("run.mcap");
+    let p = launch(
+        &ns,
+        &orig,
+        &[
+            "--lockstep",
+            "--no-plots",
+            "--wait-for-tools",
+            "1",
+            "--scenario",
+            scenario.to_str().unwrap_or_default(),
+        ],
+    );
+    let r = anticipate(&[
+        "record",
+        "--namespace",
+        &ns,
+        "--out",
+        rec.to_str().unwrap_or_default(),
+        "--lossless",
+        "--wait-s",
+        "20",
+    ]);
+    assert_success("record", &r);
+    assert_success("the camera run", &p.wait());
+    let bag = |name: &str, extra: &[&str]| {
+        let file = tmp.path().join(name);
+        let mut c = Command::new(&py);
+        c.arg(root().join("tests/support/ros2_bag.py"))
+            .args([rec.as_os_str(), ns.as_ref(), file.as_os_str()])
+            .args(extra);
+        assert_success(
+            "tests/support/ros2_bag.py",
+            &Proc::spawn("ros2_bag.py", c).wait(),
+        );
+        file
+    };
+    let zstd = bag("zstd.mcap", &[]);
+    let lz4 = bag("lz4.mcap", &["--compression", "lz4"]);
+    let control = ["--control", "/pan_tilt/cmd"];
+    let mut traces = Vec::new();
+    for (i, file) in [&zstd, &zstd, &lz4].into_iter().enumerate() {
+        let out = tmp.path().join(format!("bag{i}"));
+        let run = run_bag(&ns, &scenario, file, &out, CAMERA, &control);
+        assert_success("the bag's run", &run);
+        assert!(
+            String::from_utf8_lossy(&run.stderr).contains("(no ground truth)"),
+            "{}",
+            show(&run)
+        );
+        let summary: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap_or_default())
+                .unwrap_or_default();
+        assert_eq!(summary["ground_truth"], false);
+        assert!(summary.get("theta_final").is_none(), "{summary}");
+        traces.push(std::fs::read(out.join("trace.csv")).unwrap_or_default());
+        let events = |d: &Path| {
+            let s: serde_json::Value =
+                serde_json::from_slice(&std::fs::read(d.join("summary.json")).unwrap_or_default())
+                    .unwrap_or_default();
+            s["events"].clone()
+        };
+        assert_eq!(
+            events(&out),
+            events(&orig),
+            "the events of the bag's run {i}"
+        );
+        assert_eq!(
+            without_truth(&out.join("trace.csv")),
+            without_truth(&orig.join("trace.csv"))
+        );
+    }
+    assert!(traces[0].len() > 100_000);
+    assert!(
+        traces[0] == traces[1] && traces[1] == traces[2],
+        "two runs of one bag, or its lz4 copy, differ"
+    );
+
+    // Broken bags: exit 2, naming the topic and the message; nothing written.
+    let refused = |file: &Path, camera: &str, extra: &[&str], says: &[&str]| {
+        let out = tmp.path().join("never");
+        let run = run_bag(&ns, &scenario, file, &out, camera, extra);
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert_eq!(code(&run.status), 2, "{}", show(&run));
+        for s in says {
+            assert!(err.contains(s), "{s:?} not in: {err}");
+        }
+        assert!(!out.exists(), "{} was written", out.display());
+    };
+    for (kind, says) in [
+        ("encoding", "\"yuv422\""),
+        ("stamp", "not after"),
+        ("garbage", "does not decode"),
+    ] {
+        let file = bag(
+            &format!("{kind}.mcap"),
+            &["--break", kind, "--frames", "10"],
+        );
+        refused(
+            &file,
+            CAMERA,
+            &control,
+            &["/camera/image_raw, message 3", says],
+        );
+    }
+    refused(&zstd, "/nope", &[], &["no message on /nope"]);
+    refused(
+        &zstd,
+        CAMERA,
+        &["--control", "/nope"],
+        &["no message on /nope"],
+    );
+    // The control's topic given as the camera's: of the wrong type.
+    refused(
+        &zstd,
+        "/pan_tilt/cmd",
+        &[],
+        &[
+            "/pan_tilt/cmd, message 0",
+            "geometry_msgs/msg/Vector3Stamped",
+            "sensor_msgs/msg/Image",
+        ],
+    );
+    refused(&zstd, CAMERA, &["--control", CAMERA], &["the same topic"]);
+    let out = tmp.path().join("never");
+    let rt = launch(
+        &ns,
+        &out,
+        &[
+            "--bag",
+            zstd.to_str().unwrap_or_default(),
+            "--camera",
+            CAMERA,
+        ],
+    )
+    .wait();
+    assert_eq!(code(&rt.status), 2, "{}", show(&rt));
+    assert!(
+        String::from_utf8_lossy(&rt.stderr).contains("lock-step only"),
+        "{}",
+        show(&rt)
     );
 }

@@ -9,7 +9,7 @@ refusals: `encoding` (yuv422), `stamp` (a stamp that goes back),
 `garbage` (bytes that are no CDR Image; mcap-ros2-support encodes only
 good messages, so these go through its plain mcap writer).
 
-Usage: ros2_bag.py RECORDING NS OUT [--compression zstd|lz4|none] [--break KIND]
+Usage: ros2_bag.py RECORDING NS OUT [--compression zstd|lz4|none] [--break KIND] [--frames N]
 """
 
 import argparse
@@ -55,6 +55,7 @@ def main():
     p.add_argument("out")
     p.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
     p.add_argument("--break", dest="fault", choices=["encoding", "stamp", "garbage"])
+    p.add_argument("--frames", type=int, default=None, help="only the first N ticks")
     a = p.parse_args()
     comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
     with open(a.recording, "rb") as f_in, open(a.out, "wb") as f_out:
@@ -63,7 +64,11 @@ def main():
         vector = w.register_msgdef("geometry_msgs/msg/Vector3Stamped", VECTOR3_STAMPED)
         frames = controls = 0
         for _, channel, message in make_reader(f_in).iter_messages():
+            if a.frames is not None and frames >= a.frames and controls >= a.frames:
+                break
             if channel.topic == f"{a.ns}/frame":
+                if a.frames is not None and frames >= a.frames:
+                    continue
                 img = RawImage.FromString(message.data)
                 tick = frames
                 frames += 1
@@ -86,6 +91,8 @@ def main():
                     continue
                 w.write_message(CAMERA, image, msg, ns, ns)
             elif channel.topic == f"{a.ns}/control":
+                if a.frames is not None and controls >= a.frames:
+                    continue
                 c = json.loads(message.data)
                 tick = c["header"]["tick"]
                 controls += 1

@@ -29,6 +29,19 @@ pub fn run(args: &ScoreArgs) -> Result<(), Failure> {
     }
     let data = rundata::load(&args.from)?;
     let summary = data.summary();
+    if !data.info.ground_truth {
+        let at: Vec<String> = summary
+            .events
+            .iter()
+            .map(|e| format!("{:.2} s", e.t_s))
+            .collect();
+        return Err(Failure::usage(anyhow!(
+            "{}: this run has no ground truth (its frames came from outside: a bag), so there is nothing to score its events against; it found {} events, at [{}]",
+            args.from.display(),
+            summary.events.len(),
+            at.join(", ")
+        )));
+    }
     let s = score(
         &summary.truth_changes,
         &summary.events,

@@ -221,6 +221,16 @@ pub fn check(spec: &BagSpec) -> Result<BagCheck, BagError> {
         at: Some((topic.to_owned(), i)),
         what,
     };
+    if spec.control.as_ref() == Some(&spec.camera) {
+        return Err(BagError {
+            file: spec.file.clone(),
+            at: None,
+            what: format!(
+                "{} is given as the camera's and the control's topic: they are two, the same topic cannot be both",
+                spec.camera
+            ),
+        });
+    }
     let mut found: Option<BagCheck> = None;
     let mut controls: Vec<(u64, [f64; 2])> = Vec::new();
     let mut last = 0u64;

@@ -48,10 +48,16 @@ pub fn render_all(data: &RunData, out: &Path) -> Result<Vec<PathBuf>, ChartError
         detail: e.to_string(),
     })?;
     let t: Vec<f64> = data.rows.iter().map(|r| r.t_s).collect();
-    [fig2_alpha, fig_response, fig5_v, fig6_events, fig_b]
-        .iter()
-        .map(|fig| fig(data, &t, out))
-        .collect()
+    type Fig = fn(&RunData, &[f64], &Path) -> Result<PathBuf, ChartError>;
+    let mut figs: Vec<Fig> = vec![fig2_alpha, fig_response, fig5_v];
+    // Fig. 6 is the ball's true height and the true changes: none without
+    // ground truth (frames from outside). The others draw what the run
+    // has: a series with no number at all (x, theta) is left out.
+    if data.info.ground_truth {
+        figs.push(fig6_events);
+    }
+    figs.push(fig_b);
+    figs.iter().map(|fig| fig(data, &t, out)).collect()
 }
 
 fn err(e: Box<dyn std::error::Error>) -> ChartError {
@@ -90,7 +96,10 @@ fn fig2_alpha(data: &RunData, t: &[f64], out: &Path) -> Result<PathBuf, ChartErr
     ];
     line_chart(
         &f,
-        "Parameters alpha against the true theta (report fig. 2)",
+        match data.info.ground_truth {
+            true => "Parameters alpha against the true theta (report fig. 2)",
+            false => "Parameters alpha (report fig. 2; no ground truth: no theta)",
+        },
         "t (s)",
         "m/s^2",
         t,
@@ -332,7 +341,9 @@ pub(crate) fn line_chart(
             .y_desc(ylabel)
             .label_style(("sans-serif", 16))
             .draw()?;
-        for (name, ys, color, dashed) in series {
+        // A series with no number (x and theta without ground truth) is not drawn.
+        for (name, ys, color, dashed) in series.iter().filter(|s| s.1.iter().any(|v| v.is_finite()))
+        {
             let pts = t.iter().copied().zip(ys.iter().map(|y| y.clamp(y0, y1)));
             let style = color.stroke_width(if *dashed { 1 } else { 2 });
             let c = *color;

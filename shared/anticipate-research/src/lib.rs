@@ -35,7 +35,10 @@ impl RunData {
         s.detector.threshold = self.info.threshold;
         let mut summary = Summary::from_rows(self.info.mode, &s, &self.rows);
         summary.detector_method = self.info.method.clone();
-        summary
+        match self.info.ground_truth {
+            true => summary,
+            false => summary.without_truth(),
+        }
     }
 }
 

@@ -423,18 +423,29 @@ impl SummaryBuilder {
     /// The summary of the rows pushed so far.
     pub fn finish(mut self) -> Summary {
         let s = &mut self.summary;
+        s.tracking_rms_m = (self.sum_sq / s.ticks.max(1) as f64).sqrt();
         match s.ground_truth {
-            true => s.tracking_rms_m = (self.sum_sq / s.ticks.max(1) as f64).sqrt(),
-            false => {
-                (s.tracking_rms_m, s.tracking_max_m) = (f64::NAN, f64::NAN);
-                s.theta_final = [f64::NAN; 2];
-            }
+            true => self.summary,
+            false => self.summary.without_truth(),
         }
-        self.summary
     }
 }
 
 impl Summary {
+    /// This summary of a run without ground truth (frames from outside):
+    /// no true changes, no theta, no tracking figures, none of the
+    /// camera's position errors.
+    pub fn without_truth(mut self) -> Self {
+        self.ground_truth = false;
+        self.truth_changes.clear();
+        self.theta_final = [f64::NAN; 2];
+        (self.tracking_rms_m, self.tracking_max_m) = (f64::NAN, f64::NAN);
+        if let Some(c) = &mut self.camera {
+            (c.position_error_rms_m, c.position_error_max_m) = (f64::NAN, f64::NAN);
+        }
+        self
+    }
+
     /// The summary of a run of `scenario` from its rows.
     pub fn from_rows(mode: RunMode, scenario: &crate::Scenario, rows: &[TraceRow]) -> Self {
         let mut b = SummaryBuilder::new(mode, scenario);
