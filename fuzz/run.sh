@@ -20,12 +20,14 @@ command -v cargo-fuzz > /dev/null || cargo install --locked cargo-fuzz
 targets=("$@")
 [ ${#targets[@]} -gt 0 ] || mapfile -t targets < <(cargo +nightly fuzz list)
 # Inputs a target is given at most: a recording of 0.3 s and a frame of
-# the 48 x 32 rgb8 camera fit with room to grow; texts are short.
+# the 48 x 32 rgb8 camera fit with room to grow (and six frames of a
+# rosbag2); texts are short.
 max_len() {
     case "$1" in
         recording) echo 131072 ;;
         frame) echo 16384 ;;
         checkpoint) echo 65536 ;;
+        bag) echo 65536 ;;
         *) echo 4096 ;;
     esac
 }

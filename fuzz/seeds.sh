@@ -51,6 +51,17 @@ py="$(deploy/python-env.sh)"
 for c in zstd lz4; do
     "$py" tests/support/recompress.py "$corpus/recording/state.mcap" "$corpus/recording/state-$c.mcap" "$c" 4096 > /dev/null
 done
+# The camera run as rosbag2 files (CDR, PyPI's mcap-ros2-support; the fuzz
+# target `bag`; its first byte 1 asks for the control topic): in zstd, lz4
+# and plain chunks, and with a frame of an unknown encoding.
+ros2py="$(deploy/ros2-env.sh)"
+mkdir -p "$corpus/bag"
+for c in zstd lz4 none; do
+    "$ros2py" tests/support/ros2_bag.py "$tmp/camera.mcap" "$ns-camera" "$tmp/bag-$c.mcap" --compression "$c" --frames 6 > /dev/null
+    { printf '\001'; cat "$tmp/bag-$c.mcap"; } > "$corpus/bag/camera-$c"
+done
+"$ros2py" tests/support/ros2_bag.py "$tmp/camera.mcap" "$ns-camera" "$tmp/bag-enc.mcap" --compression none --frames 6 --break encoding > /dev/null
+{ printf '\000'; cat "$tmp/bag-enc.mcap"; } > "$corpus/bag/camera-yuv422"
 
 # A real-time run with --restart: its checkpoint files, taken while it runs.
 printf '[time]\nduration_s = 4.0\n' > "$tmp/restart.toml"

@@ -28,6 +28,7 @@ pub const TARGETS: &[(&str, Body)] = &[
     ("recording", recording),
     ("view_client", view_client),
     ("checkpoint", checkpoint),
+    ("bag", bag),
 ];
 
 /// The run's last tick in the targets that need one.
@@ -212,6 +213,36 @@ pub fn recording(data: &[u8]) {
     if let Ok(run) = anticipate_recording::rundata::from_mcap(file, data) {
         assert!(!run.rows.is_empty());
     }
+}
+
+/// A rosbag2 file as `launch --bag` checks it and `camera-source` then
+/// reads it (the first byte picks whether a control topic is asked for):
+/// a bag that passes the check gives exactly its frames, each of the
+/// checked size, packed.
+pub fn bag(data: &[u8]) {
+    use anticipate_recording::bag::{BagSpec, Frames, check_bytes};
+    let Some((&pick, file)) = data.split_first() else {
+        return;
+    };
+    let spec = BagSpec {
+        file: "fuzz.mcap".into(),
+        camera: "/camera/image_raw".into(),
+        control: (pick & 1 == 1).then(|| "/pan_tilt/cmd".to_owned()),
+    };
+    let bytes: std::sync::Arc<[u8]> = std::sync::Arc::from(file);
+    let Ok(c) = check_bytes(&spec, std::sync::Arc::clone(&bytes)) else {
+        return;
+    };
+    assert!(c.frames >= 1);
+    let channels = if c.encoding == "mono8" { 1 } else { 3 };
+    let frames = Frames::open_bytes(&spec, &c, bytes).unwrap_or_else(|e| panic!("checked, then: {e}"));
+    let mut n = 0;
+    for f in frames {
+        let f = f.unwrap_or_else(|e| panic!("a checked frame: {e}"));
+        assert_eq!(f.pixels.len(), (c.width * c.height) as usize * channels);
+        n += 1;
+    }
+    assert_eq!(n, c.frames);
 }
 
 /// A live view's client messages (the Foxglove protocol's JSON, one a

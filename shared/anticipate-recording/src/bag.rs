@@ -160,10 +160,18 @@ fn frame(img: Image, index: u64, u_applied: [f64; 2]) -> Result<BagFrame, String
     })
 }
 
-/// The messages of `spec`'s topics, in file order, as (topic, index among
-/// its topic's, schema name, encoding, data).
+/// Where a bag's bytes are: its file, or (the fuzz target) memory.
+#[derive(Debug, Clone)]
+enum Bytes {
+    File,
+    Memory(std::sync::Arc<[u8]>),
+}
+
+/// The messages of `spec`'s two topics, in file order, each with whether
+/// it is the camera's and its index among its topic's messages.
 fn messages(
     spec: &BagSpec,
+    bytes: &Bytes,
 ) -> Result<
     impl Iterator<Item = Result<(bool, u64, mcap::Message<'static>), BagError>> + use<>,
     BagError,
@@ -174,17 +182,29 @@ fn messages(
         what,
     };
     use std::io::{Read, Seek};
-    let mut file =
-        std::fs::File::open(&spec.file).map_err(|e| whole(format!("cannot open: {e}")))?;
-    let len = file.metadata().map_err(|e| whole(format!("{e}")))?.len();
-    let mut magic = [0u8; 8];
-    let read = file.read_exact(&mut magic).and_then(|()| file.rewind());
-    if read.is_err() || magic != mcap::MAGIC {
-        return Err(whole(
-            "is not an MCAP file (no MCAP magic at its start)".into(),
-        ));
-    }
-    let reader = std::io::BufReader::with_capacity(1 << 20, file);
+    let (reader, len): (Box<dyn Read>, u64) = match bytes {
+        Bytes::File => {
+            let mut file = std::fs::File::open(&spec.file)
+                .map_err(|e| whole(format!("cannot open: {e}")))?;
+            let len = file.metadata().map_err(|e| whole(format!("{e}")))?.len();
+            let mut magic = [0u8; 8];
+            let read = file.read_exact(&mut magic).and_then(|()| file.rewind());
+            if read.is_err() || magic != mcap::MAGIC {
+                return Err(whole(
+                    "is not an MCAP file (no MCAP magic at its start)".into(),
+                ));
+            }
+            (Box::new(std::io::BufReader::with_capacity(1 << 20, file)), len)
+        }
+        Bytes::Memory(b) => {
+            if !b.starts_with(mcap::MAGIC) {
+                return Err(whole(
+                    "is not an MCAP file (no MCAP magic at its start)".into(),
+                ));
+            }
+            (Box::new(std::io::Cursor::new(std::sync::Arc::clone(b))), b.len() as u64)
+        }
+    };
     let camera = spec.camera.clone();
     let control = spec.control.clone();
     let file_name = spec.file.clone();
@@ -216,6 +236,16 @@ fn messages(
 /// of the stock types in CDR, every message decoded, the images of one
 /// size and a known encoding, the stamps of each topic going forward.
 pub fn check(spec: &BagSpec) -> Result<BagCheck, BagError> {
+    check_in(spec, &Bytes::File)
+}
+
+/// `check` of a bag in memory (the fuzz target `bag`), `spec.file` only
+/// naming it.
+pub fn check_bytes(spec: &BagSpec, bytes: std::sync::Arc<[u8]>) -> Result<BagCheck, BagError> {
+    check_in(spec, &Bytes::Memory(bytes))
+}
+
+fn check_in(spec: &BagSpec, bytes: &Bytes) -> Result<BagCheck, BagError> {
     let at = |topic: &str, i: u64, what: String| BagError {
         file: spec.file.clone(),
         at: Some((topic.to_owned(), i)),
@@ -234,7 +264,7 @@ pub fn check(spec: &BagSpec) -> Result<BagCheck, BagError> {
     let mut found: Option<BagCheck> = None;
     let mut controls: Vec<(u64, [f64; 2])> = Vec::new();
     let mut last = 0u64;
-    for m in messages(spec)? {
+    for m in messages(spec, bytes)? {
         let (is_camera, i, m) = m?;
         let topic = m.channel.topic.clone();
         let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
@@ -349,8 +379,21 @@ pub struct Frames {
 impl Frames {
     /// The frames of `spec`, which `check` found to be `checked`.
     pub fn open(spec: &BagSpec, checked: &BagCheck) -> Result<Self, BagError> {
+        Self::of(spec, checked, &Bytes::File)
+    }
+
+    /// The frames of a bag in memory that `check_bytes` checked.
+    pub fn open_bytes(
+        spec: &BagSpec,
+        checked: &BagCheck,
+        bytes: std::sync::Arc<[u8]>,
+    ) -> Result<Self, BagError> {
+        Self::of(spec, checked, &Bytes::Memory(bytes))
+    }
+
+    fn of(spec: &BagSpec, checked: &BagCheck, bytes: &Bytes) -> Result<Self, BagError> {
         Ok(Self {
-            inner: Box::new(messages(spec)?),
+            inner: Box::new(messages(spec, bytes)?),
             controls: checked.controls.clone(),
             file: spec.file.clone(),
             camera: spec.camera.clone(),
