@@ -9,7 +9,7 @@
 use anticipate_contract::samples::{ControlSample, FrameHeader, Header};
 use anticipate_ipc::ipc::{Flow, TransferError};
 use anticipate_ipc::stage::{Context, Frames, Out, Sent, Stage};
-use anticipate_recording::bag::{self, BagSpec};
+use anticipate_recording::bag;
 
 /// Where the source is in the bag; the reader is opened again after a
 /// restart and skips what was sent.
@@ -23,48 +23,19 @@ pub struct Source {
     frames: Option<bag::Frames>,
 }
 
-fn failed(detail: String) -> TransferError {
-    TransferError::Source { detail }
-}
-
 impl Source {
-    /// The bag's frames, opened (and checked) the first time.
-    fn frames(&mut self, cx: &Context) -> Result<&mut bag::Frames, TransferError> {
-        if self.frames.is_none() {
-            let src = cx
-                .scenario
-                .source
-                .as_ref()
-                .ok_or_else(|| failed("the scenario has no [source]".into()))?;
-            let spec = BagSpec {
-                file: src.bag.clone(),
-                camera: src.camera_topic.clone(),
-                control: src.control_topic.clone(),
-            };
-            let checked = bag::check(&spec).map_err(|e| failed(e.to_string()))?;
-            let mut frames =
-                bag::Frames::open(&spec, &checked).map_err(|e| failed(e.to_string()))?;
-            // After a restart: past what was sent.
-            for _ in 0..self.next {
-                frames.next();
-            }
-            self.frames = Some(frames);
-        }
-        self.frames
-            .as_mut()
-            .ok_or_else(|| failed("no frames".into()))
-    }
-
-    /// Sends frame `self.next` and moves on.
+    /// Sends frame `self.next` (the bag opened, and checked, the first
+    /// time; after a restart, past what was sent) and moves on.
     fn send(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
-        let tick = self.next;
-        let f = self
-            .frames(cx)?
-            .next()
-            .ok_or_else(|| failed(format!("the bag has no frame {tick}")))?
-            .map_err(|e| failed(e.to_string()))?;
+        let frames = match self.frames.take() {
+            Some(f) => f,
+            None => bag::Frames::for_source(cx.scenario.source.as_ref(), self.next)
+                .map_err(bag::BagError::in_stage)?,
+        };
+        let f = self.frames.insert(frames).frame(self.next);
+        let f = f.map_err(bag::BagError::in_stage)?;
         let header = FrameHeader {
-            header: Header::originating(tick, cx.now_ns, 0),
+            header: Header::originating(self.next, cx.now_ns, 0),
             ..f.header
         };
         self.next += 1;

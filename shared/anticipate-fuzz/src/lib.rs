@@ -235,7 +235,8 @@ pub fn bag(data: &[u8]) {
     };
     assert!(c.frames >= 1);
     let channels = if c.encoding == "mono8" { 1 } else { 3 };
-    let frames = Frames::open_bytes(&spec, &c, bytes).unwrap_or_else(|e| panic!("checked, then: {e}"));
+    let frames =
+        Frames::open_bytes(&spec, &c, bytes).unwrap_or_else(|e| panic!("checked, then: {e}"));
     let mut n = 0;
     for f in frames {
         let f = f.unwrap_or_else(|e| panic!("a checked frame: {e}"));

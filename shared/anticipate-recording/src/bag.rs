@@ -29,6 +29,17 @@ pub struct BagSpec {
     pub control: Option<String>,
 }
 
+impl BagSpec {
+    /// The bag a scenario's `[source]` names.
+    pub fn of_source(src: &anticipate_model::scenario::SourceConfig) -> Self {
+        Self {
+            file: src.bag.clone(),
+            camera: src.camera_topic.clone(),
+            control: src.control_topic.clone(),
+        }
+    }
+}
+
 /// Why a bag cannot be run: its file, and the topic and message index
 /// where the first problem is (none for the file as a whole).
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -184,8 +195,8 @@ fn messages(
     use std::io::{Read, Seek};
     let (reader, len): (Box<dyn Read>, u64) = match bytes {
         Bytes::File => {
-            let mut file = std::fs::File::open(&spec.file)
-                .map_err(|e| whole(format!("cannot open: {e}")))?;
+            let mut file =
+                std::fs::File::open(&spec.file).map_err(|e| whole(format!("cannot open: {e}")))?;
             let len = file.metadata().map_err(|e| whole(format!("{e}")))?.len();
             let mut magic = [0u8; 8];
             let read = file.read_exact(&mut magic).and_then(|()| file.rewind());
@@ -194,7 +205,10 @@ fn messages(
                     "is not an MCAP file (no MCAP magic at its start)".into(),
                 ));
             }
-            (Box::new(std::io::BufReader::with_capacity(1 << 20, file)), len)
+            (
+                Box::new(std::io::BufReader::with_capacity(1 << 20, file)),
+                len,
+            )
         }
         Bytes::Memory(b) => {
             if !b.starts_with(mcap::MAGIC) {
@@ -202,7 +216,10 @@ fn messages(
                     "is not an MCAP file (no MCAP magic at its start)".into(),
                 ));
             }
-            (Box::new(std::io::Cursor::new(std::sync::Arc::clone(b))), b.len() as u64)
+            (
+                Box::new(std::io::Cursor::new(std::sync::Arc::clone(b))),
+                b.len() as u64,
+            )
         }
     };
     let camera = spec.camera.clone();
@@ -382,6 +399,40 @@ impl Frames {
         Self::of(spec, checked, &Bytes::File)
     }
 
+    /// The frames of `spec` from frame `next` on, the bag checked first (a
+    /// source that restarts resumes where it was).
+    pub fn resume(spec: &BagSpec, next: u64) -> Result<Self, BagError> {
+        let mut frames = Self::open(spec, &check(spec)?)?;
+        for _ in 0..next {
+            frames.next();
+        }
+        Ok(frames)
+    }
+
+    /// The frames of a scenario's `[source]` from frame `next` on (`resume`).
+    pub fn for_source(
+        src: Option<&anticipate_model::scenario::SourceConfig>,
+        next: u64,
+    ) -> Result<Self, BagError> {
+        let src = src.ok_or_else(|| BagError {
+            file: PathBuf::new(),
+            at: None,
+            what: "the scenario has no [source]".into(),
+        })?;
+        Self::resume(&BagSpec::of_source(src), next)
+    }
+
+    /// The next frame, which is the run's tick `tick`.
+    pub fn frame(&mut self, tick: u64) -> Result<BagFrame, BagError> {
+        self.next().unwrap_or_else(|| {
+            Err(BagError {
+                file: self.file.clone(),
+                at: Some((self.camera.clone(), tick)),
+                what: "the bag has no such frame".into(),
+            })
+        })
+    }
+
     /// The frames of a bag in memory that `check_bytes` checked.
     pub fn open_bytes(
         spec: &BagSpec,
@@ -398,6 +449,16 @@ impl Frames {
             file: spec.file.clone(),
             camera: spec.camera.clone(),
         })
+    }
+}
+
+impl BagError {
+    /// A bag that fails a stage mid-run (a file changed since it was
+    /// checked), as the stage's error.
+    pub fn in_stage(self) -> anticipate_ipc::ipc::TransferError {
+        anticipate_ipc::ipc::TransferError::Source {
+            detail: self.to_string(),
+        }
     }
 }
 

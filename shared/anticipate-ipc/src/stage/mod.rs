@@ -5,6 +5,7 @@
 //! `Stage` impl and a `main` that calls `stage::main::<S>()`.
 
 mod checkpoint;
+mod outputs;
 mod run;
 mod view;
 
@@ -12,11 +13,12 @@ pub use checkpoint::{
     CHECKPOINT_EVERY, CheckpointError, RECONNECT, RECONNECTED, RESTART_MARKER, RESUME,
     checkpoint_dir, checkpoint_tick, decode_checkpoint, replay_capacity, restart_marker,
 };
+pub use outputs::Outputs;
 pub use run::{LINGER, START_EVENT, STARTUP, linger, run};
 pub use view::View;
 
 use crate::ipc::{
-    ConnectError, Exit, Flow, Frame, FrameInbox, FrameOutbox, Inbox, Input, Ipc, Outbox, Output,
+    ConnectError, Exit, Flow, Frame, FrameInbox, FrameOutbox, Inbox, Input, Ipc, Outbox,
     TransferError, Wire,
 };
 use crate::samples::{FLAG_INPUT_REJECTED, HasHeader, Header};
@@ -230,98 +232,6 @@ impl Inputs for (Frames,) {
         f: impl FnMut(Frame) -> Result<(), E>,
     ) -> Result<(), E> {
         ports.0.drain(f).map(|_| ())
-    }
-}
-
-/// The topics a stage writes, as a tuple of sample types.
-pub trait Outputs {
-    /// The publishers, one per sample type.
-    type Ports;
-    /// The topics' names, in order.
-    fn topics() -> Vec<&'static str>;
-    /// Creates the publishers.
-    fn open(node: &Opened) -> Result<Self::Ports, ConnectError>;
-    /// Calls `f` on each publisher, in order, until it fails.
-    fn each(
-        ports: &mut Self::Ports,
-        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
-    ) -> Result<(), TransferError>;
-}
-
-impl<A: Wire> Outputs for (A,) {
-    type Ports = (Outbox<A>,);
-    fn topics() -> Vec<&'static str> {
-        vec![A::NAME]
-    }
-    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
-        Ok((node.publish()?,))
-    }
-    fn each(
-        ports: &mut Self::Ports,
-        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
-    ) -> Result<(), TransferError> {
-        f(&mut ports.0)
-    }
-}
-
-impl<A: Wire, B: Wire> Outputs for (A, B) {
-    type Ports = (Outbox<A>, Outbox<B>);
-    fn topics() -> Vec<&'static str> {
-        vec![A::NAME, B::NAME]
-    }
-    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
-        Ok((node.publish()?, node.publish()?))
-    }
-    fn each(
-        ports: &mut Self::Ports,
-        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
-    ) -> Result<(), TransferError> {
-        f(&mut ports.0)?;
-        f(&mut ports.1)
-    }
-}
-
-/// The frames alone (`camera-source`: a `[source]` needs a `[camera]`).
-impl Outputs for (Frames,) {
-    type Ports = (FrameOutbox,);
-    fn topics() -> Vec<&'static str> {
-        vec![crate::topics::FRAME]
-    }
-    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
-        let cam = node.scenario.camera.clone().unwrap_or_default();
-        Ok((node.publish_frames(&cam)?,))
-    }
-    fn each(
-        ports: &mut Self::Ports,
-        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
-    ) -> Result<(), TransferError> {
-        f(&mut ports.0)
-    }
-}
-
-impl<A: Wire, B: Wire> Outputs for (A, B, Frames) {
-    /// The frames' publisher only when the scenario has a `[camera]`.
-    type Ports = (Outbox<A>, Outbox<B>, Option<FrameOutbox>);
-    fn topics() -> Vec<&'static str> {
-        vec![A::NAME, B::NAME, crate::topics::FRAME]
-    }
-    fn open(node: &Opened) -> Result<Self::Ports, ConnectError> {
-        let frames = match &node.scenario.camera {
-            Some(cam) => Some(node.publish_frames(cam)?),
-            None => None,
-        };
-        Ok((node.publish()?, node.publish()?, frames))
-    }
-    fn each(
-        ports: &mut Self::Ports,
-        f: &mut dyn FnMut(&mut dyn Output) -> Result<(), TransferError>,
-    ) -> Result<(), TransferError> {
-        f(&mut ports.0)?;
-        f(&mut ports.1)?;
-        match &mut ports.2 {
-            Some(frames) => f(frames),
-            None => Ok(()),
-        }
     }
 }
 

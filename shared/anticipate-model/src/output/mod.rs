@@ -2,6 +2,7 @@
 //! public contract, documented in docs/guide.md. Floats are written in their
 //! shortest round-trip form, so traces of two runs compare byte for byte.
 
+mod absent;
 mod files;
 mod trace;
 
@@ -193,7 +194,7 @@ pub struct Summary {
     /// Whether the run has a ground truth (a simulated world); absent
     /// (true) but for a run on frames from outside (`[source]`), whose
     /// summary then has no truth_changes, theta_final or tracking figures.
-    #[serde(default = "yes", skip_serializing_if = "is_true")]
+    #[serde(default = "absent::yes", skip_serializing_if = "absent::is_true")]
     pub ground_truth: bool,
     /// True changes of plane.
     #[serde(default)]
@@ -201,14 +202,14 @@ pub struct Summary {
     /// alpha at the last tick, m/s^2.
     pub alpha_final: [f64; 2],
     /// theta at the last tick, m/s^2 (NaN, and absent, without ground truth).
-    #[serde(default = "nan2", skip_serializing_if = "any_nan")]
+    #[serde(default = "absent::nan2", skip_serializing_if = "absent::any_nan")]
     pub theta_final: [f64; 2],
     /// RMS over the run of the ball's image position |x_pos|, m (NaN, and
     /// absent, without ground truth).
-    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
+    #[serde(default = "absent::nan", skip_serializing_if = "absent::f64_nan")]
     pub tracking_rms_m: f64,
     /// Max of |x_pos| over the run, m (NaN, and absent, without ground truth).
-    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
+    #[serde(default = "absent::nan", skip_serializing_if = "absent::f64_nan")]
     pub tracking_max_m: f64,
     /// Ticks where the world did not have u(k) by its deadline (real time only).
     #[serde(default)]
@@ -265,25 +266,6 @@ pub struct Summary {
     pub build_profile: Option<String>,
 }
 
-fn yes() -> bool {
-    true
-}
-fn is_true(b: &bool) -> bool {
-    *b
-}
-fn nan() -> f64 {
-    f64::NAN
-}
-fn nan2() -> [f64; 2] {
-    [f64::NAN; 2]
-}
-fn f64_nan(v: &f64) -> bool {
-    v.is_nan()
-}
-fn any_nan(v: &[f64; 2]) -> bool {
-    v.iter().any(|x| x.is_nan())
-}
-
 /// What the tracker made of the camera's frames.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
 pub struct CameraCounts {
@@ -293,10 +275,10 @@ pub struct CameraCounts {
     pub ball_not_found: u64,
     /// RMS over the frames of the tracked image position's distance from
     /// the true one, m (NaN, and absent, without ground truth).
-    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
+    #[serde(default = "absent::nan", skip_serializing_if = "absent::f64_nan")]
     pub position_error_rms_m: f64,
     /// Its maximum, m (NaN, and absent, without ground truth).
-    #[serde(default = "nan", skip_serializing_if = "f64_nan")]
+    #[serde(default = "absent::nan", skip_serializing_if = "absent::f64_nan")]
     pub position_error_max_m: f64,
 }
 
