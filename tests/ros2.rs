@@ -388,6 +388,49 @@ fn a_rosbag2_of_a_camera_run_runs_again_to_its_events_and_a_broken_one_is_refuse
             without_truth(&orig.join("trace.csv"))
         );
     }
+    // A lossless recording of a bag's run holds every tick (tools attach on
+    // `measured`, the first topic there is), and score refuses it.
+    let out = tmp.path().join("recorded");
+    let mut args = vec!["--lockstep", "--no-plots", "--wait-for-tools", "1"];
+    args.extend(["--scenario", scenario.to_str().unwrap_or_default()]);
+    args.extend([
+        "--bag",
+        zstd.to_str().unwrap_or_default(),
+        "--camera",
+        CAMERA,
+    ]);
+    args.extend(control);
+    let p = launch(&ns, &out, &args);
+    let again = tmp.path().join("bag-run.mcap");
+    let r = anticipate(&[
+        "record",
+        "--namespace",
+        &ns,
+        "--out",
+        again.to_str().unwrap_or_default(),
+        "--lossless",
+        "--wait-s",
+        "30",
+    ]);
+    assert_success("record of the bag's run", &r);
+    assert_success("the bag's run with a recorder", &p.wait());
+    let said = String::from_utf8_lossy(&r.stderr);
+    let measured = said
+        .lines()
+        .find(|l| l.contains("/measured"))
+        .unwrap_or_default();
+    assert!(
+        measured.split_whitespace().nth(1) == Some("10000"),
+        "{said}"
+    );
+    assert!(!said.contains("/drive"), "{said}");
+    let s = anticipate(&["score", "--from", again.to_str().unwrap_or_default()]);
+    assert_eq!(code(&s.status), 2, "{}", show(&s));
+    assert!(
+        String::from_utf8_lossy(&s.stderr).contains("no ground truth"),
+        "{}",
+        show(&s)
+    );
     assert!(traces[0].len() > 100_000);
     assert!(
         traces[0] == traces[1] && traces[1] == traces[2],

@@ -86,6 +86,11 @@ pub fn from_mcap(path: &Path, bytes: &[u8]) -> Result<RunData, Failure> {
     let mut asm = RowAssembler::new(info.rate_hz, capacity)
         .with_last_tick(info.ticks.saturating_sub(1))
         .from_first_sample();
+    // A run without ground truth (frames from a bag) has no drive or truth
+    // to wait for: its rows are of its own pipeline's topics.
+    if !info.ground_truth {
+        asm = asm.with_pipeline(anticipate_contract::graph::Pipeline::of_run(&info));
+    }
     let mut balls: Vec<(u64, [f64; 4])> = Vec::new();
     for msg in crate::mcap_read::messages(bytes) {
         let msg = msg.map_err(|e| bad(unreadable(&e)))?;

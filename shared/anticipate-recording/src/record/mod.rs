@@ -355,7 +355,8 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         );
     }
     let stamps = Stamps::new(info.as_ref());
-    let exit = run_recorder(&channels, &mut w, &stamps)?;
+    let first_wait = Duration::from_secs_f64(args.wait_s.max(2.0));
+    let exit = run_recorder(&channels, &mut w, &stamps, first_wait)?;
     w.finish().map_err(fail1)?;
     eprintln!(
         "{:<24} {:>10} {:>8} {:>8} {:>10}",
@@ -414,13 +415,19 @@ fn open_frames(
     )))
 }
 
+/// Records until every topic's last tick, or until the pipeline has been
+/// silent for 2 s (gone: killed, or never finished its run), or, before its
+/// first sample, for `first_wait` (`--wait-s`: a run may take a while to
+/// send its first tick, e.g. a bag's source checking its file).
 fn run_recorder(
     channels: &[Box<dyn Channel>],
     w: &mut McapWriter,
     stamps: &Stamps,
+    first_wait: Duration,
 ) -> Result<Exit, Failure> {
     let wakeables: Vec<&dyn ipc::Wakeable> = channels.iter().map(|c| c.wakeable()).collect();
     let mut idle_since = Instant::now();
+    let mut silence = first_wait;
     wait_loop::<RecordError>(&wakeables, |_| {
         let mut got = 0;
         for c in channels {
@@ -428,6 +435,7 @@ fn run_recorder(
         }
         if got > 0 {
             idle_since = Instant::now();
+            silence = Duration::from_secs(2);
         }
         // Every topic but `events` flags its last tick; one more pass catches
         // the events published with it.
@@ -442,7 +450,7 @@ fn run_recorder(
             return Ok(Flow::Stop);
         }
         // The pipeline is gone (killed, or never finished its run).
-        if idle_since.elapsed() > Duration::from_secs(2) {
+        if idle_since.elapsed() > silence {
             return Ok(Flow::Stop);
         }
         Ok(Flow::Wait(Some(Duration::from_millis(500))))
