@@ -5,7 +5,8 @@
 # With no FEATURE it builds everything: the anticipate command line with
 # all its features (`link`: zenoh, for --listen, --remote, serve and
 # --connect; `view`: axum, for anticipate view) and every service. With
-# FEATURE words (`core` for none, or `link`, `view`, `camera` and/or `bag`)
+# FEATURE words (`core` for none, or `link`, `view`, `camera`, `ros2`
+# (DDS, for anticipate ros2) and/or `bag`)
 # it builds the command line with those only and the five services of the
 # report's run (`camera`: and ball-tracker, for a scenario with a
 # [camera], and the command line's recording of frames; `bag`: and
@@ -50,7 +51,7 @@ up_to_date() {
   if [ -f "$record" ]; then
     had=" $(tr -s ' \n' '  ' < "$record") "
   elif [ "$all" -eq 1 ]; then
-    had=" bag camera link view "
+    had=" bag camera link ros2 view "
   else
     had=" "
   fi
@@ -83,11 +84,11 @@ build_binaries() {
   local record="$target/$profile/.anticipate-features" had=""
   # Only the words this script writes are taken from the record: a file
   # edited or cut short by hand cannot inject a feature or a flag.
-  [ -f "$record" ] && had="$(tr -s ' \n' '\n\n' < "$record" | grep -xE 'link|view|camera|bag' | sort -u | tr '\n' ' ' | sed 's/ $//' || true)"
+  [ -f "$record" ] && had="$(tr -s ' \n' '\n\n' < "$record" | grep -xE 'link|view|camera|bag|ros2' | sort -u | tr '\n' ' ' | sed 's/ $//' || true)"
   local services=()
   if [ $# -eq 0 ]; then
     flags+=(--workspace)
-    want="bag camera link view"
+    want="bag camera link ros2 view"
     for d in "$root"/services/*/; do services+=("$(basename "$d")"); done
   else
     want="$(printf '%s\n' "$@" $had | { grep -vx core || true; } | sort -u | tr '\n' ' ' | sed 's/ $//')"

@@ -36,7 +36,7 @@ if [ "$build" -eq 1 ]; then
   source "$root/deploy/build.sh"
   # deploy/launch.sh's first build (target/launch) is not what is installed:
   # its dependencies are optimised less. Said, since it costs a build.
-  if [ "$profile" = release ] && [ -x "$target/launch/anticipate" ] && ! up_to_date release bag camera link view; then
+  if [ "$profile" = release ] && [ -x "$target/launch/anticipate" ] && ! up_to_date release bag camera link ros2 view; then
     echo "install.sh: $target/launch holds deploy/launch.sh's first build, optimised less than what is installed: building release (once; deploy/launch.sh then uses it too)" >&2
   fi
   build_binaries "$profile"

@@ -8,7 +8,7 @@
 # has a [camera] the sixth process, ball-tracker, and with --bag FILE
 # camera-source (docs/ros2.md); deploy/install.sh builds everything.
 #
-#   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation] [--restart]
+#   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation] [--restart] [--ros2]
 #   (every option: deploy/launch.sh --help)
 #
 # Exit code: 0 when the run completes (or is stopped by SIGTERM/SIGHUP), 130
@@ -18,8 +18,18 @@ root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 target="${CARGO_TARGET_DIR:-$root/target}"
 source "$root/deploy/build.sh"
 features=(core)
+# --ros2 is this script's: it also starts `anticipate ros2` beside the run
+# (the topics on ROS 2, docs/ros2.md; DDS on the host's network), and builds
+# it the first time. Everything else goes to `anticipate launch`.
+ros2=0
+ns=anticipate
+args=()
 prev=""
 for a in "$@"; do
+  case "$a" in --ros2) ros2=1; features+=(ros2); prev="$a"; continue ;; esac
+  args+=("$a")
+  case "$a" in --namespace=*) ns="${a#--namespace=}" ;; esac
+  [ "$prev" = --namespace ] && ns="$a"
   case "$a" in --listen|--listen=*|--remote|--remote=*) features+=(link) ;; esac
   # A run on a rosbag2 file runs camera-source instead of world-simulator.
   case "$a" in --bag|--bag=*) features+=(bag camera) ;; esac
@@ -52,4 +62,8 @@ else
   profile="${profile:-launch}"
   build_binaries "$profile" "${features[@]}"
 fi
-exec "$target/$profile/anticipate" launch --bin-dir "$target/$profile" "$@"
+if [ "$ros2" = 1 ]; then
+  # Lossy, as every tool: it never holds the run up; it ends with the run.
+  "$target/$profile/anticipate" ros2 --namespace "$ns" --wait-s 60 &
+fi
+exec "$target/$profile/anticipate" launch --bin-dir "$target/$profile" "${args[@]}"

@@ -76,7 +76,7 @@ fn launch_builds_the_first_build_and_keeps_what_was_built_once() {
     );
     let record = std::fs::read_to_string(tmp.path().join("release/.anticipate-features"))
         .unwrap_or_default();
-    assert_eq!(record, "bag camera link view");
+    assert_eq!(record, "bag camera link ros2 view");
 }
 
 /// Contract: the camera's tracker and the command line's recording of
@@ -176,7 +176,7 @@ fn the_launch_profile_is_built_apart_from_release() {
             .unwrap_or_else(|e| panic!("{p}: {e}"))
     };
     assert_eq!(record("launch"), "");
-    assert_eq!(record("release"), "bag camera link view");
+    assert_eq!(record("release"), "bag camera link ros2 view");
     let manifest: toml::Table = std::fs::read_to_string(root().join("Cargo.toml"))
         .unwrap_or_default()
         .parse()
@@ -320,4 +320,56 @@ fn deploy_launch_reuses_an_up_to_date_release_build() {
         "{stdout}{stderr}"
     );
     assert!(stderr.contains("the sources changed since"), "{stderr}");
+}
+
+/// Contract: `deploy/launch.sh --ros2` builds the command line with DDS
+/// (`anticipate/ros2`) the first time, starts `anticipate ros2` beside the
+/// run on the run's namespace, and passes `--ros2` on to nobody else.
+#[test]
+fn deploy_launch_with_ros2_builds_dds_and_starts_the_bridge_beside_the_run() {
+    let tmp = tempdir();
+    let stubs = tmp.path().join("stubs");
+    std::fs::create_dir_all(&stubs).unwrap_or_else(|e| panic!("{e}"));
+    write_stub(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
+    let dir = tmp.path().join("launch");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    write_stub(&dir.join("anticipate"), "echo \"$1: $*\" >> \"$CALLS.run\"");
+    let out = Command::new(root().join("deploy/launch.sh"))
+        .args(["--lockstep", "--ros2", "--namespace", "lab1", "--out", "o"])
+        .env("CARGO_TARGET_DIR", tmp.path())
+        .env("CALLS", tmp.path().join("calls"))
+        .env("PATH", path_with_stubs(&stubs))
+        .env_remove("ANTICIPATE_PROFILE")
+        .output()
+        .unwrap_or_else(|e| panic!("deploy/launch.sh: {e}"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let calls = std::fs::read_to_string(tmp.path().join("calls")).unwrap_or_default();
+    assert!(calls.contains("--features anticipate/ros2"), "{calls}");
+    // The tool runs in the background: give it a moment to say it ran.
+    let runs = tmp.path().join("calls.run");
+    let start = std::time::Instant::now();
+    let mut said = String::new();
+    while start.elapsed() < std::time::Duration::from_secs(10) {
+        said = std::fs::read_to_string(&runs).unwrap_or_default();
+        if said.lines().count() >= 2 {
+            break;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let bin_dir = dir.display();
+    assert!(
+        said.contains("ros2: ros2 --namespace lab1 --wait-s 60"),
+        "{said}"
+    );
+    assert!(
+        said.contains(&format!(
+            "launch: launch --bin-dir {bin_dir} --lockstep --namespace lab1 --out o"
+        )),
+        "{said}"
+    );
+    assert!(!said.contains("--ros2"), "{said}");
 }

@@ -56,7 +56,7 @@ pub fn run(args: &Ros2Args) -> Result<(), Failure> {
     return out::run(args);
     #[cfg(not(feature = "dds"))]
     Err(Failure::usage(anyhow::anyhow!(
-        "this build of anticipate has no ROS 2 (`anticipate ros2`, DDS): deploy/install.sh builds everything, or cargo build --release -p anticipate"
+        "this build of anticipate has no ROS 2 (`anticipate ros2`, DDS): deploy/launch.sh --ros2 builds it (and starts it beside the run), deploy/install.sh builds everything, or cargo build --release -p anticipate"
     )))
 }
 
