@@ -378,11 +378,16 @@ fn a_rosbag2_of_a_camera_run_runs_again_to_its_events_and_a_broken_one_is_refuse
                     .unwrap_or_default();
             s["events"].clone()
         };
-        assert_eq!(
-            events(&out),
-            events(&orig),
-            "the events of the bag's run {i}"
-        );
+        // The events of the run it was made from, each with its image's
+        // stamp (ros2_bag.py stamps tick k at 1.7e9 s + k periods).
+        let mut got = events(&out);
+        for e in got.as_array_mut().into_iter().flatten() {
+            let tick = e["tick"].as_u64().unwrap_or_default();
+            let want = 1_700_000_000_000_000_000 + tick * 10_000_000;
+            assert_eq!(e["stamp_ns"].as_u64(), Some(want), "{e}");
+            e.as_object_mut().map(|o| o.remove("stamp_ns"));
+        }
+        assert_eq!(got, events(&orig), "the events of the bag's run {i}");
         assert_eq!(
             without_truth(&out.join("trace.csv")),
             without_truth(&orig.join("trace.csv"))

@@ -124,6 +124,7 @@ mod tests {
             tick,
             t_s: tick as f64 / 100.0,
             b: 5.0,
+            stamp_ns: None,
         }
     }
 

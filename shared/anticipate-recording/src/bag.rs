@@ -83,6 +83,8 @@ pub struct BagCheck {
     pub stamps: (u64, u64),
     /// The control's messages as (stamp ns, u), in stamp order.
     pub controls: Vec<(u64, [f64; 2])>,
+    /// Each frame's stamp, ns, in order (frame k is the run's tick k).
+    pub frame_stamps: Vec<u64>,
 }
 
 /// One frame of the bag, ready to be a `frame` sample.
@@ -328,6 +330,7 @@ fn check_in(spec: &BagSpec, bytes: &Bytes) -> Result<BagCheck, BagError> {
                     encoding: enc,
                     stamps: (f.stamp_ns, f.stamp_ns),
                     controls: Vec::new(),
+                    frame_stamps: Vec::new(),
                 })
             }
             Some(c) => {
@@ -356,6 +359,9 @@ fn check_in(spec: &BagSpec, bytes: &Bytes) -> Result<BagCheck, BagError> {
             }
         }
         last = f.stamp_ns;
+        if let Some(c) = &mut found {
+            c.frame_stamps.push(f.stamp_ns);
+        }
     }
     let mut c = found.ok_or_else(|| BagError {
         file: spec.file.clone(),

@@ -22,6 +22,10 @@ pub struct EventRecord {
     pub t_s: f64,
     /// b at the detection.
     pub b: f64,
+    /// On frames from a bag: the `header.stamp` of the image of its tick
+    /// (ns, the bag's clock); absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub stamp_ns: Option<u64>,
 }
 
 /// One true change of plane.
@@ -382,6 +386,7 @@ impl SummaryBuilder {
                 tick: r.tick,
                 t_s: r.t_s,
                 b: r.b,
+                stamp_ns: None,
             });
         }
         s.alpha_final = [r.alpha[0], r.alpha[1]];

@@ -383,6 +383,7 @@ fn score_stream(p: DetectorParams, s: &Stream) -> PerScenario {
             tick,
             t_s: at(tick),
             b: 0.0,
+            stamp_ns: None,
         })
         .collect();
     let changes: Vec<ChangeRecord> = s

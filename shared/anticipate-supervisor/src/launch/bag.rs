@@ -14,10 +14,14 @@ use anticipate_model::scenario::SourceConfig;
 use anticipate_recording::bag::{self, BagSpec};
 use anyhow::anyhow;
 
-/// With `--bag`: `scenario` made the bag's run; without, unchanged.
-pub(super) fn apply(args: &LaunchArgs, scenario: &mut Scenario) -> Result<(), Failure> {
+/// With `--bag`: `scenario` made the bag's run, and each frame's stamp
+/// (for the events of summary.json); without, unchanged and none.
+pub(super) fn apply(
+    args: &LaunchArgs,
+    scenario: &mut Scenario,
+) -> Result<Option<Vec<u64>>, Failure> {
     let Some(file) = &args.bag else {
-        return Ok(());
+        return Ok(None);
     };
     let usage = |m: String| Failure::usage(anyhow!(m));
     if !args.lockstep {
@@ -65,5 +69,5 @@ pub(super) fn apply(args: &LaunchArgs, scenario: &mut Scenario) -> Result<(), Fa
             None => ", no control".to_owned(),
         }
     );
-    Ok(())
+    Ok(Some(checked.frame_stamps))
 }

@@ -35,7 +35,7 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
     let rt = RtPlan::new(args.rt_priority, &args.cpus, args.lock_memory)?;
     let connect_timeout_s = timeouts(args)?;
     let mut scenario = load_scenario(args.scenario.as_deref())?;
-    bag::apply(args, &mut scenario)?;
+    let image_stamps = bag::apply(args, &mut scenario)?;
     let plan = Plan::new(Pipeline::of(&scenario), &args.external, &remote)
         .map_err(|e| Failure::usage(anyhow!(e)))?;
     if args.no_anticipation {
@@ -129,7 +129,7 @@ pub fn launch(args: &LaunchArgs, figures: &dyn Fn(&Path)) -> Result<(), Failure>
     if let Some(dir) = &spawner.checkpoints {
         let _ = std::fs::remove_dir_all(dir);
     }
-    let end = write_outputs(args, result?, bridge, &logs)?;
+    let end = write_outputs(args, result?, bridge, &logs, image_stamps.as_deref())?;
     if !args.no_plots && end.ticks > 0 {
         figures(&args.out);
     }
@@ -280,6 +280,7 @@ fn write_outputs(
     collected: Collected,
     bridge: (BTreeMap<String, u64>, Option<output::LinkCounts>),
     logs: &Path,
+    image_stamps: Option<&[u64]>,
 ) -> Result<Ended, Failure> {
     let Collected {
         writer,
@@ -296,6 +297,10 @@ fn write_outputs(
     } = collected;
     let (bridge_refused, carried) = bridge;
     let mut summary = builder.finish();
+    // A bag's run: each event with its image's stamp.
+    for e in &mut summary.events {
+        e.stamp_ns = image_stamps.and_then(|s| s.get(e.tick as usize).copied());
+    }
     summary.deadline_misses = misses.misses();
     summary.deadline_miss_causes = misses.causes;
     summary.longest_world_stall_ms = misses.longest_stall_ns as f64 / 1e6;
