@@ -317,30 +317,8 @@ fn a_rosbag2_of_a_camera_run_runs_again_to_its_events_and_a_broken_one_is_refuse
     let scenario = small_camera(tmp.path());
     let orig = tmp.path().join("orig");
     let rec = tmp.path().join("run.mcap");
-    let p = launch(
-        &ns,
-        &orig,
-        &[
-            "--lockstep",
-            "--no-plots",
-            "--wait-for-tools",
-            "1",
-            "--scenario",
-            scenario.to_str().unwrap_or_default(),
-        ],
-    );
-    let r = anticipate(&[
-        "record",
-        "--namespace",
-        &ns,
-        "--out",
-        rec.to_str().unwrap_or_default(),
-        "--lossless",
-        "--wait-s",
-        "20",
-    ]);
-    assert_success("record", &r);
-    assert_success("the camera run", &p.wait());
+    let scen = ["--scenario", scenario.to_str().unwrap_or_default()];
+    lossless_recording(&ns, &orig, &scen, &rec);
     let bag = |name: &str, extra: &[&str]| {
         let file = tmp.path().join(name);
         let mut c = Command::new(&py);
@@ -396,8 +374,7 @@ fn a_rosbag2_of_a_camera_run_runs_again_to_its_events_and_a_broken_one_is_refuse
     // A lossless recording of a bag's run holds every tick (tools attach on
     // `measured`, the first topic there is), and score refuses it.
     let out = tmp.path().join("recorded");
-    let mut args = vec!["--lockstep", "--no-plots", "--wait-for-tools", "1"];
-    args.extend(["--scenario", scenario.to_str().unwrap_or_default()]);
+    let mut args = vec!["--scenario", scenario.to_str().unwrap_or_default()];
     args.extend([
         "--bag",
         zstd.to_str().unwrap_or_default(),
@@ -405,20 +382,8 @@ fn a_rosbag2_of_a_camera_run_runs_again_to_its_events_and_a_broken_one_is_refuse
         CAMERA,
     ]);
     args.extend(control);
-    let p = launch(&ns, &out, &args);
     let again = tmp.path().join("bag-run.mcap");
-    let r = anticipate(&[
-        "record",
-        "--namespace",
-        &ns,
-        "--out",
-        again.to_str().unwrap_or_default(),
-        "--lossless",
-        "--wait-s",
-        "30",
-    ]);
-    assert_success("record of the bag's run", &r);
-    assert_success("the bag's run with a recorder", &p.wait());
+    let r = lossless_recording(&ns, &out, &args, &again);
     let said = String::from_utf8_lossy(&r.stderr);
     let measured = said
         .lines()

@@ -86,24 +86,7 @@ fn lossless_record_of_a_lockstep_run_holds_every_tick_of_every_topic() {
     let tmp = tempdir();
     let ns = namespace("record");
     let file = tmp.path().join("run.mcap");
-    let p = launch(
-        &ns,
-        &tmp.path().join("o"),
-        &["--lockstep", "--wait-for-tools", "1", "--no-plots"],
-    );
-    let r = tool(&[
-        "record",
-        "--namespace",
-        &ns,
-        "--out",
-        file.to_str().unwrap_or_default(),
-        "--lossless",
-        "--wait-s",
-        "10",
-    ]);
-    let rec = r.wait();
-    assert_success("record", &rec);
-    assert_success("pipeline", &p.wait());
+    let rec = lossless_recording(&ns, &tmp.path().join("o"), &[], &file);
     assert!(
         !String::from_utf8_lossy(&rec.stderr).contains("recorded from tick"),
         "{}",

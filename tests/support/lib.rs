@@ -278,6 +278,29 @@ pub fn launch(ns: &str, out: &Path, extra: &[&str]) -> Proc {
     Proc::spawn("anticipate launch", cmd)
 }
 
+/// A lock-step run under `ns` into `out` (with `extra` arguments),
+/// recorded into `file` by `anticipate record --lossless` from its first
+/// tick (`--wait-for-tools 1`); both have succeeded. Returns what the
+/// recorder said.
+pub fn lossless_recording(ns: &str, out: &Path, extra: &[&str], file: &Path) -> Output {
+    let mut args = vec!["--lockstep", "--no-plots", "--wait-for-tools", "1"];
+    args.extend_from_slice(extra);
+    let p = launch(ns, out, &args);
+    let r = anticipate(&[
+        "record",
+        "--namespace",
+        ns,
+        "--out",
+        file.to_str().unwrap_or_default(),
+        "--lossless",
+        "--wait-s",
+        "30",
+    ]);
+    assert_success("record --lossless", &r);
+    assert_success("the recorded run", &p.wait());
+    r
+}
+
 /// Waits (at most 10 s) until the launcher and the five services of `ns` are up.
 pub fn wait_until_up(ns: &str) {
     let ns = anticipate_contract::topics::Namespace::new(ns).unwrap_or_default();

@@ -233,7 +233,7 @@ pub fn bag(data: &[u8]) {
     let Ok(c) = check_bytes(&spec, std::sync::Arc::clone(&bytes)) else {
         return;
     };
-    assert!(c.frames >= 1);
+    assert!(c.frames() >= 1);
     let channels = if c.encoding == "mono8" { 1 } else { 3 };
     let frames =
         Frames::open_bytes(&spec, &c, bytes).unwrap_or_else(|e| panic!("checked, then: {e}"));
@@ -243,7 +243,7 @@ pub fn bag(data: &[u8]) {
         assert_eq!(f.pixels.len(), (c.width * c.height) as usize * channels);
         n += 1;
     }
-    assert_eq!(n, c.frames);
+    assert_eq!(n, c.frames());
 }
 
 /// A live view's client messages (the Foxglove protocol's JSON, one a

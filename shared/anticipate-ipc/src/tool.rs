@@ -30,6 +30,60 @@ pub fn attach(ns: &Namespace, tool: &str) -> Result<Ipc, Failure> {
     Ok(ipc)
 }
 
+/// When a tool's `--wait-s` runs out, from now: a number of seconds from
+/// 0 to 1e9, else bad input (an infinite or huge one would overflow the
+/// clock).
+pub fn deadline(wait_s: f64) -> Result<std::time::Instant, Failure> {
+    if !(0.0..1e9).contains(&wait_s) {
+        return Err(Failure::usage(anyhow!(
+            "--wait-s must be a number of seconds from 0 to 1e9, not {wait_s}"
+        )));
+    }
+    Ok(std::time::Instant::now() + std::time::Duration::from_secs_f64(wait_s))
+}
+
+/// A tool's node (`attach`) once the pipeline of `ns` runs, with the run's
+/// facts, waiting for it until `until` (`view`, `ros2`).
+pub fn attach_run(
+    ns: &Namespace,
+    tool: &str,
+    until: std::time::Instant,
+) -> Result<(Ipc, Option<RunInfo>), Failure> {
+    let ipc = attach(ns, tool)?;
+    loop {
+        match ipc.run_info() {
+            Ok(info) => return Ok((ipc, info)),
+            Err(ConnectError::NotRunning { .. })
+                if std::time::Instant::now() < until && ipc::pending_signal().is_none() =>
+            {
+                std::thread::sleep(std::time::Duration::from_millis(50));
+            }
+            Err(e) => return Err(not_running(e, ns)),
+        }
+    }
+}
+
+/// Connects a tool's reader: a lossless one (`Some(wait)`) to its topic's
+/// publisher, waiting for it at most `wait`, before the run starts (iceoryx2
+/// drops what a publisher sends to a reader it is not connected with yet,
+/// and a lock-step launcher waiting for tools starts once they read); a
+/// lossy one to whatever publishers there are.
+pub fn connect_reader<P: ipc::Payload>(
+    inbox: &ipc::Inbox<P>,
+    lossless: Option<std::time::Duration>,
+) -> Result<(), Failure> {
+    let Some(wait) = lossless else {
+        return inbox.connect().map_err(fail1);
+    };
+    inbox.await_publisher(wait).map_err(|e| match e {
+        ConnectError::NotRunning { service } => fail1(anyhow!(
+            "{service} had no publisher within {:.1} s: a lossless reader connects to every topic's publisher before the run starts (is a stage still starting, or --external and not started?)",
+            wait.as_secs_f64()
+        )),
+        e => fail1(e),
+    })
+}
+
 /// The error of a tool that found no pipeline to attach to (other errors unchanged).
 pub fn not_running(e: ConnectError, ns: &Namespace) -> Failure {
     match e {
@@ -101,6 +155,11 @@ impl Stamps {
             tick_ns: lockstep.map(|i| (1e9 / i.rate_hz).round() as u64),
             start: std::cell::Cell::new(None),
         }
+    }
+
+    /// Unix time less CLOCK_MONOTONIC, ns.
+    pub fn unix_minus_mono(&self) -> i128 {
+        self.unix_minus_mono
     }
 
     /// A CLOCK_MONOTONIC time as Unix-epoch ns.

@@ -44,6 +44,23 @@ pub struct Scenario {
     pub source: Option<SourceConfig>,
 }
 
+/// What a ROS 2 name (a topic, or a namespace) of ours is made of.
+pub const ROS_NAME_RULE: &str = "must be a ROS 2 name: / then names of letters, digits and _ between single slashes, none starting with a digit";
+
+/// Whether `s` is a fully qualified ROS 2 name as `ROS_NAME_RULE` says
+/// (`/camera/image_raw`): the topics of a `[source]`, `anticipate ros2`'s
+/// prefix.
+pub fn is_ros_name(s: &str) -> bool {
+    let Some(rest) = s.strip_prefix('/') else {
+        return false;
+    };
+    rest.split('/').all(|n| {
+        !n.is_empty()
+            && !n.starts_with(|c: char| c.is_ascii_digit())
+            && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
+    })
+}
+
 /// `[source]`: where the camera's frames come from when no process of ours
 /// simulates the world (docs/ros2.md). The run then has no ground truth:
 /// no `drive`, no `truth`, and `[world]` is not used.
@@ -480,16 +497,9 @@ impl Scenario {
                 ("source.control_topic", src.control_topic.as_ref()),
             ] {
                 if let Some(t) = t
-                    && !(t.starts_with('/')
-                        && t.len() > 1
-                        && t.chars()
-                            .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '/'))
+                    && !is_ros_name(t)
                 {
-                    return Err(c.bad(
-                        key,
-                        format!("{t:?}"),
-                        "must be a ROS 2 topic name (/, then letters, digits, _ and /)",
-                    ));
+                    return Err(c.bad(key, format!("{t:?}"), ROS_NAME_RULE));
                 }
             }
         }

@@ -14,7 +14,7 @@
 
 use anticipate_contract::samples::{ENCODING_MONO8, ENCODING_RGB8, FrameHeader};
 use anticipate_model::camera::Encoding;
-use anticipate_ros2::msgs::{Image, Vector3Stamped};
+use anticipate_ros2::msgs::{ImageView, Vector3Stamped};
 use std::fmt;
 use std::path::PathBuf;
 
@@ -71,20 +71,24 @@ impl std::error::Error for BagError {}
 /// What `check` found: the camera's frames and the aligned controls.
 #[derive(Debug, Clone, PartialEq)]
 pub struct BagCheck {
-    /// Frames on the camera's topic.
-    pub frames: u64,
-    /// Their size and encoding (every frame's: a change is refused).
+    /// The frames' size and encoding (every frame's: a change is refused).
     pub width: u32,
     /// Height, pixels.
     pub height: u32,
     /// As the bag has it: `mono8`, `rgb8` or `bgr8`.
     pub encoding: String,
-    /// The first and the last frame's stamps, ns.
-    pub stamps: (u64, u64),
     /// The control's messages as (stamp ns, u), in stamp order.
     pub controls: Vec<(u64, [f64; 2])>,
-    /// Each frame's stamp, ns, in order (frame k is the run's tick k).
+    /// Each frame's stamp, ns, in order (frame k is the run's tick k; at
+    /// least one frame).
     pub frame_stamps: Vec<u64>,
+}
+
+impl BagCheck {
+    /// Frames on the camera's topic.
+    pub fn frames(&self) -> u64 {
+        self.frame_stamps.len() as u64
+    }
 }
 
 /// One frame of the bag, ready to be a `frame` sample.
@@ -106,7 +110,7 @@ const VECTOR: &str = "geometry_msgs/msg/Vector3Stamped";
 
 /// The CDR payload of a message, decoded (its 4-byte encapsulation header
 /// says the byte order).
-fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, String> {
+fn decode<'a, T: serde::Deserialize<'a>>(data: &'a [u8]) -> Result<T, String> {
     let (head, body) = data
         .split_at_checked(4)
         .ok_or_else(|| format!("{} bytes: too short for CDR", data.len()))?;
@@ -124,12 +128,13 @@ fn decode<T: serde::de::DeserializeOwned>(data: &[u8]) -> Result<T, String> {
         .map_err(|e| format!("does not decode: {e}"))
 }
 
-/// The frame of an image, checked as a reader of ours checks a `frame`.
-fn frame(img: Image, index: u64, u_applied: [f64; 2]) -> Result<BagFrame, String> {
+/// The layout of an image, checked as a reader of ours checks a `frame`:
+/// its header as sent (`stride` its `step`) and whether it is bgr8.
+fn layout(img: &ImageView<'_>, u_applied: [f64; 2]) -> Result<(FrameHeader, bool), String> {
     let (enc, bgr) = match img.encoding.as_str() {
-        "mono8" => (Encoding::Mono8, false),
-        "rgb8" => (Encoding::Rgb8, false),
-        "bgr8" => (Encoding::Rgb8, true),
+        "mono8" => (ENCODING_MONO8, false),
+        "rgb8" => (ENCODING_RGB8, false),
+        "bgr8" => (ENCODING_RGB8, true),
         other => {
             return Err(format!(
                 "encoding {other:?} is not one we read (mono8, rgb8, bgr8)"
@@ -143,15 +148,19 @@ fn frame(img: Image, index: u64, u_applied: [f64; 2]) -> Result<BagFrame, String
         width: img.width,
         height: img.height,
         stride: img.step,
-        encoding: match enc {
-            Encoding::Mono8 => ENCODING_MONO8,
-            Encoding::Rgb8 => ENCODING_RGB8,
-        },
+        encoding: enc,
         u_applied,
         ..Default::default()
     };
     as_sent.check(img.data.len()).map_err(|e| format!("{e}"))?;
-    let row = img.width as usize * enc.channels();
+    Ok((as_sent, bgr))
+}
+
+/// The frame of a checked image: its rows packed (one copy), bgr8 as rgb8.
+fn frame(img: &ImageView<'_>, index: u64, u_applied: [f64; 2]) -> Result<BagFrame, String> {
+    let (as_sent, bgr) = layout(img, u_applied)?;
+    let channels = as_sent.encoding().map_or(1, Encoding::channels);
+    let row = img.width as usize * channels;
     let mut pixels = Vec::with_capacity(row * img.height as usize);
     for r in img.data.chunks_exact(img.step as usize) {
         pixels.extend_from_slice(&r[..row]);
@@ -161,10 +170,9 @@ fn frame(img: Image, index: u64, u_applied: [f64; 2]) -> Result<BagFrame, String
             p.swap(0, 2);
         }
     }
-    let stamp_ns = img.header.stamp.ns();
     Ok(BagFrame {
         index,
-        stamp_ns,
+        stamp_ns: img.header.stamp.ns(),
         header: FrameHeader {
             stride: row as u32,
             ..as_sent
@@ -282,7 +290,6 @@ fn check_in(spec: &BagSpec, bytes: &Bytes) -> Result<BagCheck, BagError> {
     }
     let mut found: Option<BagCheck> = None;
     let mut controls: Vec<(u64, [f64; 2])> = Vec::new();
-    let mut last = 0u64;
     for m in messages(spec, bytes)? {
         let (is_camera, i, m) = m?;
         let topic = m.channel.topic.clone();
@@ -318,49 +325,42 @@ fn check_in(spec: &BagSpec, bytes: &Bytes) -> Result<BagCheck, BagError> {
             controls.push((s, [v.vector.x, v.vector.y]));
             continue;
         }
-        let img: Image = decode(&m.data).map_err(|e| at(&topic, i, e))?;
-        let (w, h, enc) = (img.width, img.height, img.encoding.clone());
-        let f = frame(img, i, [0.0; 2]).map_err(|e| at(&topic, i, e))?;
+        let img: ImageView<'_> = decode(&m.data).map_err(|e| at(&topic, i, e))?;
+        layout(&img, [0.0; 2]).map_err(|e| at(&topic, i, e))?;
+        let stamp = img.header.stamp.ns();
         match &mut found {
             None => {
                 found = Some(BagCheck {
-                    frames: 1,
-                    width: w,
-                    height: h,
-                    encoding: enc,
-                    stamps: (f.stamp_ns, f.stamp_ns),
+                    width: img.width,
+                    height: img.height,
+                    encoding: img.encoding,
                     controls: Vec::new(),
-                    frame_stamps: Vec::new(),
+                    frame_stamps: vec![stamp],
                 })
             }
             Some(c) => {
-                if (w, h, enc.as_str()) != (c.width, c.height, c.encoding.as_str()) {
+                if (img.width, img.height, img.encoding.as_str())
+                    != (c.width, c.height, c.encoding.as_str())
+                {
                     return Err(at(
                         &topic,
                         i,
                         format!(
-                            "{w} x {h} {enc}, after {} x {} {} before it: one camera's images do not change size",
-                            c.width, c.height, c.encoding
+                            "{} x {} {}, after {} x {} {} before it: one camera's images do not change size",
+                            img.width, img.height, img.encoding, c.width, c.height, c.encoding
                         ),
                     ));
                 }
-                if f.stamp_ns <= last {
+                let last = c.frame_stamps.last().copied().unwrap_or_default();
+                if stamp <= last {
                     return Err(at(
                         &topic,
                         i,
-                        format!(
-                            "its stamp {} ns is not after the one before it ({last} ns)",
-                            f.stamp_ns
-                        ),
+                        format!("its stamp {stamp} ns is not after the one before it ({last} ns)"),
                     ));
                 }
-                c.frames += 1;
-                c.stamps.1 = f.stamp_ns;
+                c.frame_stamps.push(stamp);
             }
-        }
-        last = f.stamp_ns;
-        if let Some(c) = &mut found {
-            c.frame_stamps.push(f.stamp_ns);
         }
     }
     let mut c = found.ok_or_else(|| BagError {
@@ -495,9 +495,9 @@ impl Iterator for Frames {
                 what,
             };
             // Checked before: an error here is a file changed since.
-            let f = decode::<Image>(&m.data).and_then(|img| {
+            let f = decode::<ImageView<'_>>(&m.data).and_then(|img| {
                 let u = control_before(&self.controls, img.header.stamp.ns());
-                frame(img, i, u)
+                frame(&img, i, u)
             });
             return Some(f.map_err(at));
         }
@@ -507,7 +507,7 @@ impl Iterator for Frames {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use anticipate_ros2::msgs::{Header, Time, Vector3};
+    use anticipate_ros2::msgs::{Header, Image, Time, Vector3};
 
     fn cdr<T: serde::Serialize>(v: &T) -> Vec<u8> {
         let mut out = vec![0, 1, 0, 0];
@@ -590,10 +590,10 @@ mod tests {
         );
         let c = check(&spec).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(
-            (c.frames, c.width, c.height, c.encoding.as_str()),
+            (c.frames(), c.width, c.height, c.encoding.as_str()),
             (3, 4, 3, "bgr8")
         );
-        assert_eq!(c.stamps, (0, 20_000_000));
+        assert_eq!(c.frame_stamps, [0, 10_000_000, 20_000_000]);
         let frames: Vec<BagFrame> = Frames::open(&spec, &c)
             .unwrap_or_else(|e| panic!("{e}"))
             .collect::<Result<_, _>>()

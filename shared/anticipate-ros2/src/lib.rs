@@ -63,21 +63,11 @@ pub fn run(args: &Ros2Args) -> Result<(), Failure> {
 /// The options a build without DDS refuses as well.
 fn check(args: &Ros2Args) -> Result<(), Failure> {
     let p = &args.prefix;
-    let ok_char = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '/';
-    let ok = p.starts_with('/')
-        && p.chars().all(ok_char)
-        && !p.contains("//")
-        && p.split('/')
-            .all(|s| !s.starts_with(|c: char| c.is_ascii_digit()));
-    if !ok {
+    // A trailing / is taken (`/robot1/`): our topics go under it.
+    if !anticipate_model::scenario::is_ros_name(p.strip_suffix('/').unwrap_or(p)) {
         return Err(Failure::usage(anyhow::anyhow!(
-            "--prefix {p:?} is not a ROS 2 namespace: it starts with /, and each of its names is of letters, digits and _ and does not start with a digit"
-        )));
-    }
-    let w = args.wait_s;
-    if !(0.0..1e9).contains(&w) {
-        return Err(Failure::usage(anyhow::anyhow!(
-            "--wait-s must be a number of seconds of at least 0, not {w}"
+            "--prefix {p:?} {}",
+            anticipate_model::scenario::ROS_NAME_RULE
         )));
     }
     if args.ros_domain_id > 232 {

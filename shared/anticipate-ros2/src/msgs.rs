@@ -83,6 +83,21 @@ pub struct Image {
     pub data: Vec<u8>,
 }
 
+/// `sensor_msgs/msg/Image` as it is read (a rosbag2's): the pixels
+/// borrowed from the message's bytes, not copied.
+#[derive(Debug, Clone, Default, PartialEq, Deserialize)]
+#[allow(missing_docs)] // the fields of the .msg, by their names
+pub struct ImageView<'a> {
+    pub header: Header,
+    pub height: u32,
+    pub width: u32,
+    pub encoding: String,
+    pub is_bigendian: u8,
+    pub step: u32,
+    #[serde(borrow)]
+    pub data: &'a [u8],
+}
+
 /// The frame of every state, control and parameter: the image plane.
 pub const PLANE_FRAME: &str = "anticipate_image_plane";
 /// The frame of the camera's images.

@@ -9,10 +9,8 @@ use super::msgs::{
 use anticipate_contract::failure::{Failure, fail1};
 use anticipate_contract::graph::Pipeline;
 use anticipate_contract::samples::FLAG_LAST_TICK;
-use anticipate_contract::topics::{self, FRAME, Namespace, Topic};
-use anticipate_ipc::ipc::{
-    self, ConnectError, Exit, Flow, FrameInbox, Inbox, Ipc, RunInfo, TransferError,
-};
+use anticipate_contract::topics::{self, FRAME, Topic};
+use anticipate_ipc::ipc::{self, Exit, Flow, FrameInbox, Inbox, Ipc, TransferError};
 use anticipate_ipc::tool;
 use anyhow::anyhow;
 use ros2_client::{
@@ -32,7 +30,7 @@ enum Pub {
 /// The node and its publishers, with what they sent and failed to send.
 struct Ros {
     node: Node,
-    pubs: Vec<(String, Pub)>,
+    pubs: Vec<Pub>,
     sent: u64,
     failed: u64,
 }
@@ -97,14 +95,14 @@ impl Ros {
             }
             Kind::Image => Pub::Image(self.node.create_publisher(&topic, None).map_err(made)?),
         };
-        self.pubs.push((full, p));
+        self.pubs.push(p);
         Ok(self.pubs.len() - 1)
     }
 
     /// Publishes `m` on publisher `i` (a message of another kind than the
     /// publisher's is a bug, counted as failed).
     fn send(&mut self, i: usize, m: Msg) {
-        let ok = match (&self.pubs[i].1, m) {
+        let ok = match (&self.pubs[i], m) {
             (Pub::Joint(p), Msg::Joint(m)) => p.publish(m).is_ok(),
             (Pub::Vector(p), Msg::Vector(m)) => p.publish(m).is_ok(),
             (Pub::Image(p), Msg::Image(m)) => p.publish(m).is_ok(),
@@ -120,7 +118,7 @@ impl Ros {
     fn subscriptions(&self) -> usize {
         self.pubs
             .iter()
-            .map(|(_, p)| match p {
+            .map(|p| match p {
                 Pub::Joint(p) => p.get_subscription_count(&self.node),
                 Pub::Vector(p) => p.get_subscription_count(&self.node),
                 Pub::Image(p) => p.get_subscription_count(&self.node),
@@ -180,37 +178,6 @@ impl Feed for FrameFeed {
     }
 }
 
-/// A lossless reader connects to its publisher before the run starts (as
-/// `record --lossless`); a lossy one to whatever is there.
-fn connect<P: ipc::Payload>(inbox: &Inbox<P>, lossless: Option<Duration>) -> Result<(), Failure> {
-    match lossless {
-        Some(wait) => inbox.await_publisher(wait).map_err(|e| match e {
-            ConnectError::NotRunning { service } => fail1(anyhow!(
-                "{service} had no publisher within {:.1} s: a lossless reader connects to every topic's publisher before the run starts",
-                wait.as_secs_f64()
-            )),
-            e => fail1(e),
-        }),
-        None => inbox.connect().map_err(fail1),
-    }
-}
-
-/// Waits (at most `until`) for the pipeline of `ns` and attaches to it.
-fn attach(ns: &Namespace, until: Instant) -> Result<(Ipc, Option<RunInfo>), Failure> {
-    let ipc = tool::attach(ns, "ros2")?;
-    loop {
-        match ipc.run_info() {
-            Ok(info) => return Ok((ipc, info)),
-            Err(ConnectError::NotRunning { .. })
-                if Instant::now() < until && ipc::pending_signal().is_none() =>
-            {
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            Err(e) => return Err(tool::not_running(e, ns)),
-        }
-    }
-}
-
 /// Waits until `n` subscriptions have matched our publishers, or `until`.
 fn await_subscribers(ros: &Ros, n: usize, until: Instant) -> Result<(), Failure> {
     while ros.subscriptions() < n {
@@ -226,16 +193,16 @@ fn await_subscribers(ros: &Ros, n: usize, until: Instant) -> Result<(), Failure>
 }
 
 pub(super) fn run(args: &Ros2Args) -> Result<(), Failure> {
-    let until = Instant::now() + Duration::from_secs_f64(args.wait_s);
+    let until = tool::deadline(args.wait_s)?;
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
-    let (ipc, info) = attach(&args.namespace, until)?;
+    let (ipc, info) = tool::attach_run(&args.namespace, "ros2", until)?;
     let pipeline = Pipeline::of_facts(info.as_ref());
     let base = match info.as_ref() {
         Some(i) if i.mode == anticipate_model::output::RunMode::LockStep => TimeBase::LockStep {
             period_ns: (1e9 / i.rate_hz).round() as u64,
         },
         _ => TimeBase::RealTime {
-            unix_minus_mono: tool::Stamps::new(None).unix(0) as i128,
+            unix_minus_mono: tool::Stamps::new(None).unix_minus_mono(),
         },
     };
     let mut ros = Ros::open(args)?;
@@ -270,7 +237,7 @@ pub(super) fn run(args: &Ros2Args) -> Result<(), Failure> {
         let inbox = ipc
             .subscribe_frames(FRAME, "ros2", lossless.is_some(), false)
             .map_err(|e| tool::not_running(e, ipc.namespace()))?;
-        connect(&inbox, lossless)?;
+        tool::connect_reader(&inbox, lossless)?;
         feeds.push(Box::new(FrameFeed { inbox, publisher }));
     }
     for (name, pubs) in names.iter().zip(pubs) {
@@ -318,6 +285,6 @@ fn reader_of<T: Topic + ToRos>(
     let inbox = ipc
         .subscribe::<T>("ros2", lossless.is_some(), false)
         .map_err(|e| tool::not_running(e, ipc.namespace()))?;
-    connect(&inbox, lossless)?;
+    tool::connect_reader(&inbox, lossless)?;
     Ok(Box::new(TopicFeed { inbox, pubs }))
 }

@@ -20,12 +20,12 @@ use access::Access;
 use anticipate_contract::failure::{Failure, fail1};
 use anticipate_contract::samples::FLAG_LAST_TICK;
 use anticipate_contract::topics::{self, DEFAULT_NAMESPACE, Namespace};
-use anticipate_ipc::ipc::{self, ConnectError, Exit, Flow, Inbox, Ipc, RunInfo, Wire};
+use anticipate_ipc::ipc::{self, Exit, Flow, Inbox, Ipc, Wire};
 use anticipate_ipc::tool::{self as tools, Stamps};
 use anyhow::anyhow;
 use protocol::{Channel, Hub};
 use std::sync::Arc;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// `anticipate view`.
 #[derive(Debug, clap::Args)]
@@ -113,23 +113,6 @@ impl<T: Wire> Feed for TopicFeed<T> {
     }
 }
 
-/// Waits (at most `wait_s`) for the pipeline of `ns` and attaches to it.
-fn attach(ns: &Namespace, wait_s: f64) -> Result<(Ipc, Option<RunInfo>), Failure> {
-    let until = Instant::now() + Duration::from_secs_f64(wait_s.max(0.0));
-    let ipc = tools::attach(ns, "view")?;
-    loop {
-        match ipc.run_info() {
-            Ok(info) => return Ok((ipc, info)),
-            Err(ConnectError::NotRunning { .. })
-                if Instant::now() < until && ipc::pending_signal().is_none() =>
-            {
-                std::thread::sleep(Duration::from_millis(50));
-            }
-            Err(e) => return Err(tools::not_running(e, ns)),
-        }
-    }
-}
-
 fn feed<T: Wire>(ipc: &Ipc, id: u32) -> Result<(Box<dyn Feed>, Channel), Failure> {
     let inbox = ipc
         .subscribe::<T>("view", false, false)
@@ -170,7 +153,8 @@ pub fn run(args: &ViewArgs) -> Result<(), Failure> {
         token,
     ));
     let _mirror = anticipate_bridge::Mirror::open(&args.remote, &args.namespace, &[])?;
-    let (ipc, info) = attach(&args.namespace, args.wait_s)?;
+    let until = tools::deadline(args.wait_s)?;
+    let (ipc, info) = tools::attach_run(&args.namespace, "view", until)?;
     let mut feeds = Vec::new();
     let mut channels = Vec::new();
     // The run's topics (its facts say whether it has the camera's), each

@@ -39,13 +39,7 @@ pub(super) fn open(
     let inbox = ipc
         .subscribe_frames(FRAME, "record", lossless.is_some(), false)
         .map_err(|e| not_running(e, ipc.namespace()))?;
-    // As `open_channel`: a lossless reader connects to the publisher first.
-    match lossless {
-        Some(wait) => inbox
-            .await_publisher(wait)
-            .map_err(|e| super::no_publisher(e, wait)),
-        None => inbox.connect().map_err(fail1),
-    }?;
+    anticipate_ipc::tool::connect_reader(&inbox, lossless)?;
     let (name, encoding, schema) = images::schema();
     let image_schema = w.add_schema(&name, &encoding, &schema).map_err(fail1)?;
     let topic = ipc.namespace().service(FRAME);

@@ -172,17 +172,6 @@ fn publisher_wait(args: &RecordArgs, until: Instant) -> Option<Duration> {
     })
 }
 
-/// A lossless recorder's error when a topic had no publisher in `wait`.
-pub(super) fn no_publisher(e: ConnectError, wait: Duration) -> Failure {
-    match e {
-        ConnectError::NotRunning { service } => fail1(anyhow!(
-            "{service} had no publisher within {:.1} s: a lossless recorder connects to every topic's publisher before the run starts (is a stage still starting, or --external and not started?)",
-            wait.as_secs_f64()
-        )),
-        e => fail1(e),
-    }
-}
-
 fn open_channel<T: Wire>(
     ipc: &Ipc,
     lossless: Option<Duration>,
@@ -191,12 +180,7 @@ fn open_channel<T: Wire>(
     let inbox = ipc
         .subscribe::<T>("record", lossless.is_some(), false)
         .map_err(|e| not_running(e, ipc.namespace()))?;
-    match lossless {
-        Some(wait) => inbox
-            .await_publisher(wait)
-            .map_err(|e| no_publisher(e, wait)),
-        None => inbox.connect().map_err(fail1),
-    }?;
+    anticipate_ipc::tool::connect_reader(&inbox, lossless)?;
     let schema = schema_of::<T>();
     let type_name = inbox.type_name();
     let schema_id = w
@@ -280,7 +264,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         ipc.set_reader_wake(ipc::ReaderWake::PerBatch);
     }
     // Find the pipeline (retrying for --wait-s).
-    let until = Instant::now() + Duration::from_secs_f64(args.wait_s.max(0.0));
+    let until = anticipate_ipc::tool::deadline(args.wait_s)?;
     let mut names = names.to_vec();
     let info: Option<RunInfo> = loop {
         let live = ipc::live_services(&args.namespace);
@@ -355,7 +339,7 @@ fn record_into(args: &RecordArgs, names: &[String], file: std::fs::File) -> Resu
         );
     }
     let stamps = Stamps::new(info.as_ref());
-    let first_wait = Duration::from_secs_f64(args.wait_s.max(2.0));
+    let first_wait = Duration::from_secs_f64(args.wait_s.max(2.0)); // checked by `deadline`
     let exit = run_recorder(&channels, &mut w, &stamps, first_wait)?;
     w.finish().map_err(fail1)?;
     eprintln!(

@@ -47,7 +47,7 @@ pub(super) fn apply(
         "mono8" => Encoding::Mono8,
         _ => Encoding::Rgb8,
     };
-    scenario.time.duration_s = checked.frames as f64 / scenario.time.rate_hz;
+    scenario.time.duration_s = checked.frames() as f64 / scenario.time.rate_hz;
     scenario.source = Some(SourceConfig {
         bag: spec.file.clone(),
         camera_topic: spec.camera.clone(),
@@ -59,7 +59,7 @@ pub(super) fn apply(
     eprintln!(
         "anticipate: {}: {} frames {} x {} {} on {}{} (no ground truth)",
         spec.file.display(),
-        checked.frames,
+        checked.frames(),
         checked.width,
         checked.height,
         checked.encoding,
