@@ -6,7 +6,8 @@
 # all its features (`link`: zenoh, for --listen, --remote, serve and
 # --connect; `view`: axum, for anticipate view) and every service. With
 # FEATURE words (`core` for none, or `link`, `view`, `camera`, `ros2`
-# (DDS, for anticipate ros2) and/or `bag`)
+# (DDS, for anticipate ros2, and camera-source with it, for a live ROS 2
+# camera) and/or `bag`)
 # it builds the command line with those only and the five services of the
 # report's run (`camera`: and ball-tracker, for a scenario with a
 # [camera], and the command line's recording of frames; `bag`: and
@@ -24,11 +25,11 @@
 # binary and no record was built by `cargo build --workspace`, which has
 # them all). If not, `$not_up_to_date` says why.
 # Whether service binary $1 belongs to a build of the feature words $2:
-# ball-tracker only with `camera`, camera-source only with `bag`.
+# ball-tracker only with `camera`, camera-source only with `bag` or `ros2`.
 wanted_service() {
   case "$1" in
     ball-tracker) [[ " $2 " == *" camera "* ]] ;;
-    camera-source) [[ " $2 " == *" bag "* ]] ;;
+    camera-source) [[ " $2 " == *" bag "* || " $2 " == *" ros2 "* ]] ;;
     *) true ;;
   esac
 }
@@ -102,7 +103,11 @@ build_binaries() {
     flags+=(--no-default-features)
     local cli
     cli="$(printf '%s\n' $want | { grep -vx bag || true; } | tr '\n' ' ' | sed 's/ $//')"
-    [ -n "$cli" ] && flags+=(--features "$(printf 'anticipate/%s,' $cli | sed 's/,$//')")
+    local cargo_features=""
+    [ -n "$cli" ] && cargo_features="$(printf 'anticipate/%s,' $cli | sed 's/,$//')"
+    # With ros2, camera-source takes a live camera from ROS 2 as well.
+    case " $want " in *" ros2 "*) cargo_features="$cargo_features,camera-source/ros2" ;; esac
+    [ -n "$cargo_features" ] && flags+=(--features "${cargo_features#,}")
   fi
   # Up to date if the features are those of the last build and no source,
   # manifest or compiled-in file is newer than the newest of the binaries
@@ -124,6 +129,7 @@ build_binaries() {
     case " $want " in *" view "*) what="$what, the live view" ;; esac
     case " $want " in *" camera "*) what="$what, the camera's tracker" ;; esac
     case " $want " in *" bag "*) what="$what, the bag's source" ;; esac
+    case " $want " in *" ros2 "*) what="$what, ROS 2 (DDS: anticipate ros2, a live camera's source)" ;; esac
     echo "building $what into $target/$profile (a few minutes the first time)..." >&2
     cargo build "${flags[@]}"
   fi

@@ -5,8 +5,10 @@
 # `anticipate launch`, which starts, watches, collects and stops the services.
 # The first build is what the report's run on this host needs; with --listen
 # or --remote it adds the link to other hosts (zenoh), with a scenario that
-# has a [camera] the sixth process, ball-tracker, and with --bag FILE
-# camera-source (docs/ros2.md); deploy/install.sh builds everything.
+# has a [camera] the sixth process, ball-tracker, with --bag FILE
+# camera-source, and with --camera TOPIC (no --bag) camera-source with
+# DDS, for a live ROS 2 camera (docs/ros2.md); deploy/install.sh builds
+# everything.
 #
 #   deploy/launch.sh [--lockstep] [--scenario FILE] [--out DIR] [--namespace NS] [--no-anticipation] [--restart] [--ros2]
 #   (every option: deploy/launch.sh --help)
@@ -22,6 +24,8 @@ features=(core)
 # (the topics on ROS 2, docs/ros2.md; DDS on the host's network), and builds
 # it the first time. Everything else goes to `anticipate launch`.
 ros2=0
+bag=0
+live=0
 ns=anticipate
 args=()
 prev=""
@@ -31,8 +35,10 @@ for a in "$@"; do
   case "$a" in --namespace=*) ns="${a#--namespace=}" ;; esac
   [ "$prev" = --namespace ] && ns="$a"
   case "$a" in --listen|--listen=*|--remote|--remote=*) features+=(link) ;; esac
-  # A run on a rosbag2 file runs camera-source instead of world-simulator.
-  case "$a" in --bag|--bag=*) features+=(bag camera) ;; esac
+  # A run on a rosbag2 file runs camera-source instead of world-simulator;
+  # --camera without --bag, a live ROS 2 camera: camera-source with DDS.
+  case "$a" in --bag|--bag=*) features+=(bag camera); bag=1 ;; esac
+  case "$a" in --camera|--camera=*) live=1 ;; esac
   # A scenario with a [camera] (or [camera.tracker]) runs ball-tracker.
   scen=""
   case "$a" in --scenario=*) scen="${a#--scenario=}" ;; esac
@@ -40,6 +46,7 @@ for a in "$@"; do
   if [ -n "$scen" ] && [ -f "$scen" ] && grep -qE '^[[:space:]]*\[camera[].]' "$scen"; then features+=(camera); fi
   prev="$a"
 done
+if [ "$live" = 1 ] && [ "$bag" = 0 ]; then features+=(ros2 camera); fi
 # The binaries of the `launch` profile (target/launch: our crates optimised
 # at level 1, the dependencies not at all but for those a tick runs through;
 # the first build quicker than release's, the same results; Cargo.toml says

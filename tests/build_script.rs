@@ -373,3 +373,44 @@ fn deploy_launch_with_ros2_builds_dds_and_starts_the_bridge_beside_the_run() {
     );
     assert!(!said.contains("--ros2"), "{said}");
 }
+
+/// Contract: `deploy/launch.sh --camera TOPIC` without `--bag` (a live ROS 2
+/// camera) builds camera-source with DDS (`camera-source/ros2`), the
+/// tracker and the command line's camera, and passes the topic on.
+#[test]
+fn deploy_launch_with_a_live_camera_builds_the_source_with_dds() {
+    let tmp = tempdir();
+    let stubs = tmp.path().join("stubs");
+    std::fs::create_dir_all(&stubs).unwrap_or_else(|e| panic!("{e}"));
+    write_stub(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
+    let dir = tmp.path().join("launch");
+    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+    write_stub(&dir.join("anticipate"), "echo \"$1: $*\" >> \"$CALLS.run\"");
+    let out = Command::new(root().join("deploy/launch.sh"))
+        .args(["--camera", "/cam/image_raw", "--out", "o"])
+        .env("CARGO_TARGET_DIR", tmp.path())
+        .env("CALLS", tmp.path().join("calls"))
+        .env("PATH", path_with_stubs(&stubs))
+        .env_remove("ANTICIPATE_PROFILE")
+        .output()
+        .unwrap_or_else(|e| panic!("deploy/launch.sh: {e}"));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let calls = std::fs::read_to_string(tmp.path().join("calls")).unwrap_or_default();
+    for want in [
+        "-p camera-source",
+        "-p ball-tracker",
+        "--features anticipate/camera,anticipate/ros2,camera-source/ros2",
+    ] {
+        assert!(calls.contains(want), "{want:?} not in {calls}");
+    }
+    let said = std::fs::read_to_string(tmp.path().join("calls.run")).unwrap_or_default();
+    assert!(said.contains("--camera /cam/image_raw --out o"), "{said}");
+    // A bag's run builds no DDS.
+    let bag = tempdir();
+    let calls = build_calls(bag.path(), &["release core bag camera"]);
+    assert!(!calls[0].contains("ros2"), "{}", calls[0]);
+}

@@ -26,6 +26,7 @@ mod realtime;
 mod replay;
 mod restart;
 mod ros2;
+mod ros2_live;
 mod systemd;
 mod tools;
 mod trust;

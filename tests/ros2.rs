@@ -14,10 +14,10 @@ use std::sync::atomic::{AtomicU32, Ordering};
 
 /// A network namespace of this test's own with loopback up, removed when
 /// dropped.
-struct Netns(String);
+pub(crate) struct Netns(String);
 
 impl Netns {
-    fn new() -> Option<Self> {
+    pub(crate) fn new() -> Option<Self> {
         static N: AtomicU32 = AtomicU32::new(0);
         if !rustix::process::geteuid().is_root() {
             skip("root", "DDS runs in a network namespace of the test's own");
@@ -43,7 +43,7 @@ impl Netns {
     }
 
     /// `program args` inside the namespace.
-    fn command(&self, program: &Path) -> Command {
+    pub(crate) fn command(&self, program: &Path) -> Command {
         let mut c = Command::new("ip");
         c.args(["netns", "exec", &self.0]).arg(program);
         c.env("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST");
@@ -58,7 +58,7 @@ impl Drop for Netns {
 }
 
 /// The python of deploy/ros2-env.sh's venv (or `ANTICIPATE_ROS2_PYTHON`).
-fn ros2_python() -> Option<PathBuf> {
+pub(crate) fn ros2_python() -> Option<PathBuf> {
     let p = std::env::var_os("ANTICIPATE_ROS2_PYTHON")
         .map(PathBuf::from)
         .unwrap_or_else(|| root().join("target/ros2-python/bin/python"));
@@ -78,7 +78,7 @@ fn ros2_python() -> Option<PathBuf> {
 }
 
 /// trace.csv as rows of numbers by column name.
-fn trace(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
+pub(crate) fn trace(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     let text = std::fs::read_to_string(path).unwrap_or_default();
     let mut lines = text.lines();
     let head: Vec<String> = lines

@@ -2,12 +2,16 @@
 //! ball in each frame of `frame` (the centroid of the bright pixels) and
 //! publishes the image-plane state its alpha-beta filter estimates on
 //! `measured`, which the delay line reads (docs/camera.md). A frame not of
-//! the scenario's camera is not tracked: the last measurement is repeated,
-//! flagged `FLAG_INPUT_REJECTED`. In real time it sleeps until shortly
+//! the scenario's camera, or one its source refused, is not tracked: the
+//! last measurement is repeated, flagged `FLAG_INPUT_REJECTED`; a source's
+//! miss (`FLAG_DEADLINE_MISSED`) stays flagged. In real time it sleeps until shortly
 //! before the next frame is due and looks for it from then on without
 //! sleeping (`Flow::Poll`): its wake-up is then off the control loop's path.
 
-use anticipate_contract::samples::{FLAG_BALL_NOT_FOUND, FrameHeader, MeasuredSample, array4};
+use anticipate_contract::samples::{
+    FLAG_BALL_NOT_FOUND, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
+};
+use anticipate_contract::samples::{FrameHeader, MeasuredSample, array4};
 use anticipate_ipc::ipc::{Flow, Frame, TransferError};
 use anticipate_ipc::stage::{self, Context, Frames, Out, Sent, Stage};
 use anticipate_model::camera::Tracker;
@@ -44,11 +48,14 @@ impl Stage for Tracking {
         self.tracker.clock().saw(h.header.origin_ns, cx.now_ns);
         let e = &self.expected;
         let header = stage::received(h.header);
+        // A live source's miss (a blank frame) stays one on `measured`.
+        let missed = h.header.flags & FLAG_DEADLINE_MISSED;
         let sample = if (h.width, h.height, h.stride, h.encoding)
             == (e.width, e.height, e.stride, e.encoding)
+            && h.header.flags & FLAG_INPUT_REJECTED == 0
         {
             let track = self.tracker.step(f.pixels());
-            let flags = if track.found { 0 } else { FLAG_BALL_NOT_FOUND };
+            let flags = missed | if track.found { 0 } else { FLAG_BALL_NOT_FOUND };
             let header = anticipate_contract::samples::Header { flags, ..header };
             let x = array4(&track.x);
             *self.last.insert(MeasuredSample {
@@ -58,7 +65,9 @@ impl Stage for Tracking {
             })
         } else {
             self.rejected += 1;
-            stage::held(self.last, header)
+            let mut held = stage::held(self.last, header);
+            held.header.flags |= missed;
+            held
         };
         drop(f);
         out.0.send(sample)

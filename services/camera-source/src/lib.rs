@@ -1,18 +1,21 @@
 //! `camera-source`: the pipeline's source when the frames come from
-//! outside (`[source]`): a rosbag2 recording's images, each copied into a
-//! loaned `frame` sample (anticipate-recording's bag.rs reads and checks
-//! them). In lock-step, open loop: frame k + 1 goes out when u(k) comes
-//! (the recorded camera is not ours to steer; u only paces the run), each
-//! frame carrying the recorded control stamped before it as its
-//! `u_applied`. Nothing here simulates or renders a world.
+//! outside (`[source]`; no process simulates or renders a world). From a
+//! rosbag2 recording (anticipate-recording's bag.rs), in lock-step and open
+//! loop: frame k + 1 goes out when u(k) comes (u paces the run and steers
+//! nothing), carrying the recorded control stamped before it as its
+//! `u_applied`. From a live ROS 2 camera (anticipate-ros2's camera.rs), in
+//! real time: each image is a tick (a tick without one within 1.5 periods
+//! goes out blank, flagged a miss), and each u(k) goes to the pan-tilt.
 
 use anticipate_contract::samples::{ControlSample, FrameHeader, Header};
 use anticipate_ipc::ipc::{Flow, TransferError};
 use anticipate_ipc::stage::{Context, Frames, Out, Sent, Stage};
 use anticipate_recording::bag;
 
-/// Where the source is in the bag; the reader is opened again after a
-/// restart and skips what was sent.
+mod live;
+
+/// Where the source is (after a restart a bag is opened again and skips
+/// what was sent; a live camera goes on from its next image).
 #[derive(Debug, Default, serde::Serialize, serde::Deserialize)]
 pub struct Source {
     /// The next frame (tick) to send.
@@ -21,11 +24,13 @@ pub struct Source {
     control: Option<u64>,
     #[serde(skip)]
     frames: Option<bag::Frames>,
+    #[serde(skip)]
+    live: live::Live,
 }
 
 impl Source {
-    /// Sends frame `self.next` (the bag opened, and checked, the first
-    /// time; after a restart, past what was sent) and moves on.
+    /// Sends the bag's frame `self.next` (the bag opened, and checked, the
+    /// first time; after a restart, past what was sent) and moves on.
     fn send(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
         let frames = match self.frames.take() {
             Some(f) => f,
@@ -45,7 +50,7 @@ impl Source {
 
 impl Stage for Source {
     const NAME: &'static str = "camera-source";
-    const ABOUT: &'static str = "The camera's frames from outside (a rosbag2 recording, [source]): no world is simulated or rendered, and the run has no ground truth.";
+    const ABOUT: &'static str = "The camera's frames from outside (a rosbag2 recording, or a live ROS 2 camera and pan-tilt: [source]): no world is simulated or rendered, and the run has no ground truth.";
     type Inputs = (ControlSample,);
     type Outputs = (Frames,);
 
@@ -58,15 +63,22 @@ impl Stage for Source {
     }
 
     fn start(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
-        self.send(cx, out)
+        match cx.realtime {
+            true => self.live.open(cx),
+            false => self.send(cx, out),
+        }
     }
 
     fn input(&mut self, _: &Context, c: ControlSample, _: &mut Out<Self>) -> Sent {
         self.control = Some(self.control.map_or(c.header.tick, |t| t.max(c.header.tick)));
+        self.live.steer(&c);
         Ok(())
     }
 
     fn poll(&mut self, cx: &Context, out: &mut Out<Self>) -> Result<Flow, TransferError> {
+        if cx.realtime {
+            return self.live.poll(cx, &mut self.next, &mut out.0);
+        }
         // Frame k + 1 once u(k) is here (open loop: u paces, it steers nothing).
         while let Some(k) = self.control
             && self.next <= k + 1
@@ -78,7 +90,10 @@ impl Stage for Source {
     }
 
     fn report(&self, _: &Context) -> Option<String> {
-        Some(format!("{} frames sent from the bag", self.next))
+        Some(match self.live.report() {
+            Some(live) => live,
+            None => format!("{} frames sent from the bag", self.next),
+        })
     }
 }
 

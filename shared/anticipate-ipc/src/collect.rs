@@ -2,11 +2,14 @@
 //! output contract. Pure (no IPC): the launcher feeds it what it receives.
 //! Which topics a row waits for and what each writes into it come from the
 //! registry (`topics::Topic`, `topics::InTrace`) and the run's pipeline:
-//! nothing here names a topic but the two whose headers carry a count.
+//! nothing here names a topic but the three whose headers carry a count
+//! (`drive`'s and, without a world, `measured`'s misses; `adaptive`'s
+//! rejections).
 
 use crate::graph::Pipeline;
 use crate::samples::{
     AdaptiveSample, ControlSample, DriveSample, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
+    MeasuredSample,
 };
 use crate::topics::{self, Checks, Topic};
 use anticipate_model::camera::CameraTally;
@@ -230,6 +233,13 @@ impl RowAssembler {
         if T::INDEX == DriveSample::INDEX {
             let missed = h.flags & FLAG_DEADLINE_MISSED != 0;
             self.misses.drive(h.tick, h.origin_ns, missed);
+        }
+        // Without a world, a live camera's misses are in the tracker's
+        // measurements (its source sent their ticks blank, flagged).
+        if T::INDEX == MeasuredSample::INDEX && self.awaited & bit(DriveSample::INDEX) == 0 {
+            let missed = h.flags & FLAG_DEADLINE_MISSED != 0;
+            self.misses
+                .frame(missed, h.flags & FLAG_INPUT_REJECTED != 0);
         }
         if T::INDEX == AdaptiveSample::INDEX && h.flags & FLAG_INPUT_REJECTED != 0 {
             self.inputs_rejected += 1;

@@ -39,7 +39,8 @@ pub struct Scenario {
     pub camera: Option<crate::camera::CameraConfig>,
     /// `[source]`: absent (default), `world-simulator` simulates the
     /// world and renders the camera's frames; present, the frames come from
-    /// outside (a rosbag2 recording) and the run has no ground truth.
+    /// outside (a rosbag2 recording, or a live ROS 2 camera) and the run has
+    /// no ground truth.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub source: Option<SourceConfig>,
 }
@@ -67,14 +68,25 @@ pub fn is_ros_name(s: &str) -> bool {
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SourceConfig {
-    /// A rosbag2 MCAP file, run open loop in lock-step (`launch --bag`).
-    pub bag: std::path::PathBuf,
-    /// Its camera's `sensor_msgs/msg/Image` topic.
+    /// A rosbag2 MCAP file, run open loop in lock-step (`launch --bag`);
+    /// none: a live camera on ROS 2, in real time (`launch --camera`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bag: Option<std::path::PathBuf>,
+    /// The camera's `sensor_msgs/msg/Image` topic (the bag's, or the one a
+    /// live camera publishes on).
     pub camera_topic: String,
-    /// Its `geometry_msgs/msg/Vector3Stamped` control topic: what moved
-    /// the camera (none: it stood still).
+    /// The `geometry_msgs/msg/Vector3Stamped` control topic: in a bag, what
+    /// moved the camera (none: it stood still); live, where the control
+    /// goes out to the pan-tilt (none: nothing steers the camera).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub control_topic: Option<String>,
+}
+
+impl SourceConfig {
+    /// Whether the frames come from a live camera (no bag): real time only.
+    pub fn is_live(&self) -> bool {
+        self.bag.is_none()
+    }
 }
 
 /// `[time]`: the sampling clock.
@@ -485,7 +497,7 @@ impl Scenario {
                 if self.source.is_some() {
                     return Err(c.bad(
                         "source",
-                        "a bag".into(),
+                        format!("{:?}", self.source.as_ref().map(|s| &s.camera_topic)),
                         "needs a [camera] (its metres a pixel and its tracker)",
                     ));
                 }

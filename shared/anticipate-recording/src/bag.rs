@@ -12,8 +12,7 @@
 //! it, as the world's `u(k - 1)` is in a simulated run, and zero before the
 //! first.
 
-use anticipate_contract::samples::{ENCODING_MONO8, ENCODING_RGB8, FrameHeader};
-use anticipate_model::camera::Encoding;
+use anticipate_contract::samples::FrameHeader;
 use anticipate_ros2::msgs::{ImageView, Vector3Stamped};
 use std::fmt;
 use std::path::PathBuf;
@@ -30,13 +29,13 @@ pub struct BagSpec {
 }
 
 impl BagSpec {
-    /// The bag a scenario's `[source]` names.
-    pub fn of_source(src: &anticipate_model::scenario::SourceConfig) -> Self {
-        Self {
-            file: src.bag.clone(),
+    /// The bag a scenario's `[source]` names (none for a live camera).
+    pub fn of_source(src: &anticipate_model::scenario::SourceConfig) -> Option<Self> {
+        Some(Self {
+            file: src.bag.clone()?,
             camera: src.camera_topic.clone(),
             control: src.control_topic.clone(),
-        }
+        })
     }
 }
 
@@ -128,55 +127,15 @@ fn decode<'a, T: serde::Deserialize<'a>>(data: &'a [u8]) -> Result<T, String> {
         .map_err(|e| format!("does not decode: {e}"))
 }
 
-/// The layout of an image, checked as a reader of ours checks a `frame`:
-/// its header as sent (`stride` its `step`) and whether it is bgr8.
-fn layout(img: &ImageView<'_>, u_applied: [f64; 2]) -> Result<(FrameHeader, bool), String> {
-    let (enc, bgr) = match img.encoding.as_str() {
-        "mono8" => (ENCODING_MONO8, false),
-        "rgb8" => (ENCODING_RGB8, false),
-        "bgr8" => (ENCODING_RGB8, true),
-        other => {
-            return Err(format!(
-                "encoding {other:?} is not one we read (mono8, rgb8, bgr8)"
-            ));
-        }
-    };
-    if img.is_bigendian > 1 {
-        return Err(format!("is_bigendian is {}", img.is_bigendian));
-    }
-    let as_sent = FrameHeader {
-        width: img.width,
-        height: img.height,
-        stride: img.step,
-        encoding: enc,
-        u_applied,
-        ..Default::default()
-    };
-    as_sent.check(img.data.len()).map_err(|e| format!("{e}"))?;
-    Ok((as_sent, bgr))
-}
-
 /// The frame of a checked image: its rows packed (one copy), bgr8 as rgb8.
 fn frame(img: &ImageView<'_>, index: u64, u_applied: [f64; 2]) -> Result<BagFrame, String> {
-    let (as_sent, bgr) = layout(img, u_applied)?;
-    let channels = as_sent.encoding().map_or(1, Encoding::channels);
-    let row = img.width as usize * channels;
-    let mut pixels = Vec::with_capacity(row * img.height as usize);
-    for r in img.data.chunks_exact(img.step as usize) {
-        pixels.extend_from_slice(&r[..row]);
-    }
-    if bgr {
-        for p in pixels.chunks_exact_mut(3) {
-            p.swap(0, 2);
-        }
-    }
+    let (as_sent, bgr) = img.layout(u_applied)?;
+    let mut pixels = Vec::new();
+    let header = img.pack(&as_sent, bgr, &mut pixels);
     Ok(BagFrame {
         index,
         stamp_ns: img.header.stamp.ns(),
-        header: FrameHeader {
-            stride: row as u32,
-            ..as_sent
-        },
+        header,
         pixels,
     })
 }
@@ -326,7 +285,7 @@ fn check_in(spec: &BagSpec, bytes: &Bytes) -> Result<BagCheck, BagError> {
             continue;
         }
         let img: ImageView<'_> = decode(&m.data).map_err(|e| at(&topic, i, e))?;
-        layout(&img, [0.0; 2]).map_err(|e| at(&topic, i, e))?;
+        img.layout([0.0; 2]).map_err(|e| at(&topic, i, e))?;
         let stamp = img.header.stamp.ns();
         match &mut found {
             None => {
@@ -425,7 +384,12 @@ impl Frames {
             at: None,
             what: "the scenario has no [source]".into(),
         })?;
-        Self::resume(&BagSpec::of_source(src), next)
+        let spec = BagSpec::of_source(src).ok_or_else(|| BagError {
+            file: PathBuf::new(),
+            at: None,
+            what: "the scenario's [source] names no bag (a live camera)".into(),
+        })?;
+        Self::resume(&spec, next)
     }
 
     /// The next frame, which is the run's tick `tick`.
@@ -602,7 +566,10 @@ mod tests {
         assert_eq!(u, [[0.0, 0.0], [1.5, -1.5], [2.5, -2.5]]);
         let f = &frames[1];
         assert_eq!((f.index, f.stamp_ns), (1, 10_000_000));
-        assert_eq!((f.header.stride, f.header.encoding), (12, ENCODING_RGB8));
+        assert_eq!(
+            (f.header.stride, f.header.encoding),
+            (12, anticipate_contract::samples::ENCODING_RGB8)
+        );
         // Rows packed (the bag's 2 bytes of padding gone), blue and red swapped.
         assert_eq!(f.pixels.len(), 36);
         assert_eq!(&f.pixels[..6], &[2, 1, 0, 5, 4, 3]);

@@ -11,7 +11,12 @@
 //! it. DDS discovers its peers by multicast: docs/ros2.md says how to keep
 //! it inside a network namespace.
 
+#[cfg(feature = "dds")]
+pub mod camera;
+pub mod live;
 pub mod msgs;
+#[cfg(feature = "dds")]
+mod node;
 #[cfg(feature = "dds")]
 mod out;
 

@@ -5,8 +5,8 @@
 //! of the sample and its stamp, tested without DDS.
 
 use anticipate_contract::samples::{
-    AdaptiveSample, ControlSample, DetectionSample, DriveSample, EventSample, FrameHeader,
-    Header as OurHeader, MeasuredSample, PerceptSample, TruthSample,
+    AdaptiveSample, ControlSample, DetectionSample, DriveSample, ENCODING_MONO8, ENCODING_RGB8,
+    EventSample, FrameHeader, Header as OurHeader, MeasuredSample, PerceptSample, TruthSample,
 };
 use anticipate_model::camera::Encoding;
 use serde::{Deserialize, Serialize};
@@ -96,6 +96,92 @@ pub struct ImageView<'a> {
     pub step: u32,
     #[serde(borrow)]
     pub data: &'a [u8],
+}
+
+impl Image {
+    /// The image as it is read, its pixels borrowed.
+    pub fn view(&self) -> ImageView<'_> {
+        ImageView {
+            header: self.header.clone(),
+            height: self.height,
+            width: self.width,
+            encoding: self.encoding.clone(),
+            is_bigendian: self.is_bigendian,
+            step: self.step,
+            data: &self.data,
+        }
+    }
+}
+
+impl ImageView<'_> {
+    /// The image's layout, checked as a reader of ours checks a `frame`
+    /// (mono8, rgb8 or bgr8; `step` and the bytes agreeing with the size):
+    /// its header as sent (`stride` its `step`, `u_applied` given) and
+    /// whether it is bgr8; else what is wrong, naming it.
+    pub fn layout(&self, u_applied: [f64; 2]) -> Result<(FrameHeader, bool), String> {
+        let (enc, bgr) = match self.encoding.as_str() {
+            "mono8" => (ENCODING_MONO8, false),
+            "rgb8" => (ENCODING_RGB8, false),
+            "bgr8" => (ENCODING_RGB8, true),
+            other => {
+                return Err(format!(
+                    "encoding {other:?} is not one we read (mono8, rgb8, bgr8)"
+                ));
+            }
+        };
+        if self.is_bigendian > 1 {
+            return Err(format!("is_bigendian is {}", self.is_bigendian));
+        }
+        let as_sent = FrameHeader {
+            width: self.width,
+            height: self.height,
+            stride: self.step,
+            encoding: enc,
+            u_applied,
+            ..Default::default()
+        };
+        as_sent.check(self.data.len()).map_err(|e| format!("{e}"))?;
+        Ok((as_sent, bgr))
+    }
+
+    /// Whether the pixels can go out as they are: rows packed (`step` the
+    /// row's bytes) and not bgr8.
+    pub fn is_packed(&self, as_sent: &FrameHeader, bgr: bool) -> bool {
+        !bgr && as_sent.stride as usize == self.row_bytes(as_sent)
+    }
+
+    fn row_bytes(&self, as_sent: &FrameHeader) -> usize {
+        let channels = if as_sent.encoding == ENCODING_RGB8 {
+            3
+        } else {
+            1
+        };
+        self.width as usize * channels
+    }
+
+    /// The pixels of an image `layout` passed, rows packed into `out`
+    /// (cleared first; one copy), bgr8 as rgb8, and its header so packed.
+    pub fn pack(&self, as_sent: &FrameHeader, bgr: bool, out: &mut Vec<u8>) -> FrameHeader {
+        let row = self.row_bytes(as_sent);
+        out.clear();
+        out.reserve(row * self.height as usize);
+        for r in self
+            .data
+            .chunks_exact(self.step as usize)
+            .take(self.height as usize)
+        {
+            out.extend_from_slice(&r[..row]);
+        }
+        if bgr {
+            for p in out.chunks_exact_mut(3) {
+                p.swap(0, 2);
+            }
+        }
+        FrameHeader {
+            stride: row as u32,
+            ..*as_sent
+        }
+    }
 }
 
 /// The frame of every state, control and parameter: the image plane.
@@ -199,6 +285,20 @@ fn vector(stamp: Time, x: f64, y: f64, z: f64) -> Msg {
         header: header(stamp, PLANE_FRAME),
         vector: Vector3 { x, y, z },
     })
+}
+
+/// The command a pan-tilt on ROS 2 takes from a live run: u's two
+/// components in the image plane's units as x and y (z 0), stamped with
+/// the image it answers (docs/ros2.md, "A live camera").
+pub fn pan_tilt(stamp: Time, u: [f64; 2]) -> Vector3Stamped {
+    Vector3Stamped {
+        header: header(stamp, PLANE_FRAME),
+        vector: Vector3 {
+            x: u[0],
+            y: u[1],
+            z: 0.0,
+        },
+    }
 }
 
 impl ToRos for DriveSample {

@@ -3,9 +3,8 @@
 //! loop that forwards every sample read from iceoryx2 as it arrives.
 
 use super::Ros2Args;
-use super::msgs::{
-    self, Image, JointState, Kind, Msg, Qos, RosTopic, TimeBase, ToRos, Vector3Stamped,
-};
+use super::msgs::{self, Image, JointState, Kind, Msg, RosTopic, TimeBase, ToRos, Vector3Stamped};
+use super::node;
 use anticipate_contract::failure::{Failure, fail1};
 use anticipate_contract::graph::Pipeline;
 use anticipate_contract::samples::FLAG_LAST_TICK;
@@ -13,11 +12,7 @@ use anticipate_contract::topics::{self, FRAME, Topic};
 use anticipate_ipc::ipc::{self, Exit, Flow, FrameInbox, Inbox, Ipc, TransferError};
 use anticipate_ipc::tool;
 use anyhow::anyhow;
-use ros2_client::{
-    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
-    QosProfile,
-    qos::{History, WhenFull},
-};
+use ros2_client::{Node, Publisher};
 use std::time::{Duration, Instant};
 
 /// A publisher of one of our ROS 2 topics.
@@ -35,40 +30,10 @@ struct Ros {
     failed: u64,
 }
 
-fn qos(q: Qos) -> QosProfile {
-    match q {
-        Qos::SensorData => QosProfile::subscription_default()
-            .reliability_best_effort()
-            .history(History::KeepLast { depth: 5 }),
-        Qos::Reliable => QosProfile::subscription_default()
-            .reliability_reliable(WhenFull::Wait(Duration::from_millis(100)))
-            .history(History::KeepLast { depth: 100 }),
-    }
-}
-
 impl Ros {
     fn open(args: &Ros2Args) -> Result<Self, Failure> {
-        let ctx = Context::with_options(ContextOptions::new().domain_id(args.ros_domain_id))
-            .map_err(|e| {
-                fail1(anyhow!(
-                    "cannot start DDS (domain {}): {e:?}",
-                    args.ros_domain_id
-                ))
-            })?;
-        let name = NodeName::new("/", "anticipate_ros2").map_err(|e| fail1(anyhow!("{e:?}")))?;
-        let mut node = ctx
-            .new_node(name, NodeOptions::new().enable_rosout(false))
-            .map_err(|e| fail1(anyhow!("cannot make the ROS 2 node: {e:?}")))?;
-        // The spinner keeps the node's view of the graph (who matched us).
-        let spinner = node
-            .spinner()
-            .map_err(|e| fail1(anyhow!("cannot spin the ROS 2 node: {e:?}")))?;
-        std::thread::Builder::new()
-            .name("ros2-spin".into())
-            .spawn(move || futures::executor::block_on(spinner.spin()))
-            .map_err(fail1)?;
         Ok(Self {
-            node,
+            node: node::open(args.ros_domain_id, "anticipate_ros2").map_err(fail1)?,
             pubs: Vec::new(),
             sent: 0,
             failed: 0,
@@ -78,15 +43,7 @@ impl Ros {
     /// A publisher of `t` under `prefix`; its index in `pubs`.
     fn add(&mut self, prefix: &str, t: &RosTopic) -> Result<usize, Failure> {
         let full = format!("{}/{}", prefix.trim_end_matches('/'), t.name);
-        let (dir, base) = full.rsplit_once('/').unwrap_or(("", &full));
-        let dir = if dir.is_empty() { "/" } else { dir };
-        let name = Name::new(dir, base).map_err(|e| Failure::usage(anyhow!("{full}: {e:?}")))?;
-        let (package, type_name) = t.kind.type_name();
-        let q = qos(t.qos);
-        let topic = self
-            .node
-            .create_topic(&name, MessageTypeName::new(package, type_name), &q)
-            .map_err(|e| fail1(anyhow!("cannot make the ROS 2 topic {full}: {e:?}")))?;
+        let topic = node::topic(&mut self.node, &full, t.kind, t.qos).map_err(fail1)?;
         let made = |e| fail1(anyhow!("cannot publish {full}: {e:?}"));
         let p = match t.kind {
             Kind::JointState => Pub::Joint(self.node.create_publisher(&topic, None).map_err(made)?),

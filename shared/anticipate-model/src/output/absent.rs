@@ -7,6 +7,9 @@ pub(super) fn yes() -> bool {
 pub(super) fn is_true(b: &bool) -> bool {
     *b
 }
+pub(super) fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
 pub(super) fn nan() -> f64 {
     f64::NAN
 }

@@ -119,6 +119,14 @@ pub struct MissCauses {
     pub world_late: u64,
     /// Misses with the world on time: u(k) came after its deadline.
     pub control_late: u64,
+    /// A live camera's ticks without a frame: none came within 1.5 periods
+    /// (docs/ros2.md, "A live camera"); absent when 0.
+    #[serde(default, skip_serializing_if = "absent::is_zero")]
+    pub frame_late: u64,
+    /// A live camera's ticks whose frame was refused (its encoding, size or
+    /// layout); absent when 0.
+    #[serde(default, skip_serializing_if = "absent::is_zero")]
+    pub frame_refused: u64,
 }
 
 /// Tells the causes of deadline misses apart from the drive samples: the
@@ -174,9 +182,20 @@ impl MissClassifier {
         self.prev = Some((tick, late));
     }
 
+    /// A live camera's tick that went out without a frame (`missed`), its
+    /// frame refused (`refused`) or not.
+    pub fn frame(&mut self, missed: bool, refused: bool) {
+        match (missed, refused) {
+            (false, _) => {}
+            (true, false) => self.causes.frame_late += 1,
+            (true, true) => self.causes.frame_refused += 1,
+        }
+    }
+
     /// All misses so far.
     pub fn misses(&self) -> u64 {
-        self.causes.world_late + self.causes.control_late
+        let c = &self.causes;
+        c.world_late + c.control_late + c.frame_late + c.frame_refused
     }
 }
 
@@ -466,7 +485,7 @@ impl Summary {
         ));
         if !self.ground_truth {
             s.push_str(
-                "no ground truth: the frames came from outside (a bag), nothing to score against\n",
+                "no ground truth: the frames came from outside (a bag or a live camera), nothing to score against\n",
             );
         } else {
             s.push_str(&format!(
@@ -535,6 +554,12 @@ impl Summary {
                     if c.control_late == 1 { "control" } else { "controls" }
                 ),
             });
+            if c.frame_late + c.frame_refused > 0 {
+                s.push_str(&format!(
+                    "  of which the camera's: {} ticks without a frame within 1.5 periods, {} with a frame refused\n",
+                    c.frame_late, c.frame_refused
+                ));
+            }
         }
         if self.inputs_rejected > 0 {
             s.push_str(&format!(

@@ -104,11 +104,16 @@ pub struct LaunchArgs {
     /// The scenario needs a [camera] (its metres a pixel, its tracker).
     #[arg(long, value_name = "FILE", requires = "camera")]
     pub bag: Option<PathBuf>,
-    /// With --bag: the camera's `sensor_msgs/msg/Image` topic.
-    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    /// The camera's `sensor_msgs/msg/Image` topic: with --bag, the bag's;
+    /// without, a live camera on ROS 2 (real time only, no simulated world,
+    /// no ground truth; the scenario's [camera] says its size and encoding
+    /// and [time] rate_hz its frame rate; docs/ros2.md, "A live camera").
+    #[arg(long, value_name = "TOPIC")]
     pub camera: Option<String>,
-    /// With --bag: the `geometry_msgs/msg/Vector3Stamped` topic of the
-    /// control that moved the camera (none: it stood still).
-    #[arg(long, value_name = "TOPIC", requires = "bag")]
+    /// The `geometry_msgs/msg/Vector3Stamped` control topic: with --bag,
+    /// the bag's control that moved the camera (none: it stood still);
+    /// with a live camera, where u goes to the pan-tilt (none: nothing
+    /// steers the camera).
+    #[arg(long, value_name = "TOPIC", requires = "camera")]
     pub control: Option<String>,
 }

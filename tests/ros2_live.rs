@@ -1,0 +1,188 @@
+//! A live camera and pan-tilt from ROS 2: a robot of the test's own
+//! (tests/support/ros2_robot.py, rclpy over Fast DDS) renders a ball on the
+//! report's planes, publishes the camera's images and moves its camera by
+//! the control it hears; the pipeline runs on those images in real time,
+//! with no simulator and no ground truth, and its events reach the robot
+//! over ROS 2 (`anticipate ros2`). Everything runs inside a network
+//! namespace of the test's own (DDS); without root, `ip` or the ROS 2 venv
+//! the test says in one line what it skipped.
+
+use super::ros2::{Netns, ros2_python, trace};
+use anticipate_tests::*;
+
+const CAMERA: &str = "/robot/camera/image_raw";
+const PAN_TILT: &str = "/robot/pan_tilt/command";
+
+/// The report's drive and detector (camera.toml's tracker, peak-ratio)
+/// through a 320 x 240 mono8 camera, its planes changing at 20 s and 40 s.
+fn robot_scenario(dir: &std::path::Path) -> std::path::PathBuf {
+    let camera = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
+        .unwrap_or_default()
+        .replace("width = 640", "width = 320")
+        .replace("height = 480", "height = 240")
+        .replace("metres_per_pixel = 0.03 ", "metres_per_pixel = 0.06 ")
+        .replace("ball_radius_m = 0.15 ", "ball_radius_m = 0.18 ");
+    assert!(camera.contains("width = 320") && camera.contains("0.18"));
+    let text = format!(
+        "[time]\nrate_hz = 100.0\nduration_s = 55.0\n\n[world]\nsegments = [{{ slope_deg = 15.0, duration_s = 20.0 }}, {{ slope_deg = 30.0, duration_s = 20.0 }}, {{ slope_deg = 15.0 }}]\n\n{camera}"
+    );
+    scenario_file(dir, "robot.toml", &text)
+}
+
+/// The robot closes the loop through the pipeline: live, the pipeline
+/// finds both changes of plane within tau + 10 ticks of the robot's own
+/// change (by the images' stamps) and the robot hears each event over ROS 2
+/// while it still runs; the run says it has no ground truth and counts no
+/// frame missed or refused that the source did not report.
+#[test]
+fn a_ros2_robot_closes_the_loop_live_and_hears_both_changes_within_tau_plus_10_ticks() {
+    let (Some(py), Some(net)) = (ros2_python(), Netns::new()) else {
+        return;
+    };
+    let tmp = tempdir();
+    let ns = namespace("live");
+    let scenario = robot_scenario(tmp.path());
+    let out = tmp.path().join("o");
+    let mut run = net.command(&bin("anticipate"));
+    run.args(["launch", "--namespace", &ns, "--no-plots", "--scenario"])
+        .arg(&scenario)
+        .args(["--camera", CAMERA, "--control", PAN_TILT, "--out"])
+        .arg(&out);
+    let run = Proc::spawn("the live pipeline", run);
+    let mut tool = net.command(&bin("anticipate"));
+    tool.args(["ros2", "--namespace", &ns, "--prefix", "/robot/anticipate"])
+        .args(["--wait-s", "60"]);
+    let tool = Proc::spawn("anticipate ros2", tool);
+    let heard = tmp.path().join("robot.json");
+    let mut robot = net.command(&py);
+    robot
+        .arg(root().join("tests/support/ros2_robot.py"))
+        .arg(&heard)
+        .args(["--camera", CAMERA, "--control", PAN_TILT])
+        .args(["--events", "/robot/anticipate/events", "--rate-hz", "100"])
+        .args(["--width", "320", "--height", "240", "--mpp", "0.06"])
+        .args(["--radius-m", "0.18", "--segments", "15:20,30:20,15"])
+        // Two seconds past the run: its last ticks have their frames.
+        .args(["--duration-s", "57"]);
+    let robot = Proc::spawn("the rclpy robot", robot).wait();
+    let run = run.wait();
+    let tool = tool.wait();
+    assert_success("the rclpy robot", &robot);
+    assert_ran("the live pipeline", &run, &out);
+    assert_success("anticipate ros2", &tool);
+    let r = read_json(&heard);
+    let summary = read_json(&out.join("summary.json"));
+    let said = format!(
+        "{}\nrobot: {r}\nsummary: {summary}\n{}",
+        show(&run),
+        logs(&out)
+    );
+    assert_eq!(summary["ground_truth"], false, "{said}");
+    assert_eq!(summary["mode"], "realtime", "{said}");
+    let stamp = |v: &serde_json::Value| v.as_u64().unwrap_or_default();
+    let changes: Vec<u64> = r["changes"]
+        .as_array()
+        .map(|c| c.iter().map(|c| stamp(&c[1])).collect())
+        .unwrap_or_default();
+    assert_eq!(changes.len(), 2, "{said}");
+    let events = r["events"].as_array().cloned().unwrap_or_default();
+    let tau = 65.0;
+    for (i, change) in changes.iter().enumerate() {
+        // The event stamped (its tick's image arrival, on this host's
+        // clock) after the change and within tau + 10 periods of it.
+        let found = events.iter().find(|e| {
+            let ticks = (stamp(&e[0]) as f64 - *change as f64) / 1e7;
+            (0.0..=tau + 10.0 + 0.5).contains(&ticks)
+        });
+        let Some(e) = found else {
+            panic!("no event within tau + 10 ticks of change {i} (stamp {change}): {said}");
+        };
+        // Heard as it happened: while the robot still ran.
+        assert!(
+            stamp(&e[1]) < stamp(&r["last_stamp_ns"]),
+            "event of change {i} heard after the robot's last frame: {said}"
+        );
+    }
+    assert_eq!(events.len(), 2, "a false alarm: {said}");
+    // The loop held the ball: it never left the frame (19.2 m x 14.4 m
+    // about its centre).
+    assert!(
+        r["max_offset_m"].as_f64().unwrap_or(f64::NAN) < 7.2,
+        "{said}"
+    );
+    assert!(r["controls"].as_u64().unwrap_or_default() >= 5000, "{said}");
+    // The trace has no truth and the measurements of every tick.
+    let (head, rows) = trace(&out.join("trace.csv"));
+    assert_eq!(rows.len(), 5500, "{said}");
+    let col = |n: &str| head.iter().position(|h| h == n).unwrap_or(usize::MAX);
+    assert!(
+        rows.iter()
+            .all(|row| row[col("x2")].is_nan() && row[col("theta0")].is_nan())
+    );
+    let logs = logs(&out);
+    assert!(logs.contains("camera-source: "), "{said}");
+    let misses = summary["deadline_misses"].as_u64().unwrap_or(u64::MAX);
+    let camera_said = logs
+        .lines()
+        .find(|l| l.contains("camera-source:") && l.contains("frames;"))
+        .unwrap_or_default()
+        .to_owned();
+    // summary.json's camera misses are the source's, by cause.
+    let count = |after: &str| -> u64 {
+        let rest = camera_said.split(after).nth(1).unwrap_or_default();
+        let n: String = rest.chars().take_while(char::is_ascii_digit).collect();
+        n.parse().unwrap_or(u64::MAX)
+    };
+    let causes = &summary["deadline_miss_causes"];
+    let field = |k: &str| causes[k].as_u64().unwrap_or(0);
+    assert_eq!(field("frame_late"), count("missed: "), "{said}");
+    assert_eq!(
+        field("frame_refused"),
+        count("late (none within 1.5 periods), "),
+        "{said}"
+    );
+    eprintln!(
+        "ros2_live: {camera_said}; {misses} deadline misses; steps without their control: {}",
+        r["steps_without_the_last_frames_control"]
+    );
+}
+
+/// A live camera cannot run in lock-step: exit 2 saying why, nothing
+/// written (no DDS is started).
+#[test]
+fn a_live_camera_in_lock_step_is_refused_saying_why() {
+    let tmp = tempdir();
+    let out = tmp.path().join("never");
+    let camera = root().join("deploy/scenarios/camera.toml");
+    let scen = camera.to_str().unwrap_or_default();
+    for extra in [
+        vec!["--lockstep", "--scenario", scen, "--camera", CAMERA],
+        vec![
+            "--lockstep",
+            "--scenario",
+            scen,
+            "--camera",
+            CAMERA,
+            "--control",
+            PAN_TILT,
+        ],
+    ] {
+        let run = launch(&namespace("livels"), &out, &extra).wait();
+        assert_eq!(code(&run.status), 2, "{}", show(&run));
+        let err = String::from_utf8_lossy(&run.stderr);
+        assert!(
+            err.contains("real time only") && err.contains(CAMERA),
+            "{err}"
+        );
+        assert!(!out.exists());
+    }
+    // And without a [camera] it is refused as well.
+    let run = launch(&namespace("livenc"), &out, &["--camera", CAMERA]).wait();
+    assert_eq!(code(&run.status), 2, "{}", show(&run));
+    assert!(
+        String::from_utf8_lossy(&run.stderr).contains("needs a scenario with a [camera]"),
+        "{}",
+        show(&run)
+    );
+    assert!(!out.exists());
+}
