@@ -5,8 +5,8 @@ and a camera on a pan-tilt driven in acceleration by the control it hears
 frame is due), written here and not taken
 from the pipeline. It renders what the camera sees (mono8: a disc of grey
 224 on grey 48, its rim antialiased, Gaussian sensor noise) and publishes
-it as sensor_msgs/msg/Image at --rate-hz, stamped with the wall clock
-(sensor-data QoS, as camera drivers do). It listens to the control on
+it as sensor_msgs/msg/Image at --rate-hz, stamped with its exposure time
+on the wall clock (sensor-data QoS, as camera drivers do). It listens to the control on
 --control (geometry_msgs/msg/Vector3Stamped, reliable) and to the events on
 --events.
 
@@ -14,13 +14,17 @@ It starts once the camera topic has a subscriber, then runs --duration-s;
 at the end it writes to OUT one JSON object: the changes of plane (tick,
 the stamp of the first frame on the new plane), the events heard (stamp,
 when heard, vector), the frames published, the controls heard, the steps
-made without the control of the frame before (it came too late), the largest
+made without the control of the frame before (it came too late), the
+frames the robot itself published more than 2 ms late and the worst, the largest
 offset of the ball from the image centre (m) and the stamp of the last
 frame.
 
 Usage: ros2_robot.py OUT --camera T --control T --events T --rate-hz HZ
        --width W --height H --mpp M --radius-m R --segments DEG:S,DEG:S,DEG
-       --duration-s S [--noise N] [--wait-s S]
+       --duration-s S [--noise N] [--wait-s S] [--drop K,...] [--yuv K,...]
+
+--drop: the frames of these ticks are not published; --yuv: they are
+published as yuv422 (which the pipeline refuses).
 """
 
 import argparse
@@ -137,6 +141,9 @@ def main():
     p.add_argument("--duration-s", type=float, required=True)
     p.add_argument("--noise", type=float, default=2.0)
     p.add_argument("--wait-s", type=float, default=60.0)
+    # Faults: frames not published, and frames published as yuv422.
+    p.add_argument("--drop", default="")
+    p.add_argument("--yuv", default="")
     a = p.parse_args()
     rclpy.init()
     node = Node("anticipate_test_robot")
@@ -174,9 +181,16 @@ def main():
     print("ready", flush=True)
     changes = []
     ticks = round(a.duration_s * a.rate_hz)
+    drop = {int(k) for k in a.drop.split(",") if k}
+    yuv = {int(k) for k in a.yuv.split(",") if k}
     t0 = time.monotonic()
+    wall0 = time.time_ns()
     stamp = 0
     late = 0
+    # Frames the robot itself published more than 2 ms after they were due
+    # (its host was busy), and the worst lateness.
+    late_frames = 0
+    worst = 0.0
     for k in range(ticks):
         due = t0 + k * robot.dt
         # The controls until shortly before the frame is due, then the
@@ -189,18 +203,25 @@ def main():
                 changes.append([robot.tick, None])
         frame = robot.render()
         spin_until(node, due)
-        stamp = time.time_ns()
+        lateness = time.monotonic() - due
+        if lateness > 0.002:
+            late_frames += 1
+        worst = max(worst, lateness)
+        # Stamped with its exposure (when it was due, on the wall clock), as
+        # a camera's driver stamps it, however late it goes out.
+        stamp = wall0 + round(k * robot.dt * 1e9)
         if changes and changes[-1][1] is None:
             changes[-1][1] = stamp
         m = Image()
         m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, 1_000_000_000)
         m.header.frame_id = "robot_camera"
         m.height, m.width = a.height, a.width
-        m.encoding = "mono8"
+        m.encoding = "yuv422" if k in yuv else "mono8"
         m.is_bigendian = 0
         m.step = a.width
         m.data = frame.tobytes()
-        pub.publish(m)
+        if k not in drop:
+            pub.publish(m)
     # The events of the last ticks still on their way.
     end = time.monotonic()
     while time.monotonic() - end < 2.0:
@@ -211,6 +232,8 @@ def main():
         "frames": ticks,
         "controls": controls[0],
         "steps_without_the_last_frames_control": late,
+        "frames_published_late": late_frames,
+        "worst_lateness_ms": worst * 1e3,
         "max_offset_m": robot.max_offset,
         "last_stamp_ns": stamp,
     }

@@ -63,8 +63,10 @@ impl Stage for Source {
     }
 
     fn start(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
+        // A live camera opens at its first poll (a restarted source is not
+        // started again).
         match cx.realtime {
-            true => self.live.open(cx),
+            true => Ok(()),
             false => self.send(cx, out),
         }
     }

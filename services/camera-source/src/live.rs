@@ -4,10 +4,11 @@
 
 use anticipate_contract::samples::ControlSample;
 use anticipate_ipc::ipc::{Flow, FrameOutbox, TransferError};
-use anticipate_ipc::stage::{Context, Sent};
+use anticipate_ipc::stage::Context;
 
 /// How often a source waiting for an image looks for it (the DDS reader
-/// wakes no iceoryx2 wait): at most this much is added to a frame's hop.
+/// wakes no iceoryx2 wait): at most this much is added to a frame's hop;
+/// and the least time between two frames it sends.
 #[cfg(feature = "ros2")]
 const LOOK_NS: u64 = 500_000;
 
@@ -30,21 +31,23 @@ impl std::fmt::Debug for Live {
 
 #[cfg(feature = "ros2")]
 impl Live {
-    /// Subscribes to the scenario's camera on ROS 2 (domain ROS_DOMAIN_ID).
-    pub fn open(&mut self, cx: &Context) -> Sent {
+    /// Subscribes to the scenario's camera on ROS 2 (domain ROS_DOMAIN_ID),
+    /// its first image tick `first` (a source that restarts goes on from
+    /// the tick after the last it checkpointed).
+    fn open(&mut self, cx: &Context, first: u64) -> Result<(), TransferError> {
         let domain = std::env::var("ROS_DOMAIN_ID").ok();
         let domain = domain.as_deref().unwrap_or("0");
         let domain = domain
             .parse()
             .map_err(|_| failed(format!("ROS_DOMAIN_ID={domain:?} is not a DDS domain")))?;
         let now = anticipate_contract::clock::now_ns();
-        let cam = anticipate_ros2::camera::LiveCamera::open(&cx.scenario, domain, now);
+        let cam = anticipate_ros2::camera::LiveCamera::open(&cx.scenario, domain, first, now);
         self.cam = Some(cam.map_err(|e| failed(format!("{e:#}")))?);
         Ok(())
     }
 
-    /// Sends every frame due (`next` the tick after the last sent, until
-    /// the run's last), then says when to look again.
+    /// Sends the next frame due, if any (`next` the tick after the last
+    /// sent, until the run's last), then says when to look again.
     pub fn poll(
         &mut self,
         cx: &Context,
@@ -52,20 +55,27 @@ impl Live {
         out: &mut FrameOutbox,
     ) -> Result<Flow, TransferError> {
         use anticipate_ros2::camera::Step;
+        if self.cam.is_none() {
+            self.open(cx, *next)?;
+        }
         let Some(cam) = self.cam.as_mut() else {
             return Ok(Flow::Wait(None));
         };
-        while *next <= cx.last_tick {
-            let now = anticipate_contract::clock::now_ns();
-            match cam.next(now).map_err(|e| failed(format!("{e:#}")))? {
-                Step::Frame(h, px) => {
-                    *next = h.header.tick + 1;
-                    out.send_copy(h, px)?;
-                }
-                Step::Wait(t) => return Ok(Flow::until(t.min(now + LOOK_NS))),
-            }
+        if *next > cx.last_tick {
+            return Ok(Flow::Wait(None));
         }
-        Ok(Flow::Wait(None))
+        let now = anticipate_contract::clock::now_ns();
+        match cam.next(now).map_err(|e| failed(format!("{e:#}")))? {
+            // One frame a look: after a stall the images queued go out
+            // `LOOK_NS` apart, not at once, so that the tracker (whose
+            // reader holds two frames) reads every one.
+            Step::Frame(h, px) => {
+                *next = h.header.tick + 1;
+                out.send_copy(h, px)?;
+                Ok(Flow::until(now + LOOK_NS))
+            }
+            Step::Wait(t) => Ok(Flow::until(t.min(now + LOOK_NS))),
+        }
     }
 
     /// u(k) to the pan-tilt (a control with a number that is not finite is
@@ -86,16 +96,13 @@ impl Live {
 
 #[cfg(not(feature = "ros2"))]
 impl Live {
-    pub fn open(&mut self, _: &Context) -> Sent {
-        Err(failed("this build of camera-source has no ROS 2 (DDS) for a live camera: deploy/launch.sh builds it when given --camera without --bag, or cargo build --release -p camera-source".into()))
-    }
     pub fn poll(
         &mut self,
         _: &Context,
         _: &mut u64,
         _: &mut FrameOutbox,
     ) -> Result<Flow, TransferError> {
-        Ok(Flow::Wait(None))
+        Err(failed("this build of camera-source has no ROS 2 (DDS) for a live camera: deploy/launch.sh builds it when given --camera without --bag, or cargo build --release -p camera-source".into()))
     }
     pub fn steer(&mut self, _: &ControlSample) {}
     pub fn report(&self) -> Option<String> {

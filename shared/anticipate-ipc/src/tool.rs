@@ -52,7 +52,13 @@ pub fn attach_run(
     let ipc = attach(ns, tool)?;
     loop {
         match ipc.run_info() {
-            Ok(info) => return Ok((ipc, info)),
+            // The facts come first (a launcher holds them from the start);
+            // then every topic of the run, once its stage has started.
+            Ok(info) if every_topic_is_there(&ipc, info.as_ref()) => return Ok((ipc, info)),
+            Ok(info) if std::time::Instant::now() >= until || ipc::pending_signal().is_some() => {
+                return Ok((ipc, info));
+            }
+            Ok(_) => std::thread::sleep(std::time::Duration::from_millis(50)),
             Err(ConnectError::NotRunning { .. })
                 if std::time::Instant::now() < until && ipc::pending_signal().is_none() =>
             {
@@ -61,6 +67,16 @@ pub fn attach_run(
             Err(e) => return Err(not_running(e, ns)),
         }
     }
+}
+
+/// Whether every topic of the run that `info` describes exists.
+fn every_topic_is_there(ipc: &Ipc, info: Option<&RunInfo>) -> bool {
+    let pipeline = crate::graph::Pipeline::of_facts(info);
+    let frame = pipeline.camera.then_some(crate::topics::FRAME);
+    pipeline
+        .topics()
+        .chain(frame)
+        .all(|t| ipc.has_topic(t).unwrap_or(true))
 }
 
 /// Connects a tool's reader: a lossless one (`Some(wait)`) to its topic's

@@ -74,8 +74,9 @@ pub struct LiveCamera {
 
 impl LiveCamera {
     /// Subscribes to the scenario's camera and opens its pan-tilt
-    /// (`[source]` without a bag, `[camera]`) on ROS 2 domain `domain`.
-    pub fn open(scenario: &Scenario, domain: u16, now_ns: u64) -> anyhow::Result<Self> {
+    /// (`[source]` without a bag, `[camera]`) on ROS 2 domain `domain`; its
+    /// first image is tick `first`.
+    pub fn open(scenario: &Scenario, domain: u16, first: u64, now_ns: u64) -> anyhow::Result<Self> {
         let src = scenario
             .source
             .as_ref()
@@ -107,7 +108,7 @@ impl LiveCamera {
             _node: node,
             images,
             pan_tilt,
-            ticker: Ticker::new(scenario.time.rate_hz),
+            ticker: Ticker::new(scenario.time.rate_hz, first),
             blank: vec![0; expect.bytes() as usize],
             expect,
             missed: VecDeque::new(),

@@ -2,7 +2,8 @@
 //! camera"). Pure: the DDS side (camera.rs) gives it each image's stamp and
 //! arrival, and the clock.
 //!
-//! The tick is the frame. The first frame is tick 0; a later one is the
+//! The tick is the frame. The first frame is tick 0 (after a restart, the
+//! tick after the last sent); a later one is the
 //! tick its stamp says, counted in periods from the last tick's nominal
 //! stamp, to the nearest (at least the next tick when the last had a
 //! frame: a camera slightly faster than `rate_hz` loses no tick to
@@ -89,16 +90,19 @@ pub enum Arrival {
 #[derive(Debug, Clone)]
 pub struct Ticker {
     period_ns: u64,
+    first: u64,
     last: Option<Last>,
     /// What happened so far.
     pub counts: FrameCounts,
 }
 
 impl Ticker {
-    /// A ticker for a camera at `rate_hz`.
-    pub fn new(rate_hz: f64) -> Self {
+    /// A ticker for a camera at `rate_hz` whose first frame is tick `first`
+    /// (0; after a restart, the tick after the last one sent).
+    pub fn new(rate_hz: f64, first: u64) -> Self {
         Self {
             period_ns: (1e9 / rate_hz).round().max(1.0) as u64,
+            first,
             last: None,
             counts: FrameCounts::default(),
         }
@@ -107,16 +111,17 @@ impl Ticker {
     /// The tick a frame stamped `stamp_ns`, which came at `now_ns`, is.
     pub fn arrive(&mut self, stamp_ns: u64, now_ns: u64) -> Arrival {
         let Some(last) = self.last else {
+            let tick = self.first;
             self.last = Some(Last {
-                tick: 0,
+                tick,
                 arrival_ns: now_ns,
                 stamp_ns,
                 nominal_ns: stamp_ns,
                 framed: true,
             });
             return Arrival::Tick {
-                tick: 0,
-                missed_from: 0,
+                tick,
+                missed_from: tick,
             };
         };
         let p = i128::from(self.period_ns);
@@ -225,7 +230,7 @@ mod tests {
 
     #[test]
     fn frames_on_time_are_the_ticks_in_order_and_jitter_loses_none() {
-        let mut t = Ticker::new(100.0);
+        let mut t = Ticker::new(100.0, 0);
         assert_eq!(t.give_up(0), Err(None), "nothing is due before the first");
         let s0 = 1_700_000_000_000_000_000;
         assert_eq!(t.arrive(s0, 5), tick(0, 0));
@@ -250,7 +255,7 @@ mod tests {
     #[test]
     fn a_tick_without_a_frame_within_one_and_a_half_periods_is_given_up_and_its_late_frame_dropped()
     {
-        let mut t = Ticker::new(100.0);
+        let mut t = Ticker::new(100.0, 0);
         t.arrive(1000, 0);
         assert_eq!(t.give_up(3 * P / 2 - 1), Err(Some(3 * P / 2)));
         assert_eq!(t.give_up(3 * P / 2), Ok(1));
@@ -266,7 +271,7 @@ mod tests {
 
     #[test]
     fn stamps_that_skip_ticks_miss_them_and_stamps_that_go_back_are_stale() {
-        let mut t = Ticker::new(50.0);
+        let mut t = Ticker::new(50.0, 0);
         let p = 20_000_000;
         t.arrive(0, 0);
         // A frame two periods on: tick 1 was lost by the camera.
@@ -289,7 +294,7 @@ mod tests {
     fn a_camera_clock_off_the_rate_and_jitter_of_a_quarter_period_skip_and_repeat_no_tick() {
         // 29.97 Hz against rate_hz = 30 for 10,000 frames (a drift of 10
         // periods), each stamp off by up to a quarter of a period.
-        let mut t = Ticker::new(30.0);
+        let mut t = Ticker::new(30.0, 0);
         let real = 1e9 / 29.97;
         let mut x = 12345u64;
         for k in 0..10_000u64 {
