@@ -322,11 +322,11 @@ fn deploy_launch_reuses_an_up_to_date_release_build() {
     assert!(stderr.contains("the sources changed since"), "{stderr}");
 }
 
-/// Contract: `deploy/launch.sh --ros2` builds the command line with DDS
-/// (`anticipate/ros2`) the first time, starts `anticipate ros2` beside the
-/// run on the run's namespace, and passes `--ros2` on to nobody else.
-#[test]
-fn deploy_launch_with_ros2_builds_dds_and_starts_the_bridge_beside_the_run() {
+/// `deploy/launch.sh args` with a stub cargo and a stub `anticipate` in
+/// target/launch (each appends its command line to a file: `calls`,
+/// `calls.run`), succeeded; the temporary target and what cargo was
+/// called with.
+fn stubbed_launch(args: &[&str]) -> (tempfile::TempDir, String) {
     let tmp = tempdir();
     let stubs = tmp.path().join("stubs");
     std::fs::create_dir_all(&stubs).unwrap_or_else(|e| panic!("{e}"));
@@ -335,7 +335,7 @@ fn deploy_launch_with_ros2_builds_dds_and_starts_the_bridge_beside_the_run() {
     std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
     write_stub(&dir.join("anticipate"), "echo \"$1: $*\" >> \"$CALLS.run\"");
     let out = Command::new(root().join("deploy/launch.sh"))
-        .args(["--lockstep", "--ros2", "--namespace", "lab1", "--out", "o"])
+        .args(args)
         .env("CARGO_TARGET_DIR", tmp.path())
         .env("CALLS", tmp.path().join("calls"))
         .env("PATH", path_with_stubs(&stubs))
@@ -348,6 +348,17 @@ fn deploy_launch_with_ros2_builds_dds_and_starts_the_bridge_beside_the_run() {
         String::from_utf8_lossy(&out.stderr)
     );
     let calls = std::fs::read_to_string(tmp.path().join("calls")).unwrap_or_default();
+    (tmp, calls)
+}
+
+/// Contract: `deploy/launch.sh --ros2` builds the command line with DDS
+/// (`anticipate/ros2`) the first time, starts `anticipate ros2` beside the
+/// run on the run's namespace, and passes `--ros2` on to nobody else.
+#[test]
+fn deploy_launch_with_ros2_builds_dds_and_starts_the_bridge_beside_the_run() {
+    let (tmp, calls) =
+        stubbed_launch(&["--lockstep", "--ros2", "--namespace", "lab1", "--out", "o"]);
+    let dir = tmp.path().join("launch");
     assert!(calls.contains("--features anticipate/ros2"), "{calls}");
     // The tool runs in the background: give it a moment to say it ran.
     let runs = tmp.path().join("calls.run");
@@ -379,27 +390,7 @@ fn deploy_launch_with_ros2_builds_dds_and_starts_the_bridge_beside_the_run() {
 /// tracker and the command line's camera, and passes the topic on.
 #[test]
 fn deploy_launch_with_a_live_camera_builds_the_source_with_dds() {
-    let tmp = tempdir();
-    let stubs = tmp.path().join("stubs");
-    std::fs::create_dir_all(&stubs).unwrap_or_else(|e| panic!("{e}"));
-    write_stub(&stubs.join("cargo"), "echo \"cargo $*\" >> \"$CALLS\"");
-    let dir = tmp.path().join("launch");
-    std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
-    write_stub(&dir.join("anticipate"), "echo \"$1: $*\" >> \"$CALLS.run\"");
-    let out = Command::new(root().join("deploy/launch.sh"))
-        .args(["--camera", "/cam/image_raw", "--out", "o"])
-        .env("CARGO_TARGET_DIR", tmp.path())
-        .env("CALLS", tmp.path().join("calls"))
-        .env("PATH", path_with_stubs(&stubs))
-        .env_remove("ANTICIPATE_PROFILE")
-        .output()
-        .unwrap_or_else(|e| panic!("deploy/launch.sh: {e}"));
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let calls = std::fs::read_to_string(tmp.path().join("calls")).unwrap_or_default();
+    let (tmp, calls) = stubbed_launch(&["--camera", "/cam/image_raw", "--out", "o"]);
     for want in [
         "-p camera-source",
         "-p ball-tracker",

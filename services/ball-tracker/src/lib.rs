@@ -11,7 +11,7 @@
 use anticipate_contract::samples::{
     FLAG_BALL_NOT_FOUND, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
 };
-use anticipate_contract::samples::{FrameHeader, MeasuredSample, array4};
+use anticipate_contract::samples::{FrameHeader, Header, MeasuredSample, array4};
 use anticipate_ipc::ipc::{Flow, Frame, TransferError};
 use anticipate_ipc::stage::{self, Context, Frames, Out, Sent, Stage};
 use anticipate_model::camera::Tracker;
@@ -46,28 +46,19 @@ impl Stage for Tracking {
     fn input(&mut self, cx: &Context, f: Frame, out: &mut Out<Self>) -> Sent {
         let h = *f.header();
         self.tracker.clock().saw(h.header.origin_ns, cx.now_ns);
-        let e = &self.expected;
-        let header = stage::received(h.header);
         // A live source's miss (a blank frame) stays one on `measured`.
-        let missed = h.header.flags & FLAG_DEADLINE_MISSED;
-        let sample = if (h.width, h.height, h.stride, h.encoding)
-            == (e.width, e.height, e.stride, e.encoding)
-            && h.header.flags & FLAG_INPUT_REJECTED == 0
-        {
+        let header = stage::received_keeping(h.header, FLAG_DEADLINE_MISSED);
+        let sample = if self.expected.same_layout(&h) && h.header.flags & FLAG_INPUT_REJECTED == 0 {
             let track = self.tracker.step(f.pixels());
-            let flags = missed | if track.found { 0 } else { FLAG_BALL_NOT_FOUND };
-            let header = anticipate_contract::samples::Header { flags, ..header };
-            let x = array4(&track.x);
+            let flags = header.flags | if track.found { 0 } else { FLAG_BALL_NOT_FOUND };
             *self.last.insert(MeasuredSample {
-                header,
-                x,
+                header: Header { flags, ..header },
+                x: array4(&track.x),
                 u_applied: h.u_applied,
             })
         } else {
             self.rejected += 1;
-            let mut held = stage::held(self.last, header);
-            held.header.flags |= missed;
-            held
+            stage::held(self.last, header)
         };
         drop(f);
         out.0.send(sample)

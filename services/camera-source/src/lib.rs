@@ -7,11 +7,11 @@
 //! real time: each image is a tick (a tick without one within 1.5 periods
 //! goes out blank, flagged a miss), and each u(k) goes to the pan-tilt.
 
-use anticipate_contract::samples::{ControlSample, FrameHeader, Header};
+use anticipate_contract::samples::ControlSample;
 use anticipate_ipc::ipc::{Flow, TransferError};
 use anticipate_ipc::stage::{Context, Frames, Out, Sent, Stage};
-use anticipate_recording::bag;
 
+mod bag;
 mod live;
 
 /// Where the source is (after a restart a bag is opened again and skips
@@ -23,29 +23,9 @@ pub struct Source {
     /// The newest control's tick.
     control: Option<u64>,
     #[serde(skip)]
-    frames: Option<bag::Frames>,
+    bag: bag::Bag,
     #[serde(skip)]
     live: live::Live,
-}
-
-impl Source {
-    /// Sends the bag's frame `self.next` (the bag opened, and checked, the
-    /// first time; after a restart, past what was sent) and moves on.
-    fn send(&mut self, cx: &Context, out: &mut Out<Self>) -> Sent {
-        let frames = match self.frames.take() {
-            Some(f) => f,
-            None => bag::Frames::for_source(cx.scenario.source.as_ref(), self.next)
-                .map_err(bag::BagError::in_stage)?,
-        };
-        let f = self.frames.insert(frames).frame(self.next);
-        let f = f.map_err(bag::BagError::in_stage)?;
-        let header = FrameHeader {
-            header: Header::originating(self.next, cx.now_ns, 0),
-            ..f.header
-        };
-        self.next += 1;
-        out.0.send_copy(header, &f.pixels)
-    }
 }
 
 impl Stage for Source {
@@ -67,7 +47,7 @@ impl Stage for Source {
         // started again).
         match cx.realtime {
             true => Ok(()),
-            false => self.send(cx, out),
+            false => self.bag.send(cx, &mut self.next, &mut out.0),
         }
     }
 
@@ -86,7 +66,7 @@ impl Stage for Source {
             && self.next <= k + 1
             && self.next <= cx.last_tick
         {
-            self.send(cx, out)?;
+            self.bag.send(cx, &mut self.next, &mut out.0)?;
         }
         Ok(Flow::Wait(None))
     }

@@ -70,8 +70,12 @@ impl Live {
             // `LOOK_NS` apart, not at once, so that the tracker (whose
             // reader holds two frames) reads every one.
             Step::Frame(h, px) => {
-                *next = h.header.tick + 1;
+                let (tick, blank) = (h.header.tick, h.header.flags != 0);
+                *next = tick + 1;
                 out.send_copy(h, px)?;
+                if !blank {
+                    cam.sent(tick);
+                }
                 Ok(Flow::until(now + LOOK_NS))
             }
             Step::Wait(t) => Ok(Flow::until(t.min(now + LOOK_NS))),

@@ -132,10 +132,7 @@ pub struct Row {
 
 const WARM_UP: u64 = 10;
 
-fn cpu_ns() -> u64 {
-    let t = rustix::time::clock_gettime(rustix::time::ClockId::ProcessCPUTime);
-    u64::try_from(t.tv_sec).unwrap_or(0) * 1_000_000_000 + u64::try_from(t.tv_nsec).unwrap_or(0)
-}
+use anticipate_contract::clock::process_cpu_ns as cpu_ns;
 
 /// The header of frame `k` of `bytes`: a mono8 image of that many bytes
 /// with the fewest rows whose width is within `MAX_SIDE` (the bench

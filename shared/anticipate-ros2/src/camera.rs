@@ -70,6 +70,11 @@ pub struct LiveCamera {
     camera_topic: String,
     /// Controls published, and those DDS refused.
     steered: (u64, u64),
+    /// Each image's hop, from its stamp to its frame sent (us; meaningful
+    /// when the camera stamps on this host's clock).
+    hop_us: hdrhistogram::Histogram<u64>,
+    /// The process's CPU time when the first image came (ns).
+    cpu_from_ns: Option<u64>,
 }
 
 impl LiveCamera {
@@ -119,6 +124,9 @@ impl LiveCamera {
             first_by_ns: now_ns + FIRST_IMAGE_S * 1_000_000_000,
             camera_topic: src.camera_topic.clone(),
             steered: (0, 0),
+            hop_us: hdrhistogram::Histogram::new_with_bounds(1, 60_000_000, 3)
+                .context("a histogram of hops")?,
+            cpu_from_ns: None,
         })
     }
 
@@ -207,6 +215,17 @@ impl LiveCamera {
         Step::Frame(h, &self.blank)
     }
 
+    /// The frame of `tick`, an image's, has gone out (into the loaned
+    /// sample, sent): its hop from the image's stamp is counted.
+    pub fn sent(&mut self, tick: u64) {
+        let now = anticipate_contract::clock::unix_ns();
+        self.cpu_from_ns
+            .get_or_insert_with(anticipate_contract::clock::process_cpu_ns);
+        if let Some((_, s)) = self.stamps.iter().rev().find(|(t, _)| *t == tick) {
+            let _ = self.hop_us.record(now.saturating_sub(s.ns()) / 1000);
+        }
+    }
+
     /// Sends u(`tick`) to the pan-tilt (if the scenario names one), stamped
     /// with tick's image; the next frames carry it as `u_applied`.
     pub fn steer(&mut self, tick: u64, u: [f64; 2]) {
@@ -245,6 +264,22 @@ impl LiveCamera {
             ),
             None => "; no pan-tilt".to_owned(),
         };
-        format!("{}{pan_tilt}", self.ticker.counts)
+        let hop = match self.hop_us.len() {
+            0 => String::new(),
+            n => {
+                let ms = |q: f64| self.hop_us.value_at_quantile(q) as f64 / 1e3;
+                let cpu = self.cpu_from_ns.map_or(0, |c| {
+                    anticipate_contract::clock::process_cpu_ns().saturating_sub(c)
+                });
+                format!(
+                    "; hop from an image's stamp to its frame sent p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms ({n} images); CPU {:.0} us a frame",
+                    ms(0.5),
+                    ms(0.99),
+                    self.hop_us.max() as f64 / 1e3,
+                    cpu as f64 / 1e3 / self.ticker.counts.frames.max(1) as f64,
+                )
+            }
+        };
+        format!("{}{pan_tilt}{hop}", self.ticker.counts)
     }
 }

@@ -181,6 +181,12 @@ impl FrameHeader {
         }
     }
 
+    /// Whether `other` has this header's layout (sides, stride, encoding).
+    pub fn same_layout(&self, other: &FrameHeader) -> bool {
+        (self.width, self.height, self.stride, self.encoding)
+            == (other.width, other.height, other.stride, other.encoding)
+    }
+
     /// The encoding, if it is one of ours.
     pub fn encoding(&self) -> Option<Encoding> {
         match self.encoding {

@@ -1,6 +1,8 @@
 //! The run's facts (`RunInfo`, defined with the output files) as iceoryx2
-//! attributes of the `drive` topic, where the launcher publishes them for tools.
+//! attributes of the `drive` topic, where the launcher publishes them for
+//! tools; and whether a run's topic is there yet.
 
+use super::ConnectError;
 use anticipate_model::output::RunInfo;
 use iceoryx2::prelude::*;
 
@@ -28,6 +30,23 @@ pub(super) fn verifier(info: &RunInfo) -> Option<iceoryx2::service::attribute::A
             .ok()?;
     }
     Some(v)
+}
+
+impl super::Ipc {
+    /// Whether `topic`'s service exists yet (a stage that writes it has
+    /// started), without opening it.
+    pub fn has_topic(&self, topic: &str) -> Result<bool, ConnectError> {
+        let (s, name) = self.service_name(topic)?;
+        <super::Ipc2 as iceoryx2::service::Service>::does_exist(
+            &name,
+            &super::config(),
+            iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe,
+        )
+        .map_err(|e| ConnectError::Service {
+            service: s,
+            detail: format!("{e:?}"),
+        })
+    }
 }
 
 #[cfg(test)]

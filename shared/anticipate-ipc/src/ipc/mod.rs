@@ -243,21 +243,6 @@ impl Ipc {
         Ok((s, name))
     }
 
-    /// Whether `topic`'s service exists yet (a stage that writes it has
-    /// started), without opening it.
-    pub fn has_topic(&self, topic: &str) -> Result<bool, ConnectError> {
-        let (s, name) = self.service_name(topic)?;
-        <Ipc2 as iceoryx2::service::Service>::does_exist(
-            &name,
-            &config(),
-            iceoryx2::service::messaging_pattern::MessagingPattern::PublishSubscribe,
-        )
-        .map_err(|e| ConnectError::Service {
-            service: s,
-            detail: format!("{e:?}"),
-        })
-    }
-
     pub(super) fn pubsub<T: Topic + ZeroCopySend>(
         &self,
         topic: &str,

@@ -531,13 +531,22 @@ pub fn received(h: Header) -> Header {
     }
 }
 
+/// `received(h)`, keeping those of `h`'s flags that are in `keep`.
+pub fn received_keeping(h: Header, keep: u32) -> Header {
+    Header {
+        flags: h.flags & keep,
+        ..received(h)
+    }
+}
+
 /// The last good output again, under this tick's `header`, flagged
-/// `FLAG_INPUT_REJECTED`: what a stage publishes instead of letting a
-/// non-finite (or held) input into its state.
+/// `FLAG_INPUT_REJECTED` (beside the header's own flags, none from
+/// `received`): what a stage publishes instead of letting a non-finite (or
+/// held) input into its state.
 pub fn held<T: HasHeader + Copy + Default>(last_good: Option<T>, header: Header) -> T {
     let mut s = last_good.unwrap_or_default();
     *s.header_mut() = Header {
-        flags: FLAG_INPUT_REJECTED,
+        flags: header.flags | FLAG_INPUT_REJECTED,
         ..header
     };
     s
