@@ -76,7 +76,8 @@ echo "|---|---|---|---|---|---|---|---|---|"
 # Every control of run $1 as JSON lines into $work/control.jsonl (tap
 # refuses a run that is not there yet: it is asked again until it is).
 tap_control() {
-  until "$bin/anticipate" tap control --namespace "$1" > "$work/control.jsonl" 2>/dev/null; do
+  : > "$work/control.jsonl"
+  until "$bin/anticipate" tap control --namespace "$1" >> "$work/control.jsonl" 2>/dev/null; do
     sleep 0.1
   done
 }
