@@ -57,7 +57,7 @@ pub struct LiveCamera {
     /// The scenario's camera, as its frames are sent (rows packed).
     expect: FrameHeader,
     /// Missed ticks to send blank, before `ready`.
-    missed: VecDeque<u64>,
+    missed: std::ops::Range<u64>,
     ready: Option<Ready>,
     packed: Vec<u8>,
     blank: Vec<u8>,
@@ -116,7 +116,7 @@ impl LiveCamera {
             ticker: Ticker::new(scenario.time.rate_hz, first),
             blank: vec![0; expect.bytes() as usize],
             expect,
-            missed: VecDeque::new(),
+            missed: 0..0,
             ready: None,
             packed: Vec::new(),
             u: [0.0; 2],
@@ -140,7 +140,7 @@ impl LiveCamera {
                 Err(_) => self.ticker.counts.undecodable += 1,
             }
         }
-        if let Some(tick) = self.missed.pop_front() {
+        if let Some(tick) = self.missed.next() {
             return Ok(self.blank(tick, now_ns, FLAG_DEADLINE_MISSED));
         }
         match self.ready.take() {
@@ -183,7 +183,7 @@ impl LiveCamera {
         let Arrival::Tick { tick, missed_from } = self.ticker.arrive(stamp.ns(), now_ns) else {
             return;
         };
-        self.missed.extend(missed_from..tick);
+        self.missed = missed_from..tick;
         self.stamps.push_back((tick, stamp));
         if self.stamps.len() > STAMPS_KEPT {
             self.stamps.pop_front();

@@ -14,11 +14,20 @@
 //! comes for a tick already given up, is stale and dropped. A tick for
 //! which no frame has come 1.5 periods after the last frame's arrival (plus
 //! a period for each tick given up since) is a miss: the source sends it
-//! blank, flagged.
+//! blank, flagged. A stamp far from what the arrivals allow (more than
+//! `STEP_PERIODS` ahead of them, or that far behind the newest stamp) is a
+//! step of the camera's clock: that image is ticked by its arrival, and the
+//! nominal stamp starts again from it. Nothing here grows with what the
+//! camera sends.
 
 use crate::msgs::ImageView;
 use anticipate_contract::samples::FrameHeader;
 use std::fmt;
+
+/// How far (periods) an image's stamp may be ahead of what its arrival
+/// allows, or behind the newest stamp, before it is taken for a step of the
+/// camera's clock (NTP, a reset) rather than the image's time.
+pub const STEP_PERIODS: u64 = 10;
 
 /// How the source's ticks went, by cause (summary.json's
 /// `deadline_miss_causes`, the source's report).
@@ -38,6 +47,9 @@ pub struct FrameCounts {
     /// Messages dropped because they did not decode as an image (no tick
     /// is known for them).
     pub undecodable: u64,
+    /// Images whose stamp was more than `STEP_PERIODS` off what their
+    /// arrival allows: the camera's clock stepped; ticked by arrival.
+    pub stamp_steps: u64,
     /// Why the first refused frame was refused.
     pub refusal: Option<String>,
 }
@@ -51,6 +63,9 @@ impl fmt::Display for FrameCounts {
         )?;
         if self.undecodable > 0 {
             write!(f, ", {} that did not decode", self.undecodable)?;
+        }
+        if self.stamp_steps > 0 {
+            write!(f, "; the camera's clock stepped {} times", self.stamp_steps)?;
         }
         if let Some(r) = &self.refusal {
             write!(f, "; first refusal: {r}")?;
@@ -125,16 +140,30 @@ impl Ticker {
             };
         };
         let p = i128::from(self.period_ns);
-        let off = i128::from(stamp_ns) - i128::from(last.nominal_ns);
-        let periods = (off + p / 2).div_euclid(p);
-        if stamp_ns <= last.stamp_ns || (periods < 1 && !last.framed) {
-            self.counts.stale += 1;
-            return Arrival::Stale;
-        }
-        let periods = periods.max(1);
+        let stamp = i128::from(stamp_ns);
+        let by_stamp = (stamp - i128::from(last.nominal_ns) + p / 2).div_euclid(p);
+        // The periods the arrivals allow (after a stall of ours the first
+        // image queued comes late, the others at once).
+        let elapsed = i128::from(now_ns.saturating_sub(last.arrival_ns));
+        let by_arrival = (elapsed + p / 2).div_euclid(p);
+        let step = i128::from(STEP_PERIODS) * p;
+        let (periods, nominal) = if by_stamp > by_arrival + i128::from(STEP_PERIODS)
+            || stamp + step < i128::from(last.stamp_ns)
+        {
+            // The camera's clock stepped (or its stamps lie): the tick the
+            // arrivals say, the nominal stamp anchored on this one.
+            self.counts.stamp_steps += 1;
+            (by_arrival.max(1), stamp)
+        } else {
+            if stamp_ns <= last.stamp_ns || (by_stamp < 1 && !last.framed) {
+                self.counts.stale += 1;
+                return Arrival::Stale;
+            }
+            let periods = by_stamp.max(1);
+            let nominal = i128::from(last.nominal_ns) + periods * p;
+            (periods, nominal + (stamp - nominal) / 8)
+        };
         let tick = last.tick + periods as u64;
-        let nominal = i128::from(last.nominal_ns) + periods * p;
-        let nominal = nominal + (i128::from(stamp_ns) - nominal) / 8;
         self.last = Some(Last {
             tick,
             arrival_ns: now_ns,
@@ -345,5 +374,68 @@ mod tests {
         let mut short = img(4, 2, "rgb8", 12);
         short.data.pop();
         assert!(accept(&short.view(), &expect, [0.0; 2]).is_err());
+    }
+
+    #[test]
+    fn a_camera_clock_that_steps_an_hour_either_way_is_ticked_by_arrival_and_counted() {
+        let mut t = Ticker::new(100.0, 0);
+        let hour = 3_600_000_000_000u64;
+        let s0 = 10 * hour;
+        t.arrive(s0, 0);
+        assert_eq!(t.arrive(s0 + P, P), tick(1, 1));
+        // An hour forward, a period later: the next tick, not 360,000 on.
+        assert_eq!(t.arrive(s0 + hour + 2 * P, 2 * P), tick(2, 2));
+        assert_eq!(t.arrive(s0 + hour + 3 * P, 3 * P), tick(3, 3));
+        // Two hours back: the next tick again, and on from there.
+        assert_eq!(t.arrive(s0 - hour, 4 * P), tick(4, 4));
+        assert_eq!(t.arrive(s0 - hour + P, 5 * P), tick(5, 5));
+        assert_eq!(
+            (t.counts.stamp_steps, t.counts.late, t.counts.stale),
+            (2, 0, 0)
+        );
+    }
+
+    #[test]
+    fn whatever_the_stamps_and_arrivals_every_tick_is_decided_once_in_order() {
+        let mut x = 99u64;
+        let mut next = |m: u64| {
+            x = x
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (x >> 11) % m.max(1)
+        };
+        for round in 0..200 {
+            let mut t = Ticker::new(100.0, round);
+            let (mut now, mut stamp) = (0u64, next(u64::MAX));
+            let (mut decided, mut skipped, mut given_up) = (None::<u64>, 0u64, 0u64);
+            for _ in 0..500 {
+                now += next(3 * P);
+                stamp = match next(10) {
+                    0 => next(u64::MAX),
+                    1 => stamp.saturating_sub(next(P)),
+                    _ => stamp.saturating_add(next(2 * P)),
+                };
+                if next(4) == 0 {
+                    if let Ok(k) = t.give_up(now) {
+                        assert_eq!(Some(k), decided.map(|d| d + 1), "given up");
+                        decided = Some(k);
+                        given_up += 1;
+                    }
+                    continue;
+                }
+                if let Arrival::Tick { tick, missed_from } = t.arrive(stamp, now) {
+                    match decided {
+                        None => assert_eq!((tick, missed_from), (round, round)),
+                        Some(d) => {
+                            assert!(tick > d && missed_from == d + 1, "{tick} after {d}");
+                            skipped += tick - missed_from;
+                        }
+                    }
+                    decided = Some(tick);
+                }
+                assert_eq!(t.tick(), decided);
+            }
+            assert_eq!(t.counts.late, skipped + given_up, "round {round}");
+        }
     }
 }
