@@ -244,17 +244,7 @@ fn an_rclpy_subscriber_receives_a_lockstep_run_as_stock_messages_equal_to_its_tr
 /// The report's experiment through a 160 x 120 camera (a tenth of the VGA
 /// recording's bytes; the same planes, the tracker as in camera.toml).
 fn small_camera(dir: &Path) -> PathBuf {
-    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
-        .unwrap_or_default()
-        .replace("width = 640", "width = 160")
-        .replace("height = 480", "height = 120")
-        .replace("metres_per_pixel = 0.03 ", "metres_per_pixel = 0.12 ")
-        .replace("ball_radius_m = 0.15 ", "ball_radius_m = 0.36 ");
-    assert!(
-        text.contains("width = 160") && text.contains("0.36"),
-        "{text}"
-    );
-    scenario_file(dir, "small.toml", &text)
+    scenario_file(dir, "small.toml", &camera_toml_sized(160, 120, 0.12, 0.36))
 }
 
 /// The camera's topic in the bags tests/support/ros2_bag.py writes.

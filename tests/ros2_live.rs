@@ -17,13 +17,7 @@ const PAN_TILT: &str = "/robot/pan_tilt/command";
 /// through a 320 x 240 mono8 camera, `seconds` long (its planes, the
 /// robot's, change at 20 s and 40 s in the first test).
 fn robot_scenario(dir: &std::path::Path, seconds: u32) -> std::path::PathBuf {
-    let camera = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
-        .unwrap_or_default()
-        .replace("width = 640", "width = 320")
-        .replace("height = 480", "height = 240")
-        .replace("metres_per_pixel = 0.03 ", "metres_per_pixel = 0.06 ")
-        .replace("ball_radius_m = 0.15 ", "ball_radius_m = 0.18 ");
-    assert!(camera.contains("width = 320") && camera.contains("0.18"));
+    let camera = camera_toml_sized(320, 240, 0.06, 0.18);
     let text = format!("[time]\nrate_hz = 100.0\nduration_s = {seconds}.0\n\n{camera}");
     scenario_file(dir, "robot.toml", &text)
 }

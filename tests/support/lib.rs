@@ -558,3 +558,32 @@ pub fn camera_toml_for(seconds: f64) -> String {
         .unwrap_or_else(|e| panic!("{e}"));
     format!("{text}\n[time]\nduration_s = {seconds}\n")
 }
+
+/// deploy/scenarios/camera.toml's text with its camera `width` x `height`
+/// pixels of `metres_per_pixel`, the ball `ball_radius_m` (everything else
+/// as there).
+pub fn camera_toml_sized(
+    width: u32,
+    height: u32,
+    metres_per_pixel: f64,
+    ball_radius_m: f64,
+) -> String {
+    let text = std::fs::read_to_string(root().join("deploy/scenarios/camera.toml"))
+        .unwrap_or_else(|e| panic!("{e}"))
+        .replace("width = 640", &format!("width = {width}"))
+        .replace("height = 480", &format!("height = {height}"))
+        .replace(
+            "metres_per_pixel = 0.03 ",
+            &format!("metres_per_pixel = {metres_per_pixel:?} "),
+        )
+        .replace(
+            "ball_radius_m = 0.15 ",
+            &format!("ball_radius_m = {ball_radius_m:?} "),
+        );
+    let want = format!("ball_radius_m = {ball_radius_m:?} ");
+    assert!(
+        text.contains(&format!("width = {width}")) && text.contains(&want),
+        "{text}"
+    );
+    text
+}

@@ -35,11 +35,9 @@ impl Live {
     /// its first image tick `first` (a source that restarts goes on from
     /// the tick after the last it checkpointed).
     fn open(&mut self, cx: &Context, first: u64) -> Result<(), TransferError> {
-        let domain = std::env::var("ROS_DOMAIN_ID").ok();
-        let domain = domain.as_deref().unwrap_or("0");
-        let domain = domain
-            .parse()
-            .map_err(|_| failed(format!("ROS_DOMAIN_ID={domain:?} is not a DDS domain")))?;
+        let domain = std::env::var("ROS_DOMAIN_ID").unwrap_or_else(|_| "0".into());
+        let domain = anticipate_ros2::domain_id(&domain)
+            .map_err(|e| failed(format!("ROS_DOMAIN_ID: {e}")))?;
         let now = anticipate_contract::clock::now_ns();
         let cam = anticipate_ros2::camera::LiveCamera::open(&cx.scenario, domain, first, now);
         self.cam = Some(cam.map_err(|e| failed(format!("{e:#}")))?);

@@ -51,21 +51,18 @@ pub fn attach_run(
 ) -> Result<(Ipc, Option<RunInfo>), Failure> {
     let ipc = attach(ns, tool)?;
     loop {
+        let waiting = std::time::Instant::now() < until && ipc::pending_signal().is_none();
         match ipc.run_info() {
             // The facts come first (a launcher holds them from the start);
             // then every topic of the run, once its stage has started.
-            Ok(info) if every_topic_is_there(&ipc, info.as_ref()) => return Ok((ipc, info)),
-            Ok(info) if std::time::Instant::now() >= until || ipc::pending_signal().is_some() => {
+            Ok(info) if !waiting || every_topic_is_there(&ipc, info.as_ref()) => {
                 return Ok((ipc, info));
             }
-            Ok(_) => std::thread::sleep(std::time::Duration::from_millis(50)),
-            Err(ConnectError::NotRunning { .. })
-                if std::time::Instant::now() < until && ipc::pending_signal().is_none() =>
-            {
-                std::thread::sleep(std::time::Duration::from_millis(50));
-            }
+            Ok(_) => {}
+            Err(ConnectError::NotRunning { .. }) if waiting => {}
             Err(e) => return Err(not_running(e, ns)),
         }
+        std::thread::sleep(std::time::Duration::from_millis(50));
     }
 }
 

@@ -45,49 +45,8 @@ pub struct Scenario {
     pub source: Option<SourceConfig>,
 }
 
-/// What a ROS 2 name (a topic, or a namespace) of ours is made of.
-pub const ROS_NAME_RULE: &str = "must be a ROS 2 name: / then names of letters, digits and _ between single slashes, none starting with a digit";
-
-/// Whether `s` is a fully qualified ROS 2 name as `ROS_NAME_RULE` says
-/// (`/camera/image_raw`): the topics of a `[source]`, `anticipate ros2`'s
-/// prefix.
-pub fn is_ros_name(s: &str) -> bool {
-    let Some(rest) = s.strip_prefix('/') else {
-        return false;
-    };
-    rest.split('/').all(|n| {
-        !n.is_empty()
-            && !n.starts_with(|c: char| c.is_ascii_digit())
-            && n.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')
-    })
-}
-
-/// `[source]`: where the camera's frames come from when no process of ours
-/// simulates the world (docs/ros2.md). The run then has no ground truth:
-/// no `drive`, no `truth`, and `[world]` is not used.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct SourceConfig {
-    /// A rosbag2 MCAP file, run open loop in lock-step (`launch --bag`);
-    /// none: a live camera on ROS 2, in real time (`launch --camera`).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub bag: Option<std::path::PathBuf>,
-    /// The camera's `sensor_msgs/msg/Image` topic (the bag's, or the one a
-    /// live camera publishes on).
-    pub camera_topic: String,
-    /// The `geometry_msgs/msg/Vector3Stamped` control topic: in a bag, what
-    /// moved the camera (none: it stood still); live, where the control
-    /// goes out to the pan-tilt (none: nothing steers the camera).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub control_topic: Option<String>,
-}
-
-impl SourceConfig {
-    /// Whether the frames come from a live camera (no bag): real time only.
-    pub fn is_live(&self) -> bool {
-        self.bag.is_none()
-    }
-}
+mod source;
+pub use source::{ROS_NAME_RULE, SourceConfig, is_ros_name};
 
 /// `[time]`: the sampling clock.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -494,10 +453,10 @@ impl Scenario {
         match &self.camera {
             Some(cam) => cam.validate(&c)?,
             None => {
-                if self.source.is_some() {
+                if let Some(src) = &self.source {
                     return Err(c.bad(
                         "source",
-                        format!("{:?}", self.source.as_ref().map(|s| &s.camera_topic)),
+                        format!("{:?}", src.camera_topic),
                         "needs a [camera] (its metres a pixel and its tracker)",
                     ));
                 }
@@ -513,6 +472,13 @@ impl Scenario {
                 {
                     return Err(c.bad(key, format!("{t:?}"), ROS_NAME_RULE));
                 }
+            }
+            if src.control_topic.as_ref() == Some(&src.camera_topic) {
+                return Err(c.bad(
+                    "source.control_topic",
+                    format!("{:?}", src.camera_topic),
+                    "must not be the camera's topic (an image topic and a control topic are of two types)",
+                ));
             }
         }
         Ok(())

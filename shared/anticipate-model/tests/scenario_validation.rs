@@ -124,3 +124,22 @@ fn planes_may_end_by_length() {
     let text = "[world]\nsegments = [{ slope_deg = 10.0, length_m = 2.0 }, { slope_deg = 20.0 }]\n";
     assert!(Scenario::from_toml_str(text, "ok.toml").is_ok());
 }
+
+#[test]
+fn a_source_needs_a_camera_ros_names_and_two_topics() {
+    let camera = "[camera]\nwidth = 64\nheight = 48\n";
+    assert_names("[source]\ncamera_topic = \"/cam\"\n", "source", "\"/cam\"");
+    assert_names(
+        &format!("{camera}[source]\ncamera_topic = \"cam\"\n"),
+        "source.camera_topic",
+        "\"cam\"",
+    );
+    assert_names(
+        &format!("{camera}[source]\ncamera_topic = \"/cam\"\ncontrol_topic = \"/cam\"\n"),
+        "source.control_topic",
+        "must not be the camera's topic",
+    );
+    let live = format!("{camera}[source]\ncamera_topic = \"/cam\"\ncontrol_topic = \"/pan\"\n");
+    let s = Scenario::from_toml_str(&live, "live.toml").unwrap_or_else(|e| panic!("{e}"));
+    assert!(s.source.is_some_and(|s| s.is_live()));
+}

@@ -131,7 +131,7 @@ fn decode<'a, T: serde::Deserialize<'a>>(data: &'a [u8]) -> Result<T, String> {
 fn frame(img: &ImageView<'_>, index: u64, u_applied: [f64; 2]) -> Result<BagFrame, String> {
     let (as_sent, bgr) = img.layout(u_applied)?;
     let mut pixels = Vec::new();
-    let header = img.pack(&as_sent, bgr, &mut pixels);
+    let header = anticipate_ros2::msgs::pack(img.data, &as_sent, bgr, &mut pixels);
     Ok(BagFrame {
         index,
         stamp_ns: img.header.stamp.ns(),

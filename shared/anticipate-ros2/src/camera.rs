@@ -11,7 +11,7 @@
 //! sample as they are (one copy, the stage's `send_copy`), bgr8 or rows
 //! with padding through a buffer of ours first.
 
-use super::live::{self, Arrival, FrameCounts, Ticker};
+use super::live::{self, Arrival, Ticker};
 use super::msgs::{self, Image, Kind, Qos, Time, Vector3Stamped};
 use super::node;
 use anticipate_contract::samples::{
@@ -145,18 +145,14 @@ impl LiveCamera {
         }
         match self.ready.take() {
             Some(Ready::Image(img, h, bgr)) => {
-                let view = img.view();
-                let px = match view.is_packed(&h, bgr) {
+                let h = match msgs::is_packed(&h, bgr) {
                     true => {
                         self.packed = img.data;
-                        &self.packed[..]
+                        h
                     }
-                    false => {
-                        let h = view.pack(&h, bgr, &mut self.packed);
-                        return Ok(Step::Frame(h, &self.packed));
-                    }
+                    false => msgs::pack(&img.data, &h, bgr, &mut self.packed),
                 };
-                return Ok(Step::Frame(h, px));
+                return Ok(Step::Frame(h, &self.packed));
             }
             Some(Ready::Refused(h)) => return Ok(Step::Frame(h, &self.blank)),
             None => {}
@@ -191,11 +187,11 @@ impl LiveCamera {
         let header = Header::originating(tick, now_ns, 0);
         self.ready = Some(match live::accept(&img.view(), &self.expect, self.u) {
             Ok((h, bgr)) => {
-                self.ticker.sent(None);
+                self.ticker.taken(None);
                 Ready::Image(img, FrameHeader { header, ..h }, bgr)
             }
             Err(why) => {
-                self.ticker.sent(Some(why));
+                self.ticker.taken(Some(why));
                 let flags = FLAG_DEADLINE_MISSED | FLAG_INPUT_REJECTED;
                 Ready::Refused(self.frame_header(Header::originating(tick, now_ns, flags)))
             }
@@ -243,16 +239,6 @@ impl LiveCamera {
             Ok(()) => self.steered.0 += 1,
             Err(_) => self.steered.1 += 1,
         }
-    }
-
-    /// The last tick decided.
-    pub fn tick(&self) -> Option<u64> {
-        self.ticker.tick()
-    }
-
-    /// What happened so far, by cause.
-    pub fn counts(&self) -> &FrameCounts {
-        &self.ticker.counts
     }
 
     /// A line for the source's report.

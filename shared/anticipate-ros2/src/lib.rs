@@ -65,6 +65,16 @@ pub fn run(args: &Ros2Args) -> Result<(), Failure> {
     )))
 }
 
+/// A ROS 2 domain (`--ros-domain-id`, ROS_DOMAIN_ID) as DDS takes it: a
+/// number from 0 to 232; else what is wrong with `s`.
+pub fn domain_id(s: &str) -> Result<u16, String> {
+    s.trim()
+        .parse::<u16>()
+        .ok()
+        .filter(|d| *d <= 232)
+        .ok_or_else(|| format!("{s:?} is not a DDS domain of ROS 2 (0 to 232)"))
+}
+
 /// The options a build without DDS refuses as well.
 fn check(args: &Ros2Args) -> Result<(), Failure> {
     let p = &args.prefix;
@@ -75,12 +85,8 @@ fn check(args: &Ros2Args) -> Result<(), Failure> {
             anticipate_model::scenario::ROS_NAME_RULE
         )));
     }
-    if args.ros_domain_id > 232 {
-        return Err(Failure::usage(anyhow::anyhow!(
-            "--ros-domain-id {} is not a DDS domain of ROS 2 (0 to 232)",
-            args.ros_domain_id
-        )));
-    }
+    domain_id(&args.ros_domain_id.to_string())
+        .map_err(|e| Failure::usage(anyhow::anyhow!("--ros-domain-id {e}")))?;
     Ok(())
 }
 
@@ -117,5 +123,21 @@ mod tests {
         for good in ["/anticipate", "/robot1/anticipate", "/a_b/"] {
             assert!(check(&args(&["--prefix", good])).is_ok(), "{good}");
         }
+    }
+
+    #[test]
+    fn a_domain_is_a_number_from_0_to_232() {
+        assert_eq!(domain_id("0"), Ok(0));
+        assert_eq!(domain_id(" 232"), Ok(232));
+        for bad in ["233", "-1", "x", "", "70000"] {
+            let Err(e) = domain_id(bad) else {
+                panic!("{bad:?} taken")
+            };
+            assert!(e.contains(&format!("{bad:?}")), "{e}");
+        }
+        let Err(e) = check(&args(&["--ros-domain-id", "233"])) else {
+            panic!("233 taken")
+        };
+        assert_eq!(e.code, 2);
     }
 }

@@ -204,8 +204,9 @@ impl Ticker {
         self.last.map(|l| l.tick)
     }
 
-    /// A frame of tick `tick` was sent (`refused`: sent blank, a miss).
-    pub fn sent(&mut self, refused: Option<String>) {
+    /// The image of the tick `arrive` just gave was taken, or refused
+    /// (`refused`: why; its tick goes out blank, a miss).
+    pub fn taken(&mut self, refused: Option<String>) {
         match refused {
             None => self.counts.frames += 1,
             Some(why) => {
@@ -309,9 +310,9 @@ mod tests {
         assert_eq!(t.arrive(2 * p, 2 * p + 1), Arrival::Stale, "the same stamp");
         assert_eq!(t.arrive(p, 2 * p + 2), Arrival::Stale, "back");
         assert_eq!(t.tick(), Some(2));
-        t.sent(None);
-        t.sent(Some("encoding \"yuv422\"".into()));
-        t.sent(Some("a 2 x 2 frame".into()));
+        t.taken(None);
+        t.taken(Some("encoding \"yuv422\"".into()));
+        t.taken(Some("a 2 x 2 frame".into()));
         assert_eq!((t.counts.frames, t.counts.refused), (1, 2));
         assert_eq!(
             t.counts.to_string(),

@@ -143,44 +143,41 @@ impl ImageView<'_> {
         as_sent.check(self.data.len()).map_err(|e| format!("{e}"))?;
         Ok((as_sent, bgr))
     }
+}
 
-    /// Whether the pixels can go out as they are: rows packed (`step` the
-    /// row's bytes) and not bgr8.
-    pub fn is_packed(&self, as_sent: &FrameHeader, bgr: bool) -> bool {
-        !bgr && as_sent.stride as usize == self.row_bytes(as_sent)
+/// The bytes of one packed row of a frame `as_sent` (width times the
+/// encoding's bytes a pixel).
+fn row_bytes(as_sent: &FrameHeader) -> usize {
+    as_sent.width as usize * as_sent.encoding().map_or(1, Encoding::channels)
+}
+
+/// Whether the pixels of an image `ImageView::layout` made `as_sent` (and
+/// found bgr8 or not) can go out as they are: rows packed, not bgr8.
+pub fn is_packed(as_sent: &FrameHeader, bgr: bool) -> bool {
+    !bgr && as_sent.stride as usize == row_bytes(as_sent)
+}
+
+/// The pixels `data` of an image `ImageView::layout` passed as `as_sent`,
+/// rows packed into `out` (cleared first; one copy), bgr8 as rgb8, and its
+/// header so packed.
+pub fn pack(data: &[u8], as_sent: &FrameHeader, bgr: bool, out: &mut Vec<u8>) -> FrameHeader {
+    let row = row_bytes(as_sent);
+    out.clear();
+    out.reserve(row * as_sent.height as usize);
+    for r in data
+        .chunks_exact(as_sent.stride as usize)
+        .take(as_sent.height as usize)
+    {
+        out.extend_from_slice(&r[..row]);
     }
-
-    fn row_bytes(&self, as_sent: &FrameHeader) -> usize {
-        let channels = if as_sent.encoding == ENCODING_RGB8 {
-            3
-        } else {
-            1
-        };
-        self.width as usize * channels
+    if bgr {
+        for p in out.chunks_exact_mut(3) {
+            p.swap(0, 2);
+        }
     }
-
-    /// The pixels of an image `layout` passed, rows packed into `out`
-    /// (cleared first; one copy), bgr8 as rgb8, and its header so packed.
-    pub fn pack(&self, as_sent: &FrameHeader, bgr: bool, out: &mut Vec<u8>) -> FrameHeader {
-        let row = self.row_bytes(as_sent);
-        out.clear();
-        out.reserve(row * self.height as usize);
-        for r in self
-            .data
-            .chunks_exact(self.step as usize)
-            .take(self.height as usize)
-        {
-            out.extend_from_slice(&r[..row]);
-        }
-        if bgr {
-            for p in out.chunks_exact_mut(3) {
-                p.swap(0, 2);
-            }
-        }
-        FrameHeader {
-            stride: row as u32,
-            ..*as_sent
-        }
+    FrameHeader {
+        stride: row as u32,
+        ..*as_sent
     }
 }
 
