@@ -1,7 +1,8 @@
 //! `adaptive-response`: the `Stage` over `model::AdaptiveResponse` (Chen and
-//! Lu's rule, eq. 7): reads the percept, publishes y*(k), alpha(k) and V(k).
+//! Lu's rule, eq. 7): reads the percept, publishes y*(k), alpha(k) and V(k);
+//! learns nothing from a percept flagged `FLAG_NOT_MEASURED` (the ball lost).
 
-use anticipate_contract::samples::{AdaptiveSample, PerceptSample};
+use anticipate_contract::samples::{AdaptiveSample, FLAG_NOT_MEASURED, PerceptSample};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
 use anticipate_model::{AdaptiveResponse, Ramp};
 
@@ -25,8 +26,12 @@ impl Stage for Adaptive {
     }
 
     fn input(&mut self, _: &Context, x: PerceptSample, out: &mut Out<Self>) -> Sent {
-        let header = stage::received(x.header);
+        let header = stage::received_keeping(x.header, FLAG_NOT_MEASURED);
         let sample = match x.percept().filter(|_| !stage::rejected(&x)) {
+            // Without a measurement nothing is learnt: the last output again.
+            Some(_) if header.flags & FLAG_NOT_MEASURED != 0 => {
+                AdaptiveSample::new(header, &self.model.pause())
+            }
             Some(p) => AdaptiveSample::new(header, &self.model.step(&p)),
             // Never let a non-finite number into the state: hold the last output.
             None => stage::held(self.prev, header),

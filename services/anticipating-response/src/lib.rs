@@ -2,7 +2,9 @@
 //! anticipating response, eq. 14, and the controller, eq. 21). Tick k needs
 //! the percept and the adaptive sample of tick k; it publishes y(k) and u(k).
 
-use anticipate_contract::samples::{AdaptiveSample, ControlSample, PerceptSample};
+use anticipate_contract::samples::{
+    AdaptiveSample, ControlSample, FLAG_NOT_MEASURED, PerceptSample,
+};
 use anticipate_ipc::stage::{self, Context, In, Join, Out, Sent, Stage};
 use anticipate_model::CameraControl;
 
@@ -44,7 +46,8 @@ impl Stage for Anticipate {
             let rejected = stage::rejected(&x) || stage::rejected(&a);
             let sample = match (x.percept(), a.output()) {
                 (Some(p), Some(o)) if !rejected => {
-                    let (y, u) = self.model.step(&p.x_tau, &o.ystar, &o.alpha);
+                    let measured = x.header.flags & FLAG_NOT_MEASURED == 0;
+                    let (y, u) = self.model.step(&p.x_tau, measured, &o.ystar, &o.alpha);
                     ControlSample::new(header, &y, &u)
                 }
                 // Never let a non-finite number into the state: hold the last output.

@@ -1,14 +1,17 @@
-//! `event-detector`: the `Stage` over `model::detect::Detector`: reads V,
-//! publishes b(k) every tick and an event at each boundary.
+//! `event-detector`: the `Stage` over `model::detect::Gated`: reads V,
+//! publishes b(k) every tick and an event at each boundary; pauses on V
+//! flagged `FLAG_NOT_MEASURED` (the ball lost).
 
-use anticipate_contract::samples::{AdaptiveSample, DetectionSample, EventSample};
+use anticipate_contract::samples::{
+    AdaptiveSample, DetectionSample, EventSample, FLAG_NOT_MEASURED,
+};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
-use anticipate_model::detect::Detector;
+use anticipate_model::detect::Gated;
 
 /// Everything the detector carries from tick to tick.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
 pub struct Detect {
-    model: Detector,
+    model: Gated,
     /// Events reported so far.
     count: u64,
 }
@@ -21,7 +24,7 @@ impl Stage for Detect {
     type Outputs = (DetectionSample, EventSample);
 
     fn new(cx: &Context) -> Self {
-        let model = Detector::for_scenario(&cx.scenario);
+        let model = Gated::for_scenario(&cx.scenario);
         Self { model, count: 0 }
     }
 
@@ -31,7 +34,9 @@ impl Stage for Detect {
             // A held (rejected) V is not a new observation of the error.
             return out.0.send(DetectionSample::rejected(header));
         }
-        let d = self.model.step(a.v);
+        let d = self
+            .model
+            .step(a.v, a.header.flags & FLAG_NOT_MEASURED == 0);
         out.0.send(DetectionSample::new(header, &d))?;
         if d.event {
             self.count += 1;

@@ -32,6 +32,14 @@ pub const FLAG_DEADLINE_MISSED: u32 = 2;
 /// publishes one such sample); tools stop when they have seen it.
 pub const FLAG_LAST_TICK: u32 = 4;
 
+/// Header flag (percept and adaptive samples): x_tau(k) is not a
+/// measurement: the tracker had not found the ball in the frame it comes
+/// from, or had found it again too recently to be settled. The adaptive
+/// response learns nothing from it (it holds its output), the detector
+/// neither fires on it nor counts it, and the controller searches
+/// (docs/camera.md, "Losing the ball").
+pub const FLAG_NOT_MEASURED: u32 = 16;
+
 /// The common first field of every sample.
 #[repr(C)]
 #[derive(

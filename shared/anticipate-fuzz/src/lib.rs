@@ -282,7 +282,7 @@ fn perception_line(bytes: &[u8]) {
         return;
     };
     for k in 0..4u64 {
-        line.record(k, State::zeros(), Control::zeros());
+        line.record(k, State::zeros(), Control::zeros(), k != 2);
         let _ = line.percept(k);
     }
 }

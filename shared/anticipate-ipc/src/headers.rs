@@ -9,7 +9,7 @@
 use crate::ipc::{self, PayloadName};
 use crate::samples::{
     ENCODING_MONO8, ENCODING_RGB8, FLAG_BALL_NOT_FOUND, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
-    FLAG_LAST_TICK, FrameHeader, Header,
+    FLAG_LAST_TICK, FLAG_NOT_MEASURED, FrameHeader, Header,
 };
 use crate::topics;
 use serde_reflection::{ContainerFormat, Format, Named, Tracer, TracerConfig};
@@ -220,6 +220,11 @@ fn constants() -> Vec<(&'static str, u64, &'static str)> {
             "FLAG_BALL_NOT_FOUND",
             u64::from(FLAG_BALL_NOT_FOUND),
             "header flag (measured): the tracker did not find the ball; x is extrapolated",
+        ),
+        (
+            "FLAG_NOT_MEASURED",
+            u64::from(FLAG_NOT_MEASURED),
+            "header flag (percept, adaptive): x_tau is not a measurement (the ball lost); nothing learnt or detected",
         ),
         (
             "MAX_SUBSCRIBERS",

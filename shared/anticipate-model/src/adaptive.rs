@@ -25,6 +25,10 @@ pub struct AdaptiveResponse<D = Ramp> {
     learning_rate: f64,
     ystar: State,
     alpha: Params,
+    /// The last output published (what a tick without a measurement holds).
+    last: AdaptiveOutput,
+    /// Whether the last tick had no measurement (the next one re-starts y*).
+    paused: bool,
 }
 
 impl<D: DriveModel> AdaptiveResponse<D> {
@@ -37,6 +41,12 @@ impl<D: DriveModel> AdaptiveResponse<D> {
             learning_rate,
             ystar: State::zeros(),
             alpha: Params::zeros(),
+            last: AdaptiveOutput {
+                ystar: State::zeros(),
+                alpha: Params::zeros(),
+                v: 0.0,
+            },
+            paused: false,
         }
     }
 
@@ -48,6 +58,11 @@ impl<D: DriveModel> AdaptiveResponse<D> {
     /// Consumes the percept of tick k: publishes y*(k), alpha(k), V(k) and
     /// advances to k + 1.
     pub fn step(&mut self, p: &Percept) -> AdaptiveOutput {
+        if std::mem::take(&mut self.paused) {
+            // The first measurement after a loss: y* starts again from it
+            // (what it coasted to says nothing of the drive).
+            self.ystar = p.x_tau;
+        }
         let e = self.ystar - p.x_tau;
         let v = 0.5 * e.dot(&e); // (eq. 9)
         let out = AdaptiveOutput {
@@ -62,7 +77,16 @@ impl<D: DriveModel> AdaptiveResponse<D> {
         let alpha_dot: Params = -(big_f.transpose() * e) * self.learning_rate;
         self.ystar += ystar_dot * self.dt;
         self.alpha += alpha_dot * self.dt;
+        self.last = out;
         out
+    }
+
+    /// A tick whose x_tau is not a measurement (the ball lost): nothing is
+    /// learnt, the last output is held, and the next measured tick starts
+    /// y* again from its x_tau.
+    pub fn pause(&mut self) -> AdaptiveOutput {
+        self.paused = true;
+        self.last
     }
 }
 

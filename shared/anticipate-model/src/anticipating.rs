@@ -40,6 +40,11 @@ impl<D: DriveModel> AnticipatingResponse<D> {
         self.y
     }
 
+    /// The perception delay d, ticks.
+    pub fn delay(&self) -> u64 {
+        self.delay
+    }
+
     /// The tick k of `y()`.
     pub fn tick(&self) -> u64 {
         self.tick
@@ -56,10 +61,46 @@ impl<D: DriveModel> AnticipatingResponse<D> {
     /// that was computed from y(k) (or y*(k)).
     pub fn step(&mut self, x_tau: &State, alpha: &Params, u: &Control) {
         let coupling = (x_tau - self.y_tau()) * self.coupling;
+        self.advance(alpha, u, coupling);
+    }
+
+    /// Advances y(k) to y(k + 1) without a measurement (the ball lost): on
+    /// the model alone, alpha(k) and u(k), without the coupling.
+    pub fn coast(&mut self, alpha: &Params, u: &Control) {
+        self.advance(alpha, u, State::zeros());
+    }
+
+    fn advance(&mut self, alpha: &Params, u: &Control, coupling: State) {
         let ydot = self.drive.f(&self.y) + self.drive.big_f(&self.y) * alpha + u + coupling;
         self.y += ydot * self.dt;
         self.tick += 1;
         self.past.insert(self.tick, self.y);
+    }
+
+    /// y from a measurement: y(src) = `x` (x_tau of tick src + d, the drive
+    /// at src), carried forward on the model to y(k) with alpha and the
+    /// controls `controls(j)` = u(j) sent for ticks src .. k - 1 (what a
+    /// synchronised y would be), y(src .. k) rewritten with it so that the
+    /// coupling starts from no error. `src` at most k and at least k - d - 1.
+    /// The controller re-synchronises y so with the last measurement when
+    /// the ball is lost, and with the first one when it is found again.
+    pub fn resync(
+        &mut self,
+        x: &State,
+        src: u64,
+        alpha: &Params,
+        controls: impl Fn(u64) -> Control,
+    ) {
+        let k = self.tick;
+        let src = src.clamp(k.saturating_sub(self.delay + 1), k);
+        let mut y = *x;
+        self.past.insert(src, y);
+        for j in src..k {
+            let ydot = self.drive.f(&y) + self.drive.big_f(&y) * alpha + controls(j);
+            y += ydot * self.dt;
+            self.past.insert(j + 1, y);
+        }
+        self.y = y;
     }
 }
 

@@ -114,8 +114,28 @@ pub struct CheckedPerception {
     held_u: Control,
     /// Which recent ticks of the world were rejected.
     rejected: TickRing<bool>,
+    /// Which recent ticks were measurements (`Measurement`).
+    measured: TickRing<bool>,
+    /// Consecutive ticks the ball has been found, once it was lost (None
+    /// before the first loss: the start counts as settled).
+    found_since_loss: Option<u64>,
+    /// How many ticks a ball found again must stay found before its
+    /// positions count as measured again.
+    settle: u64,
     /// How many samples were rejected so far.
     rejections: u64,
+}
+
+/// What a percept is made of, beside its numbers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Quality {
+    /// Made of a rejected (non-finite) sample: the stages hold their output.
+    pub rejected: bool,
+    /// x_tau(k) is a measurement: false when the tracker had not found the
+    /// ball in the frame of tick k - d, or had found it again within the
+    /// `settle` ticks before. The learning, the detector and the anticipating
+    /// response's coupling pause on it, and the controller searches.
+    pub measured: bool,
 }
 
 impl CheckedPerception {
@@ -127,14 +147,33 @@ impl CheckedPerception {
             held_x: State::zeros(),
             held_u: Control::zeros(),
             rejected: TickRing::new(capacity),
+            measured: TickRing::new(capacity),
+            found_since_loss: None,
+            settle: 0,
             rejections: 0,
         }
     }
 
-    /// Records what the world reported at `tick`: x(k) and the control
-    /// u(k - 1) it applied to get there. Returns false when either holds a
-    /// non-finite number (the sample is then rejected).
-    pub fn record(&mut self, tick: u64, x: State, u_applied: Control) -> bool {
+    /// With a camera: a ball found again after a loss counts as measured
+    /// once it has been found `ticks` ticks in a row (its tracker's filter
+    /// restarted at rest and converges meanwhile).
+    pub fn settling(mut self, ticks: u64) -> Self {
+        self.settle = ticks;
+        self
+    }
+
+    /// Records what the world reported at `tick`: x(k) (with a camera what
+    /// the tracker made of frame k, and whether it `found` the ball there)
+    /// and the control u(k - 1) it applied to get there. Returns false when
+    /// either holds a non-finite number (the sample is then rejected).
+    pub fn record(&mut self, tick: u64, x: State, u_applied: Control, found: bool) -> bool {
+        let streak = match (found, self.found_since_loss) {
+            (false, _) => Some(0),
+            (true, n) => n.map(|n| n.saturating_add(1)),
+        };
+        self.found_since_loss = streak;
+        let settled = streak.is_none_or(|n| n >= self.settle);
+        self.measured.insert(tick, found && settled);
         let ok = x.iter().chain(u_applied.iter()).all(|v| v.is_finite());
         if ok {
             self.held_x = x;
@@ -150,14 +189,20 @@ impl CheckedPerception {
         ok
     }
 
-    /// The percept of `tick` and whether it is made of a rejected sample;
-    /// `None` while its sources have not arrived.
-    pub fn percept(&self, tick: u64) -> Option<(Percept, bool)> {
+    /// The percept of `tick` and what it is made of; `None` while its
+    /// sources have not arrived.
+    pub fn percept(&self, tick: u64) -> Option<(Percept, Quality)> {
         let q = self.line.percept(tick)?;
         let (xs, us) = self.line.sources(tick);
         let bad = |t: u64| self.rejected.get(t).unwrap_or(false);
-        // u(k - d) came with the world's sample of tick k - d + 1.
-        Some((q, bad(xs) || us.is_some_and(|u| bad(u + 1))))
+        Some((
+            q,
+            Quality {
+                // u(k - d) came with the world's sample of tick k - d + 1.
+                rejected: bad(xs) || us.is_some_and(|u| bad(u + 1)),
+                measured: self.measured.get(xs).unwrap_or(true),
+            },
+        ))
     }
 
     /// How many samples were rejected so far.

@@ -4,7 +4,8 @@
 //! a scenario's numbers become a stage's parameters.
 
 use crate::camera::Camera;
-use crate::detect::Detector;
+use crate::controller::{CameraLimits, Search};
+use crate::detect::{Detector, Gated};
 use crate::output::TraceRow;
 use crate::scenario::Scenario;
 use crate::{
@@ -40,9 +41,11 @@ impl DelayedPerception {
 }
 
 impl CheckedPerception {
-    /// `DelayedPerception::for_scenario`, guarded against non-finite input.
+    /// `DelayedPerception::for_scenario`, guarded against non-finite input;
+    /// with a camera a ball found again settles for `settle_ticks`.
     pub fn for_scenario(s: &Scenario) -> Self {
-        CheckedPerception::new(DelayedPerception::for_scenario(s))
+        let settle = s.camera.as_ref().map_or(0, |c| c.tracker.settle_ticks());
+        CheckedPerception::new(DelayedPerception::for_scenario(s)).settling(settle)
     }
 }
 
@@ -54,22 +57,35 @@ impl AdaptiveResponse<Ramp> {
 }
 
 impl CameraControl {
-    /// The anticipating response at rest and the controller of a scenario.
+    /// The anticipating response at rest and the controller of a scenario,
+    /// with its camera's limits and its search (the spiral's turns 3/4 of the
+    /// frame's smaller side apart, out to three turns).
     pub fn for_scenario(s: &Scenario) -> Self {
-        let r = &s.response;
-        CameraControl {
-            response: AnticipatingResponse::new(
-                Ramp,
-                s.dt(),
-                r.coupling_k,
-                s.perception.delay_ticks,
-            ),
-            controller: PdController {
-                kp: s.controller.kp,
-                kd: s.controller.kd,
-            },
-            anticipation: s.controller.anticipation,
-        }
+        let (r, c) = (&s.response, &s.controller);
+        let response =
+            AnticipatingResponse::new(Ramp, s.dt(), r.coupling_k, s.perception.delay_ticks);
+        let side_m = s.camera.as_ref().map_or(1.0, |cam| {
+            f64::from(cam.width.min(cam.height)) * cam.metres_per_pixel
+        });
+        // The loop knows that the tracker found the ball this long after.
+        let settle = s
+            .camera
+            .as_ref()
+            .map_or(0, |cam| cam.tracker.settle_ticks());
+        let known_s = (s.perception.delay_ticks + settle) as f64 * s.dt();
+        let speed = c.search_speed_m_s.unwrap_or(0.25 * side_m / known_s);
+        let search = Search {
+            hold_ticks: (c.hold_s * s.time.rate_hz).round() as u64,
+            step_m: speed * s.dt(),
+            pitch_m: 0.75 * side_m,
+            radius_m: 3.0 * 0.75 * side_m,
+        };
+        let limits = CameraLimits {
+            max_accel: c.max_accel_m_s2,
+            max_speed: c.max_speed_m_s,
+        };
+        let pd = PdController { kp: c.kp, kd: c.kd };
+        CameraControl::new(response, pd, c.anticipation, limits, search, s.dt())
     }
 }
 
@@ -77,6 +93,13 @@ impl Detector {
     /// The scenario's event detector.
     pub fn for_scenario(s: &Scenario) -> Self {
         Detector::new(s.detector_params())
+    }
+}
+
+impl Gated {
+    /// The scenario's event detector, paused on ticks without a measurement.
+    pub fn for_scenario(s: &Scenario) -> Self {
+        Gated::new(s.detector_params())
     }
 }
 
@@ -89,7 +112,7 @@ pub struct ReferenceLoop {
     perception: CheckedPerception,
     adaptive: AdaptiveResponse<Ramp>,
     control: CameraControl,
-    detector: Detector,
+    detector: Gated,
     camera: Option<Camera>,
 }
 
@@ -103,7 +126,7 @@ impl ReferenceLoop {
             perception: CheckedPerception::for_scenario(s),
             adaptive: AdaptiveResponse::for_scenario(s),
             control: CameraControl::for_scenario(s),
-            detector: Detector::for_scenario(s),
+            detector: Gated::for_scenario(s),
             camera: s.camera.as_ref().map(|c| Camera::new(c, s.dt())),
         }
     }
@@ -114,19 +137,27 @@ impl ReferenceLoop {
         let (k, x) = (world.tick(), world.x());
         // With a camera the loop perceives what the tracker makes of the
         // frame, not x itself.
-        let seen = match &mut self.camera {
-            Some(cam) => cam.see(k, &x, &world.camera()).x,
-            None => x,
+        let (seen, found) = match &mut self.camera {
+            Some(cam) => {
+                let t = cam.see(k, &x, &world.camera());
+                (t.x, t.found)
+            }
+            None => (x, true),
         };
-        self.perception.record(k, seen, self.world.applied);
+        self.perception.record(k, seen, self.world.applied, found);
         // x(k - d) and u(k - d) were recorded in earlier ticks (d >= 1).
-        let (p, _) = self
+        let (p, q) = self
             .perception
             .percept(k)
             .unwrap_or_else(|| unreachable!("percept of tick {k} missing"));
-        let a = self.adaptive.step(&p);
-        let (y, u) = self.control.step(&p.x_tau, &a.ystar, &a.alpha);
-        let det = self.detector.step(a.v);
+        // Without a measurement nothing is learnt nor detected (as the
+        // pipeline's stages do on a percept flagged FLAG_NOT_MEASURED).
+        let a = match q.measured {
+            true => self.adaptive.step(&p),
+            false => self.adaptive.pause(),
+        };
+        let (y, u) = self.control.step(&p.x_tau, q.measured, &a.ystar, &a.alpha);
+        let det = self.detector.step(a.v, q.measured);
         let row = TraceRow {
             tick: k,
             t_s: k as f64 / self.rate_hz,

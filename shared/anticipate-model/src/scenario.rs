@@ -45,7 +45,9 @@ pub struct Scenario {
     pub source: Option<SourceConfig>,
 }
 
+mod controller;
 mod source;
+pub use controller::ControllerConfig;
 pub use source::{ROS_NAME_RULE, SourceConfig, is_ros_name};
 
 /// `[time]`: the sampling clock.
@@ -103,18 +105,6 @@ pub struct ResponseConfig {
     pub coupling_k: f64,
     /// Learning rate gamma of Chen's rule, > 0 (default 1).
     pub learning_rate: f64,
-}
-
-/// `[controller]`: the camera's PD controller.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ControllerConfig {
-    /// Proportional gain kp, 1/s^2, finite (default 1).
-    pub kp: f64,
-    /// Derivative gain kd, 1/s, finite (default 2).
-    pub kd: f64,
-    /// Feed the controller the anticipated y (true, default) or the adaptive y* (false).
-    pub anticipation: bool,
 }
 
 /// `[detector]`: the event detector.
@@ -183,16 +173,6 @@ impl Default for ResponseConfig {
         Self {
             coupling_k: 1.0,
             learning_rate: 1.0,
-        }
-    }
-}
-
-impl Default for ControllerConfig {
-    fn default() -> Self {
-        Self {
-            kp: 1.0,
-            kd: 2.0,
-            anticipation: true,
         }
     }
 }
@@ -417,8 +397,7 @@ impl Scenario {
         }
         c.finite("response.coupling_k", self.response.coupling_k)?;
         c.positive("response.learning_rate", self.response.learning_rate)?;
-        c.finite("controller.kp", self.controller.kp)?;
-        c.finite("controller.kd", self.controller.kd)?;
+        self.controller.validate(&c)?;
         c.positive("detector.window_s", self.detector.window_s)?;
         if (self.detector.window_s * self.time.rate_hz).round() < 2.0 {
             return Err(c.bad(

@@ -188,6 +188,25 @@ impl CameraConfig {
 }
 
 impl TrackerConfig {
+    /// How many frames the alpha-beta filter takes, restarted at rest on a
+    /// ball found again, to bring its error down a thousandfold: ln 1e-3
+    /// over the log of its error dynamics' largest root (z^2 - (2 - alpha -
+    /// beta) z + (1 - alpha)), at least 1 (20 at the defaults). Until then
+    /// the loop does not take what it says for a measurement.
+    pub fn settle_ticks(&self) -> u64 {
+        let (a, b) = (self.alpha, self.beta);
+        let (p, q) = (2.0 - a - b, 1.0 - a);
+        let disc = p * p - 4.0 * q;
+        let rho = match disc < 0.0 {
+            true => q.sqrt(),
+            false => (p.abs() + disc.sqrt()) / 2.0,
+        };
+        match rho > 0.0 && rho < 1.0 {
+            true => ((1e-3f64).ln() / rho.ln()).ceil().clamp(1.0, 1000.0) as u64,
+            false => 1,
+        }
+    }
+
     fn validate(&self, c: &Check<'_>) -> Result<(), ScenarioError> {
         if self.threshold == 0 || self.threshold == 255 {
             return Err(c.bad(

@@ -7,6 +7,7 @@
 mod bocpd;
 mod chi2;
 mod cusum;
+mod gated;
 mod page_hinkley;
 mod paper;
 pub mod peak_ratio;
@@ -15,6 +16,7 @@ mod window;
 pub use bocpd::BocpdDetector;
 pub use chi2::{Chi2Detector, chi2_surprise};
 pub use cusum::CusumDetector;
+pub use gated::Gated;
 pub use page_hinkley::PageHinkleyDetector;
 pub use paper::EventDetector;
 pub use peak_ratio::PeakRatioDetector;

@@ -1,0 +1,75 @@
+//! The detector as the loop runs it: only on V of measured ticks. A tick
+//! whose x_tau is not a measurement (the ball lost, `Quality::measured`)
+//! neither fires nor enters the statistic, and the first measured tick
+//! after such ticks starts the detector again as at the run's start (the
+//! learning restarts from a re-synchronised y*, whose transient is not a
+//! change of the drive).
+
+use super::{Detector, DetectorOutput, DetectorParams, QUIET};
+use serde::{Deserialize, Serialize};
+
+/// A `Detector` that pauses without a measurement.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Gated {
+    params: DetectorParams,
+    detector: Detector,
+    paused: bool,
+}
+
+impl Gated {
+    /// The detector of `params`, at its start.
+    pub fn new(params: DetectorParams) -> Self {
+        Self {
+            params,
+            detector: Detector::new(params),
+            paused: false,
+        }
+    }
+
+    /// V(k), and whether x_tau(k) was a measurement.
+    pub fn step(&mut self, v: f64, measured: bool) -> DetectorOutput {
+        if !measured {
+            self.paused = true;
+            return QUIET;
+        }
+        if std::mem::take(&mut self.paused) {
+            self.detector = Detector::new(self.params);
+        }
+        self.detector.step(v)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::detect::Method;
+
+    #[test]
+    fn a_paused_detector_never_fires_and_starts_again_afresh() {
+        let p = DetectorParams {
+            method: Method::Paper,
+            window: 10,
+            threshold: 3.0,
+            false_alarms_per_hour: 1.0,
+            refractory_ticks: 0,
+            rate_hz: 100.0,
+            hold: 400,
+        };
+        let mut d = Gated::new(p);
+        let mut plain = Detector::new(p);
+        // Measured ticks: the same as the plain detector.
+        for k in 0..30 {
+            let v = 1.0 + 0.01 * f64::from(k % 3);
+            assert_eq!(d.step(v, true), plain.step(v));
+        }
+        // A huge V without a measurement: no event, b 0.
+        let out = d.step(1e9, false);
+        assert!(!out.event && out.b == 0.0);
+        // Then a fresh start: its window fills again before any b.
+        let mut fresh = Detector::new(p);
+        for k in 0..30 {
+            let v = 5.0 + f64::from(k % 2);
+            assert_eq!(d.step(v, true), fresh.step(v));
+        }
+    }
+}
