@@ -19,6 +19,7 @@ mod install;
 mod interop;
 mod layout;
 mod link_trust;
+mod lost_ball;
 mod misses;
 mod netns;
 mod pipeline;

@@ -115,6 +115,29 @@ mod tests {
     }
 
     #[test]
+    fn a_pause_holds_the_output_learns_nothing_and_the_next_step_restarts_ystar() {
+        let mut r = AdaptiveResponse::new(Ramp, 0.01, 1.0);
+        let p = |x: f64| Percept {
+            x_tau: State::new(x, 0.0, 2.0 * x, 0.0),
+            u_tau: Control::zeros(),
+        };
+        let mut last = r.step(&p(1.0));
+        for k in 0..50 {
+            last = r.step(&p(1.0 + 0.01 * f64::from(k)));
+        }
+        let alpha = r.alpha();
+        for _ in 0..10 {
+            assert_eq!(r.pause(), last);
+            assert_eq!(r.alpha(), alpha);
+        }
+        // The first measurement after: y* starts from it (V 0), then learns.
+        let out = r.step(&p(7.0));
+        assert_eq!((out.ystar, out.v), (p(7.0).x_tau, 0.0));
+        r.step(&p(7.5));
+        assert_ne!(r.alpha(), alpha);
+    }
+
+    #[test]
     fn prediction_error_is_half_the_squared_distance() {
         let mut r = AdaptiveResponse::new(Ramp, 0.01, 1.0);
         let out = r.step(&Percept {

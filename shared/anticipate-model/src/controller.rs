@@ -212,6 +212,7 @@ impl CameraControl {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::DriveModel;
 
     #[test]
     fn controller_cancels_the_learnt_acceleration_at_the_image_centre() {
@@ -220,5 +221,123 @@ mod tests {
         assert_eq!(u, Control::new(2.0, 0.5, 0.0, 0.0));
         let u = pd.control(&State::new(1.0, 0.0, 3.0, 0.0), &Params::zeros());
         assert_eq!(u[0], -(3.0 + 2.0));
+    }
+
+    #[test]
+    fn the_limits_bound_the_command_and_the_camera_velocity_it_gives() {
+        let none = CameraLimits::default();
+        let u = Control::new(50.0, -50.0, 0.0, 0.0);
+        assert_eq!(none.limit(u, [0.0; 2], 0.01), u);
+        let lim = CameraLimits {
+            max_accel: Some(6.0),
+            max_speed: Some(2.0),
+        };
+        assert_eq!(
+            lim.limit(u, [0.0; 2], 0.01),
+            Control::new(6.0, -6.0, 0.0, 0.0)
+        );
+        // At 1.99 m/s only 0.01 m/s more is left: u = -1 m/s^2 over 0.01 s.
+        let got = lim.limit(Control::new(-6.0, 6.0, 0.0, 0.0), [1.99, -1.99], 0.01);
+        assert!(
+            (got[0] + 1.0).abs() < 1e-9 && (got[1] - 1.0).abs() < 1e-9,
+            "{got}"
+        );
+        // Driven hard for a long time, the camera's speed never exceeds 2.
+        let (mut v, dt) = ([0.0f64; 2], 0.01);
+        for k in 0..10_000 {
+            let s = if k % 3000 < 1500 { 1.0 } else { -1.0 };
+            let u = lim.limit(Control::new(100.0 * s, -7.0 * s, 0.0, 0.0), v, dt);
+            assert!(u[0].abs() <= 6.0 && u[1].abs() <= 6.0);
+            for i in 0..2 {
+                v[i] += -u[i] * dt;
+                assert!(v[i].abs() <= 2.0 + 1e-12, "tick {k}: {v:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_search_spirals_out_at_its_speed_and_starts_again_beyond_its_radius() {
+        let s = Search {
+            hold_ticks: 0,
+            step_m: 0.05,
+            pitch_m: 5.0,
+            radius_m: 15.0,
+        };
+        assert_eq!(s.offset(0), [0.0, 0.0]);
+        let r = |n: u64| s.offset(n)[0].hypot(s.offset(n)[1]);
+        let mut prev = s.offset(0);
+        let mut restarts = 0;
+        for n in 1..20_000 {
+            let o = s.offset(n);
+            let step = (o[0] - prev[0]).hypot(o[1] - prev[1]);
+            if r(n) < r(n - 1) {
+                restarts += 1;
+            } else if r(n) > 2.5 {
+                // (Near the centre r = sqrt(pitch s / pi) grows faster.)
+                // Along the spiral the aim moves about its step (more near the centre).
+                assert!(step < 0.05 * 3.0 + 1e-9, "tick {n}: {step}");
+            }
+            assert!(r(n) <= 15.0 + 1e-9);
+            prev = o;
+        }
+        // pi r^2 / pitch = 141 m of spiral a round, 2.8k ticks: seven rounds.
+        assert_eq!(restarts, 7);
+        // Two turns out, the spiral is two pitches from the centre.
+        let turn2 = (0..20_000)
+            .find(|&n| {
+                let o = s.offset(n);
+                o[1].atan2(o[0]).abs() < 0.01 && r(n) > 7.0
+            })
+            .map(r);
+        assert!(turn2.is_some_and(|x| (x - 10.0).abs() < 0.3), "{turn2:?}");
+    }
+
+    fn control_at_rest(delay: u64) -> CameraControl {
+        let search = Search {
+            hold_ticks: 10,
+            step_m: 0.05,
+            pitch_m: 5.0,
+            radius_m: 15.0,
+        };
+        CameraControl::new(
+            AnticipatingResponse::new(Ramp, 0.01, 1.0, delay),
+            PdController { kp: 1.0, kd: 2.0 },
+            true,
+            CameraLimits::default(),
+            search,
+            0.01,
+        )
+    }
+
+    #[test]
+    fn without_a_measurement_the_camera_holds_then_searches_and_a_measurement_resynchronises_y() {
+        let mut c = control_at_rest(5);
+        let alpha = Params::new(-2.0, -0.5);
+        let x = State::new(0.5, 0.0, 1.0, 0.0);
+        for _ in 0..20 {
+            c.step(&x, true, &State::zeros(), &alpha);
+        }
+        assert!(!c.searching());
+        // Lost: holds (cddot = alpha: u = -alpha) for hold_ticks.
+        for _ in 0..10 {
+            let (_, u) = c.step(&x, false, &State::zeros(), &alpha);
+            assert_eq!(u, Control::new(2.0, 0.5, 0.0, 0.0));
+            assert!(c.searching());
+        }
+        // Then the PD steers on y less the spiral's offset: not the hold.
+        let (_, u) = c.step(&x, false, &State::zeros(), &alpha);
+        assert_ne!(u, Control::new(2.0, 0.5, 0.0, 0.0));
+        for _ in 0..100 {
+            c.step(&x, false, &State::zeros(), &alpha);
+        }
+        // Found: y(k) is x_tau(k) carried forward d ticks with what was sent.
+        let found = State::new(0.0, 0.0, 3.0, -1.0);
+        let (y, u) = c.step(&found, true, &State::zeros(), &alpha);
+        assert!(!c.searching());
+        assert!((y[2] - 3.0).abs() < 0.2 && (y[3] + 1.0).abs() < 0.2, "{y}");
+        // And the coupling started from no error (y_tau(k) was x_tau(k)):
+        // y(k + 1) is y(k) moved on the model alone.
+        let coasted = y + (Ramp.f(&y) + Ramp.big_f(&y) * alpha + u) * 0.01;
+        assert!((c.response.y() - coasted).norm() < 1e-12);
     }
 }

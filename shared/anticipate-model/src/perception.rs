@@ -155,7 +155,7 @@ impl CheckedPerception {
     }
 
     /// With a camera: a ball found again after a loss counts as measured
-    /// once it has been found `ticks` ticks in a row (its tracker's filter
+    /// once it has been found for `ticks` ticks in a row after (its tracker's filter
     /// restarted at rest and converges meanwhile).
     pub fn settling(mut self, ticks: u64) -> Self {
         self.settle = ticks;
@@ -172,7 +172,7 @@ impl CheckedPerception {
             (true, n) => n.map(|n| n.saturating_add(1)),
         };
         self.found_since_loss = streak;
-        let settled = streak.is_none_or(|n| n >= self.settle);
+        let settled = streak.is_none_or(|n| n > self.settle);
         self.measured.insert(tick, found && settled);
         let ok = x.iter().chain(u_applied.iter()).all(|v| v.is_finite());
         if ok {
@@ -237,6 +237,30 @@ mod tests {
             assert_eq!(q, Some(want), "tick {k}");
             p.record_control(k, Control::repeat(k as f64 + 0.5));
         }
+    }
+
+    #[test]
+    fn a_percept_of_a_frame_without_the_ball_or_settling_after_it_is_not_measured() {
+        let mut p = CheckedPerception::new(DelayedPerception::new(2, 0.0, 1)).settling(3);
+        // Found at 0..5, lost at 5 and 6, found again from 7: ticks 7, 8, 9
+        // settle, 10 on are measured. The start counts as settled.
+        let found = |k: u64| !(5..7).contains(&k);
+        let measured: Vec<bool> = (0..14u64)
+            .map(|k| {
+                p.record(k, State::zeros(), Control::zeros(), found(k));
+                let (_, q) = p.percept(k).unwrap_or_else(|| panic!("tick {k}"));
+                assert!(!q.rejected);
+                q.measured
+            })
+            .collect();
+        // Percept k is made of tick k - 2.
+        let want: Vec<bool> = (0..14u64)
+            .map(|k| {
+                let src = k.saturating_sub(2);
+                !(5..10).contains(&src)
+            })
+            .collect();
+        assert_eq!(measured, want);
     }
 
     #[test]

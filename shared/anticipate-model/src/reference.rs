@@ -114,6 +114,8 @@ pub struct ReferenceLoop {
     control: CameraControl,
     detector: Gated,
     camera: Option<Camera>,
+    /// Whether the last tick's x_tau was a measurement.
+    measured: bool,
 }
 
 impl ReferenceLoop {
@@ -128,6 +130,7 @@ impl ReferenceLoop {
             control: CameraControl::for_scenario(s),
             detector: Gated::for_scenario(s),
             camera: s.camera.as_ref().map(|c| Camera::new(c, s.dt())),
+            measured: true,
         }
     }
 
@@ -158,6 +161,7 @@ impl ReferenceLoop {
         };
         let (y, u) = self.control.step(&p.x_tau, q.measured, &a.ystar, &a.alpha);
         let det = self.detector.step(a.v, q.measured);
+        self.measured = q.measured;
         let row = TraceRow {
             tick: k,
             t_s: k as f64 / self.rate_hz,
@@ -184,6 +188,12 @@ impl ReferenceLoop {
 }
 
 impl ReferenceLoop {
+    /// Whether the last tick's x_tau was a measurement (`Quality::measured`:
+    /// false while the ball is lost, and settling after).
+    pub fn measured(&self) -> bool {
+        self.measured
+    }
+
     /// With a camera: what its tracker made of the frames so far.
     pub fn camera_counts(&self) -> Option<crate::output::CameraCounts> {
         self.camera.as_ref().map(Camera::counts)

@@ -22,6 +22,11 @@ pub struct CameraTally {
     not_found: u64,
     sum_sq: f64,
     max_err: f64,
+    losses: u64,
+    reacquisitions: u64,
+    /// Frames since the ball was last found, while it is lost.
+    lost_run: u64,
+    longest_loss: u64,
 }
 
 impl CameraTally {
@@ -32,6 +37,13 @@ impl CameraTally {
     pub fn add(&mut self, measured: &crate::State, x: &crate::State, found: bool) {
         self.frames += 1;
         self.not_found += u64::from(!found);
+        match (found, self.lost_run) {
+            (false, 0) => self.losses += 1,
+            (true, n) if n > 0 => self.reacquisitions += 1,
+            _ => {}
+        }
+        self.lost_run = if found { 0 } else { self.lost_run + 1 };
+        self.longest_loss = self.longest_loss.max(self.lost_run);
         if x[2].is_nan() {
             self.max_err = f64::NAN;
             return;
@@ -52,6 +64,9 @@ impl CameraTally {
                 false => (self.sum_sq / self.frames.max(1) as f64).sqrt(),
             },
             position_error_max_m: self.max_err,
+            losses: self.losses,
+            reacquisitions: self.reacquisitions,
+            longest_loss_frames: self.longest_loss,
         }
     }
 }

@@ -214,6 +214,16 @@ pub struct CameraCounts {
     /// Its maximum, m (NaN, and absent, without ground truth).
     #[serde(default = "absent::nan", skip_serializing_if = "absent::f64_nan")]
     pub position_error_max_m: f64,
+    /// Times the ball was lost: runs of frames without it.
+    #[serde(default)]
+    pub losses: u64,
+    /// Times it was found again after such a run (one less than `losses`
+    /// when the run ended without it).
+    #[serde(default)]
+    pub reacquisitions: u64,
+    /// The longest run of frames without the ball.
+    #[serde(default)]
+    pub longest_loss_frames: u64,
 }
 
 /// What the launcher's bridge carried to and from the other host.
@@ -444,6 +454,15 @@ impl Summary {
                 "camera: {} frames, ball not found in {}",
                 c.frames, c.ball_not_found
             ));
+            if c.losses > 0 {
+                s.push_str(&format!(
+                    " ({:.2} s without it: lost {} times, found again {}, the longest {:.2} s)",
+                    c.ball_not_found as f64 / self.rate_hz,
+                    c.losses,
+                    c.reacquisitions,
+                    c.longest_loss_frames as f64 / self.rate_hz
+                ));
+            }
             s.push_str(&match self.ground_truth {
                 true => format!(
                     "; tracked position off by RMS {:.4} m, max {:.4} m\n",

@@ -3,7 +3,7 @@
 //! which planes, and whether the ball was in the camera's frame.
 
 use anticipate_model::Scenario;
-use anticipate_model::output::TraceRow;
+use anticipate_model::output::{CameraCounts, TraceRow};
 use serde::Serialize;
 use std::collections::BTreeMap;
 
@@ -22,10 +22,13 @@ pub struct Scene {
     /// Through the camera: ticks at which the ball's centre lay outside
     /// the frame (`null` in the state mode).
     pub ticks_out_of_frame: Option<u64>,
+    /// Through the camera: how often the tracker lost the ball and found it
+    /// again, and the frames without it (`null` in the state mode).
+    pub camera: Option<CameraCounts>,
 }
 
 /// The scene of a scenario's run.
-pub(super) fn scene(s: &Scenario, rows: &[TraceRow]) -> Scene {
+pub(super) fn scene(s: &Scenario, rows: &[TraceRow], camera: Option<CameraCounts>) -> Scene {
     let max = |i: usize| rows.iter().map(|r| r.x[i].abs()).fold(0.0, f64::max);
     let rate = s.time.rate_hz;
     Scene {
@@ -44,6 +47,7 @@ pub(super) fn scene(s: &Scenario, rows: &[TraceRow]) -> Scene {
                 .filter(|r| r.x[2].abs() > w || r.x[3].abs() > h)
                 .count() as u64
         }),
+        camera,
     }
 }
 

@@ -5,7 +5,8 @@
 //! (`anticipate evaluate` writes what this computes.)
 
 use anticipate_model::Scenario;
-use anticipate_model::detect::{self, Detector, DetectorParams, Method};
+use anticipate_model::detect::{self, DetectorParams, Gated, Method};
+use anticipate_model::output::TraceRow;
 use anticipate_model::output::{ChangeRecord, EventRecord};
 use anticipate_model::reference;
 use anticipate_model::scenario::SegmentConfig;
@@ -184,6 +185,9 @@ pub fn evaluate(cfg: &Config, progress: &(dyn Fn(usize) + Sync)) -> Evaluation {
 /// One run's V stream and truth.
 struct Stream {
     v: Vec<f64>,
+    /// Whether each tick's x_tau was a measurement (the detectors pause
+    /// where it was not: the ball lost).
+    measured: Vec<bool>,
     /// The `bocpd` statistic over `v` (it does not depend on the threshold,
     /// and is the costliest to compute: once per stream).
     bocpd: Vec<f64>,
@@ -253,22 +257,29 @@ fn random_scenario(
 }
 
 fn stream(s: &Scenario) -> Stream {
-    let rows = reference::simulate(s);
+    let mut lp = reference::ReferenceLoop::new(s);
+    let (rows, measured): (Vec<TraceRow>, Vec<bool>) =
+        (0..s.ticks()).map(|_| (lp.step(), lp.measured())).unzip();
     let changes = rows
         .windows(2)
         .filter(|w| w[1].segment != w[0].segment)
         .map(|w| w[1].tick)
         .collect();
     let v: Vec<f64> = rows.iter().map(|r| r.v).collect();
+    // As the loop runs them: paused without a measurement (detect::Gated).
     let statistic = |method| {
-        let mut d = Detector::new(params(method, f64::INFINITY, 1.0, s.time.rate_hz));
-        v.iter().map(|x| d.step(*x).b).collect()
+        let mut d = Gated::new(params(method, f64::INFINITY, 1.0, s.time.rate_hz));
+        v.iter()
+            .zip(&measured)
+            .map(|(x, m)| d.step(*x, *m).b)
+            .collect()
     };
     Stream {
         bocpd: statistic(Method::Bocpd),
         peak: statistic(Method::PeakRatio),
-        scene: detail::scene(s, &rows),
+        scene: detail::scene(s, &rows, lp.camera_counts()),
         v,
+        measured,
         changes,
         delay: s.perception.delay_ticks,
         rate: s.time.rate_hz,
@@ -288,10 +299,11 @@ fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
         }
         _ => {}
     }
-    let mut d = Detector::new(p);
+    let mut d = Gated::new(p);
     s.v.iter()
+        .zip(&s.measured)
         .enumerate()
-        .filter(|(_, x)| d.step(**x).event)
+        .filter(|(_, (x, m))| d.step(**x, **m).event)
         .map(|(k, _)| k as u64)
         .collect()
 }
