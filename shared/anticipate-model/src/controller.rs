@@ -55,7 +55,8 @@ impl CameraLimits {
 
 /// What the controller does while the ball is lost (docs/camera.md,
 /// "Losing the ball"): for `hold_ticks` it holds the camera on what the ball
-/// is believed to do (cddot = alpha, no feedback), then it searches: the
+/// is believed to do (cddot = the measured acceleration, `BallAccel`, no
+/// feedback), then it searches: the
 /// PD steers the frame's centre along a spiral around where the model
 /// believes the ball is (y, coasting), `pitch_m` between turns, its aim
 /// point moving `step_m` a tick, starting again from the centre beyond
@@ -115,6 +116,38 @@ pub struct CameraControl {
     lost_for: Option<u64>,
     /// The last measured x_tau and its tick.
     last_measured: Option<(u64, State)>,
+    /// The drive's acceleration as the measurements show it (`BallAccel`).
+    accel: BallAccel,
+}
+
+/// How long the measured acceleration is averaged over, s.
+pub const ACCEL_TAU_S: f64 = 0.25;
+
+/// The drive's acceleration theta as consecutive measurements show it,
+/// x_vel(j + 1) - x_vel(j) = (theta + u(j)) dt, averaged exponentially
+/// over `ACCEL_TAU_S`: what the controller believes the ball does while it
+/// is lost. Unlike alpha, it needs no learning: right after a change of
+/// plane, or in the first second of a run, alpha is far from theta and
+/// this is not (a ball lost then and coasted on alpha runs away from its
+/// belief quadratically).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct BallAccel {
+    mean: Option<Params>,
+}
+
+impl BallAccel {
+    /// One difference of measured velocities `dv` over `dt`, the camera's
+    /// command `u` over it.
+    pub fn add(&mut self, dv: [f64; 2], u: &Control, dt: f64) {
+        let raw = Params::new(dv[0] / dt - u[0], dv[1] / dt - u[1]);
+        let w = (dt / ACCEL_TAU_S).min(1.0);
+        self.mean = Some(self.mean.map_or(raw, |m| m + (raw - m) * w));
+    }
+
+    /// The estimate, or `fallback` before any.
+    pub fn or(&self, fallback: &Params) -> Params {
+        self.mean.unwrap_or(*fallback)
+    }
 }
 
 impl CameraControl {
@@ -139,6 +172,7 @@ impl CameraControl {
             sent: TickRing::new(usize::try_from(delay.saturating_add(1)).unwrap_or(usize::MAX)),
             lost_for: None,
             last_measured: None,
+            accel: BallAccel::default(),
         }
     }
 
@@ -154,6 +188,21 @@ impl CameraControl {
     ) -> (State, Control) {
         let k = self.response.tick();
         let d = self.response.delay();
+        let (sent, zero) = (&self.sent, Control::zeros());
+        if let (true, Some((t, prev))) = (measured, self.last_measured)
+            && t + 1 == k
+        {
+            // x_tau(k) - x_tau(k - 1) is what u(k - d - 1) and theta did.
+            let u = k
+                .checked_sub(d + 1)
+                .and_then(|j| sent.get(j))
+                .unwrap_or(zero);
+            self.accel
+                .add([x_tau[0] - prev[0], x_tau[1] - prev[1]], &u, self.dt);
+        }
+        // While lost the controller believes the ball does what the
+        // measurements last showed.
+        let believed = self.accel.or(alpha);
         // y from a measurement when the ball is lost (the last one: y
         // coasted on since without feedback, and before, while the ball
         // left, it may not have been synchronised) and when it is found
@@ -164,10 +213,9 @@ impl CameraControl {
             _ => None,
         };
         if let Some((t, x)) = from {
-            let (sent, zero) = (&self.sent, Control::zeros());
             let src = t.saturating_sub(d);
             self.response
-                .resync(&x, src, alpha, |j| sent.get(j).unwrap_or(zero));
+                .resync(&x, src, &believed, |j| sent.get(j).unwrap_or(zero));
         }
         self.lost_for = match measured {
             true => None,
@@ -182,11 +230,13 @@ impl CameraControl {
                 let fed = if self.anticipation { y } else { *ystar };
                 self.controller.control(&fed, alpha)
             }
-            Some(n) if n < self.search.hold_ticks => Control::new(-alpha[0], -alpha[1], 0.0, 0.0),
+            Some(n) if n < self.search.hold_ticks => {
+                Control::new(-believed[0], -believed[1], 0.0, 0.0)
+            }
             Some(n) => {
                 let o = self.search.offset(n - self.search.hold_ticks);
                 let aim = y - State::new(0.0, 0.0, o[0], o[1]);
-                self.controller.control(&aim, alpha)
+                self.controller.control(&aim, &believed)
             }
         };
         let u = self.limits.limit(u, self.camera_vel, self.dt);
@@ -197,7 +247,7 @@ impl CameraControl {
         self.sent.insert(k, u);
         match self.lost_for {
             None => self.response.step(x_tau, alpha, &u),
-            Some(_) => self.response.coast(alpha, &u),
+            Some(_) => self.response.coast(&believed, &u),
         }
         (y, u)
     }
@@ -311,24 +361,42 @@ mod tests {
 
     #[test]
     fn without_a_measurement_the_camera_holds_then_searches_and_a_measurement_resynchronises_y() {
-        let mut c = control_at_rest(5);
-        let alpha = Params::new(-2.0, -0.5);
-        let x = State::new(0.5, 0.0, 1.0, 0.0);
-        for _ in 0..20 {
-            c.step(&x, true, &State::zeros(), &alpha);
+        let (d, dt) = (5usize, 0.01);
+        let mut c = control_at_rest(d as u64);
+        // A drive of theta, steered by the controller; alpha never learnt.
+        let theta = Params::new(-2.0, -0.5);
+        let alpha = Params::zeros();
+        let mut xs = vec![State::zeros()];
+        let mut run = |c: &mut CameraControl, measured: bool| {
+            let k = xs.len() - 1;
+            let x_tau = xs[k.saturating_sub(d)];
+            let (_, u) = c.step(&x_tau, measured, &State::zeros(), &alpha);
+            let x = xs[k];
+            xs.push(x + (Ramp.f(&x) + Ramp.big_f(&x) * theta + u) * dt);
+            u
+        };
+        for _ in 0..200 {
+            run(&mut c, true);
         }
         assert!(!c.searching());
-        // Lost: holds (cddot = alpha: u = -alpha) for hold_ticks.
+        // Lost: holds for hold_ticks on what the measurements showed the
+        // ball do (cddot = theta: u = -theta), not on alpha.
         for _ in 0..10 {
-            let (_, u) = c.step(&x, false, &State::zeros(), &alpha);
-            assert_eq!(u, Control::new(2.0, 0.5, 0.0, 0.0));
+            let u = run(&mut c, false);
+            assert!(
+                (u[0] - 2.0).abs() < 0.05 && (u[1] - 0.5).abs() < 0.05,
+                "{u}"
+            );
             assert!(c.searching());
         }
         // Then the PD steers on y less the spiral's offset: not the hold.
-        let (_, u) = c.step(&x, false, &State::zeros(), &alpha);
-        assert_ne!(u, Control::new(2.0, 0.5, 0.0, 0.0));
+        let u = run(&mut c, false);
+        assert!(
+            (u[0] - 2.0).abs() > 0.05 || (u[1] - 0.5).abs() > 0.05,
+            "{u}"
+        );
         for _ in 0..100 {
-            c.step(&x, false, &State::zeros(), &alpha);
+            run(&mut c, false);
         }
         // Found: y(k) is x_tau(k) carried forward d ticks with what was sent.
         let found = State::new(0.0, 0.0, 3.0, -1.0);
