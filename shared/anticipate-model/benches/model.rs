@@ -65,6 +65,7 @@ fn stages(c: &mut Criterion) {
                     refractory_ticks: 100,
                     rate_hz: 100.0,
                     hold: 400,
+                    v_min: 0.0,
                 });
             let mut x = 0.5f64;
             b.iter(|| {

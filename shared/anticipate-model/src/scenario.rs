@@ -543,6 +543,10 @@ impl Scenario {
             refractory_ticks: (self.detector.refractory_s * self.time.rate_hz).round() as u64,
             rate_hz: self.time.rate_hz,
             hold: (self.detector.hold_s * self.time.rate_hz).round() as usize,
+            v_min: self
+                .camera
+                .as_ref()
+                .map_or(0.0, |c| 10.0 * c.resolution_v(1.0 / self.time.rate_hz)),
         }
     }
 

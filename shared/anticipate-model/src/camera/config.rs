@@ -128,7 +128,23 @@ impl Default for TrackerConfig {
     }
 }
 
+/// The tracker's resolution, pixels, below which its error says nothing of
+/// the drive: on noise-free frames the centroid's error from the pixels'
+/// edges stays within a sixth of this (the largest V of a 450 s
+/// change-free run at noise 0 is 1.5e-7, the V of this resolution 9.1e-6
+/// at the defaults), and at 2 grey levels of noise its RMS is twice this.
+pub const RESOLUTION_PX: f64 = 0.01;
+
 impl CameraConfig {
+    /// The prediction error V of a tracker off by `RESOLUTION_PX` in
+    /// position on each axis and, through its filter's velocity gain beta
+    /// at the period `dt`, by beta / dt times that in velocity:
+    /// (r m/px)^2 (1 + (beta / dt)^2).
+    pub fn resolution_v(&self, dt: f64) -> f64 {
+        let r = RESOLUTION_PX * self.metres_per_pixel;
+        r * r * (1.0 + (self.tracker.beta / dt).powi(2))
+    }
+
     /// Bytes a row of pixels takes (no padding).
     pub fn stride(&self) -> usize {
         self.width as usize * self.encoding.channels()

@@ -64,7 +64,7 @@ impl BocpdDetector {
             recent,
             horizon,
             threshold: p.threshold,
-            alarm: Alarm::new(p.refractory_ticks),
+            alarm: Alarm::new(p.refractory_ticks).needing(p.v_min),
             tick: 0,
             log_w: Vec::with_capacity(horizon + 1),
         }
@@ -150,7 +150,7 @@ impl BocpdDetector {
         } else {
             0.0
         };
-        let event = self.alarm.check(k, b > self.threshold);
+        let event = self.alarm.check_v(k, b > self.threshold, v);
         DetectorOutput { b, event }
     }
 }

@@ -37,7 +37,7 @@ impl Chi2Detector {
             return QUIET;
         };
         let b = chi2_surprise(v, m, s);
-        let event = self.window.alarm.check(k, b > self.level);
+        let event = self.window.alarm.check_v(k, b > self.level, v);
         DetectorOutput { b, event }
     }
 }

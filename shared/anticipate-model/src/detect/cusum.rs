@@ -36,7 +36,7 @@ impl CusumDetector {
         self.g_pos = (self.g_pos + z - DRIFT).max(0.0);
         self.g_neg = (self.g_neg - z - DRIFT).max(0.0);
         let g = self.g_pos.max(self.g_neg);
-        let event = self.window.alarm.check(k, g > self.h);
+        let event = self.window.alarm.check_v(k, g > self.h, v);
         if event {
             self.g_pos = 0.0;
             self.g_neg = 0.0;

@@ -54,6 +54,7 @@ mod tests {
             refractory_ticks: 0,
             rate_hz: 100.0,
             hold: 400,
+            v_min: 0.0,
         };
         let mut d = Gated::new(p);
         let mut plain = Detector::new(p);

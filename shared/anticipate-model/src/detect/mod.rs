@@ -98,6 +98,11 @@ pub struct DetectorParams {
     /// peak-ratio: samples of the hold whose maximum V is compared with
     /// (at least `peak_ratio::MIN_HOLD`, 4).
     pub hold: usize,
+    /// V at or below this never makes an event (0: no bound; not `paper`,
+    /// the report's rule). With a camera `Scenario::detector_params` sets it
+    /// to ten times the V of the tracker's resolution (docs/detection.md,
+    /// "Through the camera").
+    pub v_min: f64,
 }
 
 impl DetectorParams {
@@ -124,6 +129,8 @@ pub struct Alarm {
     refractory_ticks: u64,
     above: bool,
     quiet_until: u64,
+    /// V at or below this never fires (`DetectorParams::v_min`; 0: no such bound).
+    v_min: f64,
 }
 
 impl Alarm {
@@ -133,7 +140,21 @@ impl Alarm {
             refractory_ticks,
             above: false,
             quiet_until: 0,
+            v_min: 0.0,
         }
+    }
+
+    /// The alarm with V at or below `v_min` never firing (0: any V fires).
+    pub fn needing(mut self, v_min: f64) -> Self {
+        self.v_min = v_min;
+        self
+    }
+
+    /// `check` of a statistic that `fire`s at V(k) = `v`: with a `v_min`,
+    /// only when V is above it.
+    pub fn check_v(&mut self, k: u64, fire: bool, v: f64) -> bool {
+        let big_enough = self.v_min <= 0.0 || v > self.v_min;
+        self.check(k, fire && big_enough)
     }
 
     /// Whether tick `k`, whose statistic is above the threshold when
@@ -187,12 +208,15 @@ impl Detector {
             Method::Cusum => Detector::Cusum(CusumDetector::new(&p)),
             Method::PageHinkley => Detector::PageHinkley(PageHinkleyDetector::new(&p)),
             Method::Bocpd => Detector::Bocpd(Box::new(BocpdDetector::new(p))),
-            Method::PeakRatio => Detector::PeakRatio(PeakRatioDetector::new(
-                p.hold,
-                p.rate_hz,
-                p.false_alarms_per_hour,
-                p.refractory_ticks,
-            )),
+            Method::PeakRatio => Detector::PeakRatio(
+                PeakRatioDetector::new(
+                    p.hold,
+                    p.rate_hz,
+                    p.false_alarms_per_hour,
+                    p.refractory_ticks,
+                )
+                .needing(p.v_min),
+            ),
         }
     }
 
@@ -222,7 +246,7 @@ impl Windowed {
     fn new(p: &DetectorParams) -> Self {
         Self {
             window: WindowStats::new(p.window),
-            alarm: Alarm::new(p.refractory_ticks),
+            alarm: Alarm::new(p.refractory_ticks).needing(p.v_min),
             tick: 0,
         }
     }
@@ -261,6 +285,7 @@ pub(crate) mod tests {
             refractory_ticks: 100,
             rate_hz: 100.0,
             hold: 400,
+            v_min: 0.0,
         }
     }
 

@@ -51,7 +51,7 @@ impl PageHinkleyDetector {
         self.down += d + DRIFT;
         self.down_max = self.down_max.max(self.down);
         let g = (self.up - self.up_min).max(self.down_max - self.down);
-        let event = self.window.alarm.check(k, g > self.lambda);
+        let event = self.window.alarm.check_v(k, g > self.lambda, v);
         if event {
             (self.up, self.up_min, self.down, self.down_max) = (0.0, 0.0, 0.0, 0.0);
             (self.n, self.mean) = (0.0, 0.0);

@@ -235,6 +235,12 @@ impl PeakRatioDetector {
         }
     }
 
+    /// The detector with V at or below `v_min` never firing.
+    pub fn needing(mut self, v_min: f64) -> Self {
+        self.alarm = self.alarm.needing(v_min);
+        self
+    }
+
     /// The threshold on b, log10 r.
     pub fn threshold(&self) -> f64 {
         self.threshold
@@ -261,7 +267,7 @@ impl PeakRatioDetector {
         // Every scale's hold is full (and its mean complete) from here on.
         let ready = k >= (gap + hold_len + SCALES[1]) as u64;
         let b = if ready { b } else { 0.0 };
-        let event = self.alarm.check(k, b > self.threshold);
+        let event = self.alarm.check_v(k, b > self.threshold, v);
         DetectorOutput { b, event }
     }
 }

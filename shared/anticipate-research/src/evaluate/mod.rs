@@ -188,6 +188,8 @@ struct Stream {
     /// Whether each tick's x_tau was a measurement (the detectors pause
     /// where it was not: the ball lost).
     measured: Vec<bool>,
+    /// The scenario's `DetectorParams::v_min` (0 without a camera).
+    v_min: f64,
     /// The `bocpd` statistic over `v` (it does not depend on the threshold,
     /// and is the costliest to compute: once per stream).
     bocpd: Vec<f64>,
@@ -267,6 +269,7 @@ fn stream(s: &Scenario) -> Stream {
         .collect();
     let v: Vec<f64> = rows.iter().map(|r| r.v).collect();
     // As the loop runs them: paused without a measurement (detect::Gated).
+    // (Their statistic does not depend on `v_min`: `detect` applies it.)
     let statistic = |method| {
         let mut d = Gated::new(params(method, f64::INFINITY, 1.0, s.time.rate_hz));
         v.iter()
@@ -280,6 +283,7 @@ fn stream(s: &Scenario) -> Stream {
         scene: detail::scene(s, &rows, lp.camera_counts()),
         v,
         measured,
+        v_min: s.detector_params().v_min,
         changes,
         delay: s.perception.delay_ticks,
         rate: s.time.rate_hz,
@@ -290,13 +294,29 @@ fn stream(s: &Scenario) -> Stream {
     }
 }
 
-/// Event ticks of a detector over a stream.
+/// Event ticks of a detector over a stream (with the stream's `v_min`,
+/// as the loop's detector of that scenario has it).
 fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
+    let p = DetectorParams {
+        v_min: s.v_min,
+        ..p
+    };
+    // A precomputed statistic fires only where V is above `v_min`, as
+    // `Alarm::check_v` has it.
+    let over = |b: &[f64], threshold: f64| {
+        let gated: Vec<f64> = b
+            .iter()
+            .zip(&s.v)
+            .map(|(b, v)| match p.v_min <= 0.0 || *v > p.v_min {
+                true => *b,
+                false => f64::NEG_INFINITY,
+            })
+            .collect();
+        detect::events_over(&gated, threshold, p.refractory_ticks)
+    };
     match p.method {
-        Method::Bocpd => return detect::events_over(&s.bocpd, p.threshold, p.refractory_ticks),
-        Method::PeakRatio => {
-            return detect::events_over(&s.peak, p.b_threshold(), p.refractory_ticks);
-        }
+        Method::Bocpd => return over(&s.bocpd, p.threshold),
+        Method::PeakRatio => return over(&s.peak, p.b_threshold()),
         _ => {}
     }
     let mut d = Gated::new(p);
