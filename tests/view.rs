@@ -490,6 +490,44 @@ fn the_page_draws_the_camera_frames_in_a_real_browser() {
     drop(pipeline);
 }
 
+/// Contract (issue #40): the page says when the camera has lost the ball
+/// and when it found it again, from `measured`'s flag: a 320 x 240 camera
+/// that loses the ball at the change from 5 to 40 degrees (8 s) and finds it
+/// again 3 s later (`simulate` of the same scenario: lost at 9.4 s, found
+/// again at 12.3 s); the page's status line after 14 s counts both.
+#[test]
+fn the_page_says_when_the_ball_is_lost_and_found_again() {
+    let Some(browser) = browser() else {
+        return;
+    };
+    let scenario = "[time]\nduration_s = 20.0\n[world]\nsegments = [ { slope_deg = 5.0, duration_s = 8.0 }, { slope_deg = 40.0 } ]\n\
+                    [camera]\nwidth = 320\nheight = 240\n[detector]\nmethod = \"peak-ratio\"\n";
+    let (_tmp, ns, pipeline) = running_pipeline("page-lost", scenario);
+    let port = free_port();
+    let v = view(&ns, port, &[]);
+    let (html, _) = page_after(browser, port, 14, "ticks drawn");
+    let status = html
+        .split("id=\"status\">")
+        .nth(1)
+        .and_then(|t| t.split('<').next())
+        .unwrap_or_default()
+        .to_owned();
+    let count = |after: &str| {
+        status
+            .split(after)
+            .nth(1)
+            .and_then(|t| t.split('×').next())
+            .and_then(|n| n.parse::<u64>().ok())
+            .unwrap_or(0)
+    };
+    assert!(
+        count("ball lost ") >= 1 && count("found again ") >= 1,
+        "the page's status: {status:?}"
+    );
+    drop(v);
+    drop(pipeline);
+}
+
 /// A WebSocket handshake to the view at `127.0.0.1:port` with `headers`
 /// (and `query` after `/`): the HTTP status it was answered with (101 when
 /// it was let in, whose first message must then be `serverInfo`).
