@@ -4,7 +4,7 @@
 //! and, if asked, a Markdown report.
 
 use crate::Failure;
-use anticipate_research::evaluate::{Config, evaluate};
+use anticipate_research::evaluate::{Config, Regime, evaluate};
 use anyhow::anyhow;
 use std::path::PathBuf;
 
@@ -35,6 +35,12 @@ pub struct EvaluateArgs {
     /// the tracker (about 45 µs a tick).
     #[arg(long, value_name = "GREY")]
     pub camera_noise: Option<f64>,
+    /// The ranges the scenarios are drawn from: `report` (the report's
+    /// neighbourhood, EVALUATION.md's suite) or `stress` (planes 3 degrees
+    /// apart, perception noise to 0.1, learning rates 0.5 to 2, delays 10
+    /// to 130 ticks, rates 50 to 200 Hz).
+    #[arg(long, value_name = "REGIME", default_value = "report")]
+    pub regime: Regime,
 }
 
 /// Runs the evaluation and writes its files.
@@ -64,6 +70,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         false_alarms_per_hour: args.false_alarms_per_hour,
         seed: args.seed,
         camera_noise: args.camera_noise,
+        regime: args.regime,
     };
     let bar = indicatif::ProgressBar::new(0);
     let ev = evaluate(&cfg, &|n| {
@@ -79,6 +86,7 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
         "false_alarms_per_hour_target": target, "noise_std_max": noise_max,
         "changes": ev.changes, "results": ev.results, "camera_noise": args.camera_noise,
         "paired_delays": ev.paired_delays, "per_scenario": ev.per_scenario,
+        "regime": args.regime.name(),
     });
     let bytes = serde_json::to_vec_pretty(&json).map_err(|e| Failure {
         error: e.into(),
@@ -98,9 +106,10 @@ pub fn run(args: &EvaluateArgs) -> Result<(), Failure> {
     );
     if let Some(report) = &args.report {
         let md = format!(
-            "Suite: {} seeded scenarios (seed {}), {} changes of plane, {}; {} h of change-free runs for calibration; every detector set to {} false alarm(s) per hour.\n\n{table}",
+            "Suite: {} seeded scenarios (seed {}, regime `{}`), {} changes of plane, {}; {} h of change-free runs for calibration; every detector set to {} false alarm(s) per hour.\n\n{table}",
             args.scenarios,
             args.seed,
+            args.regime.name(),
             json["changes"],
             match args.camera_noise {
                 Some(n) => format!("seen through the camera with {n} grey levels of sensor noise"),

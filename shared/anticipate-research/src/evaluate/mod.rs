@@ -38,6 +38,44 @@ pub struct Config {
     /// `perception.noise_std` (which is then 0): the same scenarios, drawn
     /// from the same seed, seen through pixels and the tracker.
     pub camera_noise: Option<f64>,
+    /// The ranges the scenarios are drawn from.
+    pub regime: Regime,
+}
+
+/// The ranges the suite's scenarios are drawn from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Regime {
+    /// The report's neighbourhood (EVALUATION.md's suite): slopes 5 to 40
+    /// degrees, consecutive planes at least 5 apart, perception noise 0 to
+    /// 0.05, delays 10 to 100 ticks at 100 Hz, learning rate 1.
+    #[default]
+    Report,
+    /// Harder: consecutive planes only 3 degrees apart, perception noise to
+    /// 0.1, learning rates 0.5 to 2, delays 10 to 130 ticks, rates 50 to
+    /// 200 Hz.
+    Stress,
+}
+
+impl Regime {
+    /// Its name on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Regime::Report => "report",
+            Regime::Stress => "stress",
+        }
+    }
+}
+
+impl std::str::FromStr for Regime {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        match s {
+            "report" => Ok(Regime::Report),
+            "stress" => Ok(Regime::Stress),
+            _ => Err(format!("{s:?} is not a regime: report or stress")),
+        }
+    }
 }
 
 /// What an evaluation found.
@@ -71,14 +109,14 @@ impl Evaluation {
 pub fn evaluate(cfg: &Config, progress: &(dyn Fn(usize) + Sync)) -> Evaluation {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let suite: Vec<Scenario> = (0..cfg.scenarios)
-        .map(|_| random_scenario(&mut rng, None, cfg.camera_noise))
+        .map(|_| random_scenario(&mut rng, None, cfg.camera_noise, cfg.regime))
         .collect();
     let free_runs = 4usize;
     let free_s = (cfg.calibration_hours * 3600.0 / free_runs as f64)
         .round()
         .max(120.0);
     let free: Vec<Scenario> = (0..free_runs)
-        .map(|_| random_scenario(&mut rng, Some(free_s), cfg.camera_noise))
+        .map(|_| random_scenario(&mut rng, Some(free_s), cfg.camera_noise, cfg.regime))
         .collect();
     let all: Vec<&Scenario> = suite.iter().chain(&free).collect();
     let mut streams: Vec<Stream> = all
@@ -209,8 +247,11 @@ fn random_scenario(
     rng: &mut ChaCha8Rng,
     change_free_s: Option<f64>,
     camera_noise: Option<f64>,
+    regime: Regime,
 ) -> Scenario {
     let mut s = Scenario::paper();
+    let stress = regime == Regime::Stress;
+    let apart = if stress { 3.0 } else { 5.0 };
     let planes = if change_free_s.is_some() {
         1
     } else {
@@ -219,7 +260,7 @@ fn random_scenario(
     let mut slopes: Vec<f64> = Vec::with_capacity(planes);
     while slopes.len() < planes {
         let x: f64 = rng.random_range(5.0..=40.0);
-        if slopes.last().is_none_or(|p: &f64| (x - p).abs() >= 5.0) {
+        if slopes.last().is_none_or(|p: &f64| (x - p).abs() >= apart) {
             slopes.push(x);
         }
     }
@@ -246,6 +287,13 @@ fn random_scenario(
     s.perception.noise_std = rng.random_range(0.0..=0.05);
     s.perception.delay_ticks = rng.random_range(10..=100);
     s.perception.seed = rng.random();
+    if stress {
+        // Drawn after the report's own, which then stay as they were.
+        s.perception.noise_std = rng.random_range(0.0..=0.1);
+        s.perception.delay_ticks = rng.random_range(10..=130);
+        s.response.learning_rate = rng.random_range(0.5..=2.0);
+        s.time.rate_hz = rng.random_range(50.0..=200.0f64).round();
+    }
     if let Some(noise) = camera_noise {
         // No draw of its own: the same scenarios as in the state mode.
         s.camera = Some(anticipate_model::camera::CameraConfig {
