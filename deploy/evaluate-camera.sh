@@ -76,20 +76,21 @@ def threshold(name, method):
 print(f"`cusum (calibrated)`'s threshold, calibrated on the change-free runs of each mode: "
       + ", ".join(f"{threshold(k, 'cusum (calibrated)'):.3g} ({k})" for k in runs) + ".")
 print()
-print(f"The changes `{ours}` missed through the camera, with what the state mode made of them (delay beyond tau, s; - missed), the planes either side, tau, and how far the ball got from the image centre (the frame's half sides are 9.6 m and 7.2 m):")
+print(f"Losing the ball, per scenario of the suite where the camera lost it at any noise level (docs/camera.md, \"Losing the ball\"): the planes, tau, how far the ball got from the image centre (the frame's half sides are 9.6 m and 7.2 m) and the ticks its centre lay outside the frame, at {noises[0]} grey levels; then at each level the losses / re-acquisitions / the longest loss (s), and the changes `{ours}` missed:")
 print()
-print("| scenario | change at, s | slopes, degrees | tau, ticks | missed at (grey levels) | state mode | ball's largest offset, m | ticks out of frame |")
-print("|---|---|---|---|---|---|---|---|")
-state = runs["state"]["per_scenario"]
+print("| scenario | slopes, degrees | tau, ticks | ball's largest offset, m | ticks out of frame | " + " | ".join(f"{n} grey levels" for n in noises) + " | changes missed |")
+print("|---|---|---|---|---|" + "---|" * len(noises) + "---|")
 for i, sc in enumerate(runs[f"camera-{noises[0]}"]["per_scenario"]):
-    for j, t in enumerate(sc["changes_s"]):
-        missed = [n for n in noises if runs[f"camera-{n}"]["per_scenario"][i]["delays_beyond_tau_s"][ours][j] is None]
-        if not missed:
-            continue
-        d = state[i]["delays_beyond_tau_s"][ours][j]
-        off = sc["max_image_offset_m"]
-        print(f"| {i + 1} | {t:.2f} | {sc['slopes_deg'][j]:.1f} -> {sc['slopes_deg'][j + 1]:.1f} | {sc['delay_ticks']} | {', '.join(missed)} | "
-              f"{'-' if d is None else f'{d:.2f}'} | {off[0]:.2f}, {off[1]:.2f} | {sc['ticks_out_of_frame']} |")
+    at = [runs[f"camera-{n}"]["per_scenario"][i] for n in noises]
+    if not any(a["camera"]["losses"] for a in at):
+        continue
+    rate = 100.0  # the report regime runs at 100 Hz
+    cells = [f"{a['camera']['losses']} / {a['camera']['reacquisitions']} / {a['camera']['longest_loss_frames'] / rate:.2f}" for a in at]
+    missed = sum(d is None for a in at for d in a["delays_beyond_tau_s"][ours])
+    off = sc["max_image_offset_m"]
+    print(f"| {i + 1} | {' -> '.join(f'{x:.1f}' for x in sc['slopes_deg'])} | {sc['delay_ticks']} | {off[0]:.2f}, {off[1]:.2f} | {sc['ticks_out_of_frame']} | "
+          + " | ".join(cells) + f" | {missed} of {len(sc['changes_s']) * len(noises)} |")
+print()
 print("<!-- /camera -->")
 PY
 for f in EVALUATION.md deploy/evaluation-notes.md; do

@@ -7,6 +7,7 @@ set -euo pipefail
 source "$(dirname "${BASH_SOURCE[0]}")/common.sh"
 anticipate="$bin/anticipate"
 "$anticipate" evaluate --scenarios 40 --seed 1 --calibration-hours 2 --out "$work/ev" --report "$work/suite.md" > /dev/null
+"$anticipate" evaluate --scenarios 40 --seed 1 --calibration-hours 2 --regime stress --out "$work/stress" --report "$work/stress.md" > /dev/null
 "$anticipate" sweep --set perception.delay_ticks=5:200:5 --out "$work/sweep" > "$work/sweep.txt"
 "$anticipate" sweep --set perception.delay_ticks=90:110:1 --out "$work/fine" > "$work/fine.txt"
 mkdir -p docs/figures
@@ -18,6 +19,12 @@ cp "$work/sweep/sweep.png" docs/figures/sweep_delay.png
   cat "$work/suite.md"
   echo
   echo '![delay against false alarms](docs/figures/evaluation.png)'
+  echo
+  echo '## The stress regime'
+  echo
+  echo 'The same detectors on scenarios from harder ranges (`anticipate evaluate --regime stress`: consecutive planes only 3 degrees apart, perception noise to 0.1, learning rates 0.5 to 2, delays 10 to 130 ticks but at most 0.9 s, rates 50 to 200 Hz), calibrated on 2 h of change-free runs of the same ranges:'
+  echo
+  cat "$work/stress.md"
   echo
   echo '## The delay sweep'
   echo

@@ -38,7 +38,7 @@ pub struct EvaluateArgs {
     /// The ranges the scenarios are drawn from: `report` (the report's
     /// neighbourhood, EVALUATION.md's suite) or `stress` (planes 3 degrees
     /// apart, perception noise to 0.1, learning rates 0.5 to 2, delays 10
-    /// to 130 ticks, rates 50 to 200 Hz).
+    /// to 130 ticks but at most 0.9 s, rates 50 to 200 Hz).
     #[arg(long, value_name = "REGIME", default_value = "report")]
     pub regime: Regime,
 }

@@ -42,6 +42,10 @@ pub struct Config {
     pub regime: Regime,
 }
 
+/// The longest perception delay of the stress regime, s: within the
+/// anticipating loop's bound.
+pub const MAX_DELAY_S: f64 = 0.9;
+
 /// The ranges the suite's scenarios are drawn from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Regime {
@@ -51,8 +55,8 @@ pub enum Regime {
     #[default]
     Report,
     /// Harder: consecutive planes only 3 degrees apart, perception noise to
-    /// 0.1, learning rates 0.5 to 2, delays 10 to 130 ticks, rates 50 to
-    /// 200 Hz.
+    /// 0.1, learning rates 0.5 to 2, delays 10 to 130 ticks (at most
+    /// `MAX_DELAY_S`), rates 50 to 200 Hz.
     Stress,
 }
 
@@ -293,6 +297,12 @@ fn random_scenario(
         s.perception.delay_ticks = rng.random_range(10..=130);
         s.response.learning_rate = rng.random_range(0.5..=2.0);
         s.time.rate_hz = rng.random_range(50.0..=200.0f64).round();
+        // Within the loop's delay bound (0.97 s at the report's gains,
+        // EVALUATION.md's delay sweep): beyond it the anticipating loop
+        // diverges (the ball 10^39 m off at 112 ticks of 64 Hz, 1.75 s) and
+        // no detector has anything to find.
+        let bound = (MAX_DELAY_S * s.time.rate_hz).floor() as u64;
+        s.perception.delay_ticks = s.perception.delay_ticks.min(bound);
     }
     if let Some(noise) = camera_noise {
         // No draw of its own: the same scenarios as in the state mode.
