@@ -14,6 +14,16 @@ pub struct Scene {
     pub slopes_deg: Vec<f64>,
     /// The perception delay tau, ticks.
     pub delay_ticks: u64,
+    /// The rate, Hz.
+    pub rate_hz: f64,
+    /// The perception's noise (0 through the camera) and its seed (the
+    /// camera's too): with the slopes, tau and the changes the whole
+    /// scenario, to run again with `anticipate simulate`.
+    pub noise_std: f64,
+    /// The seed.
+    pub seed: u64,
+    /// The learning rate gamma.
+    pub learning_rate: f64,
     /// The changes of plane, s.
     pub changes_s: Vec<f64>,
     /// How far the ball got from the image centre, m: the largest |pos1|
@@ -34,6 +44,10 @@ pub(super) fn scene(s: &Scenario, rows: &[TraceRow], camera: Option<CameraCounts
     Scene {
         slopes_deg: s.world.segments.iter().map(|g| g.slope_deg).collect(),
         delay_ticks: s.perception.delay_ticks,
+        rate_hz: rate,
+        noise_std: s.perception.noise_std,
+        seed: s.perception.seed,
+        learning_rate: s.response.learning_rate,
         changes_s: rows
             .windows(2)
             .filter(|w| w[1].segment != w[0].segment)
