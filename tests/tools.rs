@@ -554,6 +554,55 @@ fn evaluate_and_sweep_write_their_results() {
         assert_eq!(recall, Some(found as f64 / changes as f64), "{name}");
     }
     assert!(ev.join("evaluation.png").exists());
+    assert_eq!(j["regime"], "report");
+    // The stress regime: its scenarios from the harder ranges, each delay
+    // within 0.9 s and the rates 50 to 200 Hz; a regime it does not know
+    // is refused naming it.
+    let st = tmp.path().join("stress");
+    let out = anticipate(&[
+        "evaluate",
+        "--scenarios",
+        "6",
+        "--calibration-hours",
+        "0.1",
+        "--regime",
+        "stress",
+        "--out",
+        st.to_str().unwrap_or_default(),
+    ]);
+    assert_success("evaluate --regime stress", &out);
+    let j = read_json(&st.join("evaluation.json"));
+    assert_eq!(j["regime"], "stress");
+    let per = j["per_scenario"].as_array().cloned().unwrap_or_default();
+    assert_eq!(per.len(), 6);
+    let rates: Vec<f64> = per.iter().filter_map(|s| s["rate_hz"].as_f64()).collect();
+    assert_eq!(rates.len(), 6);
+    for sc in &per {
+        let (rate, tau) = (
+            sc["rate_hz"].as_f64().unwrap_or(0.0),
+            sc["delay_ticks"].as_f64().unwrap_or(1e9),
+        );
+        assert!((50.0..=200.0).contains(&rate) && tau / rate <= 0.9, "{sc}");
+        let gamma = sc["learning_rate"].as_f64().unwrap_or(0.0);
+        assert!((0.5..=2.0).contains(&gamma), "{sc}");
+    }
+    assert!(
+        rates.iter().any(|r| *r != rates[0]),
+        "one rate for all: {rates:?}"
+    );
+    let bad = anticipate(&[
+        "evaluate",
+        "--regime",
+        "hard",
+        "--out",
+        st.to_str().unwrap_or_default(),
+    ]);
+    assert_eq!(code(&bad.status), 2, "{}", show(&bad));
+    assert!(
+        show(&bad).contains("\"hard\" is not a regime"),
+        "{}",
+        show(&bad)
+    );
     let sw = tmp.path().join("sw");
     let out = anticipate(&[
         "sweep",

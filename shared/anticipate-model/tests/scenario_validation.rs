@@ -143,3 +143,38 @@ fn a_source_needs_a_camera_ros_names_and_two_topics() {
     let s = Scenario::from_toml_str(&live, "live.toml").unwrap_or_else(|e| panic!("{e}"));
     assert!(s.source.is_some_and(|s| s.is_live()));
 }
+
+#[test]
+fn the_cameras_limits_and_its_search_must_be_positive() {
+    for (key, value, shown) in [
+        ("max_accel_m_s2", "0.0", "0"),
+        ("max_speed_m_s", "-3.0", "-3"),
+        ("search_speed_m_s", "0.0", "0"),
+        ("hold_s", "-0.5", "-0.5"),
+        ("max_accel_m_s2", "inf", "inf"),
+    ] {
+        assert_names(
+            &format!("[controller]\n{key} = {value}\n"),
+            &format!("controller.{key}"),
+            shown,
+        );
+    }
+    // Given, and at their defaults (none: unlimited), both are accepted.
+    for text in [
+        "[controller]\nmax_accel_m_s2 = 6.0\nmax_speed_m_s = 400.0\nhold_s = 0.0\nsearch_speed_m_s = 2.5\n",
+        "[controller]\nkp = 1.0\n",
+    ] {
+        assert!(Scenario::from_toml_str(text, "ok.toml").is_ok(), "{text}");
+    }
+}
+
+#[test]
+fn a_camera_bounds_the_v_an_event_needs_and_the_state_does_not() {
+    let plain = Scenario::from_toml_str("", "a.toml").map(|s| s.detector_params().v_min);
+    assert_eq!(plain.ok(), Some(0.0));
+    // A hundredth of a pixel of 0.03 m, and beta / T = 10 times that in
+    // velocity: (3e-4)^2 (1 + 100), ten times over.
+    let cam = Scenario::from_toml_str("[camera]\n", "b.toml").map(|s| s.detector_params().v_min);
+    let v = cam.unwrap_or(0.0);
+    assert!((v / 9.09e-5 - 1.0).abs() < 1e-9, "{v}");
+}

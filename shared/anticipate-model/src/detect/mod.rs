@@ -309,6 +309,47 @@ pub(crate) mod tests {
     }
 
     #[test]
+    fn below_v_min_nothing_fires_and_above_it_a_rise_still_does() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        // Noise a thousandth of the bound, with a tenfold jump in it: the
+        // plain peak-ratio fires on the jump, the bounded one does not.
+        let bounded = DetectorParams {
+            v_min: 1e-4,
+            ..params(Method::PeakRatio, 0.0)
+        };
+        let (mut plain, mut low) = (
+            Detector::new(params(Method::PeakRatio, 0.0)),
+            Detector::new(bounded),
+        );
+        let (mut fired_plain, mut fired_low) = (0, 0);
+        for k in 0..20_000 {
+            let jump = if (10_000..10_050).contains(&k) {
+                30.0
+            } else {
+                1.0
+            };
+            let v = jump * noise_v(&mut rng, 4, 1e-4);
+            fired_plain += usize::from(plain.step(v).event);
+            fired_low += usize::from(low.step(v).event);
+        }
+        assert!(
+            fired_plain >= 1 && fired_low == 0,
+            "{fired_plain} {fired_low}"
+        );
+        // A change that lifts V far above the bound is found by both.
+        let mut low = Detector::new(bounded);
+        let found = (0..20_000).any(|k| {
+            let v = if k < 10_000 {
+                noise_v(&mut rng, 4, 1e-4)
+            } else {
+                1e-2
+            };
+            low.step(v).event && k >= 10_000
+        });
+        assert!(found);
+    }
+
+    #[test]
     fn chi2_detector_keeps_its_false_alarm_rate_on_chi_square_noise() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
         let mut d = Detector::new(params(Method::Chi2, 0.0));
