@@ -29,8 +29,8 @@ impl Stage for Adaptive {
         let header = stage::received_keeping(x.header, FLAG_NOT_MEASURED);
         let sample = match x.percept().filter(|_| !stage::rejected(&x)) {
             // Without a measurement nothing is learnt: the last output again.
-            Some(_) if header.flags & FLAG_NOT_MEASURED != 0 => {
-                AdaptiveSample::new(header, &self.model.pause())
+            Some(p) if header.flags & FLAG_NOT_MEASURED != 0 => {
+                AdaptiveSample::new(header, &self.model.pause(&p))
             }
             Some(p) => AdaptiveSample::new(header, &self.model.step(&p)),
             // Never let a non-finite number into the state: hold the last output.

@@ -4,13 +4,11 @@
 //! each drive sample), the efference copy of a real robot. With a
 //! `[camera]` it delays what `ball-tracker` measured instead of x itself.
 
-use anticipate_contract::samples::PerceptSample;
-use anticipate_contract::samples::{DriveSample, FLAG_INPUT_REJECTED, Header, MeasuredSample};
-use anticipate_contract::samples::{FLAG_BALL_NOT_FOUND, FLAG_NOT_MEASURED};
-use anticipate_contract::samples::{control, state};
+use anticipate_contract::samples::{DriveSample, FLAG_BALL_NOT_FOUND, Header, MeasuredSample};
+use anticipate_contract::samples::{PerceptSample, control, state};
 use anticipate_ipc::ipc::{Flow, TransferError};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
-use anticipate_model::{CheckedPerception, Percept};
+use anticipate_model::{CheckedPerception, Percept, perception::Quality};
 
 /// Everything the delay line carries from tick to tick.
 #[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
@@ -44,8 +42,7 @@ impl Stage for Perception {
 
     fn input(&mut self, _: &Context, s: stage::In<Self>, _: &mut Out<Self>) -> Sent {
         let (h, x, u) = either::for_both!(s, s => (s.header, s.x, s.u_applied));
-        // The simulated drive is always measured; the tracker says.
-        let found = s.is_left() || h.flags & FLAG_BALL_NOT_FOUND == 0;
+        let found = s.is_left() || h.flags & FLAG_BALL_NOT_FOUND == 0; // (the tracker says)
         let k = h.tick;
         if !self.line.record(k, state(x), control(u), found) {
             eprintln!("delayed-perception: rejected input sample of tick {k} (non-finite number)");
@@ -62,19 +59,14 @@ impl Stage for Perception {
         // ahead as the delay allows (x_tau(k) needs only x(k - d)).
         let upto = if cx.realtime { h.tick } else { u64::MAX };
         while self.next <= upto.min(cx.last_tick) {
-            let (percept, bad, measured) = match self.line.percept(self.next) {
-                Some((q, quality)) => (
-                    *self.last_good.insert(q),
-                    quality.rejected,
-                    quality.measured,
-                ),
+            let (percept, quality) = match self.line.percept(self.next) {
+                Some((q, quality)) => (*self.last_good.insert(q), quality),
                 // Lock-step waits for the missing input; real time repeats
                 // the last good percept and says so.
                 None if !cx.realtime => break,
-                None => (self.last_good.unwrap_or_default(), true, true),
+                None => (self.last_good.unwrap_or_default(), Quality::MISSING),
             };
-            let flags = if bad { FLAG_INPUT_REJECTED } else { 0 }
-                | if measured { 0 } else { FLAG_NOT_MEASURED };
+            let flags = PerceptSample::flags_of(quality);
             let header = Header::new(self.next, h.origin_ns, h.received_ns, flags);
             out.0.send(PerceptSample::new(header, &percept))?;
             self.next += 1;

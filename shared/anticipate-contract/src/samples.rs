@@ -485,6 +485,13 @@ impl PerceptSample {
         }
     }
 
+    /// The header flags of a percept of this quality: `FLAG_INPUT_REJECTED`,
+    /// `FLAG_NOT_MEASURED`.
+    pub fn flags_of(q: anticipate_model::perception::Quality) -> u32 {
+        let rejected = if q.rejected { FLAG_INPUT_REJECTED } else { 0 };
+        rejected | if q.measured { 0 } else { FLAG_NOT_MEASURED }
+    }
+
     /// The model's percept, if every number is finite.
     pub fn percept(&self) -> Option<Percept> {
         (all_finite(&self.x_tau) && all_finite(&self.u_tau)).then(|| Percept {

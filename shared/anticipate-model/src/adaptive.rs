@@ -27,8 +27,9 @@ pub struct AdaptiveResponse<D = Ramp> {
     alpha: Params,
     /// The last output published (what a tick without a measurement holds).
     last: AdaptiveOutput,
-    /// Whether the last tick had no measurement (the next one re-starts y*).
-    paused: bool,
+    /// Consecutive ticks without a measurement so far (after
+    /// `detect::gated::RESTART_S` of them the next one restarts y*).
+    paused: u64,
 }
 
 impl<D: DriveModel> AdaptiveResponse<D> {
@@ -46,7 +47,7 @@ impl<D: DriveModel> AdaptiveResponse<D> {
                 alpha: Params::zeros(),
                 v: 0.0,
             },
-            paused: false,
+            paused: 0,
         }
     }
 
@@ -58,9 +59,9 @@ impl<D: DriveModel> AdaptiveResponse<D> {
     /// Consumes the percept of tick k: publishes y*(k), alpha(k), V(k) and
     /// advances to k + 1.
     pub fn step(&mut self, p: &Percept) -> AdaptiveOutput {
-        if std::mem::take(&mut self.paused) {
-            // The first measurement after a loss: y* starts again from it
-            // (what it coasted to says nothing of the drive).
+        if std::mem::take(&mut self.paused) as f64 * self.dt >= crate::detect::gated::RESTART_S {
+            // The first measurement after a long loss: y* starts again from
+            // it (what it coasted to says little of the drive by now).
             self.ystar = p.x_tau;
         }
         let e = self.ystar - p.x_tau;
@@ -82,10 +83,15 @@ impl<D: DriveModel> AdaptiveResponse<D> {
     }
 
     /// A tick whose x_tau is not a measurement (the ball lost): nothing is
-    /// learnt, the last output is held, and the next measured tick starts
-    /// y* again from its x_tau.
-    pub fn pause(&mut self) -> AdaptiveOutput {
-        self.paused = true;
+    /// learnt and the last output is held; y* coasts on the model with
+    /// alpha and u_tau (no correction), so that a gap of a few missed frames
+    /// resumes smoothly, and after a long one (`RESTART_S`) the next
+    /// measured tick starts y* again from its x_tau.
+    pub fn pause(&mut self, p: &Percept) -> AdaptiveOutput {
+        self.paused = self.paused.saturating_add(1);
+        let ystar_dot: State =
+            self.drive.f(&self.ystar) + self.drive.big_f(&self.ystar) * self.alpha + p.u_tau;
+        self.ystar += ystar_dot * self.dt;
         self.last
     }
 }
@@ -127,10 +133,17 @@ mod tests {
         }
         let alpha = r.alpha();
         for _ in 0..10 {
-            assert_eq!(r.pause(), last);
+            assert_eq!(r.pause(&p(1.5)), last);
             assert_eq!(r.alpha(), alpha);
         }
-        // The first measurement after: y* starts from it (V 0), then learns.
+        // After a short gap y* goes on from where it coasted (V not 0).
+        assert_ne!(r.step(&p(1.6)).v, 0.0);
+        // A long gap: the first measurement after it restarts y* (V 0),
+        // then it learns.
+        let last = r.step(&p(1.6));
+        for _ in 0..101 {
+            assert_eq!(r.pause(&p(1.5)), last);
+        }
         let out = r.step(&p(7.0));
         assert_eq!((out.ystar, out.v), (p(7.0).x_tau, 0.0));
         r.step(&p(7.5));

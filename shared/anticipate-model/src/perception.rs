@@ -116,9 +116,11 @@ pub struct CheckedPerception {
     rejected: TickRing<bool>,
     /// Which recent ticks were measurements (`Measurement`).
     measured: TickRing<bool>,
-    /// Consecutive ticks the ball has been found, once it was lost (None
-    /// before the first loss: the start counts as settled).
+    /// Consecutive ticks the ball has been found since a loss long enough
+    /// to need settling (None before the first: the start counts as settled).
     found_since_loss: Option<u64>,
+    /// Consecutive ticks without the ball, so far or in the last loss.
+    lost_run: u64,
     /// How many ticks a ball found again must stay found before its
     /// positions count as measured again.
     settle: u64,
@@ -138,6 +140,14 @@ pub struct Quality {
     pub measured: bool,
 }
 
+impl Quality {
+    /// A percept repeated in real time for one whose sources never came.
+    pub const MISSING: Quality = Quality {
+        rejected: true,
+        measured: true,
+    };
+}
+
 impl CheckedPerception {
     /// Wraps a delay line.
     pub fn new(line: DelayedPerception) -> Self {
@@ -149,14 +159,17 @@ impl CheckedPerception {
             rejected: TickRing::new(capacity),
             measured: TickRing::new(capacity),
             found_since_loss: None,
+            lost_run: 0,
             settle: 0,
             rejections: 0,
         }
     }
 
-    /// With a camera: a ball found again after a loss counts as measured
-    /// once it has been found for `ticks` ticks in a row after (its tracker's filter
-    /// restarted at rest and converges meanwhile).
+    /// With a camera: a ball found again after a loss of more than `ticks`
+    /// ticks counts as measured once it has been found for `ticks` ticks in
+    /// a row after (its tracker's filter, restarted at rest, converges
+    /// meanwhile). A shorter loss (a frame or two missed) needs none: the
+    /// filter's prediction bridges it and finds the ball where it looks.
     pub fn settling(mut self, ticks: u64) -> Self {
         self.settle = ticks;
         self
@@ -167,8 +180,16 @@ impl CheckedPerception {
     /// and the control u(k - 1) it applied to get there. Returns false when
     /// either holds a non-finite number (the sample is then rejected).
     pub fn record(&mut self, tick: u64, x: State, u_applied: Control, found: bool) -> bool {
+        let was_lost = self.lost_run;
+        self.lost_run = if found {
+            0
+        } else {
+            self.lost_run.saturating_add(1)
+        };
         let streak = match (found, self.found_since_loss) {
-            (false, _) => Some(0),
+            (false, n) => n,
+            // The first frame with the ball after a long loss starts the settling.
+            (true, _) if was_lost > self.settle => Some(1),
             (true, n) => n.map(|n| n.saturating_add(1)),
         };
         self.found_since_loss = streak;
@@ -242,10 +263,11 @@ mod tests {
     #[test]
     fn a_percept_of_a_frame_without_the_ball_or_settling_after_it_is_not_measured() {
         let mut p = CheckedPerception::new(DelayedPerception::new(2, 0.0, 1)).settling(3);
-        // Found at 0..5, lost at 5 and 6, found again from 7: ticks 7, 8, 9
-        // settle, 10 on are measured. The start counts as settled.
-        let found = |k: u64| !(5..7).contains(&k);
-        let measured: Vec<bool> = (0..14u64)
+        // Found at 0..5, lost at 5 and 6 (shorter than the settling: none
+        // after), found, lost at 9..13 (longer), found again from 13: ticks
+        // 13, 14, 15 settle, 16 on are measured. The start counts as settled.
+        let found = |k: u64| !(5..7).contains(&k) && !(9..13).contains(&k);
+        let measured: Vec<bool> = (0..20u64)
             .map(|k| {
                 p.record(k, State::zeros(), Control::zeros(), found(k));
                 let (_, q) = p.percept(k).unwrap_or_else(|| panic!("tick {k}"));
@@ -254,10 +276,10 @@ mod tests {
             })
             .collect();
         // Percept k is made of tick k - 2.
-        let want: Vec<bool> = (0..14u64)
+        let want: Vec<bool> = (0..20u64)
             .map(|k| {
                 let src = k.saturating_sub(2);
-                !(5..10).contains(&src)
+                !(5..7).contains(&src) && !(9..16).contains(&src)
             })
             .collect();
         assert_eq!(measured, want);

@@ -157,7 +157,7 @@ impl ReferenceLoop {
         // pipeline's stages do on a percept flagged FLAG_NOT_MEASURED).
         let a = match q.measured {
             true => self.adaptive.step(&p),
-            false => self.adaptive.pause(),
+            false => self.adaptive.pause(&p),
         };
         let (y, u) = self.control.step(&p.x_tau, q.measured, &a.ystar, &a.alpha);
         let det = self.detector.step(a.v, q.measured);

@@ -1,19 +1,25 @@
 //! The detector as the loop runs it: only on V of measured ticks. A tick
 //! whose x_tau is not a measurement (the ball lost, `Quality::measured`)
-//! neither fires nor enters the statistic, and the first measured tick
-//! after such ticks starts the detector again as at the run's start (the
-//! learning restarts from a re-synchronised y*, whose transient is not a
-//! change of the drive).
+//! neither fires nor enters the statistic; after `RESTART_S` or more of
+//! such ticks the first measured one starts the detector again as at the
+//! run's start (the learning restarts from a re-synchronised y*, whose
+//! transient is not a change of the drive). A shorter gap (frames a live
+//! camera missed) only pauses it: a detector restarted at every missed
+//! frame would spend the run warming up.
 
 use super::{Detector, DetectorOutput, DetectorParams, QUIET};
 use serde::{Deserialize, Serialize};
+
+/// Ticks without a measurement after which the detector starts afresh, s.
+pub const RESTART_S: f64 = 1.0;
 
 /// A `Detector` that pauses without a measurement.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Gated {
     params: DetectorParams,
     detector: Detector,
-    paused: bool,
+    /// Consecutive ticks without a measurement so far.
+    paused: u64,
 }
 
 impl Gated {
@@ -22,17 +28,17 @@ impl Gated {
         Self {
             params,
             detector: Detector::new(params),
-            paused: false,
+            paused: 0,
         }
     }
 
     /// V(k), and whether x_tau(k) was a measurement.
     pub fn step(&mut self, v: f64, measured: bool) -> DetectorOutput {
         if !measured {
-            self.paused = true;
+            self.paused = self.paused.saturating_add(1);
             return QUIET;
         }
-        if std::mem::take(&mut self.paused) {
+        if std::mem::take(&mut self.paused) as f64 >= RESTART_S * self.params.rate_hz {
             self.detector = Detector::new(self.params);
         }
         self.detector.step(v)
@@ -63,9 +69,19 @@ mod tests {
             let v = 1.0 + 0.01 * f64::from(k % 3);
             assert_eq!(d.step(v, true), plain.step(v));
         }
-        // A huge V without a measurement: no event, b 0.
+        // A short gap (under RESTART_S): no event, b 0, and it goes on as
+        // the plain detector does without those ticks.
         let out = d.step(1e9, false);
         assert!(!out.event && out.b == 0.0);
+        for k in 0..5 {
+            let v = 1.0 + 0.01 * f64::from(k % 3);
+            assert_eq!(d.step(v, true), plain.step(v));
+        }
+        // A huge V for a second without a measurement: no event, b 0.
+        for _ in 0..100 {
+            let out = d.step(1e9, false);
+            assert!(!out.event && out.b == 0.0);
+        }
         // Then a fresh start: its window fills again before any b.
         let mut fresh = Detector::new(p);
         for k in 0..30 {

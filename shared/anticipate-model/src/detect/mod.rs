@@ -7,7 +7,7 @@
 mod bocpd;
 mod chi2;
 mod cusum;
-mod gated;
+pub mod gated;
 mod page_hinkley;
 mod paper;
 pub mod peak_ratio;
