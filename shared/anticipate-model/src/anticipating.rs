@@ -40,6 +40,11 @@ impl<D: DriveModel> AnticipatingResponse<D> {
         self.y
     }
 
+    /// The period, s.
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
     /// The perception delay d, ticks.
     pub fn delay(&self) -> u64 {
         self.delay

@@ -106,8 +106,6 @@ pub struct CameraControl {
     pub limits: CameraLimits,
     /// What it does without the ball.
     pub search: Search,
-    /// The period, s.
-    pub dt: f64,
     /// The camera's velocity by the controller's account (m/s per axis).
     camera_vel: [f64; 2],
     /// The controls sent for the last d + 1 ticks (for `resync`).
@@ -158,7 +156,6 @@ impl CameraControl {
         anticipation: bool,
         limits: CameraLimits,
         search: Search,
-        dt: f64,
     ) -> Self {
         let delay = response.delay();
         Self {
@@ -167,7 +164,6 @@ impl CameraControl {
             anticipation,
             limits,
             search,
-            dt,
             camera_vel: [0.0; 2],
             sent: TickRing::new(usize::try_from(delay.saturating_add(1)).unwrap_or(usize::MAX)),
             lost_for: None,
@@ -186,8 +182,11 @@ impl CameraControl {
         ystar: &State,
         alpha: &Params,
     ) -> (State, Control) {
-        let k = self.response.tick();
-        let d = self.response.delay();
+        let (k, d, dt) = (
+            self.response.tick(),
+            self.response.delay(),
+            self.response.dt(),
+        );
         let (sent, zero) = (&self.sent, Control::zeros());
         if let (true, Some((t, prev))) = (measured, self.last_measured)
             && t + 1 == k
@@ -198,7 +197,7 @@ impl CameraControl {
                 .and_then(|j| sent.get(j))
                 .unwrap_or(zero);
             self.accel
-                .add([x_tau[0] - prev[0], x_tau[1] - prev[1]], &u, self.dt);
+                .add([x_tau[0] - prev[0], x_tau[1] - prev[1]], &u, dt);
         }
         // While lost the controller believes the ball does what the
         // measurements last showed.
@@ -239,10 +238,10 @@ impl CameraControl {
                 self.controller.control(&aim, &believed)
             }
         };
-        let u = self.limits.limit(u, self.camera_vel, self.dt);
+        let u = self.limits.limit(u, self.camera_vel, dt);
         for i in 0..2 {
             // As the world integrates the camera (cddot = -u).
-            self.camera_vel[i] += -u[i] * self.dt;
+            self.camera_vel[i] += -u[i] * dt;
         }
         self.sent.insert(k, u);
         match self.lost_for {
@@ -355,7 +354,6 @@ mod tests {
             true,
             CameraLimits::default(),
             search,
-            0.01,
         )
     }
 

@@ -114,7 +114,7 @@ pub struct CheckedPerception {
     held_u: Control,
     /// Which recent ticks of the world were rejected.
     rejected: TickRing<bool>,
-    /// Which recent ticks were measurements (`Measurement`).
+    /// Which recent ticks were measurements (`Quality::measured`).
     measured: TickRing<bool>,
     /// Consecutive ticks the ball has been found since a loss long enough
     /// to need settling (None before the first: the start counts as settled).
@@ -134,8 +134,8 @@ pub struct Quality {
     /// Made of a rejected (non-finite) sample: the stages hold their output.
     pub rejected: bool,
     /// x_tau(k) is a measurement: false when the tracker had not found the
-    /// ball in the frame of tick k - d, or had found it again within the
-    /// `settle` ticks before. The learning, the detector and the anticipating
+    /// ball in the frame of tick k - d, or, after a loss longer than
+    /// `settle` ticks, had found it again within the `settle` ticks before. The learning, the detector and the anticipating
     /// response's coupling pause on it, and the controller searches.
     pub measured: bool,
 }

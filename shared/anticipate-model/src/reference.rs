@@ -85,7 +85,7 @@ impl CameraControl {
             max_speed: c.max_speed_m_s,
         };
         let pd = PdController { kp: c.kp, kd: c.kd };
-        CameraControl::new(response, pd, c.anticipation, limits, search, s.dt())
+        CameraControl::new(response, pd, c.anticipation, limits, search)
     }
 }
 

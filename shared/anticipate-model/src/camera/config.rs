@@ -207,8 +207,9 @@ impl TrackerConfig {
     /// How many frames the alpha-beta filter takes, restarted at rest on a
     /// ball found again, to bring its error down a thousandfold: ln 1e-3
     /// over the log of its error dynamics' largest root (z^2 - (2 - alpha -
-    /// beta) z + (1 - alpha)), at least 1 (20 at the defaults). Until then
-    /// the loop does not take what it says for a measurement.
+    /// beta) z + (1 - alpha)), at least 1 (20 at the defaults). After a loss
+    /// longer than this, the loop does not take what it says for a
+    /// measurement until then (`CheckedPerception::settling`).
     pub fn settle_ticks(&self) -> u64 {
         let (a, b) = (self.alpha, self.beta);
         let (p, q) = (2.0 - a - b, 1.0 - a);

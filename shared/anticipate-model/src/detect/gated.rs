@@ -13,6 +13,12 @@ use serde::{Deserialize, Serialize};
 /// Ticks without a measurement after which the detector starts afresh, s.
 pub const RESTART_S: f64 = 1.0;
 
+/// `RESTART_S` in ticks of `dt` s: the one rule of the detector and of the
+/// adaptive response (`AdaptiveResponse::pause`), at least 1.
+pub fn restart_ticks(dt: f64) -> u64 {
+    ((RESTART_S / dt).round() as u64).max(1)
+}
+
 /// A `Detector` that pauses without a measurement.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Gated {
@@ -38,7 +44,7 @@ impl Gated {
             self.paused = self.paused.saturating_add(1);
             return QUIET;
         }
-        if std::mem::take(&mut self.paused) as f64 >= RESTART_S * self.params.rate_hz {
+        if std::mem::take(&mut self.paused) >= restart_ticks(1.0 / self.params.rate_hz) {
             self.detector = Detector::new(self.params);
         }
         self.detector.step(v)

@@ -170,12 +170,20 @@ impl Alarm {
 }
 
 /// The events a detector whose state does not depend on its threshold
-/// (`bocpd`) reports over its statistic `b`, for any threshold: what
+/// (`bocpd`, `peak-ratio`) reports over its statistic `b` of the V stream
+/// `v`, for any threshold, with its `v_min` (`Alarm::check_v`): what
 /// `anticipate evaluate` calibrates with, without running it again.
-pub fn events_over(b: &[f64], threshold: f64, refractory_ticks: u64) -> Vec<u64> {
-    let mut alarm = Alarm::new(refractory_ticks);
-    (0..b.len() as u64)
-        .filter(|&k| alarm.check(k, b[k as usize] > threshold))
+pub fn events_over(
+    b: &[f64],
+    v: &[f64],
+    threshold: f64,
+    refractory_ticks: u64,
+    v_min: f64,
+) -> Vec<u64> {
+    let mut alarm = Alarm::new(refractory_ticks).needing(v_min);
+    (0..b.len().min(v.len()))
+        .filter(|&k| alarm.check_v(k as u64, b[k] > threshold, v[k]))
+        .map(|k| k as u64)
         .collect()
 }
 
@@ -311,8 +319,9 @@ pub(crate) mod tests {
     #[test]
     fn below_v_min_nothing_fires_and_above_it_a_rise_still_does() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
-        // Noise a thousandth of the bound, with a tenfold jump in it: the
-        // plain peak-ratio fires on the jump, the bounded one does not.
+        // Noise about a five-thousandth of the bound, with a thirtyfold
+        // jump in it: the plain peak-ratio fires on the jump, the bounded
+        // one does not.
         let bounded = DetectorParams {
             v_min: 1e-4,
             ..params(Method::PeakRatio, 0.0)
@@ -336,7 +345,7 @@ pub(crate) mod tests {
             fired_plain >= 1 && fired_low == 0,
             "{fired_plain} {fired_low}"
         );
-        // A change that lifts V far above the bound is found by both.
+        // A change that lifts V far above the bound is still found.
         let mut low = Detector::new(bounded);
         let found = (0..20_000).any(|k| {
             let v = if k < 10_000 {

@@ -250,18 +250,8 @@ fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
         v_min: s.v_min,
         ..p
     };
-    // A precomputed statistic fires only where V is above `v_min`, as
-    // `Alarm::check_v` has it.
     let over = |b: &[f64], threshold: f64| {
-        let gated: Vec<f64> = b
-            .iter()
-            .zip(&s.v)
-            .map(|(b, v)| match p.v_min <= 0.0 || *v > p.v_min {
-                true => *b,
-                false => f64::NEG_INFINITY,
-            })
-            .collect();
-        detect::events_over(&gated, threshold, p.refractory_ticks)
+        detect::events_over(b, &s.v, threshold, p.refractory_ticks, p.v_min)
     };
     match p.method {
         Method::Bocpd => return over(&s.bocpd, p.threshold),
