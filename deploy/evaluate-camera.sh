@@ -60,7 +60,7 @@ print("|---|---|---|---|---|---|---|")
 def rows(name, label):
     d = json.load(open(f"{w}/{name}/evaluation.json"))
     for r in d["results"]:
-        if r["method"] in ("peak-ratio (ours, set to the rate)", "paper (b = 3, the report's)", "cusum (calibrated)"):
+        if r["method"] in ("peak-ratio (ours, set to the rate)", "smooth-peak-ratio (ours, calibrated)", "paper (b = 3, the report's)", "cusum (calibrated)"):
             f = lambda v, d=3: "-" if v is None else f"{v:.{d}f}"   # null: nothing found to take a delay of
             ci = lambda c: f"{f(c['value'])} [{f(c['lo'])}, {f(c['hi'])}]"
             print(f"| {label} | {r['method']} | {ci(r['recall'])} | {ci(r['false_alarms_per_hour_suite'])} | {f(r['false_alarms_per_hour_change_free'], 2)} | {ci(r['median_delay_s'])} | {f(r['p95_delay_s'])} |")

@@ -275,6 +275,7 @@ fn lockstep_with_the_other_detectors_is_byte_identical_to_simulate() {
     let tmp = tempdir();
     for (method, extra) in [
         ("peak-ratio", ""),
+        ("smooth-peak-ratio", "false_alarms_per_hour = 9.3\n"),
         ("chi2", ""),
         ("bocpd", "threshold = 0.9\n"),
     ] {

@@ -138,11 +138,22 @@ fn a_ros2_robot_closes_the_loop_live_and_hears_both_changes_within_tau_plus_10_t
     assert_eq!(changes.len(), 2, "{said}");
     let events = r["events"].as_array().cloned().unwrap_or_default();
     let tau = 65.0;
+    // Which image an event's tick answered, bounded from above twice: its
+    // stamp is its tick's image arrival (on this host's clock: the robot's
+    // lateness and the transport's added), and the image the freshest
+    // control answered when it was heard is that tick's or a later one's
+    // (the event's path's lateness added), but for the one tick the
+    // control may trail the event by. A loaded host delays one or the
+    // other by tens of ms (a stall lost 196 frames once and the arrival
+    // stamp put a tau + 5 event beyond tau + 10).
+    let image = |e: &serde_json::Value| match stamp(&e[3]) {
+        0 => stamp(&e[0]),
+        answered => stamp(&e[0]).min(answered + 10_000_000),
+    };
     for (i, change) in changes.iter().enumerate() {
-        // The event stamped (its tick's image arrival, on this host's
-        // clock) after the change and within tau + 10 periods of it.
+        // The event after the change and within tau + 10 periods of it.
         let found = events.iter().find(|e| {
-            let ticks = (stamp(&e[0]) as f64 - *change as f64) / 1e7;
+            let ticks = (image(e) as f64 - *change as f64) / 1e7;
             (0.0..=tau + 10.0 + 0.5).contains(&ticks)
         });
         let Some(e) = found else {

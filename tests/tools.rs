@@ -502,8 +502,15 @@ fn evaluate_and_sweep_write_their_results() {
         .iter()
         .map(|r| r["method"].as_str().unwrap_or_default().to_owned())
         .collect();
-    assert_eq!(names.len(), 9, "{names:?}");
-    for peer in ["peak-ratio", "chi2", "cusum", "page-hinkley", "bocpd"] {
+    assert_eq!(names.len(), 11, "{names:?}");
+    for peer in [
+        "peak-ratio",
+        "smooth-peak-ratio",
+        "chi2",
+        "cusum",
+        "page-hinkley",
+        "bocpd",
+    ] {
         assert!(
             names.iter().any(|n| n.starts_with(peer)),
             "{peer}: {names:?}"

@@ -13,7 +13,8 @@ on the wall clock (sensor-data QoS, as camera drivers do). It listens to the con
 It starts once the camera topic has a subscriber, then runs --duration-s;
 at the end it writes to OUT one JSON object: the changes of plane (tick,
 the stamp of the first frame on the new plane), the events heard (stamp,
-when heard, vector), the frames published, the controls heard, the steps
+when heard, vector, the stamp of the image the freshest control answered
+when it was heard), the frames published, the controls heard, the steps
 made without the control of the frame before (it came too late), the
 frames the robot itself published more than 2 ms late and the worst, the largest
 offset of the ball from the image centre (m) and the stamp of the last
@@ -168,7 +169,8 @@ def main():
 
     def on_event(m):
         s = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        events.append([s, time.time_ns(), [m.vector.x, m.vector.y, m.vector.z]])
+        heard = [m.vector.x, m.vector.y, m.vector.z]
+        events.append([s, time.time_ns(), heard, answered[0] or 0])
 
     node.create_subscription(Vector3Stamped, a.control, on_control, reliable)
     node.create_subscription(Vector3Stamped, a.events, on_event, reliable)

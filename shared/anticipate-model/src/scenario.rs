@@ -117,14 +117,15 @@ pub struct DetectorConfig {
     /// `cusum`; lambda for `page-hinkley`; -log10(1 - P) for `bocpd`;
     /// unused by `chi2`.
     pub threshold: f64,
-    /// Which detector: `paper` (default), `peak-ratio`, `chi2`, `cusum`,
-    /// `page-hinkley` or `bocpd`.
+    /// Which detector: `paper` (default), `peak-ratio`, `smooth-peak-ratio`,
+    /// `chi2`, `cusum`, `page-hinkley` or `bocpd`.
     pub method: crate::detect::Method,
-    /// False alarms per hour `peak-ratio` and `chi2` keep to, > 0 (default 1).
+    /// False alarms per hour `peak-ratio` and `chi2` keep to, > 0 (default 1);
+    /// `smooth-peak-ratio`'s setting, to be calibrated (docs/detection.md).
     pub false_alarms_per_hour: f64,
     /// s after an event in which no other is reported, >= 0 (default 1; not for `paper`).
     pub refractory_s: f64,
-    /// `peak-ratio`: s of past V whose maximum V is compared with, ending
+    /// The peak-ratios: s of past V whose maximum V is compared with, ending
     /// 0.3 s before the tick; at least 4 samples (default 4). Keep it longer than the
     /// learning transient's half-period pi / sqrt(learning_rate - 1/4)
     /// (3.6 s at the default learning rate).

@@ -226,6 +226,8 @@ pub fn evaluation_chart(
             RGBColor(128, 128, 128),
             RED,
             RGBColor(255, 140, 0),
+            RGBColor(148, 0, 211),
+            RGBColor(255, 105, 180),
             BLUE,
             CYAN,
             GREEN,

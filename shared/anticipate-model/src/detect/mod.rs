@@ -1,6 +1,6 @@
 //! Change detectors on the prediction-error stream V: the report's rule
-//! (`paper`), our two calibrated detectors (`peak_ratio`, recommended, and
-//! `chi2`) and three standard peers (`cusum`, `page_hinkley`, `bocpd`), one
+//! (`paper`), our calibrated detectors (`peak_ratio`, recommended, its
+//! `smooth-peak-ratio` for heavy noise, and `chi2`) and three standard peers (`cusum`, `page_hinkley`, `bocpd`), one
 //! file each. All but `bocpd` are O(1) per tick (amortised); none allocates
 //! after construction. `Detector` holds any of them, one variant per method.
 
@@ -52,17 +52,21 @@ pub enum Method {
     Bocpd,
     /// Ours: V against its own peak over the last seconds, at a set false-alarm rate.
     PeakRatio,
+    /// Ours: the mean of V over 0.15 s against its own peak, for heavy noise
+    /// and small changes; meant to be calibrated (`peak_ratio::SMOOTH_S`).
+    SmoothPeakRatio,
 }
 
 impl Method {
     /// Every method, for evaluations.
-    pub const ALL: [Method; 6] = [
+    pub const ALL: [Method; 7] = [
         Method::Paper,
         Method::Chi2,
         Method::Cusum,
         Method::PageHinkley,
         Method::Bocpd,
         Method::PeakRatio,
+        Method::SmoothPeakRatio,
     ];
 
     /// The name used in scenario files.
@@ -74,6 +78,7 @@ impl Method {
             Method::PageHinkley => "page-hinkley",
             Method::Bocpd => "bocpd",
             Method::PeakRatio => "peak-ratio",
+            Method::SmoothPeakRatio => "smooth-peak-ratio",
         }
     }
 }
@@ -86,17 +91,17 @@ pub struct DetectorParams {
     /// Window of past V values, samples (>= 2).
     pub window: usize,
     /// paper: b_event; cusum: h; page-hinkley: lambda (all in units of the
-    /// window's standard deviation); bocpd: -log10(1 - P). chi2 and
-    /// peak-ratio ignore it.
+    /// window's standard deviation); bocpd: -log10(1 - P). chi2 and the
+    /// peak-ratios ignore it.
     pub threshold: f64,
-    /// chi2 and peak-ratio: the false-alarm rate to keep, per hour of run.
+    /// chi2 and the peak-ratios: the false-alarm rate to keep, per hour of run.
     pub false_alarms_per_hour: f64,
     /// Ticks after an event during which no other is reported (not for paper).
     pub refractory_ticks: u64,
-    /// Sampling rate, Hz (chi2 and peak-ratio turn the hourly rate into a per-tick one).
+    /// Sampling rate, Hz (chi2 and the peak-ratios turn the hourly rate into a per-tick one).
     pub rate_hz: f64,
-    /// peak-ratio: samples of the hold whose maximum V is compared with
-    /// (at least `peak_ratio::MIN_HOLD`, 4).
+    /// The peak-ratios: samples of the hold whose maximum V is compared with
+    /// (at least `peak_ratio::MIN_HOLD`, 4, and one smooth-peak-ratio scale).
     pub hold: usize,
     /// V at or below this never makes an event (0: no bound; not `paper`,
     /// the report's rule). With a camera `Scenario::detector_params` sets it
@@ -108,7 +113,7 @@ pub struct DetectorParams {
 impl DetectorParams {
     /// The level of b above which an event fires (|b| for `paper`): the
     /// threshold for the methods that take one, and the one implied by the
-    /// false-alarm rate for `chi2` (-log10 p) and `peak-ratio` (log10 r).
+    /// false-alarm rate for `chi2` (-log10 p) and the peak-ratios (log10 r).
     pub fn b_threshold(&self) -> f64 {
         match self.method {
             Method::Chi2 => -(self.false_alarms_per_hour / (3600.0 * self.rate_hz))
@@ -117,6 +122,11 @@ impl DetectorParams {
             Method::PeakRatio => {
                 peak_ratio::threshold_for(self.hold, self.rate_hz, self.false_alarms_per_hour)
             }
+            Method::SmoothPeakRatio => peak_ratio::smooth_threshold_for(
+                self.hold,
+                self.rate_hz,
+                self.false_alarms_per_hour,
+            ),
             Method::Paper | Method::Cusum | Method::PageHinkley | Method::Bocpd => self.threshold,
         }
     }
@@ -170,7 +180,7 @@ impl Alarm {
 }
 
 /// The events a detector whose state does not depend on its threshold
-/// (`bocpd`, `peak-ratio`) reports over its statistic `b` of the V stream
+/// (`bocpd`, the peak-ratios) reports over its statistic `b` of the V stream
 /// `v`, for any threshold, with its `v_min` (`Alarm::check_v`): what
 /// `anticipate evaluate` calibrates with, without running it again.
 pub fn events_over(
@@ -218,6 +228,15 @@ impl Detector {
             Method::Bocpd => Detector::Bocpd(Box::new(BocpdDetector::new(p))),
             Method::PeakRatio => Detector::PeakRatio(
                 PeakRatioDetector::new(
+                    p.hold,
+                    p.rate_hz,
+                    p.false_alarms_per_hour,
+                    p.refractory_ticks,
+                )
+                .needing(p.v_min),
+            ),
+            Method::SmoothPeakRatio => Detector::PeakRatio(
+                PeakRatioDetector::smooth(
                     p.hold,
                     p.rate_hz,
                     p.false_alarms_per_hour,
@@ -410,6 +429,7 @@ pub(crate) mod tests {
             (Method::PageHinkley, 10.0),
             (Method::Bocpd, 5.0),
             (Method::PeakRatio, 0.0),
+            (Method::SmoothPeakRatio, 0.0),
         ] {
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
             let mut d = Detector::new(params(m, th));

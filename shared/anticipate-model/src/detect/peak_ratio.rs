@@ -51,6 +51,21 @@
 //! components, none with four, 4.35 with one (`cargo run --release -p
 //! anticipation --example peak_ratio_rate`).
 //!
+//! **`smooth-peak-ratio`** is the same ratio of one scale only, the mean
+//! of V over `SMOOTH_S` (0.15 s) against the maximum of such means over
+//! the hold: its noise is a fraction of the single sample's, so a change
+//! whose V rises by half again, too little for the single sample's
+//! threshold, clears its own, at up to 0.15 s more delay on a large jump.
+//! Its model takes V's four Gaussian components as they are (each sample
+//! Gamma(2), the mean of L of them Gamma(2L)) rather than the bound of two,
+//! since a bound loose by the power L would leave it blind: the record
+//! probability of Gamma(2L) over the hold's floor(n / L) disjoint means.
+//! On V it is conservative (the hold's overlapping means lie above the
+//! disjoint ones; V's samples, correlated over 0.15 s, pull the other way):
+//! on the evaluation's change-free runs a setting of 9 to 25 keeps 1 false
+//! alarm an hour, so the detector is meant to be calibrated on change-free
+//! runs (`anticipate evaluate` does: EVALUATION.md, the stress regime).
+//!
 //! **Its assumption** is the shape of the learning transient: the hold
 //! (`detector.hold_s`, 4 s) must outlast the half-period pi / omega between
 //! the transient's peaks of V, or a later peak of the same transient is
@@ -68,6 +83,13 @@ pub const V_FLOOR: f64 = 1e-20;
 const SCALES: [usize; 2] = [1, 4];
 /// The shortest hold, samples: one block of the longest scale.
 pub const MIN_HOLD: usize = SCALES[1];
+/// `smooth-peak-ratio`'s one scale, s.
+pub const SMOOTH_S: f64 = 0.15;
+
+/// `smooth-peak-ratio`'s scale at `rate_hz`, samples (at least one).
+pub fn smooth_len(rate_hz: f64) -> usize {
+    ((SMOOTH_S * rate_hz).round() as usize).max(1)
+}
 
 /// P(X > r max(Y_1..Y_m)) for independent unit exponentials:
 /// m! Gamma(r + 1) / Gamma(m + r + 1).
@@ -78,17 +100,41 @@ fn exponential_record(m: usize, r: f64) -> f64 {
 }
 
 /// P(X > r max(Y_1..Y_m)) for independent Gamma(4) variables (the sum of
-/// four exponentials): Simpson's rule over the density of the maximum,
-/// m F(y)^(m-1) f(y), times P(X > r y). 1 when there is nothing to exceed.
+/// four exponentials).
 fn gamma4_record(m: usize, r: f64) -> f64 {
+    gamma_record(4, m, r)
+}
+
+/// P(X > r max(Y_1..Y_m)) for independent Gamma(`shape`) variables (the
+/// sum of `shape` exponentials): Simpson's rule over the density of the
+/// maximum, m F(y)^(m-1) f(y), times P(X > r y). 1 when there is nothing to
+/// exceed.
+fn gamma_record(shape: usize, m: usize, r: f64) -> f64 {
     if m == 0 {
         return 1.0;
     }
     let m = m as f64;
-    // Gamma(4): survival e^-y (1 + y + y^2/2 + y^3/6), density y^3 e^-y / 6.
-    let survival = |y: f64| (-y).exp() * (1.0 + y + y * y / 2.0 + y * y * y / 6.0);
-    let density = |y: f64| y * y * y * (-y).exp() / 6.0;
-    let (n, top) = (4000, 60.0 + 2.0 * m.ln());
+    // Gamma(k): survival e^-y sum_{j<k} y^j / j!, density y^(k-1) e^-y / (k-1)!.
+    let survival = |y: f64| {
+        let (mut term, mut sum) = (1.0, 0.0);
+        for j in 0..shape {
+            if j > 0 {
+                term *= y / j as f64;
+            }
+            sum += term;
+        }
+        (-y).exp() * sum
+    };
+    let density = |y: f64| {
+        let mut term = (-y).exp();
+        for j in 1..shape {
+            term *= y / j as f64;
+        }
+        term
+    };
+    // The mass of Gamma(k) lies within k + 12 sqrt(k) (60 for k = 4).
+    let spread = (shape as f64 - 4.0).max(0.0);
+    let (n, top) = (4000, 60.0 + 2.0 * m.ln() + spread + 12.0 * spread.sqrt());
     let h = top / n as f64;
     let integrand = |i: usize| {
         let x = i as f64 * h;
@@ -121,16 +167,21 @@ pub fn false_alarm_probability(n: usize, r: f64) -> f64 {
 
 /// The ratio r at which `false_alarm_probability(n, r)` is `p`.
 pub fn record_ratio(n: usize, p: f64) -> f64 {
+    ratio_at(p, |r| false_alarm_probability(n, r))
+}
+
+/// The r at which the decreasing `probability(r)` is `p`.
+fn ratio_at(p: f64, probability: impl Fn(f64) -> f64) -> f64 {
     let p = p.clamp(1e-300, 1.0);
-    // The probability falls from 2 at r = 0; bracket, then bisect.
+    // The probability falls from 1 or 2 at r = 0; bracket, then bisect.
     let (mut lo, mut hi) = (0.0, 1.0);
-    while false_alarm_probability(n, hi) > p && hi < 1e6 {
+    while probability(hi) > p && hi < 1e6 {
         lo = hi;
         hi *= 2.0;
     }
     for _ in 0..60 {
         let mid = 0.5 * (lo + hi);
-        if false_alarm_probability(n, mid) > p {
+        if probability(mid) > p {
             lo = mid;
         } else {
             hi = mid;
@@ -147,6 +198,17 @@ pub fn threshold_for(hold_len: usize, rate_hz: f64, false_alarms_per_hour: f64) 
         false_alarms_per_hour / (3600.0 * rate_hz),
     )
     .log10()
+}
+
+/// `smooth-peak-ratio`'s threshold on b, log10 r: a hold of `hold_len`
+/// samples (at least one scale) at `rate_hz`, a set rate of
+/// `false_alarms_per_hour`, the Gamma(2L) record over the hold's disjoint
+/// means of L samples.
+pub fn smooth_threshold_for(hold_len: usize, rate_hz: f64, false_alarms_per_hour: f64) -> f64 {
+    let len = smooth_len(rate_hz);
+    let blocks = hold_len.max(len) / len;
+    let p = false_alarms_per_hour / (3600.0 * rate_hz);
+    ratio_at(p, |r| gamma_record(2 * len, blocks, r)).log10()
 }
 
 /// One scale: the mean of the last `len` samples against its maximum over the hold.
@@ -221,15 +283,39 @@ impl PeakRatioDetector {
         refractory_ticks: u64,
     ) -> Self {
         let hold_len = hold_len.max(MIN_HOLD);
+        let threshold = threshold_for(hold_len, rate_hz, false_alarms_per_hour);
+        Self::of_scales(&SCALES, hold_len, rate_hz, threshold, refractory_ticks)
+    }
+
+    /// `smooth-peak-ratio`: the one scale of `SMOOTH_S`, its own threshold.
+    pub fn smooth(
+        hold_len: usize,
+        rate_hz: f64,
+        false_alarms_per_hour: f64,
+        refractory_ticks: u64,
+    ) -> Self {
+        let len = smooth_len(rate_hz);
+        let hold_len = hold_len.max(len);
+        let threshold = smooth_threshold_for(hold_len, rate_hz, false_alarms_per_hour);
+        Self::of_scales(&[len], hold_len, rate_hz, threshold, refractory_ticks)
+    }
+
+    fn of_scales(
+        scales: &[usize],
+        hold_len: usize,
+        rate_hz: f64,
+        threshold: f64,
+        refractory_ticks: u64,
+    ) -> Self {
         let gap = ((GAP_S * rate_hz).round() as usize).max(SCALES[1]);
         Self {
-            scales: SCALES
+            scales: scales
                 .iter()
                 .map(|l| Scale::new(*l, gap, hold_len))
                 .collect(),
             gap,
             hold_len,
-            threshold: threshold_for(hold_len, rate_hz, false_alarms_per_hour),
+            threshold,
             alarm: Alarm::new(refractory_ticks),
             tick: 0,
         }
@@ -265,7 +351,8 @@ impl PeakRatioDetector {
             }
         }
         // Every scale's hold is full (and its mean complete) from here on.
-        let ready = k >= (gap + hold_len + SCALES[1]) as u64;
+        let longest = self.scales.iter().map(|s| s.len).max().unwrap_or(1);
+        let ready = k >= (gap + hold_len + longest) as u64;
         let b = if ready { b } else { 0.0 };
         let event = self.alarm.check_v(k, b > self.threshold, v);
         DetectorOutput { b, event }
@@ -286,10 +373,17 @@ mod tests {
         // with probability 1 / (m + 1), for any distribution.
         for m in [1, 10, 92, 1000] {
             let want = 1.0 / (m as f64 + 1.0);
-            for (shape, got) in [(1, exponential_record(m, 1.0)), (4, gamma4_record(m, 1.0))] {
+            for (shape, got) in [
+                (1, exponential_record(m, 1.0)),
+                (4, gamma4_record(m, 1.0)),
+                (60, gamma_record(60, m, 1.0)),
+            ] {
                 assert!((got / want - 1.0).abs() < 1e-6, "{shape} {m}: {got}");
             }
         }
+        // Gamma(2) against Gamma(2), m = 1, r = 2: P(Beta(2, 2) > 2/3) = 7 / 27.
+        let got = gamma_record(2, 1, 2.0);
+        assert!((got - 7.0 / 27.0).abs() < 1e-6, "{got}");
         // Gamma(4) against Gamma(4), m = 1, r = 2: P(X > 2Y) =
         // P(Beta(4, 4) < 1/3) = sum_{j=4..7} C(7, j) 2^(7-j) / 3^7 = 379 / 2187.
         let got = gamma4_record(1, 2.0);
@@ -331,8 +425,21 @@ mod tests {
 
     /// Events per hour on `hours` of independent chi-square noise.
     fn alarms_per_hour(components: usize, hours: f64, seed: u64) -> f64 {
+        alarms_per_hour_of(
+            PeakRatioDetector::new(400, 100.0, 1.0, 100),
+            components,
+            hours,
+            seed,
+        )
+    }
+
+    fn alarms_per_hour_of(
+        mut d: PeakRatioDetector,
+        components: usize,
+        hours: f64,
+        seed: u64,
+    ) -> f64 {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-        let mut d = PeakRatioDetector::new(400, 100.0, 1.0, 100);
         let ticks = (hours * 360_000.0) as usize;
         let events = (0..ticks)
             .filter(|_| d.step(chi2_v(&mut rng, components, 0.01)).event)
@@ -369,5 +476,30 @@ mod tests {
         }
         assert_eq!(events.len(), 1, "{events:?}");
         assert!((1500..1520).contains(&events[0]), "{events:?}");
+    }
+
+    #[test]
+    fn the_smooth_scale_keeps_its_rate_on_four_components_and_finds_a_threefold_rise() {
+        // Its model is exact for independent four-component V but for the
+        // hold's overlapping means; 10 h at a set rate of 1/h.
+        let smooth = || PeakRatioDetector::smooth(400, 100.0, 1.0, 100);
+        let rate = alarms_per_hour_of(smooth(), 4, 10.0, 12);
+        assert!(rate <= 2.2, "{rate} per hour");
+        // V three times its level for 1 s: the 0.15 s mean clears its
+        // threshold (log10 r about 0.2) within half a second.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(13);
+        let mut d = smooth();
+        let events: Vec<u64> = (0..20_000u64)
+            .filter(|k| {
+                let level = if (10_000..10_100).contains(k) {
+                    3.0
+                } else {
+                    1.0
+                };
+                d.step(level * chi2_v(&mut rng, 4, 0.01)).event
+            })
+            .collect();
+        assert_eq!(events.len(), 1, "{events:?}");
+        assert!((10_000..10_050).contains(&events[0]), "{events:?}");
     }
 }

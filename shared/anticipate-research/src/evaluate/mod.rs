@@ -110,7 +110,7 @@ pub fn evaluate(cfg: &Config, progress: &(dyn Fn(usize) + Sync)) -> Evaluation {
     ));
     // Ours, set to the rate by their models, and with the rate setting
     // calibrated like the peers' thresholds.
-    for m in [Method::PeakRatio, Method::Chi2] {
+    for m in [Method::PeakRatio, Method::SmoothPeakRatio, Method::Chi2] {
         configs.push((
             format!("{} (ours, set to the rate)", m.name()),
             m,
@@ -200,6 +200,8 @@ struct Stream {
     /// The `peak-ratio` statistic over `v` (nor does it: calibrating its
     /// rate setting then only moves the threshold).
     peak: Vec<f64>,
+    /// `smooth-peak-ratio`'s, the same way.
+    smooth: Vec<f64>,
     changes: Vec<u64>,
     delay: u64,
     rate: f64,
@@ -229,6 +231,7 @@ fn stream(s: &Scenario) -> Stream {
     Stream {
         bocpd: statistic(Method::Bocpd),
         peak: statistic(Method::PeakRatio),
+        smooth: statistic(Method::SmoothPeakRatio),
         scene: detail::scene(s, &rows, lp.camera_counts()),
         v,
         measured,
@@ -256,6 +259,7 @@ fn detect(p: DetectorParams, s: &Stream) -> Vec<u64> {
     match p.method {
         Method::Bocpd => return over(&s.bocpd, p.threshold),
         Method::PeakRatio => return over(&s.peak, p.b_threshold()),
+        Method::SmoothPeakRatio => return over(&s.smooth, p.b_threshold()),
         _ => {}
     }
     let mut d = Gated::new(p);
@@ -326,7 +330,10 @@ fn calibrate_rate(method: Method, target: f64, free: &[Stream]) -> f64 {
 
 /// Whether `method` is set by its false-alarm rate rather than by a threshold.
 fn set_by_rate(method: Method) -> bool {
-    matches!(method, Method::Chi2 | Method::PeakRatio)
+    matches!(
+        method,
+        Method::Chi2 | Method::PeakRatio | Method::SmoothPeakRatio
+    )
 }
 
 /// One detector on one scenario.
