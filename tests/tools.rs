@@ -527,7 +527,7 @@ fn evaluate_and_sweep_write_their_results() {
     }
     // Every other detector's delays paired with ours, change by change.
     let pairs = j["paired_delays"].as_array().cloned().unwrap_or_default();
-    assert_eq!(pairs.len(), 8, "{pairs:?}");
+    assert_eq!(pairs.len(), 10, "{pairs:?}");
     for p in &pairs {
         assert_eq!(p["reference"], "peak-ratio (ours, calibrated)", "{p}");
         let n = p["changes_both_find"].as_u64().unwrap_or(u64::MAX);
