@@ -2,7 +2,9 @@
 //! Lu's rule, eq. 7): reads the percept, publishes y*(k), alpha(k) and V(k);
 //! learns nothing from a percept flagged `FLAG_NOT_MEASURED` (the ball lost).
 
-use anticipate_contract::samples::{AdaptiveSample, FLAG_NOT_MEASURED, PerceptSample};
+use anticipate_contract::samples::{
+    AdaptiveSample, FLAG_INPUT_MISSING, FLAG_NOT_MEASURED, PerceptSample,
+};
 use anticipate_ipc::stage::{self, Context, Out, Sent, Stage};
 use anticipate_model::{AdaptiveResponse, Ramp};
 
@@ -26,7 +28,7 @@ impl Stage for Adaptive {
     }
 
     fn input(&mut self, _: &Context, x: PerceptSample, out: &mut Out<Self>) -> Sent {
-        let header = stage::received_keeping(x.header, FLAG_NOT_MEASURED);
+        let header = stage::received_keeping(x.header, FLAG_NOT_MEASURED | FLAG_INPUT_MISSING);
         let sample = match x.percept().filter(|_| !stage::rejected(&x)) {
             // Without a measurement nothing is learnt: the last output again.
             Some(p) if header.flags & FLAG_NOT_MEASURED != 0 => {

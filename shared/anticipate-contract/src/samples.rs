@@ -40,6 +40,14 @@ pub const FLAG_LAST_TICK: u32 = 4;
 /// (docs/camera.md, "Losing the ball").
 pub const FLAG_NOT_MEASURED: u32 = 16;
 
+/// Header flag (percept and adaptive samples, real time only): the input
+/// of tick k had not come when the next one did (a source's tick missed),
+/// so the sample repeats the last good one; `FLAG_INPUT_REJECTED` is set as
+/// well, and a reader that knows only that holds as for a rejected input.
+/// Not a fault of the numbers: summary.json counts these ticks apart
+/// (`inputs_missing`).
+pub const FLAG_INPUT_MISSING: u32 = 32;
+
 /// The common first field of every sample.
 #[repr(C)]
 #[derive(
@@ -486,10 +494,11 @@ impl PerceptSample {
     }
 
     /// The header flags of a percept of this quality: `FLAG_INPUT_REJECTED`,
-    /// `FLAG_NOT_MEASURED`.
+    /// `FLAG_NOT_MEASURED`, `FLAG_INPUT_MISSING`.
     pub fn flags_of(q: anticipate_model::perception::Quality) -> u32 {
         let rejected = if q.rejected { FLAG_INPUT_REJECTED } else { 0 };
-        rejected | if q.measured { 0 } else { FLAG_NOT_MEASURED }
+        let missing = if q.missing { FLAG_INPUT_MISSING } else { 0 };
+        rejected | missing | if q.measured { 0 } else { FLAG_NOT_MEASURED }
     }
 
     /// The model's percept, if every number is finite.
@@ -540,5 +549,28 @@ mod tests {
         assert_eq!(size_of::<DetectionSample>(), 64);
         assert_eq!(size_of::<EventSample>(), 72);
         assert_eq!(size_of::<FrameHeader>(), 80);
+    }
+
+    #[test]
+    fn a_percept_whose_sources_never_came_is_flagged_missing_as_well_as_rejected() {
+        use anticipate_model::perception::Quality;
+        let missing = PerceptSample::flags_of(Quality::MISSING);
+        assert_eq!(missing, FLAG_INPUT_REJECTED | FLAG_INPUT_MISSING);
+        let lost = Quality {
+            rejected: false,
+            measured: false,
+            missing: false,
+        };
+        assert_eq!(PerceptSample::flags_of(lost), FLAG_NOT_MEASURED);
+        // Every flag its own bit.
+        let all = [
+            FLAG_INPUT_REJECTED,
+            FLAG_DEADLINE_MISSED,
+            FLAG_LAST_TICK,
+            FLAG_BALL_NOT_FOUND,
+            FLAG_NOT_MEASURED,
+            FLAG_INPUT_MISSING,
+        ];
+        assert_eq!(all.iter().fold(0, |a, f| a | f).count_ones(), 6);
     }
 }

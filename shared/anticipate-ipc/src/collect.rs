@@ -8,8 +8,8 @@
 
 use crate::graph::Pipeline;
 use crate::samples::{
-    AdaptiveSample, ControlSample, DriveSample, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
-    MeasuredSample,
+    AdaptiveSample, ControlSample, DriveSample, FLAG_DEADLINE_MISSED, FLAG_INPUT_MISSING,
+    FLAG_INPUT_REJECTED, MeasuredSample,
 };
 use crate::topics::{self, Checks, Topic};
 use anticipate_model::camera::CameraTally;
@@ -89,6 +89,9 @@ pub struct RowAssembler {
     /// Ticks whose adaptive sample was a held output (a stage rejected a
     /// non-finite input for that tick).
     pub inputs_rejected: u64,
+    /// Ticks whose adaptive sample was a held output because its input had
+    /// not come (real time: `FLAG_INPUT_MISSING`).
+    pub inputs_missing: u64,
     /// The topics a row waits for (`bit` of each).
     awaited: u32,
     /// The newest tick seen per topic (by registry index): ticks only grow
@@ -128,6 +131,7 @@ impl RowAssembler {
             incomplete: 0,
             misses: MissClassifier::new(rate_hz),
             inputs_rejected: 0,
+            inputs_missing: 0,
             awaited: awaited(Pipeline::REPORT),
             newest: [None; TOPICS],
             camera: None,
@@ -242,7 +246,10 @@ impl RowAssembler {
                 .frame(missed, h.flags & FLAG_INPUT_REJECTED != 0);
         }
         if T::INDEX == AdaptiveSample::INDEX && h.flags & FLAG_INPUT_REJECTED != 0 {
-            self.inputs_rejected += 1;
+            match h.flags & FLAG_INPUT_MISSING != 0 {
+                true => self.inputs_missing += 1,
+                false => self.inputs_rejected += 1,
+            }
         }
         if let Some(p) = self.slot(h.tick) {
             s.fill(&mut p.row);
@@ -403,6 +410,25 @@ mod tests {
         let ticks: Vec<u64> = out.iter().map(|r| r.tick).collect();
         assert_eq!(ticks, [0].into_iter().chain(2..=12).collect::<Vec<_>>());
         assert_eq!(a.incomplete, 1);
+    }
+
+    /// A held adaptive output is a fault when its input was non-finite and
+    /// not one when its input had not come (real time): counted apart.
+    #[test]
+    fn held_outputs_are_counted_by_why_they_were_held() {
+        let mut a = RowAssembler::new(100.0, 1000);
+        for (tick, flags) in [
+            (0, 0),
+            (1, FLAG_INPUT_REJECTED),
+            (2, FLAG_INPUT_REJECTED | FLAG_INPUT_MISSING),
+            (3, FLAG_INPUT_REJECTED | FLAG_INPUT_MISSING),
+        ] {
+            a.add(AdaptiveSample {
+                header: Header { flags, ..h(tick) },
+                ..AdaptiveSample::default()
+            });
+        }
+        assert_eq!((a.inputs_rejected, a.inputs_missing), (1, 2));
     }
 
     /// At the end, complete rows still pending are written, not dropped.

@@ -8,8 +8,8 @@
 
 use crate::ipc::{self, PayloadName};
 use crate::samples::{
-    ENCODING_MONO8, ENCODING_RGB8, FLAG_BALL_NOT_FOUND, FLAG_DEADLINE_MISSED, FLAG_INPUT_REJECTED,
-    FLAG_LAST_TICK, FLAG_NOT_MEASURED, FrameHeader, Header,
+    ENCODING_MONO8, ENCODING_RGB8, FLAG_BALL_NOT_FOUND, FLAG_DEADLINE_MISSED, FLAG_INPUT_MISSING,
+    FLAG_INPUT_REJECTED, FLAG_LAST_TICK, FLAG_NOT_MEASURED, FrameHeader, Header,
 };
 use crate::topics;
 use serde_reflection::{ContainerFormat, Format, Named, Tracer, TracerConfig};
@@ -225,6 +225,11 @@ fn constants() -> Vec<(&'static str, u64, &'static str)> {
             "FLAG_NOT_MEASURED",
             u64::from(FLAG_NOT_MEASURED),
             "header flag (percept, adaptive): x_tau is not a measurement (the ball lost); nothing learnt or detected",
+        ),
+        (
+            "FLAG_INPUT_MISSING",
+            u64::from(FLAG_INPUT_MISSING),
+            "header flag (percept, adaptive; real time): the input had not come; the last good output repeated (INPUT_REJECTED set too)",
         ),
         (
             "MAX_SUBSCRIBERS",

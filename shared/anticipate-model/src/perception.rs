@@ -138,6 +138,9 @@ pub struct Quality {
     /// `settle` ticks, had found it again within the `settle` ticks before. The learning, the detector and the anticipating
     /// response's coupling pause on it, and the controller searches.
     pub measured: bool,
+    /// Real time: its sources had not come (the last good percept repeated,
+    /// `rejected` as well).
+    pub missing: bool,
 }
 
 impl Quality {
@@ -145,6 +148,7 @@ impl Quality {
     pub const MISSING: Quality = Quality {
         rejected: true,
         measured: true,
+        missing: true,
     };
 }
 
@@ -222,6 +226,7 @@ impl CheckedPerception {
                 // u(k - d) came with the world's sample of tick k - d + 1.
                 rejected: bad(xs) || us.is_some_and(|u| bad(u + 1)),
                 measured: self.measured.get(xs).unwrap_or(true),
+                missing: false,
             },
         ))
     }

@@ -171,6 +171,10 @@ pub struct Summary {
     /// Ticks at which a stage rejected a non-finite input and held its output.
     #[serde(default)]
     pub inputs_rejected: u64,
+    /// Real time: ticks whose input had not come when the next one did (a
+    /// source's tick missed), the stages holding their output; not a fault.
+    #[serde(default)]
+    pub inputs_missing: u64,
     /// Services restarted after a crash (`--restart`), in order.
     #[serde(default)]
     pub restarts: Vec<RestartRecord>,
@@ -294,6 +298,7 @@ impl SummaryBuilder {
             samples_lost: 0,
             rows_incomplete: 0,
             inputs_rejected: 0,
+            inputs_missing: 0,
             restarts: Vec::new(),
             samples_refused: Default::default(),
             link: None,
@@ -495,6 +500,12 @@ impl Summary {
             s.push_str(&format!(
                 "FAULT: {} ticks had a non-finite input that a stage rejected (it held its last good output)\n",
                 self.inputs_rejected
+            ));
+        }
+        if self.inputs_missing > 0 {
+            s.push_str(&format!(
+                "{} ticks without their input in time (a source's tick missed): the stages held their last good output\n",
+                self.inputs_missing
             ));
         }
         for r in &self.restarts {

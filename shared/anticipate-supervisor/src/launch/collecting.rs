@@ -53,6 +53,8 @@ pub(super) struct Collected {
     pub(super) end: End,
     pub(super) misses: MissClassifier,
     pub(super) rejected: u64,
+    /// Ticks held because their input had not come (real time).
+    pub(super) missing: u64,
     pub(super) lost: Vec<(String, u64)>,
     /// Samples the collector refused, per reason.
     pub(super) refused: BTreeMap<String, u64>,
@@ -245,6 +247,7 @@ impl<'a> Collecting<'a> {
             end: self.end,
             misses: self.asm.misses,
             rejected: self.asm.inputs_rejected,
+            missing: self.asm.inputs_missing,
             lost: inputs.lost(),
             refused: inputs.refused_by_reason(self.asm.refused),
             incomplete,

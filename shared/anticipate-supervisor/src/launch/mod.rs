@@ -288,6 +288,7 @@ fn write_outputs(
         end,
         misses,
         rejected,
+        missing,
         lost,
         refused,
         incomplete,
@@ -307,6 +308,7 @@ fn write_outputs(
     summary.samples_lost = lost.iter().map(|(_, n)| n).sum();
     summary.rows_incomplete = incomplete;
     summary.inputs_rejected = rejected;
+    summary.inputs_missing = missing;
     summary.restarts = restarts;
     summary.link = carried;
     for (reader, counts) in [("collector", refused), ("bridge", bridge_refused)] {
@@ -381,6 +383,7 @@ fn run_pipeline(
             end: End::Signal(sig),
             misses: MissClassifier::new(scenario.time.rate_hz),
             rejected: 0,
+            missing: 0,
             lost: Vec::new(),
             refused: BTreeMap::new(),
             incomplete: 0,
