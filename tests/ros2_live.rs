@@ -138,17 +138,20 @@ fn a_ros2_robot_closes_the_loop_live_and_hears_both_changes_within_tau_plus_10_t
     assert_eq!(changes.len(), 2, "{said}");
     let events = r["events"].as_array().cloned().unwrap_or_default();
     let tau = 65.0;
-    // Which image an event's tick answered, bounded from above twice: its
-    // stamp is its tick's image arrival (on this host's clock: the robot's
-    // lateness and the transport's added), and the image the freshest
-    // control answered when it was heard is that tick's or a later one's
-    // (the event's path's lateness added), but for the one tick the
-    // control may trail the event by. A loaded host delays one or the
-    // other by tens of ms (a stall lost 196 frames once and the arrival
-    // stamp put a tau + 5 event beyond tau + 10).
-    let image = |e: &serde_json::Value| match stamp(&e[3]) {
-        0 => stamp(&e[0]),
-        answered => stamp(&e[0]).min(answered + 10_000_000),
+    // Which image an event's tick answered, bounded from above: its stamp
+    // is its tick's image arrival on this host's clock, which comes after
+    // that image went out, so the newest image out by then is that one or
+    // a later one. (The arrival itself, taken for the image's stamp, also
+    // counts the robot's own lateness: a loaded host once put a tau + 5
+    // event beyond tau + 10 that way.)
+    let sent: Vec<(u64, u64)> = r["sent"]
+        .as_array()
+        .map(|s| s.iter().map(|f| (stamp(&f[0]), stamp(&f[1]))).collect())
+        .unwrap_or_default();
+    let image = |e: &serde_json::Value| {
+        let arrival = stamp(&e[0]);
+        let out = sent.partition_point(|(_, at)| *at <= arrival);
+        out.checked_sub(1).map_or(arrival, |i| sent[i].0)
     };
     for (i, change) in changes.iter().enumerate() {
         // The event after the change and within tau + 10 periods of it.

@@ -13,8 +13,8 @@ on the wall clock (sensor-data QoS, as camera drivers do). It listens to the con
 It starts once the camera topic has a subscriber, then runs --duration-s;
 at the end it writes to OUT one JSON object: the changes of plane (tick,
 the stamp of the first frame on the new plane), the events heard (stamp,
-when heard, vector, the stamp of the image the freshest control answered
-when it was heard), the frames published, the controls heard, the steps
+when heard, vector), each frame published (its stamp, when it went out on
+the wall clock), the frames published, the controls heard, the steps
 made without the control of the frame before (it came too late), the
 frames the robot itself published more than 2 ms late and the worst, the largest
 offset of the ball from the image centre (m) and the stamp of the last
@@ -169,8 +169,7 @@ def main():
 
     def on_event(m):
         s = m.header.stamp.sec * 1_000_000_000 + m.header.stamp.nanosec
-        heard = [m.vector.x, m.vector.y, m.vector.z]
-        events.append([s, time.time_ns(), heard, answered[0] or 0])
+        events.append([s, time.time_ns(), [m.vector.x, m.vector.y, m.vector.z]])
 
     node.create_subscription(Vector3Stamped, a.control, on_control, reliable)
     node.create_subscription(Vector3Stamped, a.events, on_event, reliable)
@@ -193,6 +192,7 @@ def main():
     # (its host was busy), and the worst lateness.
     late_frames = 0
     worst = 0.0
+    sent = []
     for k in range(ticks):
         due = t0 + k * robot.dt
         # The controls until shortly before the frame is due, then the
@@ -224,6 +224,7 @@ def main():
         m.data = frame.tobytes()
         if k not in drop:
             pub.publish(m)
+            sent.append([stamp, time.time_ns()])
     # The events of the last ticks still on their way.
     end = time.monotonic()
     while time.monotonic() - end < 2.0:
@@ -231,6 +232,7 @@ def main():
     result = {
         "changes": changes,
         "events": events,
+        "sent": sent,
         "frames": ticks,
         "controls": controls[0],
         "steps_without_the_last_frames_control": late,

@@ -59,7 +59,7 @@ impl<D: DriveModel> AdaptiveResponse<D> {
     /// Consumes the percept of tick k: publishes y*(k), alpha(k), V(k) and
     /// advances to k + 1.
     pub fn step(&mut self, p: &Percept) -> AdaptiveOutput {
-        if std::mem::take(&mut self.paused) >= crate::detect::gated::restart_ticks(self.dt) {
+        if crate::detect::gated::ends_long_gap(&mut self.paused, self.dt) {
             // The first measurement after a long loss: y* starts again from
             // it (what it coasted to says little of the drive by now).
             self.ystar = p.x_tau;

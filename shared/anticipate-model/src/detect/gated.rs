@@ -13,10 +13,19 @@ use serde::{Deserialize, Serialize};
 /// Ticks without a measurement after which the detector starts afresh, s.
 pub const RESTART_S: f64 = 1.0;
 
-/// `RESTART_S` in ticks of `dt` s: the one rule of the detector and of the
-/// adaptive response (`AdaptiveResponse::pause`), at least 1.
-pub fn restart_ticks(dt: f64) -> u64 {
+/// `RESTART_S` in ticks of `dt` s, at least 1.
+fn restart_ticks(dt: f64) -> u64 {
     ((RESTART_S / dt).round() as u64).max(1)
+}
+
+/// At a measured tick after `paused` ticks without one (reset to 0):
+/// whether the gap lasted `RESTART_S` or more, so that what follows starts
+/// afresh. The one rule of the detector and of the adaptive response
+/// (`AdaptiveResponse::pause`); worked out only after a gap, not at every
+/// tick.
+pub fn ends_long_gap(paused: &mut u64, dt: f64) -> bool {
+    let gap = std::mem::take(paused);
+    gap > 0 && gap >= restart_ticks(dt)
 }
 
 /// A `Detector` that pauses without a measurement.
@@ -44,7 +53,7 @@ impl Gated {
             self.paused = self.paused.saturating_add(1);
             return QUIET;
         }
-        if std::mem::take(&mut self.paused) >= restart_ticks(1.0 / self.params.rate_hz) {
+        if ends_long_gap(&mut self.paused, 1.0 / self.params.rate_hz) {
             self.detector = Detector::new(self.params);
         }
         self.detector.step(v)

@@ -1,8 +1,9 @@
 //! Change detectors on the prediction-error stream V: the report's rule
 //! (`paper`), our calibrated detectors (`peak_ratio`, recommended, its
-//! `smooth-peak-ratio` for heavy noise, and `chi2`) and three standard peers (`cusum`, `page_hinkley`, `bocpd`), one
-//! file each. All but `bocpd` are O(1) per tick (amortised); none allocates
-//! after construction. `Detector` holds any of them, one variant per method.
+//! `smooth-peak-ratio` for heavy noise, and `chi2`) and three standard
+//! peers (`cusum`, `page_hinkley`, `bocpd`), one file each. All but
+//! `bocpd` are O(1) per tick (amortised); none allocates after
+//! construction. `Detector` holds any of them, one variant per method.
 
 mod bocpd;
 mod chi2;
