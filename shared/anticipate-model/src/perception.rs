@@ -135,8 +135,9 @@ pub struct Quality {
     pub rejected: bool,
     /// x_tau(k) is a measurement: false when the tracker had not found the
     /// ball in the frame of tick k - d, or, after a loss longer than
-    /// `settle` ticks, had found it again within the `settle` ticks before. The learning, the detector and the anticipating
-    /// response's coupling pause on it, and the controller searches.
+    /// `settle` ticks, had found it again within the `settle` ticks before.
+    /// The learning, the detector and the anticipating response's coupling
+    /// pause on it, and the controller searches.
     pub measured: bool,
     /// Real time: its sources had not come (the last good percept repeated,
     /// `rejected` as well).
