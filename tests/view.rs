@@ -494,18 +494,21 @@ fn the_page_draws_the_camera_frames_in_a_real_browser() {
 /// and when it found it again, from `measured`'s flag: a 320 x 240 camera
 /// that loses the ball at the change from 5 to 40 degrees (8 s) and finds it
 /// again 3 s later (`simulate` of the same scenario: lost at 9.4 s, found
-/// again at 12.3 s); the page's status line after 14 s counts both.
+/// again at 12.3 s); the page's status line after 24 s counts both. (In
+/// real time beside other live pipelines the run can miss ticks and part
+/// from lock-step's: .ci/run saw the search still going 6 s after the loss
+/// three times, so the page watches for 24 s, not 14.)
 #[test]
 fn the_page_says_when_the_ball_is_lost_and_found_again() {
     let Some(browser) = browser() else {
         return;
     };
-    let scenario = "[time]\nduration_s = 20.0\n[world]\nsegments = [ { slope_deg = 5.0, duration_s = 8.0 }, { slope_deg = 40.0 } ]\n\
+    let scenario = "[time]\nduration_s = 30.0\n[world]\nsegments = [ { slope_deg = 5.0, duration_s = 8.0 }, { slope_deg = 40.0 } ]\n\
                     [camera]\nwidth = 320\nheight = 240\n[detector]\nmethod = \"peak-ratio\"\n";
     let (_tmp, ns, pipeline) = running_pipeline("page-lost", scenario);
     let port = free_port();
     let v = view(&ns, port, &[]);
-    let (html, _) = page_after(browser, port, 14, "ticks drawn");
+    let (html, _) = page_after(browser, port, 24, "ticks drawn");
     let status = html
         .split("id=\"status\">")
         .nth(1)
