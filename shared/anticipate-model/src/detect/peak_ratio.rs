@@ -101,73 +101,112 @@ fn exponential_record(m: usize, r: f64) -> f64 {
 
 /// P(X > r max(Y_1..Y_m)) for independent Gamma(4) variables (the sum of
 /// four exponentials).
+#[cfg(test)]
 fn gamma4_record(m: usize, r: f64) -> f64 {
     gamma_record(4, m, r)
 }
 
-/// P(X > r max(Y_1..Y_m)) for independent Gamma(`shape`) variables (the
-/// sum of `shape` exponentials): Simpson's rule over the density of the
-/// maximum, m F(y)^(m-1) f(y), times P(X > r y). 1 when there is nothing to
-/// exceed.
+/// P(X > r max(Y_1..Y_m)) for independent Gamma(`shape`) variables.
+#[cfg(test)]
 fn gamma_record(shape: usize, m: usize, r: f64) -> f64 {
-    if m == 0 {
-        return 1.0;
-    }
-    let m = m as f64;
-    // Gamma(k): survival e^-y sum_{j<k} y^j / j!, density y^(k-1) e^-y / (k-1)!.
-    let survival = |y: f64| {
-        let (mut term, mut sum) = (1.0, 0.0);
-        for j in 0..shape {
-            if j > 0 {
-                term *= y / j as f64;
-            }
-            sum += term;
-        }
-        (-y).exp() * sum
-    };
-    let density = |y: f64| {
-        let mut term = (-y).exp();
-        for j in 1..shape {
+    GammaRecord::new(shape, m).at(r)
+}
+
+/// Gamma(k)'s survival, e^-y sum_{j<k} y^j / j!.
+fn gamma_survival(shape: usize, y: f64) -> f64 {
+    let (mut term, mut sum) = (1.0, 0.0);
+    for j in 0..shape {
+        if j > 0 {
             term *= y / j as f64;
         }
-        term
-    };
-    // The mass of Gamma(k) lies within k + 12 sqrt(k) (60 for k = 4).
-    let spread = (shape as f64 - 4.0).max(0.0);
-    let (n, top) = (4000, 60.0 + 2.0 * m.ln() + spread + 12.0 * spread.sqrt());
-    let h = top / n as f64;
-    let integrand = |i: usize| {
-        let x = i as f64 * h;
-        let s = survival(x);
-        if s >= 1.0 {
-            return 0.0;
-        }
-        m * ((m - 1.0) * (-s).ln_1p()).exp() * density(x) * survival(r * x)
-    };
-    let sum: f64 = (0..=n)
-        .map(|i| {
-            let w = if i == 0 || i == n {
-                1.0
-            } else if i % 2 == 1 {
-                4.0
-            } else {
-                2.0
+        sum += term;
+    }
+    (-y).exp() * sum
+}
+
+/// P(X > r max(Y_1..Y_m)) for independent Gamma(`shape`) variables (the
+/// sum of `shape` exponentials), as a function of r: Simpson's rule over
+/// the density of the maximum, m F(y)^(m-1) f(y), times P(X > r y); 1 when
+/// there is nothing to exceed. The density of the maximum does not depend
+/// on r and is worked out once, for the bisection's many r.
+struct GammaRecord {
+    shape: usize,
+    h: f64,
+    /// At each point of the grid, the density of the maximum (`None` where
+    /// F(y) rounds to 0: no mass, and P(X > r y) not evaluated there).
+    max_density: Vec<Option<f64>>,
+}
+
+impl GammaRecord {
+    fn new(shape: usize, m: usize) -> Self {
+        if m == 0 {
+            return Self {
+                shape,
+                h: 0.0,
+                max_density: Vec::new(),
             };
-            w * integrand(i)
-        })
-        .sum();
-    sum * h / 3.0
+        }
+        let m = m as f64;
+        // Gamma(k)'s density, y^(k-1) e^-y / (k-1)!.
+        let density = |y: f64| {
+            let mut term = (-y).exp();
+            for j in 1..shape {
+                term *= y / j as f64;
+            }
+            term
+        };
+        // The mass of Gamma(k) lies within k + 12 sqrt(k) (60 for k = 4).
+        let spread = (shape as f64 - 4.0).max(0.0);
+        let (n, top) = (4000, 60.0 + 2.0 * m.ln() + spread + 12.0 * spread.sqrt());
+        let h = top / n as f64;
+        let max_density = (0..=n)
+            .map(|i| {
+                let x = i as f64 * h;
+                let s = gamma_survival(shape, x);
+                (s < 1.0).then(|| m * ((m - 1.0) * (-s).ln_1p()).exp() * density(x))
+            })
+            .collect();
+        Self {
+            shape,
+            h,
+            max_density,
+        }
+    }
+
+    fn at(&self, r: f64) -> f64 {
+        let Some(n) = self.max_density.len().checked_sub(1) else {
+            return 1.0;
+        };
+        let h = self.h;
+        let sum: f64 = self
+            .max_density
+            .iter()
+            .enumerate()
+            .map(|(i, d)| {
+                let w = if i == 0 || i == n {
+                    1.0
+                } else if i % 2 == 1 {
+                    4.0
+                } else {
+                    2.0
+                };
+                w * d.map_or(0.0, |d| d * gamma_survival(self.shape, r * (i as f64 * h)))
+            })
+            .sum();
+        sum * h / 3.0
+    }
 }
 
 /// The probability per tick that b exceeds log10 `r` with a hold of `n`
 /// samples under the model: the two scales' record probabilities summed.
 pub fn false_alarm_probability(n: usize, r: f64) -> f64 {
-    exponential_record(n, r) + gamma4_record(n / SCALES[1], r)
+    exponential_record(n, r) + GammaRecord::new(4, n / SCALES[1]).at(r)
 }
 
 /// The ratio r at which `false_alarm_probability(n, r)` is `p`.
 pub fn record_ratio(n: usize, p: f64) -> f64 {
-    ratio_at(p, |r| false_alarm_probability(n, r))
+    let four = GammaRecord::new(4, n / SCALES[1]);
+    ratio_at(p, |r| exponential_record(n, r) + four.at(r))
 }
 
 /// The r at which the decreasing `probability(r)` is `p`.
@@ -208,7 +247,8 @@ pub fn smooth_threshold_for(hold_len: usize, rate_hz: f64, false_alarms_per_hour
     let len = smooth_len(rate_hz);
     let blocks = hold_len.max(len) / len;
     let p = false_alarms_per_hour / (3600.0 * rate_hz);
-    ratio_at(p, |r| gamma_record(2 * len, blocks, r)).log10()
+    let record = GammaRecord::new(2 * len, blocks);
+    ratio_at(p, |r| record.at(r)).log10()
 }
 
 /// One scale: the mean of the last `len` samples against its maximum over the hold.
