@@ -102,11 +102,11 @@ fn a_serve_started_before_its_launcher_waits_for_it() {
     let mut cmd = Command::new(bin("anticipate"));
     cmd.args(["--domain", &domain("hostb"), "serve", "event-detector"])
         .args(["--namespace", &ns, "--connect", &ep])
-        .args(["--connect-timeout-s", "10", "--out"])
+        .args(["--connect-timeout-s", "5", "--out"])
         .arg(tmp.path().join("b"));
     let serve = Proc::spawn("anticipate serve", cmd);
     // Longer than its connect timeout: before, it gave up here.
-    std::thread::sleep(Duration::from_secs(12));
+    std::thread::sleep(Duration::from_secs(7));
     let args = [
         "--no-plots",
         "--lockstep",

@@ -224,7 +224,8 @@ fn the_camera_runs_in_real_time_and_the_tools_see_its_frames() {
 /// a size that is no frame is refused naming it, exit 2. At 10 frames a
 /// second: a frame topic keeps the newest two (a camera's), so a receiver
 /// the host stalls for over two periods loses one, which at 100 Hz the
-/// rest of the suite beside it made happen (3 and 11 of 20 lost).
+/// rest of the suite beside it made happen (3 and 11 of 20 lost). Ten
+/// frames measured a pair: the eight pairs take 16 s of wall clock.
 #[test]
 fn frames_bench_moves_every_frame_over_each_transport_and_reports_it() {
     let tmp = tempdir();
@@ -232,7 +233,7 @@ fn frames_bench_moves_every_frame_over_each_transport_and_reports_it() {
     let o = anticipate(&[
         "frames-bench",
         "--frames",
-        "30",
+        "20",
         "--rate-hz",
         "10",
         "--sizes",
@@ -260,11 +261,11 @@ fn frames_bench_moves_every_frame_over_each_transport_and_reports_it() {
             // Dropped by zenoh under congestion, as the bridge's real-time
             // frames are: counted, and most come through on loopback.
             let (frames, lost) = (r["frames"].as_u64(), r["lost"].as_u64());
-            let most = frames.zip(lost).is_some_and(|(f, l)| f >= 10 && l <= 10);
+            let most = frames.zip(lost).is_some_and(|(f, l)| f >= 5 && l <= 5);
             assert!(most, "{r}");
         } else {
             let measured = (r["frames"].as_u64(), r["lost"].as_u64());
-            assert_eq!(measured, (Some(20), Some(0)), "{r}");
+            assert_eq!(measured, (Some(10), Some(0)), "{r}");
         }
         for k in ["p50_us", "p99_us", "send_cpu_us", "recv_cpu_us"] {
             assert!(r[k].as_f64().is_some_and(|v| v > 0.0), "{k}: {r}");

@@ -333,16 +333,17 @@ fn count_before(text: &str, marker: &str) -> Option<u64> {
 /// Contract: a real-time run with `event-detector` (beside the loop)
 /// served over a link that passes what the launcher sends at 4 KB/s (the
 /// `adaptive` samples it needs take about 16 KB/s). The launcher's bridge
-/// keeps at most 32 samples on the way and drops the rest, counted; the
-/// serving host counts them lost on the way; the run at home ends when
-/// its 20 s are over (not when the link's buffers have drained, three
-/// minutes later as before the bound: the bound asserted, 90 s from the
-/// spawn, is far above 20 s so that a loaded VM does not fail it) and both
-/// sides exit 0, the last tick having gone through.
+/// keeps at most 32 samples on the way and drops the rest (about 900 of
+/// the 1,200 sent), counted; the serving host counts them lost on the way;
+/// the run at home ends when its 12 s are over (not when the link's
+/// buffers have drained, minutes later as before the bound: the bound
+/// asserted, 90 s from the spawn, is far above 12 s so that a loaded VM
+/// does not fail it) and both sides exit 0, the last tick having gone
+/// through.
 #[test]
 fn a_slow_link_in_real_time_drops_and_counts_and_the_loop_at_home_keeps_its_pace() {
     let tmp = tempdir();
-    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 20.0\n");
+    let scen = scenario_file(tmp.path(), "s.toml", "[time]\nduration_s = 12.0\n");
     let run = SlowRun::start(tmp.path(), "nsslow", &scen, "event-detector", 4000);
     run.assert_dropped_and_lost(500);
 }
@@ -417,7 +418,7 @@ impl SlowRun {
     /// samples and counted them (its end line is summary.json's), the
     /// serving side counted more than `least` lost on the way, and the run
     /// ended when its time was over (the bound, 90 s from the spawn, is far
-    /// above the runs' 10 to 20 s so that a loaded VM does not fail it).
+    /// above the runs' 10 and 12 s so that a loaded VM does not fail it).
     fn assert_dropped_and_lost(&self, least: u64) {
         assert_success("launch over a slow link", &self.lo);
         assert_success("serve over a slow link", &self.so);

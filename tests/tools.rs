@@ -344,21 +344,15 @@ fn topics_lists_every_live_topic_with_its_type_and_rate() {
     assert_success("pipeline", &p.wait());
 }
 
-/// A reader frozen with SIGSTOP loses its own samples, never the pipeline's.
+/// A reader frozen with SIGSTOP loses its own samples, never the pipeline's:
+/// every tick's row complete, none lost.
 #[test]
 fn a_frozen_tap_does_not_cost_the_realtime_pipeline_any_sample() {
     let tmp = tempdir();
     let scen = scenario_file(tmp.path(), "s.toml", SHORT_SCENARIO);
     let sc = scen.to_str().unwrap_or_default();
-    let (with, without) = (tmp.path().join("with"), tmp.path().join("without"));
-    let base = launch(
-        &namespace("frozen-a"),
-        &without,
-        &["--scenario", sc, "--no-plots"],
-    )
-    .wait();
-    assert_success("run without tap", &base);
-    let ns = namespace("frozen-b");
+    let with = tmp.path().join("with");
+    let ns = namespace("frozen");
     let p = launch(&ns, &with, &["--scenario", sc, "--no-plots"]);
     wait_until_up(&ns);
     let taps: Vec<Proc> = ["drive", "percept", "adaptive", "control"]
@@ -371,14 +365,8 @@ fn a_frozen_tap_does_not_cost_the_realtime_pipeline_any_sample() {
     }
     let out = p.wait();
     assert_success("run with frozen taps", &out);
-    let (a, b) = (
-        read_json(&without.join("summary.json")),
-        read_json(&with.join("summary.json")),
-    );
-    println!(
-        "deadline misses without taps: {}, with frozen taps: {}",
-        a["deadline_misses"], b["deadline_misses"]
-    );
+    let b = read_json(&with.join("summary.json"));
+    println!("deadline misses with frozen taps: {}", b["deadline_misses"]);
     assert_eq!(b["samples_lost"], 0, "{b}");
     assert_eq!(b["rows_incomplete"], 0, "{b}");
     assert_eq!(b["ticks"], 600);
