@@ -132,6 +132,42 @@ impl Domain {
         }
         None
     }
+
+    /// Removes this domain's services' dynamic configs (in /dev/shm) that
+    /// are empty and older than `older_than`, and says how many. A process
+    /// killed between creating a service's shared memory and sizing it
+    /// leaves one; iceoryx2 0.10 then waits without end on it in
+    /// `Service::list` (posix_shared_memory's open retries an empty mapping
+    /// with no timeout), so every tool or launch that lists the domain's
+    /// services hung until the file went. A creator sizes it within
+    /// microseconds: an empty one older than a few seconds has no creator.
+    pub fn remove_empty_dynamic_configs(&self, older_than: std::time::Duration) -> usize {
+        let suffix = self.config().global.service.dynamic_config_storage_suffix;
+        let suffix = String::from_utf8_lossy(suffix.as_bytes()).into_owned();
+        let prefix = self.prefix();
+        let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+            return 0;
+        };
+        let stale = |m: &std::fs::Metadata| {
+            m.is_file()
+                && m.len() == 0
+                && m.modified()
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .is_some_and(|age| age > older_than)
+        };
+        entries
+            .flatten()
+            .filter(|e| {
+                let name = e.file_name();
+                let name = name.to_string_lossy();
+                name.starts_with(&prefix)
+                    && name.ends_with(&suffix)
+                    && e.metadata().is_ok_and(|m| stale(&m))
+            })
+            .filter(|e| std::fs::remove_file(e.path()).is_ok())
+            .count()
+    }
 }
 
 static CURRENT: OnceLock<Domain> = OnceLock::new();
@@ -210,6 +246,80 @@ mod tests {
         assert!(root.ends_with("anticipate-lab/"), "{root}");
         let back: Config = toml::from_str(&d.iceoryx2_toml()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(back, c);
+    }
+
+    /// A service whose creator was killed before it sized the dynamic
+    /// config (made here by emptying a live one and making it write-only,
+    /// as iceoryx2 creates it) no longer makes the domain's service list
+    /// wait without end once the sweep has removed it.
+    #[test]
+    fn an_empty_dynamic_config_is_swept_and_the_list_returns() {
+        use iceoryx2::prelude::*;
+        use std::os::unix::fs::PermissionsExt;
+        use std::time::{Duration, SystemTime};
+        let d = domain(&format!("sweep{}", std::process::id()));
+        let cfg = d.config();
+        let node = NodeBuilder::new()
+            .config(&cfg)
+            .create::<ipc::Service>()
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        let name: ServiceName = "half/created"
+            .try_into()
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        let service = node
+            .service_builder(&name)
+            .publish_subscribe::<u64>()
+            .create()
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        // Killed: nothing of the process removes its files.
+        std::mem::forget(service);
+        std::mem::forget(node);
+        let dynamic: Vec<_> = std::fs::read_dir("/dev/shm")
+            .unwrap_or_else(|e| panic!("{e}"))
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                let n = p.file_name().map(|n| n.to_string_lossy().into_owned());
+                n.is_some_and(|n| n.starts_with(&d.prefix()) && n.ends_with(".dynamic"))
+            })
+            .collect();
+        assert_eq!(dynamic.len(), 1, "{dynamic:?}");
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&dynamic[0])
+            .unwrap_or_else(|e| panic!("{e}"));
+        f.set_len(0).unwrap_or_else(|e| panic!("{e}"));
+        f.set_modified(SystemTime::now() - Duration::from_secs(60))
+            .unwrap_or_else(|e| panic!("{e}"));
+        std::fs::set_permissions(&dynamic[0], std::fs::Permissions::from_mode(0o200))
+            .unwrap_or_else(|e| panic!("{e}"));
+        // A young empty one is left to its creator.
+        assert_eq!(d.remove_empty_dynamic_configs(Duration::from_secs(600)), 0);
+        assert_eq!(d.remove_empty_dynamic_configs(Duration::from_secs(5)), 1);
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            let mut names = Vec::new();
+            let _ = ipc::Service::list(&cfg, |s| {
+                names.push(s.static_details.name().as_str().to_owned());
+                CallbackProgression::Continue
+            });
+            let _ = tx.send(names);
+        });
+        // Not a speed bound: without the sweep the list never returns.
+        let names = rx
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|e| panic!("the service list did not return: {e}"));
+        assert_eq!(names, ["half/created"]);
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            if e.file_name().to_string_lossy().starts_with(&d.prefix()) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+        let _ = std::fs::remove_dir_all(d.root_path());
     }
 
     #[test]

@@ -69,6 +69,11 @@ pub const EVENT_MAX_LISTENERS: usize = MAX_SUBSCRIBERS + 2;
 pub const EVENT_MAX_NOTIFIERS: usize = 2 * MAX_PUBLISHERS + 2;
 /// Subscriber names that start with this are never dropped in lock-step mode.
 pub const LOSSLESS_PREFIX: &str = "lossless-";
+
+/// How old an empty dynamic config must be to count as a killed creator's
+/// (`sweep_half_created`): far beyond the microseconds a creator takes to size
+/// it, and beyond a stall of the VM.
+const HALF_CREATED_AFTER: std::time::Duration = std::time::Duration::from_secs(5);
 /// How a subscriber learns of new samples.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ReaderWake {
@@ -174,6 +179,8 @@ impl Ipc {
             name: name.clone(),
             detail: format!("{e:?}"),
         })?;
+        // Before the node: its creation cleans up dead nodes' services.
+        sweep_half_created();
         let node = NodeBuilder::new()
             .name(&node_name)
             .config(&config())
@@ -581,6 +588,7 @@ impl Ipc {
     /// every namespace; iceoryx2 cannot tell whose they were). Returns how
     /// many dead nodes were cleaned.
     pub fn cleanup_dead_nodes(&self) -> u64 {
+        sweep_half_created();
         self.node.try_cleanup_dead_nodes().cleanups
     }
 
@@ -631,10 +639,19 @@ pub fn all_live_nodes(domain: &Domain) -> Vec<String> {
     out
 }
 
+/// Removes the domain's services that killed processes left half-created,
+/// before anything that opens every service of the domain (its list, a
+/// node's creation and its cleanup of dead nodes): iceoryx2 would wait on
+/// them without end (`Domain::remove_empty_dynamic_configs`).
+fn sweep_half_created() {
+    domain().remove_empty_dynamic_configs(HALF_CREATED_AFTER);
+}
+
 /// The names of the services of a namespace that exist now.
 pub fn live_services(ns: &Namespace) -> Vec<String> {
     let prefix = format!("{}/", ns.as_str());
     let mut out = Vec::new();
+    sweep_half_created();
     let _ = Ipc2::list(&config(), |details| {
         let name = details.static_details.name().as_str();
         if name.starts_with(&prefix) {
