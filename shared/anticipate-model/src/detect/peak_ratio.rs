@@ -99,19 +99,6 @@ fn exponential_record(m: usize, r: f64) -> f64 {
     (ln_gamma(m + 1.0) + ln_gamma(r + 1.0) - ln_gamma(m + r + 1.0)).exp()
 }
 
-/// P(X > r max(Y_1..Y_m)) for independent Gamma(4) variables (the sum of
-/// four exponentials).
-#[cfg(test)]
-fn gamma4_record(m: usize, r: f64) -> f64 {
-    gamma_record(4, m, r)
-}
-
-/// P(X > r max(Y_1..Y_m)) for independent Gamma(`shape`) variables.
-#[cfg(test)]
-fn gamma_record(shape: usize, m: usize, r: f64) -> f64 {
-    GammaRecord::new(shape, m).at(r)
-}
-
 /// Gamma(k)'s survival, e^-y sum_{j<k} y^j / j!.
 fn gamma_survival(shape: usize, y: f64) -> f64 {
     let (mut term, mut sum) = (1.0, 0.0);
@@ -197,16 +184,23 @@ impl GammaRecord {
     }
 }
 
+/// The probability per tick that b exceeds log10 r with a hold of `n`
+/// samples under the model, as a function of r: the two scales' record
+/// probabilities summed (the four-sample scale's sums are Gamma(4)).
+fn false_alarm(n: usize) -> impl Fn(f64) -> f64 {
+    let four = GammaRecord::new(4, n / SCALES[1]);
+    move |r| exponential_record(n, r) + four.at(r)
+}
+
 /// The probability per tick that b exceeds log10 `r` with a hold of `n`
-/// samples under the model: the two scales' record probabilities summed.
+/// samples under the model.
 pub fn false_alarm_probability(n: usize, r: f64) -> f64 {
-    exponential_record(n, r) + GammaRecord::new(4, n / SCALES[1]).at(r)
+    false_alarm(n)(r)
 }
 
 /// The ratio r at which `false_alarm_probability(n, r)` is `p`.
 pub fn record_ratio(n: usize, p: f64) -> f64 {
-    let four = GammaRecord::new(4, n / SCALES[1]);
-    ratio_at(p, |r| exponential_record(n, r) + four.at(r))
+    ratio_at(p, false_alarm(n))
 }
 
 /// The r at which the decreasing `probability(r)` is `p`.
@@ -415,18 +409,18 @@ mod tests {
             let want = 1.0 / (m as f64 + 1.0);
             for (shape, got) in [
                 (1, exponential_record(m, 1.0)),
-                (4, gamma4_record(m, 1.0)),
-                (60, gamma_record(60, m, 1.0)),
+                (4, GammaRecord::new(4, m).at(1.0)),
+                (60, GammaRecord::new(60, m).at(1.0)),
             ] {
                 assert!((got / want - 1.0).abs() < 1e-6, "{shape} {m}: {got}");
             }
         }
         // Gamma(2) against Gamma(2), m = 1, r = 2: P(Beta(2, 2) > 2/3) = 7 / 27.
-        let got = gamma_record(2, 1, 2.0);
+        let got = GammaRecord::new(2, 1).at(2.0);
         assert!((got - 7.0 / 27.0).abs() < 1e-6, "{got}");
         // Gamma(4) against Gamma(4), m = 1, r = 2: P(X > 2Y) =
         // P(Beta(4, 4) < 1/3) = sum_{j=4..7} C(7, j) 2^(7-j) / 3^7 = 379 / 2187.
-        let got = gamma4_record(1, 2.0);
+        let got = GammaRecord::new(4, 1).at(2.0);
         assert!((got - 379.0 / 2187.0).abs() < 1e-6, "{got}");
         // The threshold meets its probability; 1 per hour at 100 Hz with a 4 s hold.
         let p = 1.0 / 360_000.0;
