@@ -91,3 +91,32 @@ fn unwritable_output_folder_exits_with_code_2() {
     assert_eq!(code(&o.status), 2, "{}", show(&o));
     assert!(String::from_utf8_lossy(&o.stderr).contains("cannot create output folder"));
 }
+
+/// Contract of the helper (tests/support): a lock-step run, `simulate`,
+/// `evaluate` and `sweep` are spawned at nice 10 or nicer, behind the
+/// real-time pipelines of the tests beside; a real-time launch and the
+/// tools are not.
+#[test]
+fn the_tests_timing_free_work_runs_behind_the_real_time_pipelines() {
+    let of = |args: &[&str]| {
+        let mut cmd = std::process::Command::new(bin("anticipate"));
+        cmd.args(args);
+        timing_free(&cmd)
+    };
+    assert!(of(&["launch", "--lockstep", "--out", "o"]));
+    assert!(of(&["--domain", "d1", "simulate"]));
+    assert!(of(&["evaluate", "--scenarios", "3"]));
+    assert!(of(&["sweep"]));
+    assert!(!of(&["launch", "--out", "simulate"]));
+    assert!(!of(&["--domain", "simulate", "record"]));
+    assert!(!of(&["tap", "--namespace", "n"]));
+    // coreutils' `nice` without arguments prints its niceness.
+    let mut cmd = std::process::Command::new("nice");
+    in_background(&mut cmd);
+    let out = Proc::spawn("nice", cmd).wait();
+    let nice: i32 = String::from_utf8_lossy(&out.stdout)
+        .trim()
+        .parse()
+        .unwrap_or(0);
+    assert!(nice >= BACKGROUND_NICE, "{}", show(&out));
+}

@@ -1,7 +1,7 @@
 //! The end-to-end tests, one test binary: each file of tests/ is a module
 //! of it (`cargo test --workspace --test e2e <module>::` runs one file, e.g.
 //! `--test e2e camera::`). One binary instead of one a file: its tests run
-//! side by side across files (four at a time: .cargo/config.toml), not
+//! side by side across files (three at a time: .cargo/config.toml), not
 //! file after file with one core idle at each file's slowest test, and it
 //! is linked once (BENCHMARKS.md, "Builds and tests").
 

@@ -2,7 +2,7 @@
 //! features) holds what the report's run on one host needs and no more, and
 //! what it leaves out says how to build it.
 
-use anticipate_tests::{cargo, root, run_slow};
+use anticipate_tests::{cargo, in_background, root, run_slow};
 
 /// The crates `anticipate` is built from (normal and build dependencies),
 /// with `features` (None: its defaults).
@@ -85,7 +85,10 @@ fn the_first_build_has_no_zenoh_no_web_server_no_zstd_and_each_feature_brings_it
 /// `cargo test ARGS` on the packages of the first build, without their
 /// default features.
 fn test_first_build(args: &[&str]) -> (bool, String) {
-    let out = cargo()
+    let mut cmd = cargo();
+    // A build takes minutes of both cores: behind the real-time tests.
+    in_background(&mut cmd);
+    let out = cmd
         .current_dir(root())
         .args([
             "test",

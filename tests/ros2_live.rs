@@ -23,8 +23,9 @@ fn robot_scenario(dir: &std::path::Path, seconds: u32) -> std::path::PathBuf {
 }
 
 /// `program` in `net` at nice -10: a robot's camera and control loop come
-/// before the other tests' work on a shared host (the tests run two at a
-/// time on 2 cores, and a lock-step run beside takes a core at full speed).
+/// before the other tests' work on a shared host (the tests run three at a
+/// time on 2 cores; a lock-step run beside is at nice 10, a browser or a
+/// Python tracker at 0).
 fn prioritised(net: &Netns, program: &std::path::Path) -> std::process::Command {
     let mut c = net.command(std::path::Path::new("nice"));
     c.args(["-n", "-10"]).arg(program);

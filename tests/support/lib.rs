@@ -120,8 +120,12 @@ pub struct Proc {
 }
 
 impl Proc {
-    /// Spawns `cmd` with stdout and stderr piped.
+    /// Spawns `cmd` with stdout and stderr piped; timing-free work
+    /// (`timing_free`) at `BACKGROUND_NICE`.
     pub fn spawn(name: &str, mut cmd: Command) -> Self {
+        if timing_free(&cmd) {
+            in_background(&mut cmd);
+        }
         cmd.stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::piped());
@@ -177,6 +181,42 @@ impl Drop for Proc {
             let _ = c.kill();
             let _ = c.wait();
         }
+    }
+}
+
+/// The niceness, at least, of the tests' timing-free work. The end-to-end
+/// tests run three at a time on two cores (.cargo/config.toml), and half
+/// of them wait on real-time pipelines, whose deadlines their tests assert.
+/// At nice 10 a lock-step run beside such a pipeline takes the cores it
+/// leaves idle and yields them when one of its ticks is due.
+pub const BACKGROUND_NICE: i32 = 10;
+
+/// Whether `cmd` is `anticipate` work whose outcome is a function of its
+/// input whatever the CPU it gets: a lock-step run (`--lockstep`, of
+/// `launch` or a tool beside one), `simulate`, `evaluate`, `sweep`.
+pub fn timing_free(cmd: &Command) -> bool {
+    let args: Vec<&str> = cmd.get_args().filter_map(|a| a.to_str()).collect();
+    let command = (0..args.len())
+        .find(|&i| !args[i].starts_with('-') && (i == 0 || args[i - 1] != "--domain"))
+        .map(|i| args[i]);
+    args.contains(&"--lockstep") || matches!(command, Some("simulate" | "evaluate" | "sweep"))
+}
+
+/// Makes `cmd`'s process (and the processes it starts) run at
+/// `BACKGROUND_NICE` or nicer, never less nice than the test itself (which
+/// would need privilege).
+pub fn in_background(cmd: &mut Command) {
+    use std::os::unix::process::CommandExt;
+    let nice = rustix::process::getpriority_process(None)
+        .unwrap_or(0)
+        .max(BACKGROUND_NICE);
+    // SAFETY: the closure runs in the child between fork and exec and makes
+    // one system call (setpriority), which is async-signal-safe; it
+    // allocates nothing.
+    unsafe {
+        cmd.pre_exec(move || {
+            rustix::process::setpriority_process(None, nice).map_err(std::io::Error::from)
+        });
     }
 }
 
