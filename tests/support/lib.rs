@@ -461,24 +461,28 @@ pub fn domain(tag: &str) -> String {
         let _ = unsafe { libc::atexit(remove_empty_domains) };
     });
     if let Ok(d) = name.parse::<anticipate_ipc::ipc::Domain>() {
-        MADE.lock().map(|mut m| m.push(d.root_path())).ok();
+        MADE.lock().map(|mut m| m.push(d)).ok();
     }
     name
 }
 
-/// The iceoryx2 folders of the domains `domain` named.
-static MADE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+/// The domains `domain` named.
+static MADE: std::sync::Mutex<Vec<anticipate_ipc::ipc::Domain>> = std::sync::Mutex::new(Vec::new());
 
-/// Removes the folders of `MADE` that are empty (iceoryx2 leaves `nodes/`
-/// and `services/` behind when the last process of a domain has gone);
+/// Removes the domains of `MADE` whose folders are empty (iceoryx2 leaves
+/// `nodes/` and `services/` behind when the last process of a domain has
+/// gone), with their node counters in /dev/shm (`Domain::remove_unused`);
 /// a folder something still uses is not empty, and stays.
 extern "C" fn remove_empty_domains() {
     let Ok(made) = MADE.lock() else { return };
-    for root in made.iter() {
+    for d in made.iter() {
+        let root = d.root_path();
         for sub in ["nodes", "services"] {
             let _ = std::fs::remove_dir(root.join(sub));
         }
-        let _ = std::fs::remove_dir(root);
+        if std::fs::remove_dir(&root).is_ok() || !root.exists() {
+            d.remove_unused();
+        }
     }
 }
 

@@ -227,7 +227,7 @@ impl Drop for Mirror {
             }
             link.close();
             // The private domain goes with the tool.
-            let _ = std::fs::remove_dir_all(ipc::domain().root_path());
+            ipc::domain().remove_unused();
         }
     }
 }

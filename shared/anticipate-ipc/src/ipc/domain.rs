@@ -143,11 +143,6 @@ impl Domain {
     /// microseconds: an empty one older than a few seconds has no creator.
     pub fn remove_empty_dynamic_configs(&self, older_than: std::time::Duration) -> usize {
         let suffix = self.config().global.service.dynamic_config_storage_suffix;
-        let suffix = String::from_utf8_lossy(suffix.as_bytes()).into_owned();
-        let prefix = self.prefix();
-        let Ok(entries) = std::fs::read_dir("/dev/shm") else {
-            return 0;
-        };
         let stale = |m: &std::fs::Metadata| {
             m.is_file()
                 && m.len() == 0
@@ -156,17 +151,41 @@ impl Domain {
                     .and_then(|t| t.elapsed().ok())
                     .is_some_and(|age| age > older_than)
         };
+        self.shm_files(suffix.as_bytes())
+            .into_iter()
+            .filter(|e| e.metadata().is_ok_and(|m| stale(&m)))
+            .filter(|e| std::fs::remove_file(e.path()).is_ok())
+            .count()
+    }
+
+    /// Removes what iceoryx2 keeps of a domain that no process uses any
+    /// more: its folder, and its node counter in /dev/shm (`<prefix>...
+    /// _node.<version>.global_mgmt`, 16 bytes, which iceoryx2 0.10 keeps
+    /// for every domain ever used and never removes). For a connecting
+    /// tool's private domain at the tool's end: each `--connect` left one
+    /// such file behind for good.
+    pub fn remove_unused(&self) {
+        let _ = std::fs::remove_dir_all(self.root_path());
+        let suffix = self.config().global.node.global_mgmt_suffix;
+        for e in self.shm_files(suffix.as_bytes()) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+
+    /// This domain's files in /dev/shm whose names end in `suffix`.
+    fn shm_files(&self, suffix: &[u8]) -> Vec<std::fs::DirEntry> {
+        let (prefix, suffix) = (self.prefix(), String::from_utf8_lossy(suffix));
+        let Ok(entries) = std::fs::read_dir("/dev/shm") else {
+            return Vec::new();
+        };
         entries
             .flatten()
             .filter(|e| {
                 let name = e.file_name();
                 let name = name.to_string_lossy();
-                name.starts_with(&prefix)
-                    && name.ends_with(&suffix)
-                    && e.metadata().is_ok_and(|m| stale(&m))
+                name.starts_with(&prefix) && name.ends_with(&*suffix)
             })
-            .filter(|e| std::fs::remove_file(e.path()).is_ok())
-            .count()
+            .collect()
     }
 }
 
@@ -246,6 +265,35 @@ mod tests {
         assert!(root.ends_with("anticipate-lab/"), "{root}");
         let back: Config = toml::from_str(&d.iceoryx2_toml()).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(back, c);
+    }
+
+    /// A domain's node counter (iceoryx2's `.global_mgmt` file, left when
+    /// its last node has gone) and its folder go with `remove_unused`.
+    #[test]
+    fn an_unused_domain_is_removed_with_its_node_counter() {
+        use iceoryx2::prelude::*;
+        let d = domain(&format!("unused{}", std::process::id()));
+        let counters = || {
+            std::fs::read_dir("/dev/shm")
+                .into_iter()
+                .flatten()
+                .flatten()
+                .filter(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    n.starts_with(&d.prefix()) && n.ends_with(".global_mgmt")
+                })
+                .count()
+        };
+        drop(
+            NodeBuilder::new()
+                .config(&d.config())
+                .create::<ipc::Service>()
+                .unwrap_or_else(|e| panic!("{e:?}")),
+        );
+        assert_eq!(counters(), 1, "iceoryx2 0.10 keeps a node counter");
+        d.remove_unused();
+        assert_eq!(counters(), 0);
+        assert!(!d.root_path().exists());
     }
 
     /// A service whose creator was killed before it sized the dynamic
