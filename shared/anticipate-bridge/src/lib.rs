@@ -169,6 +169,9 @@ pub(crate) fn key(ns: &Namespace, name: &str) -> String {
     format!("anticipate/{ns}/{name}")
 }
 
+/// A connecting tool's private domain: `remote<pid>`.
+const MIRROR_TAG: &str = "remote";
+
 /// A tool's copy of a pipeline on another host (`--connect`): the bridge
 /// publishes every topic into this process's private domain, where the
 /// tool attaches as it would at home. Dropping it ends the copy.
@@ -177,9 +180,12 @@ pub struct Mirror {
 }
 
 impl Mirror {
-    /// The private domain of a tool that connects (set before anything opens).
+    /// The private domain of a tool that connects (set before anything
+    /// opens), once the private domains of killed tools are gone
+    /// (`Domain::remove_dead_private`).
     pub fn domain() -> ipc::Domain {
-        let name = format!("remote{}", std::process::id());
+        ipc::Domain::remove_dead_private(MIRROR_TAG);
+        let name = format!("{MIRROR_TAG}{}", std::process::id());
         name.parse()
             .unwrap_or_else(|_| unreachable!("a valid domain name"))
     }

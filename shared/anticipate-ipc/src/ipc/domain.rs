@@ -172,6 +172,45 @@ impl Domain {
         }
     }
 
+    /// Removes the private domains `<tag><pid>` (a `--connect` tool's,
+    /// `remote<pid>`) of processes that are gone and that no live node
+    /// uses, with every file of theirs: a tool's own end removes its domain,
+    /// but one killed (`kill -9`, a crash) left its topics' shared memory in
+    /// /dev/shm (1.2 MB for a `tap percept`, more with frames) and its
+    /// folder for good. Says how many it removed.
+    pub fn remove_dead_private(tag: &str) -> usize {
+        let Ok(entries) = std::fs::read_dir(std::env::temp_dir()) else {
+            return 0;
+        };
+        let dead = |pid: i32| {
+            rustix::process::Pid::from_raw(pid).is_some_and(|p| {
+                rustix::process::test_kill_process(p) == Err(rustix::io::Errno::SRCH)
+            })
+        };
+        let mut removed = 0;
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(pid) = name
+                .strip_prefix("anticipate-")
+                .and_then(|n| n.strip_prefix(tag))
+                .and_then(|n| n.parse::<i32>().ok())
+            else {
+                continue;
+            };
+            let Ok(d) = format!("{tag}{pid}").parse::<Domain>() else {
+                continue;
+            };
+            if dead(pid) && super::all_live_nodes(&d).is_empty() {
+                let _ = std::fs::remove_dir_all(d.root_path());
+                for f in d.shm_files(b"") {
+                    let _ = std::fs::remove_file(f.path());
+                }
+                removed += 1;
+            }
+        }
+        removed
+    }
+
     /// This domain's files in /dev/shm whose names end in `suffix`.
     fn shm_files(&self, suffix: &[u8]) -> Vec<std::fs::DirEntry> {
         let (prefix, suffix) = (self.prefix(), String::from_utf8_lossy(suffix));
@@ -294,6 +333,78 @@ mod tests {
         d.remove_unused();
         assert_eq!(counters(), 0);
         assert!(!d.root_path().exists());
+    }
+
+    /// The private domain `<tag><pid>` of a process that is killed after
+    /// creating a topic there goes, shared memory and all; one whose
+    /// process lives stays.
+    #[test]
+    fn a_killed_processs_private_domain_is_removed_and_a_live_ones_kept() {
+        use std::io::BufRead;
+        let tag = format!("priv{}x", std::process::id());
+        let exe = std::env::current_exe().unwrap_or_else(|e| panic!("{e}"));
+        let mut child = std::process::Command::new(exe)
+            .args(["--exact", "--ignored", "--nocapture"])
+            .arg("ipc::domain::tests::a_process_with_a_topic_in_its_private_domain")
+            .env(PRIVATE_TAG_ENV, &tag)
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let dead = domain(&format!("{tag}{}", child.id()));
+        let mut lines = std::io::BufReader::new(child.stdout.take().unwrap_or_else(|| panic!()))
+            .lines()
+            .map_while(Result::ok);
+        assert!(lines.any(|l| l == "ready"), "the child made no topic");
+        let live_tag = format!("{tag}{}", std::process::id());
+        let live = domain(&live_tag);
+        let kept = private_topic(&live);
+        assert!(dead.shm_files(b"").len() > 2, "the child's files");
+        assert_eq!(Domain::remove_dead_private(&tag), 0, "the child lives");
+        let _ = child.kill();
+        let _ = child.wait();
+        assert_eq!(Domain::remove_dead_private(&tag), 1);
+        assert_eq!(dead.shm_files(b"").len(), 0);
+        assert!(!dead.root_path().exists());
+        assert!(live.shm_files(b"").len() > 2 && live.root_path().exists());
+        drop(kept);
+        live.remove_unused();
+    }
+
+    /// Set to the tag of the private domain the helper below makes.
+    const PRIVATE_TAG_ENV: &str = "ANTICIPATE_TEST_PRIVATE_TAG";
+
+    /// A node, a topic and its publisher in `d`.
+    fn private_topic(d: &Domain) -> Box<dyn std::any::Any> {
+        use iceoryx2::prelude::*;
+        let node = NodeBuilder::new()
+            .config(&d.config())
+            .create::<ipc::Service>()
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        let name: ServiceName = "a/topic".try_into().unwrap_or_else(|e| panic!("{e:?}"));
+        let service = node
+            .service_builder(&name)
+            .publish_subscribe::<u64>()
+            .create()
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        let publisher = service
+            .publisher_builder()
+            .create()
+            .unwrap_or_else(|e| panic!("{e:?}"));
+        Box::new((publisher, service, node))
+    }
+
+    /// The child of the test above (run by it, with `PRIVATE_TAG_ENV`
+    /// set): a topic in its private domain, then "ready", then it waits to
+    /// be killed.
+    #[test]
+    #[ignore = "the helper process of a_killed_processs_private_domain_is_removed_and_a_live_ones_kept"]
+    fn a_process_with_a_topic_in_its_private_domain() {
+        let Ok(tag) = std::env::var(PRIVATE_TAG_ENV) else {
+            return;
+        };
+        let _topic = private_topic(&domain(&format!("{tag}{}", std::process::id())));
+        println!("ready");
+        std::thread::sleep(std::time::Duration::from_secs(60));
     }
 
     /// A service whose creator was killed before it sized the dynamic
