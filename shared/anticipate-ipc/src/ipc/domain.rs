@@ -312,17 +312,7 @@ mod tests {
     fn an_unused_domain_is_removed_with_its_node_counter() {
         use iceoryx2::prelude::*;
         let d = domain(&format!("unused{}", std::process::id()));
-        let counters = || {
-            std::fs::read_dir("/dev/shm")
-                .into_iter()
-                .flatten()
-                .flatten()
-                .filter(|e| {
-                    let n = e.file_name().to_string_lossy().into_owned();
-                    n.starts_with(&d.prefix()) && n.ends_with(".global_mgmt")
-                })
-                .count()
-        };
+        let counters = || d.shm_files(b".global_mgmt").len();
         drop(
             NodeBuilder::new()
                 .config(&d.config())
