@@ -18,6 +18,9 @@ pub const DOMAIN_ENV: &str = "ANTICIPATE_DOMAIN";
 /// Longest domain name (it is part of file names).
 const MAX_LEN: usize = 32;
 
+/// The start of a domain's root folder's name (in the temporary folder).
+const ROOT_PREFIX: &str = "anticipate-";
+
 /// A domain's name: 1 to 32 of `A-Z a-z 0-9 _ -`.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Domain(String);
@@ -62,7 +65,7 @@ impl Domain {
 
     /// iceoryx2's root folder for this domain (its service and node files).
     pub fn root_path(&self) -> PathBuf {
-        std::env::temp_dir().join(format!("anticipate-{}", self.0))
+        std::env::temp_dir().join(format!("{ROOT_PREFIX}{}", self.0))
     }
 
     /// iceoryx2's prefix of this domain's files (in /dev/shm, among others).
@@ -165,9 +168,15 @@ impl Domain {
     /// tool's private domain at the tool's end: each `--connect` left one
     /// such file behind for good.
     pub fn remove_unused(&self) {
-        let _ = std::fs::remove_dir_all(self.root_path());
         let suffix = self.config().global.node.global_mgmt_suffix;
-        for e in self.shm_files(suffix.as_bytes()) {
+        self.remove_with(suffix.as_bytes());
+    }
+
+    /// Removes this domain's folder and its files in /dev/shm whose names
+    /// end in `suffix` (all of them for an empty one).
+    fn remove_with(&self, suffix: &[u8]) {
+        let _ = std::fs::remove_dir_all(self.root_path());
+        for e in self.shm_files(suffix) {
             let _ = std::fs::remove_file(e.path());
         }
     }
@@ -190,21 +199,22 @@ impl Domain {
         let mut removed = 0;
         for e in entries.flatten() {
             let name = e.file_name().to_string_lossy().into_owned();
-            let Some(pid) = name
-                .strip_prefix("anticipate-")
+            let Some(rest) = name
+                .strip_prefix(ROOT_PREFIX)
                 .and_then(|n| n.strip_prefix(tag))
-                .and_then(|n| n.parse::<i32>().ok())
             else {
+                continue;
+            };
+            // Only the canonical `<tag><pid>` (not `+12` or `012`, another
+            // domain's folder than the pid's).
+            let Some(pid) = rest.parse::<i32>().ok().filter(|p| p.to_string() == rest) else {
                 continue;
             };
             let Ok(d) = format!("{tag}{pid}").parse::<Domain>() else {
                 continue;
             };
             if dead(pid) && super::all_live_nodes(&d).is_empty() {
-                let _ = std::fs::remove_dir_all(d.root_path());
-                for f in d.shm_files(b"") {
-                    let _ = std::fs::remove_file(f.path());
-                }
+                d.remove_with(b"");
                 removed += 1;
             }
         }
